@@ -1,0 +1,59 @@
+"""The ``rewrite`` command line. One module per subcommand; this module only dispatches.
+
+Convention: a :class:`rewrite.errors.UserError` (bad file, bad option) prints one line
+``rewrite: error: <what is wrong and what to do>`` and exits 2; ``--debug`` shows the traceback.
+Long work shows a progress bar on a terminal unless ``--quiet``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from rewrite import __version__
+from rewrite.cli import align, dub, remote, run, serve, subject, track, worker
+from rewrite.cli.common import EXIT_USER_ERROR, CliContext
+from rewrite.errors import UserError
+
+COMMANDS = (align, track, subject, dub, run, serve, worker, remote)
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but option errors use our one-line format and exit code."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="rewrite",
+        description="Video Rewrite: make the person in your footage mouth new audio.",
+    )
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks on errors")
+    parser.add_argument("--quiet", "-q", action="store_true", help="no progress bars or chatter")
+    sub = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=_Parser)
+    for command in COMMANDS:
+        command.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not hasattr(args, "func"):
+        parser.print_help()
+        return EXIT_USER_ERROR
+    ctx = CliContext(debug=args.debug, quiet=args.quiet or not sys.stderr.isatty())
+    try:
+        return int(args.func(args, ctx) or 0)
+    except UserError as error:
+        if args.debug:
+            raise
+        print(f"rewrite: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except KeyboardInterrupt:
+        print("rewrite: interrupted", file=sys.stderr)
+        return 130

@@ -1,0 +1,65 @@
+"""Helpers shared by the subcommand modules."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+from rewrite.errors import UserError
+from rewrite.progress import ProgressFn
+
+EXIT_USER_ERROR = 2
+
+
+@dataclass(frozen=True)
+class CliContext:
+    debug: bool
+    quiet: bool
+
+
+@contextmanager
+def progress_bar(ctx: CliContext) -> Iterator[ProgressFn | None]:
+    """A ProgressFn drawing one tqdm bar per stage on stderr, or None when quiet / not a TTY."""
+    if ctx.quiet:
+        yield None
+        return
+    from tqdm import tqdm
+
+    bars: dict[str, tqdm] = {}
+
+    def update(stage: str, fraction: float) -> None:
+        bar = bars.get(stage)
+        if bar is None:
+            for other in bars.values():
+                other.close()
+            bar = bars[stage] = tqdm(total=1000, desc=stage, unit="", file=sys.stderr, leave=True,
+                                     bar_format="{desc:<14} {percentage:3.0f}%|{bar}| {elapsed}<{remaining}")
+        bar.update(int(round(fraction * 1000)) - bar.n)
+
+    try:
+        yield update
+    finally:
+        for bar in bars.values():
+            bar.close()
+
+
+def existing_file(value: str) -> Path:
+    """argparse type: a path that must exist as a file."""
+    path = Path(value)
+    if not path.is_file():
+        raise UserError(f"{value}: no such file; check the path")
+    return path
+
+
+def not_available(name: str, issue: str) -> argparse.ArgumentParser | None:
+    """Handler factory for a subcommand whose stage has not landed yet."""
+
+    def handler(args: argparse.Namespace, ctx: CliContext) -> int:
+        print(f"rewrite {name}: not available yet ({issue}); nothing was done", file=sys.stderr)
+        return EXIT_USER_ERROR
+
+    return handler  # type: ignore[return-value]
