@@ -1,0 +1,115 @@
+"""Opening media files with PyAV, and turning every FFmpeg failure into a :class:`MediaError`.
+
+All of ``rewrite.media`` opens files through :func:`open_input` and runs decoding under
+:func:`media_errors`, so no raw PyAV/FFmpeg exception ever reaches a user: each becomes one of the
+specific :mod:`rewrite.errors` types with a message saying what is wrong and what to do.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+
+import av
+import av.error
+
+from rewrite.errors import (
+    CorruptMediaError,
+    EmptyMediaError,
+    MediaError,
+    MediaNotFoundError,
+    NotMediaError,
+)
+
+PathLike = str | os.PathLike[str]
+
+# Demuxers FFmpeg picks for single pictures: a still image is not footage or speech.
+_IMAGE_FORMATS = frozenset({"image2", "apng"})
+_IMAGE_FORMAT_SUFFIX = "_pipe"
+
+# File signatures of containers we expect: when FFmpeg cannot open a file that starts with one of
+# these, the file is damaged media (usually truncated), not some other kind of file.
+_MAGIC_AT_0 = (b"RIFF", b"ID3", b"fLaC", b"OggS", b"\x1a\x45\xdf\xa3", b"FORM", b"\x00\x00\x01\xba", b"\x00\x00\x01\xb3")
+_MAGIC_AT_4 = (b"ftyp", b"moov", b"mdat", b"free", b"wide", b"skip")
+
+
+def looks_like_media(head: bytes) -> bool:
+    """Whether the first bytes of a file carry a known audio/video container signature.
+
+    Used only to choose between "not a media file" and "damaged media file" after FFmpeg
+    failed to open it, so the user is told the right thing to do.
+    """
+    if head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4:
+        return True
+    # MPEG audio / ADTS AAC frame sync: 11 (MP3) or 12 (ADTS) set bits.
+    return len(head) >= 2 and head[0] == 0xFF and (head[1] & 0xE0) == 0xE0
+
+
+def check_file(path: PathLike) -> Path:
+    """Raise the right :class:`MediaError` if ``path`` is not an existing, non-empty file."""
+    path = Path(path)
+    if not path.exists():
+        raise MediaNotFoundError(f"{path}: no such file; check the path")
+    if not path.is_file():
+        raise MediaNotFoundError(f"{path}: is a directory, not a media file; give the path of a video or audio file")
+    if path.stat().st_size == 0:
+        raise EmptyMediaError(f"{path}: the file is empty (0 bytes); re-export or re-copy it")
+    return path
+
+
+def _read_head(path: Path) -> bytes:
+    with path.open("rb") as handle:
+        return handle.read(16)
+
+
+def open_input(path: PathLike) -> av.container.InputContainer:
+    """Open ``path`` for reading; every failure becomes a specific :class:`MediaError`."""
+    path = check_file(path)
+    try:
+        container = av.open(str(path), mode="r", metadata_errors="ignore")
+    except PermissionError as error:
+        raise MediaError(f"{path}: cannot be read ({error.strerror}); check its permissions") from error
+    except (av.error.FFmpegError, OSError, UnicodeDecodeError) as error:
+        if looks_like_media(_read_head(path)):
+            raise CorruptMediaError(
+                f"{path}: the media file is damaged or truncated and cannot be opened ({_reason(error)}); "
+                "re-export or re-download it"
+            ) from error
+        raise NotMediaError(
+            f"{path}: not an audio or video file FFmpeg can read; give a video (mp4, mov, mkv, ...) "
+            "or audio file (wav, mp3, m4a, flac, ogg)"
+        ) from error
+    fmt = container.format.name
+    if fmt in _IMAGE_FORMATS or fmt.endswith(_IMAGE_FORMAT_SUFFIX):
+        container.close()
+        raise NotMediaError(f"{path}: is a still image ({fmt.removesuffix(_IMAGE_FORMAT_SUFFIX)}), not a video or audio file; "
+                            "give a video of the person talking or an audio file")
+    if not container.streams.video and not container.streams.audio:
+        container.close()
+        raise EmptyMediaError(f"{path}: the file holds no audio or video streams; re-export it with its audio/video")
+    return container
+
+
+def _reason(error: BaseException) -> str:
+    """FFmpeg's own short explanation, without PyAV's errno/filename decoration."""
+    if isinstance(error, av.error.FFmpegError) and error.strerror:
+        return str(error.strerror)
+    return str(error) or type(error).__name__
+
+
+@contextmanager
+def media_errors(path: PathLike, doing: str) -> Iterator[None]:
+    """Map FFmpeg errors raised while ``doing`` something with ``path`` to :class:`CorruptMediaError`.
+
+    Decoding only fails on damaged data (a readable header was checked when opening), so a
+    decode-time FFmpeg error means the file is corrupt or truncated.
+    """
+    try:
+        yield
+    except av.error.FFmpegError as error:
+        raise CorruptMediaError(
+            f"{path}: the media data is damaged or truncated ({_reason(error)} while {doing}); "
+            "re-export or re-download the file"
+        ) from error

@@ -1,0 +1,241 @@
+"""Streaming video reader: upright, square-pixel, constant-frame-rate BGR frames from any video.
+
+Frames come out at a constant rate whatever the input (variable-rate phone footage included), so
+downstream stages can treat frame ``i`` as time ``start + i / fps``. The time of a frame is on
+the file's timeline, whose zero is the container's start (the earliest stream), the same zero
+:func:`rewrite.media.load_audio` uses: frame ``i`` and audio sample ``round((start + i / fps) * sr)``
+are simultaneous.
+
+Rate conversion follows FFmpeg's ``fps`` filter (rounding to the nearest output tick): output tick
+``i`` shows the latest source frame whose time is before ``tick_i + 0.5 / fps``; source frames are
+dropped or repeated as needed, and ticks before the first source frame repeat it. Only the frames
+shown are converted to BGR, so dropping is cheap. Memory is one or two frames, whatever the length.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from rewrite.errors import CorruptMediaError, EmptyMediaError, NoVideoStreamError, UserError
+from rewrite.media._container import PathLike, media_errors, open_input
+from rewrite.media.probe import MediaInfo, probe_container, square_pixel_size
+
+_ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
+# A stream ending this much before its header promised has lost data (truncated file).
+_TRUNCATION_SLACK_S = 0.5
+
+
+def exact_rate(fps: float | Fraction) -> Fraction:
+    """An exact frame rate for ``fps``: NTSC-style rates such as 29.97 become ``30000/1001``.
+
+    Users type 29.97 or 23.976 meaning the NTSC rates ``n * 1000 / 1001``; using the decimal
+    literally would drift from such footage by one frame every ~16 minutes.
+    """
+    rate = Fraction(fps).limit_denominator(1_000_000)
+    if rate <= 0:
+        raise UserError(f"frame rate must be positive, got {fps}; pass e.g. 25 or 29.97")
+    ntsc = Fraction(round(rate * Fraction(1001, 1000)) * 1000, 1001)
+    if rate.denominator != 1 and abs(rate - ntsc) < Fraction(1, 200):
+        return ntsc
+    return rate.limit_denominator(1001)
+
+
+class VideoReader:
+    """Iterate the frames of a video as ``(H, W, 3)`` uint8 arrays, BGR (OpenCV's order).
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+        The video file.
+    start : float
+        Seconds from the beginning of the file to start at. Accurate to the frame (decoding
+        starts at the keyframe before and discards up to ``start``), not keyframe-rounded.
+    fps : float, optional
+        Output frame rate; default the stream's average rate. Source frames are repeated or
+        dropped to keep this rate constant (variable-rate input becomes constant-rate).
+    rgb : bool
+        Yield RGB instead of BGR (same cost: the colour conversion writes either order).
+    square_pixels : bool
+        Rescale the width of non-square-pixel (anamorphic) video to square pixels, as a player
+        would show it; with ``False`` the stored pixels are returned and ``info.video.pixel_aspect``
+        says how to interpret them.
+    threads : int
+        Decoder threads; 0 lets FFmpeg choose (one per core, frame and slice threading).
+
+    Attributes
+    ----------
+    info : MediaInfo
+        :func:`probe` of the file.
+    fps : float
+        Output frame rate (``rate`` is the same as an exact :class:`~fractions.Fraction`).
+    width, height : int
+        Output frame size, after rotation and pixel-aspect correction.
+    frame_count : int
+        Number of frames the iteration yields (from ``start`` to the end of the video).
+
+    Raises
+    ------
+    MediaNotFoundError, NotMediaError, CorruptMediaError, EmptyMediaError, NoVideoStreamError
+        For unusable files (when opening, or ``CorruptMediaError`` while iterating damaged data).
+    UserError
+        For a negative or past-the-end ``start`` or a non-positive ``fps``.
+
+    Examples
+    --------
+    >>> with VideoReader("talk.mp4", start=1.5) as reader:     # doctest: +SKIP
+    ...     for index, frame in enumerate(reader):
+    ...         t = reader.time_of(index)
+    """
+
+    def __init__(self, path: PathLike, *, start: float = 0.0, fps: float | None = None, rgb: bool = False,
+                 square_pixels: bool = True, threads: int = 0) -> None:
+        self.path = Path(path)
+        self._container = open_input(path)
+        try:
+            for stream in self._container.streams.video[:1]:  # before probing opens the decoder
+                stream.thread_type = "AUTO"
+                stream.codec_context.thread_count = threads
+            self.info: MediaInfo = probe_container(self._container, self.path)
+            self._setup(start, fps, rgb, square_pixels)
+        except BaseException:
+            self._container.close()
+            raise
+
+    def _setup(self, start: float, fps: float | None, rgb: bool, square_pixels: bool) -> None:
+        video = self.info.video
+        if video is None:
+            raise NoVideoStreamError(f"{self.path}: has no video stream (it is audio only); "
+                                     "give a video of the person talking")
+        if video.frame_count == 0:
+            raise EmptyMediaError(f"{self.path}: the video stream holds no frames; re-export the video")
+        self._stream = self._container.streams.video[0]
+        self.rate = exact_rate(fps if fps is not None else video.fps)
+        self.fps = float(self.rate)
+        self.start = Fraction(start).limit_denominator(1_000_000)
+        self._origin = Fraction(self._container.start_time or 0, av.time_base)
+        end = Fraction(video.start_time + video.duration).limit_denominator(1_000_000) - self._origin
+        if start < 0:
+            raise UserError(f"start must be >= 0 seconds, got {start}")
+        if self.start >= end:
+            raise UserError(f"start {float(start):.3f} s is at or past the end of the video "
+                            f"({float(end):.3f} s) in {self.path}; give an earlier start")
+        self._end = end
+        self.frame_count = max(1, round((end - self.start) * self.rate))
+        self._format = "rgb24" if rgb else "bgr24"
+        sar = video.pixel_aspect if square_pixels else Fraction(1)
+        self._decoded_size = square_pixel_size(video.width, video.height, sar)
+        self._rotate = _ROTATE.get(video.rotation)
+        width, height = self._decoded_size
+        self.width, self.height = (height, width) if video.rotation in (90, 270) else (width, height)
+        self._started = False
+
+    def time_of(self, index: int) -> float:
+        """Time in seconds (file timeline) of output frame ``index``."""
+        return float(self.start + index / self.rate)
+
+    def __iter__(self) -> Iterator[np.ndarray]:
+        if self._started:
+            raise RuntimeError("a VideoReader iterates once; open a new one to read again")
+        self._started = True
+        return self._frames()
+
+    def __len__(self) -> int:
+        return self.frame_count
+
+    def __enter__(self) -> VideoReader:
+        return self
+
+    def __exit__(self, *exc_info: object) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Release the file and the decoder (also done by ``with``)."""
+        self._container.close()
+
+    def _timed_frames(self) -> Iterator[tuple[Fraction, av.VideoFrame]]:
+        """Decoded frames with their time on the file timeline, from the keyframe before ``start``."""
+        stream = self._stream
+        time_base = stream.time_base
+        if self.start > 0:
+            target = int((self.start + self._origin) / time_base)
+            with media_errors(self.path, "seeking"):
+                self._container.seek(target, stream=stream, backward=True, any_frame=False)
+        else:
+            self._container.seek(0)
+        last: Fraction | None = None
+        step = 1 / self.rate
+        with media_errors(self.path, "decoding video"):
+            for frame in self._container.decode(stream):
+                pts = frame.pts
+                if pts is None:
+                    time = last + step if last is not None else self.start
+                else:
+                    time = pts * time_base - self._origin
+                last = time
+                yield time, frame
+
+    def _convert(self, frame: av.VideoFrame) -> np.ndarray:
+        width, height = self._decoded_size
+        if (frame.width, frame.height) == (width, height):
+            image = frame.to_ndarray(format=self._format)
+        else:
+            image = frame.to_ndarray(format=self._format, width=width, height=height, interpolation="AREA")
+        if self._rotate is not None:
+            image = cv2.rotate(image, self._rotate)
+        return image
+
+    def _frames(self) -> Iterator[np.ndarray]:
+        index = 0
+        held: av.VideoFrame | None = None
+        held_until = self.start  # when the held frame stops being shown
+        for time, frame in self._timed_frames():
+            if held is not None:
+                # ticks before this frame takes over show the held frame
+                shown = min(self.frame_count, self._ticks_before(time)) - index
+                yield from self._repeat(held, shown)
+                index += max(0, shown)
+                if index >= self.frame_count:
+                    return
+            held = frame
+            held_until = time + _frame_duration(frame, 1 / self.rate)
+        if held is None:
+            raise CorruptMediaError(f"{self.path}: no video frame could be decoded after {float(self.start):.3f} s; "
+                                    "the file is damaged; re-export it")
+        if held_until < self._end - _TRUNCATION_SLACK_S:
+            raise CorruptMediaError(
+                f"{self.path}: the video stops at {float(held_until):.2f} s but should last "
+                f"{float(self._end):.2f} s; the file is truncated or damaged; re-copy or re-export it"
+            )
+        last_tick = math.ceil((held_until - self.start) * self.rate)
+        yield from self._repeat(held, min(self.frame_count, last_tick) - index)
+
+    def _ticks_before(self, time: Fraction) -> int:
+        """Number of output ticks a source frame starting at ``time`` comes too late for.
+
+        Tick ``i`` (at ``start + i / fps``) shows a frame only if the frame starts before
+        ``tick_i + 0.5 / fps`` (FFmpeg's fps filter rounding to the nearest tick).
+        """
+        return max(0, math.floor((time - self.start) * self.rate - Fraction(1, 2)) + 1)
+
+    def _repeat(self, frame: av.VideoFrame, times: int) -> Iterator[np.ndarray]:
+        """Yield the converted frame ``times`` times; repeats are copies, so callers may edit them."""
+        if times <= 0:
+            return
+        image = self._convert(frame)
+        for _ in range(times - 1):
+            yield image.copy()
+        yield image
+
+
+def _frame_duration(frame: av.VideoFrame, default: Fraction) -> Fraction:
+    """How long a decoded frame is shown (its own duration field when the container set one)."""
+    if frame.duration and frame.time_base:
+        return frame.duration * frame.time_base
+    return default
