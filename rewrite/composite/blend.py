@@ -1,0 +1,120 @@
+"""One output frame: the mouth image stitched into one background frame.
+
+:func:`composite_frame` is the whole per-frame recipe, over plain arrays, in this order:
+
+1. ``inv(M) @ S`` carries mouth-image pixels into the frame; only the frame's region of interest
+   (the mouth box's footprint) is read or written.
+2. The background's region of interest is resampled into mouth-image pixels, so mask, colour and
+   jaw are all worked out in the pose-normalised space where consecutive frames line up.
+3. Jaw line: the mouth image is bent so its jaw follows the background's near the ears and its own
+   near the chin (:func:`rewrite.composite.warp.jaw_warp`).
+4. Mask: feathered, mouth + chin + jaw, covering both chins (:func:`rewrite.composite.mask.mouth_mask`).
+5. Illumination: a smooth gain field measured on the mask's soft edge and smoothed over time
+   (:mod:`rewrite.composite.color`).
+6. The corrected mouth and the mask go back into the frame and are alpha-blended there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rewrite.composite import color, mask, warp
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """The fixed mouth-image geometry: its size and ``S`` (mouth-image pixels -> reference)."""
+
+    size: tuple[int, int]  # (width, height)
+    box_to_reference: np.ndarray
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.size[1], self.size[0]
+
+
+@dataclass(frozen=True)
+class Composite:
+    """What :func:`composite_frame` did: the region it touched and its mask there (for debug views)."""
+
+    roi: tuple[int, int, int, int] | None
+    alpha: np.ndarray | None  # float32 [roi h, roi w]
+
+
+def mouth_to_image(geometry: Geometry, to_reference: np.ndarray) -> np.ndarray:
+    """``inv(M) @ S``: mouth-image pixels -> frame pixels for a frame with transform ``M``."""
+    return np.linalg.inv(to_reference.astype(np.float64)) @ geometry.box_to_reference
+
+
+def landmarks_in_mouth(geometry: Geometry, to_reference: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+    """A frame's landmarks (image pixels) carried into mouth-image pixels."""
+    to_mouth = np.linalg.inv(geometry.box_to_reference) @ to_reference.astype(np.float64)
+    return warp.apply(to_mouth, landmarks)
+
+
+def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
+                    mouth_image: np.ndarray, mouth_landmarks: np.ndarray, geometry: Geometry,
+                    smoother: color.GainSmoother | None = None, *, match_light: bool = True,
+                    feathered: bool = True) -> Composite:
+    """Stitch ``mouth_image`` into ``frame`` in place.
+
+    Parameters
+    ----------
+    frame : uint8[H, W, 3]
+        Background frame (BGR), modified in place.
+    to_reference : float[3, 3]
+        The frame's (smoothed) transform ``M``, image -> reference.
+    background_landmarks : float[468, 2]
+        The frame's landmarks in mouth-image pixels (:func:`landmarks_in_mouth`).
+    mouth_image : uint8 or float32 [h, w, 3]
+        The planned mouth image (mouth-image pixels, BGR).
+    mouth_landmarks : float[468, 2]
+        Its landmarks in mouth-image pixels.
+    geometry : Geometry
+    smoother : GainSmoother, optional
+        Temporal smoothing of the illumination gain (one per output sequence).
+    match_light, feathered : bool
+        Switch off illumination matching / the soft edge and jaw warp (the naive paste the
+        benchmark compares against).
+
+    Returns
+    -------
+    Composite
+        The region of interest written (``None`` if the mouth box lies outside the frame).
+    """
+    to_image = mouth_to_image(geometry, to_reference)
+    roi = warp.region_of_interest(to_image, geometry.size, frame.shape[:2])
+    if roi is None:
+        return Composite(None, None)
+    to_roi = warp.to_roi(to_image, roi)
+    region = frame[roi[1]:roi[3], roi[0]:roi[2]]
+
+    width = mask.jaw_width(mouth_landmarks)
+    landmarks = mouth_landmarks
+    image = mouth_image
+    if feathered:
+        jaw = list(mask.JAW_LINE)
+        follow = mask.jaw_follow_weights(len(jaw))[:, None]
+        target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
+        image = warp.jaw_warp(mouth_image, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
+        landmarks = mouth_landmarks.copy()
+        landmarks[jaw] = target
+        alpha = mask.mouth_mask(geometry.shape, landmarks, background_landmarks)
+    else:
+        alpha = (mask.mouth_mask(geometry.shape, landmarks, background_landmarks) > 0.5).astype(np.float32)
+
+    pasted = image.astype(np.float32)
+    if match_light:
+        background = warp.warp_from(region, to_roi, geometry.size)
+        gain = color.gain_field(image, background, alpha)
+        if smoother is not None:
+            gain = smoother(gain)
+        pasted = color.apply_gain(image, gain)
+
+    paste_roi = warp.warp_into(pasted, to_roi, roi)
+    alpha_roi = warp.warp_into(alpha, to_roi, roi)
+    a = alpha_roi[..., None]
+    region[:] = np.clip(region * (1.0 - a) + paste_roi * a + 0.5, 0, 255).astype(np.uint8)
+    return Composite(roi, alpha_roi)

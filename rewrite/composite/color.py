@@ -1,0 +1,97 @@
+"""Illumination matching: make the pasted mouth as bright and as coloured as the face around it.
+
+The mouth images come from other moments (often other videos) than the background frame, so their
+light differs a little, and a feathered edge alone would show a soft but visible seam. The fix is a
+smooth, per-channel *gain field*: on the ring where mask and background overlap (the feathered edge)
+the ratio of the background's local mean colour to the mouth image's is measured, and that ratio is
+spread smoothly over the whole mouth image (normalised convolution, a cheap stand-in for
+gradient-domain blending's membrane). Multiplying by a gain, rather than adding an offset, treats
+the difference as illumination: dark mouth interiors stay dark.
+
+Everything is computed in mouth-image pixels, where the face is pose-normalised, so the gain field of
+consecutive frames lines up and can be smoothed over time (:class:`GainSmoother`), which keeps
+changes of the mouth image from showing as flicker.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# The gain is measured and spread at this fraction of the mouth-image size (it is smooth anyway).
+_SCALE = 0.25
+# Spread of the gain field, in (downscaled) pixels relative to the mouth-image width.
+_SPREAD = 0.12
+# Gains outside this range mean something other than light (a shadow edge, a bad track): clipped.
+GAIN_RANGE = (0.6, 1.6)
+
+
+def ring_weight(alpha: np.ndarray) -> np.ndarray:
+    """Where to compare colours: the feathered edge, ``4 a (1 - a)`` (1 mid-edge, 0 elsewhere)."""
+    return 4.0 * alpha * (1.0 - alpha)
+
+
+def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """Per-pixel, per-channel gain ``float32[H, W, C]`` that matches ``mouth`` to ``background``.
+
+    Parameters
+    ----------
+    mouth, background : uint8 or float [H, W, C]
+        The mouth image and the background frame resampled into the same mouth-image pixels.
+    alpha : float32[H, W]
+        The feathered mask; its soft edge is the ring on which the two are compared.
+
+    Returns
+    -------
+    numpy.ndarray
+        Gains at the mouth-image size, clipped to :data:`GAIN_RANGE`; ones where there is no ring.
+    """
+    height, width = alpha.shape
+    small = (max(4, int(round(width * _SCALE))), max(4, int(round(height * _SCALE))))
+    ring = cv2.resize(ring_weight(alpha), small, interpolation=cv2.INTER_AREA)
+    m = cv2.resize(mouth.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+    b = cv2.resize(background.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+    sigma = max(1.0, _SPREAD * small[0])
+    blur = lambda a: cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)  # noqa: E731
+    weight = blur(ring)[..., None]
+    num = blur(b * ring[..., None])
+    den = blur(m * ring[..., None])
+    # Far from the ring the local estimate fades into the ring's global ratio.
+    total = float(ring.sum())
+    if total <= 1e-6:
+        return np.ones((height, width, mouth.shape[2]), np.float32)
+    global_ratio = (b * ring[..., None]).sum(axis=(0, 1)) / np.maximum((m * ring[..., None]).sum(axis=(0, 1)), 1e-3)
+    confidence = np.clip(weight / (weight.max() + 1e-6) * 4.0, 0.0, 1.0)
+    local = (num + 1.0) / (den + 1.0)
+    gain = confidence * local + (1.0 - confidence) * global_ratio
+    gain = np.clip(gain, *GAIN_RANGE).astype(np.float32)
+    return cv2.resize(gain, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+class GainSmoother:
+    """Exponential smoothing of successive gain fields (all in the same mouth-image pixels).
+
+    ``rate`` is the weight of the newest field: 1 follows every frame exactly, smaller values trade
+    a little lag for less flicker. ``reset()`` forgets the history (after a frame without a face).
+    """
+
+    def __init__(self, rate: float = 0.5):
+        if not 0.0 < rate <= 1.0:
+            raise ValueError("rate must be in (0, 1]")
+        self.rate = rate
+        self._state: np.ndarray | None = None
+
+    def reset(self) -> None:
+        self._state = None
+
+    def __call__(self, gain: np.ndarray) -> np.ndarray:
+        if self._state is None or self._state.shape != gain.shape:
+            self._state = gain.copy()
+        else:
+            self._state += self.rate * (gain - self._state)
+        return self._state
+
+
+def apply_gain(mouth: np.ndarray, gain: np.ndarray) -> np.ndarray:
+    """``mouth * gain`` as float32 (clipped to the 8-bit range)."""
+    return np.clip(mouth.astype(np.float32) * gain, 0.0, 255.0)

@@ -1,0 +1,125 @@
+"""The feathered mask through which the new mouth, chin and jaw are blended into the background.
+
+All geometry here is in *mouth-image pixels*: the pose-normalised mouth images (a fixed box of the
+reference face, see :mod:`rewrite.face`), where up is always up and the face always has the same
+size, so one set of proportions fits every frame and every video.
+
+The mask is the lower face below the nose, bounded by the jaw line. Along the jaw it follows the
+Video Rewrite rule: near the ears the jaw line is the background's (the mask fades out there and the
+mouth image is warped onto the background's jaw, see :func:`rewrite.composite.warp.jaw_warp`); near the
+chin it is the mouth image's own (the chin moves with the mouth), so there the mask reaches a margin
+beyond the chin, and it is the union of the mouth image's and the background's jaw regions so that a
+lower background chin is covered too.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+# MediaPipe face-mesh indices of the jaw line, from the subject's right ear-side cheek over the chin
+# (152) to the left; all on the face oval.
+JAW_LINE = (93, 132, 58, 172, 136, 150, 149, 176, 148, 152, 377, 400, 378, 379, 365, 397, 288, 361, 323)
+CHIN = 152
+SUBNASALE = 2  # where the nose meets the upper lip
+UPPER_LIP_TOP = 0
+# Mouth landmarks that the jaw warp must leave where they are (lip centres and corners).
+MOUTH_ANCHORS = (0, 13, 14, 17, 61, 291)
+
+# Mask proportions, as fractions of the jaw width (distance between the jaw line's two ends).
+CHIN_MARGIN = 0.10   # how far beyond the chin the mask reaches
+FEATHER = 0.12       # width of the soft edge
+# Where the upper edge sits between the nose base (0) and the top of the upper lip (1).
+UPPER_EDGE = 0.15
+
+
+def jaw_follow_weights(n_points: int = len(JAW_LINE)) -> np.ndarray:
+    """``float[n]``: how much each jaw-line point follows the background (1 at the ears, 0 at the chin).
+
+    A smoothstep of the distance along the line from the chin, so the switch from the background's
+    jaw to the mouth image's is gradual and has no kink.
+    """
+    s = np.abs(np.linspace(-1.0, 1.0, n_points))
+    return (s * s * (3.0 - 2.0 * s)).astype(np.float32)
+
+
+def jaw_width(landmarks: np.ndarray) -> float:
+    """Distance between the two ends of the jaw line: the unit of the mask's proportions."""
+    return float(np.linalg.norm(landmarks[JAW_LINE[0]] - landmarks[JAW_LINE[-1]]))
+
+
+def jaw_region(landmarks: np.ndarray) -> np.ndarray:
+    """Polygon ``float32[P, 2]`` of the lower face: the jaw line pushed out beyond the chin, closed.
+
+    Each jaw point moves away from the mouth centre by :data:`CHIN_MARGIN` of the jaw width times
+    ``1 - follow weight``: not at all at the ears, fully at the chin.
+    """
+    jaw = landmarks[list(JAW_LINE)].astype(np.float32)
+    centre = landmarks[list(MOUTH_ANCHORS)].mean(axis=0)
+    outward = jaw - centre
+    outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-6)
+    margin = CHIN_MARGIN * jaw_width(landmarks) * (1.0 - jaw_follow_weights(len(JAW_LINE)))
+    return jaw + outward * margin[:, None]
+
+
+def upper_edge(landmarks: np.ndarray) -> float:
+    """Row (mouth-image y) of the mask's upper edge: just below the nose."""
+    nose, lip = landmarks[SUBNASALE, 1], landmarks[UPPER_LIP_TOP, 1]
+    return float(nose + UPPER_EDGE * (lip - nose))
+
+
+def smoothstep(x: np.ndarray) -> np.ndarray:
+    """0 below 0, 1 above 1, and the C1-smooth cubic in between."""
+    x = np.clip(x, 0.0, 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: float, feather: float) -> np.ndarray:
+    """Soft mask ``float32[H, W]`` in [0, 1]: the union of ``polygons`` below row ``top``.
+
+    The edge ramps from 0 on the boundary to 1 at ``feather`` pixels inside (a smoothstep of the
+    distance to the boundary), so the seam has no visible edge. The mouth image's own border counts
+    as boundary too: outside the image there is nothing to paste.
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Mouth-image size.
+    polygons : list of float[P, 2]
+        Regions in mouth-image pixels (x, y).
+    top : float
+        Upper edge row.
+    feather : float
+        Soft-edge width in pixels.
+    """
+    height, width = shape
+    hard = np.zeros((height + 2, width + 2), np.uint8)  # one-pixel frame = boundary at the image border
+    for polygon in polygons:
+        cv2.fillPoly(hard[1:-1, 1:-1], [np.round(polygon).astype(np.int32)], 1)
+    first_row = int(np.clip(np.ceil(top), 0, height)) + 1
+    hard[:first_row] = 0
+    hard[:, 0] = hard[:, -1] = 0
+    hard[-1] = 0
+    distance = cv2.distanceTransform(hard, cv2.DIST_L2, 3)[1:-1, 1:-1]
+    return smoothstep(distance / max(feather, 1.0)).astype(np.float32)
+
+
+def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray, background_landmarks: np.ndarray | None) -> np.ndarray:
+    """The blend mask of one output frame, ``float32[H, W]`` in mouth-image pixels.
+
+    Parameters
+    ----------
+    shape : (H, W)
+        Mouth-image size.
+    mouth_landmarks : float[468, 2]
+        Landmarks of the (blended) mouth image, in mouth-image pixels.
+    background_landmarks : float[468, 2] or None
+        The background frame's landmarks carried into the same mouth-image pixels; its jaw region is
+        added so a lower background chin is covered too.
+    """
+    polygons = [jaw_region(mouth_landmarks)]
+    reference = mouth_landmarks
+    if background_landmarks is not None:
+        polygons.append(jaw_region(background_landmarks))
+        reference = (mouth_landmarks + background_landmarks) / 2.0
+    return feathered_mask(shape, polygons, upper_edge(reference), FEATHER * jaw_width(reference))

@@ -1,0 +1,164 @@
+"""Geometry of the paste: mouth-image pixels <-> background-frame pixels, over time and along the jaw.
+
+A background frame's face track gives ``M`` (image -> reference). The mouth image covers the
+reference ``MOUTH_BOX`` at a fixed size, so ``S`` (mouth-image pixels -> reference) is a fixed scale
+and shift, and ``inv(M) @ S`` carries mouth-image pixels into the frame. Only the frame's region of
+interest around the mouth is ever touched, which keeps the per-frame cost independent of the
+frame size.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+from scipy.ndimage import gaussian_filter1d
+
+# The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
+# narrow enough to leave the lips alone.
+_JAW_WARP_SIGMA = 0.18
+# The displacement field is computed on a grid this many times coarser than the image (it is smooth).
+_FIELD_STEP = 4
+
+
+def box_to_reference(box: tuple[float, float, float, float], size: tuple[int, int]) -> np.ndarray:
+    """``S`` (3x3): mouth-image pixel centres -> reference coordinates.
+
+    Parameters
+    ----------
+    box : (x0, y0, x1, y1)
+        The mouth box in reference pixels.
+    size : (width, height)
+        Mouth-image size in pixels.
+    """
+    x0, y0, x1, y1 = box
+    sx, sy = (x1 - x0) / size[0], (y1 - y0) / size[1]
+    return np.array([[sx, 0.0, x0 + 0.5 * sx - 0.5], [0.0, sy, y0 + 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
+def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """Apply a 3x3 homogeneous transform to ``points`` ``[..., 2]``."""
+    points = np.asarray(points, dtype=np.float64)
+    mapped = points @ matrix[:2, :2].T + matrix[:2, 2]
+    w = points @ matrix[2, :2] + matrix[2, 2]
+    return (mapped / w[..., None]).astype(np.float32)
+
+
+def smooth_transforms(to_reference: np.ndarray, present: np.ndarray, sigma: float) -> np.ndarray:
+    """Temporally smoothed transforms, so the pasted region does not jitter with tracking noise.
+
+    The matrices are normalised (``M[2, 2] = 1``) and filtered element-wise with a zero-phase
+    Gaussian of ``sigma`` frames, separately over each run of frames with a face (a face appearing
+    or a cut must not be blurred across). Frames without a face keep their matrix.
+
+    Parameters
+    ----------
+    to_reference : float[N, 3, 3]
+    present : bool[N]
+    sigma : float
+        Gaussian width in frames; 0 returns the input.
+    """
+    out = to_reference.astype(np.float64).copy()
+    out[present] /= out[present, 2:3, 2:3]
+    return smooth_runs(out, present, sigma)
+
+
+def smooth_runs(values: np.ndarray, present: np.ndarray, sigma: float) -> np.ndarray:
+    """Zero-phase Gaussian smoothing of ``values[N, ...]`` over time, within each run of ``present``.
+
+    Used for the transforms and for landmark tracks; frames outside the runs are returned as given.
+    """
+    out = values.astype(np.float64).copy()
+    if sigma <= 0:
+        return out
+    edges = np.flatnonzero(np.diff(np.concatenate([[0], present.astype(np.int8), [0]])))
+    for start, stop in zip(edges[::2], edges[1::2]):
+        if stop - start > 1:
+            out[start:stop] = gaussian_filter1d(out[start:stop], sigma, axis=0, mode="nearest")
+    return out
+
+
+def region_of_interest(to_image: np.ndarray, size: tuple[int, int], frame_shape: tuple[int, int]) -> tuple[int, int, int, int] | None:
+    """Bounding box ``(x0, y0, x1, y1)`` in the frame of the mouth image carried by ``to_image``.
+
+    ``None`` when the box falls outside the frame (nothing to paste).
+    """
+    width, height = size
+    corners = np.array([[-0.5, -0.5], [width - 0.5, -0.5], [width - 0.5, height - 0.5], [-0.5, height - 0.5]])
+    mapped = apply(to_image, corners)
+    if not np.all(np.isfinite(mapped)):
+        return None
+    x0, y0 = np.floor(mapped.min(axis=0)).astype(int) - 1
+    x1, y1 = np.ceil(mapped.max(axis=0)).astype(int) + 2
+    x0, y0 = max(x0, 0), max(y0, 0)
+    x1, y1 = min(x1, frame_shape[1]), min(y1, frame_shape[0])
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return int(x0), int(y0), int(x1), int(y1)
+
+
+def to_roi(to_image: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """``to_image`` followed by the shift that makes the region of interest's corner the origin."""
+    shift = np.array([[1.0, 0.0, -roi[0]], [0.0, 1.0, -roi[1]], [0.0, 0.0, 1.0]])
+    return shift @ to_image
+
+
+def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """Resample a mouth-image-space array into the region of interest (bilinear, zero outside)."""
+    width, height = roi[2] - roi[0], roi[3] - roi[1]
+    return cv2.warpPerspective(image, to_roi_matrix, (width, height), flags=cv2.INTER_LINEAR,
+                               borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """Resample the frame's region of interest into mouth-image pixels (the inverse of :func:`warp_into`)."""
+    return cv2.warpPerspective(frame_roi, to_roi_matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                               borderMode=cv2.BORDER_REPLICATE)
+
+
+def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.ndarray, sigma: float) -> np.ndarray:
+    """Smooth field ``float32[H, W, 2]`` that takes the value ``shifts[i]`` at ``points[i]``.
+
+    Gaussian radial-basis interpolation (solved exactly at the points, lightly regularised), which
+    dies away to zero far from every point, so the image is left alone away from the jaw. Computed
+    on a coarse grid and upsampled: the field is smooth by construction.
+    """
+    height, width = shape
+    kernel = np.exp(-np.sum((points[:, None] - points[None]) ** 2, axis=-1) / (2 * sigma * sigma))
+    coefficients = np.linalg.solve(kernel + 1e-3 * np.eye(len(points)), shifts)
+    gy, gx = np.mgrid[0:height + _FIELD_STEP:_FIELD_STEP, 0:width + _FIELD_STEP:_FIELD_STEP].astype(np.float32)
+    grid = np.stack([gx, gy], axis=-1)
+    basis = np.exp(-np.sum((grid[:, :, None] - points[None, None]) ** 2, axis=-1) / (2 * sigma * sigma))
+    coarse = (basis @ coefficients).astype(np.float32)
+    full = cv2.resize(coarse, (coarse.shape[1] * _FIELD_STEP, coarse.shape[0] * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
+    return full[:height, :width]
+
+
+def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, jaw: tuple[int, ...],
+             anchors: tuple[int, ...], jaw_width: float) -> np.ndarray:
+    """Bend ``image`` so its jaw line lands on ``target_jaw`` while the lips stay where they are.
+
+    Parameters
+    ----------
+    image : array[H, W, ...]
+        Mouth image (mouth-image pixels).
+    landmarks : float[468, 2]
+        Its landmarks in mouth-image pixels.
+    target_jaw : float[len(jaw), 2]
+        Where its jaw-line points should end up.
+    jaw, anchors : tuple of int
+        Landmark indices of the jaw line and of the points to hold still.
+    jaw_width : float
+        Unit of the basis width.
+
+    Notes
+    -----
+    Backward mapping: the output at ``p`` samples the input at ``p - d(p)``, with ``d`` interpolated
+    from the target positions; exact for the small displacements a jaw correction needs.
+    """
+    points = np.concatenate([target_jaw, landmarks[list(anchors)]]).astype(np.float32)
+    shifts = np.concatenate([target_jaw - landmarks[list(jaw)], np.zeros((len(anchors), 2))]).astype(np.float32)
+    if float(np.abs(shifts).max(initial=0.0)) < 0.05:
+        return image
+    field = displacement_field(image.shape[:2], points, shifts, _JAW_WARP_SIGMA * jaw_width)
+    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
+    return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
