@@ -43,8 +43,7 @@ def looks_like_media(head: bytes) -> bool:
     """
     if head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4:
         return True
-    # MPEG audio / ADTS AAC frame sync: 11 (MP3) or 12 (ADTS) set bits.
-    return len(head) >= 2 and head[0] == 0xFF and (head[1] & 0xE0) == 0xE0
+        return False
 
 
 def check_file(path: PathLike) -> Path:
@@ -89,7 +88,24 @@ def open_input(path: PathLike) -> av.container.InputContainer:
     if not container.streams.video and not container.streams.audio:
         container.close()
         raise EmptyMediaError(f"{path}: the file holds no audio or video streams; re-export it with its audio/video")
+    try:
+        _check_not_truncated(container, path)
+    except CorruptMediaError:
+        container.close()
+        raise
     return container
+
+
+def _check_not_truncated(container: av.container.InputContainer, path: Path) -> None:
+    """A packet index (MP4 sample table) pointing past the end of the file means it was cut short."""
+    size = path.stat().st_size
+    for stream in container.streams:
+        entries = stream.index_entries
+        if entries and (last := entries[-1]).pos + last.size > size:
+            raise CorruptMediaError(
+                f"{path}: the file is truncated (its index expects {last.pos + last.size} bytes, "
+                f"the file has {size}); re-copy or re-export it"
+            )
 
 
 def _reason(error: BaseException) -> str:

@@ -88,21 +88,35 @@ def decoded_audio(path: PathLike, *, rate: int | None = None, layout: str | None
         stream = container.streams.audio[0]
         origin = Fraction(container.start_time or 0, av.time_base)
         resampler = av.AudioResampler(format="fltp", layout=layout, rate=rate)
+        out_rate = rate or stream.codec_context.sample_rate
+        remaining = _samples_to_end(container, stream, origin, out_rate)
         skip: int | None = None  # samples to drop (> 0) or silence to insert (< 0) at the start
         with media_errors(path, "decoding audio"):
-            for frame in container.decode(stream):
-                if skip is None:
-                    out_rate = rate or frame.sample_rate
+            for frame in [*container.decode(stream), None]:
+                if skip is None and frame is not None:
                     start = (frame.pts * frame.time_base - origin) if frame.pts is not None else Fraction(0)
                     skip = -round(start * out_rate)
                 for converted in resampler.resample(frame):
-                    block, skip = _trim_start(converted.to_ndarray(), skip)
+                    block, skip = _trim_start(converted.to_ndarray(), skip or 0)
+                    if remaining is not None:
+                        block = block[:, :remaining]
+                        remaining -= block.shape[1]
                     if block.shape[1]:
-                        yield converted.sample_rate, block
-            for converted in resampler.resample(None):
-                block, skip = _trim_start(converted.to_ndarray(), skip or 0)
-                if block.shape[1]:
-                    yield converted.sample_rate, block
+                        yield out_rate, block
+
+
+def _samples_to_end(container: av.container.InputContainer, stream: av.audio.stream.AudioStream,
+                    origin: Fraction, rate: int) -> int | None:
+    """Samples from time zero to the end of the audio track, where the container states it exactly.
+
+    MP4/MOV record the track length in the edit list, which excludes the AAC encoder's padding of
+    the last frame; other containers' durations may be estimates (e.g. MP3 from the bit rate), so
+    there every decoded sample is kept.
+    """
+    if not container.format.name.startswith("mov") or not stream.duration:
+        return None
+    end = ((stream.start_time or 0) + stream.duration) * stream.time_base - origin
+    return max(0, round(end * rate))
 
 
 def _trim_start(block: np.ndarray, skip: int) -> tuple[np.ndarray, int]:

@@ -15,7 +15,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from rewrite.errors import CorruptMediaError, EmptyMediaError
+from rewrite.errors import EmptyMediaError
 from rewrite.media._container import PathLike, media_errors, open_input
 
 # Frame intervals varying by more than this fraction of the median mean the rate is variable
@@ -122,7 +122,6 @@ def probe(path: PathLike) -> MediaInfo:
 
 def probe_container(container: av.container.InputContainer, path: Path) -> MediaInfo:
     """:func:`probe` on an already opened container (the reader uses it to avoid reopening)."""
-    _check_not_truncated(container, path)
     video = _video_info(container, path) if container.streams.video else None
     audio = [
         AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
@@ -150,18 +149,6 @@ def _container_duration(container: av.container.InputContainer, video: VideoInfo
     if video is not None:
         ends.append(video.start_time + video.duration)
     return max(ends, default=0.0)
-
-
-def _check_not_truncated(container: av.container.InputContainer, path: Path) -> None:
-    """A packet index pointing past the end of the file means the file was cut short."""
-    size = path.stat().st_size
-    for stream in container.streams:
-        entries = stream.index_entries
-        if entries and (last := entries[-1]).pos + last.size > size:
-            raise CorruptMediaError(
-                f"{path}: the file is truncated (its index expects {last.pos + last.size} bytes, "
-                f"the file has {size}); re-copy or re-export it"
-            )
 
 
 def _frame_rate(stream: av.video.stream.VideoStream) -> Fraction | None:
