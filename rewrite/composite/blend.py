@@ -21,18 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from rewrite.composite import color, mask, warp
-
-
-@dataclass(frozen=True)
-class Geometry:
-    """The fixed mouth-image geometry: its size and ``S`` (mouth-image pixels -> reference)."""
-
-    size: tuple[int, int]  # (width, height)
-    box_to_reference: np.ndarray
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.size[1], self.size[0]
+from rewrite.face.reference import MOUTH_SIZE, apply, to_mouth
 
 
 @dataclass(frozen=True)
@@ -43,19 +32,18 @@ class Composite:
     alpha: np.ndarray | None  # float32 [roi h, roi w]
 
 
-def mouth_to_image(geometry: Geometry, to_reference: np.ndarray) -> np.ndarray:
+def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
     """``inv(M) @ S``: mouth-image pixels -> frame pixels for a frame with transform ``M``."""
-    return np.linalg.inv(to_reference.astype(np.float64)) @ geometry.box_to_reference
+    return np.linalg.inv(to_mouth(to_reference.astype(np.float64)))
 
 
-def landmarks_in_mouth(geometry: Geometry, to_reference: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
+def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
     """A frame's landmarks (image pixels) carried into mouth-image pixels."""
-    to_mouth = np.linalg.inv(geometry.box_to_reference) @ to_reference.astype(np.float64)
-    return warp.apply(to_mouth, landmarks)
+    return apply(to_mouth(to_reference.astype(np.float64)), landmarks).astype(np.float32)
 
 
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
-                    mouth_image: np.ndarray, mouth_landmarks: np.ndarray, geometry: Geometry,
+                    mouth_image: np.ndarray, mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
                     feathered: bool = True) -> Composite:
     """Stitch ``mouth_image`` into ``frame`` in place.
@@ -72,7 +60,6 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         The planned mouth image (mouth-image pixels, BGR).
     mouth_landmarks : float[468, 2]
         Its landmarks in mouth-image pixels.
-    geometry : Geometry
     smoother : GainSmoother, optional
         Temporal smoothing of the illumination gain (one per output sequence).
     match_light, feathered : bool
@@ -84,8 +71,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     Composite
         The region of interest written (``None`` if the mouth box lies outside the frame).
     """
-    to_image = mouth_to_image(geometry, to_reference)
-    roi = warp.region_of_interest(to_image, geometry.size, frame.shape[:2])
+    to_image = mouth_to_image(to_reference)
+    roi = warp.region_of_interest(to_image, MOUTH_SIZE, frame.shape[:2])
     if roi is None:
         return Composite(None, None)
     to_roi = warp.to_roi(to_image, roi)
@@ -101,13 +88,13 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         image = warp.jaw_warp(mouth_image, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
         landmarks = mouth_landmarks.copy()
         landmarks[jaw] = target
-        alpha = mask.mouth_mask(geometry.shape, landmarks, background_landmarks)
+        alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
     else:
-        alpha = (mask.mouth_mask(geometry.shape, landmarks, background_landmarks) > 0.5).astype(np.float32)
+        alpha = (mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks) > 0.5).astype(np.float32)
 
     pasted = image.astype(np.float32)
     if match_light:
-        background = warp.warp_from(region, to_roi, geometry.size)
+        background = warp.warp_from(region, to_roi, MOUTH_SIZE)
         gain = color.gain_field(image, background, alpha)
         if smoother is not None:
             gain = smoother(gain)

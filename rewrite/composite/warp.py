@@ -1,8 +1,8 @@
 """Geometry of the paste: mouth-image pixels <-> background-frame pixels, over time and along the jaw.
 
 A background frame's face track gives ``M`` (image -> reference). The mouth image covers the
-reference ``MOUTH_BOX`` at a fixed size, so ``S`` (mouth-image pixels -> reference) is a fixed scale
-and shift, and ``inv(M) @ S`` carries mouth-image pixels into the frame. Only the frame's region of
+reference ``MOUTH_BOX`` at a fixed size, so ``S`` (mouth-image pixels -> reference) is fixed
+(:func:`rewrite.face.reference.to_mouth`), and ``inv(M) @ S`` carries mouth-image pixels into the frame. Only the frame's region of
 interest around the mouth is ever touched, which keeps the per-frame cost independent of the
 frame size.
 """
@@ -13,34 +13,13 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
+from rewrite.face.reference import apply
+
 # The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
 # narrow enough to leave the lips alone.
 _JAW_WARP_SIGMA = 0.18
 # The displacement field is computed on a grid this many times coarser than the image (it is smooth).
 _FIELD_STEP = 4
-
-
-def box_to_reference(box: tuple[float, float, float, float], size: tuple[int, int]) -> np.ndarray:
-    """``S`` (3x3): mouth-image pixel centres -> reference coordinates.
-
-    Parameters
-    ----------
-    box : (x0, y0, x1, y1)
-        The mouth box in reference pixels.
-    size : (width, height)
-        Mouth-image size in pixels.
-    """
-    x0, y0, x1, y1 = box
-    sx, sy = (x1 - x0) / size[0], (y1 - y0) / size[1]
-    return np.array([[sx, 0.0, x0 + 0.5 * sx - 0.5], [0.0, sy, y0 + 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
-
-
-def apply(matrix: np.ndarray, points: np.ndarray) -> np.ndarray:
-    """Apply a 3x3 homogeneous transform to ``points`` ``[..., 2]``."""
-    points = np.asarray(points, dtype=np.float64)
-    mapped = points @ matrix[:2, :2].T + matrix[:2, 2]
-    w = points @ matrix[2, :2] + matrix[2, 2]
-    return (mapped / w[..., None]).astype(np.float32)
 
 
 def smooth_transforms(to_reference: np.ndarray, present: np.ndarray, sigma: float) -> np.ndarray:

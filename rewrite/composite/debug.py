@@ -1,0 +1,140 @@
+"""Pictures for people checking a composite: side-by-side video, mask overlay video, contact sheet.
+
+A seam is much easier to see than to measure, so :func:`rewrite.composite.render` can write, next
+to its result, any of :data:`KINDS`:
+
+``side_by_side``  (``<out>.side_by_side.mp4``) the background frame | the result, with the new audio.
+``mask_overlay``  (``<out>.mask_overlay.mp4``) the result with the blend mask tinted green and its
+                  half-way contour drawn.
+``contact_sheet`` (``<out>.contact_sheet.png``) evenly spaced frames, each as a zoomed crop around
+                  the mouth: original | result | mask overlay, labelled with frame and time.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Collection
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rewrite.composite.blend import Composite
+from rewrite.errors import UserError
+from rewrite.media import VideoWriter
+
+KINDS = ("side_by_side", "mask_overlay", "contact_sheet")
+CONTACT_SHEET_FRAMES = 12
+_CROP_SCALE = 1.6   # crop side in multiples of the mouth region's larger side
+_TILE = 220         # contact-sheet tile side in pixels
+
+
+def debug_paths(out_path: Path, kinds: Collection[str]) -> dict[str, Path]:
+    """Where each requested debug output goes, beside ``out_path``; rejects unknown kinds."""
+    unknown = sorted(set(kinds) - set(KINDS))
+    if unknown:
+        raise UserError(f"unknown debug output(s) {', '.join(unknown)}; choose from {', '.join(KINDS)}")
+    suffix = {"side_by_side": ".mp4", "mask_overlay": ".mp4", "contact_sheet": ".png"}
+    return {kind: out_path.with_name(f"{out_path.stem}.{kind}{suffix[kind]}") for kind in KINDS if kind in kinds}
+
+
+def mask_overlay(result: np.ndarray, composite: Composite) -> np.ndarray:
+    """``result`` with the blend mask tinted green and its 0.5 contour drawn in yellow."""
+    out = result.copy()
+    if composite.roi is None or composite.alpha is None:
+        return out
+    x0, y0, x1, y1 = composite.roi
+    region = out[y0:y1, x0:x1].astype(np.float32)
+    a = composite.alpha[..., None] * 0.45
+    region = region * (1.0 - a) + np.array([40.0, 220.0, 40.0]) * a
+    out[y0:y1, x0:x1] = np.clip(region, 0, 255).astype(np.uint8)
+    contours, _ = cv2.findContours((composite.alpha > 0.5).astype(np.uint8), cv2.RETR_EXTERNAL, cv2.CHAIN_APPROX_NONE)
+    cv2.drawContours(out[y0:y1, x0:x1], contours, -1, (0, 230, 255), 1, cv2.LINE_AA)
+    return out
+
+
+def crop_box(roi: tuple[int, int, int, int], frame_shape: tuple[int, int]) -> tuple[int, int, int, int]:
+    """A square crop around a region of interest, clipped to the frame."""
+    x0, y0, x1, y1 = roi
+    side = int(max(x1 - x0, y1 - y0) * _CROP_SCALE)
+    cx, cy = (x0 + x1) // 2, (y0 + y1) // 2
+    left = int(np.clip(cx - side // 2, 0, max(frame_shape[1] - side, 0)))
+    top = int(np.clip(cy - side // 2, 0, max(frame_shape[0] - side, 0)))
+    return left, top, min(left + side, frame_shape[1]), min(top + side, frame_shape[0])
+
+
+def tile(image: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """The ``box`` of ``image`` zoomed to a :data:`_TILE`-pixel square (cubic, to show the seam)."""
+    x0, y0, x1, y1 = box
+    return cv2.resize(image[y0:y1, x0:x1], (_TILE, _TILE), interpolation=cv2.INTER_CUBIC)
+
+
+def contact_sheet(rows: list[tuple[str, list[np.ndarray]]], columns: tuple[str, ...]) -> np.ndarray:
+    """Stack labelled rows of equal-size tiles into one image with a header line."""
+    header = np.full((28, _TILE * len(columns) + 150, 3), 255, np.uint8)
+    for i, name in enumerate(columns):
+        cv2.putText(header, name, (150 + i * _TILE + 8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    lines = [header]
+    for label, tiles in rows:
+        margin = np.full((_TILE, 150, 3), 255, np.uint8)
+        for j, text in enumerate(label.split("\n")):
+            cv2.putText(margin, text, (8, 30 + 24 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        lines.append(np.hstack([margin] + tiles))
+    return np.vstack(lines)
+
+
+class DebugOutputs:
+    """Collects the debug outputs while :func:`render` runs: a context manager; :meth:`add` each frame.
+
+    Parameters
+    ----------
+    paths : dict kind -> path
+        From :func:`debug_paths`.
+    fps, width, height : the result video's.
+    n_frames : int
+        Total output frames (to space the contact sheet's frames evenly).
+    audio : the new audio (for the two videos).
+    """
+
+    def __init__(self, paths: dict[str, Path], fps: float, width: int, height: int, n_frames: int, audio) -> None:
+        self.paths = paths
+        self.fps = fps
+        self._writers: dict[str, VideoWriter] = {}
+        if "side_by_side" in paths:
+            self._writers["side_by_side"] = VideoWriter(paths["side_by_side"], fps, 2 * width, height, audio=audio)
+        if "mask_overlay" in paths:
+            self._writers["mask_overlay"] = VideoWriter(paths["mask_overlay"], fps, width, height, audio=audio)
+        count = min(CONTACT_SHEET_FRAMES, n_frames)
+        self._sheet_frames = set(np.linspace(0, n_frames - 1, count).round().astype(int).tolist()) if "contact_sheet" in paths else set()
+        self._rows: list[tuple[str, list[np.ndarray]]] = []
+        self._last_box: tuple[int, int, int, int] | None = None
+
+    @property
+    def needs_original(self) -> bool:
+        return bool(self.paths)
+
+    def add(self, index: int, original: np.ndarray, result: np.ndarray, composite: Composite) -> None:
+        overlay = None
+        if "side_by_side" in self._writers:
+            self._writers["side_by_side"].write(np.hstack([original, result]))
+        if "mask_overlay" in self._writers:
+            overlay = mask_overlay(result, composite)
+            self._writers["mask_overlay"].write(overlay)
+        if index in self._sheet_frames:
+            if composite.roi is not None:
+                self._last_box = crop_box(composite.roi, result.shape[:2])
+            box = self._last_box or (0, 0, result.shape[1], result.shape[0])
+            overlay = overlay if overlay is not None else mask_overlay(result, composite)
+            label = f"frame {index}\n{index / self.fps:.2f} s" + ("" if composite.roi is not None else "\nno face")
+            self._rows.append((label, [tile(original, box), tile(result, box), tile(overlay, box)]))
+
+    def __enter__(self) -> DebugOutputs:
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, *rest: object) -> None:
+        """Finish the videos and write the contact sheet; after an error, drop the partial videos."""
+        for writer in self._writers.values():
+            writer.__exit__(exc_type, *rest)
+        if exc_type is None and "contact_sheet" in self.paths and self._rows:
+            sheet = contact_sheet(self._rows, ("background", "result", "mask"))
+            self.paths["contact_sheet"].parent.mkdir(parents=True, exist_ok=True)
+            cv2.imwrite(str(self.paths["contact_sheet"]), sheet)

@@ -1,0 +1,243 @@
+"""rewrite.composite pieces on real sample frames: background schedule, mask, warp, light, one frame.
+
+The frames and face tracks are real (bundled GRID clips through :func:`rewrite.face.track_video`);
+mouths are taken from other moments or other clips of the same speaker, as the renderer does.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from rewrite.composite import background as bg
+from rewrite.composite import color, mask, warp
+from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.face import track_video
+from rewrite.face.reference import MOUTH_SIZE, mouth_image
+from rewrite.media import VideoReader
+from rewrite.resources import sample_dir
+
+VIDEO = sample_dir() / "grid_s1" / "video"
+SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
+
+
+@pytest.fixture(scope="module")
+def clip():
+    """Frames and face track of one bundled clip, and of a second one (a different sentence)."""
+    out = {}
+    for name in ("bbaf2n", "lgaz8p"):
+        with VideoReader(VIDEO / f"{name}.mp4") as reader:
+            frames = np.stack(list(reader))
+        out[name] = (frames, track_video(VIDEO / f"{name}.mp4"))
+    return out
+
+
+def _mouth(frames, track, i):
+    return mouth_image(frames[i], track.to_reference[i]), landmarks_in_mouth(track.to_reference[i], track.landmarks[i])
+
+
+# --- background schedule ------------------------------------------------------------------------
+
+def test_pingpong_is_continuous_and_covers_any_length():
+    offsets = bg.pingpong(200, 75)
+    assert offsets.min() == 0 and offsets.max() == 74
+    assert np.all(np.abs(np.diff(offsets)) == 1)          # never jumps, never freezes
+    assert list(offsets[73:77]) == [73, 74, 73, 72]      # turns around at the end
+    assert np.array_equal(bg.pingpong(50, 75), np.arange(50))
+    assert np.all(bg.pingpong(10, 1) == 0)
+
+
+def test_pingpong_keeps_real_speed_at_another_rate():
+    # 30 fps background under a 25 fps output: 1.2 background frames per output frame
+    offsets = bg.pingpong(100, 300, step=30 / 25)
+    assert np.allclose(offsets, np.rint(np.arange(100) * 1.2), atol=0)
+
+
+def test_runs_split_at_missing_faces_and_cuts():
+    present = np.array([1, 1, 1, 0, 1, 1, 1, 1, 1, 0], bool)
+    cuts = np.zeros(10, bool)
+    cuts[6] = True
+    assert bg.usable_runs(present, cuts) == [(0, 3), (4, 6), (6, 9)]
+
+
+def test_cut_detected_where_the_footage_jumps_to_a_closer_shot(clip):
+    frames, track = clip["bbaf2n"]
+    centre, size = bg.face_centre_and_size(track.to_reference, (128, 188))
+    # the real clip has no cut
+    assert not bg.detect_cuts(track.present, centre, size, 176).any()
+    # a "closer shot" from frame 40 on: the face is 1.4x larger and shifted
+    zoom = np.array([[1.4, 0, -60], [0, 1.4, -40], [0, 0, 1]])
+    to_reference = track.to_reference.astype(np.float64).copy()
+    to_reference[40:] = to_reference[40:] @ np.linalg.inv(zoom)
+    centre, size = bg.face_centre_and_size(to_reference, (128, 188))
+    cuts = bg.detect_cuts(track.present, centre, size, 176)
+    assert list(np.flatnonzero(cuts)) == [40]
+
+
+def test_blinks_counted_from_real_eyes(clip):
+    _, track = clip["bbaf2n"]
+    openness = bg.eye_openness(track.landmarks[track.present])
+    assert 0.1 < float(np.median(openness)) < 0.6
+    closed = openness.copy()
+    closed[30:33] *= 0.3
+    assert bg.count_blinks(closed) == bg.count_blinks(openness) + 1
+
+
+def test_stretch_prefers_a_quiet_mouth_and_blinks():
+    n = 50
+    speed = np.full(n - 1, 0.15)
+    open_eyes = np.full(n, 0.3)
+    blinking = open_eyes.copy()
+    blinking[20:22] = 0.05
+    quiet, talking = np.zeros(n), 0.2 * np.sin(np.arange(n))
+    base = bg.score_stretch(speed, open_eyes, quiet, 25, n)
+    assert bg.score_stretch(speed, blinking, quiet, 25, n) > base
+    assert bg.score_stretch(speed, open_eyes, talking, 25, n) < base
+    assert bg.score_stretch(np.zeros(n - 1), open_eyes, quiet, 25, n) < base       # frozen head
+    assert bg.score_stretch(speed[:20], open_eyes[:21], quiet[:21], 25, n) < base  # more ping-pong
+
+
+# --- mask ----------------------------------------------------------------------------------------
+
+def test_mask_covers_mouth_chin_and_jaw_and_fades_to_zero(clip):
+    frames, track = clip["bbaf2n"]
+    _, landmarks = _mouth(frames, track, 10)
+    alpha = mask.mouth_mask(SHAPE, landmarks, landmarks)
+    assert alpha.dtype == np.float32 and alpha.min() == 0.0 and alpha.max() == 1.0
+    for index in (13, 14, 61, 291, 17):   # lips and corners: fully the new mouth
+        x, y = np.round(landmarks[index]).astype(int)
+        assert alpha[y, x] == 1.0
+    x, y = np.round(landmarks[mask.CHIN]).astype(int)
+    assert alpha[min(y, SHAPE[0] - 1) - 1, x] > 0.5     # the chin is inside
+    x, y = np.round(landmarks[mask.SUBNASALE]).astype(int)
+    assert alpha[max(y - 3, 0), x] == 0.0               # the nose is not
+    assert np.all(alpha[0] == 0) and np.all(alpha[:, 0] == 0) and np.all(alpha[:, -1] == 0)
+    # soft edge: no jump larger than a feather step between neighbours
+    assert np.abs(np.diff(alpha, axis=1)).max() < 0.35
+
+
+def test_mask_covers_a_lower_background_chin(clip):
+    frames, track = clip["bbaf2n"]
+    _, landmarks = _mouth(frames, track, 10)
+    lower = landmarks.copy()
+    lower[list(mask.JAW_LINE)] += np.array([0, 8], np.float32) * (1 - mask.jaw_follow_weights())[:, None]
+    alone = mask.mouth_mask(SHAPE, landmarks, None)
+    union = mask.mouth_mask(SHAPE, landmarks, lower)
+    assert union.sum() > alone.sum()
+    x, y = np.round(lower[mask.CHIN]).astype(int)
+    assert union[min(y, SHAPE[0] - 2), x] > alone[min(y, SHAPE[0] - 2), x]
+
+
+def test_jaw_follows_background_at_the_ears_and_mouth_at_the_chin():
+    w = mask.jaw_follow_weights()
+    assert w[0] == w[-1] == 1.0 and w[len(w) // 2] == 0.0
+    assert np.all(np.diff(w[: len(w) // 2 + 1]) <= 0)
+
+
+# --- warp ------------------------------------------------------------------------------------------
+
+def test_jaw_warp_moves_jaw_points_to_target_and_keeps_lips(clip):
+    frames, track = clip["bbaf2n"]
+    image, landmarks = _mouth(frames, track, 10)
+    gy, gx = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(np.float32)
+    coords = np.dstack([gx, gy, np.zeros_like(gx)])     # an image of its own coordinates
+    jaw = list(mask.JAW_LINE)
+    target = landmarks[jaw] + np.array([3.0, 2.0], np.float32) * mask.jaw_follow_weights()[:, None]
+    warped = warp.jaw_warp(coords, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
+    for source, goal in zip(landmarks[jaw], target):
+        x, y = np.round(goal).astype(int)
+        if 0 <= x < SHAPE[1] and 0 <= y < SHAPE[0]:
+            assert np.allclose(warped[y, x, :2], source + (np.round(goal) - goal), atol=0.6)
+    for index in mask.MOUTH_ANCHORS:
+        x, y = np.round(landmarks[index]).astype(int)
+        assert np.allclose(warped[y, x, :2], (x, y), atol=0.3)
+
+
+def test_smoothing_reduces_jitter_but_not_across_a_missing_face():
+    rng = np.random.default_rng(0)
+    n = 60
+    base = np.tile(np.eye(3), (n, 1, 1))
+    base[:, 0, 2] = np.linspace(0, 10, n)           # a steady pan
+    noisy = base.copy()
+    noisy[:, :2, 2] += rng.normal(0, 0.5, (n, 2))
+    present = np.ones(n, bool)
+    present[30] = False
+    smooth = warp.smooth_transforms(noisy, present, 1.5)
+    assert np.abs(smooth - base)[present].mean() < 0.6 * np.abs(noisy - base)[present].mean()
+    assert np.array_equal(smooth[30], noisy[30])
+
+
+def test_roi_is_the_mouth_footprint_and_none_outside_the_frame():
+    width, height = MOUTH_SIZE
+    assert warp.region_of_interest(np.eye(3), MOUTH_SIZE, (288, 360)) == (0, 0, width + 2, height + 2)
+    assert warp.region_of_interest(np.eye(3), MOUTH_SIZE, (50, 50)) == (0, 0, 50, 50)
+    far = np.array([[1, 0, 5000], [0, 1, 5000], [0, 0, 1]], float)
+    assert warp.region_of_interest(far, MOUTH_SIZE, (288, 360)) is None
+
+
+# --- illumination ------------------------------------------------------------------------------------
+
+def test_gain_field_undoes_a_lighting_change(clip):
+    frames, track = clip["bbaf2n"]
+    image, landmarks = _mouth(frames, track, 10)
+    alpha = mask.mouth_mask(SHAPE, landmarks, landmarks)
+    darker = np.clip(image * np.array([0.8, 0.85, 0.9]), 0, 255).astype(np.uint8)
+    gain = color.gain_field(darker, image, alpha)
+    corrected = color.apply_gain(darker, gain)
+    ring = color.ring_weight(alpha) > 0.5
+    before = np.abs(darker.astype(float) - image)[ring].mean()
+    after = np.abs(corrected - image)[ring].mean()
+    assert after < 0.25 * before
+    same = color.gain_field(image, image, alpha)
+    assert np.allclose(same, 1.0, atol=0.02)
+
+
+def test_gain_smoother_converges_and_resets():
+    smoother = color.GainSmoother(0.5)
+    ones, twos = np.ones((4, 4, 3), np.float32), np.full((4, 4, 3), 2.0, np.float32)
+    assert np.allclose(smoother(ones), 1.0)
+    assert np.allclose(smoother(twos), 1.5)
+    for _ in range(20):
+        out = smoother(twos)
+    assert np.allclose(out, 2.0, atol=1e-4)
+    smoother.reset()
+    assert np.allclose(smoother(ones), 1.0)
+
+
+# --- one frame -----------------------------------------------------------------------------------------
+
+def _seam_energy(result: np.ndarray, composite: Composite) -> float:
+    """Mean squared luminance gradient across the mask's half-way contour."""
+    x0, y0, x1, y1 = composite.roi
+    gray = cv2.cvtColor(result[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY).astype(np.float32)
+    gx, gy = cv2.Sobel(gray, cv2.CV_32F, 1, 0), cv2.Sobel(gray, cv2.CV_32F, 0, 1)
+    edge = (composite.alpha > 0.5).astype(np.uint8)
+    band = cv2.dilate(edge, np.ones((3, 3))) != cv2.erode(edge, np.ones((3, 3)))
+    return float(np.mean(gx[band] ** 2 + gy[band] ** 2))
+
+
+def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
+    frames, track = clip["bbaf2n"]
+    other_frames, other = clip["lgaz8p"]
+    mouth, mouth_landmarks = _mouth(other_frames, other, 40)           # another sentence, mouth open
+    mouth = np.clip(mouth * 0.85, 0, 255).astype(np.uint8)             # and other light
+    target = 5
+    bg_landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
+    results = {}
+    for name, options in {"ours": {}, "naive": {"match_light": False, "feathered": False}}.items():
+        frame = frames[target].copy()
+        composite = composite_frame(frame, track.to_reference[target], bg_landmarks, mouth, mouth_landmarks, None, **options)
+        results[name] = (frame, composite)
+    ours, naive = results["ours"], results["naive"]
+    untouched = _seam_energy(frames[target], ours[1])
+    assert _seam_energy(*ours) < 2.0 * untouched
+    assert _seam_energy(*naive) > 2.0 * _seam_energy(*ours)
+    # outside the region of interest nothing changed
+    x0, y0, x1, y1 = ours[1].roi
+    outside = np.ones(frames[target].shape[:2], bool)
+    outside[y0:y1, x0:x1] = False
+    assert np.array_equal(ours[0][outside], frames[target][outside])
+    # inside, the new (open) mouth shows: the lips region differs from the background's
+    lx, ly = np.round(track.landmarks[target][13]).astype(int)
+    assert np.abs(ours[0][ly - 2:ly + 3, lx - 4:lx + 5].astype(int) - frames[target][ly - 2:ly + 3, lx - 4:lx + 5]).mean() > 5
