@@ -1,0 +1,104 @@
+"""Temporal smoothing of landmark tracks: the one-euro filter, run forwards and backwards.
+
+The one-euro filter (Casiez, Roussel & Vogel, CHI 2012) is a first-order low-pass filter whose
+cutoff rises with the signal's speed: ``cutoff = min_cutoff + beta * |speed|``. A still head gets
+a low cutoff (jitter removed); moving lips get a high one (little lag). A causal filter still lags
+by its time constant, so for whole videos :func:`one_euro_zero_phase` averages a forward and a
+backward pass, whose lags are equal and opposite: the result has no lag to first order.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+MIN_CUTOFF_HZ = 1.0
+"""Cutoff for a still signal: removes jitter above ~1 Hz when nothing moves."""
+BETA = 8.0
+"""Cutoff increase per unit of speed (per inter-ocular distance per second)."""
+DERIVATIVE_CUTOFF_HZ = 1.0
+"""Low-pass on the speed estimate that drives the adaptive cutoff."""
+
+
+def _alpha(cutoff_hz: np.ndarray | float, rate: float) -> np.ndarray | float:
+    tau = 1.0 / (2 * math.pi * np.asarray(cutoff_hz))
+    return 1.0 / (1.0 + tau * rate)
+
+
+def one_euro(signal: np.ndarray, rate: float, *, unit: np.ndarray | float = 1.0,
+             min_cutoff: float = MIN_CUTOFF_HZ, beta: float = BETA,
+             derivative_cutoff: float = DERIVATIVE_CUTOFF_HZ, vector: bool = False) -> np.ndarray:
+    """Causal one-euro filter along axis 0.
+
+    Parameters
+    ----------
+    signal : ndarray, shape (N, ...)
+        Samples at ``rate`` Hz.
+    rate : float
+        Sampling rate (frames per second).
+    unit : float or ndarray, shape (N,)
+        Speeds are divided by this before they raise the cutoff (e.g. the face's inter-ocular
+        distance in pixels), so ``beta`` does not depend on the face's size in the image.
+    min_cutoff, beta, derivative_cutoff : float
+        The filter's parameters (Hz, per unit/s, Hz).
+    vector : bool
+        When True the last axis holds the coordinates of a point, and its speed is the norm over
+        that axis (the same cutoff for x and y, so smoothing does not depend on direction).
+
+    Returns
+    -------
+    ndarray, same shape as ``signal``, float64
+    """
+    x = np.asarray(signal, np.float64)
+    out = np.empty_like(x)
+    if len(x) == 0:
+        return out
+    units = np.broadcast_to(np.asarray(unit, np.float64), (len(x),))
+    a_d = _alpha(derivative_cutoff, rate)
+    estimate = x[0].copy()
+    speed = np.zeros_like(estimate)
+    out[0] = estimate
+    for i in range(1, len(x)):
+        raw_speed = (x[i] - estimate) * rate / units[i]
+        speed = a_d * raw_speed + (1 - a_d) * speed
+        magnitude = np.linalg.norm(speed, axis=-1, keepdims=True) if vector else np.abs(speed)
+        a = _alpha(min_cutoff + beta * magnitude, rate)
+        estimate = a * x[i] + (1 - a) * estimate
+        out[i] = estimate
+    return out
+
+
+def one_euro_zero_phase(signal: np.ndarray, rate: float, **options: object) -> np.ndarray:
+    """Mean of a forward and a backward :func:`one_euro` pass: smooth, with no lag.
+
+    Takes the same keyword options as :func:`one_euro` (``unit`` is reversed for the backward pass).
+    """
+    unit = options.pop("unit", 1.0)
+    unit_array = np.asarray(unit, np.float64)
+    backward_unit = unit_array[::-1] if unit_array.ndim else unit_array
+    forward = one_euro(signal, rate, unit=unit_array, **options)
+    backward = one_euro(np.asarray(signal)[::-1], rate, unit=backward_unit, **options)[::-1]
+    return (forward + backward) / 2
+
+
+def runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """``(start, stop)`` of each run of consecutive True values in a boolean array."""
+    padded = np.concatenate([[False], np.asarray(mask, bool), [False]])
+    edges = np.flatnonzero(np.diff(padded.astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
+
+
+def smooth_runs(signal: np.ndarray, usable: np.ndarray, rate: float, **options: object) -> np.ndarray:
+    """:func:`one_euro_zero_phase` applied to each run of usable frames separately.
+
+    Smoothing never mixes frames across a gap or a shot cut; unusable frames are left as they
+    are. A per-frame ``unit`` array is split with the signal.
+    """
+    out = np.array(signal, np.float64, copy=True)
+    unit = options.pop("unit", 1.0)
+    unit_array = np.asarray(unit, np.float64)
+    for start, stop in runs(usable):
+        piece_unit = unit_array[start:stop] if unit_array.ndim else unit_array
+        out[start:stop] = one_euro_zero_phase(out[start:stop], rate, unit=piece_unit, **options)
+    return out

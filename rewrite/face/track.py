@@ -1,0 +1,509 @@
+"""Per-frame face track of a video: landmarks, head pose M, lip shape, and why frames are unusable.
+
+Pass 1 decodes the video once and follows one person: BlazeFace finds the faces at the start of
+each shot (or when the track is lost), the face mesh runs every frame on a crop predicted from the
+previous frame's landmarks, and the detector runs again only when the mesh's face-presence score
+drops. The raw landmarks are then smoothed (:mod:`rewrite.face.smooth`, no lag), M is fitted to
+the smoothed stable points and the lip shape measured in reference space. When mouth images are
+asked for, pass 2 decodes again and warps every usable frame's mouth region with its final M.
+
+Frames are never guessed: a frame without a usable face of the followed person gets a
+:class:`Status` saying why, ``present`` False, zero landmarks and M, and no mouth image.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+from collections.abc import Iterable, Iterator
+from dataclasses import dataclass, field
+from enum import IntEnum
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from rewrite.errors import NoFaceError, UserError
+from rewrite.face import reference
+from rewrite.face.detect import Detection, FaceDetector
+from rewrite.face.lips import LIP_NAMES, lip_geometry, teeth_height
+from rewrite.face.mesh import FaceMesh, Roi, roi_from_detection, roi_from_landmarks
+from rewrite.face.smooth import smooth_runs
+from rewrite.progress import ProgressFn, report
+
+PRESENCE_THRESHOLD = 0.5
+"""Mesh face-presence probability below which the crop is considered lost (MediaPipe's value)."""
+MAX_YAW_DEGREES = 35.0
+"""Frames whose head is turned further than this are flagged :attr:`Status.PROFILE`."""
+CUT_THRESHOLD = 0.5
+"""Bhattacharyya distance between consecutive frames' colour histograms that marks a shot cut."""
+
+Person = str | int
+"""Which face to follow: ``"auto"`` (largest and most central), ``"largest"``, ``"center"``, or
+the index of the face counted from the left of the frame at the start of a shot."""
+
+
+class Status(IntEnum):
+    """Why a frame is (un)usable. ``OK`` frames have ``present`` True."""
+
+    OK = 0
+    NO_FACE = 1          #: no face found in the frame
+    OTHER_PERSON = 2     #: faces found, but not the person being followed
+    PROFILE = 3          #: the head is turned too far from frontal
+    UNCERTAIN = 4        #: the mesh does not see a face in the crop (occluded, blurred, damaged)
+    SHOT_CUT = 5         #: first frame of a new shot (tracking restarts there)
+
+
+@dataclass
+class FaceTrack:
+    """The face analysis of one video (see ``docs/ARCHITECTURE.md``, ``rewrite.face``).
+
+    Attributes
+    ----------
+    fps : float
+    width, height : int
+        Frame size of the (upright) video.
+    present : ndarray, bool (N,)
+        The frame has a usable face of the followed person.
+    status : ndarray, uint8 (N,)
+        A :class:`Status` per frame.
+    landmarks : ndarray, float32 (N, 468, 2)
+        Smoothed face mesh landmarks in image pixels (zeros where not present).
+    to_reference : ndarray, float32 (N, 3, 3)
+        M, the homogeneous map from image pixels to reference pixels (zeros where not present).
+    lip : ndarray, float32 (N, 4)
+        ``width, height, inner_height, teeth`` in inter-ocular distances (zeros where not present).
+    score : ndarray, float32 (N,)
+        The face mesh's face-presence probability (0 where no crop was tried).
+    """
+
+    fps: float
+    width: int
+    height: int
+    present: np.ndarray
+    status: np.ndarray
+    landmarks: np.ndarray
+    to_reference: np.ndarray
+    lip: np.ndarray
+    score: np.ndarray = field(default=None)  # type: ignore[assignment]
+
+    def __post_init__(self) -> None:
+        n = len(self.present)
+        if self.score is None:
+            self.score = self.present.astype(np.float32)
+        for name, shape in (("status", (n,)), ("landmarks", (n, 468, 2)), ("to_reference", (n, 3, 3)),
+                            ("lip", (n, 4)), ("score", (n,))):
+            if getattr(self, name).shape != shape:
+                raise ValueError(f"FaceTrack.{name} has shape {getattr(self, name).shape}, expected {shape}")
+
+    def __len__(self) -> int:
+        return len(self.present)
+
+    @property
+    def times(self) -> np.ndarray:
+        """Time of each frame in seconds."""
+        return np.arange(len(self)) / self.fps
+
+    def summary(self) -> dict[str, int]:
+        """Number of frames per :class:`Status` name (only those that occur), e.g. ``{"OK": 74, ...}``."""
+        counts = np.bincount(self.status, minlength=len(Status))
+        return {Status(code).name: int(count) for code, count in enumerate(counts) if count}
+
+    def unusable_ranges(self) -> list[tuple[int, int, Status]]:
+        """``(first, last, status)`` of each run of unusable frames with the same status."""
+        ranges = []
+        for i in np.flatnonzero(~self.present):
+            status = Status(int(self.status[i]))
+            if ranges and ranges[-1][1] == i - 1 and ranges[-1][2] == status:
+                ranges[-1] = (ranges[-1][0], int(i), status)
+            else:
+                ranges.append((int(i), int(i), status))
+        return ranges
+
+    # -- storage -----------------------------------------------------------------------------
+
+    def save(self, path: str | Path) -> Path:
+        """Write to ``.npz`` (compact) or ``.json`` (by the suffix)."""
+        path = Path(path)
+        suffix = path.suffix.lower()
+        if suffix == ".npz":
+            _save_npz(self, path)
+        elif suffix == ".json":
+            path.write_text(json.dumps(self.to_json()))
+        else:
+            raise UserError(f"{path}: a face track is saved as .npz or .json; choose one of these suffixes")
+        return path
+
+    @classmethod
+    def load(cls, path: str | Path) -> FaceTrack:
+        """Read a track written by :meth:`save`."""
+        path = Path(path)
+        if not path.is_file():
+            raise UserError(f"{path}: no such face track file; run 'rewrite track' to make one")
+        try:
+            if path.suffix.lower() == ".npz":
+                return _load_npz(path)
+            if path.suffix.lower() == ".json":
+                return cls.from_json(json.loads(path.read_text()))
+        except (ValueError, KeyError, TypeError, OSError) as error:
+            raise UserError(f"{path}: not a readable face track ({error}); re-run 'rewrite track'") from error
+        raise UserError(f"{path}: a face track is a .npz or .json file")
+
+    def to_json(self) -> dict:
+        """The JSON document: ``{"fps", "width", "height", "summary", "frames": [...]}``.
+
+        Each frame has ``t``, ``present``, ``status`` (name) and ``lip`` (the four named values);
+        usable frames also carry ``landmarks`` (468 ``[x, y]``, 0.01 px) and ``to_reference`` (3x3).
+        """
+        frames = []
+        for i in range(len(self)):
+            frame = {"t": round(i / self.fps, 6), "present": bool(self.present[i]),
+                     "status": Status(int(self.status[i])).name,
+                     "lip": {name: round(float(v), 5) for name, v in zip(LIP_NAMES, self.lip[i])}}
+            if self.present[i]:
+                frame["landmarks"] = np.round(self.landmarks[i].astype(np.float64), 2).tolist()
+                frame["to_reference"] = self.to_reference[i].astype(np.float64).tolist()
+            frames.append(frame)
+        return {"fps": self.fps, "width": self.width, "height": self.height, "summary": self.summary(),
+                "frames": frames}
+
+    @classmethod
+    def from_json(cls, doc: dict) -> FaceTrack:
+        frames = doc["frames"]
+        n = len(frames)
+        landmarks = np.zeros((n, 468, 2), np.float32)
+        matrices = np.zeros((n, 3, 3), np.float32)
+        for i, frame in enumerate(frames):
+            if frame["present"]:
+                landmarks[i] = frame["landmarks"]
+                matrices[i] = frame["to_reference"]
+        return cls(fps=float(doc["fps"]), width=int(doc["width"]), height=int(doc["height"]),
+                   present=np.array([f["present"] for f in frames], bool),
+                   status=np.array([Status[f["status"]] for f in frames], np.uint8),
+                   landmarks=landmarks, to_reference=matrices,
+                   lip=np.array([[f["lip"][k] for k in LIP_NAMES] for f in frames], np.float32).reshape(n, 4))
+
+
+_LANDMARK_STEP = 1 / 8
+"""Landmarks are stored in the npz as int16 multiples of 1/8 pixel (exact enough, half the size)."""
+
+
+def _save_npz(track: FaceTrack, path: Path) -> None:
+    fixed = np.round(track.landmarks / _LANDMARK_STEP)
+    landmarks = fixed.astype(np.int16) if np.abs(fixed).max(initial=0) < 32767 else track.landmarks
+    np.savez_compressed(path, fps=np.float64(track.fps), size=np.array([track.width, track.height]),
+                        present=track.present, status=track.status, landmarks=landmarks,
+                        to_reference=track.to_reference.astype(np.float32),
+                        lip=track.lip.astype(np.float16), score=track.score.astype(np.float16))
+
+
+def _load_npz(path: Path) -> FaceTrack:
+    with np.load(path) as data:
+        landmarks = data["landmarks"]
+        if landmarks.dtype == np.int16:
+            landmarks = landmarks.astype(np.float32) * _LANDMARK_STEP
+        return FaceTrack(fps=float(data["fps"]), width=int(data["size"][0]), height=int(data["size"][1]),
+                         present=data["present"].astype(bool), status=data["status"].astype(np.uint8),
+                         landmarks=landmarks.astype(np.float32), to_reference=data["to_reference"].astype(np.float32),
+                         lip=data["lip"].astype(np.float32), score=data["score"].astype(np.float32))
+
+
+# -- per-frame geometry --------------------------------------------------------------------------
+
+def eye_distance(landmarks: np.ndarray) -> np.ndarray:
+    """Inter-ocular distance (between eye centres) in pixels, for (..., 468, 2) landmarks."""
+    (r0, r1), (l0, l1) = reference.EYES
+    right = (landmarks[..., r0, :] + landmarks[..., r1, :]) / 2
+    left = (landmarks[..., l0, :] + landmarks[..., l1, :]) / 2
+    return np.linalg.norm(left - right, axis=-1)
+
+
+def yaw_degrees(landmarks: np.ndarray) -> float:
+    """Head turn (yaw) estimated from where the nose tip sits between the outer eye corners.
+
+    On the canonical face the nose tip is 4.3 cm in front of the eye corners, which are 4.45 cm
+    either side of it; turning by ``yaw`` moves the nose towards one corner, and
+    ``tan(yaw) = 1.03 (d_left - d_right) / (d_left + d_right)`` for the distances ``d`` from the
+    nose tip to each outer corner along the eye line. Positive: the nose is nearer the image's
+    right-hand eye corner.
+    """
+    a, b, nose = landmarks[33].astype(np.float64), landmarks[263].astype(np.float64), landmarks[1].astype(np.float64)
+    axis = (b - a) / max(np.linalg.norm(b - a), 1e-9)
+    d_left, d_right = float((nose - a) @ axis), float((b - nose) @ axis)
+    return math.degrees(math.atan(1.0325 * (d_left - d_right) / max(d_left + d_right, 1e-9)))
+
+
+class ShotCutDetector:
+    """Flags a frame whose colour distribution differs sharply from the previous frame's."""
+
+    def __init__(self, threshold: float = CUT_THRESHOLD) -> None:
+        self.threshold = threshold
+        self._previous: np.ndarray | None = None
+
+    def is_cut(self, frame_bgr: np.ndarray) -> bool:
+        thumb = cv2.resize(frame_bgr, (64, 36), interpolation=cv2.INTER_NEAREST)
+        hsv = cv2.cvtColor(thumb, cv2.COLOR_BGR2HSV)
+        hist = cv2.calcHist([hsv], [0, 1], None, [16, 8], [0, 180, 0, 256])
+        cv2.normalize(hist, hist, 1.0, 0.0, cv2.NORM_L1)
+        previous, self._previous = self._previous, hist
+        return previous is not None and cv2.compareHist(previous, hist, cv2.HISTCMP_BHATTACHARYYA) > self.threshold
+
+
+def choose_person(faces: list[Detection], person: Person, width: int, height: int) -> Detection | None:
+    """The face to follow at the start of a shot, by the ``person`` rule (see :data:`Person`)."""
+    if not faces:
+        return None
+    centre = np.array([width / 2, height / 2])
+    half_diagonal = math.hypot(width, height) / 2
+
+    def centrality(face: Detection) -> float:
+        return 1.0 - float(np.linalg.norm(face.centre - centre)) / half_diagonal
+
+    if person == "largest":
+        return max(faces, key=lambda f: f.area)
+    if person == "center":
+        return max(faces, key=centrality)
+    if person == "auto":
+        return max(faces, key=lambda f: math.sqrt(f.area) * centrality(f))
+    if isinstance(person, int) and not isinstance(person, bool):
+        ordered = sorted(faces, key=lambda f: f.centre[0])
+        return ordered[person] if 0 <= person < len(ordered) else None
+    raise UserError(f"person must be 'auto', 'largest', 'center' or a face index from the left, got {person!r}")
+
+
+def parse_person(value: str) -> Person:
+    """A ``person`` option from text (command line): a rule name or an integer index."""
+    value = value.strip().lower()
+    if value.lstrip("-").isdigit():
+        return int(value)
+    if value in ("auto", "largest", "center", "centre"):
+        return "center" if value == "centre" else value
+    raise UserError(f"--person {value!r}: use auto, largest, center or a face index counted from the left (0, 1, ...)")
+
+
+# -- pass 1: follow the face -------------------------------------------------------------------
+
+@dataclass
+class RawTrack:
+    """Unsmoothed per-frame results of pass 1."""
+
+    status: np.ndarray
+    landmarks: np.ndarray
+    score: np.ndarray
+    teeth: np.ndarray
+
+
+class FaceFollower:
+    """Follows one person through a sequence of frames (pass 1 of :func:`track_video`).
+
+    Parameters
+    ----------
+    person : Person
+        Which face to follow at the start of each shot.
+    forget_after : int
+        Frames without the followed face after which any face may be chosen again by the
+        ``person`` rule (as at a shot cut), instead of only one near where it was last seen.
+    """
+
+    def __init__(self, person: Person = "auto", *, forget_after: int = 25) -> None:
+        self.detector = FaceDetector()
+        self.mesh = FaceMesh()
+        self.person = person
+        self.cuts = ShotCutDetector()
+        self._roi: Roi | None = None        # crop predicted for the next frame
+        self._last_centre: np.ndarray | None = None
+        self._last_size = 0.0
+        self._forget_after = forget_after
+        self._missing = 0
+
+    def _find(self, frame: np.ndarray, new_shot: bool) -> tuple[Detection | None, bool]:
+        """Detect and pick the followed face; second value: were other faces seen."""
+        h, w = frame.shape[:2]
+        faces = self.detector.detect(frame)
+        if new_shot or self._last_centre is None:
+            return choose_person(faces, self.person, w, h), bool(faces)
+        near = [f for f in faces if np.linalg.norm(f.centre - self._last_centre) < 0.5 * self._last_size]
+        return (min(near, key=lambda f: float(np.linalg.norm(f.centre - self._last_centre))) if near else None,
+                bool(faces))
+
+    def step(self, frame: np.ndarray) -> tuple[Status, np.ndarray | None, float]:
+        """Landmarks of the followed face in one frame, with the frame's status and mesh score."""
+        cut = self.cuts.is_cut(frame)
+        if cut or self._missing >= self._forget_after:
+            self._roi, self._last_centre, self._missing = None, None, 0
+        landmarks, presence, others = None, 0.0, False
+        if self._roi is not None:
+            landmarks, presence = self.mesh.run(frame, self._roi)
+        if presence < PRESENCE_THRESHOLD:
+            face, others = self._find(frame, new_shot=self._last_centre is None)
+            landmarks, presence = self.mesh.run(frame, roi_from_detection(face)) if face is not None else (None, 0.0)
+        if landmarks is None or presence < PRESENCE_THRESHOLD:
+            self._roi = None
+            self._missing += 1
+            if landmarks is not None:
+                status = Status.UNCERTAIN
+            else:
+                status = Status.OTHER_PERSON if others else Status.NO_FACE
+            return (Status.SHOT_CUT if cut else status), None, presence
+        self._roi = roi_from_landmarks(landmarks)
+        self._last_centre = np.array([self._roi.cx, self._roi.cy])
+        self._last_size = self._roi.size
+        self._missing = 0
+        if cut:
+            return Status.SHOT_CUT, None, presence
+        if abs(yaw_degrees(landmarks)) > MAX_YAW_DEGREES:
+            return Status.PROFILE, None, presence
+        return Status.OK, landmarks, presence
+
+
+def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto", frame_count: int = 0,
+           progress: ProgressFn | None = None, progress_share: float = 1.0) -> RawTrack:
+    """Pass 1: raw landmarks, status, mesh score and teeth height of every frame."""
+    follower = FaceFollower(person, forget_after=max(1, round(fps)))
+    statuses, landmark_rows, scores, teeth = [], [], [], []
+    for index, frame in enumerate(frames):
+        status, landmarks, score = follower.step(frame)
+        statuses.append(status)
+        scores.append(score)
+        if landmarks is None:
+            landmark_rows.append(np.zeros((468, 2), np.float32))
+            teeth.append(0.0)
+        else:
+            landmark_rows.append(landmarks)
+            matrix = reference.fit_to_reference(landmarks)
+            teeth.append(teeth_height(reference.mouth_image(frame, matrix), reference.apply(matrix, landmarks)))
+        if frame_count and index % 25 == 0:
+            report(progress, "track", progress_share * index / frame_count)
+    n = len(statuses)
+    return RawTrack(status=np.array(statuses, np.uint8), landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
+                    score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64))
+
+
+def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
+    """Smooth the raw track, fit M per frame and measure the lip shape."""
+    present = raw.status == Status.OK
+    n = len(present)
+    scale = np.where(present, eye_distance(raw.landmarks), 1.0)
+    landmarks = smooth_runs(raw.landmarks, present, fps, unit=scale, vector=True)
+    teeth = smooth_runs(raw.teeth, present, fps)
+    matrices = np.zeros((n, 3, 3))
+    lip = np.zeros((n, 4))
+    for i in np.flatnonzero(present):
+        matrices[i] = reference.fit_to_reference(landmarks[i])
+        lip[i, :3] = lip_geometry(reference.apply(matrices[i], landmarks[i]))
+        lip[i, 3] = teeth[i]
+    landmarks[~present] = 0
+    return FaceTrack(fps=fps, width=width, height=height, present=present, status=raw.status,
+                     landmarks=landmarks.astype(np.float32), to_reference=matrices.astype(np.float32),
+                     lip=lip.astype(np.float32), score=raw.score)
+
+
+def write_mouth_images(frames: Iterable[np.ndarray], track: FaceTrack, path: str | Path, *,
+                       progress: ProgressFn | None = None, progress_start: float = 0.0) -> Path:
+    """Pass 2: the pose-normalised mouth image of every frame into an ``.npy`` (N, H, W, 3) uint8."""
+    path = Path(path)
+    width, height = reference.MOUTH_SIZE
+    out = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=(len(track), height, width, 3))
+    for index, frame in enumerate(frames):  # a new .npy is all zeros: frames without a face stay so
+        if index >= len(track):
+            break
+        if track.present[index]:
+            out[index] = reference.mouth_image(frame, track.to_reference[index].astype(np.float64))
+        if index % 25 == 0:
+            report(progress, "track", progress_start + (1 - progress_start) * index / max(1, len(track)))
+    out.flush()
+    del out
+    return path
+
+
+def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarray]:
+    """Iterate ``frames`` produced on a background thread, so decoding overlaps the face work.
+
+    FFmpeg's decoder and OpenCV's networks release the GIL, so on two cores decoding the next
+    frames runs beside the mesh of this one. Errors raised while decoding are re-raised here.
+    """
+    items: queue.Queue = queue.Queue(maxsize=depth)
+    done = object()
+    stop = threading.Event()
+
+    def produce() -> None:
+        try:
+            for frame in frames:
+                if stop.is_set():
+                    return
+                items.put(frame)
+            items.put(done)
+        except BaseException as error:  # handed to the consumer
+            items.put(error)
+
+    worker = threading.Thread(target=produce, daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = items.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield item
+    finally:
+        stop.set()
+        while worker.is_alive():
+            try:
+                items.get_nowait()
+            except queue.Empty:
+                worker.join(0.01)
+
+
+def describe_ranges(ranges: list[tuple[int, int, Status]], limit: int = 6) -> str:
+    """``"frames 0-74 (NO_FACE), 80 (PROFILE)"`` for the first ``limit`` ranges."""
+    parts = [(f"{a}-{b}" if b > a else f"{a}") + f" ({s.name.lower().replace('_', ' ')})" for a, b, s in ranges[:limit]]
+    more = f" and {len(ranges) - limit} more" if len(ranges) > limit else ""
+    return "frames " + ", ".join(parts) + more
+
+
+def track_video(path: str | Path, *, mouth_images: str | Path | None = None, person: Person = "auto",
+                progress: ProgressFn | None = None) -> FaceTrack:
+    """The face track of a video file.
+
+    Parameters
+    ----------
+    path : str or Path
+        The footage (any format :class:`rewrite.media.VideoReader` reads).
+    mouth_images : str or Path, optional
+        Where to write the pose-normalised mouth images of every frame, an ``.npy`` of shape
+        ``(N, MOUTH_SIZE[1], MOUTH_SIZE[0], 3)`` uint8 (zeros where no face); memory-mappable.
+    person : Person
+        Which face to follow when several are visible.
+    progress : ProgressFn, optional
+        Called with ``("track", fraction)``.
+
+    Raises
+    ------
+    NoFaceError
+        No frame has a usable face (the message names the frames and why).
+    rewrite.errors.MediaError
+        The file cannot be read as video.
+    """
+    from rewrite.media import VideoReader
+
+    if isinstance(person, str):
+        person = parse_person(person)
+    share = 0.8 if mouth_images is not None else 1.0
+    report(progress, "track", 0.0)
+    with VideoReader(path) as reader:
+        raw = follow(prefetch(reader), reader.fps, person=person, frame_count=reader.frame_count,
+                     progress=progress, progress_share=share)
+        fps, width, height = reader.fps, reader.width, reader.height
+    track = finish(raw, fps, width, height)
+    if not track.present.any():
+        raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
+                          f"({describe_ranges(track.unusable_ranges())}); give footage where the speaker's "
+                          "face is visible and roughly frontal")
+    if mouth_images is not None:
+        with VideoReader(path) as reader:
+            write_mouth_images(prefetch(reader), track, mouth_images, progress=progress, progress_start=share)
+    report(progress, "track", 1.0)
+    return track
