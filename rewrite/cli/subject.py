@@ -1,16 +1,73 @@
-"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``."""
+"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``
+and ``rewrite subject report SUBJECT_DIR``."""
 
 from __future__ import annotations
 
 import argparse
+import sys
+from pathlib import Path
 
-from rewrite.cli.common import not_available
+from rewrite.cli.common import CliContext, existing_file, progress_bar
+from rewrite.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser("subject", help="build and inspect subject databases (triphone clips of footage)",
                             description="Build and inspect subject databases.")
     actions = parser.add_subparsers(title="actions", metavar="ACTION", parser_class=type(parser))
-    build = actions.add_parser("build", help="cut footage into a triphone-clip database",
-                               description="Cut footage into a triphone-clip database.")
-    build.set_defaults(func=not_available("subject build", "the subject stage has not landed"))
+    build = actions.add_parser(
+        "build", help="cut footage into a triphone-clip database",
+        description="Cut footage of one person talking into a triphone-clip database (a subject directory): "
+                    "segments the audio into phonemes, tracks the face, and writes the clip table and a "
+                    "coverage report (report.json, report.txt).")
+    build.add_argument("videos", nargs="+", type=existing_file, metavar="VIDEO", help="footage of the subject talking")
+    build.add_argument("--transcripts", type=Path, metavar="DIR",
+                       help="directory of <video-stem>.txt plain-text transcripts (forced alignment where present, "
+                            "free phone recognition where not)")
+    build.add_argument("-o", "--output", type=Path, required=True, metavar="SUBJECT_DIR", help="the subject directory to write")
+    build.add_argument("--append", action="store_true", help="add the footage to the existing subject in SUBJECT_DIR")
+    build.set_defaults(func=_build)
+    show = actions.add_parser("report", help="print a subject's coverage summary",
+                              description="Print the coverage summary of a built subject (what report.txt holds).")
+    show.add_argument("subject", type=Path, metavar="SUBJECT_DIR")
+    show.set_defaults(func=_report)
+
+
+def read_transcripts(directory: Path | None, videos: list[Path]) -> list[str | None]:
+    """``<stem>.txt`` from ``directory`` for each video (None where there is none)."""
+    if directory is None:
+        return [None] * len(videos)
+    if not directory.is_dir():
+        raise UserError(f"{directory}: no such transcripts directory; give the directory holding <video-stem>.txt files")
+    out: list[str | None] = []
+    for video in videos:
+        path = directory / f"{video.stem}.txt"
+        try:
+            out.append(path.read_text(encoding="utf-8") if path.is_file() else None)
+        except UnicodeDecodeError:
+            raise UserError(f"{path}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
+    return out
+
+
+def _build(args: argparse.Namespace, ctx: CliContext) -> int:
+    from rewrite.pipeline import build_subject
+    from rewrite.subject.report import summary
+
+    videos = list(args.videos)
+    transcripts = read_transcripts(args.transcripts, videos)
+    with progress_bar(ctx) as progress:
+        subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append, progress=progress)
+    if not ctx.quiet:
+        print(summary(subject), file=sys.stderr)
+    for warning in subject.warnings:
+        print(f"rewrite: warning: {warning}", file=sys.stderr)
+    print(subject.root)
+    return 0
+
+
+def _report(args: argparse.Namespace, ctx: CliContext) -> int:
+    from rewrite.subject import Subject
+    from rewrite.subject.report import summary
+
+    print(summary(Subject.load(args.subject)))
+    return 0

@@ -1,0 +1,148 @@
+"""The stages chained: what the CLI and the HTTP service call (docs/ARCHITECTURE.md).
+
+``build_subject`` turns footage into a subject directory; ``dub`` makes a built subject mouth new
+audio: segment the audio, select clips, time-align them, render. Progress stages reported:
+``segment``, ``track``, ``index`` (build) and ``segment``, ``select``, ``render`` (dub); a
+progress callback raising :class:`rewrite.errors.Canceled` stops the work at the next boundary.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rewrite.audio.segmentation import Segmentation
+from rewrite.progress import ProgressFn, report
+from rewrite.select import DEFAULT_ALPHA, Selection, select
+from rewrite.subject import Subject, build
+from rewrite.timing import MouthPlan, plan
+
+
+@dataclass(frozen=True)
+class DubResult:
+    """What :func:`dub` made: the video, and the side files (``artifacts``, by name)."""
+
+    video: Path
+    artifacts: dict[str, Path] = field(default_factory=dict)
+    selection: Selection | None = None
+    plan: MouthPlan | None = None
+
+
+def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
+                  append: bool = False, progress: ProgressFn | None = None) -> Subject:
+    """Build (or with ``append`` extend) the subject directory ``out_dir`` from footage.
+
+    See :func:`rewrite.subject.build`; ``transcripts`` holds one plain-text transcript or None
+    per video.
+    """
+    return build(videos, out_dir, transcripts=transcripts, append=append, progress=progress)
+
+
+def output_fps(subject: Subject) -> float:
+    """The frame rate a dub is rendered at: that of most of the subject's footage (in frames)."""
+    frames = Counter()
+    for video in subject.videos:
+        frames[video.fps] += video.frames
+    return frames.most_common(1)[0][0]
+
+
+def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation) -> dict:
+    """The ``--report`` document: every target triphone with its clip, D_p, D_s and fallback flag."""
+    rows = selection.rows(subject)
+    fallbacks = [r for r in rows if r["fallback"]]
+    return {
+        "subject": str(subject.root),
+        "alpha": selection.alpha,
+        "duration": segmentation.duration,
+        "triphones": len(rows),
+        "fallbacks": len(fallbacks),
+        "forced_fallbacks": sum(not r["available"] for r in rows),
+        "cost": round(selection.cost, 4),
+        "mean_d_p": round(float(np.mean(selection.d_p)), 4),
+        "mean_d_s": round(float(np.mean(selection.d_s)), 4),
+        "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
+        "guessed_words": segmentation.guessed_words,
+        "warnings": segmentation.warnings,
+        "selection": rows,
+    }
+
+
+def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, transcript: str | None = None,
+        alpha: float | None = None, background: str | Path | None = None, debug: Sequence[str] = (),
+        progress: ProgressFn | None = None) -> DubResult:
+    """Make the subject in ``subject_dir`` mouth ``audio``; writes ``out_path`` (mp4) and side files.
+
+    Side files beside the video: ``<stem>.alignment.TextGrid`` (the audio's phones) and
+    ``<stem>.selection.json`` (:func:`selection_report`), listed in ``DubResult.artifacts`` as
+    ``alignment.TextGrid`` and ``selection.json``.
+
+    Parameters
+    ----------
+    subject_dir
+        A directory made by :func:`build_subject`.
+    audio
+        The new audio (any media file with sound).
+    out_path
+        The mp4 to write.
+    transcript
+        Plain text of what is said in ``audio`` (forced alignment); None recognises the phones.
+    alpha
+        Selection weight of D_p against D_s; None uses :data:`rewrite.select.DEFAULT_ALPHA`.
+    background, debug
+        Passed to the renderer (a background video to stitch into; debug outputs wanted).
+
+    Raises
+    ------
+    rewrite.errors.SubjectError
+        The subject directory is missing, of another version or unusable.
+    rewrite.errors.MediaError, rewrite.errors.NoSpeechError
+        The audio is missing, unreadable, empty, or holds no speech.
+    """
+    from rewrite.audio import segment
+
+    subject = Subject.load(subject_dir)
+    out_path = Path(out_path)
+    report(progress, "segment", 0.0)
+    segmentation = segment(audio, transcript)
+    report(progress, "segment", 1.0)
+    chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
+    mouth_plan = plan(subject, chosen, segmentation, output_fps(subject))
+    report(progress, "select", 1.0)
+
+    out_path.parent.mkdir(parents=True, exist_ok=True)
+    stem = out_path.with_suffix("")
+    artifacts = {
+        "alignment.TextGrid": segmentation.write(Path(f"{stem}.alignment.TextGrid")),
+        "selection.json": Path(f"{stem}.selection.json"),
+    }
+    artifacts["selection.json"].write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
+                                           encoding="utf-8")
+    render_mouths(subject, mouth_plan, audio, out_path, progress=progress)
+    return DubResult(out_path, artifacts, chosen, mouth_plan)
+
+
+def render_mouths(subject: Subject, mouth_plan: MouthPlan, audio: str | Path, out_path: Path, *,
+                  progress: ProgressFn | None = None) -> Path:
+    """A video of the planned pose-normalised mouth images themselves, with the new audio.
+
+    What the plan looks like before any compositing: each output frame is the blend of its
+    source mouth images by the plan's weights.
+    """
+    from rewrite.media import VideoWriter
+
+    height, width = subject.mouth_shape[:2]
+    n = len(mouth_plan)
+    with VideoWriter(out_path, mouth_plan.fps, width, height, audio=audio) as writer:
+        for i in range(n):
+            images = subject.mouth_images(mouth_plan.sources[i]).astype(np.float32)
+            frame = np.tensordot(mouth_plan.weights[i], images, axes=1)
+            writer.write(np.clip(frame + 0.5, 0, 255).astype(np.uint8))
+            if i % 25 == 0:
+                report(progress, "render", i / n)
+    report(progress, "render", 1.0)
+    return out_path

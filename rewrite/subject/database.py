@@ -1,0 +1,511 @@
+"""The subject database: a person's footage cut into triphone clips, on disk (docs/subject-format.md).
+
+A subject directory holds copies of the source footage (the compositing stage needs their frames
+as backgrounds), per video the segmentation and the face track, the pose-normalised mouth images
+as ``.npy`` files that are memory-mapped rather than read, and one *index* file with the two tables
+selection and time alignment work on:
+
+* the frame table: per global frame (all videos' frames numbered one after another) its video,
+  face presence, unusable-frame status and lip vector;
+* the clip table: per triphone clip its video, phone context, viseme classes, phone boundaries
+  in frames, frame range, lip samples and whether every frame of it has a usable face.
+
+``subject.json`` names the index file of the current generation; it is replaced last and
+atomically, so a build or an append that stops half-way leaves the previous subject intact.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import re
+import shutil
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from rewrite import __version__
+from rewrite.audio.segmentation import Segmentation
+from rewrite.errors import NoVideoStreamError, SubjectError, UserError
+from rewrite.progress import ProgressFn, report
+from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_frames, contexts, phone_timeline
+from rewrite.subject.visemes import PHONES, VISEME_NUMBER
+
+FORMAT = "video-rewrite-subject"
+VERSION = 1
+"""Format version; :meth:`Subject.load` refuses any other (rebuild the subject)."""
+
+MANIFEST = "subject.json"
+
+
+@dataclass(frozen=True)
+class SubjectVideo:
+    """One source video of a subject. Paths are relative to the subject directory."""
+
+    id: str
+    source: str
+    sha256: str
+    fps: float
+    width: int
+    height: int
+    frames: int
+    offset: int
+    duration: float
+    transcript: str | None
+    footage: str
+    segmentation: str
+    track: str
+    mouths: str
+
+
+@dataclass(frozen=True)
+class FrameTable:
+    """Per global frame: ``video`` int32, ``present`` bool, ``status`` uint8, ``lip`` float32[N, 4]."""
+
+    video: np.ndarray
+    present: np.ndarray
+    status: np.ndarray
+    lip: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.video)
+
+
+@dataclass(frozen=True)
+class ClipTable:
+    """Per triphone clip (``C`` rows, ordered by video, then by phone).
+
+    Attributes
+    ----------
+    video
+        ``int32[C]`` index into ``Subject.videos``.
+    position
+        ``int32[C]`` index of the centre phone in its video's phone timeline.
+    phones
+        ``int8[C, 5]`` indices into :data:`rewrite.subject.visemes.PHONES`: the original context
+        (left2, left, centre, right, right2), ``sil`` beyond the ends of the video.
+    visemes
+        ``int8[C, 5]`` viseme class numbers (1-26) of the same five phones.
+    bounds
+        ``float32[C, 4]`` start of the left phone, start and end of the centre phone, end of the
+        right phone, in fractional frames of the clip's own video (``seconds * fps``).
+    frames
+        ``int64[C, 2]`` global frame range ``[first, stop)`` the clip spans.
+    lip
+        ``float32[C, 3, S, 4]`` lip vectors sampled ``S`` times in each of the three phones
+        (what D_s compares; :func:`rewrite.subject.clips.clip_sample_frames`).
+    usable
+        ``bool[C]``: every frame of the clip has a usable face.
+    """
+
+    video: np.ndarray
+    position: np.ndarray
+    phones: np.ndarray
+    visemes: np.ndarray
+    bounds: np.ndarray
+    frames: np.ndarray
+    lip: np.ndarray
+    usable: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.video)
+
+    def name(self, clip: int) -> str:
+        """The clip's triphone, ``"T-IY-P"`` style."""
+        return "-".join(PHONES[p] for p in self.phones[clip, 1:4])
+
+    def successors(self) -> np.ndarray:
+        """``int64[C]``: the next clip of the same video (its natural continuation), or -1."""
+        nxt = np.arange(1, len(self) + 1, dtype=np.int64)
+        same = np.zeros(len(self), dtype=bool)
+        same[:-1] = self.video[1:] == self.video[:-1]
+        return np.where(same, nxt, -1)
+
+
+def _concat(tables: Sequence, cls: type):
+    names = [f for f in cls.__dataclass_fields__]
+    return cls(**{n: np.concatenate([getattr(t, n) for t in tables]) for n in names})
+
+
+def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip: np.ndarray,
+                *, video: int, offset: int) -> ClipTable:
+    """The clip table of one video: one clip per phone of its timeline.
+
+    Parameters
+    ----------
+    segmentation
+        The video's phones.
+    fps
+        The video's frame rate.
+    present, lip
+        The video's per-frame face presence ``bool[N]`` and lip vectors ``float[N, 4]``.
+    video, offset
+        The video's index in the subject and the global number of its first frame.
+    """
+    timeline = phone_timeline(segmentation)
+    n_frames = len(present)
+    bounds = clip_bounds(timeline.bounds) * fps
+    first = np.clip(np.floor(bounds[:, 0]), 0, n_frames - 1).astype(np.int64)
+    stop = np.clip(np.ceil(bounds[:, 3]), first + 1, n_frames).astype(np.int64)
+    missing = np.concatenate([[0], np.cumsum(~present)])
+    usable = (missing[stop] - missing[first]) == 0
+    phones = contexts(timeline.labels)
+    samples = clip_sample_frames(bounds, n_frames)
+    n = len(timeline)
+    return ClipTable(
+        video=np.full(n, video, dtype=np.int32),
+        position=np.arange(n, dtype=np.int32),
+        phones=phones,
+        visemes=VISEME_NUMBER[phones],
+        bounds=bounds.astype(np.float32),
+        frames=np.stack([first, stop], axis=1) + offset,
+        lip=np.nan_to_num(lip[samples]).astype(np.float32),
+        usable=usable,
+    )
+
+
+@dataclass
+class Subject:
+    """A loaded subject directory (:meth:`load`); mouth images and tracks are read on demand."""
+
+    root: Path
+    videos: list[SubjectVideo]
+    frames: FrameTable
+    clips: ClipTable
+    mouth_shape: tuple[int, int, int]
+    lip_scale: np.ndarray
+    generation: int
+    created_with: str
+    warnings: list[str] = field(default_factory=list)
+    _mouths: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+
+    # ------------------------------------------------------------------ reading
+
+    @classmethod
+    def load(cls, directory: str | Path) -> Subject:
+        """Open a subject directory written by :func:`build`.
+
+        Raises
+        ------
+        SubjectError
+            When the directory or its manifest is missing, of another format or version, or damaged.
+        """
+        root = Path(directory)
+        manifest = _read_manifest(root)
+        index_path = root / manifest["index"]
+        try:
+            with np.load(index_path) as data:
+                arrays = {k: data[k] for k in data.files}
+            frames = FrameTable(**{n: arrays[f"frame_{n}"] for n in FrameTable.__dataclass_fields__})
+            clips = ClipTable(**{n: arrays[f"clip_{n}"] for n in ClipTable.__dataclass_fields__})
+            videos = [SubjectVideo(**v) for v in manifest["videos"]]
+        except (OSError, KeyError, TypeError, ValueError) as exc:
+            raise SubjectError(f"{root}: the subject's index {manifest['index']} is damaged ({exc}); "
+                               "rebuild the subject with 'rewrite subject build'") from None
+        return cls(root=root, videos=videos, frames=frames, clips=clips,
+                   mouth_shape=tuple(manifest["mouth_shape"]), lip_scale=np.asarray(manifest["lip_scale"], dtype=np.float32),
+                   generation=int(manifest["generation"]), created_with=manifest.get("created_with", "?"),
+                   warnings=list(manifest.get("warnings", [])))
+
+    @property
+    def video_offsets(self) -> np.ndarray:
+        """``int64[V]`` global number of each video's first frame."""
+        return np.array([v.offset for v in self.videos], dtype=np.int64)
+
+    @property
+    def video_frames(self) -> np.ndarray:
+        """``int64[V]`` frames per video."""
+        return np.array([v.frames for v in self.videos], dtype=np.int64)
+
+    def path(self, relative: str) -> Path:
+        return self.root / relative
+
+    def mouths(self, video: int) -> np.ndarray:
+        """The mouth images of one video, ``uint8[N, H, W, 3]`` memory-mapped (read on access)."""
+        if video not in self._mouths:
+            self._mouths[video] = np.load(self.path(self.videos[video].mouths), mmap_mode="r")
+        return self._mouths[video]
+
+    def mouth_images(self, frames: np.ndarray) -> np.ndarray:
+        """Mouth images of global frames ``int[...]``, as ``uint8[..., H, W, 3]`` (a copy)."""
+        frames = np.asarray(frames, dtype=np.int64)
+        flat = frames.ravel()
+        out = np.empty((len(flat), *self.mouth_shape), dtype=np.uint8)
+        videos = self.frames.video[flat]
+        for v in np.unique(videos):
+            rows = np.flatnonzero(videos == v)
+            out[rows] = self.mouths(int(v))[flat[rows] - self.videos[v].offset]
+        return out.reshape(*frames.shape, *self.mouth_shape)
+
+    def track(self, video: int):
+        """The :class:`rewrite.face.FaceTrack` of one video (read from disk)."""
+        from rewrite.face import FaceTrack
+
+        return FaceTrack.load(self.path(self.videos[video].track))
+
+    def segmentation(self, video: int) -> Segmentation:
+        """The :class:`~rewrite.audio.segmentation.Segmentation` of one video."""
+        from rewrite.audio.segmentation import read
+
+        return read(self.path(self.videos[video].segmentation))
+
+    def footage(self, video: int) -> Path:
+        """The subject's copy of one source video."""
+        return self.path(self.videos[video].footage)
+
+
+# ---------------------------------------------------------------------------------- manifest
+
+def _read_manifest(root: Path) -> dict:
+    if not root.is_dir():
+        raise SubjectError(f"{root}: no such subject directory; build one with 'rewrite subject build VIDEO -o {root}'")
+    path = root / MANIFEST
+    if not path.is_file():
+        raise SubjectError(f"{root}: not a subject directory (no {MANIFEST}); build one with 'rewrite subject build VIDEO -o {root}'")
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise SubjectError(f"{path}: unreadable ({exc}); rebuild the subject") from None
+    if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
+        raise SubjectError(f"{path}: not a video-rewrite subject manifest; build one with 'rewrite subject build'")
+    version = manifest.get("version")
+    if version != VERSION:
+        raise SubjectError(f"{root}: subject format version {version} is not supported by this video-rewrite "
+                           f"(it reads version {VERSION}); rebuild the subject from its footage "
+                           f"(the copies are in {root / 'footage'}) with 'rewrite subject build'")
+    for key in ("index", "videos", "mouth_shape", "lip_scale", "generation"):
+        if key not in manifest:
+            raise SubjectError(f"{path}: the manifest lacks {key!r}; rebuild the subject")
+    return manifest
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+
+
+def _sha256(path: Path) -> str:
+    digest = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    return digest.hexdigest()
+
+
+def _unique_id(stem: str, taken: set[str]) -> str:
+    base = re.sub(r"[^A-Za-z0-9._-]+", "_", stem).strip("._") or "video"
+    candidate, k = base, 2
+    while candidate in taken:
+        candidate, k = f"{base}-{k}", k + 1
+    return candidate
+
+
+# ---------------------------------------------------------------------------------- build
+
+@dataclass
+class _Pending:
+    """A video being added: what the segment and track stages produce for it."""
+
+    source: Path
+    id: str
+    sha256: str
+    transcript: str | None
+    segmentation: Segmentation | None = None
+    track: object | None = None
+
+
+def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
+          append: bool = False, progress: ProgressFn | None = None) -> Subject:
+    """Build a subject directory from footage, or add footage to one (``append``).
+
+    Stages reported to ``progress``: ``segment`` (phonemes of each video's audio, forced
+    alignment when a transcript is given), ``track`` (face track and mouth images), ``index``
+    (clip table, coverage report).
+
+    Parameters
+    ----------
+    videos
+        Video files of the subject talking.
+    out_dir
+        The subject directory. It must not exist or be empty, unless ``append``.
+    transcripts
+        One plain-text transcript (or None) per video.
+    append
+        Add the videos to the subject in ``out_dir`` (created when missing). A video already in
+        the subject (same content) is skipped with a warning.
+
+    Raises
+    ------
+    SubjectError
+        When ``out_dir`` already holds something else, or none of the videos gives a usable clip.
+    rewrite.errors.MediaError
+        When a video cannot be read.
+    """
+    from rewrite.audio import segment
+    from rewrite.face import track_video
+    from rewrite.media import probe
+    from rewrite.subject.report import write_report
+
+    videos = [Path(v) for v in videos]
+    if not videos:
+        raise UserError("no videos given; name at least one video of the subject talking")
+    if transcripts is None:
+        transcripts = [None] * len(videos)
+    if len(transcripts) != len(videos):
+        raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one (or None) per video")
+    root = Path(out_dir)
+    old = _existing(root, append)
+    infos = [probe(v) for v in videos]  # fail on unreadable media before any long work
+    for path, info in zip(videos, infos):
+        if info.video is None:
+            raise NoVideoStreamError(f"{path}: has no video stream; a subject needs footage of the face")
+
+    warnings: list[str] = []
+    known = {v.sha256: v.id for v in old.videos} if old else {}
+    taken = set(known.values())
+    pending: list[_Pending] = []
+    for path, text in zip(videos, transcripts):
+        digest = _sha256(path)
+        if digest in known:
+            warnings.append(f"{path}: already in the subject as {known[digest]!r}; skipped")
+            continue
+        vid = _unique_id(path.stem, taken)
+        taken.add(vid)
+        known[digest] = vid
+        pending.append(_Pending(path, vid, digest, text.strip() if text and text.strip() else None))
+    if not pending:
+        if old is None:
+            raise UserError("every video given is a duplicate of another; nothing to build")
+        report(progress, "index", 1.0)
+        old.warnings = warnings
+        return old
+
+    for sub in ("footage", "segmentation", "tracks", "mouths"):
+        (root / sub).mkdir(parents=True, exist_ok=True)
+    created: list[Path] = []
+    failures: list[UserError] = []
+    try:
+        for i, item in enumerate(pending):
+            report(progress, "segment", i / len(pending))
+            try:
+                item.segmentation = segment(item.source, item.transcript)
+            except UserError as error:
+                failures.append(error)
+                warnings.append(f"{item.source}: left out ({error})")
+                continue
+            target = root / "segmentation" / f"{item.id}.json"
+            created.append(target)
+            item.segmentation.write(target)
+        pending = [item for item in pending if item.segmentation is not None]
+        report(progress, "segment", 1.0)
+        for i, item in enumerate(pending):
+            report(progress, "track", i / len(pending))
+            mouths = root / "mouths" / f"{item.id}.npy"
+            created.append(mouths)
+            try:
+                item.track = track_video(item.source, mouth_images=mouths)
+            except UserError as error:
+                failures.append(error)
+                warnings.append(f"{item.source}: left out ({error})")
+                for path in (mouths, root / "segmentation" / f"{item.id}.json"):
+                    path.unlink(missing_ok=True)
+                continue
+            track_path = root / "tracks" / f"{item.id}.npz"
+            created.append(track_path)
+            item.track.save(track_path)
+            footage = root / "footage" / f"{item.id}{item.source.suffix.lower()}"
+            created.append(footage)
+            shutil.copyfile(item.source, footage)
+        pending = [item for item in pending if item.track is not None]
+        if not pending:
+            raise failures[0]
+        report(progress, "track", 1.0)
+        report(progress, "index", 0.0)
+        subject = _write_index(root, old, pending, warnings)
+        write_report(subject)
+        report(progress, "index", 1.0)
+        return subject
+    except BaseException:
+        for path in created:
+            path.unlink(missing_ok=True)
+        raise
+
+
+def _existing(root: Path, append: bool) -> Subject | None:
+    """The subject already in ``root`` when appending to it; checks ``root`` may be written."""
+    if root.exists() and not root.is_dir():
+        raise SubjectError(f"{root}: exists and is not a directory; choose another output directory")
+    has_manifest = (root / MANIFEST).is_file()
+    if append and has_manifest:
+        return Subject.load(root)
+    if has_manifest:
+        raise SubjectError(f"{root}: already holds a subject; pass --append to add footage to it, "
+                           "or choose a new directory")
+    if root.is_dir() and any(root.iterdir()):
+        raise SubjectError(f"{root}: exists and is not empty (and is not a subject); choose a new or empty directory")
+    return None
+
+
+def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warnings: list[str]) -> Subject:
+    """Write the next generation's index and manifest; returns the loaded subject."""
+    videos = list(old.videos) if old else []
+    frame_tables = [old.frames] if old else []
+    clip_tables = [old.clips] if old else []
+    offset = len(old.frames) if old else 0
+    mouth_shape = tuple(old.mouth_shape) if old else None
+    for item in pending:
+        track = item.track
+        mouths = np.load(root / "mouths" / f"{item.id}.npy", mmap_mode="r")
+        if mouth_shape is None:
+            mouth_shape = tuple(mouths.shape[1:])
+        elif tuple(mouths.shape[1:]) != mouth_shape:
+            raise SubjectError(f"{item.source}: its mouth images are {mouths.shape[1:]}, the subject's {mouth_shape}; "
+                               "the subject was built by another version: rebuild it from all its footage")
+        n = len(track.present)
+        index = len(videos)
+        present = np.asarray(track.present, dtype=bool)
+        lip = np.asarray(track.lip, dtype=np.float32)
+        videos.append(SubjectVideo(
+            id=item.id, source=str(item.source), sha256=item.sha256, fps=float(track.fps),
+            width=int(track.width), height=int(track.height), frames=n, offset=offset,
+            duration=float(item.segmentation.duration), transcript=item.transcript,
+            footage=f"footage/{item.id}{item.source.suffix.lower()}", segmentation=f"segmentation/{item.id}.json",
+            track=f"tracks/{item.id}.npz", mouths=f"mouths/{item.id}.npy"))
+        frame_tables.append(FrameTable(video=np.full(n, index, dtype=np.int32), present=present,
+                                       status=np.asarray(track.status, dtype=np.uint8), lip=lip))
+        clip_tables.append(video_clips(item.segmentation, float(track.fps), present, lip, video=index, offset=offset))
+        offset += n
+    frames = _concat(frame_tables, FrameTable)
+    clips = _concat(clip_tables, ClipTable)
+    if not clips.usable.any():
+        raise SubjectError("no clip of this footage has a usable face in every frame; use footage where the "
+                           "face is visible and frontal")
+    lip_scale = _lip_scale(frames)
+    generation = (old.generation + 1) if old else 1
+    index_name = f"index-{generation:04d}.npz"
+    arrays = {f"frame_{k}": v for k, v in asdict(frames).items()} | {f"clip_{k}": v for k, v in asdict(clips).items()}
+    tmp = root / (index_name + ".tmp")
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
+    os.replace(tmp, root / index_name)
+    manifest = {
+        "format": FORMAT, "version": VERSION, "generation": generation, "index": index_name,
+        "created_with": f"video-rewrite {__version__}", "samples_per_phone": SAMPLES_PER_PHONE,
+        "phones": list(PHONES), "mouth_shape": list(mouth_shape), "lip_scale": [float(x) for x in lip_scale],
+        "videos": [asdict(v) for v in videos], "warnings": warnings,
+    }
+    _atomic_write(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    if old is not None:
+        (root / f"index-{old.generation:04d}.npz").unlink(missing_ok=True)
+    return Subject.load(root)
+
+
+def _lip_scale(frames: FrameTable) -> np.ndarray:
+    """Per-component spread of the lip vectors over frames with a face (1 where there is none)."""
+    lip = frames.lip[frames.present]
+    scale = lip.std(axis=0) if len(lip) > 1 else np.ones(4)
+    return np.where(scale > 1e-6, scale, 1.0).astype(np.float32)

@@ -1,0 +1,120 @@
+"""Stage 5: stretch the chosen clips onto the new phone timing, frame by frame.
+
+Every chosen clip is resampled so that its phone boundaries land on the target's: an output frame
+at relative position ``u`` of target phone ``j`` shows, from the clip chosen for ``j``, the frame at
+the same relative position of that clip's centre phone (:func:`rewrite.subject.clips.frame_at`).
+Consecutive clips overlap by two phones (``T-IY-P`` and ``IY-P-AA`` both hold ``IY`` and ``P``), so
+near a boundary two clips can show the same target phone; they are cross-faded there: at the
+boundary itself half and half, fading linearly to the centre clip alone at the middle of the phone
+(over ``crossfade`` of each phone's half). Each output frame thus shows at most two subject frames.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from rewrite.audio.segmentation import Segmentation
+from rewrite.select import Selection
+from rewrite.subject.clips import frame_at, phone_timeline
+from rewrite.subject.database import Subject
+
+LEFT, CENTRE, RIGHT = 0, 1, 2
+
+
+@dataclass(frozen=True)
+class MouthPlan:
+    """What the mouth does in every output frame.
+
+    Attributes
+    ----------
+    fps
+        Output frame rate; frame ``n`` covers ``[n / fps, (n + 1) / fps)``.
+    sources
+        ``int64[N, 2]`` global subject frames shown (the centre clip's first, then its neighbour's).
+    weights
+        ``float32[N, 2]`` blend weights; rows sum to 1 (the neighbour's is 0 away from boundaries).
+    lip
+        ``float32[N, 4]`` the resulting lip shape: the weighted mean of the sources' lip vectors.
+    """
+
+    fps: float
+    sources: np.ndarray
+    weights: np.ndarray
+    lip: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.sources)
+
+
+def blend_weights(u: np.ndarray, crossfade: float = 1.0) -> np.ndarray:
+    """Weight of the neighbouring clip at relative position ``u`` of a phone.
+
+    0.5 at either boundary, falling linearly to 0 at ``crossfade / 2`` from it (so with the default
+    1.0, at the middle of the phone). The neighbour is the previous clip before the middle and the
+    next one after it.
+    """
+    if not 0.0 < crossfade <= 1.0:
+        raise ValueError(f"crossfade must lie in (0, 1], not {crossfade}")
+    edge = np.minimum(u, 1.0 - u)
+    return 0.5 * np.clip(1.0 - edge / (crossfade / 2), 0.0, 1.0)
+
+
+def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps: float, *,
+         crossfade: float = 1.0) -> MouthPlan:
+    """Time-align the selected clips to the new audio at ``fps``.
+
+    Parameters
+    ----------
+    subject
+        The subject the selection was made from.
+    selection
+        :func:`rewrite.select.select` of ``segmentation``.
+    segmentation
+        Phones of the new audio (their boundaries are the target timing).
+    fps
+        Output frame rate; the plan has ``round(duration * fps)`` frames (at least one).
+    crossfade
+        Fraction of each phone half over which neighbouring clips are blended (see
+        :func:`blend_weights`).
+    """
+    if not fps > 0:
+        raise ValueError(f"fps must be positive, not {fps}")
+    timeline = phone_timeline(segmentation)
+    if len(timeline) != len(selection):
+        raise ValueError(f"the selection has {len(selection)} positions but the segmentation {len(timeline)} phones; "
+                         "select() and plan() must be given the same segmentation")
+    bounds = timeline.bounds
+    n_out = max(1, int(round(bounds[-1] * fps)))
+    times = (np.arange(n_out) + 0.5) / fps
+    phone = np.clip(np.searchsorted(bounds, times, side="right") - 1, 0, len(timeline) - 1)
+    length = bounds[phone + 1] - bounds[phone]
+    u = np.where(length > 0, (times - bounds[phone]) / np.where(length > 0, length, 1), 0.5)
+    u = np.clip(u, 0.0, 1.0)
+
+    before_middle = u < 0.5
+    neighbour = np.where(before_middle, phone - 1, phone + 1)
+    exists = (neighbour >= 0) & (neighbour < len(timeline))
+    neighbour = np.clip(neighbour, 0, len(timeline) - 1)
+    neighbour_weight = np.where(exists, blend_weights(u, crossfade), 0.0)
+
+    centre_frames = _shown_frames(subject, selection.clips[phone], np.full(n_out, CENTRE), u)
+    role = np.where(before_middle, RIGHT, LEFT)  # the previous clip shows this phone as its right one
+    neighbour_frames = _shown_frames(subject, selection.clips[neighbour], role, u)
+    neighbour_frames = np.where(exists, neighbour_frames, centre_frames)
+
+    sources = np.stack([centre_frames, neighbour_frames], axis=1)
+    weights = np.stack([1.0 - neighbour_weight, neighbour_weight], axis=1).astype(np.float32)
+    lip = np.einsum("nk,nkd->nd", weights, subject.frames.lip[sources]).astype(np.float32)
+    return MouthPlan(float(fps), sources, weights, lip)
+
+
+def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Global subject frames shown by ``clips`` at relative position ``u`` of their phone ``role``."""
+    table = subject.clips
+    start = table.bounds[clips, role]
+    end = table.bounds[clips, role + 1]
+    video = table.video[clips]
+    local = frame_at(start, end, u, subject.video_frames[video])
+    return local + subject.video_offsets[video]
