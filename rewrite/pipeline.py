@@ -8,7 +8,11 @@ progress callback raising :class:`rewrite.errors.Canceled` stops the work at the
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
+import shutil
+import tempfile
 from collections import Counter
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -17,6 +21,8 @@ from pathlib import Path
 import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
+from rewrite.composite import footage_fps, render
+from rewrite.errors import SubjectError, UserError
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
 from rewrite.subject import Subject, build
@@ -111,7 +117,8 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     segmentation = segment(audio, transcript)
     report(progress, "segment", 1.0)
     chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
-    mouth_plan = plan(subject, chosen, segmentation, output_fps(subject))
+    fps = footage_fps(background) if background is not None else output_fps(subject)
+    mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
 
     out_path.parent.mkdir(parents=True, exist_ok=True)
@@ -122,7 +129,8 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     }
     artifacts["selection.json"].write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
                                            encoding="utf-8")
-    render_mouths(subject, mouth_plan, audio, out_path, progress=progress)
+    artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
+                            progress=progress))
     return DubResult(out_path, artifacts, chosen, mouth_plan)
 
 
@@ -146,3 +154,115 @@ def render_mouths(subject: Subject, mouth_plan: MouthPlan, audio: str | Path, ou
                 report(progress, "render", i / n)
     report(progress, "render", 1.0)
     return out_path
+
+
+# ---------------------------------------------------------------------------- one shot (rewrite run)
+
+SUBJECT_CACHE_ENV = "REWRITE_CACHE_DIR"
+"""Environment variable naming the directory of cached subjects (default: the user cache dir)."""
+
+# What a subject build depends on besides its inputs: the code of the stages that build it.
+_BUILD_PACKAGES = ("media", "audio", "face", "subject")
+
+
+def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *,
+        video_transcripts: Sequence[str | None] | None = None, audio_transcript: str | None = None,
+        cache_dir: str | Path | None = None, progress: ProgressFn | None = None, **dub_options) -> DubResult:
+    """One shot: build the subject of ``videos`` (or reuse the cached one), then :func:`dub` ``audio``.
+
+    The subject is cached under ``cache_dir`` by a content hash of the videos and transcripts and
+    of the code and models that build it (:func:`subject_cache_key`), so running again on the same
+    footage skips straight to dubbing, while a changed file, transcript, model or build code
+    builds afresh. A build that fails or is cancelled leaves nothing in the cache.
+
+    Parameters
+    ----------
+    videos
+        The footage of the subject.
+    audio
+        The new audio.
+    out_path
+        The mp4 to write.
+    video_transcripts
+        One plain-text transcript or None per video.
+    audio_transcript
+        Plain text of ``audio``.
+    cache_dir
+        Where subjects are cached; default ``$REWRITE_CACHE_DIR`` or ``~/.cache/video-rewrite/subjects``.
+    progress
+        Stages ``segment``, ``track``, ``index`` (only when building), then those of :func:`dub`.
+    **dub_options
+        ``alpha``, ``background``, ``debug``: see :func:`dub`.
+    """
+    subject_dir = cached_subject(videos, video_transcripts, cache_dir=cache_dir, progress=progress)
+    return dub(subject_dir, audio, out_path, transcript=audio_transcript, progress=progress, **dub_options)
+
+
+def default_cache_dir() -> Path:
+    """``$REWRITE_CACHE_DIR``, else ``$XDG_CACHE_HOME/video-rewrite/subjects`` (``~/.cache`` by default)."""
+    if os.environ.get(SUBJECT_CACHE_ENV):
+        return Path(os.environ[SUBJECT_CACHE_ENV])
+    base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "video-rewrite" / "subjects"
+
+
+def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None) -> str:
+    """Hex digest naming the subject that ``videos`` with ``transcripts`` build with this code and models.
+
+    Covers each video's bytes and transcript in order, the package version, the subject format
+    version, every shipped model file and the source of the stages that build a subject.
+    """
+    from rewrite import __version__
+    from rewrite.media._container import check_file
+    from rewrite.resources import models_dir
+    from rewrite.subject import FORMAT, VERSION
+
+    if transcripts is not None and len(transcripts) != len(videos):
+        raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video (or none)")
+    digest = hashlib.sha256(f"{__version__}\0{FORMAT}\0{VERSION}\0".encode())
+    for i, video in enumerate(videos):
+        _hash_file(digest, check_file(video))
+        text = transcripts[i] if transcripts is not None else None
+        digest.update(b"\0none\0" if text is None else b"\0text\0" + text.encode("utf-8") + b"\0")
+    package = Path(__file__).resolve().parent
+    code = sorted(p for name in _BUILD_PACKAGES for p in (package / name).rglob("*.py"))
+    for path in code + sorted(p for p in models_dir().rglob("*") if p.is_file()):
+        digest.update(path.name.encode() + b"\0")
+        _hash_file(digest, path)
+    return digest.hexdigest()[:32]
+
+
+def _hash_file(digest, path: Path) -> None:
+    with path.open("rb") as handle:
+        for block in iter(lambda: handle.read(1 << 20), b""):
+            digest.update(block)
+
+
+def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None = None, *,
+                   cache_dir: str | Path | None = None, progress: ProgressFn | None = None) -> Path:
+    """The cached subject directory of ``videos``, built first if it is not in the cache yet.
+
+    Built in a private temporary directory beside the cache entry and renamed into place, so a
+    failed build leaves nothing behind and two concurrent runs cannot see a half-built subject
+    (the second to finish keeps the first's result).
+    """
+    root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    target = root / subject_cache_key(videos, transcripts)
+    try:
+        Subject.load(target)
+        return target
+    except SubjectError:
+        if target.exists():  # damaged or from another format: rebuild it
+            shutil.rmtree(target, ignore_errors=True)
+    root.mkdir(parents=True, exist_ok=True)
+    partial = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=root))
+    try:
+        build_subject(videos, partial / "subject", transcripts=transcripts, progress=progress)
+        try:
+            os.rename(partial / "subject", target)
+        except OSError:
+            if not target.exists():
+                raise
+    finally:
+        shutil.rmtree(partial, ignore_errors=True)
+    return target

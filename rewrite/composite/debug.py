@@ -24,8 +24,9 @@ from rewrite.media import VideoWriter
 
 KINDS = ("side_by_side", "mask_overlay", "contact_sheet")
 CONTACT_SHEET_FRAMES = 12
-_CROP_SCALE = 1.6   # crop side in multiples of the mouth region's larger side
-_TILE = 220         # contact-sheet tile side in pixels
+_CROP_SCALE = 1.1   # crop side in multiples of the mouth region's larger side
+_TILE = 200         # contact-sheet tile side in pixels
+_PER_LINE = 2       # sampled frames side by side on one line of the contact sheet
 
 
 def debug_paths(out_path: Path, kinds: Collection[str]) -> dict[str, Path]:
@@ -69,17 +70,25 @@ def tile(image: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
 
 
 def contact_sheet(rows: list[tuple[str, list[np.ndarray]]], columns: tuple[str, ...]) -> np.ndarray:
-    """Stack labelled rows of equal-size tiles into one image with a header line."""
-    header = np.full((28, _TILE * len(columns) + 150, 3), 255, np.uint8)
-    for i, name in enumerate(columns):
-        cv2.putText(header, name, (150 + i * _TILE + 8, 20), cv2.FONT_HERSHEY_SIMPLEX, 0.55, (0, 0, 0), 1, cv2.LINE_AA)
-    lines = [header]
-    for label, tiles in rows:
-        margin = np.full((_TILE, 150, 3), 255, np.uint8)
+    """Lay labelled groups of equal-size tiles out, :data:`_PER_LINE` groups per line, under a header."""
+    label_width = 110
+    group_width = label_width + _TILE * len(columns)
+
+    def group(label: str, tiles: list[np.ndarray]) -> np.ndarray:
+        margin = np.full((_TILE, label_width, 3), 255, np.uint8)
         for j, text in enumerate(label.split("\n")):
-            cv2.putText(margin, text, (8, 30 + 24 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
-        lines.append(np.hstack([margin] + tiles))
-    return np.vstack(lines)
+            cv2.putText(margin, text, (8, 30 + 22 * j), cv2.FONT_HERSHEY_SIMPLEX, 0.5, (0, 0, 0), 1, cv2.LINE_AA)
+        return np.hstack([margin] + tiles)
+
+    header = np.full((28, group_width * _PER_LINE, 3), 255, np.uint8)
+    for g in range(_PER_LINE):
+        for i, name in enumerate(columns):
+            cv2.putText(header, name, (g * group_width + label_width + i * _TILE + 8, 20), cv2.FONT_HERSHEY_SIMPLEX,
+                        0.55, (0, 0, 0), 1, cv2.LINE_AA)
+    groups = [group(label, tiles) for label, tiles in rows]
+    groups += [np.full_like(groups[0], 255)] * (-len(groups) % _PER_LINE)
+    lines = [np.hstack(groups[i:i + _PER_LINE]) for i in range(0, len(groups), _PER_LINE)]
+    return np.vstack([header] + lines)
 
 
 class DebugOutputs:

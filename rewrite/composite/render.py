@@ -24,7 +24,7 @@ from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mou
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
-from rewrite.errors import NoFaceError, UserError
+from rewrite.errors import NoFaceError, NoVideoStreamError, UserError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
@@ -117,6 +117,15 @@ def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present
     for i in np.flatnonzero(present):
         out[i] = landmarks_in_mouth(to_reference[i], landmarks[i])
     return out
+
+
+def footage_fps(path: str | Path) -> float:
+    """Frame rate of a background video: the rate a dub with ``--background`` is rendered at."""
+    info = probe(path)
+    if info.video is None:
+        raise NoVideoStreamError(f"{path}: has no video stream, so it cannot be the background; "
+                                 "give a video of the person")
+    return float(info.video.fps)
 
 
 def frames_needed(duration: float, fps: float) -> int:
@@ -297,7 +306,8 @@ def render(subject, plan, audio, out_path, *, background: str | Path | Footage |
     Returns
     -------
     dict
-        Debug output kind -> path written.
+        The debug outputs written, by name (``side_by_side.mp4``, ``mask_overlay.mp4``,
+        ``contact_sheet.png``) -> path.
     """
     out_path = Path(out_path)
     paths = debug_paths(out_path, debug)
@@ -321,7 +331,7 @@ def render(subject, plan, audio, out_path, *, background: str | Path | Footage |
             writer.write(result)
             outputs.add(n, original, result, composite)
     report(progress, "render", 1.0)
-    return paths
+    return {f"{kind}{path.suffix}": path for kind, path in paths.items()}
 
 
 def _fit_plan(plan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
