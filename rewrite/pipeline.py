@@ -134,28 +134,6 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     return DubResult(out_path, artifacts, chosen, mouth_plan)
 
 
-def render_mouths(subject: Subject, mouth_plan: MouthPlan, audio: str | Path, out_path: Path, *,
-                  progress: ProgressFn | None = None) -> Path:
-    """A video of the planned pose-normalised mouth images themselves, with the new audio.
-
-    What the plan looks like before any compositing: each output frame is the blend of its
-    source mouth images by the plan's weights.
-    """
-    from rewrite.media import VideoWriter
-
-    height, width = subject.mouth_shape[:2]
-    n = len(mouth_plan)
-    with VideoWriter(out_path, mouth_plan.fps, width, height, audio=audio) as writer:
-        for i in range(n):
-            images = subject.mouth_images(mouth_plan.sources[i]).astype(np.float32)
-            frame = np.tensordot(mouth_plan.weights[i], images, axes=1)
-            writer.write(np.clip(frame + 0.5, 0, 255).astype(np.uint8))
-            if i % 25 == 0:
-                report(progress, "render", i / n)
-    report(progress, "render", 1.0)
-    return out_path
-
-
 # ---------------------------------------------------------------------------- one shot (rewrite run)
 
 SUBJECT_CACHE_ENV = "REWRITE_CACHE_DIR"

@@ -102,30 +102,29 @@ class Selection:
 
 
 def lip_shape_distance(previous: np.ndarray, following: np.ndarray, overlap_weights: np.ndarray) -> np.ndarray:
-    """D_s of every pair of consecutive candidates, over the two phones they share.
+    """D_s of consecutive candidates, over the two phones they share.
 
     Parameters
     ----------
     previous
-        ``float[I, 3, S, 4]`` lip samples (left, centre, right phone) of the candidates for
-        position ``t - 1``, in units of the subject's lip scale.
+        ``float[..., 3, S, 4]`` lip samples (left, centre, right phone) of candidates for position
+        ``t - 1``, in units of the subject's lip scale.
     following
-        ``float[J, 3, S, 4]`` the same for position ``t``.
+        ``float[..., 3, S, 4]`` the same for position ``t``; broadcast against ``previous``
+        (``previous[:, None]`` and ``following[None]`` give all pairs).
     overlap_weights
-        ``float[2]`` weights of the two shared phones (target phones ``t - 1`` and ``t``); the
+        ``float[..., 2]`` weights of the two shared phones (target phones ``t - 1`` and ``t``): the
         target durations, so that a long phone counts for more of the visible mismatch.
 
     Returns
     -------
-    float32[I, J]
+    float32[...]
         Weighted mean over the shared samples of the Euclidean distance between the two
         candidates' 4-element lip vectors: the previous clip's centre and right phones against the
         following clip's left and centre phones, sample by sample.
     """
-    a = previous[:, None, 1:3]    # (I, 1, 2, S, 4)
-    b = following[None, :, 0:2]   # (1, J, 2, S, 4)
-    per_sample = np.sqrt(np.sum((a - b) ** 2, axis=-1))  # (I, J, 2, S)
-    return (per_sample.mean(axis=-1) @ overlap_weights).astype(np.float32)
+    per_sample = np.sqrt(np.sum((previous[..., 1:3, :, :] - following[..., 0:2, :, :]) ** 2, axis=-1))  # (..., 2, S)
+    return np.sum(per_sample.mean(axis=-1) * overlap_weights, axis=-1).astype(np.float32)
 
 
 def _triphone_codes(phones: np.ndarray) -> np.ndarray:
@@ -154,6 +153,48 @@ class _CandidateFinder:
         return hit
 
 
+def _target(segmentation: Segmentation) -> tuple[PhoneTimeline, np.ndarray]:
+    if not segmentation.phones and segmentation.duration <= 0:
+        raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
+    timeline = phone_timeline(segmentation)
+    return timeline, contexts(timeline.labels)
+
+
+def _overlap_weights(durations: np.ndarray) -> np.ndarray:
+    """``float[T - 1, 2]``: weights of target phones ``t - 1`` and ``t`` in the overlap of the clips
+    at positions ``t - 1`` and ``t``, for every ``t >= 1`` (proportional to duration)."""
+    shared = np.stack([durations[:-1], durations[1:]], axis=1)
+    total = shared.sum(axis=1, keepdims=True)
+    return np.where(total > 0, shared / np.where(total > 0, total, 1), 0.5)
+
+
+def _scaled_lips(subject: Subject) -> np.ndarray:
+    """Clip lip samples in units of the subject's lip spread, so the four components weigh alike."""
+    return subject.clips.lip / subject.lip_scale
+
+
+def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA) -> Selection:
+    """The :class:`Selection` of a given clip sequence: its D_p, D_s and fallbacks.
+
+    For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
+    the sequence of least cost.
+    """
+    timeline, target = _target(segmentation)
+    clips = np.asarray(clips, dtype=np.int64)
+    if len(clips) != len(target):
+        raise ValueError(f"{len(clips)} clips for {len(target)} target positions")
+    table = subject.clips
+    d_p = context_distance(table.phones[clips], target)
+    lips = _scaled_lips(subject)
+    d_s = np.zeros(len(clips), dtype=np.float32)
+    d_s[1:] = lip_shape_distance(lips[clips[:-1]], lips[clips[1:]], _overlap_weights(np.diff(timeline.bounds)))
+    pool = np.flatnonzero(table.usable)
+    target_codes = _triphone_codes(target)
+    fallback = _triphone_codes(table.phones[clips]) != target_codes
+    available = np.isin(target_codes, _triphone_codes(table.phones[pool]))
+    return Selection(timeline, target, clips, d_p, d_s, fallback, available, float(alpha))
+
+
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
            candidates: int = DEFAULT_CANDIDATES) -> Selection:
     """Choose the clip sequence minimising ``alpha * D_p + (1 - alpha) * D_s``.
@@ -178,27 +219,21 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
-    if not segmentation.phones and segmentation.duration <= 0:
-        raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
+    timeline, target = _target(segmentation)
     table = subject.clips
     pool = np.flatnonzero(table.usable)
     if len(pool) == 0:
         raise SubjectError(f"{subject.root}: no clip of this subject has a usable face in all its frames; "
                            "rebuild it from footage where the face is visible")
-    timeline = phone_timeline(segmentation)
-    target = contexts(timeline.labels)
-    durations = np.diff(timeline.bounds)
-    lips = table.lip / subject.lip_scale  # (C, 3, S, 4), comparable across the four components
+    overlap = _overlap_weights(np.diff(timeline.bounds))
+    lips = _scaled_lips(subject)
     finder = _CandidateFinder(table.phones, pool, candidates)
     successor = table.successors()
 
-    positions = len(target)
     sets: list[np.ndarray] = []
     back: list[np.ndarray] = []
-    d_p_sets: list[np.ndarray] = []
-    d_s_sets: list[np.ndarray] = []
-    cost = None
-    for t in range(positions):
+    cost = np.zeros(0)
+    for t in range(len(target)):
         best, best_d_p = finder.best(target[t])
         if t > 0:
             follow = successor[sets[-1]]
@@ -211,28 +246,17 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         if t == 0:
             cost = alpha * best_d_p
             back.append(np.full(len(best), -1))
-            d_s_sets.append(np.zeros(len(best), dtype=np.float32))
         else:
-            shared = durations[t - 1:t + 1]
-            weights = shared / shared.sum() if shared.sum() > 0 else np.full(2, 0.5)
-            d_s = lip_shape_distance(lips[sets[-1]], lips[best], weights)  # (I, J)
+            d_s = lip_shape_distance(lips[sets[-1]][:, None], lips[best][None], overlap[t - 1])  # (I, J)
             total = cost[:, None] + (1 - alpha) * d_s
             arg = np.argmin(total, axis=0)
-            cols = np.arange(len(best))
-            cost = total[arg, cols] + alpha * best_d_p
+            cost = total[arg, np.arange(len(best))] + alpha * best_d_p
             back.append(arg)
-            d_s_sets.append(d_s[arg, cols])
         sets.append(best)
-        d_p_sets.append(best_d_p)
 
-    path = np.empty(positions, dtype=np.int64)
+    path = np.empty(len(target), dtype=np.int64)
     path[-1] = int(np.argmin(cost))
-    for t in range(positions - 1, 0, -1):
+    for t in range(len(target) - 1, 0, -1):
         path[t - 1] = back[t][path[t]]
-    chosen = np.array([sets[t][path[t]] for t in range(positions)], dtype=np.int64)
-    d_p = np.array([d_p_sets[t][path[t]] for t in range(positions)], dtype=np.float32)
-    d_s = np.array([d_s_sets[t][path[t]] for t in range(positions)], dtype=np.float32)
-    target_codes = _triphone_codes(target)
-    fallback = _triphone_codes(table.phones[chosen]) != target_codes
-    available = np.isin(target_codes, _triphone_codes(table.phones[pool]))
-    return Selection(timeline, target, chosen, d_p, d_s, fallback, available, float(alpha))
+    chosen = np.array([sets[t][path[t]] for t in range(len(target))], dtype=np.int64)
+    return evaluate(subject, segmentation, chosen, alpha=alpha)

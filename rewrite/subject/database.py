@@ -317,14 +317,92 @@ class _Pending:
     segmentation: Segmentation | None = None
     track: object | None = None
 
+    def files(self, root: Path) -> dict[str, Path]:
+        return {"segmentation": root / "segmentation" / f"{self.id}.json",
+                "mouths": root / "mouths" / f"{self.id}.npy",
+                "track": root / "tracks" / f"{self.id}.npz",
+                "footage": root / "footage" / f"{self.id}{self.source.suffix.lower()}"}
+
+
+def _segment_video(source: Path, transcript: str | None, out: Path) -> Segmentation:
+    """Stage ``segment`` for one video (a process-pool job): phones of its soundtrack, saved."""
+    from rewrite.audio import segment
+
+    segmentation = segment(source, transcript)
+    segmentation.write(out)
+    return segmentation
+
+
+def _track_video(source: Path, files: dict[str, Path]):
+    """Stage ``track`` for one video (a process-pool job): face track and mouth images, saved,
+    and the footage copied."""
+    from rewrite.face import track_video
+
+    track = track_video(source, mouth_images=files["mouths"])
+    track.save(files["track"])
+    shutil.copyfile(source, files["footage"])
+    return track
+
+
+def _init_worker() -> None:
+    """One thread per worker process: the pool already uses every core."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
+def _run_stage(stage: str, job, items: list[_Pending], args: list[tuple], workers: int,
+               progress: ProgressFn | None, warnings: list[str], failures: list[UserError]) -> list:
+    """Run ``job(*args[i])`` for every item, in a process pool when ``workers > 1``.
+
+    A :class:`UserError` of one video leaves that video out (noted in ``warnings``) instead of
+    failing the whole build; its result is None. Anything else propagates.
+    """
+    results: list = [None] * len(items)
+
+    def settle(i: int, call) -> None:
+        try:
+            results[i] = call()
+        except UserError as error:
+            failures.append(error)
+            warnings.append(f"{items[i].source}: left out ({error})")
+
+    report(progress, stage, 0.0)
+    if workers <= 1 or len(items) <= 1:
+        for i, a in enumerate(args):
+            settle(i, lambda: job(*a))
+            report(progress, stage, (i + 1) / len(items))
+        return results
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor, as_completed
+
+    context = multiprocessing.get_context("forkserver")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+        futures = {pool.submit(job, *a): i for i, a in enumerate(args)}
+        try:
+            for done, future in enumerate(as_completed(futures), 1):
+                settle(futures[future], future.result)
+                report(progress, stage, done / len(items))
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+    return results
+
+
+def default_workers() -> int:
+    """Worker processes for a build: one per core (``REWRITE_WORKERS`` overrides)."""
+    value = os.environ.get("REWRITE_WORKERS")
+    return max(1, int(value)) if value and value.isdigit() else max(1, os.cpu_count() or 1)
+
 
 def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
-          append: bool = False, progress: ProgressFn | None = None) -> Subject:
+          append: bool = False, progress: ProgressFn | None = None, workers: int | None = None) -> Subject:
     """Build a subject directory from footage, or add footage to one (``append``).
 
     Stages reported to ``progress``: ``segment`` (phonemes of each video's audio, forced
     alignment when a transcript is given), ``track`` (face track and mouth images), ``index``
-    (clip table, coverage report).
+    (clip table, coverage report). Videos are processed in parallel worker processes.
 
     Parameters
     ----------
@@ -337,6 +415,8 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     append
         Add the videos to the subject in ``out_dir`` (created when missing). A video already in
         the subject (same content) is skipped with a warning.
+    workers
+        Worker processes; None for :func:`default_workers`.
 
     Raises
     ------
@@ -344,9 +424,10 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         When ``out_dir`` already holds something else, or none of the videos gives a usable clip.
     rewrite.errors.MediaError
         When a video cannot be read.
+    rewrite.errors.UserError
+        The first error of a video when every video failed (otherwise failed videos are left out
+        and listed in the subject's warnings).
     """
-    from rewrite.audio import segment
-    from rewrite.face import track_video
     from rewrite.media import probe
     from rewrite.subject.report import write_report
 
@@ -359,9 +440,8 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one (or None) per video")
     root = Path(out_dir)
     old = _existing(root, append)
-    infos = [probe(v) for v in videos]  # fail on unreadable media before any long work
-    for path, info in zip(videos, infos):
-        if info.video is None:
+    for path in videos:  # fail on unreadable media before any long work
+        if probe(path).video is None:
             raise NoVideoStreamError(f"{path}: has no video stream; a subject needs footage of the face")
 
     warnings: list[str] = []
@@ -384,55 +464,45 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         old.warnings = warnings
         return old
 
-    for sub in ("footage", "segmentation", "tracks", "mouths"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    created: list[Path] = []
+    workers = default_workers() if workers is None else max(1, workers)
+    created_dirs = [d for d in (root, *(root / sub for sub in ("footage", "segmentation", "tracks", "mouths")))
+                    if not d.exists()]
+    for d in created_dirs:
+        d.mkdir(parents=True)
     failures: list[UserError] = []
     try:
-        for i, item in enumerate(pending):
-            report(progress, "segment", i / len(pending))
-            try:
-                item.segmentation = segment(item.source, item.transcript)
-            except UserError as error:
-                failures.append(error)
-                warnings.append(f"{item.source}: left out ({error})")
-                continue
-            target = root / "segmentation" / f"{item.id}.json"
-            created.append(target)
-            item.segmentation.write(target)
-        pending = [item for item in pending if item.segmentation is not None]
-        report(progress, "segment", 1.0)
-        for i, item in enumerate(pending):
-            report(progress, "track", i / len(pending))
-            mouths = root / "mouths" / f"{item.id}.npy"
-            created.append(mouths)
-            try:
-                item.track = track_video(item.source, mouth_images=mouths)
-            except UserError as error:
-                failures.append(error)
-                warnings.append(f"{item.source}: left out ({error})")
-                for path in (mouths, root / "segmentation" / f"{item.id}.json"):
-                    path.unlink(missing_ok=True)
-                continue
-            track_path = root / "tracks" / f"{item.id}.npz"
-            created.append(track_path)
-            item.track.save(track_path)
-            footage = root / "footage" / f"{item.id}{item.source.suffix.lower()}"
-            created.append(footage)
-            shutil.copyfile(item.source, footage)
-        pending = [item for item in pending if item.track is not None]
+        segmentations = _run_stage("segment", _segment_video, pending,
+                                   [(p.source, p.transcript, p.files(root)["segmentation"]) for p in pending],
+                                   workers, progress, warnings, failures)
+        for item, segmentation in zip(pending, segmentations):
+            item.segmentation = segmentation
+        pending = [p for p in pending if p.segmentation is not None]
+        tracks = _run_stage("track", _track_video, pending, [(p.source, p.files(root)) for p in pending],
+                            workers, progress, warnings, failures)
+        for item, track in zip(pending, tracks):
+            item.track = track
+            if track is None:
+                _remove(item.files(root).values())
+        pending = [p for p in pending if p.track is not None]
         if not pending:
             raise failures[0]
-        report(progress, "track", 1.0)
         report(progress, "index", 0.0)
         subject = _write_index(root, old, pending, warnings)
         write_report(subject)
         report(progress, "index", 1.0)
         return subject
     except BaseException:
-        for path in created:
-            path.unlink(missing_ok=True)
+        for item in pending:
+            _remove(item.files(root).values())
+        for d in reversed(created_dirs):
+            if d.is_dir() and not any(d.iterdir()):
+                d.rmdir()
         raise
+
+
+def _remove(paths) -> None:
+    for path in paths:
+        path.unlink(missing_ok=True)
 
 
 def _existing(root: Path, append: bool) -> Subject | None:

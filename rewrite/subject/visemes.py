@@ -157,14 +157,15 @@ PHONE_DISTANCE = phone_distance_matrix()
 
 def context_distance(candidates: np.ndarray, target: np.ndarray, *,
                      distance: np.ndarray = PHONE_DISTANCE, weights: np.ndarray = CONTEXT_WEIGHTS) -> np.ndarray:
-    """D_p of many candidate contexts against one target context.
+    """D_p of candidate contexts against target contexts.
 
     Parameters
     ----------
     candidates
         ``int[C, 5]`` phone indices (left2, left, centre, right, right2) of the candidate clips.
     target
-        ``int[5]`` phone indices of the target position.
+        ``int[5]`` phone indices of one target position (every candidate against it), or
+        ``int[C, 5]``, one target per candidate (row against row).
     distance, weights
         Per-position phone distance (:func:`phone_distance_matrix`) and position weights.
 
@@ -173,5 +174,5 @@ def context_distance(candidates: np.ndarray, target: np.ndarray, *,
     float32[C]
         Weighted sum of per-position distances, in [0, 1]: 0 only for the same five phonemes.
     """
-    per_position = distance[target[None, :], candidates]  # (C, 5)
+    per_position = distance[target, candidates]  # (C, 5), broadcast
     return (per_position @ weights.astype(np.float32)).astype(np.float32)
