@@ -1,0 +1,310 @@
+"""Synthetic speech with exact phone timings, for training acoustic models (never shipped).
+
+    python -m rewrite.audio.synth --out /work/cache/synth
+
+Makes phonetically rich English sentences (a small grammar over a hand-picked vocabulary that
+covers all 39 phonemes, then a greedy choice of the sentences adding the most unseen
+triphones), has Debian's Festival speak each with several voices, and writes for every
+utterance ``<voice>/<name>.wav`` (16 kHz mono), ``<name>.TextGrid`` (words and phones in our
+phone set, the times Festival synthesised them at), ``<name>.txt`` (the sentence), and per voice
+a ``manifest.tsv`` (``name speaker gender voice text``) that :func:`rewrite.audio.corpus.textgrid_speech`
+reads. Festival's phones are its US "radio" set; :func:`rewrite.audio.phones.convert_intervals`
+maps them.
+
+Needs ``apt-get install festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k``.
+Deterministic: the same arguments give the same sentences; Festival gives the same audio.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import random
+import shutil
+import subprocess
+import tempfile
+import wave
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+from rewrite.audio.lexicon import Lexicon, default_lexicon
+from rewrite.audio.phones import SIL, convert_intervals
+from rewrite.audio.segmentation import Interval, Segmentation
+from rewrite.errors import UserError
+
+SAMPLE_RATE = 16000
+
+
+@dataclass(frozen=True)
+class Voice:
+    name: str
+    scheme: str  # the Festival command selecting it
+    gender: str
+
+
+VOICES: dict[str, Voice] = {
+    "slt": Voice("slt", "(voice_cmu_us_slt_arctic_hts)", "female"),  # festvox-us-slt-hts
+    "kal": Voice("kal", "(voice_kal_diphone)", "male"),              # festvox-kallpc16k
+    "ked": Voice("ked", "(voice_ked_diphone)", "male"),              # festvox-kdlpc16k
+}
+
+# --------------------------------------------------------------------------- sentences
+# A vocabulary chosen so that every phoneme, the rare ones too (ZH, OY, UH, NG, TH, DH, AW,
+# CH, JH, ER, HH, SH), occurs in several contexts. Verbs are (base, past).
+_NOUNS = """boy girl woman child teacher farmer doctor nurse singer judge king queen soldier sailor
+cook baker pilot driver neighbor mother father brother sister uncle family
+house garage kitchen church village bridge river ocean island mountain valley forest garden
+market school office harbor castle tower station desk chair table window door roof wall floor
+book letter paper picture treasure measure vision television machine engine wheel ship boat
+horse mouse dog cat bird fish wolf goat sheep cow lion tiger monkey rabbit turtle snake
+apple orange cheese bread sugar butter coffee juice soup cake cookie pepper onion potato
+coin toy voice noise oil joy point thumb finger foot tooth mouth voice leisure pleasure
+cloud thunder weather morning evening autumn summer winter spring month hour moment
+jacket shoe hat ring glove pocket bottle basket bag box cup plate spoon knife fork
+road path street corner fence gate hill cliff stone rock sand wood leaf branch flower
+song story answer question problem secret message reason idea theory picture puzzle""".split()
+_ADJECTIVES = """old young small large heavy light quick slow quiet loud happy hungry angry
+gentle strong weak thick thin smooth rough warm cold hot cool wet dry clean dirty bright dark
+red blue green yellow purple orange brown black white golden silver wooden yellow
+usual casual royal loyal noisy lazy busy early curious careful nervous famous strange
+beautiful ugly pretty tiny huge round sharp soft hard fresh rich poor empty full long
+tall short deep shallow broken shiny sticky sweet sour bitter foolish clever proud""".split()
+_VERBS = [
+    ("carry", "carried"), ("push", "pushed"), ("pull", "pulled"), ("watch", "watched"), ("catch", "caught"),
+    ("throw", "threw"), ("bring", "brought"), ("find", "found"), ("hide", "hid"), ("take", "took"),
+    ("give", "gave"), ("build", "built"), ("break", "broke"), ("fix", "fixed"), ("wash", "washed"),
+    ("paint", "painted"), ("cook", "cooked"), ("eat", "ate"), ("drink", "drank"), ("sing", "sang"),
+    ("bring", "brought"), ("enjoy", "enjoyed"), ("avoid", "avoided"), ("choose", "chose"), ("judge", "judged"),
+    ("measure", "measured"), ("treasure", "treasured"), ("touch", "touched"), ("reach", "reached"),
+    ("open", "opened"), ("close", "closed"), ("follow", "followed"), ("borrow", "borrowed"),
+    ("show", "showed"), ("hold", "held"), ("shake", "shook"), ("cut", "cut"), ("move", "moved"),
+    ("thank", "thanked"), ("join", "joined"), ("visit", "visited"), ("answer", "answered"),
+    ("heat", "heated"), ("hug", "hugged"), ("kick", "kicked"), ("lift", "lifted"), ("drop", "dropped"),
+    ("sell", "sold"), ("buy", "bought"), ("send", "sent"), ("read", "read"), ("write", "wrote"),
+    ("draw", "drew"), ("pour", "poured"), ("stir", "stirred"), ("chase", "chased"), ("greet", "greeted"),
+    ("mention", "mentioned"), ("notice", "noticed"), ("learn", "learned"), ("teach", "taught"),
+]
+_ADVERBS = """quickly slowly quietly loudly happily gently carefully early usually always never
+again today yesterday tomorrow outside inside together almost nearly suddenly""".split()
+_PREPOSITIONS = "in on under over behind beside near through across into toward with without after before".split()
+_NAMES = "John Mary Peter Susan George Julia Thomas Sarah Joseph Ruth Charles Nancy Roger Joyce".split()
+_DETERMINERS = "the a the this that every my your his her our their some".split()
+
+
+def _noun_phrase(rng: random.Random, det: str | None = None) -> str:
+    if det is None and rng.random() < 0.12:
+        return rng.choice(_NAMES)
+    det = det or rng.choice(_DETERMINERS)
+    words = [rng.choice(_ADJECTIVES)] if rng.random() < 0.55 else []
+    words.append(rng.choice(_NOUNS))
+    if det == "a" and words[0][0] in "aeiou":
+        det = "an"
+    return " ".join([det] + words)
+
+
+def _sentence(rng: random.Random) -> str:
+    """One sentence of the grammar; a few shapes so that prosody varies."""
+    base, past = rng.choice(_VERBS)
+    shape = rng.random()
+    if shape < 0.5:
+        words = [_noun_phrase(rng), past, _noun_phrase(rng)]
+        if rng.random() < 0.5:
+            words += [rng.choice(_PREPOSITIONS), _noun_phrase(rng)]
+        if rng.random() < 0.3:
+            words.append(rng.choice(_ADVERBS))
+        end = "."
+    elif shape < 0.65:
+        words, end = ["why did", _noun_phrase(rng), base, _noun_phrase(rng)], "?"
+    elif shape < 0.8:
+        words, end = ["please", base, _noun_phrase(rng), rng.choice(_PREPOSITIONS), _noun_phrase(rng)], "."
+    else:
+        words = ["there was", _noun_phrase(rng, "a"), rng.choice(_PREPOSITIONS), _noun_phrase(rng)]
+        if rng.random() < 0.5:
+            words += ["and", _noun_phrase(rng), past, rng.choice(_ADVERBS)]
+        end = "."
+    text = " ".join(words)
+    return text[0].upper() + text[1:] + end
+
+
+def _triphones(text: str, lexicon: Lexicon) -> set[str]:
+    """Triphones of the first dictionary pronunciation of every word, across word boundaries."""
+    phones = [SIL]
+    for entry in lexicon.transcribe(text).entries:
+        phones += list(entry.pronunciations[0]) if entry.pronunciations else []
+    phones.append(SIL)
+    return {"-".join(phones[i - 1:i + 2]) for i in range(1, len(phones) - 1)}
+
+
+def rich_sentences(count: int, *, seed: int = 1997, candidates: int = 20, lexicon: Lexicon | None = None) -> list[str]:
+    """``count`` distinct sentences chosen greedily for triphone coverage.
+
+    For each sentence, ``candidates`` random sentences of the grammar are drawn and the one
+    adding the most triphones not yet covered is kept (a cheap, deterministic version of the
+    usual greedy corpus design).
+    """
+    lexicon = lexicon or default_lexicon()
+    rng = random.Random(seed)
+    covered: set[str] = set()
+    chosen: list[str] = []
+    seen: set[str] = set()
+    while len(chosen) < count:
+        pool = [s for s in (_sentence(rng) for _ in range(candidates)) if s not in seen]
+        if not pool:
+            continue
+        best = max(pool, key=lambda s: len(_triphones(s, lexicon) - covered))
+        seen.add(best)
+        chosen.append(best)
+        covered |= _triphones(best, lexicon)
+    return chosen
+
+
+# --------------------------------------------------------------------------- Festival
+
+def _scheme_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"') + '"'
+
+
+def _festival_script(voice: Voice, jobs: Sequence[tuple[str, str]], directory: Path) -> str:
+    """A Festival script speaking every (name, text) and printing its words and segments."""
+    lines = [voice.scheme, "(define (show kind item start end) (format t \"%s\\t%s\\t%s\\t%s\\n\" kind (item.name item) start end))"]
+    for name, text in jobs:
+        wav = directory / f"{name}.wav"
+        lines += [
+            f"(set! utt (SynthText {_scheme_string(text)}))",
+            f"(utt.wave.resample utt {SAMPLE_RATE})",
+            f"(utt.save.wave utt {_scheme_string(str(wav))} 'riff)",
+            f"(format t \"UTT\\t{name}\\n\")",
+            "(mapcar (lambda (w) (show \"W\" w (item.feat w \"R:SylStructure.daughter1.daughter1.segment_start\")"
+            " (item.feat w \"R:SylStructure.daughtern.daughtern.end\"))) (utt.relation.items utt 'Word))",
+            "(mapcar (lambda (s) (show \"S\" s (item.feat s \"segment_start\") (item.feat s \"end\"))) (utt.relation.items utt 'Segment))",
+        ]
+    return "\n".join(lines) + "\n"
+
+
+def _parse_festival_output(stdout: str) -> dict[str, tuple[list[tuple[str, float, float]], list[tuple[str, float, float]]]]:
+    """``{name: (words, segments)}`` from the lines printed by :func:`_festival_script`."""
+    out: dict[str, tuple[list, list]] = {}
+    current = None
+    for line in stdout.splitlines():
+        fields = line.split("\t")
+        if fields[0] == "UTT" and len(fields) == 2:
+            current = out.setdefault(fields[1], ([], []))
+        elif fields[0] in ("W", "S") and len(fields) == 4 and current is not None:
+            item = (fields[1], float(fields[2]), float(fields[3]))
+            current[0 if fields[0] == "W" else 1].append(item)
+    return out
+
+
+def _wav_duration(path: Path) -> float:
+    with wave.open(str(path), "rb") as handle:
+        if handle.getframerate() != SAMPLE_RATE or handle.getnchannels() != 1:
+            raise RuntimeError(f"{path}: Festival wrote {handle.getframerate()} Hz x {handle.getnchannels()}, expected {SAMPLE_RATE} Hz mono")
+        return handle.getnframes() / SAMPLE_RATE
+
+
+def to_segmentation(words: list[tuple[str, float, float]], segments: list[tuple[str, float, float]],
+                    duration: float) -> Segmentation:
+    """A :class:`Segmentation` from Festival's words and radio-phone segments (clipped to the audio)."""
+    phones = [[label, start, min(end, duration)] for label, start, end in convert_intervals(segments, "arpabet")
+              if start < duration]
+    if phones and phones[-1][2] < duration:  # the wave runs on a little after the last segment
+        if phones[-1][0] == SIL:
+            phones[-1][2] = duration
+        else:
+            phones.append([SIL, phones[-1][2], duration])
+    return Segmentation(
+        [Interval(w.lower(), start, min(end, duration)) for w, start, end in words if end > start and start < duration],
+        [Interval(label, start, end) for label, start, end in phones if end > start],
+        duration,
+    )
+
+
+def synthesize(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -> int:
+    """Speak ``(name, text)`` pairs with ``voice`` into ``out_dir``; returns how many were written."""
+    if shutil.which("festival") is None:
+        raise UserError("festival is not installed: apt-get install festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    with tempfile.NamedTemporaryFile("w", suffix=".scm", delete=False) as script:
+        script.write(_festival_script(voice, sentences, out_dir))
+    try:
+        result = subprocess.run(["festival", "-b", script.name], capture_output=True, text=True, check=False)
+    finally:
+        Path(script.name).unlink()
+    timings = _parse_festival_output(result.stdout)
+    if result.returncode != 0 or not timings:
+        raise UserError(f"festival failed for voice {voice.name} (is its package installed?): {result.stderr.strip()[-500:]}")
+    rows = []
+    for name, text in sentences:
+        words, segments = timings[name]
+        seg = to_segmentation(words, segments, _wav_duration(out_dir / f"{name}.wav"))
+        seg.write(out_dir / f"{name}.TextGrid")
+        (out_dir / f"{name}.txt").write_text(text + "\n", encoding="utf-8")
+        rows.append({"name": name, "speaker": voice.name, "gender": voice.gender, "voice": voice.name, "text": text})
+    with (out_dir / "manifest.tsv").open("w", newline="", encoding="utf-8") as handle:
+        writer = csv.DictWriter(handle, fieldnames=list(rows[0]), delimiter="\t")
+        writer.writeheader()
+        writer.writerows(rows)
+    return len(rows)
+
+
+def plot_check(wav: Path, textgrid: Path, png: Path) -> Path:
+    """Spectrogram of one utterance with its phone boundaries and labels drawn on it.
+
+    For checking by eye that the synthesiser's reported timings fall on the acoustic
+    boundaries (needs matplotlib, the ``bench`` extra).
+    """
+    import librosa
+    import librosa.display
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from rewrite.audio.segmentation import read
+
+    audio, rate = librosa.load(str(wav), sr=SAMPLE_RATE)
+    seg = read(textgrid)
+    power = np.abs(librosa.stft(audio, n_fft=512, hop_length=80)) ** 2
+    fig, ax = plt.subplots(figsize=(max(8.0, seg.duration * 6), 4.5))
+    librosa.display.specshow(librosa.power_to_db(power, ref=np.max), sr=rate, hop_length=80, x_axis="time",
+                             y_axis="hz", ax=ax, cmap="magma")
+    ax.set_ylim(0, 6000)
+    for phone in seg.phones:
+        ax.axvline(phone.start, color="cyan", linewidth=0.8)
+        ax.text((phone.start + phone.end) / 2, 5600, phone.label, color="white", ha="center", fontsize=9)
+    for word in seg.words:
+        ax.text((word.start + word.end) / 2, 250, word.label, color="yellow", ha="center", fontsize=9)
+    ax.set_title(f"{wav.name}: Festival's phone boundaries (cyan)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+    return png
+
+
+def main(argv: Iterable[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description="Generate the synthetic training corpus (wav + TextGrid per utterance).")
+    parser.add_argument("--out", type=Path, required=True, help="output directory (outside the repository), e.g. /work/cache/synth")
+    parser.add_argument("--sentences", type=int, default=600, help="sentences per voice (default 600)")
+    parser.add_argument("--voices", default=",".join(VOICES), help=f"comma-separated voices (default {','.join(VOICES)})")
+    parser.add_argument("--seed", type=int, default=1997)
+    parser.add_argument("--plot", type=Path, help="also draw the first utterance of each voice as PNG files with this prefix")
+    args = parser.parse_args(list(argv) if argv is not None else None)
+    unknown = [v for v in args.voices.split(",") if v not in VOICES]
+    if unknown:
+        parser.error(f"unknown voices {unknown}; choose from {', '.join(VOICES)}")
+    sentences = rich_sentences(args.sentences, seed=args.seed)
+    jobs = [(f"{i:04d}", text) for i, text in enumerate(sentences)]
+    for name in args.voices.split(","):
+        voice = VOICES[name]
+        count = synthesize(voice, [(f"{voice.name}_{n}", text) for n, text in jobs], args.out / voice.name)
+        print(f"{voice.name} ({voice.gender}): {count} utterances in {args.out / voice.name}")
+        if args.plot:
+            first = args.out / voice.name / f"{voice.name}_{jobs[0][0]}"
+            print(plot_check(first.with_suffix(".wav"), first.with_suffix(".TextGrid"), Path(f"{args.plot}_{voice.name}.png")))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
