@@ -104,10 +104,14 @@ def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.nd
     height, width = shape
     kernel = np.exp(-np.sum((points[:, None] - points[None]) ** 2, axis=-1) / (2 * sigma * sigma))
     coefficients = np.linalg.solve(kernel + 1e-3 * np.eye(len(points)), shifts)
-    gy, gx = np.mgrid[0:height + _FIELD_STEP:_FIELD_STEP, 0:width + _FIELD_STEP:_FIELD_STEP].astype(np.float32)
-    grid = np.stack([gx, gy], axis=-1)
-    basis = np.exp(-np.sum((grid[:, :, None] - points[None, None]) ** 2, axis=-1) / (2 * sigma * sigma))
-    coarse = (basis @ coefficients).astype(np.float32)
+    # The Gaussian basis is separable: basis[i, j, k] = ey[i, k] * ex[j, k], so the coarse field
+    # is two small matrix products instead of a (rows, columns, points) array.
+    # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
+    gx = np.arange(-(-width // _FIELD_STEP)) * _FIELD_STEP + (_FIELD_STEP - 1) / 2
+    gy = np.arange(-(-height // _FIELD_STEP)) * _FIELD_STEP + (_FIELD_STEP - 1) / 2
+    ex = np.exp(-((gx[:, None] - points[None, :, 0]) ** 2) / (2 * sigma * sigma))
+    ey = np.exp(-((gy[:, None] - points[None, :, 1]) ** 2) / (2 * sigma * sigma))
+    coarse = np.stack([ey @ (ex * coefficients[:, d]).T for d in range(2)], axis=-1).astype(np.float32)
     full = cv2.resize(coarse, (coarse.shape[1] * _FIELD_STEP, coarse.shape[0] * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
     return full[:height, :width]
 

@@ -1,0 +1,326 @@
+"""Compositing quality and speed, ours side by side with a naive paste in the same run.
+
+Quality: a subject is built from GRID training clips (``bench/grid_split.py``); every held-out clip
+is then re-rendered *into itself* (its own footage as background, so the real frames are the ground
+truth) from two sources of mouths:
+
+- ``selected``: what a dub shows: its own audio and transcript segmented, clips selected from the
+  subject, time-aligned (the whole pipeline);
+- ``own``: the clip's own mouth images at the same frames (an oracle selection: what is left is
+  the compositing's own loss: two resamplings, colour matching, the mask).
+
+Each with two compositors: ``ours`` (feathered jaw mask, jaw warp, illumination matching, smoothed
+transforms) and ``naive`` (the same geometry, a hard mask, no jaw warp, no illumination matching).
+Per variant, over all frames with a face:
+
+- ``psnr``/``ssim`` of the mouth region (the background's own jaw region, identical for every
+  variant) against the real frames (composited frames before encoding);
+- ``seam``: mean squared luminance gradient on each variant's own mask boundary (the 0.5 contour
+  +-2 px, plus the soft edge for ours), divided by the same pixels' value in the untouched
+  frame: 1.0 means the boundary is as smooth as the real face there;
+- ``flicker``: RMS frame-to-frame change of the mean luminance of the mouth region, and the
+  background's own value on the same pixels.
+
+Speed: backgrounds of ``--speed-seconds`` at 360x288 and 1280x720 (held-out clips joined, scaled,
+letterboxed, tracked beforehand), mouths from the subject. In one run, alternating contenders so
+load hits them alike: ``ffmpeg`` (the bundled ffmpeg CLI decoding and re-encoding the background
+with the same x264 settings as :class:`rewrite.media.VideoWriter`), ``passthrough`` (our reader
+straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 100 fps at
+360x288 and >= 25 fps at 1280x720.
+
+    .venv/bin/python bench/composite.py [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import cv2  # noqa: E402
+import imageio_ffmpeg  # noqa: E402
+import numpy as np  # noqa: E402
+from skimage.metrics import structural_similarity  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
+
+from rewrite.audio import segment  # noqa: E402
+from rewrite.composite import mask  # noqa: E402
+from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image  # noqa: E402
+from rewrite.composite.render import (Background, Footage, library_from_tracks, render_frames,  # noqa: E402
+                                      subject_library)
+from rewrite.face import MOUTH_SIZE, track_video  # noqa: E402
+from rewrite.media import VideoReader, VideoWriter  # noqa: E402
+from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET  # noqa: E402
+from rewrite.pipeline import cached_subject  # noqa: E402
+from rewrite.select import select  # noqa: E402
+from rewrite.subject import Subject  # noqa: E402
+from rewrite.timing import plan  # noqa: E402
+
+COMPOSITORS = {"ours": {}, "naive": {"match_light": False, "feathered": False}}
+SPEED_SIZES = ((360, 288), (1280, 720))
+FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
+
+
+def transcripts(ids: list[str]) -> dict[str, str]:
+    """GRID transcripts from the corpus manifest."""
+    out = {}
+    with (GRID_DIR / "manifest.tsv").open(encoding="utf-8") as handle:
+        next(handle)
+        for line in handle:
+            fields = line.rstrip("\n").split("\t")
+            out[fields[0]] = fields[3]
+    return {i: out[i] for i in ids}
+
+
+# --- metrics -----------------------------------------------------------------------------------------
+
+def region_mask(to_reference: np.ndarray, landmarks: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """The background frame's own jaw region (hard, image pixels): where every variant is measured."""
+    in_mouth = landmarks_in_mouth(to_reference, landmarks)
+    soft = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), in_mouth, None)
+    warped = cv2.warpPerspective(soft, mouth_to_image(to_reference), (shape[1], shape[0]), flags=cv2.INTER_LINEAR)
+    return warped > 0.5
+
+
+def boundary_band(alpha_full: np.ndarray) -> np.ndarray:
+    """The mask boundary of a variant: its 0.5 contour +-2 px, plus its soft edge if it has one."""
+    hard = (alpha_full > 0.5).astype(np.uint8)
+    kernel = np.ones((5, 5), np.uint8)
+    band = cv2.dilate(hard, kernel) != cv2.erode(hard, kernel)
+    return band | ((alpha_full > 0.02) & (alpha_full < 0.98))
+
+
+def gradient_energy(gray: np.ndarray) -> np.ndarray:
+    gx = cv2.Sobel(gray, cv2.CV_32F, 1, 0, ksize=3)
+    gy = cv2.Sobel(gray, cv2.CV_32F, 0, 1, ksize=3)
+    return gx * gx + gy * gy
+
+
+class Scores:
+    """Accumulates one variant's metrics over frames and clips."""
+
+    def __init__(self) -> None:
+        self.sq_error = 0.0
+        self.pixels = 0
+        self.ssim: list[float] = []
+        self.seam_result = 0.0
+        self.seam_original = 0.0
+        self.flicker_terms: list[list[float]] = []  # squared frame-to-frame change: [result, background]
+        self._means: list[tuple[float, float]] = []
+
+    def add(self, original: np.ndarray, result: np.ndarray, region: np.ndarray, band: np.ndarray) -> None:
+        ys, xs = np.nonzero(region | band)
+        y0, y1, x0, x1 = ys.min(), ys.max() + 1, xs.min(), xs.max() + 1
+        o = cv2.cvtColor(original[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY).astype(np.float32)
+        r = cv2.cvtColor(result[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY).astype(np.float32)
+        reg, bnd = region[y0:y1, x0:x1], band[y0:y1, x0:x1]
+        diff = original[y0:y1, x0:x1][reg].astype(np.float64) - result[y0:y1, x0:x1][reg]
+        self.sq_error += float(np.sum(diff * diff))
+        self.pixels += diff.size
+        _, ssim_map = structural_similarity(o, r, data_range=255.0, full=True)
+        self.ssim.append(float(ssim_map[reg].mean()))
+        self.seam_result += float(gradient_energy(r)[bnd].mean())
+        self.seam_original += float(gradient_energy(o)[bnd].mean())
+        self._means.append((float(r[reg].mean()), float(o[reg].mean())))
+
+    def end_clip(self) -> None:
+        """Close a clip: its luminance means become flicker terms (no difference across clips)."""
+        if len(self._means) > 1:
+            change = np.diff(np.array(self._means), axis=0)
+            self.flicker_terms += (change * change).tolist()
+        self._means = []
+
+    def merge(self, other: Scores) -> None:
+        self.sq_error += other.sq_error
+        self.pixels += other.pixels
+        self.ssim += other.ssim
+        self.seam_result += other.seam_result
+        self.seam_original += other.seam_original
+        self.flicker_terms += other.flicker_terms
+
+    def summary(self) -> dict[str, float]:
+        terms = np.array(self.flicker_terms).reshape(-1, 2)
+        mse = self.sq_error / max(self.pixels, 1)
+        return {
+            "psnr": round(10 * np.log10(255.0 ** 2 / max(mse, 1e-9)), 2),
+            "ssim": round(float(np.mean(self.ssim)), 4),
+            "seam": round(self.seam_result / max(self.seam_original, 1e-9), 3),
+            "flicker": round(float(np.sqrt(terms[:, 0].mean())), 3),
+            "flicker_background": round(float(np.sqrt(terms[:, 1].mean())), 3),
+            "frames": len(self.ssim),
+        }
+
+
+def score_variant(footage: Footage, library, sources: np.ndarray, weights: np.ndarray, options: dict) -> Scores:
+    """Re-render ``footage`` into itself with one mouth source and compositor; score every frame."""
+    scores = Scores()
+    track = footage.track
+    frames = np.arange(len(sources))
+    background = Background(footage, frames)
+    for n, (original, result, composite) in enumerate(render_frames(background, library, sources, weights, **options)):
+        if composite.roi is None:
+            continue
+        region = region_mask(track.to_reference[n], track.landmarks[n], original.shape[:2])
+        alpha = np.zeros(original.shape[:2], np.float32)
+        x0, y0, x1, y1 = composite.roi
+        alpha[y0:y1, x0:x1] = composite.alpha
+        scores.add(original, result, region, boundary_band(alpha))
+    scores.end_clip()
+    return scores
+
+
+# --- quality -----------------------------------------------------------------------------------------
+
+def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path) -> dict[str, dict[str, float]]:
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    totals = {f"{source}/{name}": Scores() for source in ("selected", "own") for name in COMPOSITORS}
+    for clip in held:
+        video = GRID_DIR / "video" / f"{clip}.mp4"
+        mouths_path = work / f"{clip}.mouths.npy"
+        track = track_video(video, mouth_images=mouths_path)
+        footage = Footage(video, track)
+        n = len(track.present)
+        segmentation = segment(video, text[clip])
+        selection = select(subject, segmentation)
+        mouth_plan = plan(subject, selection, segmentation, track.fps)
+        sources = np.asarray(mouth_plan.sources)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
+        weights = np.asarray(mouth_plan.weights, np.float32)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
+        selected = subject_library(subject, tracks, sources)
+        own_images = np.load(mouths_path, mmap_mode="r")
+        own = library_from_tracks(lambda f, m=own_images: m[np.asarray(f)], [track], [0], np.arange(n))
+        own_sources = np.stack([np.arange(n)] * 2, axis=1)
+        own_weights = np.tile(np.array([[1.0, 0.0]], np.float32), (n, 1))
+        for name, options in COMPOSITORS.items():
+            totals[f"selected/{name}"].merge(score_variant(footage, selected, sources, weights, options))
+            totals[f"own/{name}"].merge(score_variant(footage, own, own_sources, own_weights, options))
+        print(f"  {clip}: scored", file=sys.stderr)
+    return {name: scores.summary() for name, scores in totals.items()}
+
+
+# --- speed ---------------------------------------------------------------------------------------------
+
+def make_background(ids: list[str], size: tuple[int, int], seconds: float, out: Path) -> int:
+    """Join GRID clips (scaled and letterboxed to ``size``) into ``seconds`` of background; returns frames."""
+    width, height = size
+    written = 0
+    with VideoWriter(out, 25, width, height) as writer:
+        while written < seconds * 25:
+            for clip in ids:
+                with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
+                    for frame in reader:
+                        scale = min(width / frame.shape[1], height / frame.shape[0])
+                        w, h = int(round(frame.shape[1] * scale)), int(round(frame.shape[0] * scale))
+                        big = cv2.resize(frame, (w, h), interpolation=cv2.INTER_CUBIC)
+                        left, top = (width - w) // 2, (height - h) // 2
+                        writer.write(cv2.copyMakeBorder(big, top, height - h - top, left, width - w - left,
+                                                        cv2.BORDER_REPLICATE))
+                        written += 1
+                if written >= seconds * 25:
+                    break
+    return written
+
+
+def time_ffmpeg(path: Path, out: Path) -> float:
+    start = time.perf_counter()
+    subprocess.run([FFMPEG, "-loglevel", "error", "-y", "-i", str(path), "-an", "-c:v", "libx264", "-preset",
+                    DEFAULT_PRESET, "-crf", str(DEFAULT_CRF), "-pix_fmt", "yuv420p", str(out)], check=True)
+    return time.perf_counter() - start
+
+
+def time_passthrough(path: Path, out: Path) -> float:
+    start = time.perf_counter()
+    with VideoReader(path) as reader, VideoWriter(out, reader.fps, reader.width, reader.height) as writer:
+        for frame in reader:
+            writer.write(frame)
+    return time.perf_counter() - start
+
+
+def time_render(background: Background, library, sources, weights, out: Path) -> float:
+    track = background.footage.track
+    start = time.perf_counter()
+    with VideoWriter(out, track.fps, track.width, track.height) as writer:
+        for _, result, _ in render_frames(background, library, sources, weights):
+            writer.write(result)
+    return time.perf_counter() - start
+
+
+def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work: Path) -> list[dict]:
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    rows = []
+    for size in SPEED_SIZES:
+        path = work / f"background_{size[0]}x{size[1]}.mp4"
+        n = make_background(held, size, seconds, path)
+        footage = Footage(path, track_video(path))
+        # mouths: the subject's frames in order, cross-faded with a neighbour (as a plan does)
+        frames = np.arange(n) % len(subject.frames.present)
+        sources = np.stack([frames, (frames + 1) % len(subject.frames.present)], axis=1)
+        weights = np.tile(np.array([[0.7, 0.3]], np.float32), (n, 1))
+        library = subject_library(subject, tracks, sources)
+        background = Background(footage, np.arange(n))
+        times = {"ffmpeg": [], "passthrough": [], "render": []}
+        for _ in range(repeats):
+            times["ffmpeg"].append(time_ffmpeg(path, work / "ffmpeg.mp4"))
+            times["passthrough"].append(time_passthrough(path, work / "pass.mp4"))
+            times["render"].append(time_render(background, library, sources, weights, work / "render.mp4"))
+        best = {name: min(values) for name, values in times.items()}
+        rows.append({"size": f"{size[0]}x{size[1]}", "frames": n,
+                     **{f"{name}_fps": round(n / t, 1) for name, t in best.items()},
+                     "render_vs_ffmpeg": round(best["ffmpeg"] / best["render"], 2),
+                     "render_vs_passthrough": round(best["passthrough"] / best["render"], 2)})
+        print(f"  speed {size}: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--subject-clips", type=int, default=40)
+    parser.add_argument("--held-out", type=int, default=8)
+    parser.add_argument("--speed-seconds", type=float, default=8.0)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--cache-dir", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-bench-subjects")
+    parser.add_argument("--json", type=Path, help="also write the figures here")
+    args = parser.parse_args()
+
+    train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]
+    held = held_out_ids()[: args.held_out]
+    text = transcripts(train + held)
+    started = time.perf_counter()
+    subject_dir = cached_subject([GRID_DIR / "video" / f"{i}.mp4" for i in train], [text[i] for i in train],
+                                 cache_dir=args.cache_dir)
+    subject = Subject.load(subject_dir)
+    print(f"subject of {len(train)} clips ready in {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    with tempfile.TemporaryDirectory(prefix="rewrite-bench-composite-") as tmp:
+        work = Path(tmp)
+        figures = {"quality": quality(subject, held, text, work),
+                   "speed": speed(subject, held[:4], args.speed_seconds, args.repeats, work)}
+
+    print(f"\nQuality: {len(held)} held-out GRID clips re-rendered into themselves; subject of {len(train)} training clips\n")
+    print("| mouths | compositor | PSNR mouth (dB) | SSIM mouth | seam (1 = invisible) | flicker (background) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    for name, row in figures["quality"].items():
+        source, compositor = name.split("/")
+        print(f"| {source} | {compositor} | {row['psnr']:.2f} | {row['ssim']:.3f} | {row['seam']:.2f} | "
+              f"{row['flicker']:.2f} ({row['flicker_background']:.2f}) |")
+    print("\nSpeed (best of repeats, frames/s; ratios measured side by side in this run)\n")
+    print("| size | frames | ffmpeg decode+encode | our reader+writer | render | render / ffmpeg | render / passthrough |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for row in figures["speed"]:
+        print(f"| {row['size']} | {row['frames']} | {row['ffmpeg_fps']} | {row['passthrough_fps']} | "
+              f"{row['render_fps']} | {row['render_vs_ffmpeg']} | {row['render_vs_passthrough']} |")
+    if args.json:
+        args.json.write_text(json.dumps(figures, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
