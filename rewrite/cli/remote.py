@@ -1,12 +1,203 @@
-"""``rewrite remote ...``."""
+"""``rewrite remote ...``: the HTTP service from the shell, through :mod:`rewrite.client`.
+
+Imports only the client (httpx), never the pipeline. Records are printed as JSON on stdout,
+progress bars go to stderr.
+"""
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Any
 
-from rewrite.cli.common import not_available
+from rewrite.cli.common import CliContext, existing_file
+from rewrite.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("remote", help="talk to a running service from the shell", description="talk to a running service from the shell.")
-    parser.set_defaults(func=not_available("remote", "the service has not landed"))
+    parser = sub.add_parser(
+        "remote", help="talk to a running service from the shell",
+        description="Talk to a running `rewrite serve` from the shell: upload footage as a subject, dub audio "
+                    "files, follow and download jobs. Records are printed as JSON.")
+    parser.add_argument("--url", default=os.environ.get("REWRITE_URL", "http://127.0.0.1:8000"),
+                        help="the service (REWRITE_URL; default http://127.0.0.1:8000)")
+    parser.add_argument("--api-key", default=os.environ.get("REWRITE_API_KEY"),
+                        help="your API key (REWRITE_API_KEY)")
+    commands = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=type(parser))
+    parser.set_defaults(func=lambda args, ctx: parser.print_help() or 2)
+
+    subject = commands.add_parser("subject", help="subjects: footage of a person").add_subparsers(
+        title="subject commands", metavar="COMMAND", parser_class=type(parser))
+    create = subject.add_parser("create", help="upload footage and analyse it")
+    create.add_argument("videos", nargs="+", type=existing_file, metavar="VIDEO")
+    create.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
+                        help="transcript of each video, in order (give it once per video, or not at all)")
+    create.add_argument("--name", help="a name to recognise the subject by")
+    create.add_argument("--no-wait", action="store_true", help="return at once instead of waiting for the analysis")
+    create.set_defaults(func=_subject_create)
+    for name, func, help_text in (("show", _subject_show, "a subject with its coverage report"),
+                                  ("delete", _subject_delete, "delete a subject and its footage")):
+        command = subject.add_parser(name, help=help_text)
+        command.add_argument("subject_id")
+        command.set_defaults(func=func)
+    subject.add_parser("list", help="your subjects").set_defaults(func=_subject_list)
+
+    dub = commands.add_parser("dub", help="dub one audio file with a subject")
+    dub.add_argument("subject_id")
+    dub.add_argument("audio", type=existing_file)
+    dub.add_argument("--transcript", type=existing_file, metavar="FILE", help="what is said in the audio")
+    _dub_options(dub)
+    dub.add_argument("-o", "--output", type=Path, metavar="OUT.mp4", help="download the result here")
+    dub.set_defaults(func=_dub)
+
+    batch = commands.add_parser("batch", help="dub many audio files with a subject")
+    batch.add_argument("subject_id")
+    batch.add_argument("audios", nargs="+", type=existing_file, metavar="AUDIO")
+    batch.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
+                       help="transcript of each audio file, in order (once per file, or not at all)")
+    _dub_options(batch)
+    batch.add_argument("-o", "--output-dir", type=Path, metavar="DIR",
+                       help="download the results here, named after the audio files")
+    batch.set_defaults(func=_batch)
+
+    job = commands.add_parser("job", help="jobs: follow, cancel, download").add_subparsers(
+        title="job commands", metavar="COMMAND", parser_class=type(parser))
+    show = job.add_parser("show", help="a job's state")
+    show.add_argument("job_id")
+    show.add_argument("--wait", action="store_true", help="wait until it ends")
+    show.set_defaults(func=_job_show)
+    listing = job.add_parser("list", help="your jobs, newest first")
+    listing.add_argument("--state", help="comma-separated states (queued,running,succeeded,failed,canceled)")
+    listing.add_argument("--subject", dest="subject_id")
+    listing.add_argument("--batch", dest="batch_id")
+    listing.add_argument("--limit", type=int, default=20)
+    listing.set_defaults(func=_job_list)
+    cancel = job.add_parser("cancel", help="cancel a job")
+    cancel.add_argument("job_id")
+    cancel.set_defaults(func=_job_cancel)
+    download = job.add_parser("download", help="save a job's mp4, or an artifact with --artifact")
+    download.add_argument("job_id")
+    download.add_argument("output", type=Path)
+    download.add_argument("--artifact", metavar="NAME", help="e.g. alignment.TextGrid, selection.json")
+    download.set_defaults(func=_job_download)
+
+
+def _dub_options(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--alpha", type=float, help="selection weight of phoneme context vs lip shape (0..1)")
+    parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
+    parser.add_argument("--debug", metavar="NAMES", help="comma-separated debug outputs (side_by_side, ...)")
+    parser.add_argument("--webhook-url", help="POSTed (signed) when each job ends")
+    parser.add_argument("--no-wait", action="store_true", help="return at once instead of waiting")
+
+
+def _client(args: argparse.Namespace) -> Any:
+    from rewrite.client import Client
+
+    return Client(args.url, api_key=args.api_key)
+
+
+def _print(record: dict[str, Any]) -> None:
+    json.dump(record, sys.stdout, indent=1)
+    sys.stdout.write("\n")
+
+
+def _options(args: argparse.Namespace) -> dict[str, Any]:
+    return {"alpha": args.alpha, "background": args.background, "debug": args.debug, "webhook_url": args.webhook_url}
+
+
+def _check(job: Any) -> None:
+    if job.state == "failed":
+        raise UserError(f"job {job.id} failed: {job.error.message} ({job.error.code})")
+    if job.state == "canceled":
+        raise UserError(f"job {job.id} was canceled")
+
+
+def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        subject = client.subjects.create(args.videos, transcripts=args.transcript, name=args.name)
+        if not args.no_wait:
+            subject = client.subjects.wait(subject.id, progress=not ctx.quiet)
+            _check(subject.job)
+        _print(subject.raw)
+    return 0
+
+
+def _subject_show(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        _print(client.subjects.get(args.subject_id).raw)
+    return 0
+
+
+def _subject_list(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        _print({"items": [s.raw for s in client.subjects.list(limit=100).items]})
+    return 0
+
+
+def _subject_delete(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        client.subjects.delete(args.subject_id)
+    return 0
+
+
+def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        job = client.jobs.create(args.subject_id, args.audio, args.transcript, **_options(args))
+        if not args.no_wait:
+            job = client.jobs.wait(job.id, progress=not ctx.quiet)
+            _check(job)
+            if args.output is not None:
+                client.jobs.download(job.id, args.output)
+        _print(job.raw)
+    return 0
+
+
+def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        batch = client.batches.create(args.subject_id, args.audios, transcripts=args.transcript, **_options(args))
+        if not args.no_wait:
+            batch = client.batches.wait(batch.id, progress=not ctx.quiet)
+            if args.output_dir is not None:
+                args.output_dir.mkdir(parents=True, exist_ok=True)
+                for audio, job in zip(args.audios, batch.jobs):
+                    if job.state == "succeeded":
+                        client.jobs.download(job.id, args.output_dir / f"{audio.stem}.mp4")
+        _print(batch.raw)
+        failed = [job for job in batch.jobs if job.state != "succeeded"]
+    if not args.no_wait and failed:
+        raise UserError(f"{len(failed)} of {len(batch.jobs)} jobs did not succeed: "
+                        + "; ".join(f"{j.id} {j.state}" + (f" ({j.error.message})" if j.error else "") for j in failed))
+    return 0
+
+
+def _job_show(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        job = client.jobs.wait(args.job_id, progress=not ctx.quiet) if args.wait else client.jobs.get(args.job_id)
+        _print(job.raw)
+    return 0
+
+
+def _job_list(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        page = client.jobs.list(state=args.state, subject_id=args.subject_id, batch_id=args.batch_id, limit=args.limit)
+        _print({"items": [j.raw for j in page.items], "next_cursor": page.next_cursor})
+    return 0
+
+
+def _job_cancel(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        _print(client.jobs.cancel(args.job_id).raw)
+    return 0
+
+
+def _job_download(args: argparse.Namespace, ctx: CliContext) -> int:
+    with _client(args) as client:
+        if args.artifact:
+            client.jobs.artifact(args.job_id, args.artifact, args.output)
+        else:
+            client.jobs.download(args.job_id, args.output)
+    print(args.output)
+    return 0

@@ -1,12 +1,92 @@
-"""``rewrite serve [--host H] [--port P] [--data-dir DIR] [--workers N]``."""
+"""``rewrite serve [--host H] [--port P] [--data-dir DIR] [--workers N] [--open]``: the HTTP job
+service (uvicorn) plus N embedded worker processes. With no other configuration everything is
+local (SQLite job store and SqliteHuey queue in the data dir); the ``REWRITE_*`` environment
+variables of docs/service.md change that."""
 
 from __future__ import annotations
 
 import argparse
+import ipaddress
+import os
+import socket
+import sys
+from pathlib import Path
 
-from rewrite.cli.common import not_available
+from rewrite.cli.common import CliContext
+from rewrite.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    parser = sub.add_parser("serve", help="the HTTP job service with embedded workers", description="the HTTP job service with embedded workers.")
-    parser.set_defaults(func=not_available("serve", "the service has not landed"))
+    parser = sub.add_parser(
+        "serve", help="the HTTP job service with embedded workers",
+        description="The HTTP job service (OpenAPI docs at /docs) with N embedded worker processes. By default "
+                    "the queue and the job store live in the data dir (no external service); set "
+                    "REWRITE_QUEUE_URL=redis://... and REWRITE_DATABASE_URL=postgresql://... to share them "
+                    "with `rewrite worker` processes on other hosts. All REWRITE_* settings: docs/service.md.")
+    parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
+    parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    add_data_dir(parser)
+    parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
+                        help="worker processes to run beside the API (default: one per core; 0 for an API-only "
+                             "process whose jobs run on `rewrite worker` elsewhere)")
+    parser.add_argument("--open", action="store_true",
+                        help="no authentication, for local use only (refused unless --host is a loopback address)")
+    parser.add_argument("--keys-file", type=Path, metavar="FILE",
+                        help="API keys, one per line (same as REWRITE_API_KEYS_FILE)")
+    parser.set_defaults(func=run)
+
+
+def add_data_dir(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--data-dir", type=Path, metavar="DIR",
+                        help="uploads, subjects and results, shared by all workers (REWRITE_DATA_DIR; "
+                             "default ~/.local/share/video-rewrite)")
+
+
+def apply_data_dir(args: argparse.Namespace) -> None:
+    """Flags become environment variables, so worker processes and the app see the same settings."""
+    if args.data_dir is not None:
+        os.environ["REWRITE_DATA_DIR"] = str(args.data_dir.resolve())
+
+
+def _loopback(host: str) -> bool:
+    try:
+        return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
+    except (OSError, ValueError):
+        return False
+
+
+def run(args: argparse.Namespace, ctx: CliContext) -> int:
+    import uvicorn
+
+    from app.api import create_app
+    from app.settings import Settings
+    from app.supervisor import Supervisor
+
+    if args.workers < 0:
+        raise UserError(f"--workers {args.workers}: give 0 or more worker processes")
+    apply_data_dir(args)
+    if args.open:
+        os.environ["REWRITE_OPEN"] = "1"
+    if args.keys_file is not None:
+        os.environ["REWRITE_API_KEYS_FILE"] = str(args.keys_file.resolve())
+    settings = Settings()
+    if settings.open and not _loopback(args.host):
+        raise UserError(f"--open serves without authentication, so it only listens on a loopback address, not "
+                        f"{args.host}; drop --host or configure API keys (REWRITE_API_KEYS)")
+    app = create_app(settings)
+    # Subject builds inside a worker use a process pool; share the cores among the workers.
+    os.environ.setdefault("REWRITE_WORKERS", str(max(1, (os.cpu_count() or 1) // max(1, args.workers))))
+    supervisor = Supervisor(args.workers)
+    supervisor.start()
+    if not ctx.quiet:
+        store = "postgresql" if settings.store_url.startswith("postgresql") else "sqlite"
+        queue = "redis" if settings.queue_url else "sqlite"
+        print(f"rewrite serve: http://{args.host}:{args.port} (API docs /docs), {args.workers} worker(s), "
+              f"data {settings.data_dir}, store {store}, queue {queue}"
+              + (", OPEN: no authentication" if settings.open else ""), file=sys.stderr)
+    try:
+        uvicorn.run(app, host=args.host, port=args.port, log_level="warning" if ctx.quiet else "info",
+                    timeout_graceful_shutdown=5)
+    finally:
+        supervisor.stop()
+    return 0

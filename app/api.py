@@ -1,0 +1,581 @@
+"""The HTTP API (``/v1``): a thin layer over the job store and the queue; the work itself runs in
+the workers (:mod:`app.worker`), which call :mod:`rewrite.pipeline`.
+
+``create_app()`` builds the app from :class:`app.settings.Settings` (environment variables); run
+it with ``rewrite serve`` or ``uvicorn --factory app.api:create_app``.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import hashlib
+import logging
+import mimetypes
+import os
+import secrets
+import shutil
+import time
+from collections.abc import Awaitable, Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Annotated, Any
+
+from fastapi import APIRouter, Depends, FastAPI, Header, Query, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import FileResponse, JSONResponse, Response
+from prometheus_client import CONTENT_TYPE_LATEST, CollectorRegistry, generate_latest
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException as StarletteHTTPException
+from starlette.requests import ClientDisconnect
+
+from app import files, schemas, validate
+from app.auth import KeyRing, webhook_secret
+from app.errors import ApiError, not_found
+from app.metrics import HttpMetrics, JobCollector
+from app.queue import JobQueue
+from app.settings import Settings
+from app.store import (CANCELED, DUB_JOB, FAILED, FINAL_STATES, JOB_STATES, QUEUED, SUBJECT_JOB, SUCCEEDED,
+                       Row, Store, decode_cursor, new_id)
+from app.store import jobs as jobs_table
+from app.store import subjects as subjects_table
+from app.uploads import Form, UploadedFile, receive_form
+
+log = logging.getLogger("rewrite.api")
+
+LONG_POLL_MAX_SECONDS = 30.0
+_POLL_SECONDS = 0.25
+_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422)}
+
+
+@dataclass
+class Service:
+    """What the request handlers share."""
+
+    settings: Settings
+    store: Store
+    queue: JobQueue
+    keys: KeyRing
+    limits: validate.Limits
+
+
+@dataclass
+class Creation:
+    """Rows to insert for one POST, and the input files to put in place first."""
+
+    data_dir: Path
+    resource: str
+    jobs: list[Row]
+    subject: Row | None = None
+    batch: Row | None = None
+    moves: list[tuple[Path, Path]] = field(default_factory=list)  # staged upload -> input file
+    texts: list[tuple[Path, str | None]] = field(default_factory=list)  # transcript files
+
+    def install(self) -> None:
+        """Move the uploads into the jobs' input dirs (an upload used by several jobs, such as a
+        batch's background, is hard-linked)."""
+        for job in self.jobs:
+            files.input_dir(self.data_dir, job["id"]).mkdir(parents=True)
+        moved: dict[Path, Path] = {}
+        for source, target in self.moves:
+            if source in moved:
+                os.link(moved[source], target)
+            else:
+                os.replace(source, target)
+                moved[source] = target
+        for path, text in self.texts:
+            validate.write_text(path, text)
+
+    def remove(self) -> None:
+        for job in self.jobs:
+            shutil.rmtree(files.job_dir(self.data_dir, job["id"]), ignore_errors=True)
+
+
+def _service(request: Request) -> Service:
+    return request.app.state.service
+
+
+def _owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
+    return _service(request).keys.owner(authorization)
+
+
+ServiceDep = Annotated[Service, Depends(_service)]
+OwnerDep = Annotated[str, Depends(_owner)]
+IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", max_length=200,
+                                             description="retries with the same key and body return the "
+                                                         "same resource; another body gets 409")]
+WaitSeconds = Annotated[float, Query(ge=0, description="long-poll: wait up to this many seconds (at most 30) "
+                                                       "for the job to change or end")]
+
+
+def _multipart(fields: dict[str, dict[str, Any]], required: list[str]) -> dict[str, Any]:
+    """OpenAPI description of a multipart body (parsed by :mod:`app.uploads`, not by FastAPI)."""
+    return {"requestBody": {"required": True, "content": {"multipart/form-data": {"schema": {
+        "type": "object", "properties": fields, "required": required}}}}}
+
+
+_FILE = {"type": "string", "format": "binary"}
+_FILES = {"type": "array", "items": _FILE}
+_TEXT = {"type": "string"}
+_DUB_OPTIONS = {
+    "alpha": {"type": "number", "minimum": 0, "maximum": 1,
+              "description": "weight of phoneme context against lip-shape continuity in clip selection"},
+    "debug": {"type": "string", "description": "comma-separated debug outputs to add to the artifacts"},
+    "background": dict(_FILE, description="background video to paste the mouth into (default: the footage)"),
+    "webhook_url": {"type": "string", "description": "POSTed (signed) when each job ends"},
+}
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+    settings.check_auth()
+    files.uploads_dir(settings.data_dir).mkdir(parents=True, exist_ok=True)
+    store = Store(settings.store_url)
+    store.create_schema()
+    queue = JobQueue(settings)
+    service = Service(settings, store, queue, KeyRing(settings),
+                      validate.Limits(settings.max_video_seconds, settings.max_audio_seconds))
+
+    app = FastAPI(title="video-rewrite", version="1",
+                  description="Make the person in your footage mouth new audio (Video Rewrite, Bregler et al. "
+                              "1997). Upload footage once as a subject, then submit dub jobs with new audio.")
+    app.state.service = service
+    registry = CollectorRegistry()
+    registry.register(JobCollector(store, queue, live_within=max(60.0, 3 * settings.lease_seconds)))
+    http_metrics = HttpMetrics(registry)
+    app.middleware("http")(http_metrics.middleware)
+    _install_error_handlers(app)
+
+    @app.get("/healthz", tags=["operations"], summary="the process is up")
+    def healthz() -> dict[str, str]:
+        return {"status": "ok"}
+
+    @app.get("/readyz", tags=["operations"], summary="the store, the queue and the data dir work",
+             responses={503: {"model": schemas.ErrorBody}})
+    def readyz() -> JSONResponse:
+        try:
+            store.ping()
+            depth = queue.depth()
+            probe_file = settings.data_dir / f".ready-{os.getpid()}"
+            probe_file.write_bytes(b"ok")
+            probe_file.unlink()
+        except Exception as error:  # any failure means not ready; say which
+            return JSONResponse({"error": {"code": "not_ready", "message": f"{type(error).__name__}: {error}"}},
+                                status_code=503)
+        live = store.live_workers(max(60.0, 3 * settings.lease_seconds))
+        return JSONResponse({"status": "ready", "queue_depth": depth, "workers": len(live)})
+
+    @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
+    def metrics() -> Response:
+        return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
+
+    app.include_router(_router())
+    return app
+
+
+def _install_error_handlers(app: FastAPI) -> None:
+    @app.exception_handler(ApiError)
+    async def api_error(_request: Request, error: ApiError) -> JSONResponse:
+        return JSONResponse(error.body(), status_code=error.status, headers=error.headers)
+
+    @app.exception_handler(RequestValidationError)
+    async def bad_request(_request: Request, error: RequestValidationError) -> JSONResponse:
+        problems = "; ".join(f"{'.'.join(str(p) for p in e['loc'][1:]) or e['loc'][0]}: {e['msg']}"
+                             for e in error.errors())
+        return JSONResponse({"error": {"code": "bad_request", "message": f"{problems}; see /docs"}}, status_code=422)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(_request: Request, error: StarletteHTTPException) -> JSONResponse:
+        code = {404: "not_found", 405: "method_not_allowed"}.get(error.status_code, "http_error")
+        return JSONResponse({"error": {"code": code, "message": str(error.detail)}}, status_code=error.status_code)
+
+    @app.exception_handler(ClientDisconnect)
+    async def disconnected(_request: Request, _error: ClientDisconnect) -> Response:
+        return Response(status_code=499)
+
+    @app.exception_handler(Exception)
+    async def internal(request: Request, error: Exception) -> JSONResponse:
+        log.exception("internal error on %s %s", request.method, request.url.path)
+        return JSONResponse({"error": {"code": "internal", "message": "internal error; the operators have the "
+                                                                      "details in the service log"}}, status_code=500)
+
+
+# --- helpers -------------------------------------------------------------------------------------
+
+
+def _job(service: Service, owner: str, job_id: str) -> Row:
+    row = service.store.get_job(owner, job_id)
+    if row is None:
+        raise not_found("job", job_id)
+    return row
+
+
+def _subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Row, Row]:
+    row = service.store.get_subject(owner, subject_id)
+    if row is None:
+        raise not_found("subject", subject_id)
+    job = service.store.get_job(owner, row["job_id"])
+    assert job is not None, "a subject's analysis job is deleted only with the subject"
+    return row, job
+
+
+async def _long_poll(request: Request, load: Callable[[], Row], row: Row, wait: float) -> Row:
+    """Return ``row`` reloaded as soon as it changes or is final, or after ``wait`` seconds."""
+    deadline = time.monotonic() + min(wait, LONG_POLL_MAX_SECONDS)
+    while row["state"] not in FINAL_STATES and time.monotonic() < deadline:
+        await asyncio.sleep(min(_POLL_SECONDS, max(0.0, deadline - time.monotonic())))
+        if await request.is_disconnected():
+            break
+        new = await run_in_threadpool(load)
+        if (new["updated_at"], new["state"]) != (row["updated_at"], row["state"]):
+            return new
+    return row
+
+
+def _new_job(owner: str, kind: str, subject_id: str, now: float, *, inputs: dict[str, Any],
+             options: dict[str, Any] | None = None, batch_id: str | None = None,
+             webhook_url: str | None = None, runnable: bool = True) -> Row:
+    return dict(id=new_id("job"), owner=owner, kind=kind, subject_id=subject_id, batch_id=batch_id, state=QUEUED,
+                stage=None if runnable else "waiting_for_subject", progress=0.0, created_at=now,
+                enqueued_at=now if runnable else None, updated_at=now, stages={}, attempt=0,
+                cancel_requested=False, options=options or {}, inputs=inputs, artifacts={},
+                webhook_url=webhook_url, webhook_attempts=0)
+
+
+def _debug_outputs() -> tuple[str, ...]:
+    from rewrite.pipeline import DEBUG_OUTPUTS
+
+    return tuple(DEBUG_OUTPUTS)
+
+
+def _ready_subject(service: Service, owner: str, subject_id: str | None) -> tuple[Row, bool]:
+    """The subject a dub is for, and whether it is built; 404 unknown, 409 if it never will be."""
+    if subject_id is None:
+        raise ApiError(422, "bad_option", "subject_id is required: create a subject with POST /v1/subjects first")
+    row, job = _subject_rows(service, owner, subject_id)
+    if job["state"] in (FAILED, CANCELED):
+        reason = f": {job['error_message']}" if job["error_message"] else ""
+        what = "failed" if job["state"] == FAILED else "was canceled"
+        raise ApiError(409, "subject_failed", f"the analysis of subject {subject_id!r} {what}{reason}; "
+                                              "create a new subject")
+    return row, job["state"] == SUCCEEDED
+
+
+def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, transcript: str | None,
+                background: tuple[UploadedFile, Any, dict[str, Any]] | None,
+                creation: Creation) -> dict[str, Any]:
+    """Probe one audio upload and plan where its files go; returns the job's ``inputs``."""
+    info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+    folder = files.input_dir(service.settings.data_dir, job_id)
+    creation.moves.append((audio.path, folder / validate.stored_name("audio", info)))
+    creation.texts.append((folder / "transcript.txt", transcript))
+    inputs: dict[str, Any] = {"audio": described, "transcript": transcript is not None}
+    if background is not None:
+        upload, background_info, background_described = background
+        creation.moves.append((upload.path, folder / validate.stored_name("background", background_info)))
+        inputs["background"] = background_described
+    return inputs
+
+
+def _dub_options(form: Form) -> dict[str, Any]:
+    options: dict[str, Any] = {}
+    alpha = validate.parse_alpha(form.value("alpha"))
+    if alpha is not None:
+        options["alpha"] = alpha
+    debug = form.values("debug")
+    if any(value.strip() for value in debug):
+        options["debug"] = validate.parse_debug(debug, _debug_outputs())
+    return options
+
+
+def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[str, Any]] | None:
+    uploads = form.files_named("background")
+    if len(uploads) > 1:
+        raise ApiError(422, "bad_option", "send at most one background video")
+    if not uploads:
+        return None
+    info, described = validate.check_media(uploads[0], validate.BACKGROUND, service.limits)
+    return uploads[0], info, described
+
+
+async def _create(request: Request, service: Service, owner: str, key: str | None, *, file_fields: set[str],
+                  text_fields: set[str], plan: Callable[[Form], Creation],
+                  render: Callable[[str], Awaitable[Any] | Any]) -> JSONResponse:
+    """The common path of every upload: receive, dedupe by idempotency key, validate, put the
+    files in place, record, enqueue. Any failure leaves nothing behind."""
+    settings = service.settings
+    staging = files.uploads_dir(settings.data_dir) / secrets.token_hex(12)
+    form = await receive_form(request, staging, file_fields=file_fields, text_fields=text_fields,
+                              max_file_bytes=settings.max_upload_bytes, max_files=settings.max_files)
+    request_hash = hashlib.sha256(f"{request.url.path}\0{form.digest}".encode()).hexdigest()
+    creation: Creation | None = None
+    try:
+        if key is not None:
+            replay = await run_in_threadpool(_replay, service, owner, key, request_hash)
+            if replay is not None:
+                return JSONResponse(await run_in_threadpool(render, replay), status_code=202,
+                                    headers={"Idempotent-Replayed": "true"})
+        creation = await run_in_threadpool(plan, form)
+        await run_in_threadpool(creation.install)
+        created = await run_in_threadpool(lambda: service.store.create(
+            owner=owner, idempotency_key=key, request_hash=request_hash, resource=creation.resource,
+            subject=creation.subject, batch=creation.batch, new_jobs=creation.jobs))
+        if not created:  # a concurrent request with the same key won
+            creation.remove()
+            replay = await run_in_threadpool(_replay, service, owner, key, request_hash)
+            return JSONResponse(await run_in_threadpool(render, replay), status_code=202,
+                                headers={"Idempotent-Replayed": "true"})
+    except BaseException:
+        if creation is not None:
+            creation.remove()
+        raise
+    finally:
+        form.discard()
+    await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
+    return JSONResponse(await run_in_threadpool(render, creation.resource), status_code=202)
+
+
+def _replay(service: Service, owner: str, key: str, request_hash: str) -> str | None:
+    found = service.store.find_idempotent(owner, key)
+    if found is None:
+        return None
+    if found["request_hash"] != request_hash:
+        raise ApiError(409, "idempotency_conflict", f"Idempotency-Key {key!r} was already used for a different "
+                                                    "request; use a new key for a new request")
+    return found["resource"]
+
+
+def _enqueue_runnable(service: Service, new_jobs: list[Row]) -> None:
+    """Queue the jobs that can run now. Dub jobs wait for their subject; the worker that finishes
+    the subject queues them, and re-checking here closes the race with that worker."""
+    runnable = [job["id"] for job in new_jobs if job["enqueued_at"] is not None]
+    waiting = [job for job in new_jobs if job["enqueued_at"] is None]
+    if waiting:
+        subject = service.store.get_subject(None, waiting[0]["subject_id"])
+        if subject is not None and subject["path"] is not None:
+            runnable += [job["id"] for job in waiting]
+            service.store.mark_enqueued([job["id"] for job in waiting])
+    for job_id in runnable:
+        service.queue.enqueue(job_id)
+
+
+def _job_json(service: Service, owner: str, job_id: str) -> dict[str, Any]:
+    return schemas.job_view(_job(service, owner, job_id), time.time()).model_dump(mode="json")
+
+
+def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, Any]:
+    row, job = _subject_rows(service, owner, subject_id)
+    return schemas.subject_view(row, job, time.time()).model_dump(mode="json")
+
+
+def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
+    row = service.store.get_batch(owner, batch_id)
+    if row is None:
+        raise not_found("batch", batch_id)
+    return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time()).model_dump(mode="json")
+
+
+def _page_args(limit: int, cursor: str | None) -> dict[str, Any]:
+    if cursor is not None:
+        try:
+            decode_cursor(cursor)
+        except ValueError:
+            raise ApiError(422, "bad_cursor", "cursor is not one this API returned; start again without it") from None
+    return {"limit": limit, "cursor": cursor}
+
+
+# --- routes --------------------------------------------------------------------------------------
+
+
+def _router() -> APIRouter:
+    router = APIRouter(prefix="/v1", responses=_ERRORS)
+
+    @router.post("/subjects", status_code=202, response_model=schemas.Subject, tags=["subjects"],
+                 summary="upload footage of a person and analyse it",
+                 openapi_extra=_multipart({"video": _FILES, "transcript": {"type": "array", "items": _TEXT},
+                                           "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"]}, ["video"]))
+    async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
+                             idempotency_key: IdempotencyKey = None) -> JSONResponse:
+        def plan(form: Form) -> Creation:
+            videos = form.files_named("video")
+            if not videos:
+                raise ApiError(422, "bad_option", "send at least one 'video' file of the person talking")
+            transcripts = validate.transcripts_for(videos, form.values("transcript"), "video")
+            now = time.time()
+            subject_id = new_id("sub")
+            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={},
+                           webhook_url=validate.parse_webhook_url(form.value("webhook_url")))
+            creation = Creation(service.settings.data_dir, subject_id, [job])
+            folder = files.input_dir(service.settings.data_dir, job["id"])
+            described_videos = []
+            for index, (upload, transcript) in enumerate(zip(videos, transcripts)):
+                info, described = validate.check_media(upload, validate.FOOTAGE, service.limits)
+                creation.moves.append((upload.path, folder / validate.stored_name(f"video-{index}", info)))
+                creation.texts.append((folder / f"transcript-{index}.txt", transcript))
+                described_videos.append(dict(described, transcript=transcript is not None))
+            job["inputs"] = {"videos": described_videos}
+            creation.subject = dict(id=subject_id, owner=owner, job_id=job["id"], created_at=now,
+                                    name=validate.parse_name(form.value("name"), videos[0].filename),
+                                    videos=described_videos)
+            return creation
+
+        return await _create(request, service, owner, idempotency_key, file_fields={"video"},
+                             text_fields={"transcript", "name", "webhook_url"}, plan=plan,
+                             render=lambda ident: _subject_json(service, owner, ident))
+
+    @router.get("/subjects", response_model=schemas.SubjectPage, tags=["subjects"], summary="your subjects")
+    def list_subjects(service: ServiceDep, owner: OwnerDep, limit: Annotated[int, Query(ge=1, le=100)] = 20,
+                      cursor: str | None = None) -> schemas.SubjectPage:
+        rows, next_cursor = service.store.page(subjects_table, owner, **_page_args(limit, cursor))
+        job_rows = service.store.jobs_by_id([row["job_id"] for row in rows])
+        now = time.time()
+        return schemas.SubjectPage(items=[schemas.subject_view(row, job_rows[row["job_id"]], now, with_coverage=False)
+                                          for row in rows], next_cursor=next_cursor)
+
+    @router.get("/subjects/{subject_id}", response_model=schemas.Subject, tags=["subjects"],
+                summary="a subject: state, its analysis job, coverage report once ready")
+    async def get_subject(request: Request, subject_id: str, service: ServiceDep, owner: OwnerDep,
+                          wait: WaitSeconds = 0) -> dict[str, Any]:
+        row, job = await run_in_threadpool(_subject_rows, service, owner, subject_id)
+        if wait > 0:
+            job = await _long_poll(request, lambda: _job(service, owner, row["job_id"]), job, wait)
+            row = await run_in_threadpool(service.store.get_subject, owner, subject_id) or row
+        return schemas.subject_view(row, job, time.time()).model_dump(mode="json")
+
+    @router.delete("/subjects/{subject_id}", status_code=204, tags=["subjects"],
+                   summary="delete a subject and its footage (its finished dub jobs stay)")
+    def delete_subject(subject_id: str, service: ServiceDep, owner: OwnerDep) -> Response:
+        row, _job_row = _subject_rows(service, owner, subject_id)
+        active = service.store.delete_subject(subject_id)
+        if active:
+            raise ApiError(409, "subject_busy", f"{active} job(s) of this subject are queued or running; cancel them "
+                                                "(POST /v1/jobs/{id}/cancel) or let them end, then delete")
+        shutil.rmtree(files.job_dir(service.settings.data_dir, row["job_id"]), ignore_errors=True)
+        return Response(status_code=204)
+
+    @router.post("/jobs", status_code=202, response_model=schemas.Job, tags=["jobs"],
+                 summary="dub new audio with a subject",
+                 openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILE, "transcript": _TEXT, **_DUB_OPTIONS},
+                                          ["subject_id", "audio"]))
+    async def create_job(request: Request, service: ServiceDep, owner: OwnerDep,
+                         idempotency_key: IdempotencyKey = None) -> JSONResponse:
+        def plan(form: Form) -> Creation:
+            subject, ready = _ready_subject(service, owner, form.value("subject_id"))
+            audios = form.files_named("audio")
+            if len(audios) != 1:
+                raise ApiError(422, "bad_option", f"send exactly one 'audio' file (got {len(audios)}); "
+                                                  "POST /v1/batches takes many")
+            options = _dub_options(form)
+            webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
+            job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
+                           webhook_url=webhook_url, runnable=ready)
+            creation = Creation(service.settings.data_dir, job["id"], [job])
+            job["inputs"] = _dub_inputs(service, form, job["id"], audios[0], form.value("transcript"),
+                                        _background(service, form), creation)
+            return creation
+
+        return await _create(request, service, owner, idempotency_key, file_fields={"audio", "background"},
+                             text_fields={"subject_id", "transcript", "alpha", "debug", "webhook_url"}, plan=plan,
+                             render=lambda ident: _job_json(service, owner, ident))
+
+    @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
+                 summary="dub many audio files with one subject (one job each)",
+                 openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILES,
+                                           "transcript": {"type": "array", "items": _TEXT}, **_DUB_OPTIONS},
+                                          ["subject_id", "audio"]))
+    async def create_batch(request: Request, service: ServiceDep, owner: OwnerDep,
+                           idempotency_key: IdempotencyKey = None) -> JSONResponse:
+        def plan(form: Form) -> Creation:
+            subject, ready = _ready_subject(service, owner, form.value("subject_id"))
+            audios = form.files_named("audio")
+            if not audios:
+                raise ApiError(422, "bad_option", "send one or more 'audio' files")
+            transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
+            options = _dub_options(form)
+            webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
+            background = _background(service, form)
+            now = time.time()
+            batch_id = new_id("bat")
+            creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],
+                                                         created_at=now))
+            for audio, transcript in zip(audios, transcripts):
+                job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options=options, batch_id=batch_id,
+                               webhook_url=webhook_url, runnable=ready)
+                creation.jobs.append(job)
+                job["inputs"] = _dub_inputs(service, form, job["id"], audio, transcript, background, creation)
+            return creation
+
+        return await _create(request, service, owner, idempotency_key, file_fields={"audio", "background"},
+                             text_fields={"subject_id", "transcript", "alpha", "debug", "webhook_url"}, plan=plan,
+                             render=lambda ident: _batch_json(service, owner, ident))
+
+    @router.get("/batches/{batch_id}", response_model=schemas.Batch, tags=["batches"], summary="a batch and its jobs")
+    def get_batch(batch_id: str, service: ServiceDep, owner: OwnerDep) -> dict[str, Any]:
+        return _batch_json(service, owner, batch_id)
+
+    @router.get("/jobs", response_model=schemas.JobPage, tags=["jobs"], summary="your jobs, newest first")
+    def list_jobs(service: ServiceDep, owner: OwnerDep,
+                  state: Annotated[str | None, Query(description="comma-separated states")] = None,
+                  kind: Annotated[str | None, Query(pattern="^(subject|dub)$")] = None,
+                  subject_id: str | None = None, batch_id: str | None = None,
+                  limit: Annotated[int, Query(ge=1, le=100)] = 20, cursor: str | None = None) -> schemas.JobPage:
+        states = [s.strip() for s in state.split(",") if s.strip()] if state else None
+        if states and (unknown := [s for s in states if s not in JOB_STATES]):
+            raise ApiError(422, "bad_option", f"unknown state(s) {unknown}; choose from {list(JOB_STATES)}")
+        rows, next_cursor = service.store.page(jobs_table, owner, **_page_args(limit, cursor), state=states,
+                                               kind=kind, subject_id=subject_id, batch_id=batch_id)
+        now = time.time()
+        return schemas.JobPage(items=[schemas.job_view(row, now) for row in rows], next_cursor=next_cursor)
+
+    @router.get("/jobs/{job_id}", response_model=schemas.Job, tags=["jobs"],
+                summary="a job: state, stage, progress, timings, error")
+    async def get_job(request: Request, job_id: str, service: ServiceDep, owner: OwnerDep,
+                      wait: WaitSeconds = 0) -> dict[str, Any]:
+        row = await run_in_threadpool(_job, service, owner, job_id)
+        if wait > 0:
+            row = await _long_poll(request, lambda: _job(service, owner, job_id), row, wait)
+        return schemas.job_view(row, time.time()).model_dump(mode="json")
+
+    @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job, tags=["jobs"],
+                 summary="cancel: a queued job ends now, a running one at its next stage")
+    def cancel_job(job_id: str, service: ServiceDep, owner: OwnerDep) -> dict[str, Any]:
+        row = _job(service, owner, job_id)
+        if row["state"] not in FINAL_STATES:
+            row = service.store.cancel(job_id) or row
+            if row["kind"] == SUBJECT_JOB and row["state"] == CANCELED:
+                service.store.fail_waiting(row["subject_id"], "subject_failed",
+                                           "the subject's analysis was canceled; create a new subject")
+        return schemas.job_view(row, time.time()).model_dump(mode="json")
+
+    @router.get("/jobs/{job_id}/result", tags=["jobs"], summary="the dubbed mp4 (HTTP Range supported)",
+                response_class=FileResponse, responses={200: {"content": {"video/mp4": {}}}})
+    def get_result(job_id: str, service: ServiceDep, owner: OwnerDep) -> FileResponse:
+        row = _job(service, owner, job_id)
+        return FileResponse(_output_file(service, row, "result"), media_type="video/mp4", filename=f"{job_id}.mp4")
+
+    @router.get("/jobs/{job_id}/artifacts/{name}", tags=["jobs"],
+                summary="a by-product: alignment.TextGrid, selection.json, debug outputs")
+    def get_artifact(job_id: str, name: str, service: ServiceDep, owner: OwnerDep) -> FileResponse:
+        row = _job(service, owner, job_id)
+        path = _output_file(service, row, name)
+        media_type = "application/json" if name.endswith(".json") else mimetypes.guess_type(name)[0] or "text/plain"
+        return FileResponse(path, media_type=media_type, filename=name)
+
+    @router.get("/webhook-secret", response_model=schemas.WebhookSecret, tags=["webhooks"],
+                summary="the key your webhooks are signed with (HMAC-SHA256 over 'TIMESTAMP.BODY')")
+    def get_webhook_secret(service: ServiceDep, owner: OwnerDep) -> schemas.WebhookSecret:
+        return schemas.WebhookSecret(secret=webhook_secret(service.settings, owner))
+
+    return router
+
+
+def _output_file(service: Service, row: Row, name: str) -> Path:
+    """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409 else."""
+    if row["state"] != SUCCEEDED:
+        raise ApiError(409, "not_ready", f"job {row['id']} is {row['state']}; the output exists once it has "
+                                         "succeeded (GET /v1/jobs/{id}?wait=30 to wait)")
+    names = dict(row["artifacts"] or {})
+    if row["kind"] == DUB_JOB:
+        names["result"] = "result.mp4"
+    if name not in names:
+        raise ApiError(404, "not_found", f"job {row['id']} has no output {name!r}; it has {sorted(names)}")
+    return service.settings.data_dir / row["output_dir"] / names[name]

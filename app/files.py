@@ -1,0 +1,72 @@
+"""Where the service keeps media in the data dir (shared by every API and worker process).
+
+Only server-chosen names are used as paths; a client's filename is kept as metadata only::
+
+    DATA_DIR/uploads/<random>/            an upload being received (moved away or deleted)
+    DATA_DIR/jobs/<job id>/input/         the job's validated inputs (video-0.mp4, audio.wav, ...)
+    DATA_DIR/jobs/<job id>/work-<n>/      run n writing its output
+    DATA_DIR/jobs/<job id>/out-<n>/       run n's finished output (renamed from work-<n> when done)
+
+A run writes only inside its own ``work-<n>`` directory and publishes it with one rename, so a
+crash leaves either nothing or a complete directory; the job store records which run won.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import time
+from pathlib import Path
+
+_RUN_DIR = re.compile(r"^(work|out)-\d+$")
+
+
+def uploads_dir(data_dir: Path) -> Path:
+    return data_dir / "uploads"
+
+
+def job_dir(data_dir: Path, job_id: str) -> Path:
+    return data_dir / "jobs" / job_id
+
+
+def input_dir(data_dir: Path, job_id: str) -> Path:
+    return job_dir(data_dir, job_id) / "input"
+
+
+def work_dir(data_dir: Path, job_id: str, attempt: int) -> Path:
+    return job_dir(data_dir, job_id) / f"work-{attempt}"
+
+
+def out_dir(data_dir: Path, job_id: str, attempt: int) -> Path:
+    return job_dir(data_dir, job_id) / f"out-{attempt}"
+
+
+def remove_runs(data_dir: Path, job_id: str, keep: Path | None = None) -> None:
+    """Delete every run directory of a job except ``keep`` (leftovers of crashed or lost runs)."""
+    root = job_dir(data_dir, job_id)
+    if not root.is_dir():
+        return
+    for child in root.iterdir():
+        if _RUN_DIR.match(child.name) and child != keep:
+            shutil.rmtree(child, ignore_errors=True)
+
+
+def remove_stale_uploads(data_dir: Path, older_than_seconds: float) -> None:
+    """Delete upload directories left by an API process that died mid-request."""
+    root = uploads_dir(data_dir)
+    if not root.is_dir():
+        return
+    limit = time.time() - older_than_seconds
+    for child in root.iterdir():
+        try:
+            if child.stat().st_mtime < limit:
+                shutil.rmtree(child, ignore_errors=True)
+        except FileNotFoundError:
+            pass
+
+
+def relative(data_dir: Path, path: Path) -> str:
+    """How the job store records a path: relative to the data dir, which may be mounted elsewhere
+    on another host."""
+    return os.path.relpath(path, data_dir)

@@ -1,0 +1,81 @@
+"""Prometheus metrics. Job figures are read from the job store at scrape time, so they cover every
+worker on every host and survive restarts; HTTP figures are this API process's own."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Awaitable, Callable, Iterator
+
+from prometheus_client import CollectorRegistry, Counter, Histogram
+from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, HistogramMetricFamily, Metric
+from prometheus_client.registry import Collector
+from starlette.requests import Request
+from starlette.responses import Response
+
+from app.queue import JobQueue
+from app.store import FAILED, JOB_STATES, Store
+
+# Job run times (seconds): a short dub takes seconds, a subject from an hour of footage minutes.
+DURATION_BUCKETS = (1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0, 3600.0)
+
+
+class JobCollector(Collector):
+    def __init__(self, store: Store, queue: JobQueue, live_within: float) -> None:
+        self.store = store
+        self.queue = queue
+        self.live_within = live_within
+
+    def collect(self) -> Iterator[Metric]:
+        counts = self.store.job_counts()
+        jobs = GaugeMetricFamily("rewrite_jobs", "Jobs in the store by kind and state", labels=["kind", "state"])
+        by_state: dict[tuple[str, str], int] = {}
+        for row in counts:
+            by_state[row["kind"], row["state"]] = by_state.get((row["kind"], row["state"]), 0) + row["n"]
+        for kind in ("subject", "dub"):
+            for state in JOB_STATES:
+                jobs.add_metric([kind, state], by_state.get((kind, state), 0))
+        yield jobs
+        depth = GaugeMetricFamily("rewrite_queue_depth", "Jobs waiting to run (queued in the store)")
+        depth.add_metric([], sum(n for (_, state), n in by_state.items() if state == "queued"))
+        yield depth
+        messages = GaugeMetricFamily("rewrite_queue_messages", "Messages waiting in the huey queue")
+        messages.add_metric([], self.queue.depth())
+        yield messages
+        failures = CounterMetricFamily("rewrite_job_failures", "Failed jobs by kind and error code",
+                                       labels=["kind", "code"])
+        for row in counts:
+            if row["state"] == FAILED:
+                failures.add_metric([row["kind"], row["error_code"] or "unknown"], row["n"])
+        yield failures
+        durations = HistogramMetricFamily("rewrite_job_duration_seconds", "Run time of succeeded jobs",
+                                          labels=["kind"])
+        for row in self.store.duration_histogram(DURATION_BUCKETS):
+            buckets = [(f"{b:g}", row[f"le_{i}"] or 0) for i, b in enumerate(DURATION_BUCKETS)]
+            durations.add_metric([row["kind"]], buckets + [("+Inf", row["count"])], sum_value=row["sum"] or 0.0)
+        yield durations
+        workers = GaugeMetricFamily("rewrite_workers", "Workers seen recently")
+        workers.add_metric([], len(self.store.live_workers(self.live_within)))
+        yield workers
+
+
+class HttpMetrics:
+    """Request counts and latencies by route template (not raw path: ids would explode labels)."""
+
+    def __init__(self, registry: CollectorRegistry) -> None:
+        self.requests = Counter("rewrite_http_requests", "HTTP requests", ["method", "route", "status"],
+                                registry=registry)
+        self.latency = Histogram("rewrite_http_request_duration_seconds", "HTTP request latency",
+                                 ["method", "route"], registry=registry,
+                                 buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0))
+
+    async def middleware(self, request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        start = time.perf_counter()
+        status = 500
+        try:
+            response = await call_next(request)
+            status = response.status_code
+            return response
+        finally:
+            route = getattr(request.scope.get("route"), "path", "unmatched")
+            self.requests.labels(request.method, route, str(status)).inc()
+            self.latency.labels(request.method, route).observe(time.perf_counter() - start)

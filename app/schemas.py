@@ -1,0 +1,142 @@
+"""What the API returns (and the webhook posts), as pydantic models: they make the OpenAPI schema,
+and the ``*_view`` functions turn job-store rows into them (shared by the API and the workers)."""
+
+from __future__ import annotations
+
+from datetime import datetime, timezone
+from typing import Any, Literal
+
+from pydantic import BaseModel, Field
+
+from app.store import CANCELED, FAILED, FINAL_STATES, QUEUED, RUNNING, SUCCEEDED, Row
+
+JobState = Literal["queued", "running", "succeeded", "failed", "canceled"]
+SubjectState = Literal["queued", "analyzing", "ready", "failed", "canceled"]
+_SUBJECT_STATE = {QUEUED: "queued", RUNNING: "analyzing", SUCCEEDED: "ready"}
+
+
+class ErrorInfo(BaseModel):
+    code: str = Field(description="stable machine-readable name, e.g. no_face, not_media")
+    message: str = Field(description="what is wrong and what to do")
+
+
+class ErrorBody(BaseModel):
+    error: ErrorInfo
+
+
+class Timings(BaseModel):
+    created_at: datetime
+    started_at: datetime | None = None
+    finished_at: datetime | None = None
+    queued_seconds: float | None = Field(None, description="from creation to the start of the last run")
+    running_seconds: float | None = Field(None, description="from the start to the end (or now)")
+    stages: dict[str, float] = Field(default_factory=dict, description="seconds per pipeline stage")
+
+
+class Webhook(BaseModel):
+    url: str
+    state: Literal["pending", "delivered", "failed"] | None
+    attempts: int
+    last_error: str | None = None
+
+
+class Job(BaseModel):
+    id: str
+    kind: Literal["subject", "dub"] = Field(description="subject: analyse footage; dub: make new video")
+    state: JobState
+    stage: str | None = Field(None, description="pipeline stage running now (segment, track, index, select, render)")
+    progress: float = Field(description="0..1 over the whole job")
+    subject_id: str
+    batch_id: str | None = None
+    attempts: int = Field(description="runs started (more than 1 after a worker crash)")
+    cancel_requested: bool = False
+    timings: Timings
+    error: ErrorInfo | None = None
+    options: dict[str, Any] = Field(default_factory=dict)
+    inputs: dict[str, Any] = Field(default_factory=dict, description="what was uploaded, as probed")
+    result_url: str | None = Field(None, description="the mp4 (dub jobs that succeeded)")
+    artifacts: dict[str, str] = Field(default_factory=dict, description="name -> URL")
+    webhook: Webhook | None = None
+
+
+class Subject(BaseModel):
+    id: str
+    name: str
+    state: SubjectState
+    created_at: datetime
+    videos: list[dict[str, Any]]
+    job: Job = Field(description="the analysis job")
+    coverage: dict[str, Any] | None = Field(None, description="coverage report once ready")
+
+
+class Batch(BaseModel):
+    id: str
+    subject_id: str
+    created_at: datetime
+    state: JobState = Field(description="queued until a job starts, running until all have ended, then "
+                                        "succeeded if all did, failed if any did, else canceled")
+    counts: dict[str, int]
+    jobs: list[Job]
+
+
+class JobPage(BaseModel):
+    items: list[Job]
+    next_cursor: str | None = Field(None, description="pass as ?cursor= for the next page")
+
+
+class SubjectPage(BaseModel):
+    items: list[Subject]
+    next_cursor: str | None = None
+
+
+class WebhookSecret(BaseModel):
+    secret: str = Field(description="HMAC-SHA256 key of this API key's webhooks")
+
+
+def _time(value: float | None) -> datetime | None:
+    return None if value is None else datetime.fromtimestamp(value, tz=timezone.utc)
+
+
+def job_view(row: Row, now: float) -> Job:
+    started, finished = row["started_at"], row["finished_at"]
+    succeeded = row["state"] == SUCCEEDED
+    return Job(
+        id=row["id"], kind=row["kind"], state=row["state"], stage=row["stage"], progress=row["progress"] or 0.0,
+        subject_id=row["subject_id"], batch_id=row["batch_id"], attempts=row["attempt"],
+        cancel_requested=bool(row["cancel_requested"]),
+        timings=Timings(
+            created_at=_time(row["created_at"]), started_at=_time(started), finished_at=_time(finished),
+            queued_seconds=None if started is None else round(started - row["created_at"], 3),
+            running_seconds=None if started is None else round((finished or now) - started, 3),
+            stages=row["stages"] or {}),
+        error=ErrorInfo(code=row["error_code"], message=row["error_message"] or "") if row["error_code"] else None,
+        options=row["options"] or {}, inputs=row["inputs"] or {},
+        result_url=f"/v1/jobs/{row['id']}/result" if succeeded and row["kind"] == "dub" else None,
+        artifacts={name: f"/v1/jobs/{row['id']}/artifacts/{name}" for name in (row["artifacts"] or {})}
+        if succeeded else {},
+        webhook=Webhook(url=row["webhook_url"], state=row["webhook_state"], attempts=row["webhook_attempts"],
+                        last_error=row["webhook_error"]) if row["webhook_url"] else None,
+    )
+
+
+def subject_view(row: Row, job: Row, now: float, *, with_coverage: bool = True) -> Subject:
+    return Subject(id=row["id"], name=row["name"], state=_SUBJECT_STATE.get(job["state"], job["state"]),
+                   created_at=_time(row["created_at"]), videos=row["videos"], job=job_view(job, now),
+                   coverage=row["report"] if with_coverage else None)
+
+
+def batch_state(states: list[str]) -> str:
+    if all(state == QUEUED for state in states):
+        return QUEUED
+    if any(state not in FINAL_STATES for state in states):
+        return RUNNING
+    if all(state == SUCCEEDED for state in states):
+        return SUCCEEDED
+    return FAILED if FAILED in states else CANCELED
+
+
+def batch_view(row: Row, job_rows: list[Row], now: float) -> Batch:
+    states = [job["state"] for job in job_rows]
+    return Batch(id=row["id"], subject_id=row["subject_id"], created_at=_time(row["created_at"]),
+                 state=batch_state(states), counts={s: states.count(s) for s in sorted(set(states))},
+                 jobs=[job_view(job, now) for job in job_rows])

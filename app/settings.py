@@ -1,0 +1,123 @@
+"""Service configuration: environment variables ``REWRITE_*`` (flags of ``rewrite serve`` /
+``rewrite worker`` set the same variables), read once per process with pydantic-settings.
+
+The defaults run everything in one data directory with no external service (SQLite job store,
+SqliteHuey queue). Pointing ``REWRITE_DATABASE_URL`` at PostgreSQL and ``REWRITE_QUEUE_URL`` at
+Redis scales out: every API and worker process then shares the database, the queue and the data
+directory (a shared volume), and runs the same code.
+"""
+
+from __future__ import annotations
+
+import os
+import secrets
+from functools import cached_property
+from pathlib import Path
+
+from pydantic import Field, field_validator
+from pydantic_settings import BaseSettings, SettingsConfigDict
+
+from rewrite.errors import UserError
+
+
+def default_data_dir() -> Path:
+    """``$XDG_DATA_HOME/video-rewrite`` (``~/.local/share/video-rewrite``): a per-user place that
+    survives reboots, unlike ``/tmp``."""
+    base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
+    return Path(base) / "video-rewrite"
+
+
+class ConfigError(UserError):
+    """The service configuration cannot work (bad URL, unreadable keys file, ...)."""
+
+    code = "bad_config"
+
+
+class Settings(BaseSettings):
+    """Every knob of the service; the field name upper-cased with ``REWRITE_`` is its variable."""
+
+    model_config = SettingsConfigDict(env_prefix="REWRITE_", extra="ignore")
+
+    data_dir: Path = Field(default_factory=default_data_dir,
+                           description="uploads, subjects, results (shared by all workers)")
+    database_url: str = Field("", description="job store; default sqlite:///DATA_DIR/jobs.sqlite3")
+    queue_url: str = Field("", description="queue; default SqliteHuey DATA_DIR/queue.sqlite3; redis://...")
+    queue_name: str = Field("rewrite", description="queue name (Redis key prefix)")
+    api_keys: str = Field("", description="comma-separated API keys")
+    api_keys_file: Path | None = Field(None, description="file with one API key per line")
+    open: bool = Field(False, description="no authentication (local use only)")
+    max_upload_mb: float = Field(500.0, gt=0, description="largest accepted file, per file")
+    max_files: int = Field(100, ge=1, description="most files in one request")
+    max_video_seconds: float = Field(1800.0, gt=0, description="longest accepted footage, per video")
+    max_audio_seconds: float = Field(600.0, gt=0, description="longest accepted new audio")
+    lease_seconds: float = Field(30.0, gt=0, description="a running job whose worker is silent this long is re-queued")
+    sweep_seconds: float = Field(10.0, gt=0, description="how often workers look for expired leases and lost messages")
+    max_attempts: int = Field(3, ge=1, description="runs of a job (worker crashes) before it fails")
+    webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
+    webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
+    webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")
+    webhook_timeout_seconds: float = Field(10.0, gt=0, description="time a receiver has to answer")
+
+    @field_validator("data_dir")
+    @classmethod
+    def _absolute(cls, value: Path) -> Path:
+        return value.expanduser().resolve()
+
+    # --- derived -------------------------------------------------------------------------------
+
+    @property
+    def max_upload_bytes(self) -> int:
+        return int(self.max_upload_mb * 1024 * 1024)
+
+    @property
+    def store_url(self) -> str:
+        """SQLAlchemy URL of the job store (``postgresql://`` means the psycopg 3 driver)."""
+        url = self.database_url or f"sqlite:///{self.data_dir / 'jobs.sqlite3'}"
+        for prefix in ("postgresql://", "postgres://"):
+            if url.startswith(prefix):
+                return "postgresql+psycopg://" + url[len(prefix):]
+        if not url.startswith(("sqlite:", "postgresql+")):
+            raise ConfigError(f"REWRITE_DATABASE_URL={url!r}: use sqlite:///PATH or postgresql://USER@HOST/DB")
+        return url
+
+    def api_key_set(self) -> frozenset[str]:
+        """The accepted keys: ``REWRITE_API_KEYS`` plus the keys file (re-read on every call, so
+        keys can be rotated without a restart; the caller caches by the file's mtime)."""
+        keys = {k.strip() for k in self.api_keys.split(",") if k.strip()}
+        if self.api_keys_file is not None:
+            try:
+                lines = self.api_keys_file.read_text().splitlines()
+            except OSError as error:
+                raise ConfigError(f"REWRITE_API_KEYS_FILE={self.api_keys_file}: {error.strerror}; "
+                                  "point it at a readable file with one key per line") from None
+            keys |= {line.strip() for line in lines if line.strip() and not line.lstrip().startswith("#")}
+        return frozenset(keys)
+
+    @cached_property
+    def webhook_key(self) -> bytes:
+        """Server-wide webhook key material; per API key signing secrets derive from it.
+
+        Without ``REWRITE_WEBHOOK_SECRET`` a random one is created once in the data dir (which
+        all processes share), so signatures stay valid across restarts and hosts.
+        """
+        if self.webhook_secret:
+            return self.webhook_secret.encode()
+        path = self.data_dir / "webhook.key"
+        if not path.exists():
+            self.data_dir.mkdir(parents=True, exist_ok=True)
+            tmp = path.with_name(f".webhook.key.{os.getpid()}")
+            tmp.write_text(secrets.token_hex(32))
+            tmp.chmod(0o600)
+            try:
+                os.link(tmp, path)  # first writer wins; never overwrite a key in use
+            except FileExistsError:
+                pass
+            finally:
+                tmp.unlink()
+        return path.read_text().strip().encode()
+
+    def check_auth(self) -> None:
+        """Refuse to start with no way to authenticate, unless explicitly open."""
+        if not self.open and not self.api_key_set():
+            raise ConfigError("no API keys configured: set REWRITE_API_KEYS=KEY[,KEY...] or "
+                              "REWRITE_API_KEYS_FILE=FILE, or run `rewrite serve --open` for local use")

@@ -1,0 +1,118 @@
+"""Checking uploaded media by probing its content (never trusting the name or the declared type)
+and turning what the client sent into validated job inputs."""
+
+from __future__ import annotations
+
+import math
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+from urllib.parse import urlsplit
+
+from app.errors import ApiError
+from app.uploads import UploadedFile
+from rewrite.errors import MediaError, NotMediaError
+from rewrite.media import MediaInfo, probe
+
+# What each upload is for, and the streams that use needs.
+FOOTAGE, AUDIO, BACKGROUND = "video", "audio", "background"
+
+# Stored file extension by FFmpeg demuxer (first name of ``container.format.name``); the
+# extension is informative only, readers probe content.
+_EXTENSIONS = {"mov": ".mp4", "matroska": ".mkv", "avi": ".avi", "mpeg": ".mpg", "mpegts": ".ts", "wav": ".wav",
+               "mp3": ".mp3", "flac": ".flac", "ogg": ".ogg", "aac": ".aac", "flv": ".flv", "asf": ".wmv"}
+
+
+@dataclass(frozen=True)
+class Limits:
+    max_video_seconds: float
+    max_audio_seconds: float
+
+
+def check_media(upload: UploadedFile, use: str, limits: Limits) -> tuple[MediaInfo, dict[str, Any]]:
+    """Probe an upload and check it can serve ``use``; returns the probe and a description of the
+    file for the job record. Raises :class:`ApiError` 415 (not media), 422 (damaged, empty, a
+    needed stream missing) or 413 (too long)."""
+    name = upload.filename
+    if upload.size == 0:
+        raise ApiError(422, "empty_media", f"{name!r} is empty (0 bytes); upload the actual file")
+    try:
+        info = probe(upload.path)
+    except MediaError as error:
+        message = str(error).replace(str(upload.path), repr(name))
+        raise ApiError(415 if isinstance(error, NotMediaError) else 422, error.code, message) from None
+    if use in (FOOTAGE, BACKGROUND) and info.video is None:
+        raise ApiError(422, "no_video_stream", f"{name!r} has no video stream; the {use} must be a video of the person")
+    if use in (FOOTAGE, AUDIO) and not info.audio:
+        why = ("the footage's own speech is analysed to cut it into triphone clips"
+               if use == FOOTAGE else "the new audio is what the person will mouth")
+        raise ApiError(422, "no_audio_stream", f"{name!r} has no audio stream; {why}")
+    limit = limits.max_audio_seconds if use == AUDIO else limits.max_video_seconds
+    if not math.isfinite(info.duration) or info.duration > limit:
+        variable = "REWRITE_MAX_AUDIO_SECONDS" if use == AUDIO else "REWRITE_MAX_VIDEO_SECONDS"
+        raise ApiError(413, "too_long", f"{name!r} lasts {info.duration:.0f} s; the limit is {limit:g} s "
+                                        f"({variable}); cut it into shorter pieces")
+    described: dict[str, Any] = {"filename": name, "bytes": upload.size, "duration": round(info.duration, 3)}
+    if info.video is not None:
+        described.update(width=info.video.display_width, height=info.video.display_height,
+                         fps=round(info.video.fps, 3))
+    return info, described
+
+
+def stored_name(stem: str, info: MediaInfo) -> str:
+    """Server-side file name for an input, e.g. ``video-0.mp4``."""
+    return stem + _EXTENSIONS.get(info.container.split(",")[0], ".media")
+
+
+def parse_alpha(text: str | None) -> float | None:
+    if text is None:
+        return None
+    try:
+        alpha = float(text)
+    except ValueError:
+        alpha = math.nan
+    if not 0.0 <= alpha <= 1.0:
+        raise ApiError(422, "bad_option", f"alpha={text!r}: give a number from 0 (lip shape only) to 1 "
+                                          "(phoneme context only), or leave it out for the default")
+    return alpha
+
+
+def parse_debug(values: list[str], allowed: tuple[str, ...]) -> list[str]:
+    """``debug`` may be repeated or comma-separated; names must be known debug outputs."""
+    names = [name.strip() for value in values for name in value.split(",") if name.strip()]
+    unknown = [name for name in names if name not in allowed]
+    if unknown:
+        raise ApiError(422, "bad_option", f"unknown debug output(s) {unknown}; choose from {list(allowed)}")
+    return list(dict.fromkeys(names))
+
+
+def parse_webhook_url(text: str | None) -> str | None:
+    if text is None:
+        return None
+    parts = urlsplit(text)
+    if parts.scheme not in ("http", "https") or not parts.hostname or len(text) > 2000:
+        raise ApiError(422, "bad_option", f"webhook_url={text[:100]!r}: give an http:// or https:// URL")
+    return text
+
+
+def parse_name(text: str | None, default: str) -> str:
+    name = re.sub(r"\s+", " ", text or "").strip()
+    if len(name) > 200:
+        raise ApiError(422, "bad_option", "name is longer than 200 characters; shorten it")
+    return name or default
+
+
+def transcripts_for(files: list[UploadedFile], transcripts: list[str], what: str) -> list[str | None]:
+    """Pair ``transcript`` fields with files in order: none at all, or one per file ('' = none)."""
+    if not transcripts:
+        return [None] * len(files)
+    if len(transcripts) != len(files):
+        raise ApiError(422, "bad_option", f"{len(transcripts)} transcript fields for {len(files)} {what} files; "
+                                          "send one per file (an empty one where there is none) or none at all")
+    return [text.strip() or None for text in transcripts]
+
+
+def write_text(path: Path, text: str | None) -> None:
+    if text is not None:
+        path.write_text(text + "\n", encoding="utf-8")
