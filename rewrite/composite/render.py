@@ -26,6 +26,7 @@ from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
 from rewrite.errors import NoFaceError, NoVideoStreamError, UserError
 from rewrite.face import FaceTrack, track_video
+from rewrite.face.track import prefetch
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.progress import ProgressFn, report
@@ -257,7 +258,7 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
     path, fps = background.footage.path, background.footage.track.fps
-    for n, frame in enumerate(background_frames(path, fps, background.frames)):
+    for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
         original = frame.copy()
         if prepared.usable[n]:
             mouth = planned_mouth(library, sources[n], weights[n])

@@ -1,0 +1,160 @@
+"""rewrite.composite.render end to end: a real subject (bundled clips), a real plan, real encoded output.
+
+Variant footage (other frame rates, sizes from 224 to 1920 pixels wide, frames without a face) is
+made from the bundled clips with the real VideoReader/VideoWriter; the output is checked with
+:func:`rewrite.media.probe` and by decoding it again.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+import soundfile
+
+from rewrite.audio import segment
+from rewrite.composite import render
+from rewrite.composite.render import background_frames, choose_background, subject_footage
+from rewrite.composite.background import pingpong
+from rewrite.media import VideoReader, VideoWriter, load_audio, probe
+from rewrite.pipeline import cached_subject
+from rewrite.resources import sample_dir
+from rewrite.select import select
+from rewrite.subject import Subject
+from rewrite.timing import plan
+
+SAMPLE = sample_dir() / "grid_s1"
+SUBJECT_CLIPS = ("bgwb7a", "praxzp", "lbaq5s", "bbbm1s")
+AUDIO_CLIP = "bbaf2n"  # held out: never part of the subject
+
+
+def text(clip: str) -> str:
+    return (SAMPLE / "transcripts" / f"{clip}.txt").read_text(encoding="utf-8")
+
+
+def video(clip: str):
+    return SAMPLE / "video" / f"{clip}.mp4"
+
+
+@pytest.fixture(scope="module")
+def subject(tmp_path_factory) -> Subject:
+    directory = cached_subject([video(c) for c in SUBJECT_CLIPS], [text(c) for c in SUBJECT_CLIPS],
+                               cache_dir=tmp_path_factory.mktemp("subjects"))
+    return Subject.load(directory)
+
+
+@pytest.fixture(scope="module")
+def selected(subject):
+    """Segmentation and selection of the held-out clip's audio."""
+    segmentation = segment(video(AUDIO_CLIP), text(AUDIO_CLIP))
+    return segmentation, select(subject, segmentation)
+
+
+def make_plan(subject, selected, fps):
+    segmentation, selection = selected
+    return plan(subject, selection, segmentation, fps)
+
+
+def retimed(source, out, *, fps=None, width=None, blank=range(0)):
+    """A variant of a clip: another frame rate, scaled to ``width``, frames in ``blank`` without a face."""
+    with VideoReader(source, fps=fps) as reader:
+        w = width or reader.width
+        h = int(round(reader.height * w / reader.width / 2)) * 2
+        with VideoWriter(out, reader.fps, w, h) as writer:
+            for i, frame in enumerate(reader):
+                frame = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA if w < reader.width else cv2.INTER_CUBIC)
+                if i in blank:
+                    frame = np.full_like(frame, frame[5, 5])  # the wall behind the speaker, no face
+                writer.write(frame)
+    return out
+
+
+def decoded(path) -> np.ndarray:
+    with VideoReader(path) as reader:
+        return np.stack(list(reader))
+
+
+def psnr(a: np.ndarray, b: np.ndarray) -> float:
+    mse = float(np.mean((a.astype(np.float64) - b) ** 2))
+    return 10 * np.log10(255.0 ** 2 / max(mse, 1e-9))
+
+
+def test_output_has_footage_size_rate_and_audio_duration_in_sync(subject, selected, tmp_path):
+    out = tmp_path / "out.mp4"
+    audio = video(AUDIO_CLIP)
+    written = render(subject, make_plan(subject, selected, 25.0), audio, out,
+                     debug=("side_by_side", "contact_sheet"))
+    info = probe(out)
+    assert (info.video.width, info.video.height) == (360, 288)
+    assert info.video.codec == "h264" and info.video.fps == pytest.approx(25.0)
+    assert info.audio and info.audio[0].codec == "aac"
+    assert abs(info.video.frame_count / 25.0 - probe(audio).duration) <= 1 / 25
+    # audio in sync: the output's soundtrack lines up with the new audio at lag 0 (within 5 ms)
+    new, got = load_audio(audio), load_audio(out)
+    n = min(len(new), len(got))
+    lags = range(-400, 401, 8)
+    best = max(lags, key=lambda lag: float(np.dot(new[max(0, lag):n + min(0, lag)], got[max(0, -lag):n - max(0, lag)])))
+    assert abs(best) <= 80
+    # the side-by-side is original | result; the contact sheet is a real picture
+    side = probe(written["side_by_side.mp4"]).video
+    assert (side.width, side.height) == (720, 288)
+    sheet = cv2.imread(str(written["contact_sheet.png"]))
+    assert sheet is not None and sheet.shape[0] > 400 and sheet.std() > 20
+
+
+def test_background_shorter_than_audio_plays_back_and_forth(subject, selected, tmp_path):
+    audio = np.concatenate([load_audio(video(AUDIO_CLIP)), load_audio(video("bbbm3a"))])
+    path = tmp_path / "long.wav"
+    soundfile.write(path, audio, 16000)
+    n_out = int(round(len(audio) / 16000 * 25))
+    chosen = choose_background(subject_footage(subject, [subject.track(v) for v in range(len(subject.videos))]),
+                               n_out, 25.0)
+    assert len(chosen.frames) == n_out and np.all(np.abs(np.diff(chosen.frames)) == 1)  # turns, never jumps
+    assert chosen.frames.max() - chosen.frames.min() + 1 < n_out                        # so it did turn
+    # the frames served are exactly the footage's frames in ping-pong order
+    footage = decoded(chosen.footage.path)
+    served = list(background_frames(chosen.footage.path, 25.0, chosen.frames[:100]))
+    assert all(np.array_equal(a, footage[i]) for a, i in zip(served, chosen.frames[:100]))
+    out = tmp_path / "long.mp4"
+    render(subject, make_plan(subject, selected, 25.0), path, out)   # the plan is shorter too: last row repeats
+    assert abs(probe(out).video.frame_count / 25.0 - len(audio) / 16000) <= 1 / 25
+
+
+def test_other_audio_rate_and_footage_rate(subject, selected, tmp_path):
+    audio = tmp_path / "speech48k.wav"
+    soundfile.write(audio, load_audio(video(AUDIO_CLIP), sr=48000), 48000)
+    background = retimed(video(SUBJECT_CLIPS[0]), tmp_path / "bg30.mp4", fps=30)
+    out = tmp_path / "out30.mp4"
+    render(subject, make_plan(subject, selected, 30.0), audio, out, background=background)
+    info = probe(out)
+    assert info.video.fps == pytest.approx(30.0)
+    assert abs(info.video.frame_count / 30.0 - probe(audio).duration) <= 1 / 30
+    assert info.audio and info.audio[0].sample_rate in (44100, 48000)
+
+
+def test_frames_without_a_face_pass_through_unchanged(subject, selected, tmp_path):
+    blank = range(20, 30)
+    background = retimed(video(SUBJECT_CLIPS[1]), tmp_path / "gap.mp4", blank=blank)
+    out = tmp_path / "gap_out.mp4"
+    render(subject, make_plan(subject, selected, 25.0), video(AUDIO_CLIP), out, background=background)
+    before, after = decoded(background), decoded(out)
+    for i in blank:
+        assert psnr(before[i], after[i]) > 45           # only re-encoding differs
+    changed = [psnr(before[i], after[i]) for i in range(40, 60)]
+    assert np.median(changed) < 40                       # elsewhere the mouth was replaced
+
+
+@pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])
+def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width, fps):
+    background = retimed(video(SUBJECT_CLIPS[2]), tmp_path / f"bg{width}.mp4", fps=fps, width=width)
+    out = tmp_path / f"out{width}.mp4"
+    render(subject, make_plan(subject, selected, fps), video(AUDIO_CLIP), out, background=background)
+    info, source = probe(out).video, probe(background).video
+    assert (info.width, info.height) == (source.width, source.height)
+    assert info.fps == pytest.approx(fps)
+    assert abs(info.frame_count / fps - 3.0) <= 1 / fps
+    # the mouth region changed, the eyes did not (beyond re-encoding)
+    before, after = decoded(background), decoded(out)
+    h = source.height
+    eyes = slice(int(0.25 * h), int(0.45 * h))
+    assert psnr(before[40][eyes], after[40][eyes]) > 38
