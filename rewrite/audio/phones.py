@@ -4,7 +4,7 @@ Every stage after audio analysis speaks one phone set: the 39 phonemes of CMUdic
 upper case without stress (``AA`` ... ``ZH``) plus ``sil`` (silence) and ``sp`` (short pause
 between words), both lower case so they never collide with a phoneme.
 
-Reference data comes labelled in other alphabets; :func:`to_phone` maps one label and
+Reference data comes labelled in other alphabets; :func:`expand`/:func:`to_phone` map one label and
 :func:`convert_intervals` maps a labelled tier (it also folds TIMIT-style stop closures into
 their release). The mapping tables below say, per source, what each foreign label becomes and
 why; a label that maps to no phone is an error, never silently dropped.
@@ -20,6 +20,8 @@ Sources covered
       stops, nasalised vowels, noise markers.
 ``sampa``: (US) SAMPA, case-sensitive (``D`` is DH there, not D), e.g. praatIO's examples.
 ``ipa``: IPA symbols (Unicode), e.g. praatIO's examples.
+``espeak``: eSpeak NG's English phoneme mnemonics (its phoneme events), case-sensitive; some
+    stand for two phones (``A@`` "start" is AA R), see :func:`expand`.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ VOWELS: frozenset[str] = frozenset(
     {"AA", "AE", "AH", "AO", "AW", "AY", "EH", "ER", "EY", "IH", "IY", "OW", "OY", "UH", "UW"}
 )
 
-ALPHABETS = ("arpabet", "sampa", "ipa")
+ALPHABETS = ("arpabet", "sampa", "ipa", "espeak")
 
 _STRESS = re.compile(r"^([A-Za-z]+)[012]$")
 
@@ -108,6 +110,21 @@ _IPA: dict[str, str] = {
 }
 _IPA_STRIP = str.maketrans("", "", "ːˑ͜͡ˈˌ̩̃")
 
+# eSpeak NG (en, en-us) phoneme mnemonics -> phones; a space separates two phones.
+_ESPEAK: dict[str, str] = {
+    "_": SIL, "_:": SIL, "_!": SIL, "_;": SIL, "_^_": SIL,
+    "a": "AE", "aa": "AE", "a#": "AH", "A:": "AA", "A@": "AA R", "0": "AA", "O2": "AO", "O:": "AO",
+    "O@": "AO R", "o@": "AO R", "V": "AH", "@": "AH", "@2": "AH", "@5": "AH", "@L": "AH L", "3": "ER",
+    "3:": "ER", "VR": "ER", "E": "EH", "e@": "EH R", "eI": "EY", "I": "IH", "I#": "IH", "I2": "IH",
+    "i": "IY", "i:": "IY", "i@": "IY AH", "i@3": "IH R", "U": "UH", "U@": "UH R", "u:": "UW",
+    "aI": "AY", "aI@": "AY AH", "aI3": "AY ER", "aU": "AW", "aU@": "AW ER", "oU": "OW", "OI": "OY",
+    "b": "B", "d": "D", "D": "DH", "dZ": "JH", "f": "F", "g": "G", "h": "HH", "j": "Y", "k": "K",
+    "l": "L", "l-": "L", "m": "M", "n": "N", "n-": "N", "N": "NG", "p": "P", "r": "R", "r-": "R",
+    "s": "S", "S": "SH", "t": "T", "t#": "T", "t2": "T", "T": "TH", "tS": "CH", "v": "V", "w": "W",
+    "z": "Z", "Z": "ZH", "x": "K",
+    "?": "T",  # glottal stop: eSpeak says it for the t of "button"
+}
+
 _PHONEME_SET = frozenset(PHONEMES)
 
 
@@ -122,37 +139,57 @@ def is_phone(label: str) -> bool:
     return label in _PHONEME_SET or label in (SIL, SP)
 
 
+def expand(label: str, alphabet: str = "arpabet") -> tuple[str, ...] | None:
+    """The phones one foreign label stands for: usually one, two for labels such as eSpeak's
+    ``A@`` (AA R) or a run of ARPAbet phonemes written together (``PT``, see :func:`split_run`).
+
+    None for labels of no phone of their own (TIMIT closures, ``q``: see :func:`is_foldable`)
+    and for labels unknown to the alphabet.
+    """
+    text = label.strip()
+    if alphabet == "arpabet":
+        key = strip_stress(text).lower()
+        if key.upper() in _PHONEME_SET:
+            return (key.upper(),)
+        phone = _ARPABET_EXTRA.get(key)
+        if phone is not None:
+            return (phone,)
+        run = split_run(text)
+        return tuple(run) if run else None
+    if alphabet == "espeak":
+        phones = _ESPEAK.get(text)
+        return tuple(phones.split()) if phones else None
+    if text in ("", "sil", "sp", "<sil>", "#", "_"):
+        return (SP,) if text == "sp" else (SIL,)
+    if alphabet == "sampa":
+        phone = _SAMPA.get(text)
+    elif alphabet == "ipa":
+        phone = _IPA.get(text.translate(_IPA_STRIP))
+    else:
+        raise ValueError(f"unknown phone alphabet {alphabet!r}; use one of {', '.join(ALPHABETS)}")
+    return (phone,) if phone else None
+
+
 def to_phone(label: str, alphabet: str = "arpabet") -> str | None:
-    """Map one foreign label onto :data:`PHONE_SET`.
+    """Map one foreign label onto a single phone of :data:`PHONE_SET`.
 
     Parameters
     ----------
     label
         The label as written in the source (surrounding white space is ignored).
     alphabet
-        ``"arpabet"`` (CMUdict, MFA, Festival, TIMIT, Buckeye; case-insensitive), ``"sampa"`` or
-        ``"ipa"``.
+        One of :data:`ALPHABETS`: ``"arpabet"`` (CMUdict, MFA, Festival, TIMIT, Buckeye;
+        case-insensitive), ``"sampa"``, ``"ipa"`` or ``"espeak"``.
 
     Returns
     -------
     str or None
-        The phone, or None when the label means no phone of its own: a TIMIT closure (``bcl``)
-        or glottal stop (``q``), which :func:`convert_intervals` merges into a neighbour, or a
-        label unknown to the alphabet. Use :func:`is_foldable` to tell the two apart.
+        The phone, or None when the label is not exactly one phone: a TIMIT closure (``bcl``)
+        or glottal stop (``q``), which :func:`convert_intervals` merges into a neighbour, a label
+        for two phones (:func:`expand`), or a label unknown to the alphabet.
     """
-    text = label.strip()
-    if alphabet == "arpabet":
-        key = strip_stress(text).lower()
-        if key.upper() in _PHONEME_SET:
-            return key.upper()
-        return _ARPABET_EXTRA.get(key)
-    if text in ("", "sil", "sp", "<sil>", "#", "_"):
-        return SP if text == "sp" else SIL
-    if alphabet == "sampa":
-        return _SAMPA.get(text)
-    if alphabet == "ipa":
-        return _IPA.get(text.translate(_IPA_STRIP))
-    raise ValueError(f"unknown phone alphabet {alphabet!r}; use one of {', '.join(ALPHABETS)}")
+    phones = expand(label, alphabet)
+    return phones[0] if phones and len(phones) == 1 else None
 
 
 def is_foldable(label: str, alphabet: str = "arpabet") -> bool:
@@ -176,8 +213,7 @@ def guess_alphabet(labels: Iterable[str]) -> str | None:
 
 def unknown_labels(labels: Iterable[str], alphabet: str) -> list[str]:
     """The distinct labels of ``labels`` that ``alphabet`` cannot map, sorted (for error messages)."""
-    return sorted({lab for lab in labels if to_phone(lab, alphabet) is None and not is_foldable(lab, alphabet)
-                   and not (alphabet == "arpabet" and split_run(lab))})
+    return sorted({lab for lab in labels if expand(lab, alphabet) is None and not is_foldable(lab, alphabet)})
 
 
 def split_run(label: str) -> list[str] | None:
@@ -200,7 +236,7 @@ def split_run(label: str) -> list[str] | None:
                 found += [[head] + tail for tail in readings(rest[size:])]
         return found
 
-    if not text.isalnum() or to_phone(text) is not None:
+    if not text.isalnum() or strip_stress(text) in _PHONEME_SET:
         return None
     options = readings(text)
     return options[0] if len(options) == 1 and len(options[0]) > 1 else None
@@ -211,13 +247,12 @@ def convert_intervals(
 ) -> list[tuple[str, float, float]]:
     """Map a tier of ``(label, start, end)`` onto :data:`PHONE_SET`.
 
-    Besides mapping each label with :func:`to_phone`, this folds TIMIT-style detail that our
+    Besides mapping each label with :func:`expand`, this folds TIMIT-style detail that our
     phone set does not have: a stop closure (``tcl``) joins a following stop or affricate (``tcl t`` -> one ``T`` from the closure's start,
     ``tcl ch`` -> ``CH``); a closure followed by anything else is an unreleased stop of its own;
     a glottal stop (``q``) is absorbed into the following phone (into the previous one at the
     end or before silence). Adjacent silences are merged into one ``sil`` (``sp`` only when
-    both are ``sp``). An ARPAbet label of several phonemes run together (``PT``, see
-    :func:`split_run`) is split into equal parts.
+    both are ``sp``). A label for several phones (:func:`expand`) is split into equal parts.
 
     Raises
     ------
@@ -249,13 +284,13 @@ def convert_intervals(
                     release_held()
                 held = [closure_of, start, end]
             continue
-        phone = to_phone(label, alphabet)
-        if phone is None:  # a run of phonemes in one interval: share its time equally
-            run = split_run(label)
-            step = (end - start) / len(run)
-            for k, part in enumerate(run[:-1]):
+        phones = expand(label, alphabet)
+        phone = phones[0]
+        if len(phones) > 1:  # one interval for several phones: share its time equally
+            step = (end - start) / len(phones)
+            for k, part in enumerate(phones[:-1]):
                 out.append([part, start + k * step, start + (k + 1) * step])
-            phone, start = run[-1], start + (len(run) - 1) * step
+            phone, start = phones[-1], start + (len(phones) - 1) * step
         if held is not None:
             if phone in _STOPS or (held[0] is None and phone not in (SIL, SP)):
                 start = held[1]

@@ -4,15 +4,20 @@
 
 Makes phonetically rich English sentences (a small grammar over a hand-picked vocabulary that
 covers all 39 phonemes, then a greedy choice of the sentences adding the most unseen
-triphones), has Debian's Festival speak each with several voices, and writes for every
-utterance ``<voice>/<name>.wav`` (16 kHz mono), ``<name>.TextGrid`` (words and phones in our
-phone set, the times Festival synthesised them at), ``<name>.txt`` (the sentence), and per voice
-a ``manifest.tsv`` (``name speaker gender voice text``) that :func:`rewrite.audio.corpus.textgrid_speech`
-reads. Festival's phones are its US "radio" set; :func:`rewrite.audio.phones.convert_intervals`
-maps them.
+triphones) and has several synthetic voices speak each. For every utterance it writes
+``<voice>/<name>.wav`` (16 kHz mono), ``<name>.TextGrid`` (words and phones in our phone set,
+at the times the synthesiser produced them), ``<name>.txt`` (the sentence), and per voice a
+``manifest.tsv`` (``name speaker gender voice text``) that
+:func:`rewrite.audio.corpus.textgrid_speech` reads.
 
-Needs ``apt-get install festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k``.
-Deterministic: the same arguments give the same sentences; Festival gives the same audio.
+Voices (:data:`VOICES`): Debian's Festival (``slt`` female HTS, ``kal`` and ``ked`` male
+diphone; phones in its US "radio" set) and eSpeak NG (formant synthesis, variants
+``en-us+f2``, ``en-us+f4`` female, ``en-us+m3`` male), driven through its C library because only
+the library reports phoneme times (its phoneme events). Both phone sets are mapped by
+:func:`rewrite.audio.phones.convert_intervals`.
+
+Needs ``apt-get install festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k espeak-ng``.
+Deterministic: the same arguments give the same sentences and the same audio.
 """
 
 from __future__ import annotations
@@ -39,14 +44,18 @@ SAMPLE_RATE = 16000
 @dataclass(frozen=True)
 class Voice:
     name: str
-    scheme: str  # the Festival command selecting it
+    engine: str  # "festival" or "espeak"
+    select: str  # Festival's command selecting the voice, or eSpeak's voice name
     gender: str
 
 
 VOICES: dict[str, Voice] = {
-    "slt": Voice("slt", "(voice_cmu_us_slt_arctic_hts)", "female"),  # festvox-us-slt-hts
-    "kal": Voice("kal", "(voice_kal_diphone)", "male"),              # festvox-kallpc16k
-    "ked": Voice("ked", "(voice_ked_diphone)", "male"),              # festvox-kdlpc16k
+    "slt": Voice("slt", "festival", "(voice_cmu_us_slt_arctic_hts)", "female"),  # festvox-us-slt-hts
+    "kal": Voice("kal", "festival", "(voice_kal_diphone)", "male"),              # festvox-kallpc16k
+    "ked": Voice("ked", "festival", "(voice_ked_diphone)", "male"),              # festvox-kdlpc16k
+    "esf2": Voice("esf2", "espeak", "en-us+f2", "female"),                         # espeak-ng
+    "esf4": Voice("esf4", "espeak", "en-us+f4", "female"),
+    "esm3": Voice("esm3", "espeak", "en-us+m3", "male"),
 }
 
 # --------------------------------------------------------------------------- sentences
@@ -167,7 +176,7 @@ def _scheme_string(text: str) -> str:
 
 def _festival_script(voice: Voice, jobs: Sequence[tuple[str, str]], directory: Path) -> str:
     """A Festival script speaking every (name, text) and printing its words and segments."""
-    lines = [voice.scheme, "(define (show kind item start end) (format t \"%s\\t%s\\t%s\\t%s\\n\" kind (item.name item) start end))"]
+    lines = [voice.select, "(define (show kind item start end) (format t \"%s\\t%s\\t%s\\t%s\\n\" kind (item.name item) start end))"]
     for name, text in jobs:
         wav = directory / f"{name}.wav"
         lines += [
@@ -203,11 +212,11 @@ def _wav_duration(path: Path) -> float:
         return handle.getnframes() / SAMPLE_RATE
 
 
-def to_segmentation(words: list[tuple[str, float, float]], segments: list[tuple[str, float, float]],
+def to_segmentation(words: list[tuple[str, float, float]], phones: list[tuple[str, float, float]],
                     duration: float) -> Segmentation:
-    """A :class:`Segmentation` from Festival's words and radio-phone segments (clipped to the audio)."""
-    phones = [[label, start, min(end, duration)] for label, start, end in convert_intervals(segments, "arpabet")
-              if start < duration]
+    """A :class:`Segmentation` of a synthesised wave from the synthesiser's word and phone times
+    (phones already in the phone set), clipped to the wave and closed by silence at its end."""
+    phones = [[label, start, min(end, duration)] for label, start, end in phones if start < duration]
     if phones and phones[-1][2] < duration:  # the wave runs on a little after the last segment
         if phones[-1][0] == SIL:
             phones[-1][2] = duration
@@ -220,11 +229,10 @@ def to_segmentation(words: list[tuple[str, float, float]], segments: list[tuple[
     )
 
 
-def synthesize(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -> int:
-    """Speak ``(name, text)`` pairs with ``voice`` into ``out_dir``; returns how many were written."""
+def _festival(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -> dict[str, Segmentation]:
+    """Festival speaks every sentence into ``out_dir/<name>.wav``; returns their segmentations."""
     if shutil.which("festival") is None:
         raise UserError("festival is not installed: apt-get install festival festvox-us-slt-hts festvox-kallpc16k festvox-kdlpc16k")
-    out_dir.mkdir(parents=True, exist_ok=True)
     with tempfile.NamedTemporaryFile("w", suffix=".scm", delete=False) as script:
         script.write(_festival_script(voice, sentences, out_dir))
     try:
@@ -234,13 +242,131 @@ def synthesize(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path
     timings = _parse_festival_output(result.stdout)
     if result.returncode != 0 or not timings:
         raise UserError(f"festival failed for voice {voice.name} (is its package installed?): {result.stderr.strip()[-500:]}")
+    out = {}
+    for name, _ in sentences:
+        words, segments = timings[name]
+        out[name] = to_segmentation(words, convert_intervals(segments, "arpabet"), _wav_duration(out_dir / f"{name}.wav"))
+    return out
+
+
+class _Espeak:
+    """eSpeak NG through its C library (``libespeak-ng.so.1``): audio plus phoneme events.
+
+    Its command line prints phonemes but no times; the library reports an event with the
+    sample position of every phoneme it synthesises, which is what we need.
+    """
+
+    def __init__(self) -> None:
+        import ctypes
+
+        try:
+            self._lib = ctypes.CDLL("libespeak-ng.so.1")
+        except OSError:
+            raise UserError("espeak-ng is not installed: apt-get install espeak-ng") from None
+
+        class Id(ctypes.Union):
+            _fields_ = [("number", ctypes.c_int), ("name", ctypes.c_char_p), ("string", ctypes.c_char * 8)]
+
+        class Event(ctypes.Structure):
+            _fields_ = [("type", ctypes.c_int), ("unique_identifier", ctypes.c_uint), ("text_position", ctypes.c_int),
+                        ("length", ctypes.c_int), ("audio_position", ctypes.c_int), ("sample", ctypes.c_int),
+                        ("user_data", ctypes.c_void_p), ("id", Id)]
+
+        callback_type = ctypes.CFUNCTYPE(ctypes.c_int, ctypes.POINTER(ctypes.c_short), ctypes.c_int, ctypes.POINTER(Event))
+        synchronous, phoneme_events, dont_exit = 2, 0x0001, 0x8000
+        self.rate = self._lib.espeak_Initialize(synchronous, 0, None, phoneme_events | dont_exit)
+        if self.rate <= 0:
+            raise UserError("espeak-ng could not start (espeak_Initialize failed); reinstall espeak-ng-data")
+        self._chunks: list = []
+        self._events: list[tuple[str, int, int]] = []
+
+        def collect(wav, count, events) -> int:
+            import numpy as np
+
+            if count > 0:
+                self._chunks.append(np.ctypeslib.as_array(wav, (count,)).copy())
+            i = 0
+            while events[i].type != 0:  # espeakEVENT_LIST_TERMINATED
+                if events[i].type == 7:  # espeakEVENT_PHONEME
+                    self._events.append((events[i].id.string.decode("ascii", "replace"), events[i].sample, events[i].text_position))
+                i += 1
+            return 0
+
+        self._callback = callback_type(collect)  # keep a reference: C holds only the pointer
+        self._lib.espeak_SetSynthCallback(self._callback)
+
+    def speak(self, text: str, voice: str):
+        """``(audio int16 at self.rate, [(phoneme, start sample, 1-based text position)])``."""
+        import numpy as np
+
+        if self._lib.espeak_SetVoiceByName(voice.encode()) != 0:
+            raise UserError(f"espeak-ng has no voice {voice!r}; see espeak-ng --voices")
+        self._chunks, self._events = [], []
+        data = text.encode("utf-8")
+        utf8 = 1
+        self._lib.espeak_Synth(data, len(data) + 1, 0, 0, 0, utf8, None, None)
+        self._lib.espeak_Synchronize()
+        audio = np.concatenate(self._chunks) if self._chunks else np.zeros(0, np.int16)
+        return audio, self._events
+
+
+def _espeak(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -> dict[str, Segmentation]:
+    """eSpeak NG speaks every sentence into ``out_dir/<name>.wav`` (resampled to 16 kHz)."""
+    import librosa
+    import numpy as np
+
+    engine = _Espeak()
+    out = {}
+    for name, text in sentences:
+        audio, events = engine.speak(text, voice.select)
+        scale = SAMPLE_RATE / engine.rate
+        resampled = librosa.resample(audio.astype(np.float32) / 32768.0, orig_sr=engine.rate, target_sr=SAMPLE_RATE)
+        _write_wav(out_dir / f"{name}.wav", resampled)
+        duration = len(resampled) / SAMPLE_RATE
+        starts = [sample * scale / SAMPLE_RATE for _, sample, _ in events] + [duration]
+        segments = [(label, starts[k], starts[k + 1]) for k, (label, _, _) in enumerate(events) if starts[k + 1] > starts[k]]
+        if segments and segments[0][1] > 0:
+            segments.insert(0, ("_", 0.0, segments[0][1]))
+        by_word: dict[int, list[float]] = {}
+        for k, (label, _, position) in enumerate(events):
+            if not label.startswith("_") and starts[k + 1] > starts[k]:
+                span = by_word.setdefault(position, [starts[k], starts[k + 1]])
+                span[1] = starts[k + 1]
+        words = [(_word_at(text, position), start, end) for position, (start, end) in sorted(by_word.items())]
+        out[name] = to_segmentation(words, convert_intervals(segments, "espeak"), duration)
+    return out
+
+
+def _word_at(text: str, position: int) -> str:
+    """The word of ``text`` starting at 1-based character ``position`` (as eSpeak counts)."""
+    rest = text[position - 1:]
+    return rest.split()[0].strip(".,;:!?\"").lower() if rest.split() else ""
+
+
+def _write_wav(path: Path, audio) -> None:
+    import numpy as np
+
+    samples = np.clip(np.round(audio * 32767.0), -32768, 32767).astype("<i2")
+    with wave.open(str(path), "wb") as handle:
+        handle.setnchannels(1)
+        handle.setsampwidth(2)
+        handle.setframerate(SAMPLE_RATE)
+        handle.writeframes(samples.tobytes())
+
+
+def synthesize(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -> int:
+    """Speak ``(name, text)`` pairs with ``voice`` into ``out_dir``; returns how many were written.
+
+    Writes ``<name>.wav``, ``<name>.TextGrid``, ``<name>.txt`` and ``manifest.tsv``.
+    """
+    out_dir.mkdir(parents=True, exist_ok=True)
+    speak = _festival if voice.engine == "festival" else _espeak
+    segmentations = speak(voice, sentences, out_dir)
     rows = []
     for name, text in sentences:
-        words, segments = timings[name]
-        seg = to_segmentation(words, segments, _wav_duration(out_dir / f"{name}.wav"))
-        seg.write(out_dir / f"{name}.TextGrid")
+        segmentations[name].write(out_dir / f"{name}.TextGrid")
         (out_dir / f"{name}.txt").write_text(text + "\n", encoding="utf-8")
-        rows.append({"name": name, "speaker": voice.name, "gender": voice.gender, "voice": voice.name, "text": text})
+        rows.append({"name": name, "speaker": voice.name, "gender": voice.gender, "voice": f"{voice.engine} {voice.select}", "text": text})
     with (out_dir / "manifest.tsv").open("w", newline="", encoding="utf-8") as handle:
         writer = csv.DictWriter(handle, fieldnames=list(rows[0]), delimiter="\t")
         writer.writeheader()
@@ -276,7 +402,7 @@ def plot_check(wav: Path, textgrid: Path, png: Path) -> Path:
         ax.text((phone.start + phone.end) / 2, 5600, phone.label, color="white", ha="center", fontsize=9)
     for word in seg.words:
         ax.text((word.start + word.end) / 2, 250, word.label, color="yellow", ha="center", fontsize=9)
-    ax.set_title(f"{wav.name}: Festival's phone boundaries (cyan)")
+    ax.set_title(f"{wav.name}: phone boundaries reported by the synthesiser (cyan)")
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
