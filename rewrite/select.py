@@ -101,30 +101,54 @@ class Selection:
         return out
 
 
-def lip_shape_distance(previous: np.ndarray, following: np.ndarray, overlap_weights: np.ndarray) -> np.ndarray:
-    """D_s of consecutive candidates, over the two phones they share.
+def overlap_vectors(lips: np.ndarray, side: str, overlap_weights: np.ndarray) -> np.ndarray:
+    """The part of clips' lip samples that overlaps a neighbour, weighted, as flat vectors.
 
     Parameters
     ----------
-    previous
-        ``float[..., 3, S, 4]`` lip samples (left, centre, right phone) of candidates for position
-        ``t - 1``, in units of the subject's lip scale.
-    following
-        ``float[..., 3, S, 4]`` the same for position ``t``; broadcast against ``previous``
-        (``previous[:, None]`` and ``following[None]`` give all pairs).
+    lips
+        ``float[..., 3, S, 4]`` lip samples (left, centre, right phone) in units of the subject's
+        lip scale.
+    side
+        ``"right"``: the centre and right phones (what a clip shares with the *next* clip);
+        ``"left"``: the left and centre phones (shared with the *previous* clip).
     overlap_weights
-        ``float[..., 2]`` weights of the two shared phones (target phones ``t - 1`` and ``t``): the
-        target durations, so that a long phone counts for more of the visible mismatch.
+        ``float[..., 2]`` weights of the two shared phones; each sample is scaled by
+        ``sqrt(weight / S)`` so that the squared Euclidean distance of two such vectors is the
+        weighted mean squared lip-vector distance over the overlap.
 
     Returns
     -------
-    float32[...]
-        Weighted mean over the shared samples of the Euclidean distance between the two
-        candidates' 4-element lip vectors: the previous clip's centre and right phones against the
-        following clip's left and centre phones, sample by sample.
+    float32[..., 2 * S * 4]
     """
-    per_sample = np.sqrt(np.sum((previous[..., 1:3, :, :] - following[..., 0:2, :, :]) ** 2, axis=-1))  # (..., 2, S)
-    return np.sum(per_sample.mean(axis=-1) * overlap_weights, axis=-1).astype(np.float32)
+    part = lips[..., 1:3, :, :] if side == "right" else lips[..., 0:2, :, :]
+    samples = part.shape[-2]
+    scale = np.sqrt(np.asarray(overlap_weights, dtype=np.float32) / samples)[..., :, None, None]
+    return (part * scale).reshape(*part.shape[:-3], -1).astype(np.float32)
+
+
+def lip_shape_distance(previous: np.ndarray, following: np.ndarray) -> np.ndarray:
+    """D_s of every pair of consecutive candidates: Euclidean distance of their overlaps.
+
+    Parameters
+    ----------
+    previous, following
+        ``float[I, V]`` and ``float[J, V]``: :func:`overlap_vectors` of the candidates for
+        positions ``t - 1`` (``side="right"``) and ``t`` (``side="left"``), with the weights of the
+        target phones ``t - 1`` and ``t`` (their durations, so a long phone counts for more of the
+        visible mismatch).
+
+    Returns
+    -------
+    float32[I, J]
+        The root of the weighted mean squared distance between the two candidates' 4-element lip
+        vectors over the two phones they share, sample by sample: the lip-shape mismatch that
+        cross-fading one clip into the next would have to hide. 0 for a clip and its natural
+        successor in the footage.
+    """
+    squared = (np.sum(previous ** 2, axis=1)[:, None] + np.sum(following ** 2, axis=1)[None, :]
+               - 2.0 * previous @ following.T)
+    return np.sqrt(np.maximum(squared, 0.0)).astype(np.float32)
 
 
 def _triphone_codes(phones: np.ndarray) -> np.ndarray:
@@ -135,21 +159,33 @@ def _triphone_codes(phones: np.ndarray) -> np.ndarray:
 
 
 class _CandidateFinder:
-    """The best clips by D_p for a target context, cached per distinct context."""
+    """The ``k`` clips of lowest D_p for a target context.
+
+    D_p depends only on a clip's five context phones, and many clips share them (the same words
+    said again), so it is computed once per distinct context and per distinct target.
+    """
 
     def __init__(self, phones: np.ndarray, pool: np.ndarray, k: int):
-        self.phones, self.pool, self.k = phones, pool, min(k, len(pool))
-        self.pool_phones = phones[pool]
+        self.k = min(k, len(pool))
+        self.contexts, inverse = np.unique(phones[pool], axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        grouped = np.argsort(inverse, kind="stable")
+        self.members = pool[grouped]  # clips grouped by context, in clip order within a group
+        self.starts = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(self.contexts)))])
         self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
 
     def best(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         key = target.tobytes()
         hit = self.cache.get(key)
         if hit is None:
-            d_p = context_distance(self.pool_phones, target)
-            top = np.argpartition(d_p, self.k - 1)[: self.k] if self.k < len(d_p) else np.arange(len(d_p))
-            order = np.lexsort((top, d_p[top]))
-            hit = self.cache[key] = (self.pool[top[order]], d_p[top[order]])
+            d_p = context_distance(self.contexts, target)
+            order = np.argsort(d_p, kind="stable")
+            sizes = self.starts[order + 1] - self.starts[order]
+            needed = int(np.searchsorted(np.cumsum(sizes), self.k)) + 1
+            chosen = order[:needed]
+            clips = np.concatenate([self.members[self.starts[c]:self.starts[c + 1]] for c in chosen])[: self.k]
+            values = np.repeat(d_p[chosen], sizes[:needed])[: self.k]
+            hit = self.cache[key] = (clips, values)
         return hit
 
 
@@ -186,8 +222,11 @@ def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *,
     table = subject.clips
     d_p = context_distance(table.phones[clips], target)
     lips = _scaled_lips(subject)
+    overlap = _overlap_weights(np.diff(timeline.bounds))
+    previous = overlap_vectors(lips[clips[:-1]], "right", overlap)
+    following = overlap_vectors(lips[clips[1:]], "left", overlap)
     d_s = np.zeros(len(clips), dtype=np.float32)
-    d_s[1:] = lip_shape_distance(lips[clips[:-1]], lips[clips[1:]], _overlap_weights(np.diff(timeline.bounds)))
+    d_s[1:] = np.sqrt(np.sum((previous - following) ** 2, axis=1))
     pool = np.flatnonzero(table.usable)
     target_codes = _triphone_codes(target)
     fallback = _triphone_codes(table.phones[clips]) != target_codes
@@ -237,7 +276,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         best, best_d_p = finder.best(target[t])
         if t > 0:
             follow = successor[sets[-1]]
-            follow = np.setdiff1d(follow[follow >= 0], best)
+            follow = follow[(follow >= 0) & ~(follow[:, None] == best[None, :]).any(axis=1)]
             if len(follow):
                 follow_d_p = context_distance(table.phones[follow], target[t])
                 keep = follow_d_p <= best_d_p[-1]
@@ -247,7 +286,8 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
             cost = alpha * best_d_p
             back.append(np.full(len(best), -1))
         else:
-            d_s = lip_shape_distance(lips[sets[-1]][:, None], lips[best][None], overlap[t - 1])  # (I, J)
+            d_s = lip_shape_distance(overlap_vectors(lips[sets[-1]], "right", overlap[t - 1]),
+                                     overlap_vectors(lips[best], "left", overlap[t - 1]))  # (I, J)
             total = cost[:, None] + (1 - alpha) * d_s
             arg = np.argmin(total, axis=0)
             cost = total[arg, np.arange(len(best))] + alpha * best_d_p
