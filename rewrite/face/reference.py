@@ -12,7 +12,7 @@ Head pose
 M (``fit_to_reference``) maps image pixels to reference pixels. It is an **affine** map fitted
 to the stable points (:data:`STABLE_POINTS`: eye corners, nose bridge, upper face outline; never
 the mouth, jaw or eyebrows, which move when speaking) by iteratively reweighted least squares with
-Huber weights, so a few badly placed points (hair over the forehead, a hand) do not pull it.
+Cauchy weights, so a few badly placed points (hair over the forehead, a hand) do not pull it.
 
 Why affine: a talking head is seen from far enough that perspective is negligible (weak
 perspective), and over the upper face an affine map models small nods and turns as foreshortening,
@@ -94,23 +94,23 @@ MOUTH_REGION_POINTS = canonical_to_reference(np.array(list(_MOUTH_REGION_CM.valu
 """Reference positions of the canonical nose base, mouth corners, jaw and chin (inside MOUTH_BOX)."""
 
 
-def fit_affine(src: np.ndarray, dst: np.ndarray, *, huber: float = 2.0, iterations: int = 5) -> np.ndarray:
+def fit_affine(src: np.ndarray, dst: np.ndarray, *, scale: float = 2.0, iterations: int = 6) -> np.ndarray:
     """Robust least-squares affine map from ``src`` (N, 2) to ``dst`` (N, 2), as a 3x3 matrix.
 
-    Iteratively reweighted least squares with Huber weights: residuals (in ``dst`` units) beyond
-    ``huber`` count linearly instead of quadratically, so a few misplaced points barely move the
-    fit while well-placed points keep the least-squares precision. Deterministic, unlike RANSAC,
-    so an unchanged face gives an unchanged M.
+    Iteratively reweighted least squares with Cauchy weights ``1 / (1 + (r / scale)^2)`` for a
+    residual ``r`` (in ``dst`` units): points a few ``scale`` off count little, so a few misplaced
+    points barely move the fit while well-placed points keep the least-squares precision.
+    Deterministic, unlike RANSAC, so an unchanged face gives an unchanged M.
     """
     src = np.asarray(src, np.float64)
     dst = np.asarray(dst, np.float64)
     design = np.hstack([src, np.ones((len(src), 1))])
     weights = np.ones(len(src))
     for _ in range(iterations):
-        w = np.sqrt(weights)[:, None]
-        params, *_ = np.linalg.lstsq(design * w, dst * w, rcond=None)
+        weighted = design * weights[:, None]
+        params = np.linalg.solve(weighted.T @ design, weighted.T @ dst)  # (3, 2) normal equations
         residual = np.linalg.norm(design @ params - dst, axis=1)
-        weights = np.where(residual <= huber, 1.0, huber / np.maximum(residual, 1e-12))
+        weights = 1.0 / (1.0 + (residual / scale) ** 2)
     matrix = np.eye(3)
     matrix[:2] = params.T
     return matrix

@@ -5,20 +5,46 @@ cutoff rises with the signal's speed: ``cutoff = min_cutoff + beta * |speed|``. 
 a low cutoff (jitter removed); moving lips get a high one (little lag). A causal filter still lags
 by its time constant, so for whole videos :func:`one_euro_zero_phase` averages a forward and a
 backward pass, whose lags are equal and opposite: the result has no lag to first order.
+
+The head and the lips get different settings (:data:`HEAD`, :data:`MOUTH`): the lips are
+smoothed in reference space, after M has removed the head's motion, so a nod does not count as
+lip speed and a quick lip closure is not flattened by the head's heavier smoothing.
 """
 
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
-MIN_CUTOFF_HZ = 1.0
-"""Cutoff for a still signal: removes jitter above ~1 Hz when nothing moves."""
-BETA = 8.0
-"""Cutoff increase per unit of speed (per inter-ocular distance per second)."""
-DERIVATIVE_CUTOFF_HZ = 1.0
-"""Low-pass on the speed estimate that drives the adaptive cutoff."""
+@dataclass(frozen=True)
+class OneEuro:
+    """Parameters of a one-euro filter.
+
+    Attributes
+    ----------
+    min_cutoff : float
+        Cutoff (Hz) of a still signal.
+    beta : float
+        Cutoff increase (Hz) per unit of speed (per inter-ocular distance per second).
+    derivative_cutoff : float
+        Cutoff (Hz) of the low-pass on the speed estimate that drives the adaptive cutoff.
+    """
+
+    min_cutoff: float
+    beta: float
+    derivative_cutoff: float
+
+
+HEAD = OneEuro(min_cutoff=1.0, beta=8.0, derivative_cutoff=1.0)
+"""For the head (every point but the lips, in image pixels): heads move slowly, and M must be
+steady; halves the frame-to-frame jitter of M on a still head (see ``docs/face.md``)."""
+
+MOUTH = OneEuro(min_cutoff=4.0, beta=50.0, derivative_cutoff=8.0)
+"""For the lips (in reference space, after M): they move fast and briefly (a /P B M/ closure
+lasts two or three frames), and the mesh's lip points are precise, so only light smoothing that
+keeps closures shut (see ``docs/face.md``)."""
 
 
 def _alpha(cutoff_hz: np.ndarray | float, rate: float) -> np.ndarray | float:
@@ -26,9 +52,8 @@ def _alpha(cutoff_hz: np.ndarray | float, rate: float) -> np.ndarray | float:
     return 1.0 / (1.0 + tau * rate)
 
 
-def one_euro(signal: np.ndarray, rate: float, *, unit: np.ndarray | float = 1.0,
-             min_cutoff: float = MIN_CUTOFF_HZ, beta: float = BETA,
-             derivative_cutoff: float = DERIVATIVE_CUTOFF_HZ, vector: bool = False) -> np.ndarray:
+def one_euro(signal: np.ndarray, rate: float, params: OneEuro = HEAD, *, unit: np.ndarray | float = 1.0,
+             vector: bool = False) -> np.ndarray:
     """Causal one-euro filter along axis 0.
 
     Parameters
@@ -37,11 +62,11 @@ def one_euro(signal: np.ndarray, rate: float, *, unit: np.ndarray | float = 1.0,
         Samples at ``rate`` Hz.
     rate : float
         Sampling rate (frames per second).
+    params : OneEuro
+        Filter parameters.
     unit : float or ndarray, shape (N,)
         Speeds are divided by this before they raise the cutoff (e.g. the face's inter-ocular
-        distance in pixels), so ``beta`` does not depend on the face's size in the image.
-    min_cutoff, beta, derivative_cutoff : float
-        The filter's parameters (Hz, per unit/s, Hz).
+        distance in pixels), so ``params.beta`` does not depend on the face's size in the image.
     vector : bool
         When True the last axis holds the coordinates of a point, and its speed is the norm over
         that axis (the same cutoff for x and y, so smoothing does not depend on direction).
@@ -55,7 +80,7 @@ def one_euro(signal: np.ndarray, rate: float, *, unit: np.ndarray | float = 1.0,
     if len(x) == 0:
         return out
     units = np.broadcast_to(np.asarray(unit, np.float64), (len(x),))
-    a_d = _alpha(derivative_cutoff, rate)
+    a_d = _alpha(params.derivative_cutoff, rate)
     estimate = x[0].copy()
     speed = np.zeros_like(estimate)
     out[0] = estimate
@@ -63,22 +88,19 @@ def one_euro(signal: np.ndarray, rate: float, *, unit: np.ndarray | float = 1.0,
         raw_speed = (x[i] - estimate) * rate / units[i]
         speed = a_d * raw_speed + (1 - a_d) * speed
         magnitude = np.linalg.norm(speed, axis=-1, keepdims=True) if vector else np.abs(speed)
-        a = _alpha(min_cutoff + beta * magnitude, rate)
+        a = _alpha(params.min_cutoff + params.beta * magnitude, rate)
         estimate = a * x[i] + (1 - a) * estimate
         out[i] = estimate
     return out
 
 
-def one_euro_zero_phase(signal: np.ndarray, rate: float, **options: object) -> np.ndarray:
-    """Mean of a forward and a backward :func:`one_euro` pass: smooth, with no lag.
-
-    Takes the same keyword options as :func:`one_euro` (``unit`` is reversed for the backward pass).
-    """
-    unit = options.pop("unit", 1.0)
+def one_euro_zero_phase(signal: np.ndarray, rate: float, params: OneEuro = HEAD, *,
+                        unit: np.ndarray | float = 1.0, vector: bool = False) -> np.ndarray:
+    """Mean of a forward and a backward :func:`one_euro` pass: smooth, with no lag."""
     unit_array = np.asarray(unit, np.float64)
     backward_unit = unit_array[::-1] if unit_array.ndim else unit_array
-    forward = one_euro(signal, rate, unit=unit_array, **options)
-    backward = one_euro(np.asarray(signal)[::-1], rate, unit=backward_unit, **options)[::-1]
+    forward = one_euro(signal, rate, params, unit=unit_array, vector=vector)
+    backward = one_euro(np.asarray(signal)[::-1], rate, params, unit=backward_unit, vector=vector)[::-1]
     return (forward + backward) / 2
 
 
@@ -89,16 +111,16 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
 
 
-def smooth_runs(signal: np.ndarray, usable: np.ndarray, rate: float, **options: object) -> np.ndarray:
+def smooth_runs(signal: np.ndarray, usable: np.ndarray, rate: float, params: OneEuro = HEAD, *,
+                unit: np.ndarray | float = 1.0, vector: bool = False) -> np.ndarray:
     """:func:`one_euro_zero_phase` applied to each run of usable frames separately.
 
     Smoothing never mixes frames across a gap or a shot cut; unusable frames are left as they
     are. A per-frame ``unit`` array is split with the signal.
     """
     out = np.array(signal, np.float64, copy=True)
-    unit = options.pop("unit", 1.0)
     unit_array = np.asarray(unit, np.float64)
     for start, stop in runs(usable):
         piece_unit = unit_array[start:stop] if unit_array.ndim else unit_array
-        out[start:stop] = one_euro_zero_phase(out[start:stop], rate, unit=piece_unit, **options)
+        out[start:stop] = one_euro_zero_phase(out[start:stop], rate, params, unit=piece_unit, vector=vector)
     return out

@@ -26,9 +26,9 @@ import cv2
 import numpy as np
 
 from rewrite.errors import NoFaceError, UserError
-from rewrite.face import reference
+from rewrite.face import reference, smooth
 from rewrite.face.detect import Detection, FaceDetector
-from rewrite.face.lips import LIP_NAMES, lip_geometry, teeth_height
+from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS, lip_geometry, teeth_height
 from rewrite.face.mesh import FaceMesh, Roi, roi_from_detection, roi_from_landmarks
 from rewrite.face.smooth import smooth_runs
 from rewrite.progress import ProgressFn, report
@@ -37,8 +37,8 @@ PRESENCE_THRESHOLD = 0.5
 """Mesh face-presence probability below which the crop is considered lost (MediaPipe's value)."""
 MAX_YAW_DEGREES = 35.0
 """Frames whose head is turned further than this are flagged :attr:`Status.PROFILE`."""
-CUT_THRESHOLD = 0.5
-"""Bhattacharyya distance between consecutive frames' colour histograms that marks a shot cut."""
+CUT_THRESHOLD = 0.06
+"""Mean absolute difference of consecutive frames' thumbnails that marks a shot cut."""
 
 Person = str | int
 """Which face to follow: ``"auto"`` (largest and most central), ``"largest"``, ``"center"``, or
@@ -236,19 +236,23 @@ def yaw_degrees(landmarks: np.ndarray) -> float:
 
 
 class ShotCutDetector:
-    """Flags a frame whose colour distribution differs sharply from the previous frame's."""
+    """Flags a frame whose coarse picture differs sharply from the previous frame's.
+
+    The picture is a 32x18 grey thumbnail; a cut is a mean absolute difference above
+    ``threshold`` (fraction of full scale). Consecutive frames of a talking head differ by about
+    0.002, two GRID clips of the same studio set by 0.01, a cut from a wide shot to a close-up by
+    0.1. A fast pan can exceed the threshold too, which only costs a re-detection.
+    """
 
     def __init__(self, threshold: float = CUT_THRESHOLD) -> None:
         self.threshold = threshold
         self._previous: np.ndarray | None = None
 
     def is_cut(self, frame_bgr: np.ndarray) -> bool:
-        thumb = cv2.resize(frame_bgr, (64, 36), interpolation=cv2.INTER_NEAREST)
-        hsv = cv2.cvtColor(thumb, cv2.COLOR_BGR2HSV)
-        hist = cv2.calcHist([hsv], [0, 1], None, [16, 8], [0, 180, 0, 256])
-        cv2.normalize(hist, hist, 1.0, 0.0, cv2.NORM_L1)
-        previous, self._previous = self._previous, hist
-        return previous is not None and cv2.compareHist(previous, hist, cv2.HISTCMP_BHATTACHARYYA) > self.threshold
+        grey = cv2.cvtColor(cv2.resize(frame_bgr, (128, 72), interpolation=cv2.INTER_NEAREST), cv2.COLOR_BGR2GRAY)
+        thumb = cv2.resize(grey, (32, 18), interpolation=cv2.INTER_AREA).astype(np.float32) / 255
+        previous, self._previous = self._previous, thumb
+        return previous is not None and float(np.abs(thumb - previous).mean()) > self.threshold
 
 
 def choose_person(faces: list[Detection], person: Person, width: int, height: int) -> Detection | None:
@@ -382,18 +386,30 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
 
 
 def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
-    """Smooth the raw track, fit M per frame and measure the lip shape."""
+    """Smooth the raw track, fit M per frame and measure the lip shape.
+
+    The head (every point but the lips) is smoothed in image pixels and M fitted to its stable
+    points; the lips are mapped to reference space by that M, smoothed there with their own
+    lighter setting, measured, and mapped back for the stored landmarks.
+    """
     present = raw.status == Status.OK
     n = len(present)
     scale = np.where(present, eye_distance(raw.landmarks), 1.0)
-    landmarks = smooth_runs(raw.landmarks, present, fps, unit=scale, vector=True)
-    teeth = smooth_runs(raw.teeth, present, fps)
+    landmarks = smooth_runs(raw.landmarks, present, fps, smooth.HEAD, unit=scale, vector=True)
     matrices = np.zeros((n, 3, 3))
-    lip = np.zeros((n, 4))
+    lips = np.zeros((n, len(MOUTH_POINTS), 2))
     for i in np.flatnonzero(present):
         matrices[i] = reference.fit_to_reference(landmarks[i])
-        lip[i, :3] = lip_geometry(reference.apply(matrices[i], landmarks[i]))
+        lips[i] = reference.apply(matrices[i], raw.landmarks[i, MOUTH_POINTS])
+    lips = smooth_runs(lips, present, fps, smooth.MOUTH, unit=reference.REFERENCE_IOD, vector=True)
+    teeth = smooth_runs(raw.teeth, present, fps, smooth.MOUTH)
+    lip = np.zeros((n, 4))
+    points = np.zeros((468, 2))
+    for i in np.flatnonzero(present):
+        points[MOUTH_POINTS] = lips[i]
+        lip[i, :3] = lip_geometry(points)
         lip[i, 3] = teeth[i]
+        landmarks[i, MOUTH_POINTS] = reference.apply(np.linalg.inv(matrices[i]), lips[i])
     landmarks[~present] = 0
     return FaceTrack(fps=fps, width=width, height=height, present=present, status=raw.status,
                      landmarks=landmarks.astype(np.float32), to_reference=matrices.astype(np.float32),
