@@ -249,7 +249,7 @@ def time_render(background: Background, library, sources, weights, out: Path) ->
     track = background.footage.track
     start = time.perf_counter()
     with VideoWriter(out, track.fps, track.width, track.height) as writer:
-        for _, result, _ in render_frames(background, library, sources, weights):
+        for _, result, _ in render_frames(background, library, sources, weights, keep_original=False):
             writer.write(result)
     return time.perf_counter() - start
 

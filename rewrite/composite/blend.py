@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from rewrite.composite import color, mask, warp
@@ -92,7 +93,7 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     else:
         alpha = (mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks) > 0.5).astype(np.float32)
 
-    pasted = image.astype(np.float32)
+    pasted = image
     if match_light:
         background = warp.warp_from(region, to_roi, MOUTH_SIZE)
         gain = color.gain_field(image, background, alpha)
@@ -100,8 +101,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
             gain = smoother(gain)
         pasted = color.apply_gain(image, gain)
 
-    paste_roi = warp.warp_into(pasted, to_roi, roi)
+    # 8-bit from here: the mouth image is small, the region of interest may be large (HD footage)
+    paste_roi = warp.warp_into(np.clip(pasted + 0.5, 0, 255).astype(np.uint8), to_roi, roi)
     alpha_roi = warp.warp_into(alpha, to_roi, roi)
-    a = alpha_roi[..., None]
-    region[:] = np.clip(region * (1.0 - a) + paste_roi * a + 0.5, 0, 255).astype(np.uint8)
+    region[:] = cv2.blendLinear(paste_roi, region, alpha_roi, 1.0 - alpha_roi)
     return Composite(roi, alpha_roi)

@@ -192,10 +192,13 @@ def background_frames(path: Path, fps: float, indices: np.ndarray) -> Iterator[n
         frames = iter(reader)
         if np.all(np.diff(indices) >= 0):
             position, frame = first, next(frames)
+            shown = -1
             for index in indices:
                 while position < index:
                     frame, position = next(frames), position + 1
-                yield frame.copy()
+                # a frame shown twice (slower output rate) is composited twice: give a copy
+                yield frame.copy() if position == shown else frame
+                shown = position
             return
         with tempfile.TemporaryDirectory(prefix="rewrite-background-") as tmp:
             cache = np.lib.format.open_memmap(Path(tmp) / "frames.npy", mode="w+", dtype=np.uint8,
@@ -247,19 +250,20 @@ def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarra
 
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
-                  *, match_light: bool = True, feathered: bool = True,
-                  progress: ProgressFn | None = None) -> Iterator[tuple[np.ndarray, np.ndarray, Composite]]:
+                  *, match_light: bool = True, feathered: bool = True, keep_original: bool = True,
+                  progress: ProgressFn | None = None) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """Yield ``(original, result, composite)`` per output frame (the compositing loop without I/O).
 
     ``match_light`` and ``feathered`` switch off illumination matching / the soft mask (the naive
-    paste :mod:`bench.composite` compares against).
+    paste :mod:`bench.composite` compares against). ``original`` is a copy of the background frame,
+    or None with ``keep_original=False`` (saves a full-frame copy when nobody looks at it).
     """
     prepared = _prepare(background, library, sources, weights)
     smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
     path, fps = background.footage.path, background.footage.track.fps
     for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
-        original = frame.copy()
+        original = frame.copy() if keep_original else None
         if prepared.usable[n]:
             mouth = planned_mouth(library, sources[n], weights[n])
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
@@ -327,8 +331,8 @@ def render(subject, plan, audio, out_path, *, background: str | Path | Footage |
     report(progress, "render", 0.0)
     with (VideoWriter(out_path, fps, width, height, audio=audio_input) as writer,
           DebugOutputs(paths, fps, width, height, n_out, audio_input) as outputs):
-        for n, (original, result, composite) in enumerate(render_frames(chosen, library, sources, weights,
-                                                                        progress=progress)):
+        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), progress=progress)
+        for n, (original, result, composite) in enumerate(frames):
             writer.write(result)
             outputs.add(n, original, result, composite)
     report(progress, "render", 1.0)
