@@ -1,0 +1,196 @@
+"""Audio analysis benchmark: our HMM aligner/recogniser side by side with PocketSphinx.
+
+    OMP_NUM_THREADS=1 python bench/align.py [--grid-limit N] [--json OUT.json]
+
+1. GRID held-out clips (``bench/grid_split.py``): word-boundary error against the corpus' word
+   alignments (% of word starts/ends within 20 ms, mean absolute error).
+2. ``../shared/data/speech`` (MFA and praatIO recordings): phone-boundary error against the
+   reference TextGrids, both systems mapped to the same 39-phoneme set (% within 20 and 25 ms,
+   MAE) over the phones the two phone strings agree on (edit-distance pairing).
+3. Free phone recognition on the GRID held-out clips: phone error rate against the lexicon
+   pronunciations of the transcript (closest variant per word), silences excluded.
+4. Speed: real-time factor of forced alignment (audio seconds per second of compute, one
+   thread), both systems on the same audio in the same run.
+
+Both systems get the same words (our normaliser and lexicon); words PocketSphinx's dictionary
+lacks are added to it with our pronunciation. PocketSphinx (PyPI ``pocketsphinx`` 5.x, en-us
+model shipped in the wheel) is a bench-only dependency.
+"""
+
+from __future__ import annotations
+
+import os
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import argparse  # noqa: E402
+import json  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from bench.align_metrics import phone_boundary_errors, summary, word_boundary_errors  # noqa: E402
+from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
+from rewrite.audio import segment  # noqa: E402
+from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
+from rewrite.audio.lexicon import default_lexicon  # noqa: E402
+from rewrite.audio.recognize import phone_errors  # noqa: E402
+from rewrite.media import load_audio  # noqa: E402
+
+SPEECH_DIR = GRID_DIR.parent / "speech"
+SILENCE_WORDS = frozenset({"<s>", "</s>", "<sil>", "[noise]", "sil"})
+
+
+class Sphinx:
+    """PocketSphinx 5 forced alignment (two passes) and all-phone recognition."""
+
+    def __init__(self) -> None:
+        import pocketsphinx
+
+        self._ps = pocketsphinx
+        self.aligner = pocketsphinx.Decoder(loglevel="FATAL")
+        self.phone_loop = pocketsphinx.Decoder(
+            allphone=pocketsphinx.get_model_path("en-us/en-us-phone.lm.bin"), lm=None,
+            beam=1e-20, pbeam=1e-20, lw=2.0, loglevel="FATAL")
+
+    def add_words(self, entries) -> None:
+        for entry in entries:
+            if self.aligner.lookup_word(entry.word) is None and entry.pronunciations:
+                self.aligner.add_word(entry.word, " ".join(entry.pronunciations[0]), True)
+
+    @staticmethod
+    def _pcm(wave: np.ndarray) -> bytes:
+        return (np.clip(wave, -1.0, 1.0) * 32767).astype(np.int16).tobytes()
+
+    def align(self, wave: np.ndarray, words: list[str]):
+        """Word and phone intervals ``(label, start, end)`` in seconds."""
+        pcm = self._pcm(wave)
+        d = self.aligner
+        d.set_align_text(" ".join(words))
+        d.start_utt(); d.process_raw(pcm, full_utt=True); d.end_utt()
+        d.set_alignment()
+        d.start_utt(); d.process_raw(pcm, full_utt=True); d.end_utt()
+        word_items, phone_items = [], []
+        for word in d.get_alignment():
+            if word.name.lower() not in SILENCE_WORDS:
+                word_items.append((word.name.lower(), word.start / 100, (word.start + word.duration) / 100))
+            for ph in word:
+                label = "sil" if ph.name.upper() == "SIL" else ph.name.upper()
+                phone_items.append((label, ph.start / 100, (ph.start + ph.duration) / 100))
+        return word_items, phone_items
+
+    def recognize(self, wave: np.ndarray) -> list[str]:
+        d = self.phone_loop
+        d.start_utt(); d.process_raw(self._pcm(wave), full_utt=True); d.end_utt()
+        return [s.word.upper() for s in d.seg() if s.word.upper() not in ("SIL", "(NULL)", "<S>", "</S>", "+NSN+", "+SPN+")]
+
+
+def _ours_align(wave, transcript):
+    seg = segment(wave, transcript)
+    return ([(w.label, w.start, w.end) for w in seg.words], [(p.label, p.start, p.end) for p in seg.phones])
+
+
+def run(grid_limit: int | None) -> dict:
+    lexicon = default_lexicon()
+    sphinx = Sphinx()
+    clips = grid_clips(GRID_DIR, held_out_ids()[:grid_limit])
+    speech = textgrid_speech(SPEECH_DIR / "mfa") + textgrid_speech(SPEECH_DIR / "praatio")
+    waves = {u.id: load_audio(u.audio) for u in clips + speech}
+    for u in clips + speech:
+        sphinx.add_words(lexicon.transcribe(u.transcript).entries)
+    _ours_align(waves[clips[0].id], clips[0].transcript)  # warm-up (numba compile, model load)
+    sphinx.align(waves[clips[0].id], lexicon.transcribe(clips[0].transcript).words)
+
+    systems = ("ours", "pocketsphinx")
+    word_err = {s: [] for s in systems}
+    phone_err = {s: [] for s in systems}
+    phone_err_by_rec: dict[str, dict[str, dict]] = {}
+    align_time = {s: 0.0 for s in systems}
+    audio_seconds = 0.0
+    per_edits = {s: 0 for s in systems}
+    per_ref = 0
+    for u in clips:
+        wave = waves[u.id]
+        words = lexicon.transcribe(u.transcript).words
+        ref = [(w.label, w.start, w.end) for w in u.reference.words]
+        audio_seconds += wave.size / 16000
+        for name, fn in (("ours", lambda: _ours_align(wave, u.transcript)), ("pocketsphinx", lambda: sphinx.align(wave, words))):
+            t0 = time.perf_counter()
+            hyp_words, _ = fn()
+            align_time[name] += time.perf_counter() - t0
+            word_err[name] += word_boundary_errors(ref, hyp_words)
+        prons = [e.pronunciations for e in lexicon.transcribe(u.transcript).entries]
+        per_ref += sum(len(p[0]) for p in prons)
+        ours_phones = [p.label for p in segment(wave).phones if p.label not in ("sil", "sp")]
+        per_edits["ours"] += phone_errors(prons, ours_phones)
+        per_edits["pocketsphinx"] += phone_errors(prons, sphinx.recognize(wave))
+    for u in speech:
+        wave = waves[u.id]
+        words = lexicon.transcribe(u.transcript).words
+        ref = [(p.label, p.start, p.end) for p in u.reference.phones]
+        audio_seconds += wave.size / 16000
+        phone_err_by_rec[u.id] = {}
+        for name, fn in (("ours", lambda: _ours_align(wave, u.transcript)), ("pocketsphinx", lambda: sphinx.align(wave, words))):
+            t0 = time.perf_counter()
+            _, hyp_phones = fn()
+            align_time[name] += time.perf_counter() - t0
+            errors = phone_boundary_errors(ref, hyp_phones)
+            phone_err[name] += errors
+            phone_err_by_rec[u.id][name] = summary(errors, (0.020, 0.025))
+    results = {
+        "grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
+        "systems": {},
+    }
+    for name in systems:
+        results["systems"][name] = {
+            "grid_word_boundaries": summary(word_err[name], (0.020,)),
+            "speech_phone_boundaries": summary(phone_err[name], (0.020, 0.025)),
+            "grid_phone_error_rate_pct": 100.0 * per_edits[name] / max(1, per_ref),
+            "align_rtf": audio_seconds / max(align_time[name], 1e-9),
+        }
+    results["speech_by_recording"] = phone_err_by_rec
+    return results
+
+
+def print_table(r: dict) -> None:
+    ours, ps = r["systems"]["ours"], r["systems"]["pocketsphinx"]
+    rows = [
+        (f"GRID word boundaries within 20 ms (%, {r['grid_clips']} held-out clips)",
+         ours["grid_word_boundaries"]["within_20ms"], ps["grid_word_boundaries"]["within_20ms"], "{:.1f}"),
+        ("GRID word boundary MAE (ms)", ours["grid_word_boundaries"]["mae_ms"], ps["grid_word_boundaries"]["mae_ms"], "{:.1f}"),
+        (f"speech/ phone boundaries within 20 ms (%, {r['speech_recordings']} recordings)",
+         ours["speech_phone_boundaries"]["within_20ms"], ps["speech_phone_boundaries"]["within_20ms"], "{:.1f}"),
+        ("speech/ phone boundaries within 25 ms (%)",
+         ours["speech_phone_boundaries"]["within_25ms"], ps["speech_phone_boundaries"]["within_25ms"], "{:.1f}"),
+        ("speech/ phone boundary MAE (ms)", ours["speech_phone_boundaries"]["mae_ms"], ps["speech_phone_boundaries"]["mae_ms"], "{:.1f}"),
+        ("speech/ matched phone boundaries scored", ours["speech_phone_boundaries"]["n"], ps["speech_phone_boundaries"]["n"], "{:d}"),
+        ("GRID free phone recognition: phone error rate (%)", ours["grid_phone_error_rate_pct"], ps["grid_phone_error_rate_pct"], "{:.1f}"),
+        ("forced alignment speed (x real time, 1 thread)", ours["align_rtf"], ps["align_rtf"], "{:.0f}"),
+    ]
+    print("| measure | ours | PocketSphinx |\n| --- | ---: | ---: |")
+    for label, a, b, fmt in rows:
+        print(f"| {label} | {fmt.format(a)} | {fmt.format(b)} |")
+    print(f"\nspeed ratio (ours / PocketSphinx, same run): {ours['align_rtf'] / ps['align_rtf']:.2f}x; "
+          f"{r['audio_seconds']:.0f} s of audio aligned by each")
+    for rec, by in r["speech_by_recording"].items():
+        print(f"  {rec}: " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--grid-limit", type=int, default=None, help="only the first N held-out GRID clips")
+    parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+    args = parser.parse_args()
+    results = run(args.grid_limit)
+    print_table(results)
+    if args.json:
+        args.json.write_text(json.dumps(results, indent=2))
+
+
+if __name__ == "__main__":
+    main()

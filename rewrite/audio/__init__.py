@@ -1,0 +1,165 @@
+"""Stage 1, audio analysis: phoneme segmentation of speech with HMMs.
+
+``segment(audio, transcript)`` force-aligns a transcript (or, without one, recognises phones
+freely) and returns a :class:`Segmentation`: timed words and phones with confidence scores, and
+their triphones. Pieces, in data-flow order:
+
+* :mod:`~rewrite.audio.text`, :mod:`~rewrite.audio.lexicon`, :mod:`~rewrite.audio.g2p`:
+  transcript -> words -> pronunciations (CMUdict variants, letter-to-sound for the rest).
+* :mod:`~rewrite.audio.features`: 13 MFCC + deltas + delta-deltas, 10 ms hop, per-utterance CMVN.
+* :mod:`~rewrite.audio.acoustic`: three-state phone HMMs with GMM emissions (trained by
+  :mod:`~rewrite.audio.train`, shipped in ``models/acoustic``).
+* :mod:`~rewrite.audio.adapt`: choice of the gender-specific model, MAP adaptation.
+* :mod:`~rewrite.audio.decode`: Viterbi over composite HMM graphs (bounded memory, linear time);
+  :mod:`~rewrite.audio.align` (forced alignment) and :mod:`~rewrite.audio.recognize` (phone loop
+  with a phone bigram) build the graphs.
+* :mod:`~rewrite.audio.segmentation`: the result and its TextGrid/JSON files.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
+from rewrite.errors import NoSpeechError, UserError
+from rewrite.progress import ProgressFn, report
+
+__all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
+
+SILENT_RMS = 1e-3
+"""Audio whose RMS level stays below this (-60 dBFS) in every 10 ms is treated as silent."""
+
+MIN_SPEECH_SECONDS = 0.05
+"""Audio with less than this much speech-like sound holds no speech to segment."""
+
+STEADY_SECONDS = 0.5
+MIN_DISTINCT_PHONES = 4
+"""With at least STEADY_SECONDS of sound, speech shows at least this many distinct phones."""
+
+
+def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,
+            progress: ProgressFn | None = None) -> Segmentation:
+    """Phoneme segmentation of speech.
+
+    Parameters
+    ----------
+    audio : path or ndarray
+        A media file (audio, or a video's soundtrack; decoded by :func:`rewrite.media.load_audio`)
+        or a mono float32 waveform at 16 kHz.
+    transcript : str, optional
+        What is said. Given: forced alignment (words and phones). None: free phone recognition
+        (phones only, ``words`` empty).
+    progress : callable, optional
+        ``progress("segment", fraction)``.
+
+    Returns
+    -------
+    Segmentation
+        Phones (and words) with a score in [0, 1] each: the mean frame posterior of the phone.
+        ``guessed_words`` lists words pronounced by letter-to-sound rules; ``warnings`` says
+        when the transcript fits the audio badly (low scores) or could not be read fully.
+
+    Raises
+    ------
+    NoSpeechError
+        The audio is empty, silent, or holds no speech-like sound (e.g. a pure tone).
+    UserError
+        Bad input: not a mono waveform, unreadable media, a transcript without words.
+    """
+    from rewrite.audio import adapt, align, recognize
+    from rewrite.audio.features import SAMPLE_RATE, features
+
+    report(progress, "segment", 0.0)
+    wave = _waveform(audio)
+    duration = wave.shape[0] / SAMPLE_RATE
+    _check_not_silent(wave)
+    feats = features(wave)
+    model = adapt.choose_model(adapt.shipped_models(), feats)
+    loglik = model.log_likelihoods(feats)
+    _check_speech(model, loglik)
+    report(progress, "segment", 0.1)
+
+    def step(fraction: float) -> None:
+        report(progress, "segment", 0.1 + 0.85 * fraction)
+
+    if transcript is None:
+        bigram = recognize.PhoneBigram.load(adapt.shipped_bigram_path())
+        phones, _ = recognize.recognize_features(model, bigram, feats, loglik=loglik, progress=step)
+        seg = Segmentation([], _clip(phones, duration), duration)
+    else:
+        from rewrite.audio.lexicon import default_lexicon
+
+        text = default_lexicon().transcribe(transcript)
+        entries = [e for e in text.entries if e.pronunciations]
+        if not entries:
+            raise UserError("the transcript has no words to align (it is empty or has no spoken form); "
+                            "give the text that is spoken, or no transcript for free phone recognition")
+        result = align.align_features(model, feats, [e.word for e in entries],
+                                      [e.pronunciations for e in entries], loglik=loglik,
+                                      progress=step)
+        seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
+                           guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
+    report(progress, "segment", 1.0)
+    return seg
+
+
+def _waveform(audio: str | os.PathLike | np.ndarray) -> np.ndarray:
+    if isinstance(audio, (str, os.PathLike)):
+        from rewrite.media import load_audio
+
+        return load_audio(Path(audio), sr=16000)
+    wave = np.asarray(audio)
+    if wave.ndim != 1 or not np.issubdtype(wave.dtype, np.floating):
+        raise UserError(f"audio must be a mono float waveform (1-D, 16 kHz), got {wave.dtype} of shape {wave.shape}; "
+                        "mix down to mono and convert to float32 first")
+    if not np.all(np.isfinite(wave)):
+        raise UserError("audio contains NaN or infinite samples; check how it was decoded")
+    return wave.astype(np.float32, copy=False)
+
+
+def _check_not_silent(wave: np.ndarray) -> None:
+    from rewrite.audio.features import HOP
+
+    if wave.size < HOP:
+        raise NoSpeechError(f"the audio is {wave.size / 16000 * 1000:.0f} ms long, too short to hold speech; "
+                            "give at least a few tenths of a second")
+    usable = wave[: wave.size // HOP * HOP].astype(np.float64).reshape(-1, HOP)
+    rms = np.sqrt((usable ** 2).mean(axis=1))
+    if rms.max() < SILENT_RMS:
+        raise NoSpeechError("the audio is silent (no sound above -60 dBFS); check the recording or the chosen audio track")
+
+
+def _check_speech(model, loglik: np.ndarray) -> None:
+    """Raise NoSpeechError unless some frames look like speech sounds of several kinds.
+
+    Frame by frame the best-scoring phone is taken; runs of at least 30 ms of one phone are
+    speech-like events. Too little non-silence, or (once there is enough sound to judge) fewer
+    than four distinct phones, means a steady sound (hum, fan, noise, a tone), not speech.
+    """
+    from rewrite.audio.features import HOP_SECONDS
+
+    best = model.phone_log_likelihoods(loglik).argmax(axis=1)
+    sil = model.phone_index("sil")
+    sound_seconds = float((best != sil).sum()) * HOP_SECONDS
+    if sound_seconds < MIN_SPEECH_SECONDS:
+        raise NoSpeechError(f"no speech found in the audio ({sound_seconds:.2f} s of speech-like sound); "
+                            "check that the recording contains speech")
+    change = np.flatnonzero(np.r_[True, best[1:] != best[:-1]])
+    run_length = np.diff(np.r_[change, best.size])
+    events = best[change][(run_length >= 3) & (best[change] != sil)]
+    if sound_seconds >= STEADY_SECONDS and np.unique(events).size < MIN_DISTINCT_PHONES:
+        raise NoSpeechError("the audio holds a steady sound (noise, hum or a tone), not speech; "
+                            "check that the recording or the chosen audio track contains speech")
+
+
+def _clip(intervals: list[Interval], duration: float) -> list[Interval]:
+    """Frame-based times onto [0, duration] (the last 10 ms frame may overhang the end)."""
+    out = []
+    for iv in intervals:
+        start, end = min(iv.start, duration), min(iv.end, duration)
+        if end > start:
+            out.append(Interval(iv.label, start, end, iv.score))
+    return out

@@ -1,0 +1,164 @@
+"""Phone HMMs with GMM emissions: the acoustic model shared by alignment and recognition.
+
+Every phone is a left-to-right HMM of three emitting states; each state emits through a
+diagonal-covariance Gaussian mixture over the 39-dimensional features of
+:mod:`rewrite.audio.features`. States are numbered ``3 * phone_index + k`` (k = 0, 1, 2) so one
+matrix of per-frame state log-likelihoods serves every decoding graph. The parameters are
+re-estimated with hmmlearn (see :mod:`rewrite.audio.train`); this module only evaluates them,
+which must be fast: alignment has to run far faster than real time.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+
+import numpy as np
+
+STATES_PER_PHONE = 3
+_LOG_2PI = float(np.log(2.0 * np.pi))
+
+
+@dataclass(frozen=True)
+class AcousticModel:
+    """Parameters of all phone HMMs of one voice (e.g. ``male`` or ``female``).
+
+    Attributes
+    ----------
+    phones : tuple of str
+        Model units in state order: the 39 ARPAbet phonemes and ``sil`` (``sp`` is decoded with
+        the middle state of ``sil``).
+    means, variances : ndarray, shape (n_states, n_mix, n_dims)
+        Diagonal Gaussian mixture components of each emitting state.
+    weights : ndarray, shape (n_states, n_mix)
+        Mixture weights (rows sum to 1; unused components have weight 0).
+    self_loop : ndarray, shape (n_states,)
+        Probability of staying in a state for one more 10 ms frame; ``1 - self_loop`` leaves it.
+    name : str
+        Which voice the model was trained for (``male``, ``female``, or an adapted variant).
+    info : dict
+        Provenance (training data, command, date) stored with the parameters.
+    """
+
+    phones: tuple[str, ...]
+    means: np.ndarray
+    variances: np.ndarray
+    weights: np.ndarray
+    self_loop: np.ndarray
+    name: str = "male"
+    info: dict = field(default_factory=dict)
+
+    @property
+    def n_states(self) -> int:
+        return self.means.shape[0]
+
+    def phone_index(self, phone: str) -> int:
+        """Index of ``phone`` in :attr:`phones` (``sp`` maps to ``sil``)."""
+        return self.phones.index("sil" if phone == "sp" else phone)
+
+    def states_of(self, phone: str) -> list[int]:
+        """The three state indices of ``phone``, entry to exit."""
+        first = STATES_PER_PHONE * self.phone_index(phone)
+        return list(range(first, first + STATES_PER_PHONE))
+
+    def log_likelihoods(self, feats: np.ndarray) -> np.ndarray:
+        """Per-frame log-likelihood of every state, shape (n_frames, n_states), float32.
+
+        The diagonal Gaussian exponent is expanded into two matrix products
+        (``x^2 @ -1/(2 var)`` and ``x @ mu/var``) so the whole evaluation is BLAS work.
+        """
+        quad, lin, const = _expanded(self)
+        x = np.ascontiguousarray(feats, dtype=np.float32)
+        comp = (x * x) @ quad + x @ lin + const            # (T, S*K)
+        comp = comp.reshape(x.shape[0], self.n_states, -1)
+        top = comp.max(axis=2)
+        return top + np.log(np.exp(comp - top[:, :, None]).sum(axis=2))
+
+    def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
+        """Per-frame score of each phone: the best of its states, shape (n_frames, n_phones)."""
+        return state_ll.reshape(state_ll.shape[0], len(self.phones), STATES_PER_PHONE).max(axis=2)
+
+    def with_means(self, means: np.ndarray, name: str) -> "AcousticModel":
+        """A copy with new Gaussian means (speaker adaptation changes only the means)."""
+        return replace(self, means=means.astype(np.float32), name=name)
+
+    def save(self, path: str | Path) -> None:
+        """Write the parameters as a compressed ``.npz`` (float32, a few MB)."""
+        import json
+
+        np.savez_compressed(
+            path, phones=np.array(self.phones), means=self.means.astype(np.float32),
+            variances=self.variances.astype(np.float32), weights=self.weights.astype(np.float32),
+            self_loop=self.self_loop.astype(np.float32), name=np.array(self.name),
+            info=np.array(json.dumps(self.info)),
+        )
+
+    @classmethod
+    def load(cls, path: str | Path) -> "AcousticModel":
+        import json
+
+        with np.load(path, allow_pickle=False) as data:
+            return cls(phones=tuple(str(p) for p in data["phones"]), means=data["means"],
+                       variances=data["variances"], weights=data["weights"], self_loop=data["self_loop"],
+                       name=str(data["name"]), info=json.loads(str(data["info"])))
+
+
+_EXPANDED_CACHE: dict[int, tuple[AcousticModel, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+
+def _expanded(model: AcousticModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Matrices of the expanded Gaussian exponent, cached per model object."""
+    hit = _EXPANDED_CACHE.get(id(model))
+    if hit is not None and hit[0] is model:
+        return hit[1]
+    var = np.maximum(model.variances.astype(np.float64), 1e-6)
+    mu = model.means.astype(np.float64)
+    s, k, d = mu.shape
+    with np.errstate(divide="ignore"):
+        log_w = np.log(model.weights.astype(np.float64))
+    const = -0.5 * ((mu * mu / var).sum(axis=2) + np.log(var).sum(axis=2) + d * _LOG_2PI) + log_w
+    quad = (-0.5 / var).reshape(s * k, d).T
+    lin = (mu / var).reshape(s * k, d).T
+    # Unused components (weight 0) get a very low constant instead of -inf to keep BLAS finite.
+    const = np.where(np.isfinite(const), const, -1e10).reshape(1, s * k)
+    matrices = (quad.astype(np.float32), lin.astype(np.float32), const.astype(np.float32))
+    if len(_EXPANDED_CACHE) > 16:
+        _EXPANDED_CACHE.clear()
+    _EXPANDED_CACHE[id(model)] = (model, matrices)
+    return matrices
+
+
+def map_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,
+                    tau: float = 10.0, name: str | None = None) -> AcousticModel:
+    """MAP re-estimation of the Gaussian means from aligned frames of one speaker.
+
+    Each mixture component moves towards the mean of the frames it explains, in proportion to how
+    many it explains: ``mu' = (tau * mu + sum(g x)) / (tau + sum(g))`` (Gauvain & Lee 1994), so
+    states with little adaptation data keep the speaker-independent mean.
+
+    Parameters
+    ----------
+    feats : ndarray, shape (n_frames, n_dims)
+    state_path : ndarray of int, shape (n_frames,)
+        The state occupied at each frame (from a Viterbi alignment), or -1 to ignore a frame.
+    tau : float
+        Prior weight in frames: larger keeps the model closer to the original.
+    """
+    means = model.means.astype(np.float64).copy()
+    keep = state_path >= 0
+    x_all = feats[keep].astype(np.float64)
+    states_all = state_path[keep]
+    var = np.maximum(model.variances.astype(np.float64), 1e-6)
+    for state in np.unique(states_all):
+        x = x_all[states_all == state]
+        mu, v = means[state], var[state]
+        with np.errstate(divide="ignore"):
+            log_w = np.log(model.weights[state].astype(np.float64))
+        comp = -0.5 * ((((x[:, None, :] - mu[None]) ** 2) / v[None]).sum(axis=2) + np.log(v).sum(axis=1)) + log_w
+        comp -= comp.max(axis=1, keepdims=True)
+        post = np.exp(comp)
+        post /= post.sum(axis=1, keepdims=True)
+        occupancy = post.sum(axis=0)                    # (K,)
+        weighted_sum = post.T @ x                       # (K, D)
+        means[state] = (tau * mu + weighted_sum) / (tau + occupancy)[:, None]
+    return model.with_means(means, name or f"{model.name}+map")

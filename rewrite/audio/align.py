@@ -1,0 +1,154 @@
+"""Forced alignment: the transcript's composite HMM, Viterbi through it, timed words and phones.
+
+The composite HMM is ``[sil] word1 [sp] word2 [sp] ... wordN [sil]``: optional silence at both
+ends, an optional one-state short pause between words (it shares the middle state of ``sil``),
+and each word's alternative pronunciations as parallel branches; Viterbi chooses among all of
+them. The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
+band in bounded memory and linear time, whatever the length of the audio.
+
+Confidence: each phone and word gets the mean frame posterior of its aligned phone
+(:func:`rewrite.audio.decode.frame_posteriors`). Audio that does not say the transcript leaves
+the aligned phones with little posterior mass, so the scores drop and :func:`align` warns.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from rewrite.audio import decode
+from rewrite.audio.acoustic import AcousticModel
+from rewrite.audio.features import HOP_SECONDS
+from rewrite.audio.segmentation import Interval
+
+MISMATCH_SCORE = 0.12
+"""Median word score below which the transcript is reported as probably not matching the audio."""
+
+_PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
+
+
+@dataclass(frozen=True)
+class Alignment:
+    """The outcome of one Viterbi pass: what :func:`align` and adaptation need."""
+
+    phones: list[Interval]
+    words: list[Interval]
+    state_path: np.ndarray      # model state of every frame (-1 where nothing fits)
+    warnings: list[str]
+
+
+def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Sequence[str]]]) -> decode.Graph:
+    """The composite HMM of a transcript.
+
+    Parameters
+    ----------
+    pronunciations
+        One entry per word: its alternative pronunciations, each a sequence of phones of the
+        model (the aligner picks the best-fitting one).
+    """
+    builder = decode.GraphBuilder()
+    sil_middle = model.states_of("sil")[1:2]
+    exits: list[tuple[int, float]] = [(-1, 0.0)]
+    lead = add_optional_silence(builder, model, exits, word=-1)
+    exits = exits + [lead]
+    for index, prons in enumerate(pronunciations):
+        word_exits = [decode.add_phone_chain(builder, model, pron, index, exits) for pron in prons]
+        if index < len(pronunciations) - 1:
+            pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
+                                     label="sp", states=sil_middle)
+            exits = [(n, w + _PAUSE_LOGP) for n, w in word_exits] + [pause]
+        else:
+            exits = word_exits
+    tail = add_optional_silence(builder, model, exits, word=-1)
+    for node, logp in exits + [tail]:
+        if node >= 0:
+            builder.final[node] = max(builder.final.get(node, decode.NEG_INF), logp)
+    return builder.build(forward_only=True)
+
+
+def add_optional_silence(builder: decode.GraphBuilder, model: AcousticModel,
+                         entries: list[tuple[int, float]], word: int) -> tuple[int, float]:
+    """A full three-state ``sil`` entered from ``entries`` (callers keep ``entries`` to skip it)."""
+    return decode.add_phone(builder, model, "sil", word, entries)
+
+
+def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str],
+                   pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
+                   progress: Callable[[float], None] | None = None) -> Alignment:
+    """Force-align feature frames to a transcript.
+
+    Parameters
+    ----------
+    feats : ndarray, shape (n_frames, 39)
+    words : sequence of str
+        The transcript words (labels of the word intervals).
+    pronunciations
+        Per word, its alternative pronunciations (see :func:`transcript_graph`).
+    loglik : ndarray, optional
+        ``model.log_likelihoods(feats)`` when the caller has it already.
+
+    Returns
+    -------
+    Alignment
+        When the audio is too short for the transcript (fewer 10 ms frames than the shortest
+        path has states), the phones are spread evenly instead, with score 0 and a warning.
+    """
+    graph = transcript_graph(model, pronunciations)
+    loglik = model.log_likelihoods(feats) if loglik is None else loglik
+    path = decode.viterbi(loglik, graph, progress=progress)
+    duration = feats.shape[0] * HOP_SECONDS
+    if path[0] < 0:
+        return _even_alignment(words, pronunciations, duration)
+    posterior = decode.frame_posteriors(model, loglik)
+    phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
+    phones, word_spans = _intervals(path, graph, phone_post)
+    word_items = [Interval(words[w], a * HOP_SECONDS, b * HOP_SECONDS, float(np.mean(phone_post[a:b])))
+                  for w, a, b in word_spans]
+    warnings = []
+    if word_items:
+        median = float(np.median([w.score for w in word_items]))
+        if median < MISMATCH_SCORE:
+            warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
+                            "check that it is the transcript of this recording")
+    return Alignment(phones, word_items, graph.node_state[path], warnings)
+
+
+def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:
+    """For every graph node, the model phone index its posterior is read from."""
+    columns = np.array([model.phone_index(label) for label in graph.phone_labels], dtype=np.int64)
+    return columns[graph.node_phone]
+
+
+def _intervals(path: np.ndarray, graph: decode.Graph,
+               phone_post: np.ndarray) -> tuple[list[Interval], list[tuple[int, int, int]]]:
+    """Phone intervals with scores, and word spans ``(word index, first frame, end frame)``."""
+    phones: list[Interval] = []
+    word_spans: list[tuple[int, int, int]] = []
+    for a, b, node in decode.segments(path, graph):
+        label = graph.phone_labels[graph.node_phone[node]]
+        phones.append(Interval(label, a * HOP_SECONDS, b * HOP_SECONDS, float(np.mean(phone_post[a:b]))))
+        word = int(graph.node_word[node])
+        if word < 0:
+            continue
+        if word_spans and word_spans[-1][0] == word:
+            word_spans[-1] = (word, word_spans[-1][1], b)
+        else:
+            word_spans.append((word, a, b))
+    return phones, word_spans
+
+
+def _even_alignment(words: Sequence[str], pronunciations: Sequence[Sequence[Sequence[str]]],
+                    duration: float) -> Alignment:
+    """Too little audio for the transcript: spread the first pronunciations evenly, score 0."""
+    flat = [(w, p) for w, prons in enumerate(pronunciations) for p in prons[0]]
+    step = duration / max(1, len(flat))
+    phones = [Interval(p, k * step, (k + 1) * step, 0.0) for k, (_, p) in enumerate(flat)]
+    word_items = []
+    for w, label in enumerate(words):
+        mine = [k for k, (owner, _) in enumerate(flat) if owner == w]
+        word_items.append(Interval(label, mine[0] * step, (mine[-1] + 1) * step, 0.0))
+    warning = (f"the audio ({duration:.2f} s) is too short for the transcript ({len(flat)} phones): "
+               "phone times are spread evenly and unreliable")
+    return Alignment(phones, word_items, np.full(int(round(duration / HOP_SECONDS)), -1), [warning])

@@ -1,0 +1,345 @@
+"""Viterbi decoding over composite HMM graphs, in bounded memory and linear time.
+
+A decoding graph is a set of nodes, each one emitting HMM state, with weighted predecessor edges
+(self-loops included). Forced alignment chains the phone HMMs of a transcript (optional pauses,
+alternative pronunciations as parallel branches); free recognition loops over all phones.
+
+The kernel is compiled with numba. Two things keep long audio cheap:
+
+* **Beam pruning with a moving band.** In a left-to-right graph (every edge goes forward) the
+  surviving hypotheses at one frame form a band of consecutive nodes; only the band is updated and
+  only its back-pointers are stored, so work and memory per frame do not grow with the transcript.
+* **Blocks with partial traceback.** Audio is decoded in blocks (30 s); at the end of a block the
+  best path is traced back, everything but the last few seconds (the lag) is committed, and the
+  next block restarts from the committed node. Memory is bounded by the block size, whatever the
+  length of the audio.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from rewrite.audio.acoustic import AcousticModel
+
+NEG_INF = -np.inf
+
+
+@dataclass(frozen=True)
+class Graph:
+    """A decoding graph in compressed form.
+
+    Attributes
+    ----------
+    node_state : int32 (n_nodes,)
+        Acoustic-model state emitted by each node.
+    pred_ptr : int32 (n_nodes + 1,)
+        Predecessors of node ``n`` are ``pred_node[pred_ptr[n]:pred_ptr[n + 1]]``.
+    pred_node : int32 (n_edges,)
+    pred_logp : float32 (n_edges,)
+        Log transition probability of each edge (language-model weights already folded in).
+    init_logp : float32 (n_nodes,)
+        Log probability of starting in each node (-inf where a path cannot start).
+    final_logp : float32 (n_nodes,)
+        Log probability of ending after each node (-inf where a path cannot end).
+    is_entry : bool (n_nodes,)
+        True on the first state of a phone: entering it starts a new phone segment.
+    node_phone : int32 (n_nodes,)
+        Index into :attr:`phone_labels` of the phone the node belongs to.
+    node_word : int32 (n_nodes,)
+        Index of the transcript word the node belongs to, -1 for pauses and phone loops.
+    phone_labels : tuple of str
+    forward_only : bool
+        Every non-self edge goes from a lower to a higher node index (alignment graphs), which
+        enables the moving band.
+    """
+
+    node_state: np.ndarray
+    pred_ptr: np.ndarray
+    pred_node: np.ndarray
+    pred_logp: np.ndarray
+    init_logp: np.ndarray
+    final_logp: np.ndarray
+    is_entry: np.ndarray
+    node_phone: np.ndarray
+    node_word: np.ndarray
+    phone_labels: tuple[str, ...]
+    forward_only: bool
+
+    @property
+    def n_nodes(self) -> int:
+        return int(self.node_state.shape[0])
+
+    @property
+    def max_jump(self) -> int:
+        """Longest forward edge, in node indices (how far the band can advance per frame)."""
+        dst = np.repeat(np.arange(self.n_nodes), np.diff(self.pred_ptr))
+        return int((dst - self.pred_node).max(initial=0))
+
+
+class GraphBuilder:
+    """Accumulates nodes and edges, then freezes them into a :class:`Graph`."""
+
+    def __init__(self) -> None:
+        self.state: list[int] = []
+        self.phone: list[int] = []
+        self.word: list[int] = []
+        self.entry: list[bool] = []
+        self.preds: list[list[tuple[int, float]]] = []
+        self.init: dict[int, float] = {}
+        self.final: dict[int, float] = {}
+        self.labels: list[str] = []
+        self._label_index: dict[str, int] = {}
+
+    def add_node(self, state: int, phone_label: str, word: int, entry: bool) -> int:
+        if phone_label not in self._label_index:
+            self._label_index[phone_label] = len(self.labels)
+            self.labels.append(phone_label)
+        self.state.append(state)
+        self.phone.append(self._label_index[phone_label])
+        self.word.append(word)
+        self.entry.append(entry)
+        self.preds.append([])
+        return len(self.state) - 1
+
+    def add_edge(self, src: int, dst: int, logp: float) -> None:
+        self.preds[dst].append((src, logp))
+
+    def build(self, forward_only: bool) -> Graph:
+        n = len(self.state)
+        ptr = np.zeros(n + 1, dtype=np.int32)
+        ptr[1:] = np.cumsum([len(p) for p in self.preds])
+        pred_node = np.array([s for p in self.preds for s, _ in p], dtype=np.int32)
+        pred_logp = np.array([w for p in self.preds for _, w in p], dtype=np.float32)
+        init = np.full(n, NEG_INF, dtype=np.float32)
+        final = np.full(n, NEG_INF, dtype=np.float32)
+        for node, w in self.init.items():
+            init[node] = w
+        for node, w in self.final.items():
+            final[node] = w
+        return Graph(np.array(self.state, dtype=np.int32), ptr, pred_node, pred_logp, init, final,
+                     np.array(self.entry, dtype=bool), np.array(self.phone, dtype=np.int32),
+                     np.array(self.word, dtype=np.int32), tuple(self.labels), forward_only)
+
+
+@numba.njit(cache=True, nogil=True)
+def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, final,
+                   use_final, forward_only, max_jump, beam, max_width):
+    """Beam-pruned Viterbi over one block of frames; returns (path, total score)."""
+    n_frames = loglik.shape[0]
+    n_nodes = node_state.shape[0]
+    width_cap = min(n_nodes, max_width)
+    prev = np.full(n_nodes, -np.inf, dtype=np.float64)
+    cur = np.full(n_nodes, -np.inf, dtype=np.float64)
+    bp_tmp = np.zeros(n_nodes, dtype=np.int32)
+    bp_flat = np.zeros(n_frames * width_cap, dtype=np.int32)
+    band_lo = np.zeros(n_frames, dtype=np.int64)
+    band_hi = np.zeros(n_frames, dtype=np.int64)
+
+    lo, hi = n_nodes, 0
+    best = -np.inf
+    for n in range(n_nodes):
+        if start[n] > -np.inf:
+            prev[n] = start[n] + loglik[0, node_state[n]]
+            if prev[n] > best:
+                best = prev[n]
+    for n in range(n_nodes):
+        if prev[n] > -np.inf and prev[n] >= best - beam:
+            lo = min(lo, n)
+            hi = max(hi, n + 1)
+        else:
+            prev[n] = -np.inf
+    if hi - lo > width_cap:
+        for n in range(lo + width_cap, hi):
+            prev[n] = -np.inf
+        hi = lo + width_cap
+    band_lo[0], band_hi[0] = lo, hi
+
+    for t in range(1, n_frames):
+        if forward_only:
+            c_lo, c_hi = lo, min(n_nodes, hi + max_jump)
+        else:
+            c_lo, c_hi = 0, n_nodes
+        best = -np.inf
+        best_node = c_lo
+        for n in range(c_lo, c_hi):
+            top = -np.inf
+            arg = -1
+            for e in range(pred_ptr[n], pred_ptr[n + 1]):
+                s = prev[pred_node[e]] + pred_logp[e]
+                if s > top:
+                    top = s
+                    arg = pred_node[e]
+            if arg >= 0:
+                top += loglik[t, node_state[n]]
+                if top > best:
+                    best = top
+                    best_node = n
+            cur[n] = top
+            bp_tmp[n] = arg
+        threshold = best - beam
+        new_lo, new_hi = c_hi, c_lo
+        for n in range(c_lo, c_hi):
+            if cur[n] >= threshold and cur[n] > -np.inf:
+                if n < new_lo:
+                    new_lo = n
+                new_hi = n + 1
+        if new_hi <= new_lo:  # nothing survives (cannot happen with finite scores): keep the best
+            new_lo, new_hi = best_node, best_node + 1
+        if new_hi - new_lo > width_cap:  # histogram-style cap: keep a window around the best
+            new_lo = max(new_lo, min(best_node - width_cap // 2, new_hi - width_cap))
+            new_hi = new_lo + width_cap
+        for n in range(c_lo, c_hi):
+            if n < new_lo or n >= new_hi or cur[n] < threshold:
+                cur[n] = -np.inf
+        for n in range(new_lo, new_hi):
+            bp_flat[t * width_cap + n - new_lo] = bp_tmp[n]
+        band_lo[t], band_hi[t] = new_lo, new_hi
+        if forward_only:
+            prev[lo:hi] = -np.inf
+        else:
+            prev[:] = -np.inf
+        prev, cur = cur, prev
+        lo, hi = new_lo, new_hi
+
+    end = -1
+    total = -np.inf
+    for n in range(lo, hi):
+        s = prev[n] + (final[n] if use_final else 0.0)
+        if s > total:
+            total = s
+            end = n
+    path = np.full(n_frames, -1, dtype=np.int32)
+    if end < 0:
+        return path, total
+    node = end
+    for t in range(n_frames - 1, 0, -1):
+        path[t] = node
+        node = bp_flat[t * width_cap + node - band_lo[t]]
+    path[0] = node
+    return path, total
+
+
+def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = 400.0, max_width: int = 2000,
+            block: int = 3000, lag: int = 300, progress: Callable[[float], None] | None = None) -> np.ndarray:
+    """Best node sequence through ``graph`` for the frames of ``loglik``.
+
+    Parameters
+    ----------
+    loglik : ndarray, shape (n_frames, n_states)
+        Per-frame state log-likelihoods (:meth:`AcousticModel.log_likelihoods`).
+    beam : float
+        Hypotheses scoring more than ``beam`` below the frame's best are dropped.
+    max_width : int
+        At most this many consecutive nodes are kept per frame (bounds memory per frame).
+    block, lag : int
+        Frames per block and frames left uncommitted at a block end (see module docstring).
+    progress : callable, optional
+        Called with the fraction of frames decoded after each block.
+
+    Returns
+    -------
+    int32 ndarray, shape (n_frames,)
+        Node of each frame; all -1 when no path through the graph fits the frames (for example
+        fewer frames than the transcript has states).
+    """
+    n_frames = loglik.shape[0]
+    path = np.full(n_frames, -1, dtype=np.int32)
+    start = graph.init_logp.astype(np.float64)
+    final = graph.final_logp.astype(np.float64)
+    t0, max_jump = 0, graph.max_jump
+    while t0 < n_frames:
+        t1 = min(n_frames, t0 + block)
+        if n_frames - t1 < lag:  # avoid a tiny final block
+            t1 = n_frames
+        last = t1 == n_frames
+        ll = np.ascontiguousarray(loglik[t0:t1], dtype=np.float32)
+        sub, _ = _viterbi_block(ll, graph.node_state, graph.pred_ptr, graph.pred_node, graph.pred_logp,
+                                start, final, last, graph.forward_only, max_jump, beam, max_width)
+        if sub[0] < 0:
+            return np.full(n_frames, -1, dtype=np.int32)
+        keep = t1 - t0 if last else (t1 - t0) - lag
+        path[t0:t0 + keep] = sub[:keep]
+        if not last:
+            start = np.full(graph.n_nodes, NEG_INF)
+            start[sub[keep]] = 0.0
+        t0 += keep
+        if progress is not None:
+            progress(t0 / n_frames)
+    return path
+
+
+def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
+    """Cut a node path into phone segments ``(first_frame, end_frame, first_node)``.
+
+    A new segment starts wherever the path enters a phone's entry state from another node, so
+    two successive instances of the same phone stay separate.
+    """
+    if path.size == 0:
+        return []
+    starts = np.flatnonzero(np.r_[True, (path[1:] != path[:-1]) & graph.is_entry[path[1:]]])
+    ends = np.r_[starts[1:], path.size]
+    return [(int(a), int(b), int(path[a])) for a, b in zip(starts, ends)]
+
+
+def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int,
+              entries: list[tuple[int, float]], *, label: str | None = None,
+              states: list[int] | None = None) -> tuple[int, float]:
+    """Append a left-to-right phone HMM whose entry state is reached from ``entries``.
+
+    Parameters
+    ----------
+    entries : list of (node, log p)
+        Where the phone can be entered from: a node and the log probability of the edge, or
+        node ``-1`` for "the start of the utterance".
+    label : str, optional
+        The phone label to report (default ``phone``; ``sp`` reuses ``sil``'s states).
+    states : list of int, optional
+        The model states to chain (default: all three of ``phone``).
+
+    Returns
+    -------
+    (node, log p)
+        The exit: the last node and the log probability of leaving it.
+    """
+    states = model.states_of(phone) if states is None else states
+    loop = np.log(model.self_loop.astype(np.float64))
+    leave = np.log1p(-model.self_loop.astype(np.float64))
+    node = -1
+    for k, state in enumerate(states):
+        new = builder.add_node(state, label or phone, word, entry=k == 0)
+        builder.add_edge(new, new, float(loop[state]))
+        if k == 0:
+            for src, logp in entries:
+                if src < 0:
+                    builder.init[new] = max(builder.init.get(new, NEG_INF), logp)
+                else:
+                    builder.add_edge(src, new, logp)
+        else:
+            builder.add_edge(node, new, float(leave[states[k - 1]]))
+        node = new
+    return node, float(leave[states[-1]])
+
+
+def frame_posteriors(model: AcousticModel, loglik: np.ndarray) -> np.ndarray:
+    """Posterior probability of each phone at each frame, shape (n_frames, n_phones).
+
+    A flat-prior softmax over the phones' best state scores: the confidence measure of
+    alignment and recognition (a well-fitting phone owns most of the probability mass).
+    """
+    phone_ll = model.phone_log_likelihoods(loglik).astype(np.float64)
+    phone_ll -= phone_ll.max(axis=1, keepdims=True)
+    post = np.exp(phone_ll)
+    return post / post.sum(axis=1, keepdims=True)
+
+
+def add_phone_chain(builder: GraphBuilder, model: AcousticModel, phones: Sequence[str], word: int,
+                    entries: list[tuple[int, float]]) -> tuple[int, float]:
+    """Append the phones of one pronunciation in sequence; returns the exit of the last one."""
+    exit_ = entries
+    for phone in phones:
+        exit_ = [add_phone(builder, model, phone, word, exit_)]
+    return exit_[0]

@@ -1,0 +1,102 @@
+"""Acoustic features: 13 MFCCs with deltas and delta-deltas at a 10 ms hop, per-utterance CMVN.
+
+These are the classic HTK-style front-end features that the phone HMMs of :mod:`rewrite.audio.acoustic`
+model. Per-utterance cepstral mean and variance normalisation removes the channel (microphone,
+room) and level differences between the footage, the new audio and the training corpora, which is
+what lets one model serve recordings made in different places.
+"""
+
+from __future__ import annotations
+
+import functools
+import warnings
+
+import numpy as np
+
+SAMPLE_RATE = 16000
+HOP_SECONDS = 0.010
+HOP = int(SAMPLE_RATE * HOP_SECONDS)   # 160 samples
+WINDOW = 400                           # 25 ms analysis window
+N_MFCC = 13
+N_MELS = 40
+N_FFT = 512
+POWER_FLOOR = 1e-8
+N_FEATURES = 3 * N_MFCC
+
+
+def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
+    """Static MFCCs of mono audio, one row per 10 ms frame.
+
+    Parameters
+    ----------
+    audio : ndarray, shape (n_samples,)
+        Mono waveform at ``sr`` Hz (16 kHz expected; other rates are resampled).
+    sr : int
+        Sample rate of ``audio``.
+
+    Returns
+    -------
+    ndarray, shape (n_frames, 13), float32
+        Frame ``i`` is centred at ``i * 10 ms``; ``n_frames = 1 + n_samples // 160``.
+    """
+    import librosa
+    import scipy.fft
+
+    y = np.asarray(audio, dtype=np.float32)
+    if y.ndim != 1:
+        raise ValueError(f"audio must be mono 1-D, got shape {y.shape}")
+    if sr != SAMPLE_RATE:
+        y = librosa.resample(y, orig_sr=sr, target_sr=SAMPLE_RATE)
+    # Pre-emphasis flattens the spectral tilt of voiced speech, as in HTK/Sphinx front ends.
+    y = np.append(y[:1], y[1:] - 0.97 * y[:-1])
+    with warnings.catch_warnings():  # librosa warns when the input is shorter than one window
+        warnings.simplefilter("ignore", UserWarning)
+        spec = librosa.stft(y, n_fft=N_FFT, hop_length=HOP, win_length=WINDOW, center=True)
+    power = spec.real ** 2 + spec.imag ** 2
+    # The floor (-80 dB re full scale) keeps digital silence finite and equal everywhere.
+    log_mel = np.log(_mel_basis() @ power + POWER_FLOOR)
+    return scipy.fft.dct(log_mel, type=2, n=N_MFCC, axis=0, norm="ortho").T.astype(np.float32)
+
+
+@functools.lru_cache(maxsize=1)
+def _mel_basis() -> np.ndarray:
+    import librosa
+
+    return librosa.filters.mel(sr=SAMPLE_RATE, n_fft=N_FFT, n_mels=N_MELS, fmin=20.0, fmax=7600.0)
+
+
+def deltas(feats: np.ndarray, width: int = 2) -> np.ndarray:
+    """Time derivative by linear regression over +-``width`` frames (HTK's formula).
+
+    ``d_t = sum_k k (c_{t+k} - c_{t-k}) / (2 sum_k k^2)``, with the first and last frames
+    repeated at the edges, so any number of frames (even one) has a derivative.
+    """
+    padded = np.pad(feats, ((width, width), (0, 0)), mode="edge")
+    n = feats.shape[0]
+    out = np.zeros_like(feats)
+    for k in range(1, width + 1):
+        out += k * (padded[width + k:width + k + n] - padded[width - k:width - k + n])
+    return out / (2.0 * sum(k * k for k in range(1, width + 1)))
+
+
+def add_deltas(static: np.ndarray) -> np.ndarray:
+    """Append first and second derivatives to static features: (n, 13) -> (n, 39)."""
+    d1 = deltas(static)
+    return np.hstack([static, d1, deltas(d1)]).astype(np.float32)
+
+
+def cmvn(features: np.ndarray) -> np.ndarray:
+    """Per-utterance cepstral mean and variance normalisation (zero mean, unit variance per column)."""
+    mean = features.mean(axis=0, keepdims=True)
+    std = features.std(axis=0, keepdims=True)
+    return ((features - mean) / np.maximum(std, 1e-3)).astype(np.float32)
+
+
+def features(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
+    """The model's input: CMVN-normalised 13 MFCC + deltas + delta-deltas, shape (n_frames, 39)."""
+    return cmvn(add_deltas(mfcc(audio, sr)))
+
+
+def frame_times(n_frames: int) -> np.ndarray:
+    """Centre time in seconds of each feature frame."""
+    return np.arange(n_frames) * HOP_SECONDS

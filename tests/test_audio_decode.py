@@ -1,0 +1,96 @@
+"""The Viterbi decoder against a plain dense Viterbi, and its bounded-memory block mode."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from rewrite.audio import decode
+
+
+def _chain_graph(n_nodes: int, rng: np.random.Generator, skips: bool) -> decode.Graph:
+    """A left-to-right chain with self-loops and (optionally) skip edges, like an alignment graph."""
+    b = decode.GraphBuilder()
+    for n in range(n_nodes):
+        b.add_node(state=n % 5, phone_label=f"p{n // 3}", word=n // 6, entry=n % 3 == 0)
+        b.add_edge(n, n, float(np.log(rng.uniform(0.3, 0.9))))
+        if n:
+            b.add_edge(n - 1, n, float(np.log(rng.uniform(0.1, 0.7))))
+        if skips and n >= 3 and n % 3 == 0:
+            b.add_edge(n - 3, n, -2.0)
+    b.init[0] = 0.0
+    if skips:
+        b.init[3] = -1.0
+    b.final[n_nodes - 1] = 0.0
+    return b.build(forward_only=True)
+
+
+def _dense_viterbi(loglik: np.ndarray, g: decode.Graph) -> tuple[np.ndarray, float]:
+    T, N = loglik.shape[0], g.n_nodes
+    score = g.init_logp.astype(np.float64) + loglik[0, g.node_state]
+    bp = np.zeros((T, N), dtype=np.int64)
+    for t in range(1, T):
+        new = np.full(N, -np.inf)
+        for n in range(N):
+            for e in range(g.pred_ptr[n], g.pred_ptr[n + 1]):
+                s = score[g.pred_node[e]] + g.pred_logp[e]
+                if s > new[n]:
+                    new[n], bp[t, n] = s, g.pred_node[e]
+        score = new + loglik[t, g.node_state]
+    end = int(np.argmax(score + g.final_logp))
+    total = float(score[end] + g.final_logp[end])
+    path = [end]
+    for t in range(T - 1, 0, -1):
+        path.append(int(bp[t, path[-1]]))
+    return np.array(path[::-1]), total
+
+
+def _path_score(loglik: np.ndarray, g: decode.Graph, path: np.ndarray) -> float:
+    total = g.init_logp[path[0]] + loglik[0, g.node_state[path[0]]]
+    for t in range(1, path.size):
+        edges = range(g.pred_ptr[path[t]], g.pred_ptr[path[t] + 1])
+        total += max(g.pred_logp[e] for e in edges if g.pred_node[e] == path[t - 1])
+        total += loglik[t, g.node_state[path[t]]]
+    return float(total + g.final_logp[path[-1]])
+
+
+@pytest.mark.parametrize("skips", [False, True])
+def test_viterbi_finds_the_dense_optimum(skips):
+    rng = np.random.default_rng(1)
+    g = _chain_graph(24, rng, skips)
+    loglik = rng.normal(0, 3, size=(80, 5)).astype(np.float32)
+    path = decode.viterbi(loglik, g, beam=1e9)
+    ref_path, ref_score = _dense_viterbi(loglik, g)
+    assert path[0] in (0, 3) and path[-1] == g.n_nodes - 1
+    assert np.all(np.diff(path) >= 0)  # left to right
+    assert _path_score(loglik, g, path) == pytest.approx(ref_score, abs=1e-3)
+
+
+def test_blocks_with_partial_traceback_match_one_pass():
+    """Decoding in short blocks (bounded memory) gives the one-pass path on well-separated data."""
+    rng = np.random.default_rng(2)
+    n_nodes = 300
+    g = _chain_graph(n_nodes, rng, skips=False)
+    # each node's state dominates for a random run of frames: a clear best path exists
+    states = np.repeat(np.arange(n_nodes) % 5, rng.integers(2, 9, size=n_nodes))
+    loglik = rng.normal(-10, 1, size=(states.size, 5)).astype(np.float32)
+    loglik[np.arange(states.size), states] += 8.0
+    whole = decode.viterbi(loglik, g, block=10**7)
+    pieces = decode.viterbi(loglik, g, block=200, lag=60)
+    assert whole[-1] == n_nodes - 1
+    assert np.mean(whole == pieces) > 0.99
+
+
+def test_no_path_when_too_few_frames():
+    g = _chain_graph(12, np.random.default_rng(3), skips=False)
+    path = decode.viterbi(np.zeros((5, 5), dtype=np.float32), g)
+    assert np.all(path == -1)
+
+
+def test_segments_split_repeated_phones_at_entry_states():
+    b = decode.GraphBuilder()
+    for k in range(3):
+        b.add_node(k, "AA", -1, entry=k == 0)
+    g = b.build(forward_only=False)
+    path = np.array([0, 0, 1, 2, 0, 1, 1, 2])  # AA then AA again (re-entering state 0)
+    assert decode.segments(path, g) == [(0, 4, 0), (4, 8, 0)]
