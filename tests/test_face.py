@@ -249,6 +249,18 @@ def test_shot_cut_is_flagged_and_tracking_restarts(tmp_path):
     assert track.summary() == {"OK": 59, "SHOT_CUT": 1}
 
 
+def test_hidden_mouth_and_covered_face_are_flagged_not_guessed(tmp_path):
+    frames = frames_of("bbbm1s").copy()
+    for i in range(30, 45):  # a skin-coloured 'hand' (the speaker's own forehead) over the mouth
+        frames[i, 195:255, 120:240] = cv2.resize(frames[i, 100:125, 125:185], (120, 60))
+    frames[55:60, 40:288, 60:300] = (200, 200, 200)  # a card in front of the whole face
+    track = track_video(write_video(tmp_path / "hidden.mp4", frames))
+    assert (track.status[30:45] == Status.OCCLUDED).all() and not track.present[30:45].any()
+    assert not track.present[55:60].any() and track.status[56] == Status.NO_FACE
+    assert track.present[:30].all() and track.present[46:54].all() and track.present[61:].all()
+    assert (track.lip[~track.present] == 0).all() and (track.landmarks[~track.present] == 0).all()
+
+
 def test_damaged_clip_is_tracked(tmp_path):
     track = track_video(VIDEO / "sgib8n.mp4")
     assert track.present.mean() >= 0.95, track.summary()
@@ -315,3 +327,21 @@ def test_mouth_smoothing_keeps_a_three_frame_closure_shut():
     opening[20:23] = 0.015  # /B/: lips shut for three frames (120 ms)
     smoothed = one_euro_zero_phase(opening + np.random.default_rng(2).normal(0, 0.002, 40), 25.0, MOUTH)
     assert smoothed[20:23].min() < 0.025 and abs(smoothed[5:15].mean() - 0.08) < 0.003
+
+
+def test_warp_region_matches_a_plain_warp_of_a_smooth_image_and_does_not_alias():
+    from rewrite.face.warp import warp_region
+
+    ys, xs = np.mgrid[0:720, 0:1280]
+    smooth_image = np.dstack([(xs / 5.0) % 256, (ys / 3.0) % 256, (xs + ys) / 8.0 % 256]).astype(np.uint8)
+    angle, scale = np.radians(20), 0.2
+    linear = scale * np.array([[np.cos(angle), np.sin(angle)], [-np.sin(angle), np.cos(angle)]])
+    affine = np.hstack([linear, (np.array([75, 50]) - linear @ [640, 360])[:, None]])  # frame centre to output centre
+    plain = cv2.warpAffine(smooth_image, affine, (150, 100)).astype(int)
+    shrunk = warp_region(smooth_image, affine, (150, 100)).astype(int)
+    inner = (slice(10, -10), slice(10, -10))
+    assert np.median(np.abs(plain[inner] - shrunk[inner])) <= 2  # same geometry
+    stripes = np.zeros((720, 1280, 3), np.uint8)
+    stripes[:, ::2] = 255  # one-pixel stripes: a plain bilinear 5x shrink picks them at random
+    flat = warp_region(stripes, affine, (150, 100))[inner]
+    assert np.abs(flat.astype(int) - 128).max() < 20

@@ -13,6 +13,8 @@ the mouth cavity and tongue dark or red).
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import cv2
 import numpy as np
 
@@ -67,46 +69,102 @@ def lip_geometry(reference_landmarks: np.ndarray) -> np.ndarray:
     return np.stack([width, chord(OUTER_PAIRS), chord(INNER_PAIRS)], axis=-1) / REFERENCE_IOD
 
 
-def teeth_mask(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> np.ndarray:
-    """Boolean mask of visible-teeth pixels in a mouth image.
+@dataclass(frozen=True)
+class MouthPixels:
+    """The lips' neighbourhood in a mouth image, in CIELAB, with the regions the measures use.
+
+    All arrays cover the bounding box of the outer lip contour (plus a margin), not the whole
+    mouth image: ``lab`` float32 (h, w, 3); boolean ``opening`` (inside the inner contour),
+    ``lips`` (between the contours) and ``skin`` (a band just outside the outer contour);
+    ``origin`` is the box's top-left corner in mouth-image pixels.
+    """
+
+    lab: np.ndarray
+    opening: np.ndarray
+    lips: np.ndarray
+    skin: np.ndarray
+    origin: tuple[int, int]
+
+
+_SKIN_BAND = 5
+"""Width in reference pixels of the skin band around the lips (outside a 2-pixel gap)."""
+
+
+def mouth_pixels(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> MouthPixels | None:
+    """Cut out and label the lips' neighbourhood of a mouth image; None if the lips are off it."""
+    height, width = mouth_bgr.shape[:2]
+    offset = np.array(MOUTH_BOX[:2], np.float64)
+    outer = reference_landmarks[OUTER_LIP] - offset
+    margin = _SKIN_BAND + 3
+    x0, y0 = np.clip(np.floor(outer.min(0)).astype(int) - margin, 0, None)
+    x1, y1 = np.minimum(np.ceil(outer.max(0)).astype(int) + margin + 1, (width, height))
+    if x1 - x0 < 2 * margin or y1 - y0 < 2 * margin:
+        return None
+    corner = offset + (x0, y0)
+    shape = (y1 - y0, x1 - x0)
+
+    def filled(contour: np.ndarray) -> np.ndarray:
+        mask = np.zeros(shape, np.uint8)
+        cv2.fillPoly(mask, [np.round((contour - corner) * 4).astype(np.int32)], 1, lineType=cv2.LINE_8, shift=2)
+        return mask
+
+    opening, outer_mask = filled(reference_landmarks[INNER_LIP]), filled(reference_landmarks[OUTER_LIP])
+    near = cv2.dilate(outer_mask, np.ones((5, 5), np.uint8))
+    around = cv2.dilate(outer_mask, np.ones((2 * _SKIN_BAND + 5,) * 2, np.uint8))
+    lab = cv2.cvtColor(np.ascontiguousarray(mouth_bgr[y0:y1, x0:x1]), cv2.COLOR_BGR2LAB).astype(np.float32)
+    return MouthPixels(lab=lab, opening=opening.astype(bool), lips=(outer_mask & ~opening).astype(bool),
+                       skin=(around & ~near).astype(bool), origin=(int(x0), int(y0)))
+
+
+def teeth_mask(pixels: MouthPixels) -> np.ndarray:
+    """Boolean mask of visible-teeth pixels (over ``pixels``' box).
 
     Inside the inner lip contour, a pixel is teeth when its colour is much weaker than the lips'
     (CIELAB chroma) and it is about as light as them (the mouth cavity is dark, the tongue and
-    gums as red as the lips): the lips of the same frame (the ring between the outer and inner
-    contour) set the scale, so lighting, white balance and skin tone need no fixed thresholds.
+    gums as red as the lips): the lips of the same frame set the scale, so lighting, white
+    balance and skin tone need no fixed thresholds.
     """
-    offset = np.array(MOUTH_BOX[:2], np.float64)
-    inner = np.round((reference_landmarks[INNER_LIP] - offset) * 4).astype(np.int32)
-    outer = np.round((reference_landmarks[OUTER_LIP] - offset) * 4).astype(np.int32)
-    shape = mouth_bgr.shape[:2]
-    opening = np.zeros(shape, np.uint8)
-    cv2.fillPoly(opening, [inner], 1, lineType=cv2.LINE_8, shift=2)
-    if not opening.any():
-        return opening.astype(bool)
-    lips = np.zeros(shape, np.uint8)
-    cv2.fillPoly(lips, [outer], 1, lineType=cv2.LINE_8, shift=2)
-    lips &= 1 - opening
-    lab = cv2.cvtColor(mouth_bgr, cv2.COLOR_BGR2LAB).astype(np.float32)
-    lightness = lab[..., 0]
-    chroma = np.hypot(lab[..., 1] - 128, lab[..., 2] - 128)
-    ring = lips.astype(bool)
-    if ring.sum() < 8:
-        return np.zeros(shape, bool)
-    lip_chroma, lip_lightness = np.median(chroma[ring]), np.median(lightness[ring])
-    return opening.astype(bool) & (chroma < TEETH_MAX_CHROMA * lip_chroma) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
+    if not pixels.opening.any() or pixels.lips.sum() < 8:
+        return np.zeros(pixels.opening.shape, bool)
+    lightness = pixels.lab[..., 0]
+    chroma = np.hypot(pixels.lab[..., 1] - 128, pixels.lab[..., 2] - 128)
+    lip_chroma, lip_lightness = np.median(chroma[pixels.lips]), np.median(lightness[pixels.lips])
+    return pixels.opening & (chroma < TEETH_MAX_CHROMA * lip_chroma) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
 
 
-def teeth_height(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> float:
+def teeth_height(pixels: MouthPixels, reference_landmarks: np.ndarray) -> float:
     """Height of the visible teeth in inter-ocular distances.
 
     The mean, over the columns of the middle half of the mouth, of the number of teeth pixels in
     the column: the upper and lower teeth together, as seen between the lips.
     """
-    mask = teeth_mask(mouth_bgr, reference_landmarks)
+    mask = teeth_mask(pixels)
     left, right = reference_landmarks[MOUTH_CORNERS[0], 0], reference_landmarks[MOUTH_CORNERS[1], 0]
     quarter = (right - left) / 4
-    c0 = int(np.clip(np.floor(left + quarter - MOUTH_BOX[0]), 0, mask.shape[1]))
-    c1 = int(np.clip(np.ceil(right - quarter - MOUTH_BOX[0]), c0, mask.shape[1]))
+    first = MOUTH_BOX[0] + pixels.origin[0]
+    c0 = int(np.clip(np.floor(left + quarter - first), 0, mask.shape[1]))
+    c1 = int(np.clip(np.ceil(right - quarter - first), c0, mask.shape[1]))
     if c1 <= c0:
         return 0.0
     return float(mask[:, c0:c1].sum(axis=0).mean()) / REFERENCE_IOD
+
+
+def lip_contrast(pixels: MouthPixels) -> float:
+    """CIELAB distance between the median colour of the lips and of the skin around them.
+
+    Lips differ from the skin next to them in colour or lightness on every face; a hand, a
+    microphone or a cup in front of the mouth makes the two regions alike, so a contrast far
+    below the video's usual value means the mouth is hidden (the mesh then still draws lips,
+    guessed from the rest of the face).
+    """
+    if pixels.lips.sum() < 8 or pixels.skin.sum() < 8:
+        return 0.0
+    return float(np.linalg.norm(np.median(pixels.lab[pixels.lips], axis=0) - np.median(pixels.lab[pixels.skin], axis=0)))
+
+
+def mouth_appearance(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> tuple[float, float]:
+    """``(teeth_height, lip_contrast)`` of a mouth image whose landmarks are in reference pixels."""
+    pixels = mouth_pixels(mouth_bgr, reference_landmarks)
+    if pixels is None:
+        return 0.0, 0.0
+    return teeth_height(pixels, reference_landmarks), lip_contrast(pixels)

@@ -28,7 +28,7 @@ import numpy as np
 from rewrite.errors import NoFaceError, UserError
 from rewrite.face import reference, smooth
 from rewrite.face.detect import Detection, FaceDetector
-from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS, lip_geometry, teeth_height
+from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS, lip_geometry, mouth_appearance
 from rewrite.face.mesh import FaceMesh, Roi, roi_from_detection, roi_from_landmarks
 from rewrite.face.smooth import smooth_runs
 from rewrite.progress import ProgressFn, report
@@ -37,6 +37,8 @@ PRESENCE_THRESHOLD = 0.5
 """Mesh face-presence probability below which the crop is considered lost (MediaPipe's value)."""
 MAX_YAW_DEGREES = 35.0
 """Frames whose head is turned further than this are flagged :attr:`Status.PROFILE`."""
+OCCLUDED_CONTRAST = 0.4
+"""A frame whose lip/skin contrast is below this fraction of the video's median is OCCLUDED."""
 CUT_THRESHOLD = 0.06
 """Mean absolute difference of consecutive frames' thumbnails that marks a shot cut."""
 
@@ -52,8 +54,9 @@ class Status(IntEnum):
     NO_FACE = 1          #: no face found in the frame
     OTHER_PERSON = 2     #: faces found, but not the person being followed
     PROFILE = 3          #: the head is turned too far from frontal
-    UNCERTAIN = 4        #: the mesh does not see a face in the crop (occluded, blurred, damaged)
+    UNCERTAIN = 4        #: the mesh does not see a face in the crop (covered, blurred, damaged)
     SHOT_CUT = 5         #: first frame of a new shot (tracking restarts there)
+    OCCLUDED = 6         #: the face is there but the mouth is hidden (hand, microphone, ...)
 
 
 @dataclass
@@ -297,6 +300,7 @@ class RawTrack:
     landmarks: np.ndarray
     score: np.ndarray
     teeth: np.ndarray
+    contrast: np.ndarray
 
 
 class FaceFollower:
@@ -364,9 +368,9 @@ class FaceFollower:
 
 def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto", frame_count: int = 0,
            progress: ProgressFn | None = None, progress_share: float = 1.0) -> RawTrack:
-    """Pass 1: raw landmarks, status, mesh score and teeth height of every frame."""
+    """Pass 1: raw landmarks, status, mesh score, teeth height and lip contrast of every frame."""
     follower = FaceFollower(person, forget_after=max(1, round(fps)))
-    statuses, landmark_rows, scores, teeth = [], [], [], []
+    statuses, landmark_rows, scores, teeth, contrast = [], [], [], [], []
     for index, frame in enumerate(frames):
         status, landmarks, score = follower.step(frame)
         statuses.append(status)
@@ -374,15 +378,19 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
         if landmarks is None:
             landmark_rows.append(np.zeros((468, 2), np.float32))
             teeth.append(0.0)
+            contrast.append(0.0)
         else:
             landmark_rows.append(landmarks)
             matrix = reference.fit_to_reference(landmarks)
-            teeth.append(teeth_height(reference.mouth_image(frame, matrix), reference.apply(matrix, landmarks)))
+            appearance = mouth_appearance(reference.mouth_image(frame, matrix), reference.apply(matrix, landmarks))
+            teeth.append(appearance[0])
+            contrast.append(appearance[1])
         if frame_count and index % 25 == 0:
             report(progress, "track", progress_share * index / frame_count)
     n = len(statuses)
     return RawTrack(status=np.array(statuses, np.uint8), landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
-                    score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64))
+                    score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64),
+                    contrast=np.array(contrast, np.float64))
 
 
 def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
@@ -390,9 +398,15 @@ def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
 
     The head (every point but the lips) is smoothed in image pixels and M fitted to its stable
     points; the lips are mapped to reference space by that M, smoothed there with their own
-    lighter setting, measured, and mapped back for the stored landmarks.
+    lighter setting, measured, and mapped back for the stored landmarks. Frames whose lips
+    barely stand out from the skin around them (far less than usual in this video) are
+    :attr:`Status.OCCLUDED`.
     """
-    present = raw.status == Status.OK
+    status = raw.status.copy()
+    found = status == Status.OK
+    if found.any():
+        status[found & (raw.contrast < OCCLUDED_CONTRAST * np.median(raw.contrast[found]))] = Status.OCCLUDED
+    present = status == Status.OK
     n = len(present)
     scale = np.where(present, eye_distance(raw.landmarks), 1.0)
     landmarks = smooth_runs(raw.landmarks, present, fps, smooth.HEAD, unit=scale, vector=True)
@@ -411,7 +425,7 @@ def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
         lip[i, 3] = teeth[i]
         landmarks[i, MOUTH_POINTS] = reference.apply(np.linalg.inv(matrices[i]), lips[i])
     landmarks[~present] = 0
-    return FaceTrack(fps=fps, width=width, height=height, present=present, status=raw.status,
+    return FaceTrack(fps=fps, width=width, height=height, present=present, status=status,
                      landmarks=landmarks.astype(np.float32), to_reference=matrices.astype(np.float32),
                      lip=lip.astype(np.float32), score=raw.score)
 

@@ -17,8 +17,8 @@ def warp_region(frame: np.ndarray, affine: np.ndarray, size: tuple[int, int]) ->
     Bilinear sampling of a region several times larger than the output skips most source
     pixels, so small movements of the face make the output flicker (and the mesh jitter). When
     ``affine`` shrinks by more than :data:`MAX_SHRINK`, the source region the output covers is
-    first reduced with ``INTER_AREA`` to about 1.5 times the output resolution; this also makes
-    the warp of a crop from a 4K frame cheap.
+    first halved (2x2 area averaging, OpenCV's fast path) until the remaining shrink is at most
+    that; this also makes a crop from a 4K frame cheap.
 
     Parameters
     ----------
@@ -28,21 +28,26 @@ def warp_region(frame: np.ndarray, affine: np.ndarray, size: tuple[int, int]) ->
     size : (width, height)
         Output size.
     """
-    linear = affine[:, :2]
-    scale = math.sqrt(abs(np.linalg.det(linear)))
-    shrink = 1.0 / (scale * MAX_SHRINK) if scale > 0 else 1.0
+    scale = math.sqrt(abs(np.linalg.det(affine[:, :2])))
+    halvings = 0
+    while scale * MAX_SHRINK * 2 ** halvings < 1.0:
+        halvings += 1
+    if halvings == 0:
+        return cv2.warpAffine(frame, affine, size, flags=cv2.INTER_LINEAR)
+    step = 2 ** halvings
     h, w = frame.shape[:2]
-    if shrink > 1.0:
-        back = cv2.invertAffineTransform(affine)
-        corners = np.array([[0, 0], [size[0], 0], [0, size[1]], [size[0], size[1]]], np.float64)
-        src = corners @ back[:, :2].T + back[:, 2]
-        x0, y0 = (max(0, int(math.floor(v)) - 1) for v in src.min(0))
-        x1, y1 = min(w, int(math.ceil(src[:, 0].max())) + 2), min(h, int(math.ceil(src[:, 1].max())) + 2)
-        if x1 - x0 >= 2 and y1 - y0 >= 2:
-            small_size = (max(1, round((x1 - x0) / shrink)), max(1, round((y1 - y0) / shrink)))
-            small = cv2.resize(frame[y0:y1, x0:x1], small_size, interpolation=cv2.INTER_AREA)
-            sx, sy = (x1 - x0) / small_size[0], (y1 - y0) / small_size[1]
-            # centre of small pixel q lies at frame coordinate x0 + (q + 0.5) * sx - 0.5
-            small_to_frame = np.array([[sx, 0, x0 + 0.5 * sx - 0.5], [0, sy, y0 + 0.5 * sy - 0.5], [0, 0, 1]])
-            return cv2.warpAffine(small, affine @ small_to_frame, size, flags=cv2.INTER_LINEAR)
-    return cv2.warpAffine(frame, affine, size, flags=cv2.INTER_LINEAR)
+    back = cv2.invertAffineTransform(affine)
+    corners = np.array([[0, 0], [size[0], 0], [0, size[1]], [size[0], size[1]]], np.float64)
+    src = corners @ back[:, :2].T + back[:, 2]
+    x0 = max(0, int(math.floor(src[:, 0].min())) - step)
+    y0 = max(0, int(math.floor(src[:, 1].min())) - step)
+    x1 = x0 + (min(w, int(math.ceil(src[:, 0].max())) + step) - x0) // step * step
+    y1 = y0 + (min(h, int(math.ceil(src[:, 1].max())) + step) - y0) // step * step
+    if x1 - x0 < step or y1 - y0 < step:
+        return cv2.warpAffine(frame, affine, size, flags=cv2.INTER_LINEAR)
+    small = frame[y0:y1, x0:x1]
+    for _ in range(halvings):
+        small = cv2.resize(small, (small.shape[1] // 2, small.shape[0] // 2), interpolation=cv2.INTER_AREA)
+    # the centre of small pixel q lies at frame coordinate x0 + (q + 0.5) * step - 0.5
+    small_to_frame = np.array([[step, 0, x0 + 0.5 * step - 0.5], [0, step, y0 + 0.5 * step - 0.5], [0, 0, 1]])
+    return cv2.warpAffine(small, affine @ small_to_frame, size, flags=cv2.INTER_LINEAR)
