@@ -15,6 +15,8 @@ shown are converted to BGR, so dropping is cheap. Memory is one or two frames, w
 from __future__ import annotations
 
 import math
+import queue
+import threading
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
@@ -22,6 +24,7 @@ from pathlib import Path
 import av
 import cv2
 import numpy as np
+from av.video.reformatter import VideoReformatter
 
 from rewrite.errors import CorruptMediaError, EmptyMediaError, NoVideoStreamError, UserError
 from rewrite.media._container import PathLike, media_errors, open_input
@@ -30,6 +33,9 @@ from rewrite.media.probe import MediaInfo, probe_container, square_pixel_size
 _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
 # A stream ending this much before its header promised has lost data (truncated file).
 _TRUNCATION_SLACK_S = 0.5
+# Decoded frames the background decoder may run ahead of the consumer (memory: this many
+# decoded YUV frames, ~1.4 MB each at 1280x720).
+_DECODE_AHEAD = 8
 
 
 def exact_rate(fps: float | Fraction) -> Fraction:
@@ -134,6 +140,8 @@ class VideoReader:
         self._rotate = _ROTATE.get(video.rotation)
         width, height = self._decoded_size
         self.width, self.height = (height, width) if video.rotation in (90, 270) else (width, height)
+        self._reformatter = VideoReformatter()
+        self._decoder: _Prefetch | None = None
         self._started = False
 
     def time_of(self, index: int) -> float:
@@ -156,7 +164,9 @@ class VideoReader:
         self.close()
 
     def close(self) -> None:
-        """Release the file and the decoder (also done by ``with``)."""
+        """Stop the background decoder and release the file (also done by ``with``)."""
+        if self._decoder is not None:
+            self._decoder.stop()
         self._container.close()
 
     def _timed_frames(self) -> Iterator[tuple[Fraction, av.VideoFrame]]:
@@ -182,20 +192,33 @@ class VideoReader:
                 yield time, frame
 
     def _convert(self, frame: av.VideoFrame) -> np.ndarray:
+        """YUV frame -> contiguous BGR/RGB array: one swscale pass (colour, range, pixel aspect), then rotation.
+
+        The frame's own colour matrix and range tags are honoured (untagged means BT.601 video
+        range, FFmpeg's default), so full-range phone video is not crushed.
+        """
         width, height = self._decoded_size
-        if (frame.width, frame.height) == (width, height):
-            image = frame.to_ndarray(format=self._format)
-        else:
-            image = frame.to_ndarray(format=self._format, width=width, height=height, interpolation="AREA")
+        converted = self._reformatter.reformat(frame, width=width, height=height, format=self._format,
+                                               src_color_range=frame.color_range, interpolation="AREA")
+        image = converted.to_ndarray()
         if self._rotate is not None:
-            image = cv2.rotate(image, self._rotate)
-        return image
+            return cv2.rotate(image, self._rotate)
+        return np.ascontiguousarray(image)  # swscale pads rows to its SIMD alignment
 
     def _frames(self) -> Iterator[np.ndarray]:
+        # Demuxing and decoding run in a background thread (FFmpeg releases the GIL), so they
+        # overlap with the colour conversion here and with whatever the consumer does per frame.
+        self._decoder = _Prefetch(self._timed_frames(), _DECODE_AHEAD)
+        try:
+            yield from self._constant_rate(self._decoder)
+        finally:
+            self._decoder.stop()
+
+    def _constant_rate(self, decoded: Iterator[tuple[Fraction, av.VideoFrame]]) -> Iterator[np.ndarray]:
         index = 0
         held: av.VideoFrame | None = None
         held_until = self.start  # when the held frame stops being shown
-        for time, frame in self._timed_frames():
+        for time, frame in decoded:
             if held is not None:
                 # ticks before this frame takes over show the held frame
                 shown = min(self.frame_count, self._ticks_before(time)) - index
@@ -232,6 +255,63 @@ class VideoReader:
         for _ in range(times - 1):
             yield image.copy()
         yield image
+
+
+class _Failure:
+    def __init__(self, error: BaseException) -> None:
+        self.error = error
+
+
+_DONE = object()
+
+
+class _Prefetch:
+    """Run an iterator in a background thread, at most ``depth`` items ahead of its consumer.
+
+    Errors raised by the iterator are re-raised in the consuming thread; :meth:`stop` ends the
+    thread early (the consumer stopped reading) without leaving it blocked on a full queue.
+    """
+
+    def __init__(self, source: Iterator, depth: int) -> None:
+        self._queue: queue.Queue = queue.Queue(maxsize=depth)
+        self._stopping = threading.Event()
+        self._thread = threading.Thread(target=self._run, args=(source,), name="media-decode", daemon=True)
+        self._thread.start()
+
+    def _run(self, source: Iterator) -> None:
+        try:
+            for item in source:
+                if not self._put(item):
+                    return
+            self._put(_DONE)
+        except BaseException as error:  # noqa: BLE001 - handed to the consumer, which re-raises it
+            self._put(_Failure(error))
+        finally:
+            close = getattr(source, "close", None)
+            if close is not None:
+                close()
+
+    def _put(self, item: object) -> bool:
+        while not self._stopping.is_set():
+            try:
+                self._queue.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def __iter__(self) -> Iterator:
+        while True:
+            item = self._queue.get()
+            if item is _DONE:
+                return
+            if isinstance(item, _Failure):
+                raise item.error
+            yield item
+
+    def stop(self) -> None:
+        self._stopping.set()
+        self._thread.join()
 
 
 def _frame_duration(frame: av.VideoFrame, default: Fraction) -> Fraction:

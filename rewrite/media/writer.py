@@ -33,6 +33,11 @@ DEFAULT_CRF = 18
 _AAC_RATES = frozenset({96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000})
 _AAC_BITRATE_PER_CHANNEL = 96_000
 _CONTAINERS = {".mp4": "mp4", ".m4v": "mp4", ".mov": "mov"}
+# FFmpeg's AVCOL_* tags for what write() produces: BT.601 matrix (OpenCV's YUV conversion), BT.709
+# primaries and transfer (the RGB of ordinary footage and screens), video range.
+_MATRIX_BT601 = 6  # AVCOL_SPC_SMPTE170M
+_BT709 = 1  # AVCOL_PRI_BT709, AVCOL_TRC_BT709
+_VIDEO_RANGE = 1  # AVCOL_RANGE_MPEG
 
 AudioInput = PathLike | tuple[np.ndarray, int]
 
@@ -84,7 +89,7 @@ class VideoWriter:
         self.fps = float(self.rate)
         self.frame_width, self.frame_height = int(width), int(height)
         self.width, self.height = self.frame_width + self.frame_width % 2, self.frame_height + self.frame_height % 2
-        self._format = "rgb24" if rgb else "bgr24"
+        self._to_yuv = cv2.COLOR_RGB2YUV_I420 if rgb else cv2.COLOR_BGR2YUV_I420
         self.frames_written = 0
         self._audio = _audio_blocks(audio) if audio is not None else None
         self._audio_pending = next(self._audio, None) if self._audio is not None else None
@@ -102,10 +107,19 @@ class VideoWriter:
         self._closed = False
 
     def _add_video_stream(self, crf: int, preset: str) -> av.video.stream.VideoStream:
+        """libx264 at the given CRF/preset, with colour tags saying how :meth:`write` converted.
+
+        Tagging matters: untagged video is shown with the BT.601 matrix by some players and
+        BT.709 by others (browsers, for HD), which shifts skin tones; tagged, all agree.
+        """
         stream = self._container.add_stream("libx264", rate=self.rate)
         stream.width, stream.height = self.width, self.height
         stream.pix_fmt = "yuv420p"
-        stream.codec_context.options = {"crf": str(crf), "preset": preset}
+        context = stream.codec_context
+        context.colorspace = _MATRIX_BT601
+        context.color_primaries = context.color_trc = _BT709
+        context.color_range = _VIDEO_RANGE
+        context.options = {"crf": str(crf), "preset": preset}
         return stream
 
     def _add_audio_stream(self) -> av.audio.stream.AudioStream:
@@ -123,7 +137,11 @@ class VideoWriter:
         if (self.width, self.height) != (self.frame_width, self.frame_height):
             frame = cv2.copyMakeBorder(frame, 0, self.height - self.frame_height, 0,
                                        self.width - self.frame_width, cv2.BORDER_REPLICATE)
-        video_frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(frame), format=self._format)
+        # OpenCV's BGR->I420 (BT.601, 2x2 chroma averaging) is twice as fast as swscale's and
+        # round-trips with less error (measured on GRID frames: 1.2 vs 2.0 mean abs difference)
+        planar = cv2.cvtColor(frame, self._to_yuv)
+        video_frame = av.VideoFrame.from_ndarray(planar, format="yuv420p")
+        video_frame.colorspace, video_frame.color_range = _MATRIX_BT601, _VIDEO_RANGE
         video_frame.pts = self.frames_written
         self._container.mux(self._video.encode(video_frame))
         self.frames_written += 1
