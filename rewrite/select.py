@@ -124,7 +124,7 @@ def overlap_vectors(lips: np.ndarray, side: str, overlap_weights: np.ndarray) ->
     part = lips[..., 1:3, :, :] if side == "right" else lips[..., 0:2, :, :]
     samples = part.shape[-2]
     scale = np.sqrt(np.asarray(overlap_weights, dtype=np.float32) / samples)[..., :, None, None]
-    return (part * scale).reshape(*part.shape[:-3], -1).astype(np.float32)
+    return (part * scale).reshape(*part.shape[:-3], int(np.prod(part.shape[-3:]))).astype(np.float32)
 
 
 def lip_shape_distance(previous: np.ndarray, following: np.ndarray) -> np.ndarray:
@@ -146,9 +146,8 @@ def lip_shape_distance(previous: np.ndarray, following: np.ndarray) -> np.ndarra
         cross-fading one clip into the next would have to hide. 0 for a clip and its natural
         successor in the footage.
     """
-    squared = (np.sum(previous ** 2, axis=1)[:, None] + np.sum(following ** 2, axis=1)[None, :]
-               - 2.0 * previous @ following.T)
-    return np.sqrt(np.maximum(squared, 0.0)).astype(np.float32)
+    difference = previous[:, None, :] - following[None, :, :]
+    return np.sqrt(np.einsum("ijv,ijv->ij", difference, difference)).astype(np.float32)
 
 
 def _triphone_codes(phones: np.ndarray) -> np.ndarray:

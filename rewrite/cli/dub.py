@@ -27,8 +27,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Make a built subject mouth new audio: phonemes of the audio, the best triphone clips of the "
                     "subject (alpha * D_p + (1 - alpha) * D_s), stretched onto the new timing and rendered.")
     parser.add_argument("subject", type=Path, metavar="SUBJECT_DIR", help="made by 'rewrite subject build'")
-    parser.add_argument("audio", type=existing_file, metavar="AUDIO", help="the new audio (any file with sound)")
-    parser.add_argument("--transcript", type=existing_file, metavar="FILE",
+    parser.add_argument("audio", metavar="AUDIO", help="the new audio (any file with sound)")
+    parser.add_argument("--transcript", metavar="FILE",
                         help="plain-text transcript of the audio (forced alignment; without it phones are recognised)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mp4")
     parser.add_argument("--report", type=Path, metavar="REPORT.json",
@@ -40,14 +40,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import dub
 
+    audio = existing_file(args.audio)  # checked here, so a bad path is a one-line error
     transcript = None
     if args.transcript is not None:
+        path = existing_file(args.transcript)
         try:
-            transcript = args.transcript.read_text(encoding="utf-8")
+            transcript = path.read_text(encoding="utf-8")
         except UnicodeDecodeError:
-            raise UserError(f"{args.transcript}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
+            raise UserError(f"{path}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
     with progress_bar(ctx) as progress:
-        result = dub(args.subject, args.audio, args.output, transcript=transcript, alpha=args.alpha, progress=progress)
+        result = dub(args.subject, audio, args.output, transcript=transcript, alpha=args.alpha, progress=progress)
     if args.report is not None:
         args.report.parent.mkdir(parents=True, exist_ok=True)
         shutil.copyfile(result.artifacts["selection.json"], args.report)

@@ -20,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Cut footage of one person talking into a triphone-clip database (a subject directory): "
                     "segments the audio into phonemes, tracks the face, and writes the clip table and a "
                     "coverage report (report.json, report.txt).")
-    build.add_argument("videos", nargs="+", type=existing_file, metavar="VIDEO", help="footage of the subject talking")
+    build.add_argument("videos", nargs="+", metavar="VIDEO", help="footage of the subject talking")
     build.add_argument("--transcripts", type=Path, metavar="DIR",
                        help="directory of <video-stem>.txt plain-text transcripts (forced alignment where present, "
                             "free phone recognition where not)")
@@ -53,7 +53,7 @@ def _build(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import build_subject
     from rewrite.subject.report import summary
 
-    videos = list(args.videos)
+    videos = [existing_file(v) for v in args.videos]  # checked here, so a bad path is a one-line error
     transcripts = read_transcripts(args.transcripts, videos)
     with progress_bar(ctx) as progress:
         subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append, progress=progress)

@@ -1,0 +1,105 @@
+"""Clip selection on a real subject: exact reproduction, fallbacks, D_s values."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+
+from rewrite.audio import segment
+from rewrite.audio.segmentation import Interval, Segmentation
+from rewrite.errors import NoSpeechError
+from rewrite.select import evaluate, lip_shape_distance, overlap_vectors, select
+from rewrite.subject import Subject
+from rewrite.subject.clips import phone_timeline
+from rewrite.subject.visemes import VISEME_OF, context_distance
+
+HELD_OUT = "bbaf2n"  # "bin blue at f two now": never in the subject
+
+
+@pytest.fixture(scope="module")
+def subject(sample_subject_dir) -> Subject:
+    return Subject.load(sample_subject_dir)
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    return segment(sample_video(HELD_OUT), sample_text(HELD_OUT))
+
+
+@pytest.mark.parametrize("alpha", [0.5, 1.0])
+def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha):
+    video = 2  # lbaq5s "lay blue at q five soon", a sentence no other clip of the subject says
+    seg = subject.segmentation(video)
+    chosen = select(subject, seg, alpha=alpha)
+    rows = np.flatnonzero(subject.clips.video == video)
+    assert np.array_equal(chosen.clips, rows)
+    assert not chosen.fallback.any() and chosen.available.all()
+    assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0)
+    assert chosen.cost == pytest.approx(0)
+
+
+def test_the_same_audio_segmented_again_gives_the_same_clips(subject):
+    clip = SAMPLE_SUBJECT_CLIPS[4]
+    seg = segment(sample_video(clip), sample_text(clip))
+    chosen = select(subject, seg)
+    assert np.all(subject.clips.video[chosen.clips] == 4)
+
+
+def test_missing_triphones_fall_back_to_the_closest_clip(subject, held_out):
+    chosen = select(subject, held_out, alpha=1.0)
+    names = chosen.timeline.names
+    have = {subject.clips.name(i) for i in np.flatnonzero(subject.clips.usable)}
+    assert np.array_equal(chosen.available, [n in have for n in names])
+    assert (~chosen.available).any(), "the held-out sentence has triphones this small subject lacks"
+    assert np.all(chosen.fallback[~chosen.available])
+    chosen_names = [subject.clips.name(c) for c in chosen.clips]
+    assert np.array_equal(chosen.fallback, [a != b for a, b in zip(chosen_names, names)])
+    # D_p only: every choice is a clip of least D_p among the usable ones
+    pool = np.flatnonzero(subject.clips.usable)
+    for t in range(len(chosen)):
+        best = context_distance(subject.clips.phones[pool], chosen.contexts[t]).min()
+        assert chosen.d_p[t] == pytest.approx(best)
+    # where the centre phoneme exists, a fallback keeps it (or at least its viseme class)
+    centres = {n.split("-")[1] for n in have}
+    for t in np.flatnonzero(chosen.fallback):
+        want, got = names[t].split("-")[1], chosen_names[t].split("-")[1]
+        if want in centres:
+            assert VISEME_OF[got] == VISEME_OF[want], (names[t], chosen_names[t])
+
+
+def test_full_selection_costs_no_more_than_d_p_only(subject, held_out):
+    full = select(subject, held_out, alpha=0.5)
+    d_p_only = evaluate(subject, held_out, select(subject, held_out, alpha=1.0).clips, alpha=0.5)
+    assert full.cost <= d_p_only.cost + 1e-6
+    again = evaluate(subject, held_out, full.clips, alpha=0.5)
+    assert np.allclose(again.d_p, full.d_p) and np.allclose(again.d_s, full.d_s)
+    assert not np.any(subject.clips.usable[full.clips] == 0)
+
+
+def test_lip_shape_distance_values(subject):
+    lips = subject.clips.lip / subject.lip_scale
+    rows = np.flatnonzero(subject.clips.video == 0)[3:6]
+    weights = np.array([0.25, 0.75])
+    right = overlap_vectors(lips[rows], "right", weights)
+    left = overlap_vectors(lips[rows], "left", weights)
+    d = lip_shape_distance(right, left)
+    # a clip and its natural successor show the same frames where they overlap
+    assert d[0, 1] == pytest.approx(0, abs=1e-5) and d[1, 2] == pytest.approx(0, abs=1e-5)
+    # otherwise: root of the duration-weighted mean squared lip-vector distance, sample by sample
+    a, b = lips[rows[0], 1:3], lips[rows[2], 0:2]
+    expected = np.sqrt(np.sum(weights * np.mean(np.sum((a - b) ** 2, axis=-1), axis=-1)))
+    assert d[0, 2] == pytest.approx(expected, rel=1e-4) and d[0, 2] > 0.05
+
+
+def test_bad_arguments(subject):
+    with pytest.raises(NoSpeechError):
+        select(subject, Segmentation([], [], 0.0))
+    with pytest.raises(ValueError, match="alpha"):
+        select(subject, Segmentation([], [Interval("sil", 0, 1)], 1.0), alpha=1.5)
+
+
+def test_silence_only_audio_selects_a_resting_mouth(subject):
+    chosen = select(subject, Segmentation([], [Interval("sil", 0.0, 2.0)], 2.0))
+    assert len(chosen) == 1 and subject.clips.name(int(chosen.clips[0])).split("-")[1] == "sil"
+    assert len(phone_timeline(Segmentation([], [], 2.0))) == 1

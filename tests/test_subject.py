@@ -1,0 +1,145 @@
+"""The subject database on real footage: format round trip, version check, append, coverage report."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import time
+
+import numpy as np
+import pytest
+from conftest import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+
+from rewrite.errors import SubjectError, UserError
+from rewrite.face import MOUTH_SIZE
+from rewrite.subject import VERSION, Subject, build
+from rewrite.subject.clips import phone_timeline
+from rewrite.subject.report import coverage, summary
+from rewrite.subject.visemes import PHONES, VISEME_NUMBER
+
+
+@pytest.fixture(scope="module")
+def subject(sample_subject_dir) -> Subject:
+    return Subject.load(sample_subject_dir)
+
+
+def test_loads_fast_and_memory_maps_the_mouths(sample_subject_dir, subject):
+    start = time.perf_counter()
+    Subject.load(sample_subject_dir)
+    assert time.perf_counter() - start < 0.5
+    mouths = subject.mouths(0)
+    assert isinstance(mouths, np.memmap)
+    assert mouths.shape == (subject.videos[0].frames, MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
+    assert subject.mouth_shape == mouths.shape[1:]
+    # global frame numbers address the right video's images
+    last = subject.videos[-1]
+    assert np.array_equal(subject.mouth_images(np.array([last.offset + 3])), subject.mouths(len(subject.videos) - 1)[3:4])
+
+
+def test_manifest_and_tables_are_consistent(sample_subject_dir, subject):
+    manifest = json.loads((sample_subject_dir / "subject.json").read_text())
+    assert manifest["format"] == "video-rewrite-subject" and manifest["version"] == VERSION
+    assert [v.id for v in subject.videos] == list(SAMPLE_SUBJECT_CLIPS) + ["swih6n_blanked"]
+    assert sum(v.frames for v in subject.videos) == len(subject.frames)
+    for v in subject.videos:
+        for key in ("footage", "segmentation", "track", "mouths"):
+            assert (sample_subject_dir / getattr(v, key)).is_file()
+    clips = subject.clips
+    assert np.array_equal(clips.visemes, VISEME_NUMBER[clips.phones])
+    assert np.all(np.diff(clips.bounds.astype(np.float64), axis=1) >= 0)
+    first, stop = clips.frames[:, 0], clips.frames[:, 1]
+    offsets, counts = subject.video_offsets[clips.video], subject.video_frames[clips.video]
+    assert np.all((first >= offsets) & (stop <= offsets + counts) & (stop > first))
+
+
+def test_clips_follow_the_stored_segmentation(subject):
+    """One clip per phone of the video's timeline, with that phone's context and boundaries."""
+    seg = subject.segmentation(1)
+    timeline = phone_timeline(seg)
+    rows = np.flatnonzero(subject.clips.video == 1)
+    assert len(rows) == len(timeline)
+    names = [subject.clips.name(i) for i in rows]
+    assert names == timeline.names
+    fps = subject.videos[1].fps
+    assert np.allclose(subject.clips.bounds[rows, 1], timeline.bounds[:-1] * fps, atol=1e-3)
+    assert np.allclose(subject.clips.bounds[rows, 2], timeline.bounds[1:] * fps, atol=1e-3)
+    # the forced alignment used the transcript: its words are the words of the clip
+    assert [w.label for w in seg.words] == sample_text(SAMPLE_SUBJECT_CLIPS[1]).split()
+
+
+def test_frames_without_a_face_make_their_clips_unusable(subject):
+    v = [x.id for x in subject.videos].index("swih6n_blanked")
+    video = subject.videos[v]
+    present = subject.frames.present[video.offset:video.offset + video.frames]
+    assert not present[list(BLANKED_FRAMES)].any() and present[:25].all()
+    rows = np.flatnonzero(subject.clips.video == v)
+    faces = [subject.frames.present[a:b].all() for a, b in subject.clips.frames[rows]]
+    assert np.array_equal(subject.clips.usable[rows], faces)
+    assert 0 < (~subject.clips.usable[rows]).sum() < len(rows)
+    original = np.flatnonzero(subject.clips.video == [x.id for x in subject.videos].index("swih6n"))
+    assert subject.clips.usable[original].all()
+
+
+def test_coverage_report(sample_subject_dir, subject):
+    report = json.loads((sample_subject_dir / "report.json").read_text())
+    assert report["videos"] == len(subject.videos) and report["frames"] == len(subject.frames)
+    usable = subject.clips.usable
+    centres = [PHONES[p] for p in subject.clips.phones[usable, 2]]
+    assert report["phonemes"]["B"] == centres.count("B") > 0
+    assert sum(report["phonemes"].values()) == sum(c != "sil" for c in centres)
+    assert sum(report["triphones"].values()) == usable.sum()
+    # GRID's vocabulary has no ZH, SH, OY ...: reported missing, with sentences that bring them
+    assert {"ZH", "SH", "OY"} <= set(report["missing_phonemes"])
+    assert "/CH JH SH ZH/" not in report["missing_visemes"]  # CH occurs (the letter "h")
+    suggested = report["suggested_sentences"]
+    assert suggested and {"ZH", "OY"} <= {p for s in suggested for p in s["new_phonemes"]}
+    # the blanked frames (and the tracker's restart after them, a new shot) are unusable, and say why
+    unusable = report["unusable_frames"]
+    assert unusable["total"] == int((~subject.frames.present).sum())
+    assert len(BLANKED_FRAMES) <= unusable["total"] <= len(BLANKED_FRAMES) + 2
+    assert list(unusable["by_video"]) == ["swih6n_blanked"]
+    assert sum(unusable["by_reason"].values()) == unusable["total"] and "no_face" in unusable["by_reason"]
+    text = summary(subject)
+    assert "missing" in text and "ZH" in text and "record" in text and f"Unusable frames: {unusable['total']}" in text
+    assert coverage(subject)["triphones"] == report["triphones"]
+
+
+def test_wrong_version_and_missing_directory_are_clear_errors(sample_subject_dir, tmp_path):
+    with pytest.raises(SubjectError, match="no such subject directory"):
+        Subject.load(tmp_path / "nowhere")
+    with pytest.raises(SubjectError, match="not a subject directory"):
+        Subject.load(tmp_path)
+    copy = tmp_path / "old"
+    shutil.copytree(sample_subject_dir, copy, ignore=shutil.ignore_patterns("mouths", "footage"))
+    manifest = json.loads((copy / "subject.json").read_text())
+    manifest["version"] = VERSION + 1
+    (copy / "subject.json").write_text(json.dumps(manifest))
+    with pytest.raises(SubjectError, match=f"version {VERSION + 1} .*rebuild"):
+        Subject.load(copy)
+
+
+def test_build_refuses_to_overwrite(sample_subject_dir, tmp_path):
+    with pytest.raises(SubjectError, match="already holds a subject.*--append"):
+        build([sample_video("bgwb7a")], sample_subject_dir)
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(SubjectError, match="not empty"):
+        build([sample_video("bgwb7a")], tmp_path)
+    with pytest.raises(UserError, match="no videos"):
+        build([], tmp_path / "new")
+
+
+def test_append_extends_the_subject(tmp_path):
+    out = tmp_path / "subject"
+    first = build([sample_video("lbwr2n")], out, transcripts=[sample_text("lbwr2n")], workers=1)
+    assert first.generation == 1 and (out / "index-0001.npz").is_file()
+    extended = build([sample_video("sgiv2p"), sample_video("lbwr2n")], out,
+                     transcripts=[sample_text("sgiv2p"), sample_text("lbwr2n")], append=True, workers=1)
+    assert extended.generation == 2 and not (out / "index-0001.npz").exists()
+    assert [v.id for v in extended.videos] == ["lbwr2n", "sgiv2p"]
+    assert any("already in the subject" in w for w in extended.warnings)  # the duplicate was skipped
+    n = len(first.clips)
+    assert np.array_equal(extended.clips.phones[:n], first.clips.phones) and len(extended.clips) > n
+    assert extended.videos[1].offset == first.videos[0].frames
+    reloaded = Subject.load(out)
+    assert np.array_equal(reloaded.frames.lip, extended.frames.lip)
+    assert json.loads((out / "report.json").read_text())["videos"] == 2

@@ -1,0 +1,95 @@
+"""Time alignment: chosen clips stretched onto the target's phone boundaries, blended at the seams."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import sample_text, sample_video
+
+from rewrite.audio import segment
+from rewrite.select import select
+from rewrite.subject import Subject
+from rewrite.subject.clips import frame_at
+from rewrite.timing import blend_weights, plan
+
+HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
+
+
+@pytest.fixture(scope="module")
+def subject(sample_subject_dir) -> Subject:
+    return Subject.load(sample_subject_dir)
+
+
+@pytest.fixture(scope="module")
+def target():
+    return segment(sample_video(HELD_OUT), sample_text(HELD_OUT))
+
+
+@pytest.fixture(scope="module")
+def chosen(subject, target):
+    return select(subject, target)
+
+
+@pytest.mark.parametrize("fps", [25.0, 30.0, 12.5])
+def test_phone_boundaries_land_within_one_frame(subject, target, chosen, fps):
+    mouth = plan(subject, chosen, target, fps)
+    assert len(mouth) == round(target.duration * fps)
+    bounds = chosen.timeline.bounds
+    clips = subject.clips
+    for j in range(1, len(chosen)):
+        # the centre source switches from clip j-1's centre phone to clip j's within a frame of the boundary
+        c = chosen.clips[j]
+        video = subject.videos[int(clips.video[c])]
+        own = (mouth.sources[:, 0] >= video.offset + np.floor(clips.bounds[c, 1]))
+        own &= mouth.sources[:, 0] < video.offset + max(np.ceil(clips.bounds[c, 2]), np.floor(clips.bounds[c, 1]) + 1)
+        frames_in_phone = np.flatnonzero((np.arange(len(mouth)) + 0.5) / fps >= bounds[j])
+        frames_in_phone = frames_in_phone[(frames_in_phone + 0.5) / fps < bounds[j + 1]]
+        if len(frames_in_phone) == 0:
+            continue  # a phone shorter than a frame at this rate
+        first_own = frames_in_phone[own[frames_in_phone]]
+        assert len(first_own), f"phone {j} shows none of its clip's centre frames"
+        assert abs(first_own[0] - bounds[j] * fps) <= 1.0
+        assert own[frames_in_phone].all()
+
+
+def test_each_clip_is_resampled_linearly_inside_its_phone(subject, target, chosen):
+    fps = 25.0
+    mouth = plan(subject, chosen, target, fps)
+    clips = subject.clips
+    times = (np.arange(len(mouth)) + 0.5) / fps
+    bounds = chosen.timeline.bounds
+    phone = np.searchsorted(bounds, times, side="right") - 1
+    for n in range(len(mouth)):
+        j = min(phone[n], len(chosen) - 1)
+        c = chosen.clips[j]
+        u = (times[n] - bounds[j]) / (bounds[j + 1] - bounds[j])
+        v = int(clips.video[c])
+        expected = frame_at(clips.bounds[c, 1], clips.bounds[c, 2], u, subject.videos[v].frames) + subject.videos[v].offset
+        assert mouth.sources[n, 0] == expected
+
+
+def test_weights_and_lip_shape(subject, target, chosen):
+    mouth = plan(subject, chosen, target, 25.0)
+    assert mouth.sources.shape == mouth.weights.shape == (len(mouth), 2)
+    assert np.allclose(mouth.weights.sum(axis=1), 1) and np.all(mouth.weights >= 0)
+    assert np.all(mouth.weights[:, 0] >= 0.5)  # the clip of the phone itself always dominates
+    assert mouth.weights[:, 1].max() > 0.3  # neighbours are blended in near boundaries
+    assert np.all(subject.frames.present[mouth.sources])
+    expected = (mouth.weights[:, :, None] * subject.frames.lip[mouth.sources]).sum(axis=1)
+    assert np.allclose(mouth.lip, expected, atol=1e-6)
+    # the planned mouth opens and closes: real lip motion, not a frozen frame
+    assert mouth.lip[:, 2].max() - mouth.lip[:, 2].min() > 0.03
+
+
+def test_blend_weights():
+    u = np.array([0.0, 0.25, 0.5, 0.75, 1.0])
+    assert np.allclose(blend_weights(u), [0.5, 0.25, 0.0, 0.25, 0.5])
+    assert np.allclose(blend_weights(u, crossfade=0.5), [0.5, 0.0, 0.0, 0.0, 0.5])
+    with pytest.raises(ValueError):
+        blend_weights(u, crossfade=0)
+
+
+def test_plan_refuses_a_selection_of_another_segmentation(subject, target, chosen):
+    other = subject.segmentation(0)
+    with pytest.raises(ValueError, match="same segmentation"):
+        plan(subject, chosen, other, 25.0)
