@@ -180,6 +180,13 @@ def test_variable_frame_rate_input_becomes_constant(tmp_path):
     with VideoReader(source) as reader:
         assert reader.fps == pytest.approx(40 / (1.9 + 1 / 30), rel=1e-3)
         assert len(list(reader)) == reader.frame_count == 40
+    # Matroska has no sample table: probe scans the packets instead, and agrees
+    matroska = tmp_path / "vfr.mkv"
+    ffmpeg("-i", source, "-c", "copy", matroska)
+    info = probe(matroska).video
+    assert info.variable_frame_rate and info.frame_count == 40
+    with VideoReader(matroska, fps=30) as reader:
+        assert len(list(reader)) == reader.frame_count == 58
 
 
 @pytest.mark.parametrize("rotation", [90, 180, 270])

@@ -203,6 +203,9 @@ def _video_info(container: av.container.InputContainer, path: Path) -> VideoInfo
     start = float((stream.start_time or 0) * time_base)
     if stream.duration:
         duration = float(stream.duration * time_base)
+    elif complete and timestamps.size:  # e.g. Matroska: no stream duration, but every timestamp seen
+        last_interval = np.median(np.diff(timestamps)) if timestamps.size > 1 else 0
+        duration = float((int(timestamps[-1] - timestamps[0]) + int(last_interval)) * time_base)
     elif container.duration:
         duration = max(0.0, container.duration / av.time_base - start)
     else:

@@ -84,7 +84,8 @@ class VideoReader:
     width, height : int
         Output frame size, after rotation and pixel-aspect correction.
     frame_count : int
-        Number of frames the iteration yields (from ``start`` to the end of the video).
+        Exactly the number of frames the iteration yields: from ``start`` to the end of the video
+        stream at ``fps`` (so consumers can preallocate).
 
     Raises
     ------
@@ -236,8 +237,8 @@ class VideoReader:
                 f"{self.path}: the video stops at {float(held_until):.2f} s but should last "
                 f"{float(self._end):.2f} s; the file is truncated or damaged; re-copy or re-export it"
             )
-        last_tick = math.ceil((held_until - self.start) * self.rate)
-        yield from self._repeat(held, min(self.frame_count, last_tick) - index)
+        # the last frame is shown until the stated end, so exactly ``frame_count`` frames come out
+        yield from self._repeat(held, self.frame_count - index)
 
     def _ticks_before(self, time: Fraction) -> int:
         """Number of output ticks a source frame starting at ``time`` comes too late for.
