@@ -215,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{len(sequences)} aligned, {len(inventory)} graphones in use")
     logprob, logbackoff = kneser_ney(sequences, args.order, len(inventory))
     graphones = [Graphone(letters, phones) for (letters, phones), _ in sorted(inventory.items(), key=lambda kv: kv[1])]
-    model = G2P(graphones, logprob, logbackoff)
+    model = G2P.from_ngrams(graphones, logprob, logbackoff)
     args.out.mkdir(parents=True, exist_ok=True)
     model_file = args.out / "graphones.npz"
     model.save(model_file)

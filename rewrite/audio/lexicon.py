@@ -22,10 +22,10 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from rewrite.audio.g2p import G2P, default_g2p
-from rewrite.audio.phones import strip_stress
 from rewrite.audio.text import Token, normalize
 
 Pronunciation = tuple[str, ...]
+_NO_STRESS = str.maketrans("", "", "012")
 
 ALIASES: dict[str, str] = {
     # spoken forms written without their apostrophe, as in conversational transcripts (MFA's)
@@ -141,13 +141,15 @@ def read_cmudict(lines: Iterable[str]) -> dict[str, list[Pronunciation]]:
     """
     out: dict[str, list[Pronunciation]] = {}
     for line in lines:
-        body = line.split("#", 1)[0].split()
-        if len(body) < 2 or line.startswith(";;;"):
+        if line.startswith(";;;"):
             continue
-        head = body[0]
-        word = head[: head.index("(")] if head.endswith(")") and "(" in head else head
-        pron = tuple(strip_stress(p) for p in body[1:])
-        variants = out.setdefault(word.lower(), [])
+        head, _, rest = line.split("#", 1)[0].strip().partition(" ")
+        pron = tuple(rest.translate(_NO_STRESS).split())  # CMUdict phones are letters + a digit
+        if not head or not pron:
+            continue
+        cut = head.find("(")
+        word = (head[:cut] if cut > 0 and head.endswith(")") else head).lower()
+        variants = out.setdefault(word, [])
         if pron not in variants:
             variants.append(pron)
     return out

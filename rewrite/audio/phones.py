@@ -221,7 +221,7 @@ def split_run(label: str) -> list[str] | None:
 
     Hand-labelled tiers sometimes merge two phones into one interval (praatIO's "bobby" example
     labels the end of "ripped" ``PT``); such a label is read as ``["P", "T"]``. Returns None for
-    a label with no reading or more than one.
+    a label with no reading, more than one, or a phone twice in a row ("ZZ" is no such run).
     """
     text = label.strip().upper()
 
@@ -238,8 +238,8 @@ def split_run(label: str) -> list[str] | None:
 
     if not text.isalnum() or strip_stress(text) in _PHONEME_SET:
         return None
-    options = readings(text)
-    return options[0] if len(options) == 1 and len(options[0]) > 1 else None
+    options = [r for r in readings(text) if len(r) > 1 and all(a != b for a, b in zip(r, r[1:]))]
+    return options[0] if len(options) == 1 else None
 
 
 def convert_intervals(

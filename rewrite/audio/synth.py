@@ -24,7 +24,9 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import random
+import re
 import shutil
 import subprocess
 import tempfile
@@ -136,11 +138,11 @@ def _sentence(rng: random.Random) -> str:
     return text[0].upper() + text[1:] + end
 
 
-def _triphones(text: str, lexicon: Lexicon) -> set[str]:
+def _triphones(text: str, first_pronunciation) -> set[str]:
     """Triphones of the first dictionary pronunciation of every word, across word boundaries."""
     phones = [SIL]
-    for entry in lexicon.transcribe(text).entries:
-        phones += list(entry.pronunciations[0]) if entry.pronunciations else []
+    for word in re.findall(r"[a-z']+", text.lower()):
+        phones += first_pronunciation(word)
     phones.append(SIL)
     return {"-".join(phones[i - 1:i + 2]) for i in range(1, len(phones) - 1)}
 
@@ -153,6 +155,11 @@ def rich_sentences(count: int, *, seed: int = 1997, candidates: int = 20, lexico
     usual greedy corpus design).
     """
     lexicon = lexicon or default_lexicon()
+
+    @functools.lru_cache(maxsize=None)
+    def first_pronunciation(word: str) -> tuple[str, ...]:
+        return lexicon.entry(word).pronunciations[0]
+
     rng = random.Random(seed)
     covered: set[str] = set()
     chosen: list[str] = []
@@ -161,10 +168,10 @@ def rich_sentences(count: int, *, seed: int = 1997, candidates: int = 20, lexico
         pool = [s for s in (_sentence(rng) for _ in range(candidates)) if s not in seen]
         if not pool:
             continue
-        best = max(pool, key=lambda s: len(_triphones(s, lexicon) - covered))
+        best = max(pool, key=lambda s: len(_triphones(s, first_pronunciation) - covered))
         seen.add(best)
         chosen.append(best)
-        covered |= _triphones(best, lexicon)
+        covered |= _triphones(best, first_pronunciation)
     return chosen
 
 
@@ -319,6 +326,8 @@ def _espeak(voice: Voice, sentences: Sequence[tuple[str, str]], out_dir: Path) -
     out = {}
     for name, text in sentences:
         audio, events = engine.speak(text, voice.select)
+        # modifier events (";" palatalisation and the like) are part of the phoneme before them
+        events = [e for e in events if any(ch.isalnum() or ch in "@_" for ch in e[0])]
         scale = SAMPLE_RATE / engine.rate
         resampled = librosa.resample(audio.astype(np.float32) / 32768.0, orig_sr=engine.rate, target_sr=SAMPLE_RATE)
         _write_wav(out_dir / f"{name}.wav", resampled)
