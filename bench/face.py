@@ -1,5 +1,6 @@
-"""Face tracking throughput, side by side with plain FFmpeg decoding of the same files.
+"""Face analysis measurements: tracking throughput, and jitter / lag of the smoothing.
 
+``throughput``: tracking speed side by side with plain FFmpeg decoding of the same files.
 Builds two test videos from GRID clips of the training split (``bench/grid_split.py``): the clips
 as they are (360x288) and scaled to 1280x720 (the face then spans ~470 pixels, like HD footage of
 a presenter), each ``--clips`` clips long. Then, in one run, alternating the contenders so the
@@ -11,7 +12,14 @@ shared machine's load hits them alike:
 
 Prints frames/s and the ratio to ffmpeg. Goals: track >= 150 fps at 360x288, >= 60 fps at 1280x720.
 
-    .venv/bin/python bench/face.py [--clips 8] [--repeats 3]
+``smoothing``: on GRID training clips, for no smoothing, the causal one-euro filter and the
+default zero-phase one (and the head's setting used for the lips too), the landmark jitter on a
+still head (the leading silence), the lag of the inner lip height behind the unsmoothed one
+(cross-correlation peak), and how shut /P B M/ closures stay (minimum inner height around the
+onset of words starting with a closure, from the corpus alignments).
+
+    .venv/bin/python bench/face.py throughput [--clips 8] [--repeats 3]
+    .venv/bin/python bench/face.py smoothing [--clips 60]
 """
 
 from __future__ import annotations
@@ -30,7 +38,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from grid_split import GRID_DIR, train_ids  # noqa: E402
 
-from rewrite.face import track_video  # noqa: E402
+from rewrite.face import reference, smooth, track_video  # noqa: E402
+from rewrite.face.track import eye_distance, finish, follow  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter  # noqa: E402
 
 SIZES = ((360, 288), (1280, 720))
@@ -60,12 +69,8 @@ def ffmpeg_decode(path: Path) -> None:
                     "-pix_fmt", "bgr24", "-y", "/dev/null"], check=True)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--clips", type=int, default=8, help="GRID clips per test video (75 frames each)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed rounds; the best of each is reported")
-    args = parser.parse_args()
-    ids = train_ids()[: args.clips]
+def throughput(clips: int, repeats: int) -> None:
+    ids = train_ids()[:clips]
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
         videos = {}
@@ -79,7 +84,7 @@ def main() -> None:
         }
         track_video(videos[SIZES[0]][0])  # warm-up: load models, page in libraries
         best: dict[tuple[tuple[int, int], str], float] = {}
-        for _ in range(args.repeats):
+        for _ in range(repeats):
             for size, (path, _) in videos.items():
                 for name, run in contenders.items():
                     start = time.perf_counter()
@@ -87,13 +92,96 @@ def main() -> None:
                     elapsed = time.perf_counter() - start
                     key = (size, name)
                     best[key] = min(best.get(key, float("inf")), elapsed)
-        print(f"{args.clips} GRID clips per video, best of {args.repeats} rounds, {cv2.getNumThreads()} OpenCV threads")
+        print(f"{clips} GRID clips per video, best of {repeats} rounds, {cv2.getNumThreads()} OpenCV threads")
         print(f"{'size':>10} {'contender':>14} {'frames/s':>10} {'x ffmpeg':>9}")
         for size, (path, frames) in videos.items():
-            reference = frames / best[(size, "ffmpeg")]
+            decode_fps = frames / best[(size, "ffmpeg")]
             for name in contenders:
                 fps = frames / best[(size, name)]
-                print(f"{size[0]:>5}x{size[1]:<4} {name:>14} {fps:>10.1f} {fps / reference:>9.3f}")
+                print(f"{size[0]:>5}x{size[1]:<4} {name:>14} {fps:>10.1f} {fps / decode_fps:>9.3f}")
+
+
+CLOSURE_WORDS = {"bin", "blue", "by", "place", "please", "b", "p"}
+"""GRID words starting with a lip closure /P B M/ (the letter m is 'em')."""
+
+
+def read_align(clip: str) -> list[tuple[int, int, str]]:
+    rows = []
+    for line in (GRID_DIR / "align" / f"{clip}.align").read_text().split("\n"):
+        if line.strip():
+            start, end, word = line.split()
+            rows.append((round(int(start) / 1000), round(int(end) / 1000), word))
+    return rows
+
+
+def noise(series: np.ndarray, unit: float, *, points: bool = False) -> float:
+    """RMS second difference / sqrt(6) along axis 0, in units of ``unit``: the standard deviation
+    of white noise, blind to slow real motion. ``points``: the last axis holds (x, y)."""
+    accel = np.diff(series, n=2, axis=0)
+    if points:
+        accel = np.linalg.norm(accel, axis=-1)
+    return float(np.sqrt((accel ** 2).mean() / 6) / unit)
+
+
+def lag_ms(signal: np.ndarray, reference_signal: np.ndarray, fps: float) -> float:
+    """Delay of ``signal`` behind ``reference_signal`` at the cross-correlation peak (parabolic)."""
+    x, y = reference_signal - reference_signal.mean(), signal - signal.mean()
+    c = [float(np.dot(np.roll(y, -shift)[3:-3], x[3:-3])) for shift in (-1, 0, 1)]
+    return 1000 / fps * 0.5 * (c[0] - c[2]) / (c[0] - 2 * c[1] + c[2])
+
+
+def smoothing(clips: int) -> None:
+    variants = {
+        "none": dict(head=None, lips=None),
+        "causal one-euro": dict(zero_phase=False),
+        "zero-phase (default)": dict(),
+        "zero-phase, lips as head": dict(lips=smooth.HEAD),
+    }
+    rows: dict[str, dict[str, list[float]]] = {name: {} for name in variants}
+    for clip in train_ids()[:clips]:
+        with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
+            raw = follow(reader, reader.fps)
+            fps, width, height = reader.fps, reader.width, reader.height
+        words = read_align(clip)
+        tracks = {name: finish(raw, fps, width, height, **options) for name, options in variants.items()}
+        unsmoothed = tracks["none"]
+        if not unsmoothed.present.all():
+            continue
+        silence_end = words[0][1] - 3
+        for name, track in tracks.items():
+            row = rows[name]
+            inner = track.lip[:, 2].astype(np.float64)
+            if silence_end - 2 >= 8:
+                still = track.landmarks[2:silence_end]
+                iod = float(eye_distance(still).mean())
+                row.setdefault("head jitter %IOD", []).append(100 * noise(still[:, reference.STABLE_POINTS], iod, points=True))
+                row.setdefault("lip jitter %IOD", []).append(100 * noise(inner[2:silence_end], 1.0))
+            row.setdefault("lip lag ms", []).append(lag_ms(inner, unsmoothed.lip[:, 2].astype(np.float64), fps))
+            for first, _, word in words:
+                if word in CLOSURE_WORDS:
+                    window = slice(max(0, first - 3), first + 3)
+                    row.setdefault("closure inner %IOD", []).append(100 * float(inner[window].min()))
+    print(f"{clips} GRID training clips; medians (lag: mean) over clips / closures")
+    columns = ["head jitter %IOD", "lip jitter %IOD", "lip lag ms", "closure inner %IOD"]
+    print(f"{'smoothing':>26} " + " ".join(f"{c:>19}" for c in columns))
+    for name, row in rows.items():
+        values = [np.mean(row[c]) if c == "lip lag ms" else np.median(row[c]) for c in columns]
+        print(f"{name:>26} " + " ".join(f"{v:>19.3f}" for v in values))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = parser.add_subparsers(dest="what", required=True)
+    speed = sub.add_parser("throughput", help="frames/s of tracking beside ffmpeg decoding")
+    speed.add_argument("--clips", type=int, default=8, help="GRID clips per test video (75 frames each)")
+    speed.add_argument("--repeats", type=int, default=3, help="timed rounds; the best of each is reported")
+    smoothness = sub.add_parser("smoothing", help="jitter and lag of the landmark smoothing")
+    smoothness.add_argument("--clips", type=int, default=60, help="GRID training clips to measure on")
+    args = parser.parse_args()
+    if args.what == "throughput":
+        throughput(args.clips, args.repeats)
+    else:
+        smoothing(args.clips)
 
 
 if __name__ == "__main__":

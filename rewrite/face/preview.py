@@ -8,6 +8,7 @@ a usable face show their status instead.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from pathlib import Path
 
 import cv2
@@ -103,11 +104,17 @@ def render_preview(video: str | Path, track: FaceTrack, out_path: str | Path, *,
     return Path(out_path)
 
 
-def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *, count: int = 6) -> Path:
-    """A PNG of ``count`` evenly spaced panels (two per row) of ``track`` over ``video``."""
+def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *,
+                  frames: Sequence[int] | None = None, count: int = 6, scale: float = 1.0) -> Path:
+    """A PNG of panels (two per row) of ``track`` over ``video``: the given ``frames``, or
+    ``count`` evenly spaced ones; ``scale`` resizes the sheet (to keep files small)."""
     from rewrite.media import VideoReader
 
-    wanted = set(np.linspace(0, len(track) - 1, count).round().astype(int).tolist())
+    if frames is None:
+        frames = np.linspace(0, len(track) - 1, count).round().astype(int).tolist()
+    wanted = sorted(set(int(i) for i in frames if 0 <= i < len(track)))
+    if not wanted:
+        raise ValueError(f"no frame of {list(frames)} is in the track ({len(track)} frames)")
     panels = []
     with VideoReader(video) as reader:
         for index, frame in enumerate(reader):
@@ -116,10 +123,12 @@ def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *, c
                 cv2.putText(image, f"frame {index}", (10, PANEL_HEIGHT - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6,
                             (255, 255, 255), 1, cv2.LINE_AA)
                 panels.append(image)
-            if index >= max(wanted):
+            if index >= wanted[-1]:
                 break
     if len(panels) % 2:
         panels.append(np.zeros_like(panels[0]))
-    rows = [np.hstack(panels[i:i + 2]) for i in range(0, len(panels), 2)]
-    cv2.imwrite(str(out_png), np.vstack(rows))
+    sheet = np.vstack([np.hstack(panels[i:i + 2]) for i in range(0, len(panels), 2)])
+    if scale != 1.0:
+        sheet = cv2.resize(sheet, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+    cv2.imwrite(str(out_png), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9])
     return Path(out_png)

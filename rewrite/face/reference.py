@@ -23,13 +23,14 @@ terms that are poorly determined and blow up when the compositor inverts M to wa
 Geometry (reference pixels, x right, y down)::
 
     REFERENCE_SIZE = (256, 256)      eye centres at (96.0, 101.4) and (160.0, 101.4), IOD 64
-    MOUTH_BOX      = (40, 136, 216, 240)   x0, y0, x1, y1: nose tip to 1.6 cm below the chin,
+    MOUTH_BOX      = (40, 136, 216, 248)   x0, y0, x1, y1: nose tip to 2.4 cm below the chin,
                                            1.9 cm beyond the jaw at mouth height
-    MOUTH_SIZE     = (176, 104)      mouth images are MOUTH_BOX at 1:1 (width, height)
+    MOUTH_SIZE     = (176, 112)      mouth images are MOUTH_BOX at 1:1 (width, height)
 """
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 
 from rewrite.face.warp import warp_region
@@ -40,7 +41,7 @@ REFERENCE_SIZE = (256, 256)
 REFERENCE_IOD = 64.0
 """Distance between the eye centres in reference pixels; lip measures are divided by it."""
 
-MOUTH_BOX = (40, 136, 216, 240)
+MOUTH_BOX = (40, 136, 216, 248)
 """``x0, y0, x1, y1`` of the mouth, chin and jaw region in reference pixels (x1, y1 exclusive)."""
 
 MOUTH_SIZE = (MOUTH_BOX[2] - MOUTH_BOX[0], MOUTH_BOX[3] - MOUTH_BOX[1])
@@ -102,15 +103,15 @@ def fit_affine(src: np.ndarray, dst: np.ndarray, *, scale: float = 2.0, iteratio
     points barely move the fit while well-placed points keep the least-squares precision.
     Deterministic, unlike RANSAC, so an unchanged face gives an unchanged M.
     """
-    src = np.asarray(src, np.float64)
+    design = np.ones((len(src), 3))
+    design[:, :2] = src
     dst = np.asarray(dst, np.float64)
-    design = np.hstack([src, np.ones((len(src), 1))])
-    weights = np.ones(len(src))
+    weights = np.ones((len(src), 1))
     for _ in range(iterations):
-        weighted = design * weights[:, None]
-        params = np.linalg.solve(weighted.T @ design, weighted.T @ dst)  # (3, 2) normal equations
-        residual = np.linalg.norm(design @ params - dst, axis=1)
-        weights = 1.0 / (1.0 + (residual / scale) ** 2)
+        weighted = design * weights
+        _, params = cv2.solve(weighted.T @ design, weighted.T @ dst, flags=cv2.DECOMP_CHOLESKY)  # (3, 2)
+        residual = design @ params - dst
+        weights = 1.0 / (1.0 + (residual * residual).sum(axis=1, keepdims=True) / scale ** 2)
     matrix = np.eye(3)
     matrix[:2] = params.T
     return matrix

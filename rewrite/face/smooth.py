@@ -111,16 +111,20 @@ def runs(mask: np.ndarray) -> list[tuple[int, int]]:
     return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
 
 
-def smooth_runs(signal: np.ndarray, usable: np.ndarray, rate: float, params: OneEuro = HEAD, *,
-                unit: np.ndarray | float = 1.0, vector: bool = False) -> np.ndarray:
-    """:func:`one_euro_zero_phase` applied to each run of usable frames separately.
+def smooth_runs(signal: np.ndarray, usable: np.ndarray, rate: float, params: OneEuro | None = HEAD, *,
+                unit: np.ndarray | float = 1.0, vector: bool = False, zero_phase: bool = True) -> np.ndarray:
+    """One-euro smoothing of each run of usable frames separately.
 
     Smoothing never mixes frames across a gap or a shot cut; unusable frames are left as they
-    are. A per-frame ``unit`` array is split with the signal.
+    are. A per-frame ``unit`` array is split with the signal. ``params=None`` returns a copy
+    unsmoothed; ``zero_phase=False`` runs the causal filter alone (to measure its lag).
     """
     out = np.array(signal, np.float64, copy=True)
+    if params is None:
+        return out
     unit_array = np.asarray(unit, np.float64)
+    smoother = one_euro_zero_phase if zero_phase else one_euro
     for start, stop in runs(usable):
         piece_unit = unit_array[start:stop] if unit_array.ndim else unit_array
-        out[start:stop] = one_euro_zero_phase(out[start:stop], rate, params, unit=piece_unit, vector=vector)
+        out[start:stop] = smoother(out[start:stop], rate, params, unit=piece_unit, vector=vector)
     return out

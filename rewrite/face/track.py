@@ -393,14 +393,16 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
                     contrast=np.array(contrast, np.float64))
 
 
-def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
+def finish(raw: RawTrack, fps: float, width: int, height: int, *, head: smooth.OneEuro | None = smooth.HEAD,
+           lips: smooth.OneEuro | None = smooth.MOUTH, zero_phase: bool = True) -> FaceTrack:
     """Smooth the raw track, fit M per frame and measure the lip shape.
 
     The head (every point but the lips) is smoothed in image pixels and M fitted to its stable
     points; the lips are mapped to reference space by that M, smoothed there with their own
     lighter setting, measured, and mapped back for the stored landmarks. Frames whose lips
     barely stand out from the skin around them (far less than usual in this video) are
-    :attr:`Status.OCCLUDED`.
+    :attr:`Status.OCCLUDED`. ``head``, ``lips`` and ``zero_phase`` choose the smoothing
+    (``None``: none), for measuring it (``bench/face.py smoothing``).
     """
     status = raw.status.copy()
     found = status == Status.OK
@@ -409,21 +411,21 @@ def finish(raw: RawTrack, fps: float, width: int, height: int) -> FaceTrack:
     present = status == Status.OK
     n = len(present)
     scale = np.where(present, eye_distance(raw.landmarks), 1.0)
-    landmarks = smooth_runs(raw.landmarks, present, fps, smooth.HEAD, unit=scale, vector=True)
+    landmarks = smooth_runs(raw.landmarks, present, fps, head, unit=scale, vector=True, zero_phase=zero_phase)
     matrices = np.zeros((n, 3, 3))
-    lips = np.zeros((n, len(MOUTH_POINTS), 2))
+    mouth = np.zeros((n, len(MOUTH_POINTS), 2))
     for i in np.flatnonzero(present):
         matrices[i] = reference.fit_to_reference(landmarks[i])
-        lips[i] = reference.apply(matrices[i], raw.landmarks[i, MOUTH_POINTS])
-    lips = smooth_runs(lips, present, fps, smooth.MOUTH, unit=reference.REFERENCE_IOD, vector=True)
-    teeth = smooth_runs(raw.teeth, present, fps, smooth.MOUTH)
+        mouth[i] = reference.apply(matrices[i], raw.landmarks[i, MOUTH_POINTS])
+    mouth = smooth_runs(mouth, present, fps, lips, unit=reference.REFERENCE_IOD, vector=True, zero_phase=zero_phase)
+    teeth = smooth_runs(raw.teeth, present, fps, lips, zero_phase=zero_phase)
     lip = np.zeros((n, 4))
     points = np.zeros((468, 2))
     for i in np.flatnonzero(present):
-        points[MOUTH_POINTS] = lips[i]
+        points[MOUTH_POINTS] = mouth[i]
         lip[i, :3] = lip_geometry(points)
         lip[i, 3] = teeth[i]
-        landmarks[i, MOUTH_POINTS] = reference.apply(np.linalg.inv(matrices[i]), lips[i])
+        landmarks[i, MOUTH_POINTS] = reference.apply(np.linalg.inv(matrices[i]), mouth[i])
     landmarks[~present] = 0
     return FaceTrack(fps=fps, width=width, height=height, present=present, status=status,
                      landmarks=landmarks.astype(np.float32), to_reference=matrices.astype(np.float32),
