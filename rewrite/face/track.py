@@ -18,7 +18,7 @@ import math
 import queue
 import threading
 from collections.abc import Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
 
@@ -90,12 +90,10 @@ class FaceTrack:
     landmarks: np.ndarray
     to_reference: np.ndarray
     lip: np.ndarray
-    score: np.ndarray = field(default=None)  # type: ignore[assignment]
+    score: np.ndarray
 
     def __post_init__(self) -> None:
         n = len(self.present)
-        if self.score is None:
-            self.score = self.present.astype(np.float32)
         for name, shape in (("status", (n,)), ("landmarks", (n, 468, 2)), ("to_reference", (n, 3, 3)),
                             ("lip", (n, 4)), ("score", (n,))):
             if getattr(self, name).shape != shape:
@@ -157,13 +155,13 @@ class FaceTrack:
     def to_json(self) -> dict:
         """The JSON document: ``{"fps", "width", "height", "summary", "frames": [...]}``.
 
-        Each frame has ``t``, ``present``, ``status`` (name) and ``lip`` (the four named values);
+        Each frame has ``t``, ``present``, ``status`` (name), ``score`` and ``lip`` (the four named values);
         usable frames also carry ``landmarks`` (468 ``[x, y]``, 0.01 px) and ``to_reference`` (3x3).
         """
         frames = []
         for i in range(len(self)):
             frame = {"t": round(i / self.fps, 6), "present": bool(self.present[i]),
-                     "status": Status(int(self.status[i])).name,
+                     "status": Status(int(self.status[i])).name, "score": round(float(self.score[i]), 4),
                      "lip": {name: round(float(v), 5) for name, v in zip(LIP_NAMES, self.lip[i])}}
             if self.present[i]:
                 frame["landmarks"] = np.round(self.landmarks[i].astype(np.float64), 2).tolist()
@@ -186,7 +184,8 @@ class FaceTrack:
                    present=np.array([f["present"] for f in frames], bool),
                    status=np.array([Status[f["status"]] for f in frames], np.uint8),
                    landmarks=landmarks, to_reference=matrices,
-                   lip=np.array([[f["lip"][k] for k in LIP_NAMES] for f in frames], np.float32).reshape(n, 4))
+                   lip=np.array([[f["lip"][k] for k in LIP_NAMES] for f in frames], np.float32).reshape(n, 4),
+                   score=np.array([f["score"] for f in frames], np.float32))
 
 
 _LANDMARK_STEP = 1 / 8
