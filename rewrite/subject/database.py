@@ -416,7 +416,10 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         Add the videos to the subject in ``out_dir`` (created when missing). A video already in
         the subject (same content) is skipped with a warning.
     workers
-        Worker processes; None for :func:`default_workers`.
+        Worker processes; None for :func:`default_workers`. They are started by multiprocessing's
+        ``forkserver`` method (safe in a threaded program such as the service), which imports the
+        main module again: a script calling this with ``workers > 1`` needs the usual
+        ``if __name__ == "__main__":`` guard.
 
     Raises
     ------
