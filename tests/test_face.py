@@ -345,3 +345,16 @@ def test_warp_region_matches_a_plain_warp_of_a_smooth_image_and_does_not_alias()
     stripes[:, ::2] = 255  # one-pixel stripes: a plain bilinear 5x shrink picks them at random
     flat = warp_region(stripes, affine, (150, 100))[inner]
     assert np.abs(flat.astype(int) - 128).max() < 20
+
+
+def test_yaw_estimate_follows_a_turned_canonical_face():
+    from rewrite.face.track import MAX_YAW_DEGREES, yaw_degrees
+
+    canonical = {33: (-4.445859, 2.663991, 3.173422), 263: (4.445859, 2.663991, 3.173422), 1: (0.0, -1.126865, 7.475604)}
+    for degrees in (0, 10, 20, 30, 40, -25):
+        a = np.radians(degrees)
+        landmarks = np.zeros((468, 2))
+        for index, (x, y, z) in canonical.items():  # turn about the vertical axis, project orthographically
+            landmarks[index] = (100 + 10 * (x * np.cos(a) + z * np.sin(a)), 100 - 10 * y)
+        assert abs(yaw_degrees(landmarks) - degrees) < 2.5, degrees
+    assert 30 < MAX_YAW_DEGREES < 45
