@@ -56,6 +56,7 @@ class Service:
     queue: JobQueue
     keys: KeyRing
     limits: validate.Limits
+    debug_outputs: tuple[str, ...]  # what dub(debug=...) can make
 
 
 @dataclass
@@ -133,14 +134,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     store.create_schema()
     queue = JobQueue(settings)
     service = Service(settings, store, queue, KeyRing(settings),
-                      validate.Limits(settings.max_video_seconds, settings.max_audio_seconds))
+                      validate.Limits(settings.max_video_seconds, settings.max_audio_seconds), _debug_outputs())
 
     app = FastAPI(title="video-rewrite", version="1",
                   description="Make the person in your footage mouth new audio (Video Rewrite, Bregler et al. "
                               "1997). Upload footage once as a subject, then submit dub jobs with new audio.")
     app.state.service = service
     registry = CollectorRegistry()
-    registry.register(JobCollector(store, queue, live_within=max(60.0, 3 * settings.lease_seconds)))
+    registry.register(JobCollector(store, queue, live_within=3 * settings.checkin_seconds))
     http_metrics = HttpMetrics(registry)
     app.middleware("http")(http_metrics.middleware)
     _install_error_handlers(app)
@@ -161,7 +162,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         except Exception as error:  # any failure means not ready; say which
             return JSONResponse({"error": {"code": "not_ready", "message": f"{type(error).__name__}: {error}"}},
                                 status_code=503)
-        live = store.live_workers(max(60.0, 3 * settings.lease_seconds))
+        live = store.live_workers(3 * settings.checkin_seconds)
         return JSONResponse({"status": "ready", "queue_depth": depth, "workers": len(live)})
 
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
@@ -242,9 +243,10 @@ def _new_job(owner: str, kind: str, subject_id: str, now: float, *, inputs: dict
 
 
 def _debug_outputs() -> tuple[str, ...]:
-    from rewrite.pipeline import DEBUG_OUTPUTS
+    """The debug outputs ``dub(debug=...)`` can make (the renderer's list)."""
+    from rewrite.composite import DEBUG_KINDS
 
-    return tuple(DEBUG_OUTPUTS)
+    return tuple(DEBUG_KINDS)
 
 
 def _ready_subject(service: Service, owner: str, subject_id: str | None) -> tuple[Row, bool]:
@@ -276,14 +278,14 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
     return inputs
 
 
-def _dub_options(form: Form) -> dict[str, Any]:
+def _dub_options(service: Service, form: Form) -> dict[str, Any]:
     options: dict[str, Any] = {}
     alpha = validate.parse_alpha(form.value("alpha"))
     if alpha is not None:
         options["alpha"] = alpha
     debug = form.values("debug")
     if any(value.strip() for value in debug):
-        options["debug"] = validate.parse_debug(debug, _debug_outputs())
+        options["debug"] = validate.parse_debug(debug, service.debug_outputs)
     return options
 
 
@@ -464,7 +466,7 @@ def _router() -> APIRouter:
             if len(audios) != 1:
                 raise ApiError(422, "bad_option", f"send exactly one 'audio' file (got {len(audios)}); "
                                                   "POST /v1/batches takes many")
-            options = _dub_options(form)
+            options = _dub_options(service, form)
             webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
             job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
                            webhook_url=webhook_url, runnable=ready)
@@ -490,7 +492,7 @@ def _router() -> APIRouter:
             if not audios:
                 raise ApiError(422, "bad_option", "send one or more 'audio' files")
             transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
-            options = _dub_options(form)
+            options = _dub_options(service, form)
             webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
             background = _background(service, form)
             now = time.time()
@@ -557,8 +559,7 @@ def _router() -> APIRouter:
     def get_artifact(job_id: str, name: str, service: ServiceDep, owner: OwnerDep) -> FileResponse:
         row = _job(service, owner, job_id)
         path = _output_file(service, row, name)
-        media_type = "application/json" if name.endswith(".json") else mimetypes.guess_type(name)[0] or "text/plain"
-        return FileResponse(path, media_type=media_type, filename=name)
+        return FileResponse(path, media_type=mimetypes.guess_type(path.name)[0] or "text/plain", filename=path.name)
 
     @router.get("/webhook-secret", response_model=schemas.WebhookSecret, tags=["webhooks"],
                 summary="the key your webhooks are signed with (HMAC-SHA256 over 'TIMESTAMP.BODY')")

@@ -13,9 +13,10 @@ from starlette.requests import Request
 from starlette.responses import Response
 
 from app.queue import JobQueue
-from app.store import FAILED, JOB_STATES, Store
+from app.store import DUB_JOB, FAILED, JOB_STATES, SUBJECT_JOB, Store
 
 # Job run times (seconds): a short dub takes seconds, a subject from an hour of footage minutes.
+KINDS = (SUBJECT_JOB, DUB_JOB)
 DURATION_BUCKETS = (1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0, 3600.0)
 
 
@@ -31,7 +32,7 @@ class JobCollector(Collector):
         by_state: dict[tuple[str, str], int] = {}
         for row in counts:
             by_state[row["kind"], row["state"]] = by_state.get((row["kind"], row["state"]), 0) + row["n"]
-        for kind in ("subject", "dub"):
+        for kind in KINDS:
             for state in JOB_STATES:
                 jobs.add_metric([kind, state], by_state.get((kind, state), 0))
         yield jobs
@@ -49,9 +50,11 @@ class JobCollector(Collector):
         yield failures
         durations = HistogramMetricFamily("rewrite_job_duration_seconds", "Run time of succeeded jobs",
                                           labels=["kind"])
-        for row in self.store.duration_histogram(DURATION_BUCKETS):
-            buckets = [(f"{b:g}", row[f"le_{i}"] or 0) for i, b in enumerate(DURATION_BUCKETS)]
-            durations.add_metric([row["kind"]], buckets + [("+Inf", row["count"])], sum_value=row["sum"] or 0.0)
+        measured = {row["kind"]: row for row in self.store.duration_histogram(DURATION_BUCKETS)}
+        for kind in KINDS:
+            row = measured.get(kind, {})
+            buckets = [(f"{b:g}", row.get(f"le_{i}") or 0) for i, b in enumerate(DURATION_BUCKETS)]
+            durations.add_metric([kind], buckets + [("+Inf", row.get("count", 0))], sum_value=row.get("sum") or 0.0)
         yield durations
         workers = GaugeMetricFamily("rewrite_workers", "Workers seen recently")
         workers.add_metric([], len(self.store.live_workers(self.live_within)))

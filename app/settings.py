@@ -70,6 +70,12 @@ class Settings(BaseSettings):
         return int(self.max_upload_mb * 1024 * 1024)
 
     @property
+    def checkin_seconds(self) -> float:
+        """How often a worker records that it is alive (``/readyz`` counts workers seen within
+        three times this)."""
+        return min(15.0, self.lease_seconds / 2)
+
+    @property
     def store_url(self) -> str:
         """SQLAlchemy URL of the job store (``postgresql://`` means the psycopg 3 driver)."""
         url = self.database_url or f"sqlite:///{self.data_dir / 'jobs.sqlite3'}"

@@ -18,6 +18,7 @@ import time
 log = logging.getLogger("rewrite.supervisor")
 
 # One thread per numeric library per worker: N workers should use N cores, not N x cores.
+PARENT_ENV = "REWRITE_SUPERVISOR_PID"  # a worker whose supervisor is gone stops (see app.worker)
 _SINGLE_THREADED = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS",
                                            "NUMEXPR_NUM_THREADS")}
 
@@ -30,7 +31,7 @@ class Supervisor:
         self._thread = threading.Thread(target=self._watch, name="supervisor", daemon=True)
 
     def _spawn(self) -> subprocess.Popen[bytes]:
-        env = {**_SINGLE_THREADED, **os.environ}
+        env = {**_SINGLE_THREADED, **os.environ, PARENT_ENV: str(os.getpid())}
         return subprocess.Popen([sys.executable, "-m", "app.worker"], env=env)
 
     def start(self) -> None:

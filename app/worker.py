@@ -21,6 +21,7 @@ import os
 import re
 import secrets
 import shutil
+import signal
 import socket
 import threading
 import time
@@ -32,6 +33,7 @@ import httpx
 from app import files, webhooks
 from app.queue import JobQueue
 from app.settings import Settings
+from app.supervisor import PARENT_ENV
 from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Row, Store
 from rewrite.errors import Canceled, UserError
 
@@ -262,13 +264,18 @@ class Worker:
     def _housekeeping_loop(self) -> None:
         next_sweep = 0.0
         next_seen = 0.0
+        supervisor = os.environ.get(PARENT_ENV)
         with httpx.Client() as client:
             while not self.stopping.is_set():
+                if supervisor is not None and os.getppid() != int(supervisor):
+                    log.warning("rewrite serve (pid %s) is gone; stopping", supervisor)
+                    os.kill(os.getpid(), signal.SIGTERM)  # the consumer's own graceful path
+                    return
                 try:
                     now = time.monotonic()
                     if now >= next_seen:
                         self.store.worker_seen(self.id, socket.gethostname(), os.getpid(), self.started_at)
-                        next_seen = now + min(15.0, self.settings.lease_seconds / 2)
+                        next_seen = now + self.settings.checkin_seconds
                     if now >= next_sweep:
                         self.sweep()
                         next_sweep = now + self.settings.sweep_seconds

@@ -8,6 +8,7 @@ from __future__ import annotations
 import argparse
 import ipaddress
 import os
+import signal
 import socket
 import sys
 from pathlib import Path
@@ -84,9 +85,19 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
         print(f"rewrite serve: http://{args.host}:{args.port} (API docs /docs), {args.workers} worker(s), "
               f"data {settings.data_dir}, store {store}, queue {queue}"
               + (", OPEN: no authentication" if settings.open else ""), file=sys.stderr)
+    # uvicorn re-raises the SIGINT/SIGTERM it stopped on once it is done; with these handlers
+    # that ends in the `finally` below (stopping the workers) instead of killing this process.
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _exit_quietly)
     try:
         uvicorn.run(app, host=args.host, port=args.port, log_level="warning" if ctx.quiet else "info",
                     timeout_graceful_shutdown=5)
+    except SystemExit:
+        pass
     finally:
         supervisor.stop()
     return 0
+
+
+def _exit_quietly(signum: int, _frame: object) -> None:
+    raise SystemExit(0)

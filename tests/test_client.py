@@ -1,0 +1,74 @@
+"""The Python client and `rewrite remote` without a pipeline: light imports, webhook signatures,
+and retries while the service is still starting (a real `rewrite serve` coming up late)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+from rewrite.client import Client, WebhookError, sign_webhook, verify_webhook
+from test_service_harness import REWRITE, TEST_SETTINGS, free_port
+
+HEAVY = ("numpy", "cv2", "librosa", "av", "sklearn", "rewrite.pipeline", "fastapi", "sqlalchemy", "huey")
+
+
+def _imported(code: str) -> list[str]:
+    probe = f"import sys\n{code}\nprint(sorted(m for m in {HEAVY!r} if m in sys.modules))"
+    return json.loads(subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+                      .stdout.strip().splitlines()[-1].replace("'", '"'))
+
+
+def test_client_imports_nothing_heavy() -> None:
+    assert _imported("import rewrite.client") == []
+
+
+def test_remote_help_imports_no_pipeline() -> None:
+    code = ("from rewrite.cli import main\ntry:\n    main(['remote', 'dub', '--help'])\nexcept SystemExit:\n    pass")
+    # numpy is imported by another subcommand module at start-up; the pipeline must not be.
+    assert set(_imported(code)) - {"numpy"} == set()
+
+
+def test_webhook_signature_round_trip_and_refusals() -> None:
+    body = json.dumps({"event": "job.succeeded", "job": {"id": "job_1"}}).encode()
+    now = int(time.time())
+    header = sign_webhook("s3cret", body, now)
+    assert verify_webhook("s3cret", body, header)["job"]["id"] == "job_1"
+    for secret, payload, signature, message in (
+        ("other", body, header, "signature"),
+        ("s3cret", body.replace(b"job_1", b"job_2"), header, "signature"),
+        ("s3cret", body, sign_webhook("s3cret", body, now - 3600), "timestamp"),
+        ("s3cret", body, "v1=deadbeef", "timestamp"),
+    ):
+        try:
+            verify_webhook(secret, payload, signature)
+        except WebhookError as error:
+            assert message in str(error)
+        else:
+            raise AssertionError(f"accepted a bad delivery ({message})")
+
+
+def test_client_retries_until_the_service_is_up(tmp_path: Path) -> None:
+    port = free_port()
+    env = {**os.environ, **TEST_SETTINGS, "REWRITE_DATA_DIR": str(tmp_path / "data")}
+    result: dict[str, object] = {}
+
+    def call() -> None:
+        with Client(f"http://127.0.0.1:{port}", retries=8, backoff=0.5) as client:
+            result["ready"] = client.ready()
+
+    caller = threading.Thread(target=call)
+    caller.start()  # nothing listens yet: the first attempts fail to connect
+    time.sleep(1.0)
+    server = subprocess.Popen([REWRITE, "serve", "--open", "--port", str(port), "--workers", "0"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        caller.join(120)
+    finally:
+        server.terminate()
+        server.wait(30)
+    assert result.get("ready", {}).get("status") == "ready", result

@@ -1,0 +1,425 @@
+"""The HTTP service end to end: a real `rewrite serve` (and `rewrite worker`) in subprocesses
+running the real pipeline on the bundled GRID sample, against the embedded default (SQLite +
+SqliteHuey) and against Redis + PostgreSQL. One subject is built per backend and reused.
+
+The reliability cases of issue 7: a worker killed with SIGKILL mid-job, an API restart, many
+jobs from many threads, bad input of every kind, isolation between API keys.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import signal
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+from pathlib import Path
+
+import httpx
+import pytest
+import sqlalchemy as sa
+
+from app.store import jobs as jobs_table
+from rewrite.client import ApiError, Client, verify_webhook
+from rewrite.media import probe
+from test_service_harness import (HELD_OUT, KEY_A, KEY_B, REWRITE, SUBJECT_CLIPS, FlakyProxy, Service,
+                                  running_service, transcript, video, write_wav)
+
+HTTP = httpx.Client(timeout=60)  # raw calls: generous, the machine is shared
+LOAD_JOBS = int(os.environ.get("REWRITE_TEST_LOAD_JOBS", "40"))
+LOAD_THREADS = 20
+
+
+@dataclass
+class Env:
+    service: Service
+    a: Client  # two API keys: a owns everything below, b must see none of it
+    b: Client
+    subject_id: str
+    tmp: Path
+
+
+@pytest.fixture(scope="module", params=["embedded", "redis+postgres"])
+def env(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Env]:
+    root = tmp_path_factory.mktemp(request.param.replace("+", "_"))
+    with running_service(request.param, root) as service:
+        a, b = Client(service.url, KEY_A), Client(service.url, KEY_B)
+        # Start the (only) subject build now; the tests that do not need it run meanwhile.
+        subject = a.subjects.create([video(c) for c in SUBJECT_CLIPS], [transcript(c) for c in SUBJECT_CLIPS],
+                                    name="grid s1")
+        try:
+            yield Env(service, a, b, subject.id, root)
+        finally:
+            a.close()
+            b.close()
+
+
+@pytest.fixture(scope="module")
+def subject(env: Env) -> str:
+    built = env.a.subjects.wait(env.subject_id, timeout=300)
+    assert built.ready, f"{built.job.error}\n{env.service.log_tail()}"
+    return built.id
+
+
+def _no_leftovers(service: Service) -> tuple[int, list[str]]:
+    """What a rejected request must not change: stored jobs and the data dir's contents."""
+    uploads = service.data_dir / "uploads"
+    assert not any(uploads.iterdir()), f"upload leftovers: {list(uploads.iterdir())}"
+    jobs_dir = service.data_dir / "jobs"
+    with service.store().read() as conn:
+        count = conn.execute(sa.select(sa.func.count()).select_from(jobs_table)).scalar_one()
+    return count, sorted(p.name for p in jobs_dir.iterdir()) if jobs_dir.exists() else []
+
+
+# --- operations, auth, bad input (no built subject needed) ---------------------------------------
+
+
+def test_health_readiness_metrics_and_openapi(env: Env) -> None:
+    url = env.service.url
+    assert HTTP.get(f"{url}/healthz").json() == {"status": "ok"}
+    ready = HTTP.get(f"{url}/readyz").json()
+    assert ready["status"] == "ready" and ready["workers"] == 2
+    metrics = HTTP.get(f"{url}/metrics").text
+    for name in ("rewrite_queue_depth", "rewrite_jobs{", "rewrite_job_duration_seconds_bucket",
+                 "rewrite_http_request_duration_seconds_bucket", "rewrite_workers 2.0"):
+        assert name in metrics, name
+    schema = HTTP.get(f"{url}/openapi.json").json()
+    for path in ("/v1/subjects", "/v1/subjects/{subject_id}", "/v1/jobs", "/v1/jobs/{job_id}",
+                 "/v1/jobs/{job_id}/cancel", "/v1/jobs/{job_id}/result", "/v1/jobs/{job_id}/artifacts/{name}",
+                 "/v1/batches", "/v1/batches/{batch_id}"):
+        assert path in schema["paths"], path
+    upload = schema["paths"]["/v1/jobs"]["post"]["requestBody"]["content"]["multipart/form-data"]["schema"]
+    assert {"subject_id", "audio", "transcript", "alpha", "debug", "webhook_url"} <= set(upload["properties"])
+
+
+def test_api_keys_are_required_and_isolate_owners(env: Env) -> None:
+    url = env.service.url
+    for headers in ({}, {"Authorization": "Bearer nope"}, {"Authorization": f"Basic {KEY_A}"}):
+        answer = HTTP.get(f"{url}/v1/jobs", headers=headers)
+        assert answer.status_code == 401 and answer.json()["error"]["code"] == "unauthorized"
+        assert answer.headers["www-authenticate"] == "Bearer"
+    mine = env.a.subjects.get(env.subject_id)
+    assert [s.id for s in env.a.subjects.list().items] == [env.subject_id]
+    assert env.b.subjects.list().items == [] and env.b.jobs.list().items == []
+    for call in (lambda: env.b.subjects.get(env.subject_id), lambda: env.b.jobs.get(mine.job.id),
+                 lambda: env.b.jobs.cancel(mine.job.id), lambda: env.b.subjects.delete(env.subject_id),
+                 lambda: env.b.jobs.download(mine.job.id, env.tmp / "stolen.mp4"),
+                 lambda: env.b.jobs.create(env.subject_id, video(HELD_OUT[0]))):
+        with pytest.raises(ApiError) as refused:
+            call()
+        assert refused.value.status == 404 and refused.value.code == "not_found"
+    assert env.a.webhook_secret() != env.b.webhook_secret()
+
+
+def _post(url: str, path: str, files: list, data: dict | None = None) -> httpx.Response:
+    return HTTP.post(f"{url}{path}", files=files, data=data or {}, headers={"Authorization": f"Bearer {KEY_A}"})
+
+
+def test_bad_input_gets_a_clear_4xx_and_leaves_nothing(env: Env, tmp_path: Path) -> None:
+    url, subject_id = env.service.url, env.subject_id
+    clip = video(HELD_OUT[0]).read_bytes()
+    text = tmp_path / "notes.mp4"
+    text.write_text("this is not a video\n" * 50)
+    truncated = clip[: len(clip) // 2]
+    oversized = b"".join(video(c).read_bytes() for c in SUBJECT_CLIPS + HELD_OUT)  # > the 1 MB test limit
+    long_audio = write_wav(tmp_path / "long.wav", HELD_OUT)  # 12 s > the 10 s test limit
+    before = _no_leftovers(env.service)
+    cases = [
+        # (expected status, expected code, path, files, fields)
+        (415, "not_multipart", "/v1/jobs", None, None),
+        (415, "not_media", "/v1/jobs", [("audio", ("line.mp4", text.read_bytes()))], {"subject_id": subject_id}),
+        (415, "not_media", "/v1/subjects", [("video", ("take.mp4", text.read_bytes()))], None),
+        (422, "empty_media", "/v1/jobs", [("audio", ("empty.wav", b""))], {"subject_id": subject_id}),
+        (422, "corrupt_media", "/v1/subjects", [("video", ("cut.mp4", truncated))], None),
+        (413, "file_too_large", "/v1/subjects", [("video", ("huge.mp4", oversized))], None),
+        (413, "too_long", "/v1/jobs", [("audio", ("long.wav", long_audio.read_bytes()))], {"subject_id": subject_id}),
+        (404, "not_found", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": "sub_0000"}),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], None),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "alpha": "2"}),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "alpha": "abc"}),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "debug": "x-ray"}),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))],
+         {"subject_id": subject_id, "webhook_url": "file:///etc/passwd"}),
+        (422, "bad_field", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "rm": "-rf"}),
+        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip)), ("audio", ("b.mp4", clip))],
+         {"subject_id": subject_id}),
+        (422, "bad_option", "/v1/subjects", [("video", ("a.mp4", clip))], {"transcript": ["one", "two"]}),
+        (422, "bad_option", "/v1/batches", [("background", ("bg.mp4", clip))], {"subject_id": subject_id}),
+    ]
+    for status, code, path, files, fields in cases:
+        if files is None:
+            answer = HTTP.post(f"{url}{path}", json={"subject_id": subject_id},
+                                headers={"Authorization": f"Bearer {KEY_A}"})
+        else:
+            answer = _post(url, path, files, fields)
+        assert (answer.status_code, answer.json()["error"]["code"]) == (status, code), (path, fields, answer.text)
+        message = answer.json()["error"]["message"]
+        assert len(message) > 20 and str(env.service.data_dir) not in message, message
+    for bad in ("wait=abc", "wait=-1"):
+        assert HTTP.get(f"{url}/v1/jobs/job_x?{bad}", headers={"Authorization": f"Bearer {KEY_A}"}).status_code == 422
+    for bad in ("state=done", "limit=1000", "cursor=garbage", "kind=other"):
+        assert HTTP.get(f"{url}/v1/jobs?{bad}", headers={"Authorization": f"Bearer {KEY_A}"}).status_code == 422
+    assert _no_leftovers(env.service) == before
+
+
+def test_client_filenames_are_never_paths(env: Env) -> None:
+    """A path-traversal filename is stored under a server-chosen name; only its last component
+    is kept, for display."""
+    outside = env.service.data_dir.parent / "escaped.mp4"
+    answer = _post(env.service.url, "/v1/jobs", [("audio", ("../../escaped.mp4", video(HELD_OUT[1]).read_bytes()))],
+                   {"subject_id": env.subject_id})
+    assert answer.status_code == 202, answer.text
+    job = answer.json()
+    assert job["inputs"]["audio"]["filename"] == "escaped.mp4"
+    assert not outside.exists()
+    stored = sorted(p.name for p in (env.service.data_dir / "jobs" / job["id"] / "input").iterdir())
+    assert stored == ["audio.mp4", "transcript.txt"] or stored == ["audio.mp4"]
+    env.a.jobs.cancel(job["id"])
+
+
+# --- the pipeline through the service -------------------------------------------------------------
+
+
+class _Receiver(BaseHTTPRequestHandler):
+    """A webhook receiver that refuses its first delivery (500), to exercise the retry."""
+
+    deliveries: list[tuple[dict[str, str], bytes]] = []
+
+    def do_POST(self) -> None:  # noqa: N802 (http.server's naming)
+        body = self.rfile.read(int(self.headers["Content-Length"]))
+        type(self).deliveries.append((dict(self.headers), body))
+        self.send_response(500 if len(type(self).deliveries) == 1 else 204)
+        self.end_headers()
+
+    def log_message(self, *args: object) -> None:
+        pass
+
+
+def test_dub_result_range_artifacts_and_signed_webhook(env: Env, subject: str) -> None:
+    _Receiver.deliveries = []
+    receiver = ThreadingHTTPServer(("127.0.0.1", 0), _Receiver)
+    threading.Thread(target=receiver.serve_forever, daemon=True).start()
+    try:
+        clip = HELD_OUT[0]
+        job = env.a.jobs.create(subject, video(clip), transcript(clip), debug=["contact_sheet"],
+                                webhook_url=f"http://127.0.0.1:{receiver.server_port}/hook")
+        assert job.state == "queued" and job.kind == "dub"
+        job = env.a.jobs.wait(job.id, timeout=120)
+        assert job.state == "succeeded", job.error
+        assert set(job.stage_seconds) >= {"segment", "select", "render"} and job.progress == 1.0
+        assert job.started_at is not None and job.finished_at >= job.started_at
+        result = env.a.jobs.download(job.id, env.tmp / "dub.mp4")
+        info = probe(result)
+        assert info.video is not None and info.audio and abs(info.duration - 3.0) < 0.1
+        first = HTTP.get(f"{env.service.url}/v1/jobs/{job.id}/result", headers={
+            "Authorization": f"Bearer {KEY_A}", "Range": "bytes=100-299"})
+        assert first.status_code == 206 and first.content == result.read_bytes()[100:300]
+        assert first.headers["content-range"] == f"bytes 100-299/{result.stat().st_size}"
+        assert set(job.artifacts) == {"alignment.TextGrid", "selection.json", "contact_sheet.png"}
+        grid = env.a.jobs.artifact(job.id, "alignment.TextGrid", env.tmp / "dub.TextGrid").read_text()
+        assert "ooTextFile" in grid and '"phones"' in grid
+        report = json.loads(env.a.jobs.artifact(job.id, "selection.json", env.tmp / "sel.json").read_text())
+        assert report["triphones"] == len(report["selection"]) > 5
+        sheet = env.a.jobs.artifact(job.id, "contact_sheet.png", env.tmp / "sheet.png").read_bytes()
+        assert sheet.startswith(b"\x89PNG")
+        deadline = time.monotonic() + 20
+        while env.a.jobs.get(job.id).webhook["state"] == "pending" and time.monotonic() < deadline:
+            time.sleep(0.2)
+    finally:
+        receiver.shutdown()
+    hook = env.a.jobs.get(job.id).webhook
+    assert hook["state"] == "delivered" and hook["attempts"] == 2, hook
+    (headers1, body1), (headers2, body2) = _Receiver.deliveries
+    assert headers1["Rewrite-Delivery"] == headers2["Rewrite-Delivery"] == f"{job.id}.succeeded"
+    payload = verify_webhook(env.a.webhook_secret(), body2, headers2["Rewrite-Signature"])
+    assert payload["event"] == "job.succeeded" and payload["job"]["id"] == job.id
+    with pytest.raises(Exception, match="signature"):
+        verify_webhook(env.b.webhook_secret(), body2, headers2["Rewrite-Signature"])
+
+
+def test_idempotency_key(env: Env, subject: str) -> None:
+    clip = HELD_OUT[1]
+    first = env.a.jobs.create(subject, video(clip), transcript(clip), idempotency_key="line-7")
+    again = env.a.jobs.create(subject, video(clip), transcript(clip), idempotency_key="line-7")
+    assert again.id == first.id
+    with pytest.raises(ApiError) as conflict:
+        env.a.jobs.create(subject, video(clip), "a different line", idempotency_key="line-7")
+    assert conflict.value.status == 409 and conflict.value.code == "idempotency_conflict"
+    assert env.a.jobs.wait(first.id, timeout=120).state == "succeeded"
+
+
+def test_long_poll_cancel_and_delete(env: Env, subject: str) -> None:
+    """A dub waiting for its subject stays queued (long poll returns after the wait), is dropped
+    by cancel; a running analysis stops at its next stage; a canceled subject takes no jobs."""
+    other = env.a.subjects.create([video(SUBJECT_CLIPS[0]), video(SUBJECT_CLIPS[1])], name="to cancel")
+    waiting = env.a.jobs.create(other.id, video(HELD_OUT[2]))
+    assert waiting.state == "queued" and waiting.stage == "waiting_for_subject"
+    start = time.monotonic()
+    polled = env.a.request("GET", f"/v1/jobs/{waiting.id}", params={"wait": 1.0}).json()
+    assert polled["state"] == "queued" and 0.9 <= time.monotonic() - start < 5
+    assert env.a.jobs.cancel(waiting.id).state == "canceled"
+    deadline = time.monotonic() + 60
+    while (analysis := env.a.jobs.get(other.job.id)).state == "queued" and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert analysis.state == "running"
+    env.a.jobs.cancel(analysis.id)
+    ended = env.a.jobs.wait(analysis.id, timeout=60)
+    assert ended.state == "canceled"
+    assert env.a.subjects.get(other.id).state == "canceled"
+    with pytest.raises(ApiError) as refused:
+        env.a.jobs.create(other.id, video(HELD_OUT[2]))
+    assert refused.value.status == 409 and refused.value.code == "subject_failed"
+    env.a.subjects.delete(other.id)
+    with pytest.raises(ApiError) as gone:
+        env.a.subjects.get(other.id)
+    assert gone.value.status == 404
+    assert not (env.service.data_dir / "jobs" / other.job.id).exists()
+    # A long poll on a finished job returns at once (the canceled dub stays, its subject is gone).
+    start = time.monotonic()
+    assert env.a.request("GET", f"/v1/jobs/{waiting.id}", params={"wait": 10}).json()["state"] == "canceled"
+    assert time.monotonic() - start < 1.0
+
+
+def test_batch_filters_and_pagination(env: Env, subject: str) -> None:
+    clips = HELD_OUT[:3]
+    batch = env.a.batches.create(subject, [video(c) for c in clips], [transcript(c) for c in clips], alpha=0.5)
+    assert len(batch.jobs) == 3 and all(job.batch_id == batch.id for job in batch.jobs)
+    batch = env.a.batches.wait(batch.id, timeout=180)
+    assert batch.state == "succeeded" and batch.counts == {"succeeded": 3}
+    assert all(job.options == {"alpha": 0.5} for job in batch.jobs)
+    page = env.a.jobs.list(batch_id=batch.id, limit=2)
+    assert len(page.items) == 2 and page.next_cursor
+    rest = env.a.jobs.list(batch_id=batch.id, limit=2, cursor=page.next_cursor)
+    assert len(rest.items) == 1 and rest.next_cursor is None
+    assert {j.id for j in page.items + rest.items} == {j.id for j in batch.jobs}
+    kinds = {j.kind for j in env.a.jobs.iterate(kind="subject")}
+    assert kinds == {"subject"}
+    states = {j.state for j in env.a.jobs.iterate(state=["succeeded", "canceled"])}
+    assert states <= {"succeeded", "canceled"} and "succeeded" in states
+
+
+def test_client_retries_are_safe_with_idempotency_keys(env: Env, subject: str) -> None:
+    """The answer to a create is lost after the server acted on it, then a gateway answers 502:
+    the client retries both, and the retried create returns the job the first attempt made."""
+    before = {job.id for job in env.a.jobs.iterate(subject_id=subject)}
+    proxy = FlakyProxy(env.service.port, ["drop", "502"])
+    try:
+        with Client(proxy.url, KEY_A, backoff=0.05) as client:
+            job = client.jobs.create(subject, video(HELD_OUT[3]), transcript(HELD_OUT[3]))
+            assert client.jobs.get(job.id).id == job.id
+    finally:
+        proxy.close()
+    after = {job.id for job in env.a.jobs.iterate(subject_id=subject)}
+    assert after - before == {job.id}
+    assert env.a.jobs.wait(job.id, timeout=120).state == "succeeded"
+
+
+def _remote(env: Env, *args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([REWRITE, "remote", "--url", env.service.url, "--api-key", KEY_A, *args],
+                          capture_output=True, text=True, timeout=180)
+
+
+def test_remote_cli(env: Env, subject: str) -> None:
+    out = env.tmp / "remote.mp4"
+    clip = HELD_OUT[2]
+    done = _remote(env, "dub", subject, str(video(clip)), "--transcript", str(transcript(clip)), "-o", str(out))
+    assert done.returncode == 0, done.stderr
+    job = json.loads(done.stdout)
+    assert job["state"] == "succeeded" and probe(out).video is not None
+    listed = _remote(env, "job", "list", "--limit", "1")
+    assert json.loads(listed.stdout)["items"][0]["id"] == job["id"]
+    refused = _remote(env, "dub", "sub_unknown", str(video(clip)))
+    assert refused.returncode == 2
+    assert refused.stderr.startswith("rewrite: error: no subject 'sub_unknown'") and len(refused.stderr.splitlines()) == 1
+
+
+def _only_output(service: Service, job_id: str) -> list[str]:
+    return sorted(p.name for p in (service.data_dir / "jobs" / job_id).iterdir() if p.name != "input")
+
+
+def test_worker_killed_mid_job_completes_once(env: Env, subject: str) -> None:
+    audio = write_wav(env.tmp / "nine-seconds.wav", HELD_OUT[:3])
+    job = env.a.jobs.create(subject, audio, " ".join(transcript(c).read_text().strip() for c in HELD_OUT[:3]))
+    store = env.service.store()
+    deadline = time.monotonic() + 60
+    while (row := store.get_job(None, job.id))["state"] != "running" or row["stage"] is None:
+        assert time.monotonic() < deadline, "the job never started"
+        time.sleep(0.02)
+    victim = int(row["worker"].split(":")[1])
+    assert victim in env.service.worker_pids()
+    os.kill(victim, signal.SIGKILL)
+    if env.service.backend.split:
+        env.service.start_worker()  # "after a restart"; embedded workers are restarted by `rewrite serve`
+    done = env.a.jobs.wait(job.id, timeout=180)
+    assert done.state == "succeeded", done.error
+    assert done.attempts == 2
+    assert _only_output(env.service, job.id) == ["out-2"]
+    info = probe(env.a.jobs.download(job.id, env.tmp / "recovered.mp4"))
+    assert abs(info.duration - 9.0) < 0.1
+    env.service.wait_ready()
+
+
+def test_many_jobs_from_many_threads(env: Env, subject: str) -> None:
+    """LOAD_JOBS dubs submitted from LOAD_THREADS threads, two workers: all complete, each ran
+    exactly once; the status-call latency under that load is printed (docs/BENCHMARKS.md has
+    the 200-job figure from bench/service.py)."""
+    latencies: list[float] = []
+    lock = threading.Lock()
+
+    def submit_and_follow(i: int) -> str:
+        clip = HELD_OUT[i % 2]
+        with Client(env.service.url, KEY_A) as client:
+            job = client.jobs.create(subject, video(clip), transcript(clip), idempotency_key=f"load-{i}")
+            while True:
+                start = time.perf_counter()
+                state = client.jobs.get(job.id).state
+                with lock:
+                    latencies.append(time.perf_counter() - start)
+                if state in ("succeeded", "failed", "canceled"):
+                    return job.id
+                time.sleep(0.25)
+
+    start = time.monotonic()
+    with ThreadPoolExecutor(LOAD_THREADS) as pool:
+        ids = list(pool.map(submit_and_follow, range(LOAD_JOBS)))
+    elapsed = time.monotonic() - start
+    assert len(set(ids)) == LOAD_JOBS
+    rows = env.service.store().jobs_by_id(ids)
+    assert len(rows) == LOAD_JOBS
+    assert {row["state"] for row in rows.values()} == {"succeeded"}
+    assert {row["attempt"] for row in rows.values()} == {1}
+    assert all(_only_output(env.service, job_id) == ["out-1"] for job_id in ids)
+    latencies.sort()
+    p50, p99 = latencies[len(latencies) // 2], latencies[int(len(latencies) * 0.99)]
+    print(f"\n{env.service.backend.name}: {LOAD_JOBS} jobs in {elapsed:.1f} s, {len(latencies)} status calls, "
+          f"p50 {p50 * 1000:.1f} ms, p99 {p99 * 1000:.1f} ms")
+    assert p99 < 1.0
+
+
+def test_api_restart_keeps_every_record_and_result(env: Env, subject: str) -> None:
+    def snapshot() -> dict[str, tuple]:
+        records = {}
+        for job in env.a.jobs.iterate(limit=100):
+            digest = None
+            if job.state == "succeeded" and job.kind == "dub":
+                digest = hashlib.sha256(env.a.jobs.download(job.id, env.tmp / "r.mp4").read_bytes()).hexdigest()
+            records[job.id] = (job.state, job.attempts, job.finished_at, digest)
+        return records
+
+    before = snapshot()
+    assert len(before) >= LOAD_JOBS
+    embedded_workers = [] if env.service.backend.split else env.service.worker_pids()
+    env.service.stop_api()
+    for pid in embedded_workers:  # they stop with the API
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    env.service.start_api()
+    env.service.wait_ready()
+    assert snapshot() == before
+    assert env.a.subjects.get(subject).ready
