@@ -25,6 +25,7 @@ onset of words starting with a closure, from the corpus alignments).
 from __future__ import annotations
 
 import argparse
+import resource
 import subprocess
 import sys
 import tempfile
@@ -38,6 +39,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from grid_split import GRID_DIR, train_ids  # noqa: E402
 
+from rewrite.audio.corpus import read_grid_align  # noqa: E402
 from rewrite.face import reference, smooth, track_video  # noqa: E402
 from rewrite.face.track import eye_distance, finish, follow  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter  # noqa: E402
@@ -84,34 +86,38 @@ def throughput(clips: int, repeats: int) -> None:
         }
         track_video(videos[SIZES[0]][0])  # warm-up: load models, page in libraries
         best: dict[tuple[tuple[int, int], str], float] = {}
+        cpu: dict[tuple[tuple[int, int], str], float] = {}
         for _ in range(repeats):
             for size, (path, _) in videos.items():
                 for name, run in contenders.items():
+                    cpu_start = cpu_seconds()
                     start = time.perf_counter()
                     run(path)
                     elapsed = time.perf_counter() - start
                     key = (size, name)
                     best[key] = min(best.get(key, float("inf")), elapsed)
+                    cpu[key] = min(cpu.get(key, float("inf")), cpu_seconds() - cpu_start)
         print(f"{clips} GRID clips per video, best of {repeats} rounds, {cv2.getNumThreads()} OpenCV threads")
-        print(f"{'size':>10} {'contender':>14} {'frames/s':>10} {'x ffmpeg':>9}")
+        print("frames/s: wall clock; per CPU s: frames per second of CPU time used (all threads, less "
+              "sensitive to other load)")
+        print(f"{'size':>10} {'contender':>14} {'frames/s':>10} {'x ffmpeg':>9} {'per CPU s':>10} {'x ffmpeg':>9}")
         for size, (path, frames) in videos.items():
             decode_fps = frames / best[(size, "ffmpeg")]
+            decode_cpu = frames / cpu[(size, "ffmpeg")]
             for name in contenders:
-                fps = frames / best[(size, name)]
-                print(f"{size[0]:>5}x{size[1]:<4} {name:>14} {fps:>10.1f} {fps / decode_fps:>9.3f}")
+                fps, per_cpu = frames / best[(size, name)], frames / cpu[(size, name)]
+                print(f"{size[0]:>5}x{size[1]:<4} {name:>14} {fps:>10.1f} {fps / decode_fps:>9.3f} "
+                      f"{per_cpu:>10.1f} {per_cpu / decode_cpu:>9.3f}")
+
+
+def cpu_seconds() -> float:
+    """CPU time (user + system) of this process and its finished children."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 CLOSURE_WORDS = {"bin", "blue", "by", "place", "please", "b", "p"}
 """GRID words starting with a lip closure /P B M/ (the letter m is 'em')."""
-
-
-def read_align(clip: str) -> list[tuple[int, int, str]]:
-    rows = []
-    for line in (GRID_DIR / "align" / f"{clip}.align").read_text().split("\n"):
-        if line.strip():
-            start, end, word = line.split()
-            rows.append((round(int(start) / 1000), round(int(end) / 1000), word))
-    return rows
 
 
 def noise(series: np.ndarray, unit: float, *, points: bool = False) -> float:
@@ -142,12 +148,13 @@ def smoothing(clips: int) -> None:
         with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
             raw = follow(reader, reader.fps)
             fps, width, height = reader.fps, reader.width, reader.height
-        words = read_align(clip)
+        words = [(round(w.start * fps), round(w.end * fps), w.label)
+                 for w in read_grid_align(GRID_DIR / "align" / f"{clip}.align").words]
         tracks = {name: finish(raw, fps, width, height, **options) for name, options in variants.items()}
         unsmoothed = tracks["none"]
         if not unsmoothed.present.all():
             continue
-        silence_end = words[0][1] - 3
+        silence_end = words[0][0] - 3
         for name, track in tracks.items():
             row = rows[name]
             inner = track.lip[:, 2].astype(np.float64)

@@ -13,6 +13,7 @@ import cv2
 import numpy as np
 import pytest
 
+from rewrite.audio.corpus import read_grid_align
 from rewrite.cli import main
 from rewrite.errors import NoFaceError
 from rewrite.face import MOUTH_BOX, MOUTH_SIZE, REFERENCE_IOD, FaceTrack, Status, track_video
@@ -42,14 +43,10 @@ def write_video(path, frames, fps=25.0):
     return path
 
 
-def read_align(name: str) -> list[tuple[int, int, str]]:
-    """GRID word alignment as (first frame, end frame, word); 1000 units per 25 fps frame."""
-    rows = []
-    for line in (SAMPLE / "align" / f"{name}.align").read_text().split("\n"):
-        if line.strip():
-            start, end, word = line.split()
-            rows.append((round(int(start) / 1000), round(int(end) / 1000), word))
-    return rows
+def word_frames(name: str) -> list[tuple[int, int, str]]:
+    """The corpus word alignment of a sample clip as (first frame, end frame, word), 25 fps."""
+    words = read_grid_align(SAMPLE / "align" / f"{name}.align").words
+    return [(round(w.start * 25), round(w.end * 25), w.label) for w in words]
 
 
 @pytest.fixture(scope="module")
@@ -109,11 +106,9 @@ def test_inner_lip_height_is_larger_in_vowels_than_in_silence_and_closures(track
     vowel, silence, closure = [], [], []
     for name, track in tracks.items():
         inner = track.lip[:, 2]
-        for first, end, word in read_align(name):
-            if word == "sil":
-                if first == 0:
-                    silence.extend(inner[2:max(3, end - 3)])  # before the speaker prepares to speak
-                continue
+        words = word_frames(name)
+        silence.extend(inner[2:max(3, words[0][0] - 3)])  # leading silence, before the speaker prepares
+        for first, end, word in words:
             if word in CLOSURE_WORDS:
                 closure.append(inner[max(0, first - 1):first + 2].min())  # lips shut around the onset
             if word in OPEN_VOWEL_WORDS and end - first >= 3:
@@ -148,7 +143,7 @@ def test_landmark_jitter_on_a_still_head_is_below_a_fifth_of_a_percent_of_the_ey
         with VideoReader(VIDEO / f"{name}.mp4") as reader:
             raw = follow(reader, reader.fps)
         track = finish(raw, 25.0, 360, 288)
-        silence_end = read_align(name)[0][1]
+        silence_end = word_frames(name)[0][0]
         smoothed, unsmoothed = still_head_jitter(track.landmarks, silence_end), still_head_jitter(raw.landmarks, silence_end)
         assert smoothed < 0.002 and smoothed < 0.5 * unsmoothed, (name, smoothed, unsmoothed)
 
