@@ -330,6 +330,11 @@ def test_writer_rejects_bad_arguments(tmp_path):
         VideoWriter(tmp_path / "x.avi", 25, 32, 32)
     with pytest.raises(UserError, match="positive"):
         VideoWriter(tmp_path / "x.mp4", 25, 0, 32)
+    with pytest.raises(UserError, match="preset"):
+        VideoWriter(tmp_path / "x.mp4", 25, 32, 32, preset="quick")
+    (tmp_path / "file").write_text("")
+    with pytest.raises(UserError, match="cannot write"):
+        VideoWriter(tmp_path / "file" / "x.mp4", 25, 32, 32)
     with pytest.raises(UserError, match="array"):
         VideoWriter(tmp_path / "x.mp4", 25, 32, 32, audio=(np.zeros((10, 5), np.float32), 16000))
     with VideoWriter(tmp_path / "y.mp4", 25, 32, 32) as writer:

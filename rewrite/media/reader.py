@@ -9,7 +9,8 @@ are simultaneous.
 Rate conversion follows FFmpeg's ``fps`` filter (rounding to the nearest output tick): output tick
 ``i`` shows the latest source frame whose time is before ``tick_i + 0.5 / fps``; source frames are
 dropped or repeated as needed, and ticks before the first source frame repeat it. Only the frames
-shown are converted to BGR, so dropping is cheap. Memory is one or two frames, whatever the length.
+shown are converted to BGR, so dropping is cheap. Memory is bounded whatever the length: the frame
+being shown plus at most ``_DECODE_AHEAD`` decoded frames queued by the decoding thread.
 """
 
 from __future__ import annotations

@@ -33,6 +33,7 @@ DEFAULT_CRF = 18
 _AAC_RATES = frozenset({96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000})
 _AAC_BITRATE_PER_CHANNEL = 96_000
 _CONTAINERS = {".mp4": "mp4", ".m4v": "mp4", ".mov": "mov"}
+X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium", "slow", "slower", "veryslow")
 # FFmpeg's AVCOL_* tags for what write() produces: BT.601 matrix (OpenCV's YUV conversion), BT.709
 # primaries and transfer (the RGB of ordinary footage and screens), video range.
 _MATRIX_BT601 = 6  # AVCOL_SPC_SMPTE170M
@@ -85,6 +86,10 @@ class VideoWriter:
             raise UserError(f"{self.path}: output video must be an .mp4 (or .m4v/.mov) file")
         if width <= 0 or height <= 0:
             raise UserError(f"video size must be positive, got {width}x{height}")
+        if preset not in X264_PRESETS:
+            raise UserError(f"unknown x264 preset {preset!r}; use one of {', '.join(X264_PRESETS)}")
+        if not 0 <= crf <= 51:
+            raise UserError(f"crf must be between 0 (lossless) and 51, got {crf}; 18-23 is usual")
         self.rate = exact_rate(fps)
         self.fps = float(self.rate)
         self.frame_width, self.frame_height = int(width), int(height)
@@ -93,10 +98,14 @@ class VideoWriter:
         self.frames_written = 0
         self._audio = _audio_blocks(audio) if audio is not None else None
         self._audio_pending = next(self._audio, None) if self._audio is not None else None
-        self.path.parent.mkdir(parents=True, exist_ok=True)
         self._partial = self.path.with_name(f".{self.path.name}.{os.getpid()}.partial")
         options = {"movflags": "+faststart"} if faststart else {}
-        self._container = av.open(str(self._partial), mode="w", format=container_format, options=options)
+        try:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+            self._container = av.open(str(self._partial), mode="w", format=container_format, options=options)
+        except (OSError, av.error.FFmpegError) as error:
+            raise UserError(f"{self.path}: cannot write here ({getattr(error, 'strerror', None) or error}); "
+                            "choose another output path") from error
         try:
             self._video = self._add_video_stream(crf, preset)
             self._audio_stream = self._add_audio_stream() if self._audio_pending is not None else None
