@@ -38,9 +38,9 @@ INNER_PAIRS = ((82, 87), (13, 14), (312, 317))
 LIP_NAMES = ("width", "height", "inner_height", "teeth")
 
 TEETH_MAX_CHROMA = 0.6
-"""Teeth pixels have at most this fraction of the lips' median chroma ..."""
+"""Teeth pixels have at most this fraction of the lips' mean chroma ..."""
 TEETH_MIN_LIGHTNESS = 0.9
-"""... and at least this fraction of their median lightness."""
+"""... and at least this fraction of their mean lightness."""
 
 
 def lip_geometry(reference_landmarks: np.ndarray) -> np.ndarray:
@@ -120,7 +120,7 @@ def teeth_mask(pixels: MouthPixels) -> np.ndarray:
     """Boolean mask of visible-teeth pixels (over ``pixels``' box).
 
     Inside the inner lip contour, a pixel is teeth when its colour is much weaker than the lips'
-    (CIELAB chroma) and it is about as light as them (the mouth cavity is dark, the tongue and
+    mean (CIELAB chroma) and it is about as light as them (the mouth cavity is dark, the tongue and
     gums as red as the lips): the lips of the same frame set the scale, so lighting, white
     balance and skin tone need no fixed thresholds.
     """
@@ -128,7 +128,8 @@ def teeth_mask(pixels: MouthPixels) -> np.ndarray:
         return np.zeros(pixels.opening.shape, bool)
     lightness = pixels.lab[..., 0]
     chroma = np.hypot(pixels.lab[..., 1] - 128, pixels.lab[..., 2] - 128)
-    lip_chroma, lip_lightness = np.median(chroma[pixels.lips]), np.median(lightness[pixels.lips])
+    lips = pixels.lips.view(np.uint8)
+    lip_chroma, lip_lightness = cv2.mean(chroma, lips)[0], cv2.mean(lightness, lips)[0]
     return pixels.opening & (chroma < TEETH_MAX_CHROMA * lip_chroma) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
 
 
@@ -150,7 +151,7 @@ def teeth_height(pixels: MouthPixels, reference_landmarks: np.ndarray) -> float:
 
 
 def lip_contrast(pixels: MouthPixels) -> float:
-    """CIELAB distance between the median colour of the lips and of the skin around them.
+    """CIELAB distance between the mean colour of the lips and of the skin around them.
 
     Lips differ from the skin next to them in colour or lightness on every face; a hand, a
     microphone or a cup in front of the mouth makes the two regions alike, so a contrast far
@@ -159,7 +160,9 @@ def lip_contrast(pixels: MouthPixels) -> float:
     """
     if pixels.lips.sum() < 8 or pixels.skin.sum() < 8:
         return 0.0
-    return float(np.linalg.norm(np.median(pixels.lab[pixels.lips], axis=0) - np.median(pixels.lab[pixels.skin], axis=0)))
+    lips = np.array(cv2.mean(pixels.lab, pixels.lips.view(np.uint8))[:3])
+    skin = np.array(cv2.mean(pixels.lab, pixels.skin.view(np.uint8))[:3])
+    return float(np.linalg.norm(lips - skin))
 
 
 def mouth_appearance(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> tuple[float, float]:
