@@ -8,6 +8,7 @@ every test runs the whole path: decode, detection, mesh, smoothing, M, lip shape
 from __future__ import annotations
 
 import json
+import subprocess
 
 import cv2
 import numpy as np
@@ -219,6 +220,22 @@ def test_rolled_head_gives_the_same_lip_shape(tmp_path, tracks):
     assert np.abs(track.lip[both, :3] - upright.lip[both, :3]).mean() < 0.01
     angle = np.degrees(np.arctan2(*track.to_reference[both][:, 1, 0:1].T, track.to_reference[both][:, 0, 0]))
     assert np.allclose(np.median(angle), 25, atol=3)  # M undoes the 25 degree roll
+
+
+def test_phone_footage_stored_sideways_with_rotation_metadata(tmp_path, tracks):
+    """Pixels stored rotated, upright only through the container's display rotation (as phones do)."""
+    import imageio_ffmpeg
+
+    sideways = np.stack([cv2.rotate(f, cv2.ROTATE_90_CLOCKWISE) for f in frames_of("bbbm1s")])
+    stored = write_video(tmp_path / "stored.mp4", sideways)
+    rotated = tmp_path / "rotated.mp4"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-y", "-display_rotation", "90", "-i", str(stored),
+                    "-c", "copy", str(rotated)], check=True)
+    track = track_video(rotated)
+    assert (track.width, track.height) == (360, 288) and track.present.mean() >= 0.99
+    upright = tracks["bbbm1s"]
+    assert np.abs(track.lip[:, :3] - upright.lip[:, :3]).mean() < 0.01
+    assert np.abs(track.landmarks - upright.landmarks).mean() < 1.0
 
 
 def test_small_face_in_a_1280x720_frame(tmp_path, tracks):
