@@ -370,3 +370,19 @@ def test_yaw_estimate_follows_a_turned_canonical_face():
             landmarks[index] = (100 + 10 * (x * np.cos(a) + z * np.sin(a)), 100 - 10 * y)
         assert abs(yaw_degrees(landmarks) - degrees) < 2.5, degrees
     assert 30 < MAX_YAW_DEGREES < 45
+
+
+def test_progress_is_reported_and_cancel_stops_tracking(tmp_path):
+    from rewrite.errors import Canceled
+
+    seen = []
+    track_video(VIDEO / "bbaf2n.mp4", mouth_images=tmp_path / "m.npy", progress=lambda stage, f: seen.append((stage, f)))
+    fractions = [f for stage, f in seen if stage == "track"]
+    assert fractions[0] == 0 and fractions[-1] == 1 and fractions == sorted(fractions) and len(fractions) >= 4
+
+    def cancel(stage: str, fraction: float) -> None:
+        if fraction > 0.2:
+            raise Canceled("stop")
+
+    with pytest.raises(Canceled):
+        track_video(VIDEO / "bbaf2n.mp4", progress=cancel)
