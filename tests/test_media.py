@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import threading
 import wave
 from fractions import Fraction
 from pathlib import Path
@@ -217,6 +218,25 @@ def test_non_square_pixels_are_stretched_to_square(tmp_path):
         assert next(iter(reader)).shape == (48, 64, 3)
 
 
+def test_full_range_video_is_not_crushed(tmp_path):
+    source = tmp_path / "full_range.webm"  # VP9 yuv420p tagged full range (no yuvj pixel format)
+    ffmpeg("-f", "lavfi", "-i", "testsrc=s=64x48:r=10:d=0.5", "-vf", "scale=out_range=full", "-c:v", "libvpx-vp9",
+           "-lossless", "1", "-pix_fmt", "yuv420p", "-color_range", "pc", source)
+    with VideoReader(source) as reader:
+        ours = np.stack(list(reader))
+    reference = ffmpeg_frames(source)
+    assert np.abs(ours.astype(int) - reference).mean() < 1.0
+    assert ours.min() == 0 and ours.max() == 255
+
+
+def test_stopping_early_ends_the_decoding_thread():
+    with VideoReader(GRID_CLIP) as reader:
+        for index, _ in enumerate(reader):
+            if index == 3:
+                break
+    assert not [t for t in threading.enumerate() if t.name == "media-decode"]
+
+
 def test_damaged_sample_clip_still_reads_every_frame():
     with VideoReader(DAMAGED_CLIP) as reader:
         assert sum(1 for _ in reader) == 75
@@ -418,6 +438,17 @@ def test_truncated_file_without_index_up_front(tmp_path):
     cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])  # the index (moov) was at the end
     with pytest.raises(CorruptMediaError, match="damaged or truncated"):
         probe(cut)
+
+
+def test_truncated_matroska_is_caught_from_its_stated_duration(tmp_path):
+    whole, cut = tmp_path / "whole.mkv", tmp_path / "cut.mkv"
+    ffmpeg("-f", "lavfi", "-i", "testsrc=s=64x48:r=25:d=4", "-f", "lavfi", "-i", "sine=duration=4",
+           "-c:v", "libx264", "-pix_fmt", "yuv420p", "-c:a", "libopus", whole)
+    assert probe(whole).video.frame_count == 100
+    cut.write_bytes(whole.read_bytes()[: whole.stat().st_size // 2])
+    for use in (probe, VideoReader, load_audio):
+        with pytest.raises(CorruptMediaError, match="truncated"):
+            use(cut)
 
 
 def test_still_image_is_not_media(tmp_path):

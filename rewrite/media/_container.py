@@ -25,6 +25,13 @@ from rewrite.errors import (
 
 PathLike = str | os.PathLike[str]
 
+# A stream ending more than this before the length the file states has lost data (truncated).
+TRUNCATION_SLACK_S = 0.5
+# Containers whose muxer writes the exact length in the header (Matroska's Duration, WAV's data
+# size, FLAC's sample count), so a shorter stream means the file was cut. Others may only
+# estimate it (MP3 and ADTS from the bit rate; MPEG-TS), and MP4 is checked by its sample table.
+_EXACT_LENGTH_FORMATS = ("matroska", "wav", "flac", "w64", "aiff")
+
 # Demuxers FFmpeg picks for single pictures: a still image is not footage or speech.
 _IMAGE_FORMATS = frozenset({"image2", "apng"})
 _IMAGE_FORMAT_SUFFIX = "_pipe"
@@ -106,6 +113,22 @@ def _check_not_truncated(container: av.container.InputContainer, path: Path) -> 
                 f"{path}: the file is truncated (its index expects {last.pos + last.size} bytes, "
                 f"the file has {size}); re-copy or re-export it"
             )
+
+
+def stated_end(container: av.container.InputContainer) -> float | None:
+    """The file's length in seconds where its header states it exactly, else None."""
+    if container.duration is None or not container.format.name.startswith(_EXACT_LENGTH_FORMATS):
+        return None
+    return container.duration / av.time_base
+
+
+def check_complete(path: PathLike, what: str, decoded_end: float, expected_end: float | None) -> None:
+    """Raise :class:`CorruptMediaError` if ``what`` ends well before the length the file states."""
+    if expected_end is not None and decoded_end < expected_end - TRUNCATION_SLACK_S:
+        raise CorruptMediaError(
+            f"{path}: the {what} stops at {decoded_end:.2f} s but the file says it lasts {expected_end:.2f} s; "
+            "the file is truncated or damaged; re-copy or re-export it"
+        )
 
 
 def _reason(error: BaseException) -> str:

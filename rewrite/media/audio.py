@@ -9,6 +9,7 @@ preceded by silence, and encoder priming before time zero is dropped. So sample
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
@@ -18,7 +19,7 @@ import numpy as np
 import soxr
 
 from rewrite.errors import EmptyMediaError, NoAudioStreamError, UserError
-from rewrite.media._container import PathLike, media_errors, open_input
+from rewrite.media._container import PathLike, check_complete, media_errors, open_input, stated_end
 
 
 def load_audio(path: PathLike, sr: int = 16000) -> np.ndarray:
@@ -91,8 +92,9 @@ def decoded_audio(path: PathLike, *, rate: int | None = None, layout: str | None
         out_rate = rate or stream.codec_context.sample_rate
         remaining = _samples_to_end(container, stream, origin, out_rate)
         skip: int | None = None  # samples to drop (> 0) or silence to insert (< 0) at the start
+        produced = 0
         with media_errors(path, "decoding audio"):
-            for frame in [*container.decode(stream), None]:
+            for frame in itertools.chain(container.decode(stream), [None]):  # None flushes the resampler
                 if skip is None and frame is not None:
                     start = (frame.pts * frame.time_base - origin) if frame.pts is not None else Fraction(0)
                     skip = -round(start * out_rate)
@@ -102,7 +104,9 @@ def decoded_audio(path: PathLike, *, rate: int | None = None, layout: str | None
                         block = block[:, :remaining]
                         remaining -= block.shape[1]
                     if block.shape[1]:
+                        produced += block.shape[1]
                         yield out_rate, block
+        check_complete(path, "audio", produced / out_rate, stated_end(container))
 
 
 def _samples_to_end(container: av.container.InputContainer, stream: av.audio.stream.AudioStream,

@@ -16,7 +16,7 @@ import av
 import numpy as np
 
 from rewrite.errors import EmptyMediaError
-from rewrite.media._container import PathLike, media_errors, open_input
+from rewrite.media._container import PathLike, check_complete, media_errors, open_input, stated_end
 
 # Frame intervals varying by more than this fraction of the median mean the rate is variable
 # (timestamp rounding of a constant rate, e.g. 33/34 ms at 29.97 fps in 1/1000 s, stays below).
@@ -160,20 +160,30 @@ def _frame_rate(stream: av.video.stream.VideoStream) -> Fraction | None:
 
 def _timestamps(container: av.container.InputContainer, stream: av.video.stream.VideoStream,
                 path: Path) -> tuple[np.ndarray, bool]:
-    """Frame timestamps (stream time base) and whether they cover the whole stream."""
+    """Frame timestamps (stream time base) and whether they cover the whole stream.
+
+    From the MP4 sample table when there is one; otherwise by demuxing (not decoding) up to
+    ``_MAX_SCANNED_PACKETS`` packets, which also reveals a cut file whose header states a longer
+    length (a truncated Matroska file still carries its full Duration).
+    """
     entries = stream.index_entries
     if entries and len(entries) == stream.frames:
         return np.sort(np.array([e.timestamp for e in entries], dtype=np.int64)), True
     stamps: list[int] = []
+    end = 0.0  # end time of the last packet of any stream
     complete = True
     with media_errors(path, "reading packets"):
-        for packet in container.demux(stream):
-            if packet.pts is not None:
-                stamps.append(packet.pts)
+        for packet in container.demux():
+            if packet.pts is not None and packet.time_base is not None:
+                end = max(end, float((packet.pts + (packet.duration or 0)) * packet.time_base))
+                if packet.stream.index == stream.index:
+                    stamps.append(packet.pts)
             if len(stamps) >= _MAX_SCANNED_PACKETS:
                 complete = False
                 break
     container.seek(0)
+    if complete:
+        check_complete(path, "data", end, stated_end(container))
     return np.sort(np.array(stamps, dtype=np.int64)), complete
 
 

@@ -28,12 +28,10 @@ import numpy as np
 from av.video.reformatter import VideoReformatter
 
 from rewrite.errors import CorruptMediaError, EmptyMediaError, NoVideoStreamError, UserError
-from rewrite.media._container import PathLike, media_errors, open_input
+from rewrite.media._container import PathLike, check_complete, media_errors, open_input
 from rewrite.media.probe import MediaInfo, probe_container, square_pixel_size
 
 _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
-# A stream ending this much before its header promised has lost data (truncated file).
-_TRUNCATION_SLACK_S = 0.5
 # Decoded frames the background decoder may run ahead of the consumer (memory: this many
 # decoded YUV frames, ~1.4 MB each at 1280x720).
 _DECODE_AHEAD = 8
@@ -233,11 +231,7 @@ class VideoReader:
         if held is None:
             raise CorruptMediaError(f"{self.path}: no video frame could be decoded after {float(self.start):.3f} s; "
                                     "the file is damaged; re-export it")
-        if held_until < self._end - _TRUNCATION_SLACK_S:
-            raise CorruptMediaError(
-                f"{self.path}: the video stops at {float(held_until):.2f} s but should last "
-                f"{float(self._end):.2f} s; the file is truncated or damaged; re-copy or re-export it"
-            )
+        check_complete(self.path, "video", float(held_until), float(self._end))
         # the last frame is shown until the stated end, so exactly ``frame_count`` frames come out
         yield from self._repeat(held, self.frame_count - index)
 
