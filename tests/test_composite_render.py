@@ -15,32 +15,21 @@ import soundfile
 from rewrite.audio import segment
 from rewrite.composite import render
 from rewrite.composite.render import background_frames, choose_background, subject_footage
-from rewrite.composite.background import pingpong
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
-from rewrite.pipeline import cached_subject
-from rewrite.resources import sample_dir
 from rewrite.select import select
 from rewrite.subject import Subject
 from rewrite.timing import plan
+from conftest import SAMPLE_SUBJECT_CLIPS, blanked_copy
+from conftest import sample_text as text
+from conftest import sample_video as video
 
-SAMPLE = sample_dir() / "grid_s1"
-SUBJECT_CLIPS = ("bgwb7a", "praxzp", "lbaq5s", "bbbm1s")
+SUBJECT_CLIPS = SAMPLE_SUBJECT_CLIPS
 AUDIO_CLIP = "bbaf2n"  # held out: never part of the subject
 
 
-def text(clip: str) -> str:
-    return (SAMPLE / "transcripts" / f"{clip}.txt").read_text(encoding="utf-8")
-
-
-def video(clip: str):
-    return SAMPLE / "video" / f"{clip}.mp4"
-
-
 @pytest.fixture(scope="module")
-def subject(tmp_path_factory) -> Subject:
-    directory = cached_subject([video(c) for c in SUBJECT_CLIPS], [text(c) for c in SUBJECT_CLIPS],
-                               cache_dir=tmp_path_factory.mktemp("subjects"))
-    return Subject.load(directory)
+def subject(sample_subject_dir) -> Subject:
+    return Subject.load(sample_subject_dir)
 
 
 @pytest.fixture(scope="module")
@@ -55,17 +44,15 @@ def make_plan(subject, selected, fps):
     return plan(subject, selection, segmentation, fps)
 
 
-def retimed(source, out, *, fps=None, width=None, blank=range(0)):
-    """A variant of a clip: another frame rate, scaled to ``width``, frames in ``blank`` without a face."""
+def retimed(source, out, *, fps=None, width=None, seconds=None):
+    """A variant of a clip: another frame rate (frames repeated or dropped), scaled to ``width``, cut short."""
     with VideoReader(source, fps=fps) as reader:
         w = width or reader.width
         h = int(round(reader.height * w / reader.width / 2)) * 2
-        with VideoWriter(out, reader.fps, w, h) as writer:
-            for i, frame in enumerate(reader):
-                frame = cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA if w < reader.width else cv2.INTER_CUBIC)
-                if i in blank:
-                    frame = np.full_like(frame, frame[5, 5])  # the wall behind the speaker, no face
-                writer.write(frame)
+        n = int(round(seconds * reader.fps)) if seconds else reader.frame_count
+        with VideoWriter(out, reader.fps, w, h, preset="ultrafast") as writer:  # test input: fast to make
+            for _, frame in zip(range(n), reader):
+                writer.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA if w < reader.width else cv2.INTER_CUBIC))
     return out
 
 
@@ -134,27 +121,41 @@ def test_other_audio_rate_and_footage_rate(subject, selected, tmp_path):
 
 def test_frames_without_a_face_pass_through_unchanged(subject, selected, tmp_path):
     blank = range(20, 30)
-    background = retimed(video(SUBJECT_CLIPS[1]), tmp_path / "gap.mp4", blank=blank)
+    background = blanked_copy(video(SUBJECT_CLIPS[1]), tmp_path / "gap.mp4", blank)
     out = tmp_path / "gap_out.mp4"
     render(subject, make_plan(subject, selected, 25.0), video(AUDIO_CLIP), out, background=background)
-    before, after = decoded(background), decoded(out)
-    for i in blank:
-        assert psnr(before[i], after[i]) > 45           # only re-encoding differs
-    changed = [psnr(before[i], after[i]) for i in range(40, 60)]
-    assert np.median(changed) < 40                       # elsewhere the mouth was replaced
+    before, after = decoded(background).astype(int), decoded(out).astype(int)
+    for i in blank:   # only re-encoding differs (a couple of levels on the flat wall)
+        assert np.abs(before[i] - after[i]).max() <= 4
+    lower_face = (slice(170, 250), slice(130, 230))
+    changed = [np.abs(before[i][lower_face] - after[i][lower_face]).mean() for i in range(40, 60)]
+    assert np.median(changed) > 3     # elsewhere the mouth was replaced
+
+
+def test_background_avoids_frames_without_a_face(subject):
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    for n_out in (40, 200):
+        chosen = choose_background(subject_footage(subject, tracks), n_out, 25.0)
+        assert chosen.footage.track.present[chosen.frames].all()
 
 
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])
 def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width, fps):
-    background = retimed(video(SUBJECT_CLIPS[2]), tmp_path / f"bg{width}.mp4", fps=fps, width=width)
+    # 0.6 s of audio into 0.8 s of footage keeps the 1920-pixel case affordable
+    background = retimed(video(SUBJECT_CLIPS[2]), tmp_path / f"bg{width}.mp4", fps=fps, width=width, seconds=0.8)
     out = tmp_path / f"out{width}.mp4"
-    render(subject, make_plan(subject, selected, fps), video(AUDIO_CLIP), out, background=background)
+    audio = (load_audio(video(AUDIO_CLIP))[16000:25600], 16000)
+    render(subject, make_plan(subject, selected, fps), audio, out, background=background)
     info, source = probe(out).video, probe(background).video
     assert (info.width, info.height) == (source.width, source.height)
     assert info.fps == pytest.approx(fps)
-    assert abs(info.frame_count / fps - 3.0) <= 1 / fps
+    assert abs(info.frame_count / fps - 0.6) <= 1 / fps
     # the mouth region changed, the eyes did not (beyond re-encoding)
-    before, after = decoded(background), decoded(out)
-    h = source.height
-    eyes = slice(int(0.25 * h), int(0.45 * h))
-    assert psnr(before[40][eyes], after[40][eyes]) > 38
+    before, after = decoded(background).astype(int), decoded(out).astype(int)
+    h, w = source.height, source.width
+    eyes = (slice(int(0.3 * h), int(0.42 * h)), slice(int(0.3 * w), int(0.7 * w)))
+    mouth = (slice(int(0.68 * h), int(0.8 * h)), slice(int(0.4 * w), int(0.6 * w)))
+    frame = len(after) // 2
+    eyes_change = np.abs(before[frame][eyes] - after[frame][eyes]).mean()
+    mouth_change = np.abs(before[frame][mouth] - after[frame][mouth]).mean()
+    assert eyes_change < 2.5 and mouth_change > eyes_change + 2

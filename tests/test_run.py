@@ -10,8 +10,10 @@ from rewrite.cli import main
 from rewrite.cli.run import DEBUG_KINDS, sample_inputs
 from rewrite.composite import DEBUG_KINDS as COMPOSITE_DEBUG_KINDS
 from rewrite.media import probe
-from rewrite.pipeline import subject_cache_key
+from rewrite.errors import UserError
+from rewrite.pipeline import cached_subject, subject_cache_key
 from rewrite.resources import sample_dir
+from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 
 SAMPLE = sample_dir() / "grid_s1"
 CLIPS = ("bgwb7a", "praxzp", "lbaq5s")
@@ -25,24 +27,40 @@ def transcript(clip):
     return SAMPLE / "transcripts" / f"{clip}.txt"
 
 
-def test_run_builds_once_then_reuses_the_cached_subject(tmp_path, capsys):
+def test_run_reuses_the_cached_subject_and_says_where_the_result_is(sample_subject_dir, tmp_path, capsys):
+    # The session's sample subject, filed in a cache under the key of the footage it was built from:
+    # run must find it there and only dub (a rebuild would rewrite its files).
+    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
+    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
     cache = tmp_path / "cache"
-    args = [arg for clip in CLIPS for arg in ("--video", str(video(clip)))]
-    args += [arg for clip in CLIPS for arg in ("--video-transcript", str(transcript(clip)))]
+    entry = cache / subject_cache_key(videos, texts)
+    shutil.copytree(sample_subject_dir, entry)
+    before = {p: p.stat().st_mtime_ns for p in entry.rglob("*")}
+    transcript_files = []
+    for i, text in enumerate(texts):
+        transcript_files.append(tmp_path / f"t{i}.txt")
+        transcript_files[-1].write_text(text, encoding="utf-8")
+    args = [arg for v in videos for arg in ("--video", str(v))]
+    args += [arg for t in transcript_files for arg in ("--video-transcript", str(t))]
     args += ["--audio", str(video("bbaf2n")), "--audio-transcript", str(transcript("bbaf2n")), "--cache-dir", str(cache)]
-    assert main(["-q", "run", *args, "-o", str(tmp_path / "a.mp4"), "--debug-output", "contact_sheet"]) == 0
-    assert capsys.readouterr().out.strip() == str(tmp_path / "a.mp4")   # says where the result is
-    entries = [p for p in cache.iterdir()]
-    assert len(entries) == 1 and entries[0].name == subject_cache_key([video(c) for c in CLIPS],
-                                                                      [transcript(c).read_text() for c in CLIPS])
-    built = {p: p.stat().st_mtime_ns for p in entries[0].rglob("*")}
-    assert main(["-q", "run", *args, "-o", str(tmp_path / "b.mp4")]) == 0
-    assert {p: p.stat().st_mtime_ns for p in entries[0].rglob("*")} == built   # not rebuilt
-    for name in ("a.mp4", "b.mp4"):
-        info = probe(tmp_path / name)
-        assert info.video.width == 360 and info.audio and abs(info.duration - 3.0) < 0.1
-    assert (tmp_path / "a.contact_sheet.png").is_file()
-    assert (tmp_path / "a.alignment.TextGrid").is_file() and (tmp_path / "a.selection.json").is_file()
+    out = tmp_path / "out" / "a.mp4"
+    assert main(["-q", "run", *args, "-o", str(out), "--debug-output", "contact_sheet"]) == 0
+    assert capsys.readouterr().out.strip() == str(out)                      # says where the result is
+    assert [p.name for p in cache.iterdir()] == [entry.name]
+    assert {p: p.stat().st_mtime_ns for p in entry.rglob("*")} == before    # not rebuilt
+    info = probe(out)
+    assert info.video.width == 360 and info.audio and abs(info.duration - 3.0) < 0.1
+    for side in ("a.contact_sheet.png", "a.alignment.TextGrid", "a.selection.json"):
+        assert (out.parent / side).is_file()
+
+
+def test_failed_build_leaves_nothing_in_the_cache(tmp_path):
+    not_video = tmp_path / "notes.mp4"
+    not_video.write_text("these are not frames\n")
+    cache = tmp_path / "cache"
+    with pytest.raises(UserError):
+        cached_subject([not_video], None, cache_dir=cache)
+    assert not any(cache.iterdir())
 
 
 def test_cache_key_follows_content_not_names(tmp_path):

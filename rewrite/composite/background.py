@@ -86,14 +86,15 @@ def face_centre_and_size(to_reference: np.ndarray, reference_centre: tuple[float
     centre : float64[N, 2]
         Image position of the reference centre per frame.
     size : float64[N]
-        Image pixels per reference pixel per frame (NaN where the transform is singular).
+        Image pixels per reference pixel per frame (NaN where there is no face, M = 0).
     """
     to_image = np.linalg.pinv(to_reference.astype(np.float64))
     point = np.array([reference_centre[0], reference_centre[1], 1.0])
     mapped = to_image @ point
-    centre = mapped[:, :2] / mapped[:, 2:3]
+    with np.errstate(divide="ignore", invalid="ignore"):  # frames without a face have M = 0
+        centre = mapped[:, :2] / mapped[:, 2:3]
     size = np.sqrt(np.abs(np.linalg.det(to_image[:, :2, :2])))
-    return centre, size
+    return centre, np.where(size > 0, size, np.nan)
 
 
 def detect_cuts(present: np.ndarray, centre: np.ndarray, size: np.ndarray, reference_size: float) -> np.ndarray:

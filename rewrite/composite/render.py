@@ -24,7 +24,7 @@ from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mou
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
-from rewrite.errors import NoFaceError, NoVideoStreamError, UserError
+from rewrite.errors import NoFaceError, NoVideoStreamError, SubjectError, UserError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
@@ -359,5 +359,17 @@ def subject_footage(subject, tracks: Sequence[FaceTrack]) -> list[Footage]:
 
 
 def subject_library(subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
-    """The subject's mouth images and landmarks of the global ``frames`` a plan shows."""
+    """The subject's mouth images and landmarks of the global ``frames`` a plan shows.
+
+    Raises
+    ------
+    SubjectError
+        When the subject's mouth images have another size than this version's reference box
+        (a subject built by an older version).
+    """
+    expected = (MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
+    if tuple(subject.mouth_shape) != expected:
+        raise SubjectError(f"{subject.root}: its mouth images are {subject.mouth_shape[1]}x{subject.mouth_shape[0]} "
+                           f"pixels but this version uses {expected[1]}x{expected[0]}; rebuild the subject with "
+                           "'rewrite subject build' (or 'rewrite run', which rebuilds automatically)")
     return library_from_tracks(subject.mouth_images, tracks, subject.video_offsets, frames)
