@@ -318,6 +318,16 @@ def test_writer_muxes_array_audio_in_sync_at_ntsc_rate(tmp_path):
     assert abs(click_time(load_audio(out), 16000) - shown) <= 1 / float(fps) / 4
 
 
+def test_writer_scales_integer_pcm(tmp_path):
+    out = tmp_path / "pcm.mp4"
+    tone = (0.5 * 32767 * np.sin(2 * np.pi * 440 * np.arange(16000) / 16000)).astype(np.int16)
+    with VideoWriter(out, 25, 32, 32, audio=(tone, 16000)) as writer:
+        for _ in range(25):
+            writer.write(np.zeros((32, 32, 3), np.uint8))
+    level = np.sqrt(np.mean(load_audio(out)[2000:14000] ** 2))
+    assert level == pytest.approx(0.5 / math.sqrt(2), rel=0.05)
+
+
 def test_odd_size_is_padded_to_even_by_repeating_the_edge(tmp_path):
     out = tmp_path / "odd.mp4"
     rng = np.random.default_rng(0)

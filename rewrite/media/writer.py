@@ -58,7 +58,8 @@ class VideoWriter:
         ``.height`` are the encoded, even size).
     audio : path or (array, rate), optional
         Audio track: any media file with audio, or samples as float32 in [-1, 1] of shape ``(n,)``
-        (mono) or ``(n, channels)``, with their sample rate. Encoded as AAC; it starts with frame 0.
+        (mono) or ``(n, 2)``, with their sample rate (integer PCM is scaled to [-1, 1]). Encoded as AAC;
+        it starts with frame 0.
     crf : int
         x264 constant rate factor (lower is better quality, larger file; 18 is visually lossless
         for talking-head footage).
@@ -227,12 +228,15 @@ def _audio_blocks(audio: AudioInput) -> Iterator[tuple[int, np.ndarray]]:
 
 
 def _array_blocks(samples: np.ndarray, rate: int, block: int = 1 << 16) -> Iterator[tuple[int, np.ndarray]]:
+    """Validate an ``(n,)`` / ``(n, channels)`` sample array and cut it into planar float32 blocks."""
     if samples.ndim == 1:
         samples = samples[:, None]
     if samples.ndim != 2 or samples.shape[1] not in (1, 2) or samples.shape[0] == 0:
         raise UserError(f"audio must be a non-empty (n,) or (n, 2) array, got shape {samples.shape}")
     if rate <= 0:
         raise UserError(f"audio sample rate must be positive, got {rate}")
+    if np.issubdtype(samples.dtype, np.integer):  # PCM as read from a WAV file: scale to [-1, 1]
+        samples = samples / float(np.iinfo(samples.dtype).max)
     planar = np.ascontiguousarray(samples.T, dtype=np.float32)
     if rate not in _AAC_RATES:
         planar = np.stack([_resample(channel, rate, 48000) for channel in planar])
