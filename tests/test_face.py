@@ -102,23 +102,34 @@ OPEN_VOWEL_WORDS = {"lay", "place", "set", "red", "white", "at", "by", "again", 
                     "nine", "a", "f", "h", "i", "j", "k", "l", "m", "n", "r", "s", "x", "y"}
 
 
-def test_inner_lip_height_is_larger_in_vowels_than_in_silence_and_closures(tracks):
-    """Corpus word alignments: mid-word of open-vowel words vs leading silence vs /P B M/ onsets."""
+def vowel_silence_closure(tracks: dict[str, FaceTrack], column: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One lip measure at the middle of open-vowel words, over the leading silence, and at its
+    minimum around the onset of /P B M/ words (the lips shut there), from the corpus alignments."""
     vowel, silence, closure = [], [], []
     for name, track in tracks.items():
-        inner = track.lip[:, 2]
+        values = track.lip[:, column]
         words = word_frames(name)
-        silence.extend(inner[2:max(3, words[0][0] - 3)])  # leading silence, before the speaker prepares
+        silence.extend(values[2:max(3, words[0][0] - 3)])  # leading silence, before the speaker prepares
         for first, end, word in words:
             if word in CLOSURE_WORDS:
-                closure.append(inner[max(0, first - 1):first + 2].min())  # lips shut around the onset
+                closure.append(values[max(0, first - 1):first + 2].min())
             if word in OPEN_VOWEL_WORDS and end - first >= 3:
-                vowel.append(inner[(first + end) // 2])
-    vowel_median = np.median(vowel)
+                vowel.append(values[(first + end) // 2])
+    return np.array(vowel), np.array(silence), np.array(closure)
+
+
+def test_inner_lip_height_is_larger_in_vowels_than_in_silence_and_closures(tracks):
+    vowel, silence, closure = vowel_silence_closure(tracks, LIP_NAMES.index("inner_height"))
     assert len(vowel) > 10 and len(closure) > 5 and len(silence) > 20
-    assert vowel_median > 2 * np.median(silence), (vowel_median, np.median(silence))
-    assert vowel_median > 2 * np.median(closure), (vowel_median, np.median(closure))
+    assert np.median(vowel) > 2 * np.median(silence), (np.median(vowel), np.median(silence))
+    assert np.median(vowel) > 2 * np.median(closure), (np.median(vowel), np.median(closure))
     assert np.median(closure) < 0.05  # a closure is (nearly) shut: under 5 % of the eye distance
+
+
+def test_teeth_show_in_some_vowels_and_never_in_closures(tracks):
+    vowel, silence, closure = vowel_silence_closure(tracks, LIP_NAMES.index("teeth"))
+    assert closure.max() < 0.005 and np.median(silence) < 0.002
+    assert np.mean(vowel > 0.02) >= 0.3  # the speaker shows his teeth in a good part of his vowels
 
 
 def still_head_jitter(landmarks: np.ndarray, silence_end: int) -> float:

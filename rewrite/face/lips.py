@@ -7,8 +7,8 @@ measured on landmarks already mapped to reference space by the frame's M, so hea
 and small turns do not change them.
 
 The teeth are found in the pose-normalised mouth image: pixels inside the inner lip contour that
-are bright and unsaturated compared with the lips around them (teeth are whitish, the lips red,
-the mouth cavity and tongue dark or red).
+are as light as the lips around them but far less red (teeth are whitish or yellowish, the lips
+red, the mouth cavity dark, the tongue red).
 """
 
 from __future__ import annotations
@@ -37,8 +37,8 @@ INNER_PAIRS = ((82, 87), (13, 14), (312, 317))
 
 LIP_NAMES = ("width", "height", "inner_height", "teeth")
 
-TEETH_MAX_CHROMA = 0.6
-"""Teeth pixels have at most this fraction of the lips' mean chroma ..."""
+TEETH_MAX_REDNESS = 0.5
+"""Teeth pixels have at most this fraction of the lips' mean redness (CIELAB a*) ..."""
 TEETH_MIN_LIGHTNESS = 0.9
 """... and at least this fraction of their mean lightness."""
 
@@ -119,18 +119,19 @@ def mouth_pixels(mouth_bgr: np.ndarray, reference_landmarks: np.ndarray) -> Mout
 def teeth_mask(pixels: MouthPixels) -> np.ndarray:
     """Boolean mask of visible-teeth pixels (over ``pixels``' box).
 
-    Inside the inner lip contour, a pixel is teeth when its colour is much weaker than the lips'
-    mean (CIELAB chroma) and it is about as light as them (the mouth cavity is dark, the tongue and
-    gums as red as the lips): the lips of the same frame set the scale, so lighting, white
-    balance and skin tone need no fixed thresholds.
+    Inside the inner lip contour, a pixel is teeth when it is far less red than the lips (CIELAB
+    a*, at most :data:`TEETH_MAX_REDNESS` of the lips' mean) and about as light as them (at least
+    :data:`TEETH_MIN_LIGHTNESS`): the mouth cavity is dark, the tongue and gums as red as the
+    lips. Redness rather than chroma, because teeth are often yellowish (as much b* as the lips).
+    The lips of the same frame set the scale, so lighting and skin tone need no fixed thresholds.
     """
     if not pixels.opening.any() or pixels.lips.sum() < 8:
         return np.zeros(pixels.opening.shape, bool)
     lightness = pixels.lab[..., 0]
-    chroma = np.hypot(pixels.lab[..., 1] - 128, pixels.lab[..., 2] - 128)
+    redness = pixels.lab[..., 1] - 128
     lips = pixels.lips.view(np.uint8)
-    lip_chroma, lip_lightness = cv2.mean(chroma, lips)[0], cv2.mean(lightness, lips)[0]
-    return pixels.opening & (chroma < TEETH_MAX_CHROMA * lip_chroma) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
+    lip_redness, lip_lightness = cv2.mean(redness, lips)[0], cv2.mean(lightness, lips)[0]
+    return pixels.opening & (redness < TEETH_MAX_REDNESS * lip_redness) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
 
 
 def teeth_height(pixels: MouthPixels, reference_landmarks: np.ndarray) -> float:
