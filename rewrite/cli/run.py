@@ -71,7 +71,7 @@ def sample_inputs(work_dir: Path) -> tuple[list[Path], list[str], Path, str]:
     held_out = [r["id"] for r in rows if r["role"] == "held_out"]
     videos = [root / "video" / f"{i}.mp4" for i in subject]
     transcripts = [read_transcript(root / "transcripts" / f"{i}.txt") for i in subject]
-    rate = 16000
+    rate = 44100  # the clips' own rate: the demo should sound as good as the footage
     audio = np.concatenate([load_audio(root / "video" / f"{i}.mp4", sr=rate) for i in held_out])
     work_dir.mkdir(parents=True, exist_ok=True)
     audio_path = work_dir / "sample-held-out.wav"

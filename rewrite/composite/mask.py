@@ -29,6 +29,8 @@ MOUTH_ANCHORS = (0, 13, 14, 17, 61, 291)
 # Mask proportions, as fractions of the jaw width (distance between the jaw line's two ends).
 CHIN_MARGIN = 0.10   # how far beyond the chin the mask reaches
 FEATHER = 0.12       # width of the soft edge
+# Fraction of the way from the chin to the ears beyond which the jaw line is the background's.
+CHIN_ZONE = 0.6
 # Where the upper edge sits between the nose base (0) and the top of the upper lip (1).
 UPPER_EDGE = 0.15
 
@@ -36,11 +38,14 @@ UPPER_EDGE = 0.15
 def jaw_follow_weights(n_points: int = len(JAW_LINE)) -> np.ndarray:
     """``float[n]``: how much each jaw-line point follows the background (1 at the ears, 0 at the chin).
 
-    A smoothstep of the distance along the line from the chin, so the switch from the background's
-    jaw to the mouth image's is gradual and has no kink.
+    A smoothstep of the distance along the line from the chin (0 at the chin, 1 from
+    :data:`CHIN_ZONE` of the way to the ears on), so the switch from the mouth image's jaw to the
+    background's is gradual and has no kink. The sides of the jaw, which barely move in speech
+    but differ between clips when the head is turned a little, are the background's; only the
+    chin, which drops as the mouth opens, is the mouth image's.
     """
     s = np.abs(np.linspace(-1.0, 1.0, n_points))
-    return (s * s * (3.0 - 2.0 * s)).astype(np.float32)
+    return smoothstep((s - 0.1) / (CHIN_ZONE - 0.1)).astype(np.float32)
 
 
 def jaw_width(landmarks: np.ndarray) -> float:
