@@ -167,10 +167,11 @@ class G2P:
     def predict(self, word: str, n: int = 1) -> list[tuple[str, ...]]:
         """The ``n`` most likely pronunciations of ``word`` (phones of the phone set, no stress).
 
-        Letters outside :data:`LETTERS` are ignored; a word with none left (or only silent
-        letters) has no pronunciation: an empty list. Never raises for any string.
+        Letters outside :data:`LETTERS` are ignored, and so are apostrophes at either end; a
+        word with no letter left (or only silent ones) has no pronunciation: an empty list.
+        Never raises for any string.
         """
-        letters = "".join(ch for ch in word.lower() if ch in LETTERS)
+        letters = "".join(ch for ch in word.lower() if ch in LETTERS).strip("'")
         if not letters:
             return []
         suffixes, lengths = self._extend(*self._start(), np.array([START]))

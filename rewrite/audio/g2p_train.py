@@ -149,7 +149,8 @@ def kneser_ney(sequences: Iterable[list[int]], order: int, vocab_size: int, min_
         table = counts[k - 1]
         count_of_counts = Counter(v for v in table.values() if v <= 2)
         n1, n2 = count_of_counts[1], count_of_counts[2]
-        discount = n1 / (n1 + 2 * n2) if n1 + n2 else 0.5
+        # Ney's estimate, kept inside (0, 1) so that every seen history leaves some mass to back off
+        discount = min(max(n1 / (n1 + 2 * n2), 0.1), 0.9) if n1 + n2 else 0.5
         history_total: Counter = Counter()
         history_types: Counter = Counter()
         for gram, c in table.items():

@@ -158,8 +158,8 @@ def _money_words(symbol: str, amount: str, magnitude: str) -> list[str]:
     if magnitude:  # "$1.5m": one point five million dollars
         return _decimal_words(amount.replace(",", "")) + [_MAGNITUDE[magnitude.lower()], many]
     words = _integer_words(whole or "0") + [one if whole.lstrip("0") == "1" else many]
-    if fraction and int(fraction[:2].ljust(2, "0")):
-        cents = int(fraction[:2].ljust(2, "0"))
+    cents = int(fraction[:2].ljust(2, "0")) if fraction else 0  # "$5.5" is five dollars fifty
+    if cents:
         words += ["and"] + number_words(cents) + [sub_one if cents == 1 else sub_many]
     return words
 
@@ -195,7 +195,7 @@ def _fold(text: str) -> str:
     return "".join(out)
 
 
-def _number_words(m: re.Match) -> list[str]:
+def _number_token_words(m: re.Match) -> list[str]:
     text = m.group("number")
     negative = text.startswith("-")
     body = text.lstrip("-")
@@ -224,7 +224,7 @@ def _spoken(m: re.Match, is_known: Callable[[str], bool], spell_capitals: bool) 
         digits = m.group("decade")
         return _plural(year_words(int(digits)) if len(digits) == 4 else number_words(int(digits)))
     if m.group("number") is not None:
-        return _number_words(m)
+        return _number_token_words(m)
     if m.group("symbol"):
         return [_SYMBOLS[m.group("symbol")]]
     return _word(m.group("word"), is_known, spell_capitals)
