@@ -29,6 +29,7 @@ from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError
 
 GRID_UNITS_PER_SECOND = 25000.0
 _GRID_SILENCE = frozenset({"sil", "sp"})
+_GRID_GENDERS = {"s1": "male"}  # GRID speakers whose gender the data here documents
 
 
 @dataclass(frozen=True)
@@ -90,8 +91,8 @@ def grid_clips(grid_dir: str | Path, ids: Iterable[str] | None = None) -> list[U
     """The GRID clips of ``grid_dir`` (all, or ``ids`` in that order) with their word alignments.
 
     The transcript is ``transcripts/<id>.txt`` if present, else the manifest's, else the
-    alignment's words. Speaker and gender come from the manifest when it has them; GRID's s1
-    (the shared corpus and the bundled sample) is male.
+    alignment's words. Speaker and gender come from the manifest when it has them; otherwise
+    the speaker is the folder name's last ``_`` part (``grid_s1`` -> ``s1``), and s1 is male.
     """
     grid_dir = Path(grid_dir)
     rows = _manifest(grid_dir / "manifest.tsv", "id")
@@ -106,8 +107,9 @@ def grid_clips(grid_dir: str | Path, ids: Iterable[str] | None = None) -> list[U
             transcript = text_file.read_text(encoding="utf-8").strip()
         else:
             transcript = row.get("transcript") or " ".join(w.label for w in reference.words)
+        speaker = row.get("speaker") or grid_dir.name.split("_")[-1]
         out.append(Utterance(clip_id, grid_dir / "video" / f"{clip_id}.mp4", transcript, reference, "grid",
-                             row.get("speaker", grid_dir.name.split("_")[-1]), row.get("gender", "male")))
+                             speaker, row.get("gender") or _GRID_GENDERS.get(speaker)))
     return out
 
 
