@@ -17,6 +17,7 @@ import numpy as np
 from rewrite.face import reference
 from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS
 from rewrite.face.track import FaceTrack, Status
+from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 
 PANEL_HEIGHT = 360
@@ -85,8 +86,6 @@ def panel(frame: np.ndarray, track: FaceTrack, index: int, mouth: np.ndarray | N
 def render_preview(video: str | Path, track: FaceTrack, out_path: str | Path, *,
                    progress: ProgressFn | None = None) -> Path:
     """Write the overlay video (with the footage's sound, if any) of ``track`` over ``video``."""
-    from rewrite.media import VideoReader, VideoWriter, probe
-
     audio = video if probe(video).audio else None
     writer = None
     with VideoReader(video) as reader:
@@ -108,8 +107,6 @@ def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *,
                   frames: Sequence[int] | None = None, count: int = 6, scale: float = 1.0) -> Path:
     """A PNG of panels (two per row) of ``track`` over ``video``: the given ``frames``, or
     ``count`` evenly spaced ones; ``scale`` resizes the sheet (to keep files small)."""
-    from rewrite.media import VideoReader
-
     if frames is None:
         frames = np.linspace(0, len(track) - 1, count).round().astype(int).tolist()
     wanted = sorted(set(int(i) for i in frames if 0 <= i < len(track)))

@@ -18,6 +18,8 @@ import math
 import queue
 import threading
 from collections.abc import Iterable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
@@ -31,6 +33,7 @@ from rewrite.face.detect import Detection, FaceDetector
 from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS, lip_geometry, mouth_appearance
 from rewrite.face.mesh import FaceMesh, Roi, roi_from_detection, roi_from_landmarks
 from rewrite.face.smooth import smooth_runs
+from rewrite.media import VideoReader
 from rewrite.progress import ProgressFn, report
 
 PRESENCE_THRESHOLD = 0.5
@@ -335,14 +338,27 @@ class FaceFollower:
         return (min(near, key=lambda f: float(np.linalg.norm(f.centre - self._last_centre))) if near else None,
                 bool(faces))
 
-    def step(self, frame: np.ndarray) -> tuple[Status, np.ndarray | None, float]:
-        """Landmarks of the followed face in one frame, with the frame's status and mesh score."""
+    @property
+    def roi(self) -> Roi | None:
+        """The crop predicted for the next frame (None: it starts with detection)."""
+        return self._roi
+
+    def step(self, frame: np.ndarray, guess: tuple[Roi, np.ndarray, float] | None = None
+             ) -> tuple[Status, np.ndarray | None, float]:
+        """Landmarks of the followed face in one frame, with the frame's status and mesh score.
+
+        ``guess`` is the mesh already run on this frame with an earlier crop ``(roi, landmarks,
+        presence)``; it is used if that crop is nearly the one predicted now (see :func:`follow`).
+        """
         cut = self.cuts.is_cut(frame)
         if cut or self._missing >= self._forget_after:
             self._roi, self._last_centre, self._missing = None, None, 0
         landmarks, presence, others = None, 0.0, False
         if self._roi is not None:
-            landmarks, presence = self.mesh.run(frame, self._roi)
+            if guess is not None and similar_rois(guess[0], self._roi):
+                landmarks, presence = guess[1], guess[2]
+            else:
+                landmarks, presence = self.mesh.run(frame, self._roi)
         if presence < PRESENCE_THRESHOLD:
             face, others = self._find(frame, new_shot=self._last_centre is None)
             landmarks, presence = self.mesh.run(frame, roi_from_detection(face)) if face is not None else (None, 0.0)
@@ -365,13 +381,28 @@ class FaceFollower:
         return Status.OK, landmarks, presence
 
 
+def similar_rois(a: Roi, b: Roi, tolerance: float = 0.05) -> bool:
+    """Whether two crops differ by less than ``tolerance`` of their size (and 3 degrees)."""
+    return (math.hypot(a.cx - b.cx, a.cy - b.cy) < tolerance * b.size and abs(a.size / b.size - 1) < tolerance
+            and abs(a.angle - b.angle) < math.radians(3))
+
+
 def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto", frame_count: int = 0,
            progress: ProgressFn | None = None, progress_share: float = 1.0) -> RawTrack:
-    """Pass 1: raw landmarks, status, mesh score, teeth height and lip contrast of every frame."""
+    """Pass 1: raw landmarks, status, mesh score, teeth height and lip contrast of every frame.
+
+    Frames go in pairs so the two CPU cores share the mesh: while this thread runs frame t, a
+    helper thread runs frame t+1 on the crop predicted from frame t-1 (the mesh tolerates that:
+    its crop is 1.5 times the face). Frame t+1 keeps that result when frame t predicts nearly the
+    same crop, and is run again otherwise (after a cut, a re-detection, a fast move). The outcome
+    depends only on the frames, not on thread timing.
+    """
     follower = FaceFollower(person, forget_after=max(1, round(fps)))
+    helper = FaceMesh()
     statuses, landmark_rows, scores, teeth, contrast = [], [], [], [], []
-    for index, frame in enumerate(frames):
-        status, landmarks, score = follower.step(frame)
+
+    def record(frame: np.ndarray, result: tuple[Status, np.ndarray | None, float]) -> None:
+        status, landmarks, score = result
         statuses.append(status)
         scores.append(score)
         if landmarks is None:
@@ -384,8 +415,20 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
             appearance = mouth_appearance(reference.mouth_image(frame, matrix), reference.apply(matrix, landmarks))
             teeth.append(appearance[0])
             contrast.append(appearance[1])
-        if frame_count and index % 25 == 0:
-            report(progress, "track", progress_share * index / frame_count)
+        if frame_count and len(statuses) % 25 == 0:
+            report(progress, "track", progress_share * len(statuses) / frame_count)
+
+    with ThreadPoolExecutor(max_workers=1) as pool:
+        iterator = iter(frames)
+        for frame in iterator:
+            following = next(iterator, None)
+            ahead = None
+            if following is not None and follower.roi is not None:
+                ahead = (follower.roi, pool.submit(helper.run, following, follower.roi))
+            record(frame, follower.step(frame))
+            if following is not None:
+                guess = (ahead[0], *ahead[1].result()) if ahead is not None else None
+                record(following, follower.step(following, guess))
     n = len(statuses)
     return RawTrack(status=np.array(statuses, np.uint8), landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
                     score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64),
@@ -488,6 +531,23 @@ def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarra
                 worker.join(0.01)
 
 
+@contextmanager
+def single_threaded_opencv() -> Iterator[None]:
+    """Run OpenCV on one thread inside the block (restored after).
+
+    The small mesh network gains nothing from OpenCV's own threads (measured: slightly slower),
+    while :func:`follow` and :func:`prefetch` already keep both cores busy with a second mesh
+    and the decoder; OpenCV's worker threads would only compete with them. The setting is
+    process-wide, so other threads' OpenCV calls run single-threaded meanwhile.
+    """
+    previous = cv2.getNumThreads()
+    cv2.setNumThreads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(previous)
+
+
 def describe_ranges(ranges: list[tuple[int, int, Status]], limit: int = 6) -> str:
     """``"frames 0-74 (NO_FACE), 80 (PROFILE)"`` for the first ``limit`` ranges."""
     parts = [(f"{a}-{b}" if b > a else f"{a}") + f" ({s.name.lower().replace('_', ' ')})" for a, b, s in ranges[:limit]]
@@ -518,23 +578,22 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
     rewrite.errors.MediaError
         The file cannot be read as video.
     """
-    from rewrite.media import VideoReader
-
     if isinstance(person, str):
         person = parse_person(person)
     share = 0.8 if mouth_images is not None else 1.0
     report(progress, "track", 0.0)
-    with VideoReader(path) as reader:
-        raw = follow(prefetch(reader), reader.fps, person=person, frame_count=reader.frame_count,
-                     progress=progress, progress_share=share)
-        fps, width, height = reader.fps, reader.width, reader.height
-    track = finish(raw, fps, width, height)
-    if not track.present.any():
-        raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
-                          f"({describe_ranges(track.unusable_ranges())}); give footage where the speaker's "
-                          "face is visible and roughly frontal")
-    if mouth_images is not None:
+    with single_threaded_opencv():
         with VideoReader(path) as reader:
-            write_mouth_images(prefetch(reader), track, mouth_images, progress=progress, progress_start=share)
+            raw = follow(prefetch(reader), reader.fps, person=person, frame_count=reader.frame_count,
+                         progress=progress, progress_share=share)
+            fps, width, height = reader.fps, reader.width, reader.height
+        track = finish(raw, fps, width, height)
+        if not track.present.any():
+            raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
+                              f"({describe_ranges(track.unusable_ranges())}); give footage where the speaker's "
+                              "face is visible and roughly frontal")
+        if mouth_images is not None:
+            with VideoReader(path) as reader:
+                write_mouth_images(prefetch(reader), track, mouth_images, progress=progress, progress_start=share)
     report(progress, "track", 1.0)
     return track
