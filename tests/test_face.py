@@ -190,6 +190,11 @@ def test_mouth_images_are_written_memory_mappable(tmp_path):
     centre = mouths[0][40:70, 60:116].astype(np.float32)
     lab = cv2.cvtColor(centre.astype(np.uint8), cv2.COLOR_BGR2LAB)
     assert np.median(lab[..., 1]) > 135  # reddish lips at the centre of the box
+    frames = frames_of("bgwb7a")
+    for i in (0, 30):  # as warping the frame with the final M directly (the raw M's differ by 2-3 levels)
+        direct = reference.mouth_image(frames[i], track.to_reference[i].astype(np.float64)).astype(int)
+        assert np.abs(direct[3:-3, 3:-3] - mouths[i][3:-3, 3:-3]).mean() < 0.8
+    assert list(tmp_path.iterdir()) == [out]  # no scratch file left behind
 
 
 # --- composed inputs ----------------------------------------------------------------------------

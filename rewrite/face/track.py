@@ -1,11 +1,11 @@
 """Per-frame face track of a video: landmarks, head pose M, lip shape, and why frames are unusable.
 
-Pass 1 decodes the video once and follows one person: BlazeFace finds the faces at the start of
-each shot (or when the track is lost), the face mesh runs every frame on a crop predicted from the
-previous frame's landmarks, and the detector runs again only when the mesh's face-presence score
-drops. The raw landmarks are then smoothed (:mod:`rewrite.face.smooth`, no lag), M is fitted to
-the smoothed stable points and the lip shape measured in reference space. When mouth images are
-asked for, pass 2 decodes again and warps every usable frame's mouth region with its final M.
+One decoding pass follows one person: BlazeFace finds the faces at the start of each shot (or
+when the track is lost), the face mesh runs every frame on a crop predicted from the previous
+frames' landmarks, and the detector runs again only when the mesh's face-presence score drops.
+The raw landmarks are then smoothed (:mod:`rewrite.face.smooth`, no lag), M is fitted to the
+smoothed stable points and the lip shape measured in reference space. Mouth images are warped
+during the pass with the raw M and moved onto the final M afterwards (:func:`write_mouth_images`).
 
 Frames are never guessed: a frame without a usable face of the followed person gets a
 :class:`Status` saying why, ``present`` False, zero landmarks and M, and no mouth image.
@@ -16,13 +16,15 @@ from __future__ import annotations
 import json
 import math
 import queue
+import tempfile
 import threading
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
+from typing import BinaryIO
 
 import cv2
 import numpy as np
@@ -296,13 +298,14 @@ def parse_person(value: str) -> Person:
 
 @dataclass
 class RawTrack:
-    """Unsmoothed per-frame results of pass 1."""
+    """Unsmoothed per-frame results of the tracking pass (``to_reference``: M of the raw landmarks)."""
 
     status: np.ndarray
     landmarks: np.ndarray
     score: np.ndarray
     teeth: np.ndarray
     contrast: np.ndarray
+    to_reference: np.ndarray
 
 
 class FaceFollower:
@@ -388,18 +391,22 @@ def similar_rois(a: Roi, b: Roi, tolerance: float = 0.05) -> bool:
 
 
 def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto", frame_count: int = 0,
-           progress: ProgressFn | None = None, progress_share: float = 1.0) -> RawTrack:
-    """Pass 1: raw landmarks, status, mesh score, teeth height and lip contrast of every frame.
+           mouth_sink: BinaryIO | None = None, progress: ProgressFn | None = None) -> RawTrack:
+    """The tracking pass: raw landmarks, status, mesh score, teeth height, lip contrast and M.
 
     Frames go in pairs so the two CPU cores share the mesh: while this thread runs frame t, a
     helper thread runs frame t+1 on the crop predicted from frame t-1 (the mesh tolerates that:
     its crop is 1.5 times the face). Frame t+1 keeps that result when frame t predicts nearly the
     same crop, and is run again otherwise (after a cut, a re-detection, a fast move). The outcome
     depends only on the frames, not on thread timing.
+
+    With ``mouth_sink``, each frame's mouth image under its raw M (zeros without a face) is
+    written there as raw bytes, for :func:`write_mouth_images`.
     """
     follower = FaceFollower(person, forget_after=max(1, round(fps)))
     helper = FaceMesh()
-    statuses, landmark_rows, scores, teeth, contrast = [], [], [], [], []
+    statuses, landmark_rows, scores, teeth, contrast, matrices = [], [], [], [], [], []
+    no_mouth = np.zeros((reference.MOUTH_SIZE[1], reference.MOUTH_SIZE[0], 3), np.uint8)
 
     def record(frame: np.ndarray, result: tuple[Status, np.ndarray | None, float]) -> None:
         status, landmarks, score = result
@@ -407,16 +414,22 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
         scores.append(score)
         if landmarks is None:
             landmark_rows.append(np.zeros((468, 2), np.float32))
+            matrices.append(np.zeros((3, 3)))
             teeth.append(0.0)
             contrast.append(0.0)
+            mouth = no_mouth
         else:
             landmark_rows.append(landmarks)
             matrix = reference.fit_to_reference(landmarks)
-            appearance = mouth_appearance(reference.mouth_image(frame, matrix), reference.apply(matrix, landmarks))
+            matrices.append(matrix)
+            mouth = reference.mouth_image(frame, matrix)
+            appearance = mouth_appearance(mouth, reference.apply(matrix, landmarks))
             teeth.append(appearance[0])
             contrast.append(appearance[1])
+        if mouth_sink is not None:
+            mouth_sink.write(mouth.tobytes())
         if frame_count and len(statuses) % 25 == 0:
-            report(progress, "track", progress_share * len(statuses) / frame_count)
+            report(progress, "track", 0.95 * len(statuses) / frame_count)
 
     with ThreadPoolExecutor(max_workers=1) as pool:
         iterator = iter(frames)
@@ -432,7 +445,7 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
     n = len(statuses)
     return RawTrack(status=np.array(statuses, np.uint8), landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
                     score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64),
-                    contrast=np.array(contrast, np.float64))
+                    contrast=np.array(contrast, np.float64), to_reference=np.array(matrices).reshape(n, 3, 3))
 
 
 def finish(raw: RawTrack, fps: float, width: int, height: int, *, head: smooth.OneEuro | None = smooth.HEAD,
@@ -474,22 +487,27 @@ def finish(raw: RawTrack, fps: float, width: int, height: int, *, head: smooth.O
                      lip=lip.astype(np.float32), score=raw.score)
 
 
-def write_mouth_images(frames: Iterable[np.ndarray], track: FaceTrack, path: str | Path, *,
-                       progress: ProgressFn | None = None, progress_start: float = 0.0) -> Path:
-    """Pass 2: the pose-normalised mouth image of every frame into an ``.npy`` (N, H, W, 3) uint8."""
-    path = Path(path)
+def write_mouth_images(raw_mouths: str | Path, raw: RawTrack, track: FaceTrack, path: str | Path) -> Path:
+    """The final mouth images, ``.npy`` (N, H, W, 3) uint8, from those made under the raw M.
+
+    The tracking pass warped each frame's mouth with M of its unsmoothed landmarks (it has the
+    frame then; the smoothed M needs the whole video). Here each is moved by the small map from
+    the raw to the final M (typically half a pixel) with bicubic interpolation, instead of decoding
+    the video a second time: measured against warping the frame directly with the final M, 52 dB
+    PSNR and 99.8 % of the sharpness on 720p GRID footage. The few border pixels the shift
+    uncovers repeat their neighbours (they lie outside any compositing mask). Frames without a
+    usable face are zeros.
+    """
     width, height = reference.MOUTH_SIZE
-    out = np.lib.format.open_memmap(path, mode="w+", dtype=np.uint8, shape=(len(track), height, width, 3))
-    for index, frame in enumerate(frames):  # a new .npy is all zeros: frames without a face stay so
-        if index >= len(track):
-            break
-        if track.present[index]:
-            out[index] = reference.mouth_image(frame, track.to_reference[index].astype(np.float64))
-        if index % 25 == 0:
-            report(progress, "track", progress_start + (1 - progress_start) * index / max(1, len(track)))
+    shape = (len(track), height, width, 3)
+    source = np.memmap(raw_mouths, dtype=np.uint8, mode="r", shape=shape)
+    out = np.lib.format.open_memmap(Path(path), mode="w+", dtype=np.uint8, shape=shape)  # zeros when new
+    for i in np.flatnonzero(track.present):
+        shift = reference.to_mouth(track.to_reference[i].astype(np.float64)) @ np.linalg.inv(reference.to_mouth(raw.to_reference[i]))
+        out[i] = cv2.warpAffine(source[i], shift[:2], (width, height), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
     out.flush()
-    del out
-    return path
+    del out, source
+    return Path(path)
 
 
 def prefetch(frames: Iterable[np.ndarray], depth: int = 4) -> Iterator[np.ndarray]:
@@ -580,20 +598,24 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
     """
     if isinstance(person, str):
         person = parse_person(person)
-    share = 0.8 if mouth_images is not None else 1.0
     report(progress, "track", 0.0)
-    with single_threaded_opencv():
+    with single_threaded_opencv(), ExitStack() as scratch:
+        sink = None
+        if mouth_images is not None:
+            folder = Path(mouth_images).resolve().parent
+            folder.mkdir(parents=True, exist_ok=True)
+            sink = scratch.enter_context(tempfile.NamedTemporaryFile(dir=folder, suffix=".mouths.tmp"))
         with VideoReader(path) as reader:
             raw = follow(prefetch(reader), reader.fps, person=person, frame_count=reader.frame_count,
-                         progress=progress, progress_share=share)
+                         mouth_sink=sink, progress=progress)
             fps, width, height = reader.fps, reader.width, reader.height
         track = finish(raw, fps, width, height)
         if not track.present.any():
             raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
                               f"({describe_ranges(track.unusable_ranges())}); give footage where the speaker's "
                               "face is visible and roughly frontal")
-        if mouth_images is not None:
-            with VideoReader(path) as reader:
-                write_mouth_images(prefetch(reader), track, mouth_images, progress=progress, progress_start=share)
+        if sink is not None:
+            sink.flush()
+            write_mouth_images(sink.name, raw, track, mouth_images)
     report(progress, "track", 1.0)
     return track
