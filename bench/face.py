@@ -7,8 +7,8 @@ a presenter), each ``--clips`` clips long. Then, in one run, alternating the con
 shared machine's load hits them alike:
 
 - ``ffmpeg``: the bundled ffmpeg binary decoding to raw BGR24 into /dev/null;
-- ``track``: :func:`rewrite.face.track_video` (decode + detection/mesh/M/lip, pass 1 only);
-- ``track+mouths``: the same writing the mouth images (what the subject build runs, two passes).
+- ``track``: :func:`rewrite.face.track_video` (decode + detection, mesh, smoothing, M, lip shape);
+- ``track+mouths``: the same writing the mouth images (what the subject build runs).
 
 Prints frames/s and the ratio to ffmpeg. Goals: track >= 150 fps at 360x288, >= 60 fps at 1280x720.
 
