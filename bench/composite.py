@@ -36,6 +36,7 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import resource
 import subprocess
 import sys
 import tempfile
@@ -212,9 +213,10 @@ def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path)
 def make_background(ids: list[str], size: tuple[int, int], seconds: float, out: Path) -> int:
     """Join GRID clips (scaled and letterboxed to ``size``) into ``seconds`` of background; returns frames."""
     width, height = size
+    target = int(round(seconds * 25))
     written = 0
     with VideoWriter(out, 25, width, height) as writer:
-        while written < seconds * 25:
+        while written < target:
             for clip in ids:
                 with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
                     for frame in reader:
@@ -225,33 +227,38 @@ def make_background(ids: list[str], size: tuple[int, int], seconds: float, out: 
                         writer.write(cv2.copyMakeBorder(big, top, height - h - top, left, width - w - left,
                                                         cv2.BORDER_REPLICATE))
                         written += 1
-                if written >= seconds * 25:
-                    break
+                        if written == target:
+                            return written
     return written
 
 
-def time_ffmpeg(path: Path, out: Path) -> float:
-    start = time.perf_counter()
+def timed(run) -> tuple[float, float]:
+    """``(wall seconds, CPU seconds)`` of ``run()``: this process's threads plus waited-for children."""
+    def cpu() -> float:
+        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+        return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+    wall, used = time.perf_counter(), cpu()
+    run()
+    return time.perf_counter() - wall, cpu() - used
+
+
+def run_ffmpeg(path: Path, out: Path) -> None:
     subprocess.run([FFMPEG, "-loglevel", "error", "-y", "-i", str(path), "-an", "-c:v", "libx264", "-preset",
                     DEFAULT_PRESET, "-crf", str(DEFAULT_CRF), "-pix_fmt", "yuv420p", str(out)], check=True)
-    return time.perf_counter() - start
 
 
-def time_passthrough(path: Path, out: Path) -> float:
-    start = time.perf_counter()
+def run_passthrough(path: Path, out: Path) -> None:
     with VideoReader(path) as reader, VideoWriter(out, reader.fps, reader.width, reader.height) as writer:
         for frame in reader:
             writer.write(frame)
-    return time.perf_counter() - start
 
 
-def time_render(background: Background, library, sources, weights, out: Path) -> float:
+def run_render(background: Background, library, sources, weights, out: Path) -> None:
     track = background.footage.track
-    start = time.perf_counter()
     with VideoWriter(out, track.fps, track.width, track.height) as writer:
         for _, result, _ in render_frames(background, library, sources, weights, keep_original=False):
             writer.write(result)
-    return time.perf_counter() - start
 
 
 def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work: Path) -> list[dict]:
@@ -267,16 +274,21 @@ def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work:
         weights = np.tile(np.array([[0.7, 0.3]], np.float32), (n, 1))
         library = subject_library(subject, tracks, sources)
         background = Background(footage, np.arange(n))
-        times = {"ffmpeg": [], "passthrough": [], "render": []}
-        for _ in range(repeats):
-            times["ffmpeg"].append(time_ffmpeg(path, work / "ffmpeg.mp4"))
-            times["passthrough"].append(time_passthrough(path, work / "pass.mp4"))
-            times["render"].append(time_render(background, library, sources, weights, work / "render.mp4"))
-        best = {name: min(values) for name, values in times.items()}
+        times: dict[str, list[tuple[float, float]]] = {"ffmpeg": [], "passthrough": [], "render": []}
+        contenders = {"ffmpeg": lambda: run_ffmpeg(path, work / "ffmpeg.mp4"),
+                      "passthrough": lambda: run_passthrough(path, work / "pass.mp4"),
+                      "render": lambda: run_render(background, library, sources, weights, work / "render.mp4")}
+        for repeat in range(repeats):  # alternate the order, so drifting load hits all alike
+            for name in (list(contenders) if repeat % 2 == 0 else list(contenders)[::-1]):
+                times[name].append(timed(contenders[name]))
+        wall = {name: min(w for w, _ in values) for name, values in times.items()}
+        cpu = {name: float(np.median([c for _, c in values])) for name, values in times.items()}
         rows.append({"size": f"{size[0]}x{size[1]}", "frames": n,
-                     **{f"{name}_fps": round(n / t, 1) for name, t in best.items()},
-                     "render_vs_ffmpeg": round(best["ffmpeg"] / best["render"], 2),
-                     "render_vs_passthrough": round(best["passthrough"] / best["render"], 2)})
+                     **{f"{name}_fps": round(n / t, 1) for name, t in wall.items()},
+                     **{f"{name}_cpu_ms": round(1000 * c / n, 2) for name, c in cpu.items()},
+                     "render_vs_ffmpeg": round(wall["ffmpeg"] / wall["render"], 2),
+                     "render_vs_passthrough": round(wall["passthrough"] / wall["render"], 2),
+                     "render_cpu_vs_ffmpeg": round(cpu["ffmpeg"] / cpu["render"], 2)})
         print(f"  speed {size}: {rows[-1]}", file=sys.stderr)
     return rows
 
@@ -288,6 +300,7 @@ def main() -> int:
     parser.add_argument("--speed-seconds", type=float, default=8.0)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cache-dir", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-bench-subjects")
+    parser.add_argument("--parts", default="quality,speed", help="comma-separated: quality, speed")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
 
@@ -301,25 +314,43 @@ def main() -> int:
     print(f"subject of {len(train)} clips ready in {time.perf_counter() - started:.0f} s", file=sys.stderr)
     with tempfile.TemporaryDirectory(prefix="rewrite-bench-composite-") as tmp:
         work = Path(tmp)
-        figures = {"quality": quality(subject, held, text, work),
-                   "speed": speed(subject, held[:4], args.speed_seconds, args.repeats, work)}
+        parts = set(args.parts.split(","))
+        figures = {"quality": quality(subject, held, text, work) if "quality" in parts else {},
+                   "speed": speed(subject, held[:4], args.speed_seconds, args.repeats, work) if "speed" in parts else []}
 
-    print(f"\nQuality: {len(held)} held-out GRID clips re-rendered into themselves; subject of {len(train)} training clips\n")
-    print("| mouths | compositor | PSNR mouth (dB) | SSIM mouth | seam (1 = invisible) | flicker (background) |")
-    print("| --- | --- | ---: | ---: | ---: | ---: |")
-    for name, row in figures["quality"].items():
-        source, compositor = name.split("/")
-        print(f"| {source} | {compositor} | {row['psnr']:.2f} | {row['ssim']:.3f} | {row['seam']:.2f} | "
-              f"{row['flicker']:.2f} ({row['flicker_background']:.2f}) |")
-    print("\nSpeed (best of repeats, frames/s; ratios measured side by side in this run)\n")
-    print("| size | frames | ffmpeg decode+encode | our reader+writer | render | render / ffmpeg | render / passthrough |")
-    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: |")
-    for row in figures["speed"]:
-        print(f"| {row['size']} | {row['frames']} | {row['ffmpeg_fps']} | {row['passthrough_fps']} | "
-              f"{row['render_fps']} | {row['render_vs_ffmpeg']} | {row['render_vs_passthrough']} |")
+    if figures["quality"]:
+        print_quality(figures["quality"], len(held), len(train))
+    if figures["speed"]:
+        print_speed(figures["speed"])
     if args.json:
         args.json.write_text(json.dumps(figures, indent=1) + "\n")
     return 0
+
+
+def print_quality(rows: dict[str, dict[str, float]], n_held: int, n_train: int) -> None:
+    print(f"\nQuality: {n_held} held-out GRID clips re-rendered into themselves; subject of {n_train} training clips\n")
+    print("| mouths | compositor | PSNR mouth (dB) | SSIM mouth | seam (1 = invisible) | flicker (background) |")
+    print("| --- | --- | ---: | ---: | ---: | ---: |")
+    for name, row in rows.items():
+        source, compositor = name.split("/")
+        print(f"| {source} | {compositor} | {row['psnr']:.2f} | {row['ssim']:.3f} | {row['seam']:.2f} | "
+              f"{row['flicker']:.2f} ({row['flicker_background']:.2f}) |")
+
+
+def print_speed(rows: list[dict]) -> None:
+    print("\nSpeed (frames/s: best of the repeats; CPU ms/frame: median, all threads and child processes)\n")
+    print("| size | frames | contender | frames/s | CPU ms/frame | one idle core: 1000 / CPU ms |")
+    print("| --- | ---: | --- | ---: | ---: | ---: |")
+    names = {"ffmpeg": "ffmpeg CLI decode + encode", "passthrough": "our reader + writer",
+             "render": "render (decode + composite + encode)"}
+    for row in rows:
+        for name, label in names.items():
+            cpu = row[f"{name}_cpu_ms"]
+            print(f"| {row['size']} | {row['frames']} | {label} | {row[f'{name}_fps']} | {cpu} | {1000 / cpu:.0f} |")
+    print("\n| size | render / ffmpeg (wall) | render / passthrough (wall) | ffmpeg CPU / render CPU |")
+    print("| --- | ---: | ---: | ---: |")
+    for row in rows:
+        print(f"| {row['size']} | {row['render_vs_ffmpeg']} | {row['render_vs_passthrough']} | {row['render_cpu_vs_ffmpeg']} |")
 
 
 if __name__ == "__main__":

@@ -22,7 +22,7 @@ import cv2
 import numpy as np
 
 from rewrite.composite import color, mask, warp
-from rewrite.face.reference import MOUTH_SIZE, apply, to_mouth
+from rewrite.face.reference import MOUTH_SIZE, to_mouth
 
 
 @dataclass(frozen=True)
@@ -39,8 +39,19 @@ def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
 
 
 def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
-    """A frame's landmarks (image pixels) carried into mouth-image pixels."""
-    return apply(to_mouth(to_reference.astype(np.float64)), landmarks).astype(np.float32)
+    """Landmarks (image pixels) carried into mouth-image pixels: one frame, or a stack of frames.
+
+    Parameters
+    ----------
+    to_reference : float[..., 3, 3]
+        The frames' M (must be invertible: frames with a face).
+    landmarks : float[..., P, 2]
+    """
+    matrix = to_mouth(np.eye(3)) @ np.asarray(to_reference, np.float64)
+    points = np.asarray(landmarks, np.float64)
+    mapped = np.einsum("...ij,...pj->...pi", matrix[..., :2, :2], points) + matrix[..., None, :2, 2]
+    w = np.einsum("...j,...pj->...p", matrix[..., 2, :2], points) + matrix[..., None, 2, 2]
+    return (mapped / w[..., None]).astype(np.float32)
 
 
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,

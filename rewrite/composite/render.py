@@ -114,9 +114,9 @@ def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequ
 
 
 def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """:func:`landmarks_in_mouth` of the frames with a face, zeros elsewhere."""
     out = np.zeros(landmarks.shape, np.float32)
-    for i in np.flatnonzero(present):
-        out[i] = landmarks_in_mouth(to_reference[i], landmarks[i])
+    out[present] = landmarks_in_mouth(to_reference[present], landmarks[present])
     return out
 
 
