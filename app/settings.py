@@ -53,6 +53,8 @@ class Settings(BaseSettings):
     lease_seconds: float = Field(30.0, gt=0, description="a running job whose worker is silent this long is re-queued")
     sweep_seconds: float = Field(10.0, gt=0, description="how often workers look for expired leases and lost messages")
     max_attempts: int = Field(3, ge=1, description="runs of a job (worker crashes) before it fails")
+    log_level: str = Field("INFO", description="worker log level (DEBUG, INFO, WARNING, ERROR)")
+    worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
     webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")

@@ -204,9 +204,12 @@ class Worker:
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
         pipeline.build_subject(videos, work / "subject", transcripts=transcripts, progress=run.progress)
         report_file = work / "subject" / "report.json"
-        report = json.loads(report_file.read_text()) if report_file.exists() else None
-        artifacts = {"report.json": "subject/report.json"} if report is not None else {}
-        return artifacts, "subject", report
+        if not report_file.exists():
+            return {}, "subject", None
+        # The client's copy names the client's files, not ours (warnings cite the footage).
+        report = self._public_json(run, json.loads(report_file.read_text(encoding="utf-8")))
+        (work / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
+        return {"report.json": "report.json"}, "subject", report
 
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
         from rewrite import pipeline
@@ -232,6 +235,9 @@ class Worker:
             if not path.resolve().is_relative_to(work.resolve()):
                 (work / "artifacts").mkdir(exist_ok=True)
                 path = Path(shutil.move(path, work / "artifacts" / name))
+            if path.suffix == ".json":  # reports may cite our paths (e.g. the subject directory)
+                report = self._public_json(run, json.loads(path.read_text(encoding="utf-8")))
+                path.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
             artifacts[name] = os.path.relpath(path, work)
         return artifacts, None, None
 
@@ -249,6 +255,16 @@ class Worker:
             return repr(named[stem]) if stem in named else Path(match.group(0)).name
 
         return re.sub(re.escape(data) + r"/[^\s:'\"]*", rename, message)
+
+    def _public_json(self, run: Run, value: Any) -> Any:
+        """:meth:`_public` applied to every string of a JSON document."""
+        if isinstance(value, str):
+            return self._public(run, value)
+        if isinstance(value, list):
+            return [self._public_json(run, item) for item in value]
+        if isinstance(value, dict):
+            return {key: self._public_json(run, item) for key, item in value.items()}
+        return value
 
     # --- background threads --------------------------------------------------------------------
 
@@ -354,9 +370,15 @@ def _text(path: Path) -> str | None:
 
 def main() -> None:
     """Entry point of a worker process (``rewrite worker``; ``rewrite serve`` starts several)."""
-    logging.basicConfig(level=os.environ.get("REWRITE_LOG_LEVEL", "INFO"),
+    settings = Settings()
+    logging.basicConfig(level=settings.log_level.upper(),
                         format="%(asctime)s %(levelname)s %(name)s[%(process)d]: %(message)s")
-    Worker(Settings()).serve()
+    os.nice(settings.worker_nice)
+    Worker(settings).serve()
+    # Everything is in the store and the data dir by now; skip the interpreter's finalisation of
+    # the numeric libraries, which takes seconds and would delay a restart or a scale-down.
+    logging.shutdown()
+    os._exit(0)
 
 
 if __name__ == "__main__":

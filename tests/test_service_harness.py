@@ -27,7 +27,7 @@ from rewrite.resources import sample_dir
 
 REWRITE = str(Path(sys.executable).with_name("rewrite"))
 SAMPLE = sample_dir() / "grid_s1"
-SUBJECT_CLIPS = ("bgwb7a", "praxzp", "lbaq5s", "swih6n")  # 12 s of footage, varied words
+SUBJECT_CLIPS = ("bgwb7a", "praxzp", "lbaq5s")  # 9 s of footage: small, still every test's words
 HELD_OUT = ("bbaf2n", "bbbm3a", "bgan4n", "bbws9s")
 KEY_A = "key-a-" + secrets.token_hex(8)
 KEY_B = "key-b-" + secrets.token_hex(8)
@@ -142,8 +142,9 @@ class Service:
         return {**os.environ, **TEST_SETTINGS, **self.backend.env, "REWRITE_DATA_DIR": str(self.data_dir)}
 
     def _spawn(self, *args: str) -> subprocess.Popen[bytes]:
-        log = (self.data_dir.parent / "service.log").open("ab")
-        return subprocess.Popen([REWRITE, *args], env=self.env(), stdout=log, stderr=subprocess.STDOUT)
+        self.data_dir.parent.mkdir(parents=True, exist_ok=True)
+        with (self.data_dir.parent / "service.log").open("ab") as log:
+            return subprocess.Popen([REWRITE, *args], env=self.env(), stdout=log, stderr=subprocess.STDOUT)
 
     def start(self) -> Service:
         self.start_api()

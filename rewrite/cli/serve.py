@@ -96,7 +96,9 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
         pass
     finally:
         supervisor.stop()
-    return 0
+    # As for workers (app.worker.main): all state is stored; skip seconds of library finalisation.
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _exit_quietly(signum: int, _frame: object) -> None:

@@ -1,0 +1,156 @@
+"""The job service under load (issue 7): many real dub jobs submitted from many threads to two
+workers, on the embedded backend (SQLite + SqliteHuey) and on Redis + PostgreSQL, side by side
+in one run.
+
+Per backend: all jobs complete, none lost or duplicated (checked in the job store: every job
+ran exactly once and has exactly one output); wall time and throughput; the latency of status
+calls (``GET /v1/jobs/{id}``) seen by the clients with the workers idle and under load, and their
+ratio; the server-side p99 from ``/metrics``.
+
+    .venv/bin/python bench/service.py [--jobs 200] [--threads 20] [--backends embedded,redis+postgres]
+
+Needs the local Redis and PostgreSQL (``.ci/services``) for the second backend. Uses the
+bundled sample (a 3-clip subject, held-out clips as the new audio), not ``../shared``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+import tempfile
+import threading
+import time
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from test_service_harness import (HELD_OUT, KEY_A, SUBJECT_CLIPS, running_service,  # noqa: E402
+                                  transcript, video)
+
+from rewrite.client import Client  # noqa: E402
+
+STATUS_ROUTE = 'route="/v1/jobs/{job_id}"'
+
+
+def percentiles(samples: list[float]) -> tuple[float, float]:
+    """(p50, p99) in milliseconds."""
+    values = np.asarray(samples) * 1000
+    return float(np.percentile(values, 50)), float(np.percentile(values, 99))
+
+
+def poll_statuses(url: str, job_ids: list[str], until_done: bool, seconds: float,
+                  latencies: list[float], lock: threading.Lock) -> None:
+    """One client thread: GET each job's status in turn, every 0.5 s per job."""
+    with Client(url, KEY_A) as client:
+        pending = list(job_ids)
+        deadline = time.monotonic() + seconds
+        while pending and (until_done or time.monotonic() < deadline):
+            for job_id in list(pending):
+                start = time.perf_counter()
+                state = client.jobs.get(job_id).state
+                elapsed = time.perf_counter() - start
+                with lock:
+                    latencies.append(elapsed)
+                if until_done and state in ("succeeded", "failed", "canceled"):
+                    pending.remove(job_id)
+            time.sleep(0.5)
+
+
+def server_p99(metrics: str) -> float:
+    """Upper bound (ms) of the histogram bucket holding the 99th percentile of status calls."""
+    buckets = []
+    for line in metrics.splitlines():
+        if line.startswith("rewrite_http_request_duration_seconds_bucket") and STATUS_ROUTE in line \
+                and 'method="GET"' in line:
+            bound = re.search(r'le="([^"]+)"', line).group(1)
+            buckets.append((float(bound), float(line.rsplit(" ", 1)[1])))
+    buckets.sort()
+    total = buckets[-1][1]
+    return next(bound for bound, count in buckets if count >= 0.99 * total) * 1000
+
+
+def run_backend(name: str, jobs: int, threads: int, root: Path) -> dict:
+    with running_service(name, root) as service:
+        client = Client(service.url, KEY_A)
+        subject = client.subjects.create([video(c) for c in SUBJECT_CLIPS], [transcript(c) for c in SUBJECT_CLIPS])
+        subject = client.subjects.wait(subject.id)
+        assert subject.ready, subject.job.error
+        warm = [client.jobs.create(subject.id, video(HELD_OUT[i]), transcript(HELD_OUT[i])) for i in range(2)]
+        for job in warm:  # one dub per worker first: the first job of a process loads the libraries
+            assert client.jobs.wait(job.id).state == "succeeded"
+        lock = threading.Lock()
+        idle: list[float] = []
+        with ThreadPoolExecutor(threads) as pool:
+            for _ in range(threads):
+                pool.submit(poll_statuses, service.url, [warm[0].id], False, 10.0, idle, lock)
+        loaded: list[float] = []
+        submits: list[float] = []
+
+        def submit_and_follow(thread: int) -> list[str]:
+            ids = []
+            with Client(service.url, KEY_A) as own:
+                for k in range(jobs // threads):
+                    clip = HELD_OUT[(thread + k) % len(HELD_OUT)]
+                    start = time.perf_counter()
+                    ids.append(own.jobs.create(subject.id, video(clip), transcript(clip),
+                                               idempotency_key=f"bench-{thread}-{k}").id)
+                    with lock:
+                        submits.append(time.perf_counter() - start)
+            poll_statuses(service.url, ids, True, 0.0, loaded, lock)
+            return ids
+
+        start = time.monotonic()
+        with ThreadPoolExecutor(threads) as pool:
+            ids = [job_id for chunk in pool.map(submit_and_follow, range(threads)) for job_id in chunk]
+        wall = time.monotonic() - start
+        rows = service.store().jobs_by_id(ids)
+        outputs = {job_id: sorted(p.name for p in (service.data_dir / "jobs" / job_id).iterdir()
+                                  if p.name != "input") for job_id in ids}
+        checks = {
+            "distinct": len(set(ids)) == len(ids) == len(rows),
+            "all succeeded": {row["state"] for row in rows.values()} == {"succeeded"},
+            "each ran once": {row["attempt"] for row in rows.values()} == {1},
+            "one output each": all(out == ["out-1"] for out in outputs.values()),
+        }
+        run_seconds = [row["finished_at"] - row["started_at"] for row in rows.values()]
+        metrics = client.request("GET", "/metrics").text
+        client.close()
+        return {"backend": name, "jobs": len(ids), "wall": wall, "checks": checks,
+                "idle": percentiles(idle), "loaded": percentiles(loaded), "submit": percentiles(submits),
+                "status_calls": len(loaded), "run_mean": float(np.mean(run_seconds)),
+                "server_p99": server_p99(metrics)}
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--jobs", type=int, default=200)
+    parser.add_argument("--threads", type=int, default=20)
+    parser.add_argument("--backends", default="embedded,redis+postgres")
+    args = parser.parse_args()
+    results = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for name in args.backends.split(","):
+            print(f"{name}: {args.jobs} jobs from {args.threads} threads, 2 workers ...", flush=True)
+            results.append(run_backend(name, args.jobs, args.threads, Path(tmp) / name.replace("+", "_")))
+    print()
+    print("| backend | jobs | all complete, none lost or duplicated | wall s | jobs/min | mean run s "
+          "| status p50 / p99 ms idle | under load | p99 ratio | server p99 ms | submit p99 ms |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    for r in results:
+        ok = "yes" if all(r["checks"].values()) else "NO: " + ", ".join(k for k, v in r["checks"].items() if not v)
+        print(f"| {r['backend']} | {r['jobs']} | {ok} | {r['wall']:.0f} | {60 * r['jobs'] / r['wall']:.1f} "
+              f"| {r['run_mean']:.2f} | {r['idle'][0]:.1f} / {r['idle'][1]:.1f} "
+              f"| {r['loaded'][0]:.1f} / {r['loaded'][1]:.1f} | {r['loaded'][1] / r['idle'][1]:.2f} "
+              f"| <= {r['server_p99']:.0f} | {r['submit'][1]:.0f} |")
+    if len(results) == 2:
+        a, b = results
+        print(f"\nthroughput {b['backend']} / {a['backend']}: {a['wall'] / b['wall']:.2f}; "
+              f"status p99 under load {b['backend']} / {a['backend']}: {b['loaded'][1] / a['loaded'][1]:.2f}")
+    return 0 if all(all(r["checks"].values()) for r in results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,107 @@
+"""Service configuration, start-up refusals, key rotation, and the job store's run fencing (on a
+real SQLite store), without starting a server."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from app.auth import KeyRing, owner_id
+from app.errors import ApiError
+from app.settings import ConfigError, Settings
+from app.store import FAILED, QUEUED, SUCCEEDED, Store, new_id
+from test_service_harness import REWRITE
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_docs_list_every_setting() -> None:
+    documented = set(re.findall(r"`(REWRITE_[A-Z_]+)`", (ROOT / "docs" / "service.md").read_text()))
+    assert {f"REWRITE_{name.upper()}" for name in Settings.model_fields} <= documented
+
+
+def test_urls_are_checked(tmp_path: Path) -> None:
+    assert Settings(data_dir=tmp_path).store_url == f"sqlite:///{tmp_path / 'jobs.sqlite3'}"
+    assert Settings(data_dir=tmp_path, database_url="postgresql://u@h/db").store_url == "postgresql+psycopg://u@h/db"
+    with pytest.raises(ConfigError, match="REWRITE_DATABASE_URL"):
+        _ = Settings(data_dir=tmp_path, database_url="mysql://x").store_url
+    from app.queue import JobQueue
+
+    with pytest.raises(ConfigError, match="REWRITE_QUEUE_URL"):
+        JobQueue(Settings(data_dir=tmp_path, queue_url="amqp://x"))
+
+
+def _serve(tmp_path: Path, *args: str, **env: str) -> subprocess.CompletedProcess[str]:
+    environment = {k: v for k, v in os.environ.items() if not k.startswith("REWRITE_")}
+    environment.update(REWRITE_DATA_DIR=str(tmp_path), **env)
+    return subprocess.run([REWRITE, "serve", "--workers", "0", *args], env=environment, capture_output=True,
+                          text=True, timeout=120)
+
+
+def test_serve_refuses_to_run_unprotected(tmp_path: Path) -> None:
+    no_keys = _serve(tmp_path)
+    assert no_keys.returncode == 2 and no_keys.stderr.startswith("rewrite: error: no API keys configured")
+    exposed = _serve(tmp_path, "--open", "--host", "0.0.0.0")
+    assert exposed.returncode == 2 and "loopback" in exposed.stderr and len(exposed.stderr.splitlines()) == 1
+
+
+def test_keys_file_is_reread_when_it_changes(tmp_path: Path) -> None:
+    keys = tmp_path / "keys"
+    keys.write_text("# team keys\nalpha\n")
+    ring = KeyRing(Settings(data_dir=tmp_path, api_keys_file=keys))
+    assert ring.owner("Bearer alpha") == owner_id("alpha")
+    with pytest.raises(ApiError):
+        ring.owner("Bearer beta")
+    time.sleep(0.01)
+    keys.write_text("beta\n")
+    os.utime(keys, (time.time() + 1, time.time() + 1))
+    assert ring.owner("Bearer beta") == owner_id("beta")
+    with pytest.raises(ApiError):  # revoked
+        ring.owner("Bearer alpha")
+
+
+def _store_with_queued_job(tmp_path: Path) -> tuple[Store, str]:
+    store = Store(Settings(data_dir=tmp_path).store_url)
+    store.create_schema()
+    now = time.time()
+    job_id = new_id("job")
+    store.create(owner="o", idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
+        id=job_id, owner="o", kind="dub", subject_id="sub_x", state=QUEUED, progress=0.0, created_at=now,
+        enqueued_at=now, updated_at=now, stages={}, attempt=0, cancel_requested=False, options={}, inputs={},
+        artifacts={}, webhook_attempts=0)])
+    return store, job_id
+
+
+def test_runs_are_fenced(tmp_path: Path) -> None:
+    """Only the current run of a job can record its end; an expired run is taken back once."""
+    store, job_id = _store_with_queued_job(tmp_path)
+    first = store.claim(job_id, "w1", lease_seconds=0.05)
+    assert first["attempt"] == 1 and store.claim(job_id, "w2", lease_seconds=10) is None
+    time.sleep(0.1)
+    assert [r["id"] for r in store.expired_runs()] == [job_id]
+    assert store.recover(job_id, 1, max_attempts=3) == QUEUED
+    assert store.recover(job_id, 1, max_attempts=3) is None  # a second sweep finds nothing
+    second = store.claim(job_id, "w2", lease_seconds=10)
+    assert second["attempt"] == 2
+    assert store.report_progress(job_id, 1, lease_seconds=10, stage="render", progress=0.5, stages={}) is None
+    assert not store.finish(job_id, 1, SUCCEEDED, output_dir="jobs/x/out-1")  # the lost run
+    assert store.report_progress(job_id, 2, lease_seconds=10) is False
+    assert store.finish(job_id, 2, SUCCEEDED, output_dir="jobs/x/out-2")
+    row = store.get_job("o", job_id)
+    assert (row["state"], row["output_dir"], row["attempt"]) == (SUCCEEDED, "jobs/x/out-2", 2)
+    assert store.get_job("someone else", job_id) is None
+
+
+def test_a_job_that_keeps_killing_workers_fails(tmp_path: Path) -> None:
+    store, job_id = _store_with_queued_job(tmp_path)
+    for attempt in (1, 2):
+        assert store.claim(job_id, "w", lease_seconds=0.01)["attempt"] == attempt
+        time.sleep(0.05)
+        assert store.recover(job_id, attempt, max_attempts=2) == (QUEUED if attempt == 1 else FAILED)
+    row = store.get_job(None, job_id)
+    assert row["state"] == FAILED and row["error_code"] == "worker_lost"
