@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import sys
 import time
 from pathlib import Path
@@ -44,12 +46,13 @@ from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.segmentation import Interval, Segmentation, read  # noqa: E402
 from rewrite.composite import render  # noqa: E402
+from rewrite.errors import UserError  # noqa: E402
 from rewrite.composite.render import choose_background, subject_footage  # noqa: E402
 from rewrite.face import FaceTrack, track_video  # noqa: E402
 from rewrite.face.lips import MOUTH_POINTS  # noqa: E402
 from rewrite.face.reference import REFERENCE_IOD  # noqa: E402
 from rewrite.select import DEFAULT_ALPHA, evaluate, select  # noqa: E402
-from rewrite.subject import Subject, build  # noqa: E402
+from rewrite.subject import Subject, build, reindex  # noqa: E402
 from rewrite.subject.clips import phone_timeline  # noqa: E402
 from rewrite.timing import plan  # noqa: E402
 
@@ -78,12 +81,21 @@ def split(n_subject: int | None, n_validation: int, n_test: int | None) -> tuple
     return subject[:n_subject] if n_subject else subject, validation, held_out_ids()[:n_test] if n_test else held_out_ids()
 
 
-def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool) -> tuple[Subject, dict]:
-    """The benchmark subject, built (timed) unless a build of the same clips is cached in ``work``."""
+def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegment: bool = False) -> tuple[Subject, dict]:
+    """The benchmark subject, built (timed) unless a build of the same clips is cached in ``work``.
+
+    ``resegment`` re-segments a cached subject's footage with the current acoustic models
+    (``rewrite.subject.reindex``) and forgets the cached target segmentations.
+    """
     directory, stats_path = work / "subject", work / "build.json"
     if not rebuild and stats_path.is_file() and (directory / "subject.json").is_file():
         stats = json.loads(stats_path.read_text())
         if stats["clips"] == clips:
+            if resegment:
+                print("re-segmenting the cached subject with the current acoustic models ...", flush=True)
+                reindex(directory, resegment=True, workers=workers)
+                for path in (work / "targets").glob("*.json"):
+                    path.unlink()
             return Subject.load(directory), stats
     if directory.exists():
         import shutil
@@ -95,25 +107,38 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool) -> tup
         stage_start.setdefault(stage, time.perf_counter())
 
     print(f"building the subject from {len(clips)} clips with {workers} workers ...", flush=True)
-    start = time.perf_counter()
+    start, cpu_start, load_start = time.perf_counter(), cpu_seconds(), os.getloadavg()[0]
     subject = build([video(c) for c in clips], directory, transcripts=[text[c] for c in clips],
                     progress=progress, workers=workers)
     wall = time.perf_counter() - start
+    cpu = cpu_seconds() - cpu_start
     stages = sorted(stage_start.items(), key=lambda kv: kv[1]) + [("end", start + wall)]
-    stats = {"clips": clips, "wall_s": wall, "workers": workers,
+    stats = {"clips": clips, "wall_s": wall, "cpu_s": cpu, "workers": workers,
+             "load_average": [load_start, os.getloadavg()[0]],
              "footage_s": float(sum(v.frames / v.fps for v in subject.videos)), "frames": len(subject.frames),
              "stages_s": {a[0]: b[1] - a[1] for a, b in zip(stages, stages[1:])}}
     stats_path.write_text(json.dumps(stats, indent=1))
     return subject, stats
 
 
-def target(work: Path, clip: str) -> tuple[Segmentation, FaceTrack]:
-    """The clip's segmentation (from its audio and transcript) and its real face track, cached."""
+def cpu_seconds() -> float:
+    """User + system CPU time of this process and its finished children (the build's workers)."""
+    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+def target(work: Path, clip: str) -> tuple[Segmentation, FaceTrack] | None:
+    """The clip's segmentation (from its audio and transcript) and its real face track, cached;
+    None when the audio stage refuses the clip (it is then left out of the benchmark, and said so)."""
     seg_path, track_path = work / "targets" / f"{clip}.json", work / "real" / f"{clip}.npz"
     seg_path.parent.mkdir(parents=True, exist_ok=True)
     track_path.parent.mkdir(parents=True, exist_ok=True)
     if not seg_path.is_file():
-        segment(video(clip), transcripts()[clip]).write(seg_path)
+        try:
+            segment(video(clip), transcripts()[clip]).write(seg_path)
+        except UserError as error:
+            print(f"  {clip}: left out, the audio stage refused it ({error})", flush=True)
+            return None
     if not track_path.is_file():
         track_video(video(clip)).save(track_path)
     return read(seg_path), FaceTrack.load(track_path)
@@ -245,7 +270,9 @@ def main() -> None:
     parser.add_argument("--test-clips", type=int, help="held-out clips to dub (default: all 90)")
     parser.add_argument("--render-clips", type=int, default=12, help="test clips also rendered and re-tracked")
     parser.add_argument("--workers", type=int, default=2)
-    parser.add_argument("--rebuild", action="store_true")
+    parser.add_argument("--rebuild", action="store_true", help="build the subject again even if cached")
+    parser.add_argument("--resegment", action="store_true",
+                        help="re-segment the cached subject and targets with the current acoustic models (no re-tracking)")
     parser.add_argument("--alphas", default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
@@ -254,12 +281,15 @@ def main() -> None:
     args.plots.mkdir(parents=True, exist_ok=True)
 
     subject_clips, validation, test = split(args.subject_clips, args.validation_clips, args.test_clips)
-    subject, build_stats = subject_of(args.work, subject_clips, args.workers, args.rebuild)
+    subject, build_stats = subject_of(args.work, subject_clips, args.workers, args.rebuild, args.resegment)
     start = time.perf_counter()
     Subject.load(subject.root)
     load_s = time.perf_counter() - start
     bench = Bench(subject)
     targets = {clip: target(args.work, clip) for clip in validation + test}
+    left_out = sorted(clip for clip, t in targets.items() if t is None)
+    validation = [c for c in validation if targets[c] is not None]
+    test = [c for c in test if targets[c] is not None]
 
     # alpha: chosen on the validation clips; the test clips' curve is shown for comparison only
     alphas = [float(a) for a in args.alphas.split(",")]
@@ -335,15 +365,21 @@ def main() -> None:
           f"({build_stats['footage_s'] / build_stats['wall_s']:.2f}x real time; stages "
           + ", ".join(f"{k} {v:.0f} s" for k, v in build_stats["stages_s"].items())
           + f"); extrapolated to 45 min of footage: {build_45 / 60:.1f} min (goal < 15)")
+    if "cpu_s" in build_stats:
+        idle_45 = build_stats["cpu_s"] / build_stats["workers"] * 45 * 60 / build_stats["footage_s"]
+        print(f"  CPU {build_stats['cpu_s']:.0f} s (load average {build_stats['load_average'][0]:.1f} at the start on 2 cores); "
+              f"45 min of footage on an otherwise idle 2-core machine: ~{idle_45 / 60:.1f} min (CPU / workers)")
     for seconds, s in speed.items():
         print(f"select + align {s['audio_s']:.0f} s of audio ({s['positions']} phones): {s['seconds'] * 1000:.0f} ms "
               f"({s['audio_s'] / s['seconds']:.0f}x real time)")
+    if left_out:
+        print(f"clips left out (the audio stage refused them): {', '.join(left_out)}")
     print(f"\nheld-out test clips, alpha = {alpha} (internal lip tracks):")
     print(table(internal))
     print(f"\nrendered through rewrite.composite and re-tracked ({args.render_clips} clips):")
     print(table(rendered))
     (args.work / "results.json").write_text(json.dumps({
-        "alpha": alpha, "best_alpha_validation": best_alpha, "alphas": alphas, "curves": curves,
+        "alpha": alpha, "best_alpha_validation": best_alpha, "left_out": left_out, "alphas": alphas, "curves": curves,
         "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
         "speed": {str(k): v for k, v in speed.items()}, "details": details,
         "rendered": {m: v for m, v in rendered.items()},

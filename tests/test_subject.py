@@ -12,7 +12,7 @@ from conftest import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_v
 
 from rewrite.errors import SubjectError, UserError
 from rewrite.face import MOUTH_SIZE
-from rewrite.subject import VERSION, Subject, build
+from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
 from rewrite.subject.report import coverage, summary
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
@@ -143,3 +143,9 @@ def test_append_extends_the_subject(tmp_path):
     reloaded = Subject.load(out)
     assert np.array_equal(reloaded.frames.lip, extended.frames.lip)
     assert json.loads((out / "report.json").read_text())["videos"] == 2
+
+    # re-indexing from the stored files (and re-segmenting the footage copies) gives the same tables
+    again = reindex(out, resegment=True, workers=1)
+    assert again.generation == 3 and not (out / "index-0002.npz").exists()
+    for name in ("phones", "bounds", "frames", "usable"):
+        assert np.array_equal(getattr(again.clips, name), getattr(extended.clips, name)), name

@@ -1,5 +1,5 @@
-"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``
-and ``rewrite subject report SUBJECT_DIR``."""
+"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``,
+``rewrite subject reindex SUBJECT_DIR [--resegment]`` and ``rewrite subject report SUBJECT_DIR``."""
 
 from __future__ import annotations
 
@@ -27,6 +27,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     build.add_argument("-o", "--output", type=Path, required=True, metavar="SUBJECT_DIR", help="the subject directory to write")
     build.add_argument("--append", action="store_true", help="add the footage to the existing subject in SUBJECT_DIR")
     build.set_defaults(func=_build)
+    again = actions.add_parser(
+        "reindex", help="rebuild a subject's clip table from the files it keeps (no tracking)",
+        description="Rebuild the clip table and coverage report of a subject from its stored segmentations and face "
+                    "tracks (after an upgrade), or with --resegment segment its footage again with the current "
+                    "acoustic models first. The face is not tracked again.")
+    again.add_argument("subject", type=Path, metavar="SUBJECT_DIR")
+    again.add_argument("--resegment", action="store_true", help="segment the footage copies again (stored transcripts)")
+    again.set_defaults(func=_reindex)
     show = actions.add_parser("report", help="print a subject's coverage summary",
                               description="Print the coverage summary of a built subject (what report.txt holds).")
     show.add_argument("subject", type=Path, metavar="SUBJECT_DIR")
@@ -61,6 +69,18 @@ def _build(args: argparse.Namespace, ctx: CliContext) -> int:
         print(summary(subject), file=sys.stderr)
     for warning in subject.warnings:
         print(f"rewrite: warning: {warning}", file=sys.stderr)
+    print(subject.root)
+    return 0
+
+
+def _reindex(args: argparse.Namespace, ctx: CliContext) -> int:
+    from rewrite.subject import reindex
+    from rewrite.subject.report import summary
+
+    with progress_bar(ctx) as progress:
+        subject = reindex(args.subject, resegment=args.resegment, progress=progress)
+    if not ctx.quiet:
+        print(summary(subject), file=sys.stderr)
     print(subject.root)
     return 0
 

@@ -1,10 +1,11 @@
 """Stage 3, the subject database: footage cut into triphone clips (docs/subject-format.md).
 
-:func:`build` makes (or extends) a subject directory, :meth:`Subject.load` opens one;
+:func:`build` makes (or extends) a subject directory, :meth:`Subject.load` opens one,
+:func:`reindex` rebuilds its index from the files it keeps;
 :mod:`~rewrite.subject.visemes` holds the viseme classes and D_p, :mod:`~rewrite.subject.clips`
 the phone-timeline arithmetic, :mod:`~rewrite.subject.report` the coverage report.
 """
 
-from rewrite.subject.database import FORMAT, VERSION, ClipTable, FrameTable, Subject, SubjectVideo, build
+from rewrite.subject.database import FORMAT, VERSION, ClipTable, FrameTable, Subject, SubjectVideo, build, reindex
 
-__all__ = ["FORMAT", "VERSION", "ClipTable", "FrameTable", "Subject", "SubjectVideo", "build"]
+__all__ = ["FORMAT", "VERSION", "ClipTable", "FrameTable", "Subject", "SubjectVideo", "build", "reindex"]

@@ -259,7 +259,7 @@ class Subject:
 
 # ---------------------------------------------------------------------------------- manifest
 
-def _read_manifest(root: Path) -> dict:
+def _read_manifest(root: Path, *, check_version: bool = True) -> dict:
     if not root.is_dir():
         raise SubjectError(f"{root}: no such subject directory; build one with 'rewrite subject build VIDEO -o {root}'")
     path = root / MANIFEST
@@ -272,7 +272,7 @@ def _read_manifest(root: Path) -> dict:
     if not isinstance(manifest, dict) or manifest.get("format") != FORMAT:
         raise SubjectError(f"{path}: not a video-rewrite subject manifest; build one with 'rewrite subject build'")
     version = manifest.get("version")
-    if version != VERSION:
+    if check_version and version != VERSION:
         raise SubjectError(f"{root}: subject format version {version} is not supported by this video-rewrite "
                            f"(it reads version {VERSION}); rebuild the subject from its footage "
                            f"(the copies are in {root / 'footage'}) with 'rewrite subject build'")
@@ -508,6 +508,51 @@ def _remove(paths) -> None:
         path.unlink(missing_ok=True)
 
 
+def reindex(directory: str | Path, *, resegment: bool = False, workers: int | None = None,
+            progress: ProgressFn | None = None) -> Subject:
+    """Rebuild a subject's index (and report) from the files it keeps, without tracking again.
+
+    For a subject made by an older version (its index is rebuilt from the stored segmentations
+    and face tracks) or, with ``resegment``, to segment the footage copies again with the
+    current acoustic models (their stored transcripts are used). Stages ``segment`` (only with
+    ``resegment``) and ``index``.
+
+    Raises
+    ------
+    SubjectError
+        When the directory is not a readable subject.
+    """
+    from rewrite.subject.report import write_report
+
+    root = Path(directory)
+    manifest = _read_manifest(root, check_version=False)
+    videos = [SubjectVideo(**v) for v in manifest["videos"]]
+    items = [_Pending(Path(v.source), v.id, v.sha256, v.transcript) for v in videos]
+    warnings: list[str] = []
+    if resegment:
+        failures: list[UserError] = []
+        fresh = _run_stage("segment", _segment_video, items,
+                           [(root / v.footage, v.transcript, item.files(root)["segmentation"].with_suffix(".new.json"))
+                            for v, item in zip(videos, items)],
+                           default_workers() if workers is None else max(1, workers), progress, warnings, failures)
+    else:
+        fresh = [None] * len(items)
+    from rewrite.audio.segmentation import read
+    from rewrite.face import FaceTrack
+
+    for video, item, segmentation in zip(videos, items, fresh):
+        stored = root / video.segmentation
+        if segmentation is not None:
+            item.files(root)["segmentation"].with_suffix(".new.json").replace(stored)
+        item.segmentation = segmentation or read(stored)
+        item.track = FaceTrack.load(root / video.track)
+    report(progress, "index", 0.0)
+    subject = _write_index(root, None, items, warnings, replaces=int(manifest["generation"]))
+    write_report(subject)
+    report(progress, "index", 1.0)
+    return subject
+
+
 def _existing(root: Path, append: bool) -> Subject | None:
     """The subject already in ``root`` when appending to it; checks ``root`` may be written."""
     if root.exists() and not root.is_dir():
@@ -523,8 +568,13 @@ def _existing(root: Path, append: bool) -> Subject | None:
     return None
 
 
-def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warnings: list[str]) -> Subject:
-    """Write the next generation's index and manifest; returns the loaded subject."""
+def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warnings: list[str], *,
+                 replaces: int | None = None) -> Subject:
+    """Write the next generation's index and manifest; returns the loaded subject.
+
+    ``old`` is kept and ``pending`` appended to it; with ``old=None`` the index holds ``pending``
+    only, replacing generation ``replaces`` (a re-index) when given.
+    """
     videos = list(old.videos) if old else []
     frame_tables = [old.frames] if old else []
     clip_tables = [old.clips] if old else []
@@ -558,7 +608,8 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
         raise SubjectError("no clip of this footage has a usable face in every frame; use footage where the "
                            "face is visible and frontal")
     lip_scale = _lip_scale(frames)
-    generation = (old.generation + 1) if old else 1
+    previous = old.generation if old else replaces
+    generation = previous + 1 if previous else 1
     index_name = f"index-{generation:04d}.npz"
     arrays = {f"frame_{k}": v for k, v in asdict(frames).items()} | {f"clip_{k}": v for k, v in asdict(clips).items()}
     tmp = root / (index_name + ".tmp")
@@ -572,8 +623,8 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
         "videos": [asdict(v) for v in videos], "warnings": warnings,
     }
     _atomic_write(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
-    if old is not None:
-        (root / f"index-{old.generation:04d}.npz").unlink(missing_ok=True)
+    if previous:
+        (root / f"index-{previous:04d}.npz").unlink(missing_ok=True)
     return Subject.load(root)
 
 
