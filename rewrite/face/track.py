@@ -502,9 +502,15 @@ def write_mouth_images(raw_mouths: str | Path, raw: RawTrack, track: FaceTrack, 
     shape = (len(track), height, width, 3)
     source = np.memmap(raw_mouths, dtype=np.uint8, mode="r", shape=shape)
     out = np.lib.format.open_memmap(Path(path), mode="w+", dtype=np.uint8, shape=shape)  # zeros when new
-    for i in np.flatnonzero(track.present):
-        shift = reference.to_mouth(track.to_reference[i].astype(np.float64)) @ np.linalg.inv(reference.to_mouth(raw.to_reference[i]))
-        out[i] = cv2.warpAffine(source[i], shift[:2], (width, height), flags=cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+
+    def move(frames: np.ndarray) -> None:
+        for i in frames:
+            shift = reference.to_mouth(track.to_reference[i].astype(np.float64)) @ np.linalg.inv(reference.to_mouth(raw.to_reference[i]))
+            out[i] = cv2.warpAffine(source[i], shift[:2], (width, height), flags=cv2.INTER_CUBIC,
+                                    borderMode=cv2.BORDER_REPLICATE)
+
+    with ThreadPoolExecutor(max_workers=2) as pool:  # OpenCV's bicubic warp is slow; use both cores
+        list(pool.map(move, np.array_split(np.flatnonzero(track.present), 8)))
     out.flush()
     del out, source
     return Path(path)
