@@ -109,7 +109,7 @@ def test_mask_covers_mouth_chin_and_jaw_and_fades_to_zero(clip):
         x, y = np.round(landmarks[index]).astype(int)
         assert alpha[y, x] == 1.0
     x, y = np.round(landmarks[mask.CHIN]).astype(int)
-    assert alpha[min(y, SHAPE[0] - 1) - 1, x] > 0.5     # the chin is inside
+    assert alpha[y, x] == 1.0                           # the chin is fully inside (its edge too)
     x, y = np.round(landmarks[mask.SUBNASALE]).astype(int)
     assert alpha[max(y - 3, 0), x] == 0.0               # the nose is not
     assert np.all(alpha[0] == 0) and np.all(alpha[:, 0] == 0) and np.all(alpha[:, -1] == 0)

@@ -27,7 +27,7 @@ UPPER_LIP_TOP = 0
 MOUTH_ANCHORS = (0, 13, 14, 17, 61, 291)
 
 # Mask proportions, as fractions of the jaw width (distance between the jaw line's two ends).
-CHIN_MARGIN = 0.10   # how far beyond the chin the mask reaches
+CHIN_MARGIN = 0.22   # how far beyond the chin the mask reaches: more than FEATHER, so the chin is fully inside
 FEATHER = 0.12       # width of the soft edge
 # Fraction of the way from the chin to the ears beyond which the jaw line is the background's.
 CHIN_ZONE = 0.6
