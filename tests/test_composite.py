@@ -117,16 +117,19 @@ def test_mask_covers_mouth_chin_and_jaw_and_fades_to_zero(clip):
     assert np.abs(np.diff(alpha, axis=1)).max() < 0.35
 
 
-def test_mask_covers_a_lower_background_chin(clip):
+def test_mask_covers_a_wider_background_jaw(clip):
     frames, track = clip["bbaf2n"]
     _, landmarks = _mouth(frames, track, 10)
-    lower = landmarks.copy()
-    lower[list(mask.JAW_LINE)] += np.array([0, 8], np.float32) * (1 - mask.jaw_follow_weights())[:, None]
+    jaw = list(mask.JAW_LINE)
+    centre_x = landmarks[mask.CHIN, 0]
+    wider = landmarks.copy()
+    wider[jaw, 0] += np.sign(landmarks[jaw, 0] - centre_x) * 6.0   # the background's jaw 6 px further out
     alone = mask.mouth_mask(SHAPE, landmarks, None)
-    union = mask.mouth_mask(SHAPE, landmarks, lower)
+    union = mask.mouth_mask(SHAPE, landmarks, wider)
     assert union.sum() > alone.sum()
-    x, y = np.round(lower[mask.CHIN]).astype(int)
-    assert union[min(y, SHAPE[0] - 2), x] > alone[min(y, SHAPE[0] - 2), x]
+    side = landmarks[jaw[4]] + np.array([np.sign(landmarks[jaw[4], 0] - centre_x) * 3.0, 0])
+    x, y = np.round(side).astype(int)
+    assert alone[y, x] == 0.0 and union[y, x] > 0.0     # beyond the mouth's jaw, inside the background's
 
 
 def test_jaw_follows_background_at_the_ears_and_mouth_at_the_chin():
