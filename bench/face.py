@@ -15,8 +15,9 @@ Prints frames/s and the ratio to ffmpeg. Goals: track >= 150 fps at 360x288, >= 
 ``smoothing``: on GRID training clips, for no smoothing, the causal one-euro filter and the
 default zero-phase one (and the head's setting used for the lips too), the landmark jitter on a
 still head (the leading silence), the lag of the inner lip height behind the unsmoothed one
-(cross-correlation peak), and how shut /P B M/ closures stay (minimum inner height around the
-onset of words starting with a closure, from the corpus alignments).
+(cross-correlation peak), how shut /P B M/ closures stay (minimum inner height around the onset
+of words starting with a closure, from the corpus alignments) and how open wide vowels stay
+(maximum inner height within words such as "again", "now").
 
     .venv/bin/python bench/face.py throughput [--clips 8] [--repeats 3]
     .venv/bin/python bench/face.py smoothing [--clips 60]
@@ -118,6 +119,8 @@ def cpu_seconds() -> float:
 
 CLOSURE_WORDS = {"bin", "blue", "by", "place", "please", "b", "p"}
 """GRID words starting with a lip closure /P B M/ (the letter m is 'em')."""
+OPEN_WORDS = {"again", "now", "set", "lay", "at", "red", "white"}
+"""GRID words with a wide-open vowel, whose peak inner lip height smoothing should keep."""
 
 
 def noise(series: np.ndarray, unit: float, *, points: bool = False) -> float:
@@ -164,12 +167,14 @@ def smoothing(clips: int) -> None:
                 row.setdefault("head jitter %IOD", []).append(100 * noise(still[:, reference.STABLE_POINTS], iod, points=True))
                 row.setdefault("lip jitter %IOD", []).append(100 * noise(inner[2:silence_end], 1.0))
             row.setdefault("lip lag ms", []).append(lag_ms(inner, unsmoothed.lip[:, 2].astype(np.float64), fps))
-            for first, _, word in words:
+            for first, end, word in words:
                 if word in CLOSURE_WORDS:
                     window = slice(max(0, first - 3), first + 3)
                     row.setdefault("closure inner %IOD", []).append(100 * float(inner[window].min()))
+                if word in OPEN_WORDS and end > first:
+                    row.setdefault("vowel peak %IOD", []).append(100 * float(inner[first:end].max()))
     print(f"{clips} GRID training clips; medians (lag: mean) over clips / closures")
-    columns = ["head jitter %IOD", "lip jitter %IOD", "lip lag ms", "closure inner %IOD"]
+    columns = ["head jitter %IOD", "lip jitter %IOD", "lip lag ms", "closure inner %IOD", "vowel peak %IOD"]
     print(f"{'smoothing':>26} " + " ".join(f"{c:>19}" for c in columns))
     for name, row in rows.items():
         values = [np.mean(row[c]) if c == "lip lag ms" else np.median(row[c]) for c in columns]
