@@ -98,7 +98,7 @@ def throughput(clips: int, repeats: int) -> None:
                     key = (size, name)
                     best[key] = min(best.get(key, float("inf")), elapsed)
                     cpu[key] = min(cpu.get(key, float("inf")), cpu_seconds() - cpu_start)
-        print(f"{clips} GRID clips per video, best of {repeats} rounds, {cv2.getNumThreads()} OpenCV threads")
+        print(f"{clips} GRID clips per video, best of {repeats} rounds")
         print("frames/s: wall clock; per CPU s: frames per second of CPU time used (all threads, less "
               "sensitive to other load)")
         print(f"{'size':>10} {'contender':>14} {'frames/s':>10} {'x ffmpeg':>9} {'per CPU s':>10} {'x ffmpeg':>9}")
