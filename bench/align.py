@@ -90,9 +90,22 @@ class Sphinx:
         return [s.word.upper() for s in d.seg() if s.word.upper() not in ("SIL", "(NULL)", "<S>", "</S>", "+NSN+", "+SPN+")]
 
 
-def _ours_align(wave, transcript):
-    seg = segment(wave, transcript)
-    return ([(w.label, w.start, w.end) for w in seg.words], [(p.label, p.start, p.end) for p in seg.phones])
+def _ours(adapt_speaker: bool):
+    def align(wave, transcript):
+        seg = segment(wave, transcript, adapt_speaker=adapt_speaker)
+        return ([(w.label, w.start, w.end) for w in seg.words], [(p.label, p.start, p.end) for p in seg.phones])
+
+    def recognize(wave):
+        return [p.label for p in segment(wave, adapt_speaker=adapt_speaker).phones if p.label not in ("sil", "sp")]
+
+    return align, recognize
+
+
+def _voice_of(wave) -> str:
+    from rewrite.audio.adapt import choose_model, shipped_models
+    from rewrite.audio.features import features
+
+    return choose_model(shipped_models(), features(wave)).name
 
 
 def run(grid_limit: int | None) -> dict:
@@ -101,82 +114,91 @@ def run(grid_limit: int | None) -> dict:
     clips = grid_clips(GRID_DIR, held_out_ids()[:grid_limit])
     speech = textgrid_speech(SPEECH_DIR / "mfa") + textgrid_speech(SPEECH_DIR / "praatio")
     waves = {u.id: load_audio(u.audio) for u in clips + speech}
-    for u in clips + speech:
-        sphinx.add_words(lexicon.transcribe(u.transcript).entries)
-    _ours_align(waves[clips[0].id], clips[0].transcript)  # warm-up (numba compile, model load)
-    sphinx.align(waves[clips[0].id], lexicon.transcribe(clips[0].transcript).words)
+    texts = {u.id: lexicon.transcribe(u.transcript) for u in clips + speech}
+    for text in texts.values():
+        sphinx.add_words(text.entries)
+    systems = {"ours": _ours(False), "ours+MAP": _ours(True), "pocketsphinx": (
+        lambda wave, transcript: sphinx.align(wave, lexicon.transcribe(transcript).words), sphinx.recognize)}
+    for align_fn, recognize_fn in systems.values():  # warm-up: numba compilation, model loading
+        align_fn(waves[clips[0].id], clips[0].transcript)
+        recognize_fn(waves[clips[0].id])
 
-    systems = ("ours", "pocketsphinx")
     word_err = {s: [] for s in systems}
     phone_err = {s: [] for s in systems}
-    phone_err_by_rec: dict[str, dict[str, dict]] = {}
+    by_recording: dict[str, dict[str, dict]] = {}
     align_time = {s: 0.0 for s in systems}
-    audio_seconds = 0.0
+    failures = {s: 0 for s in systems}
     per_edits = {s: 0 for s in systems}
     per_ref = 0
-    for u in clips:
+    audio_seconds = 0.0
+    voices: dict[str, int] = {}
+
+    def timed_align(name, wave, transcript):
+        t0 = time.perf_counter()
+        try:
+            out = systems[name][0](wave, transcript)
+        except RuntimeError:  # PocketSphinx finds no alignment: every boundary counts as missed
+            failures[name] += 1
+            out = ([], [])
+        align_time[name] += time.perf_counter() - t0
+        return out
+
+    for u in clips + speech:
         wave = waves[u.id]
-        words = lexicon.transcribe(u.transcript).words
-        ref = [(w.label, w.start, w.end) for w in u.reference.words]
         audio_seconds += wave.size / 16000
-        for name, fn in (("ours", lambda: _ours_align(wave, u.transcript)), ("pocketsphinx", lambda: sphinx.align(wave, words))):
-            t0 = time.perf_counter()
-            hyp_words, _ = fn()
-            align_time[name] += time.perf_counter() - t0
-            word_err[name] += word_boundary_errors(ref, hyp_words)
-        prons = [e.pronunciations for e in lexicon.transcribe(u.transcript).entries]
-        per_ref += sum(len(p[0]) for p in prons)
-        ours_phones = [p.label for p in segment(wave).phones if p.label not in ("sil", "sp")]
-        per_edits["ours"] += phone_errors(prons, ours_phones)
-        per_edits["pocketsphinx"] += phone_errors(prons, sphinx.recognize(wave))
-    for u in speech:
-        wave = waves[u.id]
-        words = lexicon.transcribe(u.transcript).words
-        ref = [(p.label, p.start, p.end) for p in u.reference.phones]
-        audio_seconds += wave.size / 16000
-        phone_err_by_rec[u.id] = {}
-        for name, fn in (("ours", lambda: _ours_align(wave, u.transcript)), ("pocketsphinx", lambda: sphinx.align(wave, words))):
-            t0 = time.perf_counter()
-            _, hyp_phones = fn()
-            align_time[name] += time.perf_counter() - t0
-            errors = phone_boundary_errors(ref, hyp_phones)
-            phone_err[name] += errors
-            phone_err_by_rec[u.id][name] = summary(errors, (0.020, 0.025))
-    results = {
-        "grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
-        "systems": {},
-    }
+        voice = _voice_of(wave)
+        voices[voice] = voices.get(voice, 0) + 1
+        for name in systems:
+            hyp_words, hyp_phones = timed_align(name, wave, u.transcript)
+            if u.source == "grid":
+                word_err[name] += word_boundary_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
+            else:
+                errors = phone_boundary_errors([(p.label, p.start, p.end) for p in u.reference.phones], hyp_phones)
+                phone_err[name] += errors
+                by_recording.setdefault(u.id, {})[name] = summary(errors, (0.020, 0.025))
+        if u.source == "grid":
+            prons = [e.pronunciations for e in texts[u.id].entries]
+            per_ref += sum(len(p[0]) for p in prons)
+            for name in systems:
+                per_edits[name] += phone_errors(prons, systems[name][1](wave))
+    results = {"grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
+               "voice_chosen": voices, "systems": {}, "speech_by_recording": by_recording}
     for name in systems:
         results["systems"][name] = {
             "grid_word_boundaries": summary(word_err[name], (0.020,)),
             "speech_phone_boundaries": summary(phone_err[name], (0.020, 0.025)),
             "grid_phone_error_rate_pct": 100.0 * per_edits[name] / max(1, per_ref),
             "align_rtf": audio_seconds / max(align_time[name], 1e-9),
+            "alignment_failures": failures[name],
         }
-    results["speech_by_recording"] = phone_err_by_rec
     return results
 
 
 def print_table(r: dict) -> None:
-    ours, ps = r["systems"]["ours"], r["systems"]["pocketsphinx"]
+    names = list(r["systems"])
     rows = [
-        (f"GRID word boundaries within 20 ms (%, {r['grid_clips']} held-out clips)",
-         ours["grid_word_boundaries"]["within_20ms"], ps["grid_word_boundaries"]["within_20ms"], "{:.1f}"),
-        ("GRID word boundary MAE (ms)", ours["grid_word_boundaries"]["mae_ms"], ps["grid_word_boundaries"]["mae_ms"], "{:.1f}"),
-        (f"speech/ phone boundaries within 20 ms (%, {r['speech_recordings']} recordings)",
-         ours["speech_phone_boundaries"]["within_20ms"], ps["speech_phone_boundaries"]["within_20ms"], "{:.1f}"),
-        ("speech/ phone boundaries within 25 ms (%)",
-         ours["speech_phone_boundaries"]["within_25ms"], ps["speech_phone_boundaries"]["within_25ms"], "{:.1f}"),
-        ("speech/ phone boundary MAE (ms)", ours["speech_phone_boundaries"]["mae_ms"], ps["speech_phone_boundaries"]["mae_ms"], "{:.1f}"),
-        ("speech/ matched phone boundaries scored", ours["speech_phone_boundaries"]["n"], ps["speech_phone_boundaries"]["n"], "{:d}"),
-        ("GRID free phone recognition: phone error rate (%)", ours["grid_phone_error_rate_pct"], ps["grid_phone_error_rate_pct"], "{:.1f}"),
-        ("forced alignment speed (x real time, 1 thread)", ours["align_rtf"], ps["align_rtf"], "{:.0f}"),
+        (f"GRID word boundaries within 20 ms (%, {r['grid_clips']} held-out clips)", ("grid_word_boundaries", "within_20ms"), "{:.1f}"),
+        ("GRID word boundary MAE (ms)", ("grid_word_boundaries", "mae_ms"), "{:.1f}"),
+        (f"speech/ phone boundaries within 20 ms (%, {r['speech_recordings']} recordings)", ("speech_phone_boundaries", "within_20ms"), "{:.1f}"),
+        ("speech/ phone boundaries within 25 ms (%)", ("speech_phone_boundaries", "within_25ms"), "{:.1f}"),
+        ("speech/ phone boundary MAE (ms)", ("speech_phone_boundaries", "mae_ms"), "{:.1f}"),
+        ("speech/ matched phone boundaries scored", ("speech_phone_boundaries", "n"), "{:d}"),
+        ("GRID free phone recognition: phone error rate (%)", ("grid_phone_error_rate_pct",), "{:.1f}"),
+        ("forced alignment speed (x real time, 1 thread)", ("align_rtf",), "{:.0f}"),
+        ("alignments that failed", ("alignment_failures",), "{:d}"),
     ]
-    print("| measure | ours | PocketSphinx |\n| --- | ---: | ---: |")
-    for label, a, b, fmt in rows:
-        print(f"| {label} | {fmt.format(a)} | {fmt.format(b)} |")
-    print(f"\nspeed ratio (ours / PocketSphinx, same run): {ours['align_rtf'] / ps['align_rtf']:.2f}x; "
-          f"{r['audio_seconds']:.0f} s of audio aligned by each")
+    print("| measure | " + " | ".join(names) + " |\n| --- |" + " ---: |" * len(names))
+    for label, keys, fmt in rows:
+        cells = []
+        for name in names:
+            value = r["systems"][name]
+            for key in keys:
+                value = value[key]
+            cells.append(fmt.format(value))
+        print(f"| {label} | " + " | ".join(cells) + " |")
+    ours, ps = r["systems"]["ours"], r["systems"]["pocketsphinx"]
+    print(f"\nspeed ratio ours / PocketSphinx (same run): {ours['align_rtf'] / ps['align_rtf']:.2f}; "
+          f"{r['audio_seconds']:.0f} s of audio aligned by each; voice model chosen: {r['voice_chosen']}")
     for rec, by in r["speech_by_recording"].items():
         print(f"  {rec}: " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
 

@@ -36,12 +36,14 @@ MIN_SPEECH_SECONDS = 0.05
 """Audio with less than this much speech-like sound holds no speech to segment."""
 
 STEADY_SECONDS = 0.5
-MIN_DISTINCT_PHONES = 4
-"""With at least STEADY_SECONDS of sound, speech shows at least this many distinct phones."""
+MIN_DISTINCT_PHONES = 3
+MIN_EVENTS_PER_SECOND = 2.5
+"""With at least STEADY_SECONDS of sound, speech shows this many distinct phones and phone events
+per second (phones winning 30 ms runs of frames; speech has 5-10 a second, steady noise 0-2)."""
 
 
 def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,
-            progress: ProgressFn | None = None) -> Segmentation:
+            progress: ProgressFn | None = None, adapt_speaker: bool | None = None) -> Segmentation:
     """Phoneme segmentation of speech.
 
     Parameters
@@ -54,6 +56,10 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         (phones only, ``words`` empty).
     progress : callable, optional
         ``progress("segment", fraction)``.
+    adapt_speaker : bool, optional
+        MAP-adapt the model's means to this recording after a first pass and decode again
+        (:mod:`rewrite.audio.adapt`); None uses :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT`,
+        the setting that measured better (docs/audio.md).
 
     Returns
     -------
@@ -82,12 +88,17 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     _check_speech(model, loglik)
     report(progress, "segment", 0.1)
 
+    adapt_on = adapt.ADAPT_BY_DEFAULT if adapt_speaker is None else adapt_speaker
+
     def step(fraction: float) -> None:
         report(progress, "segment", 0.1 + 0.85 * fraction)
 
     if transcript is None:
         bigram = recognize.PhoneBigram.load(adapt.shipped_bigram_path())
-        phones, _ = recognize.recognize_features(model, bigram, feats, loglik=loglik, progress=step)
+        phones, state_path = recognize.recognize_features(model, bigram, feats, loglik=loglik, progress=step)
+        if adapt_on:
+            adapted = adapt.adapt_to_alignment(model, feats, state_path)
+            phones, _ = recognize.recognize_features(adapted, bigram, feats)
         seg = Segmentation([], _clip(phones, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
@@ -97,9 +108,11 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         if not entries:
             raise UserError("the transcript has no words to align (it is empty or has no spoken form); "
                             "give the text that is spoken, or no transcript for free phone recognition")
-        result = align.align_features(model, feats, [e.word for e in entries],
-                                      [e.pronunciations for e in entries], loglik=loglik,
-                                      progress=step)
+        words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
+        result = align.align_features(model, feats, words, prons, loglik=loglik, progress=step)
+        if adapt_on:
+            adapted = adapt.adapt_to_alignment(model, feats, result.state_path)
+            result = align.align_features(adapted, feats, words, prons)
         seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)
@@ -136,8 +149,8 @@ def _check_speech(model, loglik: np.ndarray) -> None:
     """Raise NoSpeechError unless some frames look like speech sounds of several kinds.
 
     Frame by frame the best-scoring phone is taken; runs of at least 30 ms of one phone are
-    speech-like events. Too little non-silence, or (once there is enough sound to judge) fewer
-    than four distinct phones, means a steady sound (hum, fan, noise, a tone), not speech.
+    speech-like events. Too little non-silence, or (once there is enough sound to judge) too few
+    distinct phones or events per second, means a steady sound (hum, fan, noise, a tone).
     """
     from rewrite.audio.features import HOP_SECONDS
 
@@ -150,7 +163,8 @@ def _check_speech(model, loglik: np.ndarray) -> None:
     change = np.flatnonzero(np.r_[True, best[1:] != best[:-1]])
     run_length = np.diff(np.r_[change, best.size])
     events = best[change][(run_length >= 3) & (best[change] != sil)]
-    if sound_seconds >= STEADY_SECONDS and np.unique(events).size < MIN_DISTINCT_PHONES:
+    steady = np.unique(events).size < MIN_DISTINCT_PHONES or events.size < MIN_EVENTS_PER_SECOND * sound_seconds
+    if sound_seconds >= STEADY_SECONDS and steady:
         raise NoSpeechError("the audio holds a steady sound (noise, hum or a tone), not speech; "
                             "check that the recording or the chosen audio track contains speech")
 

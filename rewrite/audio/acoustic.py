@@ -61,18 +61,31 @@ class AcousticModel:
         first = STATES_PER_PHONE * self.phone_index(phone)
         return list(range(first, first + STATES_PER_PHONE))
 
-    def log_likelihoods(self, feats: np.ndarray) -> np.ndarray:
+    def log_likelihoods(self, feats: np.ndarray, block: int = 2000) -> np.ndarray:
         """Per-frame log-likelihood of every state, shape (n_frames, n_states), float32.
 
-        The diagonal Gaussian exponent is expanded into two matrix products
-        (``x^2 @ -1/(2 var)`` and ``x @ mu/var``) so the whole evaluation is BLAS work.
+        The diagonal Gaussian exponent is expanded into one matrix product
+        (``[x^2, x, 1] @ [-1/(2 var); mu/var; const]``) so the evaluation is one BLAS call plus
+        a vectorised log-sum-exp over each state's mixture components. Frames are scored
+        ``block`` at a time, so the per-component scores never exist for long audio at once.
         """
-        quad, lin, const = _expanded(self)
-        x = np.ascontiguousarray(feats, dtype=np.float32)
-        comp = (x * x) @ quad + x @ lin + const            # (T, S*K)
-        comp = comp.reshape(x.shape[0], self.n_states, -1)
-        top = comp.max(axis=2)
-        return top + np.log(np.exp(comp - top[:, :, None]).sum(axis=2))
+        x = np.asarray(feats, dtype=np.float32)
+        out = np.empty((x.shape[0], self.n_states), dtype=np.float32)
+        for start in range(0, x.shape[0], block):
+            out[start:start + block] = self._block_log_likelihoods(x[start:start + block])
+        return out
+
+    def _block_log_likelihoods(self, x: np.ndarray) -> np.ndarray:
+        design = np.hstack([x * x, x, np.ones((x.shape[0], 1), dtype=np.float32)])
+        comp = (design @ _expanded(self)).reshape(x.shape[0], self.means.shape[1], self.n_states)
+        # log-sum-exp over the components, one contiguous (frames, states) slab at a time
+        top = comp[:, 0].copy()
+        for k in range(1, comp.shape[1]):
+            np.maximum(top, comp[:, k], out=top)
+        total = np.zeros_like(top)
+        for k in range(comp.shape[1]):
+            total += np.exp(comp[:, k] - top)
+        return top + np.log(total)
 
     def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
         """Per-frame score of each phone: the best of its states, shape (n_frames, n_phones)."""
@@ -103,11 +116,15 @@ class AcousticModel:
                        name=str(data["name"]), info=json.loads(str(data["info"])))
 
 
-_EXPANDED_CACHE: dict[int, tuple[AcousticModel, tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+_EXPANDED_CACHE: dict[int, tuple[AcousticModel, np.ndarray]] = {}
 
 
-def _expanded(model: AcousticModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Matrices of the expanded Gaussian exponent, cached per model object."""
+def _expanded(model: AcousticModel) -> np.ndarray:
+    """The stacked matrix of the expanded Gaussian exponent, (2 n_dims + 1, n_mix * n_states); cached.
+
+    Columns are component-major (all states' component 0, then component 1, ...), so each
+    component's scores form a contiguous block.
+    """
     hit = _EXPANDED_CACHE.get(id(model))
     if hit is not None and hit[0] is model:
         return hit[1]
@@ -117,15 +134,16 @@ def _expanded(model: AcousticModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     with np.errstate(divide="ignore"):
         log_w = np.log(model.weights.astype(np.float64))
     const = -0.5 * ((mu * mu / var).sum(axis=2) + np.log(var).sum(axis=2) + d * _LOG_2PI) + log_w
-    quad = (-0.5 / var).reshape(s * k, d).T
-    lin = (mu / var).reshape(s * k, d).T
     # Unused components (weight 0) get a very low constant instead of -inf to keep BLAS finite.
-    const = np.where(np.isfinite(const), const, -1e10).reshape(1, s * k)
-    matrices = (quad.astype(np.float32), lin.astype(np.float32), const.astype(np.float32))
+    const = np.where(np.isfinite(const), const, -1e10).T.reshape(1, k * s)
+    quad = (-0.5 / var).transpose(1, 0, 2).reshape(k * s, d).T
+    lin = (mu / var).transpose(1, 0, 2).reshape(k * s, d).T
+    stacked = np.vstack([quad, lin, const])
+    matrix = np.ascontiguousarray(stacked, dtype=np.float32)
     if len(_EXPANDED_CACHE) > 16:
         _EXPANDED_CACHE.clear()
-    _EXPANDED_CACHE[id(model)] = (model, matrices)
-    return matrices
+    _EXPANDED_CACHE[id(model)] = (model, matrix)
+    return matrix
 
 
 def map_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,

@@ -23,6 +23,9 @@ from rewrite.resources import model_path, models_dir
 MAP_TAU = 20.0
 """Prior weight (frames) of the speaker-independent means in MAP adaptation."""
 
+ADAPT_BY_DEFAULT = False
+"""Whether :func:`rewrite.audio.segment` adapts to each recording unless told (see docs/audio.md)."""
+
 
 @functools.lru_cache(maxsize=1)
 def shipped_models() -> dict[str, AcousticModel]:

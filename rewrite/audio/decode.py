@@ -6,13 +6,14 @@ alternative pronunciations as parallel branches); free recognition loops over al
 
 The kernel is compiled with numba. Two things keep long audio cheap:
 
-* **Beam pruning with a moving band.** In a left-to-right graph (every edge goes forward) the
-  surviving hypotheses at one frame form a band of consecutive nodes; only the band is updated and
-  only its back-pointers are stored, so work and memory per frame do not grow with the transcript.
+* **A moving band.** In a left-to-right graph (every edge goes forward) the live hypotheses at
+  one frame form a band of consecutive nodes; only the band (at most ``max_width`` nodes, or
+  narrower with a beam) is updated and only its back-pointers are stored, so work and memory
+  per frame do not grow with the transcript.
 * **Blocks with partial traceback.** Audio is decoded in blocks (30 s); at the end of a block the
-  best path is traced back, everything but the last few seconds (the lag) is committed, and the
-  next block restarts from the committed node. Memory is bounded by the block size, whatever the
-  length of the audio.
+  best path is traced back, everything but the last 10 s (the lag) is committed, and the next
+  block restarts from the committed node. Memory is bounded by the block size, whatever the
+  length of the audio; within a block the search is exact.
 """
 
 from __future__ import annotations
@@ -223,8 +224,8 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
     return path, total
 
 
-def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = 400.0, max_width: int = 2000,
-            block: int = 3000, lag: int = 300, progress: Callable[[float], None] | None = None) -> np.ndarray:
+def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width: int = 3000,
+            block: int = 3000, lag: int = 1000, progress: Callable[[float], None] | None = None) -> np.ndarray:
     """Best node sequence through ``graph`` for the frames of ``loglik``.
 
     Parameters
@@ -232,9 +233,13 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = 400.0, max_width:
     loglik : ndarray, shape (n_frames, n_states)
         Per-frame state log-likelihoods (:meth:`AcousticModel.log_likelihoods`).
     beam : float
-        Hypotheses scoring more than ``beam`` below the frame's best are dropped.
+        Hypotheses scoring more than ``beam`` below the frame's best are dropped. Forced
+        alignment uses no beam (infinite): with a speaker the model fits poorly, the locally
+        best hypotheses can lag behind the true one for seconds, and a beam of any practical
+        width then prunes the only path that reaches the end of the transcript.
     max_width : int
-        At most this many consecutive nodes are kept per frame (bounds memory per frame).
+        At most this many consecutive nodes are kept per frame (bounds memory and work per
+        frame; 3000 nodes are ~80 s of speech, more than one block can advance).
     block, lag : int
         Frames per block and frames left uncommitted at a block end (see module docstring).
     progress : callable, optional

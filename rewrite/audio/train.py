@@ -304,14 +304,22 @@ def grid_utterances(grid_dir: Path, ids: Iterable[str], cache_dir: Path) -> list
     return out
 
 
-def synthetic_utterances(synth_dir: Path, cache_dir: Path, gender: str | None = None) -> list[Utterance]:
-    """Synthetic speech with exact phone times: one span per phone (``sp`` trained as ``sil``)."""
+def synthetic_utterances(synth_dir: Path, cache_dir: Path, gender: str | None = None,
+                         per_voice: int | None = None) -> list[Utterance]:
+    """Synthetic speech with exact phone times: one span per phone (``sp`` trained as ``sil``).
+
+    ``per_voice`` keeps only the first N utterances (in name order) of each synthetic speaker.
+    """
     from rewrite.audio.corpus import textgrid_speech
 
     out = []
+    taken: dict[str | None, int] = defaultdict(int)
     for utt in textgrid_speech(synth_dir, source="synthetic"):
         if gender is not None and utt.gender != gender:
             continue
+        if per_voice is not None and taken[utt.speaker] >= per_voice:
+            continue
+        taken[utt.speaker] += 1
         feats = cached_features(utt.audio, cache_dir / "synth", f"{utt.speaker}-{utt.id}")
         n = feats.shape[0]
         spans = []
@@ -341,6 +349,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                              "held-out clips (bench/grid_split.py rule: every 10th id) are never used")
     parser.add_argument("--synth-dir", type=Path, default=None,
                         help="synthetic corpus (python -m rewrite.audio.synth) to add, per gender")
+    parser.add_argument("--synth-per-voice", type=int, default=None,
+                        help="use only the first N utterances of each synthetic speaker")
     parser.add_argument("--voices", default="male", help="comma-separated voices to train: male, female")
     parser.add_argument("--grid-voice", default="male", help="the voice the GRID speaker trains (s1 is male)")
     parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", "/work/cache")) / "audio-features")
@@ -360,7 +370,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     for voice in [v.strip() for v in args.voices.split(",") if v.strip()]:
         data = list(grid) if voice == args.grid_voice else []
         if args.synth_dir is not None:
-            synth = synthetic_utterances(args.synth_dir, args.cache, gender=voice)
+            synth = synthetic_utterances(args.synth_dir, args.cache, gender=voice, per_voice=args.synth_per_voice)
             data += synth
             bigram_data += synth
         if not data:

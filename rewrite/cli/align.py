@@ -18,8 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         description="Phoneme segmentation of speech: with a transcript, forced alignment of its words and "
                     "phones; without, free phone recognition. MEDIA may be an audio file or a video "
                     "(its soundtrack is used).")
-    parser.add_argument("media", type=existing_file, help="audio file or video with a soundtrack")
-    parser.add_argument("--transcript", type=existing_file, metavar="FILE",
+    parser.add_argument("media", type=Path, help="audio file or video with a soundtrack")
+    parser.add_argument("--transcript", type=Path, metavar="FILE",
                         help="plain-text transcript of the speech (UTF-8); without it, phones are recognised freely")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="OUT",
                         help="where to write the segmentation: .TextGrid (Praat, tiers words and phones) or .json (with scores)")
@@ -31,10 +31,11 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
 
     if args.output.suffix.lower() not in _SUFFIXES:
         raise UserError(f"-o {args.output}: the segmentation is written as .TextGrid or .json; choose one of these suffixes")
+    existing_file(str(args.media))
     transcript = None
     if args.transcript is not None:
         try:
-            transcript = args.transcript.read_text(encoding="utf-8")
+            transcript = existing_file(str(args.transcript)).read_text(encoding="utf-8")
         except UnicodeDecodeError:
             raise UserError(f"--transcript {args.transcript}: not UTF-8 text; save the transcript as plain UTF-8") from None
     with progress_bar(ctx) as progress:
