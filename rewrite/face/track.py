@@ -294,7 +294,7 @@ def parse_person(value: str) -> Person:
     raise UserError(f"--person {value!r}: use auto, largest, center or a face index counted from the left (0, 1, ...)")
 
 
-# -- pass 1: follow the face -------------------------------------------------------------------
+# -- the tracking pass -------------------------------------------------------------------------
 
 @dataclass
 class RawTrack:
@@ -309,7 +309,7 @@ class RawTrack:
 
 
 class FaceFollower:
-    """Follows one person through a sequence of frames (pass 1 of :func:`track_video`).
+    """Follows one person through a sequence of frames (the tracking pass of :func:`track_video`).
 
     Parameters
     ----------
