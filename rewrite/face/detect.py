@@ -203,8 +203,8 @@ class FaceDetector:
         """All faces in a frame, in frame pixels, best first.
 
         The whole frame is tried first; if it holds no face, overlapping tiles are tried (faces
-        found in several tiles are merged), which finds faces down to about a tenth of the frame's
-        shorter side.
+        found in several tiles are merged), which finds faces down to about a thirteenth of the
+        frame's shorter side (54 pixels at 720p, measured).
         """
         faces = self._run(frame_bgr)
         if faces:
