@@ -164,7 +164,8 @@ def smoothing(clips: int) -> None:
             if silence_end - 2 >= 8:
                 still = track.landmarks[2:silence_end]
                 iod = float(eye_distance(still).mean())
-                row.setdefault("head jitter %IOD", []).append(100 * noise(still[:, reference.STABLE_POINTS], iod, points=True))
+                head = noise(still[:, reference.STABLE_POINTS], iod, points=True)
+                row.setdefault("head jitter %IOD", []).append(100 * head)
                 row.setdefault("lip jitter %IOD", []).append(100 * noise(inner[2:silence_end], 1.0))
             row.setdefault("lip lag ms", []).append(lag_ms(inner, unsmoothed.lip[:, 2].astype(np.float64), fps))
             for first, end, word in words:

@@ -156,7 +156,8 @@ def test_landmark_jitter_on_a_still_head_is_below_a_fifth_of_a_percent_of_the_ey
             raw = follow(reader, reader.fps)
         track = finish(raw, 25.0, 360, 288)
         silence_end = word_frames(name)[0][0]
-        smoothed, unsmoothed = still_head_jitter(track.landmarks, silence_end), still_head_jitter(raw.landmarks, silence_end)
+        smoothed = still_head_jitter(track.landmarks, silence_end)
+        unsmoothed = still_head_jitter(raw.landmarks, silence_end)
         assert smoothed < 0.002 and smoothed < 0.5 * unsmoothed, (name, smoothed, unsmoothed)
 
 
@@ -378,7 +379,8 @@ def test_warp_region_matches_a_plain_warp_of_a_smooth_image_and_does_not_alias()
 def test_yaw_estimate_follows_a_turned_canonical_face():
     from rewrite.face.track import MAX_YAW_DEGREES, yaw_degrees
 
-    canonical = {33: (-4.445859, 2.663991, 3.173422), 263: (4.445859, 2.663991, 3.173422), 1: (0.0, -1.126865, 7.475604)}
+    canonical = {33: (-4.445859, 2.663991, 3.173422), 263: (4.445859, 2.663991, 3.173422),
+                 1: (0.0, -1.126865, 7.475604)}  # outer eye corners and nose tip, cm
     for degrees in (0, 10, 20, 30, 40, -25):
         a = np.radians(degrees)
         landmarks = np.zeros((468, 2))
@@ -392,7 +394,8 @@ def test_progress_is_reported_and_cancel_stops_tracking(tmp_path):
     from rewrite.errors import Canceled
 
     seen = []
-    track_video(VIDEO / "bbaf2n.mp4", mouth_images=tmp_path / "m.npy", progress=lambda stage, f: seen.append((stage, f)))
+    track_video(VIDEO / "bbaf2n.mp4", mouth_images=tmp_path / "m.npy",
+                progress=lambda stage, f: seen.append((stage, f)))
     fractions = [f for stage, f in seen if stage == "track"]
     assert fractions[0] == 0 and fractions[-1] == 1 and fractions == sorted(fractions) and len(fractions) >= 4
 

@@ -81,7 +81,8 @@ def anchors() -> np.ndarray:
     return np.concatenate(centres).astype(np.float32)
 
 
-def decode(regressors: np.ndarray, logits: np.ndarray, *, min_score: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def decode(regressors: np.ndarray, logits: np.ndarray, *,
+           min_score: float = 0.5) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Turn raw network outputs into boxes, keypoints and scores in input-normalised [0, 1] units.
 
     Parameters
@@ -191,7 +192,8 @@ class FaceDetector:
         blob = cv2.dnn.blobFromImage(square, 1 / 127.5, mean=(127.5, 127.5, 127.5), swapRB=True)
         self.net.setInput(blob)
         raw = dict(zip(self.outputs, self.net.forward(self.outputs)))
-        boxes, keypoints, scores = decode(raw["regressors"][0], raw["classificators"][0, :, 0], min_score=self.min_score)
+        boxes, keypoints, scores = decode(raw["regressors"][0], raw["classificators"][0, :, 0],
+                                          min_score=self.min_score)
         offset = np.array([ox, oy], np.float32)
         faces = []
         for box, points, score in weighted_nms(boxes, keypoints, scores):

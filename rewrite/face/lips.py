@@ -131,7 +131,8 @@ def teeth_mask(pixels: MouthPixels) -> np.ndarray:
     redness = pixels.lab[..., 1] - 128
     lips = pixels.lips.view(np.uint8)
     lip_redness, lip_lightness = cv2.mean(redness, lips)[0], cv2.mean(lightness, lips)[0]
-    return pixels.opening & (redness < TEETH_MAX_REDNESS * lip_redness) & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness)
+    return (pixels.opening & (redness < TEETH_MAX_REDNESS * lip_redness)
+            & (lightness > TEETH_MIN_LIGHTNESS * lip_lightness))
 
 
 def teeth_height(pixels: MouthPixels, reference_landmarks: np.ndarray) -> float:

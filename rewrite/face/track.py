@@ -443,7 +443,8 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
                 guess = (ahead[0], *ahead[1].result()) if ahead is not None else None
                 record(following, follower.step(following, guess))
     n = len(statuses)
-    return RawTrack(status=np.array(statuses, np.uint8), landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
+    return RawTrack(status=np.array(statuses, np.uint8),
+                    landmarks=np.array(landmark_rows, np.float32).reshape(n, 468, 2),
                     score=np.array(scores, np.float32), teeth=np.array(teeth, np.float64),
                     contrast=np.array(contrast, np.float64), to_reference=np.array(matrices).reshape(n, 3, 3))
 
@@ -505,7 +506,8 @@ def write_mouth_images(raw_mouths: str | Path, raw: RawTrack, track: FaceTrack, 
 
     def move(frames: np.ndarray) -> None:
         for i in frames:
-            shift = reference.to_mouth(track.to_reference[i].astype(np.float64)) @ np.linalg.inv(reference.to_mouth(raw.to_reference[i]))
+            final = reference.to_mouth(track.to_reference[i].astype(np.float64))
+            shift = final @ np.linalg.inv(reference.to_mouth(raw.to_reference[i]))
             out[i] = cv2.warpAffine(source[i], shift[:2], (width, height), flags=cv2.INTER_CUBIC,
                                     borderMode=cv2.BORDER_REPLICATE)
 
