@@ -44,7 +44,8 @@ def test_run_reuses_the_cached_subject_and_says_where_the_result_is(sample_subje
     args += [arg for t in transcript_files for arg in ("--video-transcript", str(t))]
     args += ["--audio", str(video("bbaf2n")), "--audio-transcript", str(transcript("bbaf2n")), "--cache-dir", str(cache)]
     out = tmp_path / "out" / "a.mp4"
-    assert main(["-q", "run", *args, "-o", str(out), "--debug-output", "contact_sheet"]) == 0
+    background = video("bbbm3a")   # a held-out clip's footage as the background (it is tracked there)
+    assert main(["-q", "run", *args, "-o", str(out), "--debug-output", "contact_sheet", "--background", str(background)]) == 0
     assert capsys.readouterr().out.strip() == str(out)                      # says where the result is
     assert [p.name for p in cache.iterdir()] == [entry.name]
     assert {p: p.stat().st_mtime_ns for p in entry.rglob("*")} == before    # not rebuilt
