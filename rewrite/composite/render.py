@@ -24,11 +24,11 @@ from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mou
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
-from rewrite.errors import NoFaceError, NoVideoStreamError, SubjectError, UserError
+from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
-from rewrite.media import VideoReader, VideoWriter, load_audio, probe
+from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 
 PINGPONG_CACHE_BYTES = 1 << 30
@@ -283,7 +283,7 @@ def _audio_duration(audio) -> float:
         return len(samples) / float(rate)
     info = probe(audio)
     if not info.audio:
-        raise UserError(f"{audio}: has no audio stream; give the new speech as an audio (or video) file")
+        raise NoAudioStreamError(f"{audio}: has no audio stream; give the new speech as an audio (or video) file")
     return float(info.duration)
 
 
