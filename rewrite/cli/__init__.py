@@ -41,16 +41,18 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
-    if not hasattr(args, "func"):
-        parser.print_help()
-        return EXIT_USER_ERROR
-    ctx = CliContext(debug=args.debug, quiet=args.quiet or not sys.stderr.isatty())
     try:
+        # Inside the try: argparse ``type=`` checks (e.g. existing_file) raise UserError too.
+        args = parser.parse_args(argv)
+        if not hasattr(args, "func"):
+            parser.print_help()
+            return EXIT_USER_ERROR
+        ctx = CliContext(debug=args.debug, quiet=args.quiet or not sys.stderr.isatty())
         return int(args.func(args, ctx) or 0)
     except UserError as error:
-        if args.debug:
+        if "--debug" in argv:
             raise
         print(f"rewrite: error: {error}", file=sys.stderr)
         return EXIT_USER_ERROR
