@@ -316,7 +316,8 @@ def main() -> int:
         work = Path(tmp)
         parts = set(args.parts.split(","))
         figures = {"quality": quality(subject, held, text, work) if "quality" in parts else {},
-                   "speed": speed(subject, held[:4], args.speed_seconds, args.repeats, work) if "speed" in parts else []}
+                   "speed": (speed(subject, held[:4], args.speed_seconds, args.repeats, work)
+                             if "speed" in parts else [])}
 
     if figures["quality"]:
         print_quality(figures["quality"], len(held), len(train))
@@ -350,7 +351,8 @@ def print_speed(rows: list[dict]) -> None:
     print("\n| size | render / ffmpeg (wall) | render / passthrough (wall) | ffmpeg CPU / render CPU |")
     print("| --- | ---: | ---: | ---: |")
     for row in rows:
-        print(f"| {row['size']} | {row['render_vs_ffmpeg']} | {row['render_vs_passthrough']} | {row['render_cpu_vs_ffmpeg']} |")
+        print(f"| {row['size']} | {row['render_vs_ffmpeg']} | {row['render_vs_passthrough']} | "
+              f"{row['render_cpu_vs_ffmpeg']} |")
 
 
 if __name__ == "__main__":

@@ -230,7 +230,8 @@ def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     results = {}
     for name, options in {"ours": {}, "naive": {"match_light": False, "feathered": False}}.items():
         frame = frames[target].copy()
-        composite = composite_frame(frame, track.to_reference[target], bg_landmarks, mouth, mouth_landmarks, None, **options)
+        composite = composite_frame(frame, track.to_reference[target], bg_landmarks, mouth, mouth_landmarks, None,
+                                    **options)
         results[name] = (frame, composite)
     ours, naive = results["ours"], results["naive"]
     untouched = _seam_energy(frames[target], ours[1])
@@ -243,4 +244,5 @@ def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     assert np.array_equal(ours[0][outside], frames[target][outside])
     # inside, the new (open) mouth shows: the lips region differs from the background's
     lx, ly = np.round(track.landmarks[target][13]).astype(int)
-    assert np.abs(ours[0][ly - 2:ly + 3, lx - 4:lx + 5].astype(int) - frames[target][ly - 2:ly + 3, lx - 4:lx + 5]).mean() > 5
+    lips = (slice(ly - 2, ly + 3), slice(lx - 4, lx + 5))
+    assert np.abs(ours[0][lips].astype(int) - frames[target][lips]).mean() > 5

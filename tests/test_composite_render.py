@@ -52,7 +52,8 @@ def retimed(source, out, *, fps=None, width=None, seconds=None):
         n = int(round(seconds * reader.fps)) if seconds else reader.frame_count
         with VideoWriter(out, reader.fps, w, h, preset="ultrafast") as writer:  # test input: fast to make
             for _, frame in zip(range(n), reader):
-                writer.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA if w < reader.width else cv2.INTER_CUBIC))
+                shrink = w < reader.width
+                writer.write(cv2.resize(frame, (w, h), interpolation=cv2.INTER_AREA if shrink else cv2.INTER_CUBIC))
     return out
 
 

@@ -42,10 +42,12 @@ def test_run_reuses_the_cached_subject_and_says_where_the_result_is(sample_subje
         transcript_files[-1].write_text(text, encoding="utf-8")
     args = [arg for v in videos for arg in ("--video", str(v))]
     args += [arg for t in transcript_files for arg in ("--video-transcript", str(t))]
-    args += ["--audio", str(video("bbaf2n")), "--audio-transcript", str(transcript("bbaf2n")), "--cache-dir", str(cache)]
+    args += ["--audio", str(video("bbaf2n")), "--audio-transcript", str(transcript("bbaf2n"))]
+    args += ["--cache-dir", str(cache)]
     out = tmp_path / "out" / "a.mp4"
     background = video("bbbm3a")   # a held-out clip's footage as the background (it is tracked there)
-    assert main(["-q", "run", *args, "-o", str(out), "--debug-output", "contact_sheet", "--background", str(background)]) == 0
+    options = ["--debug-output", "contact_sheet", "--background", str(background)]
+    assert main(["-q", "run", *args, "-o", str(out), *options]) == 0
     assert capsys.readouterr().out.strip() == str(out)                      # says where the result is
     assert [p.name for p in cache.iterdir()] == [entry.name]
     assert {p: p.stat().st_mtime_ns for p in entry.rglob("*")} == before    # not rebuilt

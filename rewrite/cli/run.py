@@ -39,7 +39,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="stitch the mouth into this video instead of a stretch chosen from the footage")
     parser.add_argument("--debug-output", action="append", default=[], choices=DEBUG_KINDS, metavar="KIND",
                         help=f"also write a debug view beside the output: {', '.join(DEBUG_KINDS)} (repeatable)")
-    parser.add_argument("--alpha", type=_alpha, metavar="A", help="weight of D_p against D_s in [0, 1] (default: measured)")
+    parser.add_argument("--alpha", type=_alpha, metavar="A",
+                        help="weight of D_p against D_s in [0, 1] (default: measured)")
     parser.add_argument("--cache-dir", type=Path, metavar="DIR",
                         help="where built subjects are cached (default: $REWRITE_CACHE_DIR or ~/.cache/video-rewrite)")
     parser.set_defaults(func=_run)
@@ -99,7 +100,8 @@ def _run(args: argparse.Namespace, ctx: CliContext) -> int:
             print(f"rewrite run: the bundled sample: {len(videos)} footage clips, new audio from held-out clips "
                   f"({audio_text!r})", file=sys.stderr)
     elif not args.video or args.audio is None:
-        raise UserError("give both --video (the footage) and --audio (the new speech), or neither to run the bundled sample")
+        raise UserError("give both --video (the footage) and --audio (the new speech), "
+                        "or neither to run the bundled sample")
     else:
         videos, audio = args.video, args.audio
         if args.video_transcript and len(args.video_transcript) != len(args.video):

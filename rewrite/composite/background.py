@@ -74,7 +74,8 @@ def pingpong(n_out: int, length: int, step: float = 1.0) -> np.ndarray:
     return np.clip(np.rint(folded), 0, length - 1).astype(np.int64)
 
 
-def face_centre_and_size(to_reference: np.ndarray, reference_centre: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+def face_centre_and_size(to_reference: np.ndarray,
+                         reference_centre: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
     """Where the face is in the image and how big, from the per-frame transforms.
 
     ``to_reference`` maps image -> reference, so its inverse carries the reference face centre into

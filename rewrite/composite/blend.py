@@ -102,7 +102,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         landmarks[jaw] = target
         alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
     else:
-        alpha = (mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks) > 0.5).astype(np.float32)
+        soft = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
+        alpha = (soft > 0.5).astype(np.float32)
 
     pasted = image
     if match_light:
@@ -113,7 +114,7 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         pasted = color.apply_gain(image, gain)
 
     # 8-bit from here: the mouth image is small, the region of interest may be large (HD footage)
-    paste_roi = warp.warp_into(np.clip(pasted + 0.5, 0, 255).astype(np.uint8), to_roi, roi)
+    paste_roi = warp.warp_into(np.clip(pasted + 0.5, 0, 255).astype(np.uint8), to_roi, roi, sharp=True)
     alpha_roi = warp.warp_into(alpha, to_roi, roi)
     region[:] = cv2.blendLinear(paste_roi, region, alpha_roi, 1.0 - alpha_roi)
     return Composite(roi, alpha_roi)

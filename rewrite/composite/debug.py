@@ -113,7 +113,8 @@ class DebugOutputs:
         if "mask_overlay" in paths:
             self._writers["mask_overlay"] = VideoWriter(paths["mask_overlay"], fps, width, height, audio=audio)
         count = min(CONTACT_SHEET_FRAMES, n_frames)
-        self._sheet_frames = set(np.linspace(0, n_frames - 1, count).round().astype(int).tolist()) if "contact_sheet" in paths else set()
+        sampled = np.linspace(0, n_frames - 1, count).round().astype(int).tolist()
+        self._sheet_frames = set(sampled) if "contact_sheet" in paths else set()
         self._rows: list[tuple[str, list[np.ndarray]]] = []
         self._last_box: tuple[int, int, int, int] | None = None
 

@@ -109,7 +109,8 @@ def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: floa
     return smoothstep(distance / max(feather, 1.0)).astype(np.float32)
 
 
-def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray, background_landmarks: np.ndarray | None) -> np.ndarray:
+def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray,
+               background_landmarks: np.ndarray | None) -> np.ndarray:
     """The blend mask of one output frame, ``float32[H, W]`` in mouth-image pixels.
 
     Parameters
