@@ -27,15 +27,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         "run", help="one shot: build the subject (cached) and dub it; no inputs = the bundled sample",
         description="One shot: build the subject of the footage (cached by content, so repeated runs only dub) "
                     "and make it mouth the new audio. With no --video and no --audio, runs the bundled sample.")
-    parser.add_argument("--video", type=Path, action="append", default=[], metavar="VIDEO",
+    parser.add_argument("--video", type=existing_file, action="append", default=[], metavar="VIDEO",
                         help="footage of the person talking (repeat for several videos)")
-    parser.add_argument("--audio", type=Path, metavar="AUDIO", help="the new audio (any file with sound)")
-    parser.add_argument("--video-transcript", type=Path, action="append", default=[], metavar="FILE",
+    parser.add_argument("--audio", type=existing_file, metavar="AUDIO", help="the new audio (any file with sound)")
+    parser.add_argument("--video-transcript", type=existing_file, action="append", default=[], metavar="FILE",
                         help="plain-text transcript of each --video, in the same order (all or none)")
-    parser.add_argument("--audio-transcript", type=Path, metavar="FILE",
+    parser.add_argument("--audio-transcript", type=existing_file, metavar="FILE",
                         help="plain-text transcript of the audio (forced alignment; without it phones are recognised)")
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mp4")
-    parser.add_argument("--background", type=Path, metavar="VIDEO",
+    parser.add_argument("--background", type=existing_file, metavar="VIDEO",
                         help="stitch the mouth into this video instead of a stretch chosen from the footage")
     parser.add_argument("--debug-output", action="append", default=[], choices=DEBUG_KINDS, metavar="KIND",
                         help=f"also write a debug view beside the output: {', '.join(DEBUG_KINDS)} (repeatable)")
@@ -84,11 +84,6 @@ def sample_inputs(work_dir: Path) -> tuple[list[Path], list[str], Path, str]:
 def _run(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import default_cache_dir, run
 
-    # Checked here, not as argparse types: an error raised while parsing would escape as a traceback.
-    given = [*args.video, *args.video_transcript, args.audio, args.audio_transcript, args.background]
-    for path in given:
-        if path is not None:
-            existing_file(str(path))
     if args.output.suffix.lower() not in (".mp4", ".m4v", ".mov"):
         raise UserError(f"{args.output}: the output must be an .mp4 file")
     cache_dir = args.cache_dir if args.cache_dir is not None else default_cache_dir()
