@@ -29,11 +29,13 @@ from rewrite.subject.clips import PhoneTimeline, contexts, phone_timeline
 from rewrite.subject.database import Subject
 from rewrite.subject.visemes import PHONES, context_distance
 
-DEFAULT_ALPHA = 0.5
-"""Weight of D_p against D_s; chosen by ``bench/reconstruct.py --alpha-sweep`` (docs/selection.md)."""
+DEFAULT_ALPHA = 0.9
+"""Weight of D_p against D_s: the best mean inner-lip correlation on the validation clips of
+``bench/reconstruct.py`` (the curve is in docs/selection.md)."""
 
-DEFAULT_CANDIDATES = 24
-"""Clips kept per position by D_p before the DP (plus at most as many natural successors)."""
+DEFAULT_CANDIDATES = 64
+"""Clips kept per position by D_p before the DP (plus at most as many natural successors): on the
+GRID subject 64 reconstructs better than 8 or 24 and as well as 128 or 256 (docs/selection.md)."""
 
 
 @dataclass(frozen=True)

@@ -22,10 +22,10 @@ class's ``reason`` says what makes its phonemes look alike.
 
 Intra-class distances
 ---------------------
-The value for two phonemes of one class is *measured*: the distance between the mean lip-shape
-vectors of the two phonemes in real footage, relative to the typical distance between classes
-(see :data:`INTRA_CLASS_DISTANCE` and ``bench/viseme_similarity.py``, which produced the numbers
-on the GRID corpus). Pairs the corpus cannot measure (a phoneme it lacks) get
+The value for two phonemes of one class is *measured* in real footage: how different their lip
+shapes are between the same neighbours, relative to two phonemes of different classes between the
+same neighbours (see :data:`INTRA_CLASS_DISTANCE` and ``bench/viseme_similarity.py``, which
+produced the numbers on the GRID corpus). Pairs the corpus cannot measure get
 :data:`DEFAULT_INTRA_CLASS_DISTANCE`.
 """
 
@@ -111,8 +111,20 @@ VISEME_NUMBER = np.array([VISEME_OF[p] for p in PHONES], dtype=np.int8)
 DEFAULT_INTRA_CLASS_DISTANCE = 0.5
 """D_p of a phoneme pair within one class that no footage measured: halfway, neither same nor other."""
 
-INTRA_CLASS_DISTANCE: dict[frozenset[str], float] = {}
-"""Measured per-position distance of two phonemes of one class (see the module docstring)."""
+INTRA_CLASS_DISTANCE: dict[frozenset[str], float] = {
+    frozenset(("K", "N")): 0.56, frozenset(("K", "L")): 0.84, frozenset(("N", "L")): 0.95,
+    frozenset(("T", "D")): 0.47, frozenset(("T", "S")): 0.69, frozenset(("T", "Z")): 0.77,
+    frozenset(("D", "S")): 0.85, frozenset(("D", "Z")): 0.89, frozenset(("S", "Z")): 0.87,
+    frozenset(("P", "B")): 0.45, frozenset(("TH", "DH")): 0.90,
+}
+"""Measured per-position distance of two phonemes of one class (see the module docstring).
+
+Made by ``bench/viseme_similarity.py`` on the GRID s1 subject of ``bench/reconstruct.py``: the
+lip trajectories of the two phonemes between the same neighbours, relative to phonemes of
+different classes between the same neighbours. The GRID vocabulary cannot compare the other
+pairs (CH JH SH ZH, K-G, G-N, G-L, P-M, B-M, F-V, W-R occur in too few shared contexts, or not at
+all), which keep :data:`DEFAULT_INTRA_CLASS_DISTANCE`.
+"""
 
 CONTEXT_WEIGHTS = np.array([0.05, 0.2, 0.5, 0.2, 0.05])
 """Weights of the five positions (left2, left, centre, right, right2) in D_p; they sum to 1.
