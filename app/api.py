@@ -117,6 +117,8 @@ def _multipart(fields: dict[str, dict[str, Any]], required: list[str]) -> dict[s
 _FILE = {"type": "string", "format": "binary"}
 _FILES = {"type": "array", "items": _FILE}
 _TEXT = {"type": "string"}
+_DUB_FILES = {"audio", "background"}
+_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url"}
 _DUB_OPTIONS = {
     "alpha": {"type": "number", "minimum": 0, "maximum": 1,
               "description": "weight of phoneme context against lip-shape continuity in clip selection"},
@@ -475,8 +477,8 @@ def _router() -> APIRouter:
                                         _background(service, form), creation)
             return creation
 
-        return await _create(request, service, owner, idempotency_key, file_fields={"audio", "background"},
-                             text_fields={"subject_id", "transcript", "alpha", "debug", "webhook_url"}, plan=plan,
+        return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,
+                             text_fields=_DUB_FIELDS, plan=plan,
                              render=lambda ident: _job_json(service, owner, ident))
 
     @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
@@ -506,8 +508,8 @@ def _router() -> APIRouter:
                 job["inputs"] = _dub_inputs(service, form, job["id"], audio, transcript, background, creation)
             return creation
 
-        return await _create(request, service, owner, idempotency_key, file_fields={"audio", "background"},
-                             text_fields={"subject_id", "transcript", "alpha", "debug", "webhook_url"}, plan=plan,
+        return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,
+                             text_fields=_DUB_FIELDS, plan=plan,
                              render=lambda ident: _batch_json(service, owner, ident))
 
     @router.get("/batches/{batch_id}", response_model=schemas.Batch, tags=["batches"], summary="a batch and its jobs")

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-from rewrite.errors import UserError
-
 
 class ApiError(Exception):
     """An error answer; ``message`` says what is wrong and what to do."""
@@ -22,7 +20,3 @@ class ApiError(Exception):
 def not_found(what: str, ident: str) -> ApiError:
     """404 both for missing things and for other keys' things (so ids do not leak)."""
     return ApiError(404, "not_found", f"no {what} {ident!r}; check the id (ids are per API key)")
-
-
-def from_user_error(error: UserError, status: int = 422) -> ApiError:
-    return ApiError(status, error.code, str(error))

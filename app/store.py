@@ -176,11 +176,6 @@ class Store:
         except sa.exc.IntegrityError:  # another process created them at the same moment
             metadata.create_all(self._writer)
 
-    def dispose(self) -> None:
-        self._writer.dispose()
-        if self._reader is not self._writer:
-            self._reader.dispose()
-
     @contextmanager
     def write(self) -> Iterator[Connection]:
         with self._writer.begin() as conn:
@@ -230,28 +225,23 @@ class Store:
 
     # --- reading (API) -------------------------------------------------------------------------
 
-    def get_job(self, owner: str | None, job_id: str) -> Row | None:
-        """The job, or None if it does not exist or belongs to another owner (None = any)."""
-        query = sa.select(jobs).where(jobs.c.id == job_id)
+    def _get(self, table: sa.Table, owner: str | None, ident: str) -> Row | None:
+        """A row by id, or None if it does not exist or belongs to another owner (None = any)."""
+        query = sa.select(table).where(table.c.id == ident)
         if owner is not None:
-            query = query.where(jobs.c.owner == owner)
+            query = query.where(table.c.owner == owner)
         with self.read() as conn:
             row = conn.execute(query).first()
         return dict(row._mapping) if row else None
+
+    def get_job(self, owner: str | None, job_id: str) -> Row | None:
+        return self._get(jobs, owner, job_id)
 
     def get_subject(self, owner: str | None, subject_id: str) -> Row | None:
-        query = sa.select(subjects).where(subjects.c.id == subject_id)
-        if owner is not None:
-            query = query.where(subjects.c.owner == owner)
-        with self.read() as conn:
-            row = conn.execute(query).first()
-        return dict(row._mapping) if row else None
+        return self._get(subjects, owner, subject_id)
 
     def get_batch(self, owner: str, batch_id: str) -> Row | None:
-        with self.read() as conn:
-            row = conn.execute(sa.select(batches).where(
-                batches.c.id == batch_id, batches.c.owner == owner)).first()
-        return dict(row._mapping) if row else None
+        return self._get(batches, owner, batch_id)
 
     def jobs_by_id(self, job_ids: Sequence[str]) -> dict[str, Row]:
         with self.read() as conn:

@@ -39,9 +39,6 @@ class Supervisor:
         if self.count:
             self._thread.start()
 
-    def pids(self) -> list[int]:
-        return [process.pid for process in self.processes]
-
     def _watch(self) -> None:
         restarts: list[float] = []
         while not self._stopping.wait(0.5):

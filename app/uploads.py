@@ -132,6 +132,9 @@ class _Receiver:
             self._out = path.open("wb")
             self._hash = hashlib.sha256()
         else:
+            if len(self.form.fields) >= 2 * self.max_files + 16:  # a transcript per file, and options
+                raise ApiError(413, "too_many_fields", f"more than {len(self.form.fields)} form fields in one "
+                                                       "request; send one transcript per file and each option once")
             if self._name not in self.text_fields and self._name not in self.file_fields:
                 raise ApiError(422, "bad_field", f"unexpected field {self._name!r}; this endpoint takes "
                                                  f"{sorted(self.text_fields | self.file_fields)}")

@@ -348,7 +348,7 @@ class Worker:
             run = self.current
             if run is not None and self.store.release(run.job_id, run.attempt):
                 self.queue.enqueue(run.job_id)
-                log.info("job %s handed back to the queue", run.job_id)
+                log.warning("job %s handed back to the queue (worker stopping)", run.job_id)
             self.store.worker_gone(self.id)
 
 

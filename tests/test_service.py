@@ -273,7 +273,8 @@ def test_idempotency_key(env: Env, subject: str) -> None:
 def test_long_poll_cancel_and_delete(env: Env, subject: str) -> None:
     """A dub waiting for its subject stays queued (long poll returns after the wait), is dropped
     by cancel; a running analysis stops at its next stage; a canceled subject takes no jobs."""
-    other = env.a.subjects.create([video(SUBJECT_CLIPS[0]), video(SUBJECT_CLIPS[1])], name="to cancel")
+    # 12 s of footage: an analysis long enough to be caught waiting and running.
+    other = env.a.subjects.create([video(c) for c in (*SUBJECT_CLIPS, "swih6n")], name="to cancel")
     waiting = env.a.jobs.create(other.id, video(HELD_OUT[2]))
     assert waiting.state == "queued" and waiting.stage == "waiting_for_subject"
     start = time.monotonic()
@@ -369,7 +370,7 @@ def test_worker_killed_mid_job_completes_once(env: Env, subject: str) -> None:
         time.sleep(0.02)
     victim = int(row["worker"].split(":")[1])
     assert victim in env.service.worker_pids()
-    os.kill(victim, signal.SIGKILL)
+    env.service.signal_worker(victim, signal.SIGKILL)
     if env.service.backend.split:
         env.service.start_worker()  # "after a restart"; embedded workers are restarted by `rewrite serve`
     done = env.a.jobs.wait(job.id, timeout=180)
@@ -379,6 +380,24 @@ def test_worker_killed_mid_job_completes_once(env: Env, subject: str) -> None:
     info = probe(env.a.jobs.download(job.id, env.tmp / "recovered.mp4"))
     assert abs(info.duration - 9.0) < 0.1
     env.service.wait_ready()
+
+
+def test_sigterm_hands_the_running_job_back(env: Env, subject: str) -> None:
+    clip = HELD_OUT[1]
+    job = env.a.jobs.create(subject, video(clip), transcript(clip))
+    store = env.service.store()
+    deadline = time.monotonic() + 60
+    while (row := store.get_job(None, job.id))["state"] != "running":
+        assert time.monotonic() < deadline, "the job never started"
+        time.sleep(0.02)
+    worker = int(row["worker"].split(":")[1])
+    env.service.signal_worker(worker, signal.SIGTERM)
+    assert f"job {job.id} handed back to the queue" in env.service.log_tail(200)
+    if env.service.backend.split:
+        env.service.start_worker()  # embedded: `rewrite serve` starts a new one
+    done = env.a.jobs.wait(job.id, timeout=120)
+    assert done.state == "succeeded" and done.attempts == 2
+    assert _only_output(env.service, job.id) == ["out-2"]
 
 
 def test_many_jobs_from_many_threads(env: Env, subject: str) -> None:

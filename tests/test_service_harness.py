@@ -183,6 +183,18 @@ class Service:
         tasks = Path(f"/proc/{self.api.pid}/task").glob("*/children")
         return sorted(int(pid) for task in tasks for pid in task.read_text().split())
 
+    def signal_worker(self, pid: int, signum: int, timeout: float = 30.0) -> None:
+        """Send a worker a signal and wait until it has exited."""
+        os.kill(pid, signum)
+        own = [p for p in self.worker_processes if p.pid == pid]
+        if own:
+            own[0].wait(timeout)
+            return
+        deadline = time.monotonic() + timeout
+        while Path(f"/proc/{pid}").exists():  # a child of `rewrite serve`, which reaps it
+            assert time.monotonic() < deadline, f"worker {pid} did not exit"
+            time.sleep(0.05)
+
     def store(self) -> Store:
         """The job store itself, for white-box checks of what the API reports."""
         from app.settings import Settings
