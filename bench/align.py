@@ -10,7 +10,8 @@
 3. Free phone recognition on the GRID held-out clips: phone error rate against the lexicon
    pronunciations of the transcript (closest variant per word), silences excluded.
 4. Speed: real-time factor of forced alignment (audio seconds per second of compute, one
-   thread), both systems on the same audio in the same run.
+   thread), both systems on the same audio in the same run; and ours on 3 and 12 minutes of
+   concatenated held-out clips (time and peak traced memory: linear time, bounded decoder memory).
 
 Both systems get the same words (our normaliser and lexicon); words PocketSphinx's dictionary
 lacks are added to it with our pronunciation. PocketSphinx (PyPI ``pocketsphinx`` 5.x, en-us
@@ -53,6 +54,7 @@ class Sphinx:
         import pocketsphinx
 
         self._ps = pocketsphinx
+        self._added: dict[str, str] = {}
         self.aligner = pocketsphinx.Decoder(loglevel="FATAL")
         self.phone_loop = pocketsphinx.Decoder(
             allphone=pocketsphinx.get_model_path("en-us/en-us-phone.lm.bin"), lm=None,
@@ -60,15 +62,34 @@ class Sphinx:
 
     def add_words(self, entries) -> None:
         for entry in entries:
-            if self.aligner.lookup_word(entry.word) is None and entry.pronunciations:
-                self.aligner.add_word(entry.word, " ".join(entry.pronunciations[0]), True)
+            if entry.pronunciations:
+                self._added[entry.word] = " ".join(entry.pronunciations[0])
+        self._add_words_to(self.aligner)
+
+    def _add_words_to(self, decoder) -> None:
+        for word, phones in self._added.items():
+            if decoder.lookup_word(word) is None:
+                decoder.add_word(word, phones, True)
 
     @staticmethod
     def _pcm(wave: np.ndarray) -> bytes:
         return (np.clip(wave, -1.0, 1.0) * 32767).astype(np.int16).tobytes()
 
     def align(self, wave: np.ndarray, words: list[str]):
-        """Word and phone intervals ``(label, start, end)`` in seconds."""
+        """Word and phone intervals ``(label, start, end)`` in seconds.
+
+        A decoder that fails once is replaced by a fresh one and the clip retried (a decoder
+        reused after a failure was seen to fail on clips it aligns when new); only a second
+        failure counts.
+        """
+        try:
+            return self._align(wave, words)
+        except RuntimeError:
+            self.aligner = self._ps.Decoder(loglevel="FATAL")
+            self._add_words_to(self.aligner)
+            return self._align(wave, words)
+
+    def _align(self, wave: np.ndarray, words: list[str]):
         pcm = self._pcm(wave)
         d = self.aligner
         d.set_align_text(" ".join(words))
@@ -105,7 +126,27 @@ def _voice_of(wave) -> str:
     from rewrite.audio.adapt import choose_model, shipped_models
     from rewrite.audio.features import features
 
-    return choose_model(shipped_models(), features(wave)).name
+    return choose_model(shipped_models(), features(wave))[0].name
+
+
+def _long_audio(clips, waves) -> list[dict]:
+    """Time and peak traced memory of aligning 3 and 12 minutes of concatenated held-out clips."""
+    import tracemalloc
+
+    out = []
+    for minutes in (3, 12):
+        order = [clips[k % len(clips)] for k in range(int(minutes * 60 / 3))]
+        wave = np.concatenate([waves[u.id] for u in order])
+        text = " ".join(u.transcript for u in order)
+        tracemalloc.start()
+        t0 = time.perf_counter()
+        seg = segment(wave, text)
+        elapsed = time.perf_counter() - t0
+        peak = tracemalloc.get_traced_memory()[1]
+        tracemalloc.stop()
+        out.append({"minutes": wave.size / 16000 / 60, "words": len(seg.words), "seconds": elapsed,
+                    "rtf": wave.size / 16000 / elapsed, "peak_mb": peak / 1e6, "audio_mb": wave.nbytes / 1e6})
+    return out
 
 
 def run(grid_limit: int | None) -> dict:
@@ -123,8 +164,9 @@ def run(grid_limit: int | None) -> dict:
         align_fn(waves[clips[0].id], clips[0].transcript)
         recognize_fn(waves[clips[0].id])
 
-    word_err = {s: [] for s in systems}
-    phone_err = {s: [] for s in systems}
+    word_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}   # system -> clip -> errors
+    phone_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}
+    failed: set[str] = set()   # utterances some system could not align
     by_recording: dict[str, dict[str, dict]] = {}
     align_time = {s: 0.0 for s in systems}
     failures = {s: 0 for s in systems}
@@ -132,6 +174,7 @@ def run(grid_limit: int | None) -> dict:
     per_ref = 0
     audio_seconds = 0.0
     voices: dict[str, int] = {}
+    speech_voice: dict[str, str] = {}
 
     def timed_align(name, wave, transcript):
         t0 = time.perf_counter()
@@ -139,34 +182,47 @@ def run(grid_limit: int | None) -> dict:
             out = systems[name][0](wave, transcript)
         except RuntimeError:  # PocketSphinx finds no alignment: every boundary counts as missed
             failures[name] += 1
+            failed.add(current[0])
             out = ([], [])
         align_time[name] += time.perf_counter() - t0
         return out
 
+    current = [""]
     for u in clips + speech:
+        current[0] = u.id
         wave = waves[u.id]
         audio_seconds += wave.size / 16000
         voice = _voice_of(wave)
         voices[voice] = voices.get(voice, 0) + 1
+        if u.source != "grid":
+            speech_voice[u.id] = voice
         for name in systems:
             hyp_words, hyp_phones = timed_align(name, wave, u.transcript)
             if u.source == "grid":
-                word_err[name] += word_boundary_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
+                word_err[name][u.id] = word_boundary_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
             else:
                 errors = phone_boundary_errors([(p.label, p.start, p.end) for p in u.reference.phones], hyp_phones)
-                phone_err[name] += errors
+                phone_err[name][u.id] = errors
                 by_recording.setdefault(u.id, {})[name] = summary(errors, (0.020, 0.025))
         if u.source == "grid":
             prons = [e.pronunciations for e in texts[u.id].entries]
             per_ref += sum(len(p[0]) for p in prons)
             for name in systems:
                 per_edits[name] += phone_errors(prons, systems[name][1](wave))
-    results = {"grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
+    long_audio = _long_audio(clips, waves)
+    results = {"long_audio": long_audio, "grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
                "voice_chosen": voices, "systems": {}, "speech_by_recording": by_recording}
+    def pooled(errors: dict[str, list[float]], only_common: bool) -> list[float]:
+        return [e for uid, errs in errors.items() if not (only_common and uid in failed) for e in errs]
+
+    results["failed_utterances"] = sorted(failed)
+    results["speech_voice"] = speech_voice
     for name in systems:
         results["systems"][name] = {
-            "grid_word_boundaries": summary(word_err[name], (0.020,)),
-            "speech_phone_boundaries": summary(phone_err[name], (0.020, 0.025)),
+            "grid_word_boundaries": summary(pooled(word_err[name], False), (0.020,)),
+            "grid_word_boundaries_common": summary(pooled(word_err[name], True), (0.020,)),
+            "speech_phone_boundaries": summary(pooled(phone_err[name], False), (0.020, 0.025)),
+            "speech_phone_boundaries_common": summary(pooled(phone_err[name], True), (0.020, 0.025)),
             "grid_phone_error_rate_pct": 100.0 * per_edits[name] / max(1, per_ref),
             "align_rtf": audio_seconds / max(align_time[name], 1e-9),
             "alignment_failures": failures[name],
@@ -179,10 +235,15 @@ def print_table(r: dict) -> None:
     rows = [
         (f"GRID word boundaries within 20 ms (%, {r['grid_clips']} held-out clips)", ("grid_word_boundaries", "within_20ms"), "{:.1f}"),
         ("GRID word boundary MAE (ms)", ("grid_word_boundaries", "mae_ms"), "{:.1f}"),
+        ("... on the clips every system aligned: within 20 ms (%)", ("grid_word_boundaries_common", "within_20ms"), "{:.1f}"),
+        ("... on the clips every system aligned: MAE (ms)", ("grid_word_boundaries_common", "mae_ms"), "{:.1f}"),
         (f"speech/ phone boundaries within 20 ms (%, {r['speech_recordings']} recordings)", ("speech_phone_boundaries", "within_20ms"), "{:.1f}"),
         ("speech/ phone boundaries within 25 ms (%)", ("speech_phone_boundaries", "within_25ms"), "{:.1f}"),
         ("speech/ phone boundary MAE (ms)", ("speech_phone_boundaries", "mae_ms"), "{:.1f}"),
         ("speech/ matched phone boundaries scored", ("speech_phone_boundaries", "n"), "{:d}"),
+        ("... on the recordings every system aligned: within 20 ms (%)", ("speech_phone_boundaries_common", "within_20ms"), "{:.1f}"),
+        ("... on the recordings every system aligned: within 25 ms (%)", ("speech_phone_boundaries_common", "within_25ms"), "{:.1f}"),
+        ("... on the recordings every system aligned: MAE (ms)", ("speech_phone_boundaries_common", "mae_ms"), "{:.1f}"),
         ("GRID free phone recognition: phone error rate (%)", ("grid_phone_error_rate_pct",), "{:.1f}"),
         ("forced alignment speed (x real time, 1 thread)", ("align_rtf",), "{:.0f}"),
         ("alignments that failed", ("alignment_failures",), "{:d}"),
@@ -198,9 +259,13 @@ def print_table(r: dict) -> None:
         print(f"| {label} | " + " | ".join(cells) + " |")
     ours, ps = r["systems"]["ours"], r["systems"]["pocketsphinx"]
     print(f"\nspeed ratio ours / PocketSphinx (same run): {ours['align_rtf'] / ps['align_rtf']:.2f}; "
-          f"{r['audio_seconds']:.0f} s of audio aligned by each; voice model chosen: {r['voice_chosen']}")
+          f"{r['audio_seconds']:.0f} s of audio aligned by each; voice model chosen: {r['voice_chosen']}; "
+          f"not aligned by some system: {', '.join(r['failed_utterances']) or 'none'}")
+    for item in r["long_audio"]:
+        print(f"  long audio: {item['minutes']:.1f} min, {item['words']} words aligned in {item['seconds']:.1f} s "
+              f"({item['rtf']:.0f}x real time), peak traced memory {item['peak_mb']:.0f} MB (the audio itself {item['audio_mb']:.0f} MB)")
     for rec, by in r["speech_by_recording"].items():
-        print(f"  {rec}: " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
+        print(f"  {rec} ({r['speech_voice'][rec]} model): " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
 
 
 def main() -> None:

@@ -214,9 +214,9 @@ def test_gender_specific_model_is_chosen_per_utterance(clips):
     assert {"male", "female"} <= set(models)
     data = Path(__file__).parent / "data" / "audio"
     female = load_audio(data / "female_synthetic_slt.wav")
-    assert choose_model(models, features(female)).name == "female"
+    assert choose_model(models, features(female))[0].name == "female"
     for wave, _, _ in clips.values():
-        assert choose_model(models, features(wave)).name == "male"
+        assert choose_model(models, features(wave))[0].name == "male"
     seg = segment(female, (data / "female_synthetic_slt.txt").read_text())
     assert len(seg.words) == 10 and not [w for w in seg.warnings if "badly" in w]
 

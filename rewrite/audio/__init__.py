@@ -83,8 +83,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     duration = wave.shape[0] / SAMPLE_RATE
     _check_not_silent(wave)
     feats = features(wave)
-    model = adapt.choose_model(adapt.shipped_models(), feats)
-    loglik = model.log_likelihoods(feats)
+    model, loglik = adapt.choose_model(adapt.shipped_models(), feats)
     _check_speech(model, loglik)
     report(progress, "segment", 0.1)
 

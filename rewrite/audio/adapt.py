@@ -49,19 +49,17 @@ def speech_frames(model: AcousticModel, loglik: np.ndarray) -> np.ndarray:
     return best_phone != model.phone_index("sil")
 
 
-def voice_score(model: AcousticModel, feats: np.ndarray) -> float:
-    """Mean best-state log-likelihood of the speech frames under ``model`` (higher fits better)."""
-    loglik = model.log_likelihoods(feats)
+def voice_score(model: AcousticModel, loglik: np.ndarray) -> float:
+    """Mean best-state log-likelihood of the speech frames (``loglik`` under ``model``; higher fits better)."""
     speech = speech_frames(model, loglik)
     frames = loglik[speech] if speech.any() else loglik
     return float(frames.max(axis=1).mean())
 
 
-def choose_model(models: Mapping[str, AcousticModel], feats: np.ndarray) -> AcousticModel:
-    """The model (voice) that fits the recording best; the only one when there is one."""
-    if len(models) == 1:
-        return next(iter(models.values()))
-    return max(models.values(), key=lambda m: voice_score(m, feats))
+def choose_model(models: Mapping[str, AcousticModel], feats: np.ndarray) -> tuple[AcousticModel, np.ndarray]:
+    """The model (voice) that fits the recording best, with its state log-likelihoods of ``feats``."""
+    scored = [(model, model.log_likelihoods(feats)) for model in models.values()]
+    return max(scored, key=lambda pair: voice_score(*pair))
 
 
 def adapt_to_alignment(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,

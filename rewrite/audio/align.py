@@ -23,7 +23,7 @@ from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.features import HOP_SECONDS
 from rewrite.audio.segmentation import Interval
 
-MISMATCH_SCORE = 0.12
+MISMATCH_SCORE = 0.05
 """Median word score below which the transcript is reported as probably not matching the audio."""
 
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
@@ -98,9 +98,8 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
     graph = transcript_graph(model, pronunciations)
     loglik = model.log_likelihoods(feats) if loglik is None else loglik
     path = decode.viterbi(loglik, graph, progress=progress)
-    duration = feats.shape[0] * HOP_SECONDS
-    if path[0] < 0:
-        return _even_alignment(words, pronunciations, duration)
+    if path[0] < 0:  # the last frame is centred at the end of the audio, so this is its length
+        return _even_alignment(words, pronunciations, max(feats.shape[0] - 1, 1) * HOP_SECONDS)
     posterior = decode.frame_posteriors(model, loglik)
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
     phones, word_spans = _intervals(path, graph, phone_post)

@@ -366,13 +366,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     train_ids = [i for i in ids if i not in held_out]
     args.out.mkdir(parents=True, exist_ok=True)
     grid = grid_utterances(grid_dir, train_ids, args.cache) if train_ids else []
-    bigram_data: list[Utterance] = list(grid)
     for voice in [v.strip() for v in args.voices.split(",") if v.strip()]:
         data = list(grid) if voice == args.grid_voice else []
         if args.synth_dir is not None:
             synth = synthetic_utterances(args.synth_dir, args.cache, gender=voice, per_voice=args.synth_per_voice)
             data += synth
-            bigram_data += synth
         if not data:
             parser.error(f"no training data for the {voice} voice")
         print(f"{voice}: {len(data)} utterances, {sum(u.feats.shape[0] for u in data) * HOP_SECONDS / 60:.1f} min", flush=True)
@@ -386,7 +384,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {args.out / f'{voice}.npz'}", flush=True)
     from rewrite.audio.recognize import PhoneBigram
 
-    PhoneBigram.estimate(phone_sequences(bigram_data), MODEL_PHONES).save(args.out / "phone_bigram.npz")
+    # the bigram of free recognition: GRID training transcripts only, so every run writes the same one
+    PhoneBigram.estimate(phone_sequences(grid), MODEL_PHONES).save(args.out / "phone_bigram.npz")
     (args.out / "training.json").write_text(json.dumps({"grid_dir": str(grid_dir), "train_clips": len(train_ids),
                                                         "held_out_clips": len(held_out)}, indent=2))
     return 0
