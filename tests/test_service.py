@@ -12,6 +12,7 @@ import hashlib
 import json
 import os
 import signal
+import socket
 import subprocess
 import threading
 import time
@@ -161,6 +162,20 @@ def test_bad_input_gets_a_clear_4xx_and_leaves_nothing(env: Env, tmp_path: Path)
         assert (answer.status_code, answer.json()["error"]["code"]) == (status, code), (path, fields, answer.text)
         message = answer.json()["error"]["message"]
         assert len(message) > 20 and str(env.service.data_dir) not in message, message
+    # A body cut short: first complete but without its closing boundary, then a client that
+    # disconnects half-way through its upload.
+    head = (b'--XyZ\r\nContent-Disposition: form-data; name="audio"; filename="a.mp4"\r\n\r\n' + clip)
+    answer = HTTP.post(f"{url}/v1/jobs", content=head, headers={
+        "Authorization": f"Bearer {KEY_A}", "Content-Type": "multipart/form-data; boundary=XyZ"})
+    assert (answer.status_code, answer.json()["error"]["code"]) == (400, "bad_body")
+    with socket.create_connection(("127.0.0.1", env.service.port)) as raw:
+        raw.sendall(f"POST /v1/jobs HTTP/1.1\r\nHost: x\r\nAuthorization: Bearer {KEY_A}\r\n"
+                    f"Content-Type: multipart/form-data; boundary=XyZ\r\nContent-Length: {2 * len(head)}\r\n\r\n"
+                    .encode() + head)
+        time.sleep(0.5)
+    deadline = time.monotonic() + 10
+    while any((env.service.data_dir / "uploads").iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.1)
     for bad in ("wait=abc", "wait=-1"):
         assert HTTP.get(f"{url}/v1/jobs/job_x?{bad}", headers={"Authorization": f"Bearer {KEY_A}"}).status_code == 422
     for bad in ("state=done", "limit=1000", "cursor=garbage", "kind=other"):
