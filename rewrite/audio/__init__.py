@@ -138,8 +138,8 @@ def _check_not_silent(wave: np.ndarray) -> None:
     if wave.size < HOP:
         raise NoSpeechError(f"the audio is {wave.size / 16000 * 1000:.0f} ms long, too short to hold speech; "
                             "give at least a few tenths of a second")
-    usable = wave[: wave.size // HOP * HOP].astype(np.float64).reshape(-1, HOP)
-    rms = np.sqrt((usable ** 2).mean(axis=1))
+    frames = wave[: wave.size // HOP * HOP].reshape(-1, HOP)
+    rms = np.sqrt(np.einsum("ij,ij->i", frames, frames) / HOP)
     if rms.max() < SILENT_RMS:
         raise NoSpeechError("the audio is silent (no sound above -60 dBFS); check the recording or the chosen audio track")
 

@@ -335,10 +335,11 @@ def frame_posteriors(model: AcousticModel, loglik: np.ndarray) -> np.ndarray:
     A flat-prior softmax over the phones' best state scores: the confidence measure of
     alignment and recognition (a well-fitting phone owns most of the probability mass).
     """
-    phone_ll = model.phone_log_likelihoods(loglik).astype(np.float64)
-    phone_ll -= phone_ll.max(axis=1, keepdims=True)
-    post = np.exp(phone_ll)
-    return post / post.sum(axis=1, keepdims=True)
+    post = model.phone_log_likelihoods(loglik)
+    post -= post.max(axis=1, keepdims=True)
+    np.exp(post, out=post)
+    post /= post.sum(axis=1, keepdims=True)
+    return post
 
 
 def add_phone_chain(builder: GraphBuilder, model: AcousticModel, phones: Sequence[str], word: int,

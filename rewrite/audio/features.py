@@ -2,14 +2,13 @@
 
 These are the classic HTK-style front-end features that the phone HMMs of :mod:`rewrite.audio.acoustic`
 model. Per-utterance cepstral mean and variance normalisation removes the channel (microphone,
-room) and level differences between the footage, the new audio and the training corpora, which is
-what lets one model serve recordings made in different places.
+room) and level differences between the footage, the new audio and the training corpora; the
+speaker differences remain (see docs/audio.md for what that costs on other speakers).
 """
 
 from __future__ import annotations
 
 import functools
-import warnings
 
 import numpy as np
 
@@ -21,6 +20,7 @@ N_MFCC = 13
 N_MELS = 40
 N_FFT = 512
 POWER_FLOOR = 1e-8
+BLOCK_FRAMES = 6000   # one minute of frames per STFT block
 N_FEATURES = 3 * N_MFCC
 
 
@@ -40,22 +40,38 @@ def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
         Frame ``i`` is centred at ``i * 10 ms``; ``n_frames = 1 + n_samples // 160``.
     """
     import librosa
-    import scipy.fft
 
     y = np.asarray(audio, dtype=np.float32)
     if y.ndim != 1:
         raise ValueError(f"audio must be mono 1-D, got shape {y.shape}")
     if sr != SAMPLE_RATE:
         y = librosa.resample(y, orig_sr=sr, target_sr=SAMPLE_RATE)
+    # Frame i is centred on sample i * HOP (zeros beyond both ends, as librosa's center=True);
+    # the spectrum is taken BLOCK_FRAMES at a time so long audio never holds its whole STFT.
+    n_frames = 1 + y.size // HOP
+    half = N_FFT // 2
+    padded = np.zeros(half + y.size + half + HOP, dtype=np.float32)
     # Pre-emphasis flattens the spectral tilt of voiced speech, as in HTK/Sphinx front ends.
-    y = np.append(y[:1], y[1:] - 0.97 * y[:-1])
-    with warnings.catch_warnings():  # librosa warns when the input is shorter than one window
-        warnings.simplefilter("ignore", UserWarning)
-        spec = librosa.stft(y, n_fft=N_FFT, hop_length=HOP, win_length=WINDOW, center=True)
+    padded[half] = y[0] if y.size else 0.0
+    np.multiply(y[:-1], -0.97, out=padded[half + 1:half + y.size])
+    padded[half + 1:half + y.size] += y[1:]
+    out = np.empty((n_frames, N_MFCC), dtype=np.float32)
+    for f0 in range(0, n_frames, BLOCK_FRAMES):
+        f1 = min(n_frames, f0 + BLOCK_FRAMES)
+        out[f0:f1] = _static_block(padded[f0 * HOP:(f1 - 1) * HOP + N_FFT])
+    return out
+
+
+def _static_block(samples: np.ndarray) -> np.ndarray:
+    """MFCCs of consecutive uncentred frames of ``samples`` (already padded)."""
+    import librosa
+    import scipy.fft
+
+    spec = librosa.stft(samples, n_fft=N_FFT, hop_length=HOP, win_length=WINDOW, center=False)
     power = spec.real ** 2 + spec.imag ** 2
     # The floor (-80 dB re full scale) keeps digital silence finite and equal everywhere.
     log_mel = np.log(_mel_basis() @ power + POWER_FLOOR)
-    return scipy.fft.dct(log_mel, type=2, n=N_MFCC, axis=0, norm="ortho").T.astype(np.float32)
+    return scipy.fft.dct(log_mel, type=2, n=N_MFCC, axis=0, norm="ortho").T
 
 
 @functools.lru_cache(maxsize=1)
