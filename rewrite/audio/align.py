@@ -51,7 +51,7 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     builder = decode.GraphBuilder()
     sil_middle = model.states_of("sil")[1:2]
     exits: list[tuple[int, float]] = [(-1, 0.0)]
-    lead = add_optional_silence(builder, model, exits, word=-1)
+    lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
     exits = exits + [lead]
     for index, prons in enumerate(pronunciations):
         word_exits = [decode.add_phone_chain(builder, model, pron, index, exits) for pron in prons]
@@ -61,17 +61,11 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
             exits = [(n, w + _PAUSE_LOGP) for n, w in word_exits] + [pause]
         else:
             exits = word_exits
-    tail = add_optional_silence(builder, model, exits, word=-1)
+    tail = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the utterance may also end with the last word
     for node, logp in exits + [tail]:
         if node >= 0:
             builder.final[node] = max(builder.final.get(node, decode.NEG_INF), logp)
     return builder.build(forward_only=True)
-
-
-def add_optional_silence(builder: decode.GraphBuilder, model: AcousticModel,
-                         entries: list[tuple[int, float]], word: int) -> tuple[int, float]:
-    """A full three-state ``sil`` entered from ``entries`` (callers keep ``entries`` to skip it)."""
-    return decode.add_phone(builder, model, "sil", word, entries)
 
 
 def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str],
@@ -98,8 +92,8 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
     graph = transcript_graph(model, pronunciations)
     loglik = model.log_likelihoods(feats) if loglik is None else loglik
     path = decode.viterbi(loglik, graph, progress=progress)
-    if path[0] < 0:  # the last frame is centred at the end of the audio, so this is its length
-        return _even_alignment(words, pronunciations, max(feats.shape[0] - 1, 1) * HOP_SECONDS)
+    if path[0] < 0:
+        return _even_alignment(words, pronunciations, feats.shape[0])
     posterior = decode.frame_posteriors(model, loglik)
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
     phones, word_spans = _intervals(path, graph, phone_post)
@@ -139,8 +133,9 @@ def _intervals(path: np.ndarray, graph: decode.Graph,
 
 
 def _even_alignment(words: Sequence[str], pronunciations: Sequence[Sequence[Sequence[str]]],
-                    duration: float) -> Alignment:
+                    n_frames: int) -> Alignment:
     """Too little audio for the transcript: spread the first pronunciations evenly, score 0."""
+    duration = max(n_frames - 1, 1) * HOP_SECONDS  # the last frame is centred on the audio's end
     flat = [(w, p) for w, prons in enumerate(pronunciations) for p in prons[0]]
     step = duration / max(1, len(flat))
     phones = [Interval(p, k * step, (k + 1) * step, 0.0) for k, (_, p) in enumerate(flat)]
@@ -150,4 +145,4 @@ def _even_alignment(words: Sequence[str], pronunciations: Sequence[Sequence[Sequ
         word_items.append(Interval(label, mine[0] * step, (mine[-1] + 1) * step, 0.0))
     warning = (f"the audio ({duration:.2f} s) is too short for the transcript ({len(flat)} phones): "
                "phone times are spread evenly and unreliable")
-    return Alignment(phones, word_items, np.full(int(round(duration / HOP_SECONDS)), -1), [warning])
+    return Alignment(phones, word_items, np.full(n_frames, -1), [warning])
