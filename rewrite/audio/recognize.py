@@ -3,8 +3,9 @@
 Used when no transcript is given. The bigram :class:`PhoneBigram` is estimated from phone
 sequences (the lexicon's pronunciations of training text, see :mod:`rewrite.audio.train`) with
 add-k smoothing, so any phone may follow any other, just less likely. The language-model scale
-and the phone insertion penalty balance the bigram against the acoustics; their values were tuned
-on GRID training clips (docs/audio.md).
+and the phone insertion penalty balance the bigram against the acoustics; they were tuned on 41
+GRID training clips (every 20th training id; scale 1-8 by penalty -8..0, phone error rate
+11.3 % at 5 and -4, 13.3 % at 3 and -4, flat beyond 5).
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.features import HOP_SECONDS
 from rewrite.audio.segmentation import Interval
 
-LM_SCALE = 3.0
+LM_SCALE = 5.0
 INSERTION_PENALTY = -4.0
 
 
