@@ -20,7 +20,7 @@ import numpy as np
 
 from rewrite.audio import decode
 from rewrite.audio.acoustic import AcousticModel
-from rewrite.audio.features import HOP_SECONDS
+from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.segmentation import Interval
 
 MISMATCH_SCORE = 0.05
@@ -97,7 +97,7 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
     posterior = decode.frame_posteriors(model, loglik)
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
     phones, word_spans = _intervals(path, graph, phone_post)
-    word_items = [Interval(words[w], a * HOP_SECONDS, b * HOP_SECONDS, float(np.mean(phone_post[a:b])))
+    word_items = [Interval(words[w], frame_time(a), frame_time(b), float(np.mean(phone_post[a:b])))
                   for w, a, b in word_spans]
     warnings = []
     if word_items:
@@ -121,7 +121,7 @@ def _intervals(path: np.ndarray, graph: decode.Graph,
     word_spans: list[tuple[int, int, int]] = []
     for a, b, node in decode.segments(path, graph):
         label = graph.phone_labels[graph.node_phone[node]]
-        phones.append(Interval(label, a * HOP_SECONDS, b * HOP_SECONDS, float(np.mean(phone_post[a:b]))))
+        phones.append(Interval(label, frame_time(a), frame_time(b), float(np.mean(phone_post[a:b]))))
         word = int(graph.node_word[node])
         if word < 0:
             continue
@@ -138,11 +138,11 @@ def _even_alignment(words: Sequence[str], pronunciations: Sequence[Sequence[Sequ
     duration = max(n_frames - 1, 1) * HOP_SECONDS  # the last frame is centred on the audio's end
     flat = [(w, p) for w, prons in enumerate(pronunciations) for p in prons[0]]
     step = duration / max(1, len(flat))
-    phones = [Interval(p, k * step, (k + 1) * step, 0.0) for k, (_, p) in enumerate(flat)]
+    phones = [Interval(p, round(k * step, 6), round((k + 1) * step, 6), 0.0) for k, (_, p) in enumerate(flat)]
     word_items = []
     for w, label in enumerate(words):
         mine = [k for k, (owner, _) in enumerate(flat) if owner == w]
-        word_items.append(Interval(label, mine[0] * step, (mine[-1] + 1) * step, 0.0))
+        word_items.append(Interval(label, phones[mine[0]].start, phones[mine[-1]].end, 0.0))
     warning = (f"the audio ({duration:.2f} s) is too short for the transcript ({len(flat)} phones): "
                "phone times are spread evenly and unreliable")
     return Alignment(phones, word_items, np.full(n_frames, -1), [warning])

@@ -113,6 +113,6 @@ def features(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
     return cmvn(add_deltas(mfcc(audio, sr)))
 
 
-def frame_times(n_frames: int) -> np.ndarray:
-    """Centre time in seconds of each feature frame."""
-    return np.arange(n_frames) * HOP_SECONDS
+def frame_time(index: int) -> float:
+    """Time in seconds of frame ``index`` (its centre), rounded to the microsecond."""
+    return round(index * HOP_SECONDS, 6)

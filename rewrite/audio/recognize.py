@@ -18,7 +18,7 @@ import numpy as np
 
 from rewrite.audio import decode
 from rewrite.audio.acoustic import AcousticModel
-from rewrite.audio.features import HOP_SECONDS
+from rewrite.audio.features import frame_time
 from rewrite.audio.segmentation import Interval
 
 LM_SCALE = 5.0
@@ -83,7 +83,7 @@ def recognize_features(model: AcousticModel, bigram: PhoneBigram, feats: np.ndar
     posterior = decode.frame_posteriors(model, loglik)
     phone_of_node = np.array([model.phone_index(graph.phone_labels[p]) for p in graph.node_phone])
     frame_post = posterior[np.arange(path.size), phone_of_node[path]]
-    phones = [Interval(graph.phone_labels[graph.node_phone[node]], a * HOP_SECONDS, b * HOP_SECONDS,
+    phones = [Interval(graph.phone_labels[graph.node_phone[node]], frame_time(a), frame_time(b),
                        float(frame_post[a:b].mean()))
               for a, b, node in decode.segments(path, graph)]
     return phones, graph.node_state[path]
