@@ -33,7 +33,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import time
 from pathlib import Path
@@ -107,13 +106,12 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegm
         stage_start.setdefault(stage, time.perf_counter())
 
     print(f"building the subject from {len(clips)} clips with {workers} workers ...", flush=True)
-    start, cpu_start, load_start = time.perf_counter(), cpu_seconds(), os.getloadavg()[0]
+    start, load_start = time.perf_counter(), os.getloadavg()[0]
     subject = build([video(c) for c in clips], directory, transcripts=[text[c] for c in clips],
                     progress=progress, workers=workers)
     wall = time.perf_counter() - start
-    cpu = cpu_seconds() - cpu_start
     stages = sorted(stage_start.items(), key=lambda kv: kv[1]) + [("end", start + wall)]
-    stats = {"clips": clips, "wall_s": wall, "cpu_s": cpu, "workers": workers,
+    stats = {"clips": clips, "wall_s": wall, "workers": workers,
              "load_average": [load_start, os.getloadavg()[0]],
              "footage_s": float(sum(v.frames / v.fps for v in subject.videos)), "frames": len(subject.frames),
              "stages_s": {a[0]: b[1] - a[1] for a, b in zip(stages, stages[1:])}}
@@ -121,10 +119,25 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegm
     return subject, stats
 
 
-def cpu_seconds() -> float:
-    """User + system CPU time of this process and its finished children (the build's workers)."""
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+def timed_build(minutes: float, workers: int) -> dict:
+    """Build a throw-away subject from ``minutes`` of GRID footage (any clips: it is only timed)."""
+    import shutil
+    import tempfile
+
+    from grid_split import all_ids
+
+    text = transcripts()
+    clips = all_ids()[: int(round(minutes * 60 / 3.0))]
+    with tempfile.TemporaryDirectory(prefix="rewrite-build-", dir=ROOT / "out") as tmp:
+        print(f"timing a build of {len(clips)} clips ({minutes:g} min of footage) with {workers} workers ...", flush=True)
+        start, load = time.perf_counter(), os.getloadavg()[0]
+        subject = build([video(c) for c in clips], Path(tmp) / "subject", transcripts=[text[c] for c in clips],
+                        workers=workers)
+        wall = time.perf_counter() - start
+        footage = float(sum(v.frames / v.fps for v in subject.videos))
+        shutil.rmtree(Path(tmp) / "subject")
+    return {"clips": len(clips), "footage_s": footage, "wall_s": wall, "workers": workers,
+            "load_average": [load, os.getloadavg()[0]]}
 
 
 def target(work: Path, clip: str) -> tuple[Segmentation, FaceTrack] | None:
@@ -273,12 +286,21 @@ def main() -> None:
     parser.add_argument("--rebuild", action="store_true", help="build the subject again even if cached")
     parser.add_argument("--resegment", action="store_true",
                         help="re-segment the cached subject and targets with the current acoustic models (no re-tracking)")
+    parser.add_argument("--time-build", type=float, metavar="MINUTES",
+                        help="only time a build of this many minutes of footage (e.g. 45) and exit")
     parser.add_argument("--alphas", default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     args.plots.mkdir(parents=True, exist_ok=True)
+    if args.time_build:
+        stats = timed_build(args.time_build, args.workers)
+        print(f"build of {stats['footage_s'] / 60:.1f} min of footage ({stats['clips']} clips): {stats['wall_s'] / 60:.1f} min wall "
+              f"(goal < 15), {stats['workers']} workers, load average "
+              f"{stats['load_average'][0]:.1f} -> {stats['load_average'][1]:.1f} on 2 cores")
+        (args.work / "build-timing.json").write_text(json.dumps(stats, indent=1))
+        return
 
     subject_clips, validation, test = split(args.subject_clips, args.validation_clips, args.test_clips)
     subject, build_stats = subject_of(args.work, subject_clips, args.workers, args.rebuild, args.resegment)
@@ -365,10 +387,8 @@ def main() -> None:
           f"({build_stats['footage_s'] / build_stats['wall_s']:.2f}x real time; stages "
           + ", ".join(f"{k} {v:.0f} s" for k, v in build_stats["stages_s"].items())
           + f"); extrapolated to 45 min of footage: {build_45 / 60:.1f} min (goal < 15)")
-    if "cpu_s" in build_stats:
-        idle_45 = build_stats["cpu_s"] / build_stats["workers"] * 45 * 60 / build_stats["footage_s"]
-        print(f"  CPU {build_stats['cpu_s']:.0f} s (load average {build_stats['load_average'][0]:.1f} at the start on 2 cores); "
-              f"45 min of footage on an otherwise idle 2-core machine: ~{idle_45 / 60:.1f} min (CPU / workers)")
+    if "load_average" in build_stats:
+        print(f"  load average {build_stats['load_average'][0]:.1f} -> {build_stats['load_average'][1]:.1f} on 2 cores")
     for seconds, s in speed.items():
         print(f"select + align {s['audio_s']:.0f} s of audio ({s['positions']} phones): {s['seconds'] * 1000:.0f} ms "
               f"({s['audio_s'] / s['seconds']:.0f}x real time)")

@@ -126,7 +126,7 @@ class ClipTable:
 
 
 def _concat(tables: Sequence, cls: type):
-    names = [f for f in cls.__dataclass_fields__]
+    names = list(cls.__dataclass_fields__)
     return cls(**{n: np.concatenate([getattr(t, n) for t in tables]) for n in names})
 
 
