@@ -211,12 +211,12 @@ def test_gender_specific_model_is_chosen_per_utterance(clips):
     from rewrite.audio.features import features
 
     models = shipped_models()
-    assert {"male", "female"} <= set(models)
+    assert {"male", "female", "male_grid_s1"} <= set(models)
     data = Path(__file__).parent / "data" / "audio"
     female = load_audio(data / "female_synthetic_slt.wav")
     assert choose_model(models, features(female))[0].name == "female"
-    for wave, _, _ in clips.values():
-        assert choose_model(models, features(wave))[0].name == "male"
+    for wave, _, _ in clips.values():  # the GRID speaker's own model fits his held-out clips best
+        assert choose_model(models, features(wave))[0].name == "male_grid_s1"
     seg = segment(female, (data / "female_synthetic_slt.txt").read_text())
     assert len(seg.words) == 10 and not [w for w in seg.warnings if "badly" in w]
 

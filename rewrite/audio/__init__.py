@@ -37,9 +37,10 @@ MIN_SPEECH_SECONDS = 0.05
 
 STEADY_SECONDS = 0.5
 MIN_DISTINCT_PHONES = 3
-MIN_EVENTS_PER_SECOND = 2.5
+MIN_EVENTS_PER_SECOND = 1.0
 """With at least STEADY_SECONDS of sound, speech shows this many distinct phones and phone events
-per second (phones winning 30 ms runs of frames; speech has 5-10 a second, steady noise 0-2)."""
+per second (phones winning 30 ms runs of frames under the chosen model: 2.4-7 a second on the
+GRID and ``speech`` recordings, 0-0.7 on white or pink noise, hum and a tone)."""
 
 
 def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,

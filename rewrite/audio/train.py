@@ -352,6 +352,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--synth-per-voice", type=int, default=None,
                         help="use only the first N utterances of each synthetic speaker")
     parser.add_argument("--voices", default="male", help="comma-separated voices to train: male, female")
+    parser.add_argument("--name", default=None,
+                        help="file and model name to save a single voice under (default: the voice, e.g. male)")
     parser.add_argument("--grid-voice", default="male", help="the voice the GRID speaker trains (s1 is male)")
     parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", "/work/cache")) / "audio-features")
     parser.add_argument("--out", type=Path, default=Path("models/acoustic"))
@@ -359,6 +361,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--iterations", type=int, default=4, help="re-alignment rounds")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    if args.name and "," in args.voices:
+        parser.error("--name names one model: train one voice at a time with it")
 
     grid_dir = args.grid_dir or Path(os.environ.get("REWRITE_GRID_DIR", Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "grid_s1"))
     ids = sorted(p.stem for p in (grid_dir / "video").glob("*.mp4"))
@@ -380,8 +384,9 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "mix": args.mix, "iterations": args.iterations, "seed": args.seed,
                 "command": "python -m rewrite.audio.train " + " ".join(argv if argv is not None else sys.argv[1:]),
                 "date": datetime.date.today().isoformat()}
-        dataclasses.replace(model, name=voice, info=info).save(args.out / f"{voice}.npz")
-        print(f"wrote {args.out / f'{voice}.npz'}", flush=True)
+        name = args.name or voice
+        dataclasses.replace(model, name=name, info=info).save(args.out / f"{name}.npz")
+        print(f"wrote {args.out / f'{name}.npz'}", flush=True)
     from rewrite.audio.recognize import PhoneBigram
 
     # the bigram of free recognition: GRID training transcripts only, so every run writes the same one
