@@ -20,12 +20,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
+
+if TYPE_CHECKING:
+    from rewrite.audio.acoustic import AcousticModel
 
 __all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
 
@@ -145,7 +149,7 @@ def _check_not_silent(wave: np.ndarray) -> None:
         raise NoSpeechError("the audio is silent (no sound above -60 dBFS); check the recording or the chosen audio track")
 
 
-def _check_speech(model, loglik: np.ndarray) -> None:
+def _check_speech(model: "AcousticModel", loglik: np.ndarray) -> None:
     """Raise NoSpeechError unless some frames look like speech sounds of several kinds.
 
     Frame by frame the best-scoring phone is taken; runs of at least 30 ms of one phone are

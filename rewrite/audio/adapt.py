@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Mapping
+from pathlib import Path
 
 import numpy as np
 
@@ -38,7 +39,7 @@ def shipped_models() -> dict[str, AcousticModel]:
     return models
 
 
-def shipped_bigram_path():
+def shipped_bigram_path() -> Path:
     """Path of the shipped phone bigram of free recognition."""
     return model_path("acoustic", "phone_bigram.npz")
 
