@@ -268,11 +268,57 @@ def print_table(r: dict) -> None:
         print(f"  {rec} ({r['speech_voice'][rec]} model): " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
 
 
+def plot_alignments(out: Path, sphinx: Sphinx) -> None:
+    """Spectrograms of one held-out GRID clip and one speech recording with the phone boundaries
+    of the reference, ours and PocketSphinx drawn under them (``docs/audio-alignment.png``)."""
+    import librosa
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lexicon = default_lexicon()
+    grid = grid_clips(GRID_DIR, held_out_ids()[:1])[0]
+    speech = textgrid_speech(SPEECH_DIR / "praatio")[0]
+    fig, axes = plt.subplots(2, 1, figsize=(14, 8))
+    for ax, utt in zip(axes, (grid, speech)):
+        wave = load_audio(utt.audio)
+        sphinx.add_words(lexicon.transcribe(utt.transcript).entries)
+        ours = segment(wave, utt.transcript)
+        rows = [("ours", [(p.label, p.start, p.end) for p in ours.phones]),
+                ("PocketSphinx", sphinx.align(wave, lexicon.transcribe(utt.transcript).words)[1])]
+        if utt.reference.phones:
+            rows.insert(0, ("reference", [(p.label, p.start, p.end) for p in utt.reference.phones]))
+        else:  # GRID has word references only
+            rows.insert(0, ("reference words", [(w.label, w.start, w.end) for w in utt.reference.words]))
+        mel = librosa.power_to_db(librosa.feature.melspectrogram(y=wave, sr=16000, hop_length=160, n_mels=64))
+        duration = wave.size / 16000
+        ax.imshow(mel, origin="lower", aspect="auto", extent=(0, duration, len(rows), len(rows) + 4), cmap="magma")
+        for k, (name, items) in enumerate(rows):
+            y = len(rows) - 1 - k
+            ax.text(-0.01 * duration, y + 0.5, name, ha="right", va="center", fontsize=9)
+            for label, start, end in items:
+                ax.add_patch(plt.Rectangle((start, y + 0.05), end - start, 0.9, fill=False, lw=0.6))
+                ax.text((start + end) / 2, y + 0.5, label, ha="center", va="center", fontsize=6)
+                if name == "reference":  # reference phone boundaries across the spectrogram
+                    ax.axvline(start, color="cyan", lw=0.3, alpha=0.5)
+        ax.set_xlim(0, duration)
+        ax.set_ylim(0, len(rows) + 4)
+        ax.set_yticks([])
+        ax.set_xlabel("seconds")
+        ax.set_title(f"{utt.id} ({utt.source}): \"{utt.transcript}\"", fontsize=10)
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid-limit", type=int, default=None, help="only the first N held-out GRID clips")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+    parser.add_argument("--plot", type=Path, help="also draw the alignments of two recordings into this PNG")
     args = parser.parse_args()
+    if args.plot:
+        plot_alignments(args.plot, Sphinx())
     results = run(args.grid_limit)
     print_table(results)
     if args.json:
