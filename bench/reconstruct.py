@@ -13,8 +13,10 @@ Methods, in the same run on the same clips:
 
 - ``background``: the unchanged background footage the compositor would pick (no lip sync);
 - ``random``: a random usable clip per target phone, with the same time alignment;
-- ``D_p only``: the selection with ``alpha = 1`` (phoneme context only, no lip-shape term);
-- ``full``: the selection with the default alpha (``rewrite.select.DEFAULT_ALPHA``).
+- ``D_p only``: the selection with ``alpha = 1`` (phoneme context and stretch, no lip-shape term);
+- ``full, paper cost``: the selection with the default alpha and the paper's two terms only
+  (``beta = 0``: no stretch term);
+- ``full``: the shipped selection (``rewrite.select.DEFAULT_ALPHA`` and ``DEFAULT_BETA``).
 
 The alpha curve is measured on the validation clips (training clips left out of the subject), not
 on the test clips. The first ``--render-clips`` test clips are also rendered through
@@ -56,7 +58,7 @@ from rewrite.subject.clips import phone_timeline  # noqa: E402
 from rewrite.timing import plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-METHODS = ("background", "random", "D_p only", "full")
+METHODS = ("background", "random", "D_p only", "full, paper cost", "full")
 INNER = 2  # index of the inner lip height in the lip vector
 
 
@@ -194,6 +196,8 @@ class Bench:
         if method == "random":
             n = len(phone_timeline(seg))
             return evaluate(self.subject, seg, self.rng.choice(self.pool, n), alpha=alpha)
+        if method == "full, paper cost":
+            return select(self.subject, seg, alpha=alpha, beta=0.0)
         return select(self.subject, seg, alpha=1.0 if method == "D_p only" else alpha)
 
     def synthesize(self, method: str, seg: Segmentation, n_frames: int, alpha: float):

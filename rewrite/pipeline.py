@@ -64,6 +64,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
     return {
         "subject": str(subject.root),
         "alpha": selection.alpha,
+        "beta": selection.beta,
         "duration": segmentation.duration,
         "triphones": len(rows),
         "fallbacks": len(fallbacks),
@@ -71,6 +72,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "cost": round(selection.cost, 4),
         "mean_d_p": round(float(np.mean(selection.d_p)), 4),
         "mean_d_s": round(float(np.mean(selection.d_s)), 4),
+        "mean_d_t": round(float(np.mean(selection.d_t)), 4),
         "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
         "guessed_words": segmentation.guessed_words,
         "warnings": segmentation.warnings,

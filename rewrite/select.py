@@ -9,6 +9,11 @@ sequence of target triphones, ``alpha * D_p + (1 - alpha) * D_s``:
   they overlap: clips for ``T-IY-P`` and ``IY-P-AA`` both show ``IY`` and ``P``, and their lip
   vectors there should match, or the mouth will jump when one is blended into the next.
 
+One addition to the paper, measured: the per-clip cost also counts how far the clip's centre
+phone must be stretched, ``D_t = |log(source duration / target duration)|`` (a clip said at
+another speaking rate moves its mouth differently), weighted by ``beta`` inside the phoneme term:
+``alpha * (D_p + beta * D_t) + (1 - alpha) * D_s``. With ``beta = 0`` the cost is the paper's.
+
 The search is a Viterbi pass over pruned candidate sets: at each position the ``candidates`` clips
 of lowest D_p, plus the natural successors (the next clip of the same footage) of the previous
 position's candidates when they fit as well as the worst kept candidate. The successors make
@@ -33,6 +38,13 @@ DEFAULT_ALPHA = 0.9
 """Weight of D_p against D_s: the best mean inner-lip correlation on the validation clips of
 ``bench/reconstruct.py`` (the curve is in docs/selection.md)."""
 
+DEFAULT_BETA = 0.2
+"""Weight of the stretch term D_t next to D_p: on the GRID validation clips it raises the mean
+inner-lip correlation from 0.86 to 0.88 (0.1-0.4 all help; docs/selection.md)."""
+
+STRETCH_FLOOR = 0.01
+"""Seconds added to both durations in D_t, so that zero-length edge phones compare finitely."""
+
 DEFAULT_CANDIDATES = 64
 """Clips kept per position by D_p before the DP (plus at most as many natural successors): on the
 GRID subject 64 reconstructs better than 8 or 24 and as well as 128 or 256 (docs/selection.md)."""
@@ -54,13 +66,15 @@ class Selection:
         ``float32[T]`` phoneme-context distance of each chosen clip to its target.
     d_s
         ``float32[T]`` lip-shape distance of each chosen clip to the previous one (0 at ``t = 0``).
+    d_t
+        ``float32[T]`` stretch of each chosen clip's centre phone onto the target's (log ratio).
     fallback
         ``bool[T]``: the chosen clip's triphone is not the target triphone.
     available
         ``bool[T]``: the subject has a usable clip of the target triphone at all (a fallback where
         this is False was forced; one where it is True was the lip-shape trade-off).
-    alpha
-        The weight used.
+    alpha, beta
+        The weights used.
     """
 
     timeline: PhoneTimeline
@@ -68,17 +82,19 @@ class Selection:
     clips: np.ndarray
     d_p: np.ndarray
     d_s: np.ndarray
+    d_t: np.ndarray
     fallback: np.ndarray
     available: np.ndarray
     alpha: float
+    beta: float
 
     def __len__(self) -> int:
         return len(self.clips)
 
     @property
     def cost(self) -> float:
-        """The minimised total ``sum(alpha * d_p + (1 - alpha) * d_s)``."""
-        return float(np.sum(self.alpha * self.d_p + (1 - self.alpha) * self.d_s))
+        """The minimised total ``sum(alpha * (d_p + beta * d_t) + (1 - alpha) * d_s)``."""
+        return float(np.sum(self.alpha * (self.d_p + self.beta * self.d_t) + (1 - self.alpha) * self.d_s))
 
     def rows(self, subject: Subject) -> list[dict]:
         """One JSON-ready record per target triphone (the ``dub --report`` table)."""
@@ -97,6 +113,7 @@ class Selection:
                 "frames": [int(f) - video.offset for f in subject.clips.frames[clip]],
                 "d_p": round(float(self.d_p[t]), 4),
                 "d_s": round(float(self.d_s[t]), 4),
+                "d_t": round(float(self.d_t[t]), 4),
                 "fallback": bool(self.fallback[t]),
                 "available": bool(self.available[t]),
             })
@@ -210,7 +227,16 @@ def _scaled_lips(subject: Subject) -> np.ndarray:
     return subject.clips.lip / subject.lip_scale
 
 
-def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA) -> Selection:
+def stretch(subject: Subject, clips: np.ndarray, target_durations: np.ndarray) -> np.ndarray:
+    """D_t: ``|log|`` of the ratio of each clip's centre-phone duration to the target's (broadcast)."""
+    table = subject.clips
+    fps = subject.video_fps[table.video[clips]]
+    source = (table.bounds[clips, 2] - table.bounds[clips, 1]) / fps
+    return np.abs(np.log((source + STRETCH_FLOOR) / (target_durations + STRETCH_FLOOR))).astype(np.float32)
+
+
+def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
+             beta: float = DEFAULT_BETA) -> Selection:
     """The :class:`Selection` of a given clip sequence: its D_p, D_s and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
@@ -232,12 +258,13 @@ def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *,
     target_codes = _triphone_codes(target)
     fallback = _triphone_codes(table.phones[clips]) != target_codes
     available = np.isin(target_codes, _triphone_codes(table.phones[pool]))
-    return Selection(timeline, target, clips, d_p, d_s, fallback, available, float(alpha))
+    d_t = stretch(subject, clips, np.diff(timeline.bounds))
+    return Selection(timeline, target, clips, d_p, d_s, d_t, fallback, available, float(alpha), float(beta))
 
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
-           candidates: int = DEFAULT_CANDIDATES) -> Selection:
-    """Choose the clip sequence minimising ``alpha * D_p + (1 - alpha) * D_s``.
+           beta: float = DEFAULT_BETA, candidates: int = DEFAULT_CANDIDATES) -> Selection:
+    """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t) + (1 - alpha) * D_s``.
 
     Parameters
     ----------
@@ -247,6 +274,8 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         Phones of the new audio.
     alpha
         In [0, 1]: 1 ranks by phoneme context alone, 0 by lip-shape continuity alone.
+    beta
+        Weight of the stretch term D_t next to D_p (0: the paper's cost).
     candidates
         Clips kept per position by D_p (the pruning that keeps the search linear).
 
@@ -265,7 +294,8 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     if len(pool) == 0:
         raise SubjectError(f"{subject.root}: no clip of this subject has a usable face in all its frames; "
                            "rebuild it from footage where the face is visible")
-    overlap = _overlap_weights(np.diff(timeline.bounds))
+    durations = np.diff(timeline.bounds)
+    overlap = _overlap_weights(durations)
     lips = _scaled_lips(subject)
     finder = _CandidateFinder(table.phones, pool, candidates)
     successor = table.successors()
@@ -283,15 +313,16 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
                 keep = follow_d_p <= best_d_p[-1]
                 best = np.concatenate([best, follow[keep]])
                 best_d_p = np.concatenate([best_d_p, follow_d_p[keep]])
+        local = best_d_p + beta * stretch(subject, best, durations[t])
         if t == 0:
-            cost = alpha * best_d_p
+            cost = alpha * local
             back.append(np.full(len(best), -1))
         else:
             d_s = lip_shape_distance(overlap_vectors(lips[sets[-1]], "right", overlap[t - 1]),
                                      overlap_vectors(lips[best], "left", overlap[t - 1]))  # (I, J)
             total = cost[:, None] + (1 - alpha) * d_s
             arg = np.argmin(total, axis=0)
-            cost = total[arg, np.arange(len(best))] + alpha * best_d_p
+            cost = total[arg, np.arange(len(best))] + alpha * local
             back.append(arg)
         sets.append(best)
 
@@ -300,4 +331,4 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     for t in range(len(target) - 1, 0, -1):
         path[t - 1] = back[t][path[t]]
     chosen = np.array([sets[t][path[t]] for t in range(len(target))], dtype=np.int64)
-    return evaluate(subject, segmentation, chosen, alpha=alpha)
+    return evaluate(subject, segmentation, chosen, alpha=alpha, beta=beta)

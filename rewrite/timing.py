@@ -1,12 +1,13 @@
 """Stage 5: stretch the chosen clips onto the new phone timing, frame by frame.
 
 Every chosen clip is resampled so that its phone boundaries land on the target's: an output frame
-at relative position ``u`` of target phone ``j`` shows, from the clip chosen for ``j``, the frame at
-the same relative position of that clip's centre phone (:func:`rewrite.subject.clips.frame_at`).
-Consecutive clips overlap by two phones (``T-IY-P`` and ``IY-P-AA`` both hold ``IY`` and ``P``), so
-near a boundary two clips can show the same target phone; they are cross-faded there: at the
-boundary itself half and half, fading linearly to the centre clip alone at the middle of the phone
-(over ``crossfade`` of each phone's half). Each output frame thus shows at most two subject frames.
+at relative position ``u`` of target phone ``j`` shows, from the clip chosen for ``j``, the same
+relative position of that clip's centre phone, interpolated between the two frames around it
+(:func:`rewrite.subject.clips.frames_around`). Consecutive clips overlap by two phones (``T-IY-P``
+and ``IY-P-AA`` both hold ``IY`` and ``P``), so near a boundary two clips can show the same target
+phone; they are cross-faded there: at the boundary itself half and half, fading linearly to the
+centre clip alone at the middle of the phone (over ``crossfade`` of each phone's half). Each
+output frame thus blends at most four subject frames: two consecutive frames of each of two clips.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
 from rewrite.select import Selection
-from rewrite.subject.clips import frame_at, phone_timeline
+from rewrite.subject.clips import frames_around, phone_timeline
 from rewrite.subject.database import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
@@ -32,9 +33,10 @@ class MouthPlan:
     fps
         Output frame rate; frame ``n`` covers ``[n / fps, (n + 1) / fps)``.
     sources
-        ``int64[N, 2]`` global subject frames shown (the centre clip's first, then its neighbour's).
+        ``int64[N, 4]`` global subject frames shown: the centre clip's two frames around the source
+        time, then the neighbouring clip's two.
     weights
-        ``float32[N, 2]`` blend weights; rows sum to 1 (the neighbour's is 0 away from boundaries).
+        ``float32[N, 4]`` blend weights; rows sum to 1 (the neighbour's are 0 away from boundaries).
     lip
         ``float32[N, 4]`` the resulting lip shape: the weighted mean of the sources' lip vectors.
     """
@@ -99,22 +101,25 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     neighbour = np.clip(neighbour, 0, len(timeline) - 1)
     neighbour_weight = np.where(exists, blend_weights(u, crossfade), 0.0)
 
-    centre_frames = _shown_frames(subject, selection.clips[phone], np.full(n_out, CENTRE), u)
+    centre_first, centre_second, centre_step = _shown_frames(subject, selection.clips[phone], np.full(n_out, CENTRE), u)
     role = np.where(before_middle, RIGHT, LEFT)  # the previous clip shows this phone as its right one
-    neighbour_frames = _shown_frames(subject, selection.clips[neighbour], role, u)
-    neighbour_frames = np.where(exists, neighbour_frames, centre_frames)
+    near_first, near_second, near_step = _shown_frames(subject, selection.clips[neighbour], role, u)
 
-    sources = np.stack([centre_frames, neighbour_frames], axis=1)
-    weights = np.stack([1.0 - neighbour_weight, neighbour_weight], axis=1).astype(np.float32)
+    sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
+    centre, near = 1.0 - neighbour_weight, neighbour_weight
+    weights = np.stack([centre * (1 - centre_step), centre * centre_step, near * (1 - near_step), near * near_step], axis=1)
+    sources = np.where(weights > 0, sources, sources[:, :1])  # unused slots repeat a shown frame
     lip = np.einsum("nk,nkd->nd", weights, subject.frames.lip[sources]).astype(np.float32)
-    return MouthPlan(float(fps), sources, weights, lip)
+    return MouthPlan(float(fps), sources, weights.astype(np.float32), lip)
 
 
-def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray, u: np.ndarray) -> np.ndarray:
-    """Global subject frames shown by ``clips`` at relative position ``u`` of their phone ``role``."""
+def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray,
+                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Global subject frames ``(first, second, weight of second)`` shown by ``clips`` at relative
+    position ``u`` of their phone ``role``."""
     table = subject.clips
-    start = table.bounds[clips, role]
-    end = table.bounds[clips, role + 1]
     video = table.video[clips]
-    local = frame_at(start, end, u, subject.video_frames[video])
-    return local + subject.video_offsets[video]
+    first, second, weight = frames_around(table.bounds[clips, role], table.bounds[clips, role + 1], u,
+                                          subject.video_frames[video])
+    offset = subject.video_offsets[video]
+    return first + offset, second + offset, weight

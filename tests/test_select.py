@@ -36,7 +36,7 @@ def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha
     assert np.array_equal(chosen.clips, rows)
     assert not chosen.fallback.any() and chosen.available.all()
     assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0)
-    assert chosen.cost == pytest.approx(0)
+    assert chosen.cost == pytest.approx(0, abs=1e-6) and np.allclose(chosen.d_t, 0, atol=1e-5)
 
 
 def test_the_same_audio_segmented_again_gives_the_same_clips(subject):
@@ -47,7 +47,7 @@ def test_the_same_audio_segmented_again_gives_the_same_clips(subject):
 
 
 def test_missing_triphones_fall_back_to_the_closest_clip(subject, held_out):
-    chosen = select(subject, held_out, alpha=1.0)
+    chosen = select(subject, held_out, alpha=1.0, beta=0.0)  # the paper's D_p alone
     names = chosen.timeline.names
     have = {subject.clips.name(i) for i in np.flatnonzero(subject.clips.usable)}
     assert np.array_equal(chosen.available, [n in have for n in names])
@@ -73,7 +73,8 @@ def test_full_selection_costs_no_more_than_d_p_only(subject, held_out):
     d_p_only = evaluate(subject, held_out, select(subject, held_out, alpha=1.0).clips, alpha=0.5)
     assert full.cost <= d_p_only.cost + 1e-6
     again = evaluate(subject, held_out, full.clips, alpha=0.5)
-    assert np.allclose(again.d_p, full.d_p) and np.allclose(again.d_s, full.d_s)
+    assert np.allclose(again.d_p, full.d_p) and np.allclose(again.d_s, full.d_s) and np.allclose(again.d_t, full.d_t)
+    assert np.all(full.d_t >= 0) and full.d_t.max() > 0
     assert not np.any(subject.clips.usable[full.clips] == 0)
 
 

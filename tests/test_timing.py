@@ -9,7 +9,7 @@ from conftest import sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.select import select
 from rewrite.subject import Subject
-from rewrite.subject.clips import frame_at
+from rewrite.subject.clips import frames_around
 from rewrite.timing import blend_weights, plan
 
 HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
@@ -64,16 +64,36 @@ def test_each_clip_is_resampled_linearly_inside_its_phone(subject, target, chose
         c = chosen.clips[j]
         u = (times[n] - bounds[j]) / (bounds[j + 1] - bounds[j])
         v = int(clips.video[c])
-        expected = frame_at(clips.bounds[c, 1], clips.bounds[c, 2], u, subject.videos[v].frames) + subject.videos[v].offset
-        assert mouth.sources[n, 0] == expected
+        a, b = float(clips.bounds[c, 1]), float(clips.bounds[c, 2])
+        first, second, step = frames_around(a, b, u, subject.videos[v].frames)
+        offset = subject.videos[v].offset
+        assert mouth.sources[n, 0] == first + offset
+        centre = mouth.weights[n, :2].sum()
+        assert mouth.weights[n, 1] == pytest.approx(centre * step, abs=1e-6)
+        if step > 0:
+            assert mouth.sources[n, 1] == second + offset == first + offset + 1
+        # the interpolated source position is the linear map of the target position
+        position = first + step + 0.5
+        if np.floor(a) + 0.5 <= a + u * (b - a) <= max(np.floor(a), np.ceil(b) - 1) + 0.5:
+            assert position == pytest.approx(a + u * (b - a), abs=1e-6)
+
+
+def test_frames_around():
+    # a phone over frames [10.0, 14.0): the middle of frame k is k + 0.5
+    first, second, step = frames_around(10.0, 14.0, np.array([0.0, 0.125, 0.5, 1.0]), 100)
+    assert list(first) == [10, 10, 11, 13] and list(second) == [11, 11, 12, 13]
+    assert np.allclose(step, [0.0, 0.0, 0.5, 0.0])
+    # a zero-length phone at the end of a video shows its last frame
+    first, second, step = frames_around(75.0, 75.0, 0.5, 75)
+    assert first == second == 74 and step == 0
 
 
 def test_weights_and_lip_shape(subject, target, chosen):
     mouth = plan(subject, chosen, target, 25.0)
-    assert mouth.sources.shape == mouth.weights.shape == (len(mouth), 2)
+    assert mouth.sources.shape == mouth.weights.shape == (len(mouth), 4)
     assert np.allclose(mouth.weights.sum(axis=1), 1) and np.all(mouth.weights >= 0)
-    assert np.all(mouth.weights[:, 0] >= 0.5)  # the clip of the phone itself always dominates
-    assert mouth.weights[:, 1].max() > 0.3  # neighbours are blended in near boundaries
+    assert np.all(mouth.weights[:, :2].sum(axis=1) >= 0.5 - 1e-6)  # the clip of the phone itself dominates
+    assert mouth.weights[:, 2:].sum(axis=1).max() > 0.3  # neighbours are blended in near boundaries
     assert np.all(subject.frames.present[mouth.sources])
     expected = (mouth.weights[:, :, None] * subject.frames.lip[mouth.sources]).sum(axis=1)
     assert np.allclose(mouth.lip, expected, atol=1e-6)

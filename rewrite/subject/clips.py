@@ -6,10 +6,11 @@ and its two neighbours); the new audio's timeline is what the clips are stretche
 one definition for both makes "the same sentence" produce the same clips and the same targets.
 
 Time inside a clip is addressed per phone: a phone spanning frames ``[a, b)`` (fractional frame
-positions, ``time * fps``) maps a relative position ``u`` in [0, 1] to the source frame
-``floor(a + u * (b - a))``, clamped into the phone. :func:`frame_at` is that rule; selection
-(lip samples for D_s) and time alignment (the frames shown) both use it, so what D_s compares is
-what will be shown.
+positions, ``time * fps``) maps a relative position ``u`` in [0, 1] to the source position
+``a + u * (b - a)``, which falls between the middles of two consecutive frames; the clip is
+resampled there by linear interpolation of those two frames, staying inside the phone.
+:func:`frames_around` is that rule; selection (lip samples for D_s) and time alignment (the frames
+shown) both use it, so what D_s compares is what will be shown.
 """
 
 from __future__ import annotations
@@ -114,20 +115,32 @@ def clip_bounds(bounds: np.ndarray) -> np.ndarray:
     return np.stack([left, starts, ends, right], axis=1)
 
 
-def frame_at(start: np.ndarray, end: np.ndarray, u: np.ndarray, n_frames: np.ndarray | int) -> np.ndarray:
-    """Source frame shown at relative position ``u`` of a phone spanning frames ``[start, end)``.
+def frames_around(start: np.ndarray, end: np.ndarray, u: np.ndarray,
+                  n_frames: np.ndarray | int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The two source frames shown at relative position ``u`` of a phone spanning ``[start, end)``.
 
-    ``start``/``end`` are fractional frame positions (``seconds * fps``); the frame whose interval
-    contains the mapped position is returned, clamped into the phone and into ``[0, n_frames)``.
-    All arguments broadcast.
+    ``start``/``end`` are fractional frame positions (``seconds * fps``); frame ``k`` covers
+    ``[k, k + 1)``, so its middle is ``k + 0.5``. The mapped position lies between the middles of
+    frames ``first`` and ``second = first + 1``; ``weight`` is how far (0 shows ``first`` only). The
+    position is clamped to the middles of the phone's own frames and the frames to
+    ``[0, n_frames)``. All arguments broadcast.
+
+    Returns
+    -------
+    first, second : int64 arrays
+    weight : float64 array
+        Interpolation weight of ``second``, in [0, 1).
     """
     start = np.asarray(start, dtype=np.float64)
     end = np.asarray(end, dtype=np.float64)
-    position = start + np.asarray(u, dtype=np.float64) * (end - start)
-    first = np.floor(start)
-    last = np.maximum(first, np.ceil(end) - 1)
-    frame = np.clip(np.floor(position), first, last)
-    return np.clip(frame, 0, np.asarray(n_frames) - 1).astype(np.int64)
+    lowest = np.floor(start)
+    highest = np.maximum(lowest, np.ceil(end) - 1)
+    position = np.clip(start + np.asarray(u, dtype=np.float64) * (end - start) - 0.5, lowest, highest)
+    first = np.floor(position)
+    weight = position - first
+    second = np.minimum(first + 1, highest)
+    last = np.asarray(n_frames) - 1
+    return (np.clip(first, 0, last).astype(np.int64), np.clip(second, 0, last).astype(np.int64), weight)
 
 
 def sample_positions(samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
@@ -135,19 +148,17 @@ def sample_positions(samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
     return (np.arange(samples) + 0.5) / samples
 
 
-def clip_sample_frames(frame_bounds: np.ndarray, n_frames: np.ndarray | int,
-                       samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
-    """``int64[C, 3, samples]`` local frames sampled in each clip's left, centre and right phone.
+def clip_sample_lips(frame_bounds: np.ndarray, lip: np.ndarray, samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
+    """``float32[C, 3, samples, 4]``: the lip vectors each clip shows in its left, centre and right
+    phone at :func:`sample_positions` (interpolated as :func:`frames_around` says).
 
     Parameters
     ----------
     frame_bounds
-        ``float[C, 4]`` clip boundaries in fractional frames (:func:`clip_bounds` times fps).
-    n_frames
-        Frames of each clip's video (scalar or ``int[C]``).
+        ``float[C, 4]`` clip boundaries in fractional frames of one video (:func:`clip_bounds` times fps).
+    lip
+        ``float[N, 4]`` that video's per-frame lip vectors.
     """
-    u = sample_positions(samples)
-    starts = frame_bounds[:, :3, None]
-    ends = frame_bounds[:, 1:, None]
-    return frame_at(starts, ends, u[None, None, :], np.asarray(n_frames)[..., None, None]
-                    if np.ndim(n_frames) else n_frames)
+    u = sample_positions(samples)[None, None, :]
+    first, second, weight = frames_around(frame_bounds[:, :3, None], frame_bounds[:, 1:, None], u, len(lip))
+    return (lip[first] * (1 - weight[..., None]) + lip[second] * weight[..., None]).astype(np.float32)

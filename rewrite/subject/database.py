@@ -31,7 +31,7 @@ from rewrite import __version__
 from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoVideoStreamError, SubjectError, UserError
 from rewrite.progress import ProgressFn, report
-from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_frames, contexts, phone_timeline
+from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_lips, contexts, phone_timeline
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
 FORMAT = "video-rewrite-subject"
@@ -96,7 +96,7 @@ class ClipTable:
         ``int64[C, 2]`` global frame range ``[first, stop)`` the clip spans.
     lip
         ``float32[C, 3, S, 4]`` lip vectors sampled ``S`` times in each of the three phones
-        (what D_s compares; :func:`rewrite.subject.clips.clip_sample_frames`).
+        (what D_s compares; :func:`rewrite.subject.clips.clip_sample_lips`).
     usable
         ``bool[C]``: every frame of the clip has a usable face.
     """
@@ -153,7 +153,6 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
     missing = np.concatenate([[0], np.cumsum(~present)])
     usable = (missing[stop] - missing[first]) == 0
     phones = contexts(timeline.labels)
-    samples = clip_sample_frames(bounds, n_frames)
     n = len(timeline)
     return ClipTable(
         video=np.full(n, video, dtype=np.int32),
@@ -162,7 +161,7 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
         visemes=VISEME_NUMBER[phones],
         bounds=bounds.astype(np.float32),
         frames=np.stack([first, stop], axis=1) + offset,
-        lip=np.nan_to_num(lip[samples]).astype(np.float32),
+        lip=clip_sample_lips(bounds, np.nan_to_num(lip)),
         usable=usable,
     )
 
@@ -214,6 +213,11 @@ class Subject:
     def video_offsets(self) -> np.ndarray:
         """``int64[V]`` global number of each video's first frame."""
         return np.array([v.offset for v in self.videos], dtype=np.int64)
+
+    @property
+    def video_fps(self) -> np.ndarray:
+        """``float64[V]`` frame rate of each video."""
+        return np.array([v.fps for v in self.videos], dtype=np.float64)
 
     @property
     def video_frames(self) -> np.ndarray:
