@@ -34,13 +34,13 @@ from rewrite.subject.clips import PhoneTimeline, contexts, phone_timeline
 from rewrite.subject.database import Subject
 from rewrite.subject.visemes import PHONES, context_distance
 
-DEFAULT_ALPHA = 0.9
+DEFAULT_ALPHA = 0.95
 """Weight of D_p against D_s: the best mean inner-lip correlation on the validation clips of
-``bench/reconstruct.py`` (the curve is in docs/selection.md)."""
+``bench/reconstruct.py`` with ``DEFAULT_BETA`` (the curve is in docs/selection.md)."""
 
 DEFAULT_BETA = 0.2
 """Weight of the stretch term D_t next to D_p: on the GRID validation clips it raises the mean
-inner-lip correlation from 0.86 to 0.88 (0.1-0.4 all help; docs/selection.md)."""
+inner-lip correlation from 0.86 to 0.88 at alpha 0.9 (0.1-0.4 all help; docs/selection.md)."""
 
 STRETCH_FLOOR = 0.01
 """Seconds added to both durations in D_t, so that zero-length edge phones compare finitely."""
