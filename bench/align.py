@@ -41,6 +41,7 @@ from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
 from rewrite.audio.lexicon import default_lexicon  # noqa: E402
 from rewrite.audio.recognize import phone_errors  # noqa: E402
+from rewrite.audio.text import is_noise_marker  # noqa: E402
 from rewrite.media import load_audio  # noqa: E402
 
 SPEECH_DIR = GRID_DIR.parent / "speech"
@@ -62,7 +63,7 @@ class Sphinx:
 
     def add_words(self, entries) -> None:
         for entry in entries:
-            if entry.pronunciations:
+            if entry.pronunciations and not is_noise_marker(entry.word):
                 self._added[entry.word] = " ".join(entry.pronunciations[0])
         self._add_words_to(self.aligner)
 
@@ -109,6 +110,12 @@ class Sphinx:
         d = self.phone_loop
         d.start_utt(); d.process_raw(self._pcm(wave), full_utt=True); d.end_utt()
         return [s.word.upper() for s in d.seg() if s.word.upper() not in ("SIL", "(NULL)", "<S>", "</S>", "+NSN+", "+SPN+")]
+
+
+def _sphinx_words(lexicon, transcript: str) -> list[str]:
+    """The transcript's words for PocketSphinx: noise markers (``<vocnoise>``) left out, its
+    decoder inserts its own fillers."""
+    return [w for w in lexicon.transcribe(transcript).words if not is_noise_marker(w)]
 
 
 def _ours(adapt_speaker: bool):
@@ -159,7 +166,7 @@ def run(grid_limit: int | None) -> dict:
     for text in texts.values():
         sphinx.add_words(text.entries)
     systems = {"ours": _ours(False), "ours+MAP": _ours(True), "pocketsphinx": (
-        lambda wave, transcript: sphinx.align(wave, lexicon.transcribe(transcript).words), sphinx.recognize)}
+        lambda wave, transcript: sphinx.align(wave, _sphinx_words(lexicon, transcript)), sphinx.recognize)}
     for align_fn, recognize_fn in systems.values():  # warm-up: numba compilation, model loading
         align_fn(waves[clips[0].id], clips[0].transcript)
         recognize_fn(waves[clips[0].id])
@@ -286,7 +293,7 @@ def plot_alignments(out: Path, sphinx: Sphinx) -> None:
         sphinx.add_words(lexicon.transcribe(utt.transcript).entries)
         ours = segment(wave, utt.transcript)
         rows = [("ours", [(p.label, p.start, p.end) for p in ours.phones]),
-                ("PocketSphinx", sphinx.align(wave, lexicon.transcribe(utt.transcript).words)[1])]
+                ("PocketSphinx", sphinx.align(wave, _sphinx_words(lexicon, utt.transcript))[1])]
         if utt.reference.phones:
             rows.insert(0, ("reference", [(p.label, p.start, p.end) for p in utt.reference.phones]))
         else:  # GRID has word references only

@@ -77,6 +77,38 @@ def test_out_of_vocabulary_word_is_guessed_and_still_aligned(clips):
     assert np.median(errors) < 0.03
 
 
+def test_noise_markers_are_tokens_with_a_garbage_pronunciation():
+    from rewrite.audio.lexicon import default_lexicon
+    from rewrite.audio.phones import NOISE
+
+    text = default_lexicon().transcribe("gonna cough here <VOCNOISE> yeah, saying [adif] bunch {Breath  In} (cough)")
+    assert text.words == ["gonna", "cough", "here", "<vocnoise>", "yeah", "saying", "[adif]", "bunch", "{breath in}", "cough"]
+    assert [e.pronunciations for e in text.entries if e.word[0] in "<[{"] == [((NOISE,),)] * 3
+    assert not text.guessed_words and not text.warnings
+    assert (text.tokens[3].start, text.tokens[3].end) == (17, 27)  # the span of "<VOCNOISE>"
+
+
+def test_noise_marker_in_the_transcript_takes_the_noise_not_letters(clips):
+    """A ``<cough>`` in the transcript is a garbage model over the noise, reported as ``sil``."""
+    wave, text, ref = clips["bbaf2n"]
+    cut = ref.words[2].start  # "bin blue | at f two now"
+    burst = np.random.default_rng(1).standard_normal(int(0.4 * SR)) * np.hanning(int(0.4 * SR))
+    burst *= 2.0 * np.sqrt(np.mean(wave ** 2))
+    noisy = np.concatenate([wave[:int(cut * SR)], burst.astype(np.float32), wave[int(cut * SR):]])
+    words = text.split()
+    seg = segment(noisy, " ".join(words[:2] + ["<COUGH>"] + words[2:]))
+    assert [w.label for w in seg.words] == words[:2] + ["<cough>"] + words[2:]
+    assert not seg.guessed_words
+    cough = seg.words[2]
+    assert cough.start < cut + 0.1 and cough.end > cut + 0.3  # it covers most of the burst
+    inside = [p.label for p in seg.phones if p.start >= cough.start and p.end <= cough.end]
+    assert inside and set(inside) == {"sil"}
+    shifted = Segmentation([type(w)(w.label, w.start + (0.4 if k >= 2 else 0.0), w.end + (0.4 if k >= 2 else 0.0))
+                            for k, w in enumerate(ref.words)], [], ref.duration + 0.4)
+    without = Segmentation([w for w in seg.words if w.label != "<cough>"], [], seg.duration)
+    assert np.median(_boundary_errors(shifted, without)) < 0.03
+
+
 def test_mismatching_transcript_warns_with_low_word_scores(clips):
     wave, text, _ = clips["bbaf2n"]
     good = segment(wave, text)

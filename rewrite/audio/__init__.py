@@ -106,10 +106,11 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         seg = Segmentation([], _clip(phones, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
+        from rewrite.audio.text import is_noise_marker
 
         text = default_lexicon().transcribe(transcript)
         entries = [e for e in text.entries if e.pronunciations]
-        if not entries:
+        if all(is_noise_marker(e.word) for e in entries):
             raise UserError("the transcript has no words to align (it is empty or has no spoken form); "
                             "give the text that is spoken, or no transcript for free phone recognition")
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]

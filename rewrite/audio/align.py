@@ -3,7 +3,8 @@
 The composite HMM is ``[sil] word1 [sp] word2 [sp] ... wordN [sil]``: optional silence at both
 ends, an optional one-state short pause between words (it shares the middle state of ``sil``),
 and each word's alternative pronunciations as parallel branches; Viterbi chooses among all of
-them. The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
+them. A noise marker of the transcript (``<cough>``, pronounced :data:`~rewrite.audio.phones.NOISE`)
+is a one-state garbage model (:func:`with_garbage`) reported as ``sil``. The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
 band in bounded memory and linear time, whatever the length of the audio.
 
 Confidence: each phone and word gets the mean frame posterior of its aligned phone
@@ -21,10 +22,14 @@ import numpy as np
 from rewrite.audio import decode
 from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.features import HOP_SECONDS, frame_time
+from rewrite.audio.phones import NOISE, SIL
 from rewrite.audio.segmentation import Interval
 
 MISMATCH_SCORE = 0.05
 """Median word score below which the transcript is reported as probably not matching the audio."""
+
+GARBAGE_FRAMES = 150
+"""Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
 
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
@@ -54,7 +59,7 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
     exits = exits + [lead]
     for index, prons in enumerate(pronunciations):
-        word_exits = [decode.add_phone_chain(builder, model, pron, index, exits) for pron in prons]
+        word_exits = [out for pron in prons for out in _add_pronunciation(builder, model, pron, index, exits)]
         if index < len(pronunciations) - 1:
             pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
                                      label="sp", states=sil_middle)
@@ -66,6 +71,33 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
         if node >= 0:
             builder.final[node] = max(builder.final.get(node, decode.NEG_INF), logp)
     return builder.build(forward_only=True)
+
+
+def _add_pronunciation(builder: decode.GraphBuilder, model: AcousticModel, pron: Sequence[str], word: int,
+                       entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+    """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
+    if tuple(pron) == (NOISE,):
+        return _add_garbage(builder, model, word, entries)
+    return [decode.add_phone_chain(builder, model, pron, word, entries)]
+
+
+def _add_garbage(builder: decode.GraphBuilder, model: AcousticModel, word: int,
+                 entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+    """A chain of 1 to :data:`GARBAGE_FRAMES` garbage frames (the appended column of
+    :func:`with_garbage`), reported as ``sil``; the bound keeps a marker from swallowing speech
+    that the acoustic model fits poorly."""
+    exits = []
+    node = -1
+    for k in range(GARBAGE_FRAMES):
+        new = builder.add_node(model.n_states, SIL, word, entry=k == 0)
+        for src, logp in entries if k == 0 else [(node, 0.0)]:
+            if src < 0:
+                builder.init[new] = max(builder.init.get(new, decode.NEG_INF), logp)
+            else:
+                builder.add_edge(src, new, logp)
+        node = new
+        exits.append((node, 0.0))
+    return exits
 
 
 def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str],
@@ -91,7 +123,8 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
     """
     graph = transcript_graph(model, pronunciations)
     loglik = model.log_likelihoods(feats) if loglik is None else loglik
-    path = decode.viterbi(loglik, graph, progress=progress)
+    has_garbage = bool((graph.node_state >= model.n_states).any())
+    path = decode.viterbi(with_garbage(loglik) if has_garbage else loglik, graph, progress=progress)
     if path[0] < 0:
         return _even_alignment(words, pronunciations, feats.shape[0])
     posterior = decode.frame_posteriors(model, loglik)
@@ -105,7 +138,22 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
         if median < MISMATCH_SCORE:
             warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                             "check that it is the transcript of this recording")
-    return Alignment(phones, word_items, graph.node_state[path], warnings)
+    states = graph.node_state[path]
+    return Alignment(phones, word_items, np.where(states < model.n_states, states, -1), warnings)
+
+
+def with_garbage(loglik: np.ndarray) -> np.ndarray:
+    """State log-likelihoods plus one last column, the garbage model of noise markers.
+
+    The garbage model is the uniform mixture of all states (log of their mean likelihood): any
+    sound, speech or not, fits it about as well as the states of a poorly fitting speaker's
+    transcript (the best state of a frame less ``log n_states`` at worst), so it can take a
+    cough or a cut-off word without being preferred over words the audio says. No constant
+    was tuned: the training and tuning data have no noise markers.
+    """
+    top = loglik.max(axis=1, keepdims=True)
+    mean = np.log(np.exp(loglik - top).mean(axis=1, keepdims=True)) + top
+    return np.hstack([loglik, mean.astype(np.float32)])
 
 
 def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:
@@ -136,7 +184,7 @@ def _even_alignment(words: Sequence[str], pronunciations: Sequence[Sequence[Sequ
                     n_frames: int) -> Alignment:
     """Too little audio for the transcript: spread the first pronunciations evenly, score 0."""
     duration = max(n_frames - 1, 1) * HOP_SECONDS  # the last frame is centred on the audio's end
-    flat = [(w, p) for w, prons in enumerate(pronunciations) for p in prons[0]]
+    flat = [(w, SIL if p == NOISE else p) for w, prons in enumerate(pronunciations) for p in prons[0]]
     step = duration / max(1, len(flat))
     phones = [Interval(p, round(k * step, 6), round((k + 1) * step, 6), 0.0) for k, (_, p) in enumerate(flat)]
     word_items = []

@@ -292,7 +292,7 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
 
 def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int,
               entries: list[tuple[int, float]], *, label: str | None = None,
-              states: list[int] | None = None) -> tuple[int, float]:
+              states: list[int] | None = None, loop_of: int | None = None) -> tuple[int, float]:
     """Append a left-to-right phone HMM whose entry state is reached from ``entries``.
 
     Parameters
@@ -303,7 +303,10 @@ def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int
     label : str, optional
         The phone label to report (default ``phone``; ``sp`` reuses ``sil``'s states).
     states : list of int, optional
-        The model states to chain (default: all three of ``phone``).
+        The model states to chain (default: all three of ``phone``); a state beyond the model's
+        (a garbage column appended to the log-likelihoods) needs ``loop_of``.
+    loop_of : int, optional
+        The model state whose self-loop probability every node uses (default: its own).
 
     Returns
     -------
@@ -313,10 +316,11 @@ def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int
     states = model.states_of(phone) if states is None else states
     loop = np.log(model.self_loop.astype(np.float64))
     leave = np.log1p(-model.self_loop.astype(np.float64))
+    timing = states if loop_of is None else [loop_of] * len(states)
     node = -1
     for k, state in enumerate(states):
         new = builder.add_node(state, label or phone, word, entry=k == 0)
-        builder.add_edge(new, new, float(loop[state]))
+        builder.add_edge(new, new, float(loop[timing[k]]))
         if k == 0:
             for src, logp in entries:
                 if src < 0:
@@ -324,9 +328,9 @@ def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int
                 else:
                     builder.add_edge(src, new, logp)
         else:
-            builder.add_edge(node, new, float(leave[states[k - 1]]))
+            builder.add_edge(node, new, float(leave[timing[k - 1]]))
         node = new
-    return node, float(leave[states[-1]])
+    return node, float(leave[timing[-1]])
 
 
 def frame_posteriors(model: AcousticModel, loglik: np.ndarray) -> np.ndarray:

@@ -22,7 +22,8 @@ from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 
 from rewrite.audio.g2p import G2P, default_g2p
-from rewrite.audio.text import Token, normalize
+from rewrite.audio.phones import NOISE
+from rewrite.audio.text import Token, is_noise_marker, normalize
 
 Pronunciation = tuple[str, ...]
 _NO_STRESS = str.maketrans("", "", "012")
@@ -106,7 +107,13 @@ class Lexicon:
         return tuple(self._dictionary.get(word, ()))
 
     def entry(self, word: str) -> Entry:
-        """Pronunciations of one normalised word: the dictionary's, else guessed."""
+        """Pronunciations of one normalised word: the dictionary's, else guessed.
+
+        A noise marker (``<cough>``, ``[noise]``) is "pronounced" :data:`~rewrite.audio.phones.NOISE`,
+        which the aligner models as any sound (a cough, a cut-off word), never as its letters.
+        """
+        if is_noise_marker(word):
+            return Entry(word, ((NOISE,),), guessed=False)
         known = self._dictionary.get(word) or self._dictionary.get(ALIASES.get(word, ""))
         if known:
             return Entry(word, tuple(known), guessed=False)

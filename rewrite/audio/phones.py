@@ -41,6 +41,10 @@ SP = "sp"
 PHONE_SET: tuple[str, ...] = PHONEMES + (SIL, SP)
 """Every label a :class:`~rewrite.audio.segmentation.Segmentation` phone may carry."""
 
+NOISE = "spn"
+"""The pronunciation unit of a transcript's noise marker (``<cough>``, ``[noise]``): any sound at
+all, aligned by a garbage model and reported as ``sil`` (it is never a Segmentation label)."""
+
 VOWELS: frozenset[str] = frozenset(
     {"AA", "AE", "AH", "AO", "AW", "AY", "EH", "ER", "EY", "IH", "IY", "OW", "OY", "UH", "UW"}
 )

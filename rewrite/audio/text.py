@@ -21,6 +21,10 @@ What is done, in order:
   letters and digits mixed ("mp3") are split.
 * Leading/trailing apostrophes are quotation marks unless the dictionary knows the word with them
   ("'cause", "students'").
+* Noise markers: a bracketed group (``<VOCNOISE>``, ``[laughter]``, ``{breath}``, as transcription
+  conventions write non-speech and cut-off words) is one token, lower case with its brackets
+  (``<vocnoise>``): not words to pronounce, but a sound to leave room for
+  (:func:`is_noise_marker`; the lexicon gives it a garbage model).
 """
 
 from __future__ import annotations
@@ -30,7 +34,7 @@ import unicodedata
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
-__all__ = ["Token", "Normalized", "normalize", "number_words", "ordinal_words", "year_words"]
+__all__ = ["Token", "Normalized", "normalize", "is_noise_marker", "number_words", "ordinal_words", "year_words"]
 
 
 @dataclass(frozen=True)
@@ -180,6 +184,13 @@ _TOKEN = re.compile(
 _TYPOGRAPHIC = str.maketrans({"\u2018": "'", "\u2019": "'", "\u02bc": "'", "`": "'", "\u00b4": "'",
                               "\u2013": "-", "\u2014": "-", "\u2212": "-", "\u201c": '"', "\u201d": '"'})
 _OUTER_PUNCTUATION = "\"()[]{}<>,;:!?.-_/*~"
+_NOISE_MARKER = re.compile(r"<[^<>]*[^<>\s][^<>]*>|\[[^\[\]]*[^\[\]\s][^\[\]]*\]|\{[^{}]*[^{}\s][^{}]*\}")
+_BRACKETS = {"<": ">", "[": "]", "{": "}"}
+
+
+def is_noise_marker(word: str) -> bool:
+    """True for a noise-marker token of :func:`normalize` (``<vocnoise>``, ``[noise]``, ``{breath}``)."""
+    return len(word) > 2 and _BRACKETS.get(word[0]) == word[-1]
 
 
 def _fold(text: str) -> str:
@@ -284,6 +295,9 @@ def normalize(text: str, *, is_known: Callable[[str], bool] | None = None) -> No
     folded = _unquote(folded, known)
     tokens: list[Token] = []
     skipped: list[str] = []
+    for m in _NOISE_MARKER.finditer(folded):
+        tokens.append(Token(m.group()[0] + " ".join(m.group()[1:-1].lower().split()) + m.group()[-1], m.start(), m.end()))
+    folded = _NOISE_MARKER.sub(lambda m: " " * len(m.group()), folded)
     for chunk in re.finditer(r"\S+", folded):
         core = chunk.group().strip(_OUTER_PUNCTUATION)
         if core and known(core.lower()):  # dictionary words with hyphens or apostrophes
@@ -296,7 +310,7 @@ def normalize(text: str, *, is_known: Callable[[str], bool] | None = None) -> No
             tokens += [Token(w, m.start(), m.end()) for w in _spoken(m, known, spell_capitals)]
             pos = m.end()
         _note_unspoken(text, folded, pos, chunk.end(), skipped)
-    return Normalized(tokens, skipped)
+    return Normalized(sorted(tokens, key=lambda t: t.start), skipped)
 
 
 def _unquote(folded: str, known: Callable[[str], bool]) -> str:

@@ -64,6 +64,28 @@ class Utterance:
     name: str
     feats: np.ndarray
     spans: list[Span]
+    audio: Path | None = None       # the recording, for perturbed copies (:func:`perturbed_copies`)
+
+
+@dataclass(frozen=True)
+class Perturbation:
+    """How a perturbed training copy differs from its recording (see :func:`perturb`).
+
+    ``speed`` > 1 plays faster: shorter phones and formants and pitch raised by the same factor
+    (the vocal tract of a shorter speaker), as Kaldi's speed perturbation (Ko et al. 2015).
+    ``snr_db`` adds coloured noise at that signal-to-noise ratio (None: none) whose power
+    spectrum falls as ``f ** -noise_slope`` (0 white, 1 pink, 2 brown: hiss to rumble).
+    """
+
+    speed: float = 1.0
+    snr_db: float | None = None
+    noise_slope: float = 0.0
+    seed: int = 0
+
+    @property
+    def key(self) -> str:
+        noise = "clean" if self.snr_db is None else f"snr{self.snr_db:.0f}-slope{self.noise_slope:.1f}-{self.seed}"
+        return f"speed{self.speed:.2f}-{noise}"
 
 
 # ----------------------------------------------------------------------------- re-estimation
@@ -259,6 +281,90 @@ def train(utterances: Sequence[Utterance], *, n_mix: int = 8, iterations: int = 
     return model
 
 
+# ----------------------------------------------------------------------------- perturbation
+
+
+def coloured_noise(n: int, slope: float, rng: np.random.Generator) -> np.ndarray:
+    """Gaussian noise of unit RMS whose power spectrum falls as ``f ** -slope`` (above 20 Hz)."""
+    spectrum = np.fft.rfft(rng.standard_normal(n))
+    freqs = np.maximum(np.fft.rfftfreq(n, 1.0 / 16000), 20.0)
+    noise = np.fft.irfft(spectrum * freqs ** (-slope / 2.0), n)
+    return noise / max(float(np.sqrt(np.mean(noise * noise))), 1e-12)
+
+
+def speech_power(wave: np.ndarray) -> float:
+    """Mean power of the louder half of the 10 ms frames: the level of the speech, not its pauses."""
+    frames = wave[: wave.size // 160 * 160].reshape(-1, 160).astype(np.float64)
+    power = np.sort((frames * frames).mean(axis=1))
+    return float(power[power.size // 2:].mean()) if power.size else 0.0
+
+
+def perturb(wave: np.ndarray, p: Perturbation) -> np.ndarray:
+    """The recording played at ``p.speed`` with ``p``'s noise added (16 kHz mono float32)."""
+    import librosa
+
+    out = np.asarray(wave, dtype=np.float32)
+    if p.speed != 1.0:
+        # resampling to 16000 / speed Hz and playing at 16 kHz shortens time and raises frequencies
+        out = librosa.resample(out, orig_sr=16000, target_sr=int(round(16000 / p.speed)), res_type="soxr_hq")
+    if p.snr_db is not None:
+        rng = np.random.default_rng(p.seed)
+        level = np.sqrt(speech_power(out) / 10.0 ** (p.snr_db / 10.0))
+        out = out + (level * coloured_noise(out.size, p.noise_slope, rng)).astype(np.float32)
+    return out.astype(np.float32)
+
+
+def draw_perturbations(count: int, rng: np.random.Generator) -> list[Perturbation]:
+    """``count`` random perturbations: speed 0.9 / 1.0 / 1.1, noise at 5-30 dB SNR (most of them)."""
+    out = []
+    for _ in range(count):
+        speed = float(rng.choice([0.9, 1.0, 1.1]))
+        noisy = rng.random() < 0.8
+        out.append(Perturbation(speed, float(rng.uniform(5.0, 30.0)) if noisy else None,
+                                float(rng.uniform(0.0, 2.0)), int(rng.integers(1 << 31))))
+    return out
+
+
+def scale_spans(spans: Sequence[Span], speed: float, n_frames: int) -> list[Span]:
+    """Span frames of a recording played at ``speed`` (frame i moves to i / speed)."""
+    out = []
+    for span in spans:
+        a, b = int(round(span.start / speed)), min(int(round(span.end / speed)), n_frames)
+        if b > a:
+            out.append(dataclasses.replace(span, start=a, end=b))
+    return out
+
+
+def perturbed_copies(utterances: Sequence[Utterance], copies: int, cache_dir: Path, seed: int) -> list[Utterance]:
+    """``copies`` perturbed versions of every utterance (speed and noise, see :func:`draw_perturbations`).
+
+    More speakers and channels than the recordings have: speed changes the apparent vocal
+    tract length and speaking rate, noise teaches ``sil`` what a real room's pauses sound like
+    (digital silence in synthetic speech, a quiet studio in GRID). Features are cached per
+    perturbation.
+    """
+    from rewrite.audio.features import features
+    from rewrite.media import load_audio
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for utt in utterances:
+        if utt.audio is None:
+            continue
+        wave = None
+        for p in draw_perturbations(copies, rng):
+            cache = cache_dir / "perturbed" / f"{utt.name}-{p.key}.npy"
+            if cache.is_file():
+                feats = np.load(cache)
+            else:
+                wave = load_audio(utt.audio) if wave is None else wave
+                feats = features(perturb(wave, p))
+                cache.parent.mkdir(parents=True, exist_ok=True)
+                np.save(cache, feats)
+            out.append(Utterance(f"{utt.name}-{p.key}", feats, scale_spans(utt.spans, p.speed, feats.shape[0])))
+    return out
+
+
 # ----------------------------------------------------------------------------- corpora
 
 
@@ -300,7 +406,7 @@ def grid_utterances(grid_dir: Path, ids: Iterable[str], cache_dir: Path) -> list
             cursor = b
         if cursor < n:
             spans.append(Span(SIL, cursor, n, ((SIL,),)))
-        out.append(Utterance(clip.id, feats, [s for s in spans if s.end > s.start]))
+        out.append(Utterance(clip.id, feats, [s for s in spans if s.end > s.start], clip.audio))
     return out
 
 
@@ -328,7 +434,7 @@ def synthetic_utterances(synth_dir: Path, cache_dir: Path, gender: str | None = 
             a, b = _frames(phone.start), min(_frames(phone.end), n)
             if b > a:
                 spans.append(Span(label, a, b, ((label,),)))
-        out.append(Utterance(f"synth-{utt.speaker}-{utt.id}", feats, spans))
+        out.append(Utterance(f"synth-{utt.speaker}-{utt.id}", feats, spans, utt.audio))
     return out
 
 
@@ -359,6 +465,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--out", type=Path, default=Path("models/acoustic"))
     parser.add_argument("--mix", type=int, default=8, help="Gaussians per state")
     parser.add_argument("--iterations", type=int, default=4, help="re-alignment rounds")
+    parser.add_argument("--perturb", type=int, default=0,
+                        help="perturbed copies (speed 0.9/1.0/1.1, coloured noise at 5-30 dB SNR) of every utterance to add")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     if args.name and "," in args.voices:
@@ -377,10 +485,14 @@ def main(argv: Sequence[str] | None = None) -> int:
             data += synth
         if not data:
             parser.error(f"no training data for the {voice} voice")
+        originals = len(data)
+        if args.perturb:
+            data += perturbed_copies(data, args.perturb, args.cache, args.seed)
         print(f"{voice}: {len(data)} utterances, {sum(u.feats.shape[0] for u in data) * HOP_SECONDS / 60:.1f} min", flush=True)
         model = train(data, n_mix=args.mix, iterations=args.iterations, seed=args.seed)
         info = {"voice": voice, "grid_clips": len(grid) if voice == args.grid_voice else 0,
-                "synthetic_utterances": len(data) - (len(grid) if voice == args.grid_voice else 0),
+                "synthetic_utterances": originals - (len(grid) if voice == args.grid_voice else 0),
+                "perturbed_copies": args.perturb,
                 "mix": args.mix, "iterations": args.iterations, "seed": args.seed,
                 "command": "python -m rewrite.audio.train " + " ".join(argv if argv is not None else sys.argv[1:]),
                 "date": datetime.date.today().isoformat()}
