@@ -19,6 +19,8 @@ demo: install            ## lip-sync the bundled sample: out/demo.mp4
 test: install            ## the whole test suite (what CI runs)
 	$(BIN)/python -m pytest -q
 
-bench: install
+BENCHMARKS := media align face reconstruct composite service
+
+bench: install           ## every benchmark (needs ../shared, the GRID corpus); figures in docs/BENCHMARKS.md
 	$(BIN)/pip install --quiet -e '.[bench]'
-	for b in bench/*.py; do $(BIN)/python $$b || exit 1; done
+	for b in $(BENCHMARKS); do OMP_NUM_THREADS=1 $(BIN)/python bench/$$b.py || exit 1; done

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import argparse
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
@@ -53,13 +52,3 @@ def existing_file(value: str) -> Path:
     if not path.is_file():
         raise UserError(f"{value}: no such file; check the path")
     return path
-
-
-def not_available(name: str, issue: str) -> argparse.ArgumentParser | None:
-    """Handler factory for a subcommand whose stage has not landed yet."""
-
-    def handler(args: argparse.Namespace, ctx: CliContext) -> int:
-        print(f"rewrite {name}: not available yet ({issue}); nothing was done", file=sys.stderr)
-        return EXIT_USER_ERROR
-
-    return handler  # type: ignore[return-value]
