@@ -23,6 +23,7 @@ import numpy as np
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
 from rewrite.errors import SubjectError, UserError
+from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
 from rewrite.subject import Subject, build
@@ -108,6 +109,8 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     ------
     rewrite.errors.SubjectError
         The subject directory is missing, of another version or unusable.
+    rewrite.outputs.OutputError
+        ``out_path`` cannot be written, or is the audio or background file itself.
     rewrite.errors.MediaError, rewrite.errors.NoSpeechError
         The audio is missing, unreadable, empty, or holds no speech.
     """
@@ -115,24 +118,27 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
 
     subject = Subject.load(subject_dir)
     out_path = Path(out_path)
+    check_output(out_path, what="the output video", inputs=(audio, background))
+    # before the long work: a background that is not a video fails here, not after the alignment
+    fps = footage_fps(background) if background is not None else output_fps(subject)
     report(progress, "segment", 0.0)
     segmentation = segment(audio, transcript)
     report(progress, "segment", 1.0)
     chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
-    fps = footage_fps(background) if background is not None else output_fps(subject)
     mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
 
-    out_path.parent.mkdir(parents=True, exist_ok=True)
     stem = out_path.with_suffix("")
-    artifacts = {
-        "alignment.TextGrid": segmentation.write(Path(f"{stem}.alignment.TextGrid")),
-        "selection.json": Path(f"{stem}.selection.json"),
-    }
-    artifacts["selection.json"].write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
-                                           encoding="utf-8")
-    artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
-                            progress=progress))
+    artifacts = {"alignment.TextGrid": Path(f"{stem}.alignment.TextGrid"),
+                 "selection.json": Path(f"{stem}.selection.json")}
+    # the side files appear only with the video: a failed render leaves none of the three behind
+    with (atomic_output(artifacts["alignment.TextGrid"]) as alignment,
+          atomic_output(artifacts["selection.json"]) as selection):
+        segmentation.write(alignment)
+        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
+                             encoding="utf-8")
+        artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
+                                progress=progress))
     return DubResult(out_path, artifacts, chosen, mouth_plan)
 
 

@@ -7,7 +7,8 @@ import shutil
 import pytest
 
 from rewrite.cli import main
-from rewrite.cli.run import DEBUG_KINDS, sample_inputs
+from rewrite.cli.dub import DEBUG_KINDS
+from rewrite.cli.run import sample_inputs
 from rewrite.composite import DEBUG_KINDS as COMPOSITE_DEBUG_KINDS
 from rewrite.media import probe
 from rewrite.errors import UserError

@@ -15,6 +15,7 @@ from rewrite import __version__
 from rewrite.cli import align, dub, remote, run, serve, subject, track, worker
 from rewrite.cli.common import EXIT_USER_ERROR, CliContext
 from rewrite.errors import UserError
+from rewrite.outputs import os_error_message
 
 COMMANDS = (align, track, subject, dub, run, serve, worker, remote)
 
@@ -27,6 +28,7 @@ class _Parser(argparse.ArgumentParser):
 
 
 def build_parser() -> argparse.ArgumentParser:
+    """The ``rewrite`` parser with every subcommand registered."""
     parser = _Parser(
         prog="rewrite",
         description="Video Rewrite: make the person in your footage mouth new audio.",
@@ -41,7 +43,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line ``argv`` (default ``sys.argv[1:]``); returns the exit status."""
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv[: _first_command(argv)]
     parser = build_parser()
     try:
         # Inside the try: argparse ``type=`` checks (e.g. existing_file) raise UserError too.
@@ -52,10 +56,21 @@ def main(argv: Sequence[str] | None = None) -> int:
         ctx = CliContext(debug=args.debug, quiet=args.quiet or not sys.stderr.isatty())
         return int(args.func(args, ctx) or 0)
     except UserError as error:
-        if "--debug" in argv:
+        if debug:
             raise
         print(f"rewrite: error: {error}", file=sys.stderr)
+        return EXIT_USER_ERROR
+    except OSError as error:  # disk full, read-only file system, permissions: the user's to fix
+        message = os_error_message(error)
+        if debug or message is None:
+            raise
+        print(f"rewrite: error: {message} (--debug shows where)", file=sys.stderr)
         return EXIT_USER_ERROR
     except KeyboardInterrupt:
         print("rewrite: interrupted", file=sys.stderr)
         return 130
+
+
+def _first_command(argv: list[str]) -> int:
+    """Index of the first subcommand word: global options such as ``--debug`` come before it."""
+    return next((i for i, arg in enumerate(argv) if not arg.startswith("-")), len(argv))

@@ -6,10 +6,10 @@ import argparse
 import sys
 from pathlib import Path
 
-from rewrite.cli.common import CliContext, existing_file, progress_bar
-from rewrite.errors import UserError
+from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, progress_bar, read_text
+from rewrite.outputs import atomic_output, check_output
 
-_SUFFIXES = (".textgrid", ".json")
+_SUFFIXES = (".TextGrid", ".json")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -22,25 +22,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--transcript", type=Path, metavar="FILE",
                         help="plain-text transcript of the speech (UTF-8); without it, phones are recognised freely")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="OUT",
-                        help="where to write the segmentation: .TextGrid (Praat, tiers words and phones) or .json (with scores)")
+                        help="where to write the segmentation: .TextGrid (Praat, tiers words and phones) or .json (with scores); "
+                             f"{OVERWRITE_NOTE}")
     parser.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace, ctx: CliContext) -> int:
+    """Segment the media and write the TextGrid/JSON."""
     from rewrite.audio import segment
 
-    if args.output.suffix.lower() not in _SUFFIXES:
-        raise UserError(f"-o {args.output}: the segmentation is written as .TextGrid or .json; choose one of these suffixes")
     existing_file(str(args.media))
-    transcript = None
-    if args.transcript is not None:
-        try:
-            transcript = existing_file(str(args.transcript)).read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            raise UserError(f"--transcript {args.transcript}: not UTF-8 text; save the transcript as plain UTF-8") from None
+    check_output(args.output, suffixes=_SUFFIXES, what="-o", inputs=(args.media, args.transcript))
+    transcript = read_text(args.transcript) if args.transcript is not None else None
     with progress_bar(ctx) as progress:
         seg = segment(args.media, transcript, progress=progress)
-    seg.write(args.output)
+    with atomic_output(args.output) as partial:
+        seg.write(partial)
     for warning in seg.warnings:
         print(f"rewrite align: warning: {warning}", file=sys.stderr)
     if not ctx.quiet:

@@ -16,6 +16,8 @@ EXIT_USER_ERROR = 2
 
 @dataclass(frozen=True)
 class CliContext:
+    """Global options every subcommand sees: ``--debug`` (tracebacks) and quiet (no bars or chatter)."""
+
     debug: bool
     quiet: bool
 
@@ -49,6 +51,20 @@ def progress_bar(ctx: CliContext) -> Iterator[ProgressFn | None]:
 def existing_file(value: str) -> Path:
     """argparse type: a path that must exist as a file."""
     path = Path(value)
+    if path.is_dir():
+        raise UserError(f"{value}: is a directory, not a file; give the path of a file")
     if not path.is_file():
         raise UserError(f"{value}: no such file; check the path")
     return path
+
+
+def read_text(path: Path, what: str = "transcript") -> str:
+    """The UTF-8 text of a (transcript) file, or a one-line error saying how to fix it."""
+    try:
+        return existing_file(str(path)).read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise UserError(f"{path}: not UTF-8 text; save the {what} as plain UTF-8 text") from None
+
+
+OVERWRITE_NOTE = "an existing file is replaced once the new one is complete"
+"""Said in the help of every ``-o``: outputs replace existing files (never an input, never half-written)."""

@@ -7,8 +7,11 @@ import shutil
 import sys
 from pathlib import Path
 
-from rewrite.cli.common import CliContext, existing_file, progress_bar
-from rewrite.errors import UserError
+from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, progress_bar, read_text
+from rewrite.outputs import atomic_output, check_output
+
+VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
+DEBUG_KINDS = ("side_by_side", "mask_overlay", "contact_sheet")  # rewrite.composite.DEBUG_KINDS, without importing it
 
 
 def _alpha(value: str) -> float:
@@ -21,6 +24,27 @@ def _alpha(value: str) -> float:
     return alpha
 
 
+def add_render_options(parser: argparse.ArgumentParser) -> None:
+    """The options ``dub`` and ``run`` share: output, alpha, background video, debug views."""
+    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mp4",
+                        help="the dubbed video (.mp4, .m4v or .mov); <stem>.alignment.TextGrid and "
+                             f"<stem>.selection.json are written beside it; {OVERWRITE_NOTE}")
+    parser.add_argument("--alpha", type=_alpha, metavar="A",
+                        help="weight of D_p against D_s in [0, 1] (default: measured)")
+    parser.add_argument("--background", type=existing_file, metavar="VIDEO",
+                        help="stitch the mouth into this video instead of a stretch chosen from the footage")
+    parser.add_argument("--debug-output", action="append", default=[], choices=DEBUG_KINDS, metavar="KIND",
+                        help=f"also write a debug view beside the output: {', '.join(DEBUG_KINDS)} (repeatable)")
+
+
+def check_render_outputs(args: argparse.Namespace, inputs: list[Path | None]) -> None:
+    """Refuse, before any work, an output that cannot be written or would overwrite an input."""
+    stem = args.output.with_suffix("")
+    check_output(args.output, suffixes=VIDEO_SUFFIXES, what="-o", inputs=inputs)
+    for side in ("alignment.TextGrid", "selection.json"):
+        check_output(Path(f"{stem}.{side}"), what="-o (side file)", inputs=inputs)
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     parser = sub.add_parser(
         "dub", help="make a built subject mouth new audio",
@@ -30,10 +54,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("audio", metavar="AUDIO", help="the new audio (any file with sound)")
     parser.add_argument("--transcript", metavar="FILE",
                         help="plain-text transcript of the audio (forced alignment; without it phones are recognised)")
-    parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mp4")
+    add_render_options(parser)
     parser.add_argument("--report", type=Path, metavar="REPORT.json",
-                        help="write the selection report: each target triphone, its clip, D_p, D_s, fallback")
-    parser.add_argument("--alpha", type=_alpha, metavar="A", help="weight of D_p against D_s in [0, 1] (default: measured)")
+                        help="also copy the selection report here: each target triphone, its clip, D_p, D_s, fallback")
     parser.set_defaults(func=_dub)
 
 
@@ -41,18 +64,18 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import dub
 
     audio = existing_file(args.audio)  # checked here, so a bad path is a one-line error
-    transcript = None
-    if args.transcript is not None:
-        path = existing_file(args.transcript)
-        try:
-            transcript = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError:
-            raise UserError(f"{path}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
-    with progress_bar(ctx) as progress:
-        result = dub(args.subject, audio, args.output, transcript=transcript, alpha=args.alpha, progress=progress)
+    transcript_path = existing_file(args.transcript) if args.transcript is not None else None
+    inputs = [audio, transcript_path, args.background]
+    check_render_outputs(args, inputs)
     if args.report is not None:
-        args.report.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copyfile(result.artifacts["selection.json"], args.report)
+        check_output(args.report, suffixes=(".json",), what="--report", inputs=inputs)
+    transcript = read_text(transcript_path) if transcript_path is not None else None
+    with progress_bar(ctx) as progress:
+        result = dub(args.subject, audio, args.output, transcript=transcript, alpha=args.alpha,
+                     background=args.background, debug=tuple(args.debug_output), progress=progress)
+    if args.report is not None:
+        with atomic_output(args.report) as partial:
+            shutil.copyfile(result.artifacts["selection.json"], partial)
     if not ctx.quiet and result.selection is not None:
         fallbacks = int(result.selection.fallback.sum())
         print(f"{len(result.selection)} triphones, {fallbacks} approximated by other clips", file=sys.stderr)

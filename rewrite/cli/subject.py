@@ -7,8 +7,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from rewrite.cli.common import CliContext, existing_file, progress_bar
+from rewrite.cli.common import CliContext, existing_file, progress_bar, read_text
 from rewrite.errors import UserError
+from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,14 +48,8 @@ def read_transcripts(directory: Path | None, videos: list[Path]) -> list[str | N
         return [None] * len(videos)
     if not directory.is_dir():
         raise UserError(f"{directory}: no such transcripts directory; give the directory holding <video-stem>.txt files")
-    out: list[str | None] = []
-    for video in videos:
-        path = directory / f"{video.stem}.txt"
-        try:
-            out.append(path.read_text(encoding="utf-8") if path.is_file() else None)
-        except UnicodeDecodeError:
-            raise UserError(f"{path}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
-    return out
+    paths = [directory / f"{video.stem}.txt" for video in videos]
+    return [read_text(path) if path.is_file() else None for path in paths]
 
 
 def _build(args: argparse.Namespace, ctx: CliContext) -> int:
@@ -62,6 +57,7 @@ def _build(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.subject.report import summary
 
     videos = [existing_file(v) for v in args.videos]  # checked here, so a bad path is a one-line error
+    writable_dir(args.output, what="subject directory")
     transcripts = read_transcripts(args.transcripts, videos)
     with progress_bar(ctx) as progress:
         subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append, progress=progress)

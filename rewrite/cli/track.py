@@ -4,10 +4,12 @@ from __future__ import annotations
 
 import argparse
 import sys
+from contextlib import ExitStack
 from pathlib import Path
 
-from rewrite.cli.common import CliContext, progress_bar
+from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, progress_bar
 from rewrite.errors import UserError
+from rewrite.outputs import atomic_output, check_output
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -18,7 +20,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "without a usable face are flagged with the reason.")
     parser.add_argument("video", type=Path, help="the footage")
     parser.add_argument("-o", "--output", required=True, type=Path,
-                        help="where to write the track: .npz (compact, complete) or .json")
+                        help=f"where to write the track: .npz (compact, complete) or .json; {OVERWRITE_NOTE}")
     parser.add_argument("--preview", type=Path, metavar="OVERLAY.mp4",
                         help="also write a video of the landmarks, normalised mouth and lip curves")
     parser.add_argument("--mouths", type=Path, metavar="MOUTHS.npy",
@@ -30,22 +32,27 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, ctx: CliContext) -> int:
+    """Track the face and write the track (and the preview and mouth images when asked)."""
     from rewrite.face.track import parse_person, track_video
 
-    if args.output.suffix.lower() not in (".npz", ".json"):
-        raise UserError(f"-o {args.output}: the track is written as .npz or .json; choose one of these suffixes")
-    if args.preview is not None and args.preview.suffix.lower() != ".mp4":
-        raise UserError(f"--preview {args.preview}: the preview is an .mp4 video; give a name ending in .mp4")
-    if args.mouths is not None and args.mouths.suffix.lower() != ".npy":
-        raise UserError(f"--mouths {args.mouths}: mouth images are written as .npy; give a name ending in .npy")
+    existing_file(str(args.video))
+    outputs = [check_output(args.output, suffixes=(".npz", ".json"), what="-o", inputs=[args.video])]
+    if args.preview is not None:
+        outputs.append(check_output(args.preview, suffixes=(".mp4",), what="--preview", inputs=[args.video]))
+    if args.mouths is not None:
+        outputs.append(check_output(args.mouths, suffixes=(".npy",), what="--mouths", inputs=[args.video]))
+    if len({path.resolve() for path in outputs}) < len(outputs):
+        raise UserError("-o, --preview and --mouths name the same file; give each its own name")
     person = parse_person(args.person)
-    with progress_bar(ctx) as progress:
-        track = track_video(args.video, mouth_images=args.mouths, person=person, progress=progress)
-        track.save(args.output)
+    with progress_bar(ctx) as progress, ExitStack() as stack:
+        mouths = stack.enter_context(atomic_output(args.mouths)) if args.mouths is not None else None
+        track = track_video(args.video, mouth_images=mouths, person=person, progress=progress)
         if args.preview is not None:
             from rewrite.face.preview import render_preview
 
             render_preview(args.video, track, args.preview, progress=progress)
+        with atomic_output(args.output) as partial:
+            track.save(partial)
     if not ctx.quiet:
         counts = ", ".join(f"{name.lower().replace('_', ' ')} {count}" for name, count in track.summary().items())
         print(f"{args.output}: {len(track)} frames ({counts})", file=sys.stderr)

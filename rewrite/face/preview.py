@@ -9,6 +9,7 @@ a usable face show their status instead.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from contextlib import ExitStack
 from pathlib import Path
 
 import cv2
@@ -88,18 +89,18 @@ def render_preview(video: str | Path, track: FaceTrack, out_path: str | Path, *,
     """Write the overlay video (with the footage's sound, if any) of ``track`` over ``video``."""
     audio = video if probe(video).audio else None
     writer = None
-    with VideoReader(video) as reader:
+    # the writer joins the stack on the first frame: an error later drops its partial file
+    with VideoReader(video) as reader, ExitStack() as stack:
         for index, frame in enumerate(reader):
             if index >= len(track):
                 break
             image = panel(frame, track, index)
             if writer is None:
-                writer = VideoWriter(out_path, track.fps, image.shape[1], image.shape[0], audio=audio)
+                writer = stack.enter_context(VideoWriter(out_path, track.fps, image.shape[1], image.shape[0],
+                                                         audio=audio))
             writer.write(image)
             if index % 25 == 0:
                 report(progress, "preview", index / len(track))
-    if writer is not None:
-        writer.close()
     return Path(out_path)
 
 
