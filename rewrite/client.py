@@ -25,7 +25,7 @@ import sys
 import time
 import uuid
 from collections.abc import Iterator, Mapping, Sequence
-from contextlib import ExitStack
+from contextlib import ExitStack, suppress
 from dataclasses import dataclass, field
 from datetime import datetime
 from pathlib import Path
@@ -55,11 +55,21 @@ class ApiError(UserError):
 
 
 class ServiceUnreachable(UserError):
+    """No answer from the service (connection refused, timeouts) after all retries."""
+
     code = "unreachable"
 
 
 class WebhookError(UserError):
+    """A webhook delivery whose signature or timestamp does not check out."""
+
     code = "bad_webhook"
+
+
+class ClientError(UserError):
+    """A call that cannot be made as asked (bad URL, transcripts not matching the files, unwritable download)."""
+
+    code = "bad_request"
 
 
 # --- typed results -------------------------------------------------------------------------------
@@ -174,6 +184,8 @@ class Client:
 
     def __init__(self, url: str, api_key: str | None = None, *, timeout: float = 60.0, retries: int = 5,
                  backoff: float = 0.5) -> None:
+        if not url.startswith(("http://", "https://")):
+            raise ClientError(f"{url!r} is not a service URL; give it as http://HOST:PORT (or https://...)")
         headers = {"Authorization": f"Bearer {api_key}"} if api_key else {}
         self.url = url.rstrip("/")
         self.retries = retries
@@ -185,6 +197,7 @@ class Client:
         self.batches = Batches(self)
 
     def close(self) -> None:
+        """Close the connection pool (``with Client(...) as client`` does it for you)."""
         self._http.close()
 
     def __enter__(self) -> Client:
@@ -198,6 +211,7 @@ class Client:
         return self.request("GET", "/v1/webhook-secret").json()["secret"]
 
     def ready(self) -> dict[str, Any]:
+        """``GET /readyz``: ``{"status": "ready", "queue_depth": ..., "workers": ...}`` once the service can take jobs."""
         return self.request("GET", "/readyz").json()
 
     def request(self, method: str, path: str, *, params: Mapping[str, Any] | None = None,
@@ -231,7 +245,18 @@ class Client:
         transfer resumes with an HTTP Range request instead of starting over."""
         destination = Path(destination)
         partial = destination.with_name(destination.name + ".part")
-        partial.unlink(missing_ok=True)
+        try:
+            destination.parent.mkdir(parents=True, exist_ok=True)
+            partial.unlink(missing_ok=True)
+            return self._download(path, destination, partial)
+        except OSError as error:
+            raise ClientError(f"{destination}: cannot be written ({error.strerror or error}); "
+                              "choose another place or free some space") from None
+        finally:  # a failed transfer leaves no .part file behind (a finished one was renamed)
+            with suppress(OSError):
+                partial.unlink(missing_ok=True)
+
+    def _download(self, path: str, destination: Path, partial: Path) -> Path:
         etag: str | None = None
         for attempt in range(self.retries + 1):
             have = partial.stat().st_size if partial.exists() else 0
@@ -266,10 +291,16 @@ def _api_error(response: httpx.Response) -> ApiError:
 
 
 def _transcript_text(transcript: Transcript) -> str:
+    """The text of a transcript given as text, as a :class:`~pathlib.Path` to a file, or None."""
     if transcript is None:
         return ""
     if isinstance(transcript, Path):
-        return transcript.read_text(encoding="utf-8")
+        try:
+            return transcript.read_text(encoding="utf-8")
+        except FileNotFoundError:
+            raise ClientError(f"{transcript}: no such transcript file; check the path") from None
+        except UnicodeDecodeError:
+            raise ClientError(f"{transcript}: not UTF-8 text; save the transcript as plain UTF-8 text") from None
     return transcript
 
 
@@ -337,7 +368,7 @@ class Subjects(_Resource):
         data: dict[str, Any] = {"name": name or "", "webhook_url": webhook_url or ""}
         if transcripts is not None:
             if len(transcripts) != len(videos):
-                raise ValueError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video")
+                raise ClientError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video")
             data["transcript"] = [_transcript_text(t) for t in transcripts]
         response = self._client.request("POST", "/v1/subjects", data=data, upload=[("video", v) for v in videos],
                                         headers=_idempotency(idempotency_key))
@@ -418,7 +449,7 @@ class Batches(_Resource):
         data: dict[str, Any] = {"subject_id": subject_id, **fields}
         if transcripts is not None:
             if len(transcripts) != len(audios):
-                raise ValueError(f"{len(transcripts)} transcripts for {len(audios)} audio files; give one per file")
+                raise ClientError(f"{len(transcripts)} transcripts for {len(audios)} audio files; give one per file")
             data["transcript"] = [_transcript_text(t) for t in transcripts]
         response = self._client.request("POST", "/v1/batches", data=data,
                                         upload=[*(("audio", a) for a in audios), *upload],

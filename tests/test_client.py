@@ -11,6 +11,8 @@ import threading
 import time
 from pathlib import Path
 
+import pytest
+
 from rewrite.client import Client, WebhookError, sign_webhook, verify_webhook
 from test_service_harness import REWRITE, TEST_SETTINGS, free_port
 
@@ -27,10 +29,10 @@ def test_client_imports_nothing_heavy() -> None:
     assert _imported("import rewrite.client") == []
 
 
-def test_remote_help_imports_no_pipeline() -> None:
-    code = ("from rewrite.cli import main\ntry:\n    main(['remote', 'dub', '--help'])\nexcept SystemExit:\n    pass")
-    # numpy is imported by another subcommand module at start-up; the pipeline must not be.
-    assert set(_imported(code)) - {"numpy"} == set()
+@pytest.mark.parametrize("command", [["--help"], ["remote", "dub", "--help"], ["dub", "--help"]])
+def test_cli_start_up_imports_nothing_heavy(command: list[str]) -> None:
+    code = f"from rewrite.cli import main\ntry:\n    main({command!r})\nexcept SystemExit:\n    pass"
+    assert _imported(code) == []
 
 
 def test_webhook_signature_round_trip_and_refusals() -> None:

@@ -369,6 +369,9 @@ def test_remote_cli(env: Env, subject: str) -> None:
     refused = _remote(env, "dub", "sub_unknown", str(video(clip)))
     assert refused.returncode == 2
     assert refused.stderr.startswith("rewrite: error: no subject 'sub_unknown'") and len(refused.stderr.splitlines()) == 1
+    keyless = subprocess.run([REWRITE, "remote", "--url", env.service.url, "subject", "list"], capture_output=True,
+                             text=True, timeout=60, env={k: v for k, v in os.environ.items() if k != "REWRITE_API_KEY"})
+    assert keyless.returncode == 2 and "--api-key KEY or set REWRITE_API_KEY" in keyless.stderr
 
 
 def _only_output(service: Service, job_id: str) -> list[str]:

@@ -10,11 +10,14 @@ import argparse
 import json
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from rewrite.cli.common import CliContext, existing_file
+from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, read_text
+from rewrite.cli.dub import DEBUG_KINDS, VIDEO_SUFFIXES, _alpha
 from rewrite.errors import UserError
+from rewrite.outputs import check_output, writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -37,21 +40,22 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="transcript of each video, in order (give it once per video, or not at all)")
     create.add_argument("--name", help="a name to recognise the subject by")
     create.add_argument("--no-wait", action="store_true", help="return at once instead of waiting for the analysis")
-    create.set_defaults(func=_subject_create)
+    create.set_defaults(func=_asking_for_a_key(_subject_create))
     for name, func, help_text in (("show", _subject_show, "a subject with its coverage report"),
                                   ("delete", _subject_delete, "delete a subject and its footage")):
         command = subject.add_parser(name, help=help_text)
         command.add_argument("subject_id")
-        command.set_defaults(func=func)
-    subject.add_parser("list", help="your subjects").set_defaults(func=_subject_list)
+        command.set_defaults(func=_asking_for_a_key(func))
+    subject.add_parser("list", help="your subjects").set_defaults(func=_asking_for_a_key(_subject_list))
 
     dub = commands.add_parser("dub", help="dub one audio file with a subject")
     dub.add_argument("subject_id")
     dub.add_argument("audio", type=existing_file)
     dub.add_argument("--transcript", type=existing_file, metavar="FILE", help="what is said in the audio")
     _dub_options(dub)
-    dub.add_argument("-o", "--output", type=Path, metavar="OUT.mp4", help="download the result here")
-    dub.set_defaults(func=_dub)
+    dub.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
+                     help=f"download the result here ({OVERWRITE_NOTE})")
+    dub.set_defaults(func=_asking_for_a_key(_dub))
 
     batch = commands.add_parser("batch", help="dub many audio files with a subject")
     batch.add_argument("subject_id")
@@ -60,37 +64,52 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="transcript of each audio file, in order (once per file, or not at all)")
     _dub_options(batch)
     batch.add_argument("-o", "--output-dir", type=Path, metavar="DIR",
-                       help="download the results here, named after the audio files")
-    batch.set_defaults(func=_batch)
+                       help=f"download the results here, named after the audio files ({OVERWRITE_NOTE})")
+    batch.set_defaults(func=_asking_for_a_key(_batch))
 
     job = commands.add_parser("job", help="jobs: follow, cancel, download").add_subparsers(
         title="job commands", metavar="COMMAND", parser_class=type(parser))
     show = job.add_parser("show", help="a job's state")
     show.add_argument("job_id")
     show.add_argument("--wait", action="store_true", help="wait until it ends")
-    show.set_defaults(func=_job_show)
+    show.set_defaults(func=_asking_for_a_key(_job_show))
     listing = job.add_parser("list", help="your jobs, newest first")
     listing.add_argument("--state", help="comma-separated states (queued,running,succeeded,failed,canceled)")
     listing.add_argument("--subject", dest="subject_id")
     listing.add_argument("--batch", dest="batch_id")
     listing.add_argument("--limit", type=int, default=20)
-    listing.set_defaults(func=_job_list)
+    listing.set_defaults(func=_asking_for_a_key(_job_list))
     cancel = job.add_parser("cancel", help="cancel a job")
     cancel.add_argument("job_id")
-    cancel.set_defaults(func=_job_cancel)
+    cancel.set_defaults(func=_asking_for_a_key(_job_cancel))
     download = job.add_parser("download", help="save a job's mp4, or an artifact with --artifact")
     download.add_argument("job_id")
-    download.add_argument("output", type=Path)
+    download.add_argument("output", type=Path, help=f"where to save it ({OVERWRITE_NOTE})")
     download.add_argument("--artifact", metavar="NAME", help="e.g. alignment.TextGrid, selection.json")
-    download.set_defaults(func=_job_download)
+    download.set_defaults(func=_asking_for_a_key(_job_download))
 
 
 def _dub_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--alpha", type=float, help="selection weight of phoneme context vs lip shape (0..1)")
+    parser.add_argument("--alpha", type=_alpha, metavar="A",
+                        help="selection weight of phoneme context vs lip shape in [0, 1] (default: measured)")
     parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
-    parser.add_argument("--debug", metavar="NAMES", help="comma-separated debug outputs (side_by_side, ...)")
+    parser.add_argument("--debug-output", action="append", choices=DEBUG_KINDS, metavar="KIND",
+                        help=f"also make a debug view (an artifact of the job): {', '.join(DEBUG_KINDS)} (repeatable)")
     parser.add_argument("--webhook-url", help="POSTed (signed) when each job ends")
     parser.add_argument("--no-wait", action="store_true", help="return at once instead of waiting")
+
+
+def _asking_for_a_key(command: Callable[[argparse.Namespace, CliContext], int]) -> Callable[..., int]:
+    """``command``, but a 401 when no key was given says how to give one (not how HTTP does it)."""
+    def run(args: argparse.Namespace, ctx: CliContext) -> int:
+        try:
+            return command(args, ctx)
+        except UserError as error:
+            if getattr(error, "status", None) == 401 and not args.api_key:
+                raise UserError("the service needs an API key: pass --api-key KEY or set REWRITE_API_KEY") from error
+            raise
+
+    return run
 
 
 def _client(args: argparse.Namespace) -> Any:
@@ -105,7 +124,18 @@ def _print(record: dict[str, Any]) -> None:
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
-    return {"alpha": args.alpha, "background": args.background, "debug": args.debug, "webhook_url": args.webhook_url}
+    return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
+            "webhook_url": args.webhook_url}
+
+
+def _transcripts(paths: list[Path] | None, files: list[Path], what: str) -> list[str] | None:
+    """The ``--transcript`` files as text, checked against the number of ``files``."""
+    if paths is None:
+        return None
+    if len(paths) != len(files):
+        raise UserError(f"{len(paths)} --transcript for {len(files)} {what}; give one per file, in the same order, "
+                        "or none")
+    return [read_text(path) for path in paths]
 
 
 def _check(job: Any) -> None:
@@ -116,8 +146,9 @@ def _check(job: Any) -> None:
 
 
 def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
+    transcripts = _transcripts(args.transcript, args.videos, "videos")
     with _client(args) as client:
-        subject = client.subjects.create(args.videos, transcripts=args.transcript, name=args.name)
+        subject = client.subjects.create(args.videos, transcripts=transcripts, name=args.name)
         if not args.no_wait:
             subject = client.subjects.wait(subject.id, progress=not ctx.quiet)
             _check(subject.job)
@@ -144,8 +175,11 @@ def _subject_delete(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
+    if args.output is not None:
+        check_output(args.output, suffixes=VIDEO_SUFFIXES, what="-o", inputs=[args.audio, args.background])
+    transcript = read_text(args.transcript) if args.transcript is not None else None
     with _client(args) as client:
-        job = client.jobs.create(args.subject_id, args.audio, args.transcript, **_options(args))
+        job = client.jobs.create(args.subject_id, args.audio, transcript, **_options(args))
         if not args.no_wait:
             job = client.jobs.wait(job.id, progress=not ctx.quiet)
             _check(job)
@@ -156,8 +190,15 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
+    transcripts = _transcripts(args.transcript, args.audios, "audio files")
+    if args.output_dir is not None:
+        writable_dir(args.output_dir, what="--output-dir")
+        stems = [audio.stem for audio in args.audios]
+        if len(set(stems)) < len(stems):
+            raise UserError("two audio files have the same name, so their results would overwrite each other in "
+                            f"{args.output_dir}; rename one")
     with _client(args) as client:
-        batch = client.batches.create(args.subject_id, args.audios, transcripts=args.transcript, **_options(args))
+        batch = client.batches.create(args.subject_id, args.audios, transcripts=transcripts, **_options(args))
         if not args.no_wait:
             batch = client.batches.wait(batch.id, progress=not ctx.quiet)
             if args.output_dir is not None:
@@ -194,6 +235,7 @@ def _job_cancel(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _job_download(args: argparse.Namespace, ctx: CliContext) -> int:
+    check_output(args.output, suffixes=() if args.artifact else VIDEO_SUFFIXES, what="output")
     with _client(args) as client:
         if args.artifact:
             client.jobs.artifact(args.job_id, args.artifact, args.output)

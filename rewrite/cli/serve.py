@@ -15,6 +15,7 @@ from pathlib import Path
 
 from rewrite.cli.common import CliContext
 from rewrite.errors import UserError
+from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -25,7 +26,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                     "REWRITE_QUEUE_URL=redis://... and REWRITE_DATABASE_URL=postgresql://... to share them "
                     "with `rewrite worker` processes on other hosts. All REWRITE_* settings: docs/service.md.")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
-    parser.add_argument("--port", type=int, default=8000, help="port (default 8000)")
+    parser.add_argument("--port", type=port_number, default=8000, help="port (default 8000)")
     add_data_dir(parser)
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1, metavar="N",
                         help="worker processes to run beside the API (default: one per core; 0 for an API-only "
@@ -37,6 +38,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
+def port_number(value: str) -> int:
+    """argparse type: a TCP port, 1-65535."""
+    try:
+        port = int(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{value!r} is not a port number; give one from 1 to 65535") from None
+    if not 1 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"{port} is not a port number; give one from 1 to 65535")
+    return port
+
+
 def add_data_dir(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data-dir", type=Path, metavar="DIR",
                         help="uploads, subjects and results, shared by all workers (REWRITE_DATA_DIR; "
@@ -46,7 +58,7 @@ def add_data_dir(parser: argparse.ArgumentParser) -> None:
 def apply_data_dir(args: argparse.Namespace) -> None:
     """Flags become environment variables, so worker processes and the app see the same settings."""
     if args.data_dir is not None:
-        os.environ["REWRITE_DATA_DIR"] = str(args.data_dir.resolve())
+        os.environ["REWRITE_DATA_DIR"] = str(writable_dir(args.data_dir, what="--data-dir").resolve())
 
 
 def _loopback(host: str) -> bool:
@@ -71,15 +83,17 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     if args.keys_file is not None:
         os.environ["REWRITE_API_KEYS_FILE"] = str(args.keys_file.resolve())
     settings = Settings()
+    writable_dir(settings.data_dir, what="data dir (REWRITE_DATA_DIR)")
     if settings.open and not _loopback(args.host):
         raise UserError(f"--open serves without authentication, so it only listens on a loopback address, not "
                         f"{args.host}; drop --host or configure API keys (REWRITE_API_KEYS)")
     app = create_app(settings)
+    listening = _listen(args.host, args.port)  # before the workers start: a busy port is a one-line error
     # Subject builds inside a worker use a process pool; share the cores among the workers.
     os.environ.setdefault("REWRITE_WORKERS", str(max(1, (os.cpu_count() or 1) // max(1, args.workers))))
     supervisor = Supervisor(args.workers)
     supervisor.start()
-    if not ctx.quiet:
+    if not args.quiet:  # a server's banner and access log belong in its log file too, not only on a terminal
         store = "postgresql" if settings.store_url.startswith("postgresql") else "sqlite"
         queue = "redis" if settings.queue_url else "sqlite"
         print(f"rewrite serve: http://{args.host}:{args.port} (API docs /docs), {args.workers} worker(s), "
@@ -89,9 +103,9 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     # that ends in the `finally` below (stopping the workers) instead of killing this process.
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _exit_quietly)
+    config = uvicorn.Config(app, log_level="warning" if args.quiet else "info", timeout_graceful_shutdown=5)
     try:
-        uvicorn.run(app, host=args.host, port=args.port, log_level="warning" if ctx.quiet else "info",
-                    timeout_graceful_shutdown=5)
+        uvicorn.Server(config).run(sockets=[listening])
     except SystemExit:
         pass
     finally:
@@ -99,6 +113,16 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     # As for workers (app.worker.main): all state is stored; skip seconds of library finalisation.
     sys.stderr.flush()
     os._exit(0)
+
+
+def _listen(host: str, port: int) -> socket.socket:
+    """A socket bound to ``host:port`` for uvicorn, or a one-line error saying why it cannot be."""
+    try:
+        family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
+        return socket.create_server((host, port), family=family, backlog=2048)
+    except OSError as error:
+        raise UserError(f"cannot listen on {host}:{port} ({error.strerror or error}); is another server using the "
+                        "port? choose another with --port, or check --host") from None
 
 
 def _exit_quietly(signum: int, _frame: object) -> None:

@@ -11,6 +11,7 @@ import threading
 from rewrite.cli.common import CliContext
 from rewrite.cli.serve import add_data_dir, apply_data_dir
 from rewrite.errors import UserError
+from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -29,6 +30,9 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     if args.processes < 1:
         raise UserError(f"--processes {args.processes}: give 1 or more")
     apply_data_dir(args)
+    from app.settings import Settings
+
+    writable_dir(Settings().data_dir, what="data dir (REWRITE_DATA_DIR)")
     if args.processes == 1:
         from app.worker import main
 
