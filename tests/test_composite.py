@@ -24,9 +24,9 @@ SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
 
 @pytest.fixture(scope="module")
 def clip():
-    """Frames and face track of one bundled clip, and of a second one (a different sentence)."""
+    """Frames and face tracks of bundled clips: two sentences of one session, one of another session."""
     out = {}
-    for name in ("bbaf2n", "lgaz8p"):
+    for name in ("bbaf2n", "lgaz8p", "lbiq3a"):   # lbiq3a: another recording session (other light, shirt)
         with VideoReader(VIDEO / f"{name}.mp4") as reader:
             frames = np.stack(list(reader))
         out[name] = (frames, track_video(VIDEO / f"{name}.mp4"))
@@ -196,14 +196,34 @@ def test_gain_field_undoes_a_lighting_change(clip):
     assert np.allclose(same, 1.0, atol=0.02)
 
 
-def test_gain_smoother_converges_and_resets():
+def test_gain_field_matches_a_mouth_recorded_in_other_light(clip):
+    # lbiq3a was recorded in another session: its face is much warmer (blue at ~0.55 of bbaf2n's),
+    # the kind of difference a subject built from several takes has between its clips
+    frames, track = clip["bbaf2n"]
+    other_frames, other = clip["lbiq3a"]
+    mouth, mouth_landmarks = _mouth(other_frames, other, 20)
+    target = 10
+    background = mouth_image(frames[target], track.to_reference[target])
+    alpha = mask.mouth_mask(SHAPE, mouth_landmarks, landmarks_in_mouth(track.to_reference[target],
+                                                                       track.landmarks[target]))
+    ring = color.ring_weight(alpha) > 0.5
+    before = mouth[ring].astype(float).mean(axis=0) - background[ring].mean(axis=0)
+    assert np.abs(before).max() > 25                       # a visible tint, mostly in blue
+    corrected = color.apply_gain(mouth, color.gain_field(mouth, background, alpha))
+    after = corrected[ring].mean(axis=0) - background[ring].mean(axis=0)
+    assert np.abs(after).max() < 0.15 * np.abs(before).max()
+
+
+def test_gain_smoother_smooths_small_changes_and_follows_a_change_of_light():
     smoother = color.GainSmoother(0.5)
-    ones, twos = np.ones((4, 4, 3), np.float32), np.full((4, 4, 3), 2.0, np.float32)
+    ones = np.ones((4, 4, 3), np.float32)
     assert np.allclose(smoother(ones), 1.0)
-    assert np.allclose(smoother(twos), 1.5)
-    for _ in range(20):
-        out = smoother(twos)
-    assert np.allclose(out, 2.0, atol=1e-4)
+    assert np.allclose(smoother(ones * 1.04), 1.02)       # estimate noise: smoothed
+    for _ in range(30):
+        out = smoother(ones * 1.04)
+    assert np.allclose(out, 1.04, atol=1e-4)
+    other_light = ones * np.array([1.8, 1.0, 0.95], np.float32)
+    assert np.allclose(smoother(other_light), other_light)  # a clip from other light: no tinted lag
     smoother.reset()
     assert np.allclose(smoother(ones), 1.0)
 

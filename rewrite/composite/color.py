@@ -22,8 +22,13 @@ import numpy as np
 _SCALE = 0.25
 # Spread of the gain field, in (downscaled) pixels relative to the mouth-image width.
 _SPREAD = 0.12
-# Gains outside this range mean something other than light (a shadow edge, a bad track): clipped.
-GAIN_RANGE = (0.6, 1.6)
+# The ring's overall ratio per channel is the light and white balance of the mouth image's recording
+# against the background's: footage from another session can differ by a factor of two in a channel
+# (measured: 1.8 in blue between two GRID sessions of the bundled sample), so its range is wide.
+GLOBAL_GAIN_RANGE = (0.4, 2.5)
+# Local variation around that ratio is shading (a cheek turned to the light). Larger local ratios mean
+# something other than light (a shadow edge, a bad track): clipped.
+LOCAL_GAIN_RANGE = (0.75, 1.33)
 
 
 def ring_weight(alpha: np.ndarray) -> np.ndarray:
@@ -44,7 +49,8 @@ def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> 
     Returns
     -------
     numpy.ndarray
-        Gains at the mouth-image size, clipped to :data:`GAIN_RANGE`; ones where there is no ring.
+        Gains at the mouth-image size: the ring's overall ratio (within :data:`GLOBAL_GAIN_RANGE`)
+        times a smooth local correction (within :data:`LOCAL_GAIN_RANGE`); ones where there is no ring.
     """
     height, width = alpha.shape
     small = (max(4, int(round(width * _SCALE))), max(4, int(round(height * _SCALE))))
@@ -61,35 +67,50 @@ def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> 
     if total <= 1e-6:
         return np.ones((height, width, mouth.shape[2]), np.float32)
     global_ratio = (b * ring[..., None]).sum(axis=(0, 1)) / np.maximum((m * ring[..., None]).sum(axis=(0, 1)), 1e-3)
+    global_ratio = np.clip(global_ratio, *GLOBAL_GAIN_RANGE)
     confidence = np.clip(weight / (weight.max() + 1e-6) * 4.0, 0.0, 1.0)
-    local = (num + 1.0) / (den + 1.0)
-    gain = confidence * local + (1.0 - confidence) * global_ratio
-    gain = np.clip(gain, *GAIN_RANGE).astype(np.float32)
+    local = np.clip((num + 1.0) / (den + 1.0) / global_ratio, *LOCAL_GAIN_RANGE)
+    gain = (global_ratio * (confidence * local + (1.0 - confidence))).astype(np.float32)
     return cv2.resize(gain, (width, height), interpolation=cv2.INTER_LINEAR)
+
+
+JUMP = 0.08
+"""Change of a channel's median log-gain from one frame to the next (8 %) beyond which the mouth
+image has changed its light (a clip from another recording): the smoother then follows at once."""
 
 
 class GainSmoother:
     """Exponential smoothing of successive gain fields (all in the same mouth-image pixels).
 
     ``rate`` is the weight of the newest field: 1 follows every frame exactly, smaller values trade
-    a little lag for less flicker. ``reset()`` forgets the history (after a frame without a face).
+    a little lag for less flicker. A field whose overall level differs from the smoothed one by more
+    than ``jump`` (in any channel, as a log ratio of medians) is taken as it is: the mouth image now
+    comes from other light, and a lagging gain would tint it for several frames. ``reset()`` forgets
+    the history (after a frame without a face).
     """
 
-    def __init__(self, rate: float = 0.5):
+    def __init__(self, rate: float = 0.5, jump: float = JUMP):
         if not 0.0 < rate <= 1.0:
             raise ValueError("rate must be in (0, 1]")
         self.rate = rate
+        self.jump = jump
         self._state: np.ndarray | None = None
 
     def reset(self) -> None:
+        """Forget the history: the next field is taken as it is."""
         self._state = None
 
     def __call__(self, gain: np.ndarray) -> np.ndarray:
-        if self._state is None or self._state.shape != gain.shape:
+        if self._state is None or self._state.shape != gain.shape or self._jumped(gain):
             self._state = gain.copy()
         else:
             self._state += self.rate * (gain - self._state)
         return self._state
+
+    def _jumped(self, gain: np.ndarray) -> bool:
+        level = np.median(gain.reshape(-1, gain.shape[-1]), axis=0)
+        state = np.median(self._state.reshape(-1, gain.shape[-1]), axis=0)
+        return bool(np.max(np.abs(np.log(level / state))) > self.jump)
 
 
 def apply_gain(mouth: np.ndarray, gain: np.ndarray) -> np.ndarray:
