@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import sys
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -56,6 +57,20 @@ def existing_file(value: str) -> Path:
     if not path.is_file():
         raise UserError(f"{value}: no such file; check the path")
     return path
+
+
+def number_in(low: float, high: float, what: str, kind: type = float) -> Callable[[str], float]:
+    """argparse type: a number of ``kind`` in ``[low, high]`` (NaN is outside), named ``what`` in errors."""
+    def parse(value: str) -> float:
+        try:
+            number = kind(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{value!r} is not a number; give {what} from {low} to {high}") from None
+        if not low <= number <= high:
+            raise argparse.ArgumentTypeError(f"{what} {number} is outside [{low}, {high}]")
+        return number
+
+    return parse
 
 
 def read_text(path: Path, what: str = "transcript") -> str:

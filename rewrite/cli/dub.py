@@ -7,21 +7,15 @@ import shutil
 import sys
 from pathlib import Path
 
-from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, progress_bar, read_text
+from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, number_in, progress_bar, read_text
 from rewrite.outputs import atomic_output, check_output
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
 DEBUG_KINDS = ("side_by_side", "mask_overlay", "contact_sheet")  # rewrite.composite.DEBUG_KINDS, without importing it
 
 
-def _alpha(value: str) -> float:
-    try:
-        alpha = float(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not a number; give alpha between 0 and 1") from None
-    if not 0.0 <= alpha <= 1.0:
-        raise argparse.ArgumentTypeError(f"alpha {alpha} is outside [0, 1]")
-    return alpha
+alpha = number_in(0, 1, "alpha")
+"""argparse type of ``--alpha``: the selection weight of D_p against D_s, in [0, 1]."""
 
 
 def add_render_options(parser: argparse.ArgumentParser) -> None:
@@ -29,7 +23,7 @@ def add_render_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="OUT.mp4",
                         help="the dubbed video (.mp4, .m4v or .mov); <stem>.alignment.TextGrid and "
                              f"<stem>.selection.json are written beside it; {OVERWRITE_NOTE}")
-    parser.add_argument("--alpha", type=_alpha, metavar="A",
+    parser.add_argument("--alpha", type=alpha, metavar="A",
                         help="weight of D_p against D_s in [0, 1] (default: measured)")
     parser.add_argument("--background", type=existing_file, metavar="VIDEO",
                         help="stitch the mouth into this video instead of a stretch chosen from the footage")

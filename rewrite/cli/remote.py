@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, read_text
-from rewrite.cli.dub import DEBUG_KINDS, VIDEO_SUFFIXES, _alpha
+from rewrite.cli.dub import DEBUG_KINDS, VIDEO_SUFFIXES, alpha
 from rewrite.errors import UserError
 from rewrite.outputs import check_output, writable_dir
 
@@ -90,7 +90,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def _dub_options(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--alpha", type=_alpha, metavar="A",
+    parser.add_argument("--alpha", type=alpha, metavar="A",
                         help="selection weight of phoneme context vs lip shape in [0, 1] (default: measured)")
     parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
     parser.add_argument("--debug-output", action="append", choices=DEBUG_KINDS, metavar="KIND",

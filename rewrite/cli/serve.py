@@ -13,7 +13,7 @@ import socket
 import sys
 from pathlib import Path
 
-from rewrite.cli.common import CliContext
+from rewrite.cli.common import CliContext, number_in
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
 
@@ -38,15 +38,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def port_number(value: str) -> int:
-    """argparse type: a TCP port, 1-65535."""
-    try:
-        port = int(value)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{value!r} is not a port number; give one from 1 to 65535") from None
-    if not 1 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"{port} is not a port number; give one from 1 to 65535")
-    return port
+port_number = number_in(1, 65535, "port", kind=int)
+"""argparse type of ``--port``: a TCP port."""
 
 
 def add_data_dir(parser: argparse.ArgumentParser) -> None:
