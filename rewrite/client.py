@@ -111,10 +111,12 @@ class Job:
 
     @property
     def done(self) -> bool:
+        """Whether the job has ended (succeeded, failed or canceled)."""
         return self.state in _FINAL
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Job:
+        """A job from the service's JSON record (``GET /v1/jobs/{id}``)."""
         timings = data["timings"]
         error = data.get("error")
         return cls(id=data["id"], kind=data["kind"], state=data["state"], stage=data.get("stage"),
@@ -142,10 +144,12 @@ class Subject:
 
     @property
     def ready(self) -> bool:
+        """Whether the footage is analysed and the subject can dub."""
         return self.state == "ready"
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Subject:
+        """A subject from the service's JSON record (``GET /v1/subjects/{id}``)."""
         return cls(id=data["id"], name=data["name"], state=data["state"], created_at=_time(data["created_at"]),
                    videos=list(data.get("videos") or []), job=Job.from_json(data["job"]),
                    coverage=data.get("coverage"), raw=data)
@@ -162,6 +166,7 @@ class Batch:
 
     @classmethod
     def from_json(cls, data: dict[str, Any]) -> Batch:
+        """A batch from the service's JSON record (``GET /v1/batches/{id}``)."""
         return cls(id=data["id"], subject_id=data["subject_id"], state=data["state"], counts=dict(data["counts"]),
                    jobs=[Job.from_json(job) for job in data["jobs"]], raw=data)
 
@@ -375,14 +380,17 @@ class Subjects(_Resource):
         return Subject.from_json(response.json())
 
     def get(self, subject_id: str) -> Subject:
+        """One of your subjects, with its state and coverage report."""
         return Subject.from_json(self._client.request("GET", f"/v1/subjects/{subject_id}").json())
 
     def list(self, *, limit: int = 20, cursor: str | None = None) -> Page[Subject]:
+        """Your subjects, newest first; pass ``next_cursor`` of a page as ``cursor`` for the next."""
         params = {"limit": limit} | ({"cursor": cursor} if cursor else {})
         data = self._client.request("GET", "/v1/subjects", params=params).json()
         return Page([Subject.from_json(s) for s in data["items"]], data.get("next_cursor"))
 
     def delete(self, subject_id: str) -> None:
+        """Delete a subject and its footage (refused while jobs of it are queued or running)."""
         self._client.request("DELETE", f"/v1/subjects/{subject_id}")
 
     def wait(self, subject_id: str, *, progress: bool = False, timeout: float | None = None) -> Subject:
@@ -404,11 +412,13 @@ class Jobs(_Resource):
         return Job.from_json(response.json())
 
     def get(self, job_id: str) -> Job:
+        """One of your jobs, as it is now."""
         return Job.from_json(self._client.request("GET", f"/v1/jobs/{job_id}").json())
 
     def list(self, *, state: str | Sequence[str] | None = None, kind: str | None = None,
              subject_id: str | None = None, batch_id: str | None = None, limit: int = 20,
              cursor: str | None = None) -> Page[Job]:
+        """Your jobs, newest first, filtered; pass ``next_cursor`` of a page as ``cursor`` for the next."""
         params = {"state": state if isinstance(state, str) or state is None else ",".join(state), "kind": kind,
                   "subject_id": subject_id, "batch_id": batch_id, "limit": limit, "cursor": cursor}
         data = self._client.request("GET", "/v1/jobs", params={k: v for k, v in params.items() if v}).json()
@@ -429,6 +439,7 @@ class Jobs(_Resource):
         return self._wait_job(job_id, progress=progress, timeout=timeout)
 
     def cancel(self, job_id: str) -> Job:
+        """Cancel a job: a queued one is dropped, a running one stops at its next stage boundary."""
         return Job.from_json(self._client.request("POST", f"/v1/jobs/{job_id}/cancel").json())
 
     def download(self, job_id: str, path: PathLike) -> Path:
@@ -457,9 +468,11 @@ class Batches(_Resource):
         return Batch.from_json(response.json())
 
     def get(self, batch_id: str) -> Batch:
+        """One of your batches with its jobs."""
         return Batch.from_json(self._client.request("GET", f"/v1/batches/{batch_id}").json())
 
     def wait(self, batch_id: str, *, progress: bool = False, timeout: float | None = None) -> Batch:
+        """Wait until every job of the batch has ended (``timeout`` seconds for all of them)."""
         deadline = None if timeout is None else time.monotonic() + timeout
         for job in self.get(batch_id).jobs:
             left = None if deadline is None else max(0.0, deadline - time.monotonic())

@@ -24,6 +24,7 @@ class _Parser(argparse.ArgumentParser):
     """argparse, but option errors use our one-line format and exit code."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        """Print ``prog: error: message (see --help)`` and exit 2 (argparse would print usage too)."""
         self.exit(EXIT_USER_ERROR, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 

@@ -13,6 +13,7 @@ _SUFFIXES = (".TextGrid", ".json")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite align`` to the subcommands."""
     parser = sub.add_parser(
         "align", help="phoneme segmentation of speech (forced alignment with a transcript, free phone recognition without)",
         description="Phoneme segmentation of speech: with a transcript, forced alignment of its words and "

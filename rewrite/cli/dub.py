@@ -40,6 +40,7 @@ def check_render_outputs(args: argparse.Namespace, inputs: list[Path | None]) ->
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite dub`` to the subcommands."""
     parser = sub.add_parser(
         "dub", help="make a built subject mouth new audio",
         description="Make a built subject mouth new audio: phonemes of the audio, the best triphone clips of the "

@@ -21,6 +21,7 @@ from rewrite.outputs import check_output, writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite remote`` and its commands to the subcommands."""
     parser = sub.add_parser(
         "remote", help="talk to a running service from the shell",
         description="Talk to a running `rewrite serve` from the shell: upload footage as a subject, dub audio "

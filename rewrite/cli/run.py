@@ -21,6 +21,7 @@ from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite run`` to the subcommands."""
     parser = sub.add_parser(
         "run", help="one shot: build the subject (cached) and dub it; no inputs = the bundled sample",
         description="One shot: build the subject of the footage (cached by content, so repeated runs only dub) "

@@ -19,6 +19,7 @@ from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite serve`` to the subcommands."""
     parser = sub.add_parser(
         "serve", help="the HTTP job service with embedded workers",
         description="The HTTP job service (OpenAPI docs at /docs) with N embedded worker processes. By default "
@@ -43,6 +44,7 @@ port_number = number_in(1, 65535, "port", kind=int)
 
 
 def add_data_dir(parser: argparse.ArgumentParser) -> None:
+    """``--data-dir``, shared by ``serve`` and ``worker``."""
     parser.add_argument("--data-dir", type=Path, metavar="DIR",
                         help="uploads, subjects and results, shared by all workers (REWRITE_DATA_DIR; "
                              "default ~/.local/share/video-rewrite)")
@@ -62,6 +64,7 @@ def _loopback(host: str) -> bool:
 
 
 def run(args: argparse.Namespace, ctx: CliContext) -> int:
+    """Serve the API (uvicorn) with the embedded workers until SIGINT/SIGTERM."""
     import uvicorn
 
     from app.api import create_app

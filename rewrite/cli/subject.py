@@ -13,6 +13,7 @@ from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite subject build|reindex|report`` to the subcommands."""
     parser = sub.add_parser("subject", help="build and inspect subject databases (triphone clips of footage)",
                             description="Build and inspect subject databases.")
     actions = parser.add_subparsers(title="actions", metavar="ACTION", parser_class=type(parser))

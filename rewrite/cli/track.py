@@ -13,6 +13,7 @@ from rewrite.outputs import atomic_output, check_output
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite track`` to the subcommands."""
     parser = sub.add_parser(
         "track", help="face track of footage: landmarks, head pose, lip shape per frame",
         description="Face track of footage: face mesh landmarks, the head-pose transform to the reference "

@@ -15,6 +15,7 @@ from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite worker`` to the subcommands."""
     parser = sub.add_parser(
         "worker", help="a job worker for the HTTP service, on any host",
         description="Run jobs of the HTTP service. On another host than `rewrite serve`, point "
@@ -27,6 +28,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace, ctx: CliContext) -> int:
+    """Run worker processes until SIGINT/SIGTERM (a running job goes back to the queue)."""
     if args.processes < 1:
         raise UserError(f"--processes {args.processes}: give 1 or more")
     apply_data_dir(args)
