@@ -121,9 +121,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     check_output(out_path, what="the output video", inputs=(audio, background))
     # before the long work: a background that is not a video fails here, not after the alignment
     fps = footage_fps(background) if background is not None else output_fps(subject)
-    report(progress, "segment", 0.0)
-    segmentation = segment(audio, transcript)
-    report(progress, "segment", 1.0)
+    segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
     chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
     mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
