@@ -152,11 +152,12 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     assert info.fps == pytest.approx(fps)
     assert abs(info.frame_count / fps - 0.6) <= 1 / fps
     # the mouth region changed, the eyes did not (beyond re-encoding)
-    before, after = decoded(background).astype(int), decoded(out).astype(int)
+    result = decoded(out)
+    frame = len(result) // 2   # one frame in int: all of them would be 3.4 GB at 1920 pixels
+    before, after = decoded(background)[frame].astype(int), result[frame].astype(int)
     h, w = source.height, source.width
     eyes = (slice(int(0.3 * h), int(0.42 * h)), slice(int(0.3 * w), int(0.7 * w)))
     mouth = (slice(int(0.68 * h), int(0.8 * h)), slice(int(0.4 * w), int(0.6 * w)))
-    frame = len(after) // 2
-    eyes_change = np.abs(before[frame][eyes] - after[frame][eyes]).mean()
-    mouth_change = np.abs(before[frame][mouth] - after[frame][mouth]).mean()
+    eyes_change = np.abs(before[eyes] - after[eyes]).mean()
+    mouth_change = np.abs(before[mouth] - after[mouth]).mean()
     assert eyes_change < 2.5 and mouth_change > eyes_change + 2
