@@ -35,7 +35,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.align_metrics import phone_boundary_errors, summary, word_boundary_errors  # noqa: E402
+from bench.align_metrics import phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors  # noqa: E402
 from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
@@ -318,14 +318,60 @@ def plot_alignments(out: Path, sphinx: Sphinx) -> None:
     fig.savefig(out, dpi=110)
 
 
+def plot_drift(out: Path, sphinx: Sphinx) -> None:
+    """Per ``speech/`` recording, the signed error of every matched phone boundary against the
+    reference time, ours and PocketSphinx's, with the reference words along the time axis: where
+    an alignment drifts, and after which word (``docs/audio-drift.png``)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    lexicon = default_lexicon()
+    speech = textgrid_speech(SPEECH_DIR / "mfa") + textgrid_speech(SPEECH_DIR / "praatio")
+    fig, axes = plt.subplots(len(speech), 1, figsize=(15, 2.6 * len(speech)))
+    for ax, utt in zip(axes, speech):
+        wave = load_audio(utt.audio)
+        sphinx.add_words(lexicon.transcribe(utt.transcript).entries)
+        ref = [(p.label, p.start, p.end) for p in utt.reference.phones]
+        ours = [(p.label, p.start, p.end) for p in segment(wave, utt.transcript).phones]
+        try:
+            theirs = sphinx.align(wave, _sphinx_words(lexicon, utt.transcript))[1]
+        except RuntimeError:
+            theirs = []
+        for name, hyp, colour in (("ours", ours, "tab:blue"), ("PocketSphinx", theirs, "tab:orange")):
+            pairs = phone_boundary_pairs(ref, hyp)
+            within = np.mean([abs(h - r) <= 0.020 for r, h in pairs]) * 100 if pairs else float("nan")
+            ax.plot([r for r, _ in pairs], [1000 * (h - r) for r, h in pairs], ".-", ms=2, lw=0.7, color=colour,
+                    label=f"{name}: {within:.0f}% within 20 ms" if pairs else f"{name}: no alignment")
+        ax.axhspan(-20, 20, color="green", alpha=0.15)
+        ax.set_yscale("symlog", linthresh=50)
+        for word in utt.reference.words:
+            ax.text((word.start + word.end) / 2, 0.02, word.label, transform=ax.get_xaxis_transform(),
+                    rotation=90, fontsize=6, ha="center", va="bottom", color="0.3")
+        ax.set_xlim(0, utt.reference.duration)
+        ax.set_ylabel("error (ms)")
+        ax.set_title(f"{utt.id}: phone boundary error (hypothesis - reference) over time", fontsize=9)
+        ax.legend(loc="upper right", fontsize=7)
+    axes[-1].set_xlabel("reference time (s)")
+    fig.tight_layout()
+    fig.savefig(out, dpi=90)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid-limit", type=int, default=None, help="only the first N held-out GRID clips")
     parser.add_argument("--json", type=Path, help="also write the figures as JSON")
     parser.add_argument("--plot", type=Path, help="also draw the alignments of two recordings into this PNG")
+    parser.add_argument("--drift", type=Path, help="also draw the phone boundary errors over time of every speech/ recording")
+    parser.add_argument("--skip-run", action="store_true", help="only draw (--plot, --drift), no measurement")
     args = parser.parse_args()
     if args.plot:
         plot_alignments(args.plot, Sphinx())
+    if args.drift:
+        plot_drift(args.drift, Sphinx())
+    if args.skip_run:
+        return
     results = run(args.grid_limit)
     print_table(results)
     if args.json:

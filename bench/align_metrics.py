@@ -49,20 +49,25 @@ def _edit_pairs(ref: Sequence[str], hyp: Sequence[str]) -> list[tuple[int, int]]
     return pairs[::-1]
 
 
-def phone_boundary_errors(ref: Sequence[tuple[str, float, float]], hyp: Sequence[tuple[str, float, float]]) -> list[float]:
-    """Boundary errors of the phones both sides agree on.
+def phone_boundary_pairs(ref: Sequence[tuple[str, float, float]],
+                         hyp: Sequence[tuple[str, float, float]]) -> list[tuple[float, float]]:
+    """``(reference time, hypothesis time)`` of the start and the end of every phone both sides agree on.
 
     Silences are dropped; the two phone strings are aligned by edit distance (the systems may
-    choose different pronunciations), and for every matched phone the errors of its start and its
-    end are reported. Reference phones with no match in the hypothesis are not scored here; the
-    benchmark reports how many matched.
+    choose different pronunciations). Reference phones with no match in the hypothesis are not
+    paired; the benchmark reports how many matched.
     """
     r = [p for p in ref if p[0] not in SILENCES]
     h = [p for p in hyp if p[0] not in SILENCES]
-    errors = []
+    pairs = []
     for i, j in _edit_pairs([p[0] for p in r], [p[0] for p in h]):
-        errors += [abs(r[i][1] - h[j][1]), abs(r[i][2] - h[j][2])]
-    return errors
+        pairs += [(r[i][1], h[j][1]), (r[i][2], h[j][2])]
+    return pairs
+
+
+def phone_boundary_errors(ref: Sequence[tuple[str, float, float]], hyp: Sequence[tuple[str, float, float]]) -> list[float]:
+    """Absolute boundary errors of the phones both sides agree on (:func:`phone_boundary_pairs`)."""
+    return [abs(h - r) for r, h in phone_boundary_pairs(ref, hyp)]
 
 
 def summary(errors: Sequence[float], tolerances: Sequence[float] = (0.020,)) -> dict[str, float]:

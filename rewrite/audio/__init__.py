@@ -40,11 +40,12 @@ MIN_SPEECH_SECONDS = 0.05
 """Audio with less than this much speech-like sound holds no speech to segment."""
 
 STEADY_SECONDS = 0.5
-MIN_DISTINCT_PHONES = 3
-MIN_EVENTS_PER_SECOND = 1.0
+MIN_DISTINCT_PHONES = 2
+MIN_EVENTS_PER_SECOND = 1.5
 """With at least STEADY_SECONDS of sound, speech shows this many distinct phones and phone events
-per second (phones winning 30 ms runs of frames under the chosen model: 2.4-7 a second on the
-GRID and ``speech`` recordings, 0-0.7 on white or pink noise, hum and a tone)."""
+per second (phones winning 30 ms runs of frames under the chosen model: 2.4-10 a second and
+2-16 distinct phones on GRID clips, clean or at 15 dB SNR and the ``speech`` recordings; 0-0.7
+a second and at most 2 phones on white or pink noise, hum and a tone)."""
 
 
 def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,
@@ -62,9 +63,9 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     progress : callable, optional
         ``progress("segment", fraction)``.
     adapt_speaker : bool, optional
-        MAP-adapt the model's means to this recording after a first pass and decode again
-        (:mod:`rewrite.audio.adapt`); None uses :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT`,
-        the setting that measured better (docs/audio.md).
+        Adapt the model's means to this recording after a first pass and decode again,
+        :data:`rewrite.audio.adapt.ADAPT_PASSES` times (:mod:`rewrite.audio.adapt`); None uses
+        :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT`, the setting that measured better (docs/audio.md).
 
     Returns
     -------
@@ -89,6 +90,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     _check_not_silent(wave)
     feats = features(wave)
     model, loglik = adapt.choose_model(adapt.shipped_models(), feats)
+    if adapt.WARP_BY_DEFAULT:
+        _, feats, loglik = adapt.choose_warp(model, wave)
     _check_speech(model, loglik)
     report(progress, "segment", 0.1)
 
@@ -100,9 +103,9 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     if transcript is None:
         bigram = recognize.PhoneBigram.load(adapt.shipped_bigram_path())
         phones, state_path = recognize.recognize_features(model, bigram, feats, loglik=loglik, progress=step)
-        if adapt_on:
+        for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):
             adapted = adapt.adapt_to_alignment(model, feats, state_path)
-            phones, _ = recognize.recognize_features(adapted, bigram, feats)
+            phones, state_path = recognize.recognize_features(adapted, bigram, feats)
         seg = Segmentation([], _clip(phones, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
@@ -115,7 +118,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
                             "give the text that is spoken, or no transcript for free phone recognition")
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
         result = align.align_features(model, feats, words, prons, loglik=loglik, progress=step)
-        if adapt_on:
+        for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(model, feats, result.state_path)
             result = align.align_features(adapted, feats, words, prons)
         seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,

@@ -77,14 +77,21 @@ class AcousticModel:
 
     def _block_log_likelihoods(self, x: np.ndarray) -> np.ndarray:
         design = np.hstack([x * x, x, np.ones((x.shape[0], 1), dtype=np.float32)])
-        comp = (design @ _expanded(self)).reshape(x.shape[0], self.means.shape[1], self.n_states)
-        # log-sum-exp over the components, one contiguous (frames, states) slab at a time
-        top = comp[:, 0].copy()
-        for k in range(1, comp.shape[1]):
-            np.maximum(top, comp[:, k], out=top)
+        matrix, slots = _expanded(self)
+        comp = design @ matrix
+        # log-sum-exp over the components, one (frames, states of the slot) slab at a time
+        top = comp[:, :self.n_states].copy()     # slot 0: every state has a first component
+        for states, a, b in slots[1:]:
+            if states is None:
+                np.maximum(top, comp[:, a:b], out=top)
+            else:
+                top[:, states] = np.maximum(top[:, states], comp[:, a:b])
         total = np.zeros_like(top)
-        for k in range(comp.shape[1]):
-            total += np.exp(comp[:, k] - top)
+        for states, a, b in slots:
+            if states is None:
+                total += np.exp(comp[:, a:b] - top)
+            else:
+                total[:, states] += np.exp(comp[:, a:b] - top[:, states])
         return top + np.log(total)
 
     def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
@@ -116,14 +123,16 @@ class AcousticModel:
                        name=str(data["name"]), info=json.loads(str(data["info"])))
 
 
-_EXPANDED_CACHE: dict[int, tuple[AcousticModel, np.ndarray]] = {}
+_EXPANDED_CACHE: dict[int, tuple[AcousticModel, tuple]] = {}
 
 
-def _expanded(model: AcousticModel) -> np.ndarray:
-    """The stacked matrix of the expanded Gaussian exponent, (2 n_dims + 1, n_mix * n_states); cached.
+def _expanded(model: AcousticModel) -> tuple[np.ndarray, list[tuple[np.ndarray | None, int, int]]]:
+    """The stacked matrix of the expanded Gaussian exponent of the used components; cached.
 
-    Columns are component-major (all states' component 0, then component 1, ...), so each
-    component's scores form a contiguous block.
+    Returns the matrix, shape (2 n_dims + 1, n_used_components), and its slots: component slot
+    k (every state's k-th component, where the state has one: states may use fewer than
+    ``n_mix``) is columns ``a:b`` for ``states`` (None: all states, in order). Slot-major
+    columns make each slot's scores one contiguous block, and zero-weight components cost nothing.
     """
     hit = _EXPANDED_CACHE.get(id(model))
     if hit is not None and hit[0] is model:
@@ -131,19 +140,67 @@ def _expanded(model: AcousticModel) -> np.ndarray:
     var = np.maximum(model.variances.astype(np.float64), 1e-6)
     mu = model.means.astype(np.float64)
     s, k, d = mu.shape
+    used = model.weights > 0
+    used[:, 0] = True   # every state keeps at least one column (slot 0 covers all states)
     with np.errstate(divide="ignore"):
         log_w = np.log(model.weights.astype(np.float64))
     const = -0.5 * ((mu * mu / var).sum(axis=2) + np.log(var).sum(axis=2) + d * _LOG_2PI) + log_w
-    # Unused components (weight 0) get a very low constant instead of -inf to keep BLAS finite.
-    const = np.where(np.isfinite(const), const, -1e10).T.reshape(1, k * s)
-    quad = (-0.5 / var).transpose(1, 0, 2).reshape(k * s, d).T
-    lin = (mu / var).transpose(1, 0, 2).reshape(k * s, d).T
-    stacked = np.vstack([quad, lin, const])
-    matrix = np.ascontiguousarray(stacked, dtype=np.float32)
+    const = np.where(np.isfinite(const), const, -1e10)   # a weightless first component never wins
+    columns, slots, start = [], [], 0
+    for slot in range(k):
+        states = np.flatnonzero(used[:, slot])
+        if states.size == 0:
+            continue
+        block = np.vstack([(-0.5 / var[states, slot]).T, (mu[states, slot] / var[states, slot]).T, const[states, slot][None]])
+        columns.append(block)
+        slots.append((None if states.size == s else states, start, start + states.size))
+        start += states.size
+    matrix = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
     if len(_EXPANDED_CACHE) > 16:
         _EXPANDED_CACHE.clear()
-    _EXPANDED_CACHE[id(model)] = (model, matrix)
-    return matrix
+    _EXPANDED_CACHE[id(model)] = (model, (matrix, slots))
+    return matrix, slots
+
+
+def component_statistics(model: AcousticModel, feats: np.ndarray,
+                         state_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Zeroth- and first-order statistics of every mixture component from aligned frames.
+
+    Each frame belongs to its aligned state; within the state it is shared among the
+    components by their posteriors. These are all that MAP and MLLR mean adaptation need.
+
+    Parameters
+    ----------
+    feats : ndarray, shape (n_frames, n_dims)
+    state_path : ndarray of int, shape (n_frames,)
+        The state occupied at each frame (from a Viterbi alignment), or -1 to ignore a frame.
+
+    Returns
+    -------
+    occupancy : ndarray, shape (n_states, n_mix)
+        Frames (soft counts) each component explains.
+    sums : ndarray, shape (n_states, n_mix, n_dims)
+        Posterior-weighted sums of those frames.
+    """
+    s, k, d = model.means.shape
+    occupancy = np.zeros((s, k))
+    sums = np.zeros((s, k, d))
+    keep = state_path >= 0
+    x_all = feats[keep].astype(np.float64)
+    states_all = state_path[keep]
+    var = np.maximum(model.variances.astype(np.float64), 1e-6)
+    for state in np.unique(states_all):
+        x = x_all[states_all == state]
+        mu, v = model.means[state].astype(np.float64), var[state]
+        with np.errstate(divide="ignore"):
+            log_w = np.log(model.weights[state].astype(np.float64))
+        comp = -0.5 * ((((x[:, None, :] - mu[None]) ** 2) / v[None]).sum(axis=2) + np.log(v).sum(axis=1)) + log_w
+        comp -= comp.max(axis=1, keepdims=True)
+        post = np.exp(comp)
+        post /= post.sum(axis=1, keepdims=True)
+        occupancy[state] = post.sum(axis=0)
+        sums[state] = post.T @ x
+    return occupancy, sums
 
 
 def map_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,
@@ -162,21 +219,42 @@ def map_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.ndar
     tau : float
         Prior weight in frames: larger keeps the model closer to the original.
     """
-    means = model.means.astype(np.float64).copy()
-    keep = state_path >= 0
-    x_all = feats[keep].astype(np.float64)
-    states_all = state_path[keep]
-    var = np.maximum(model.variances.astype(np.float64), 1e-6)
-    for state in np.unique(states_all):
-        x = x_all[states_all == state]
-        mu, v = means[state], var[state]
-        with np.errstate(divide="ignore"):
-            log_w = np.log(model.weights[state].astype(np.float64))
-        comp = -0.5 * ((((x[:, None, :] - mu[None]) ** 2) / v[None]).sum(axis=2) + np.log(v).sum(axis=1)) + log_w
-        comp -= comp.max(axis=1, keepdims=True)
-        post = np.exp(comp)
-        post /= post.sum(axis=1, keepdims=True)
-        occupancy = post.sum(axis=0)                    # (K,)
-        weighted_sum = post.T @ x                       # (K, D)
-        means[state] = (tau * mu + weighted_sum) / (tau + occupancy)[:, None]
+    occupancy, sums = component_statistics(model, feats, state_path)
+    means = (tau * model.means.astype(np.float64) + sums) / (tau + occupancy)[:, :, None]
     return model.with_means(means, name or f"{model.name}+map")
+
+
+def mllr_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,
+                     classes: list[np.ndarray], prior: float = 200.0, name: str | None = None) -> AcousticModel:
+    """MLLR: one affine transform of the means per class of states, ``mu' = A mu + b``.
+
+    Unlike MAP, which moves only the components a recording visits, a shared transform moves
+    every mean of its class, so a few seconds of a new speaker re-place all phones at once
+    (Leggetter & Woodland 1995; diagonal covariances, solved row by row). ``prior`` frames of
+    pseudo-data pull the transform towards the identity, which keeps it sane on short audio.
+
+    Parameters
+    ----------
+    classes : list of int arrays
+        State indices sharing one transform (e.g. silence, and all speech states).
+    """
+    occupancy, sums = component_statistics(model, feats, state_path)
+    mu = model.means.astype(np.float64)
+    ivar = 1.0 / np.maximum(model.variances.astype(np.float64), 1e-6)
+    d = mu.shape[2]
+    means = mu.copy()
+    for states in classes:
+        g = occupancy[states].reshape(-1)                   # (M,)
+        xi = np.concatenate([np.ones((g.size, 1)), mu[states].reshape(-1, d)], axis=1)   # (M, d + 1)
+        iv = ivar[states].reshape(-1, d)                    # (M, d)
+        first = sums[states].reshape(-1, d)                 # (M, d)
+        outer = (xi[:, :, None] * xi[:, None, :]).reshape(g.size, -1)
+        gram = ((g[:, None] * iv).T @ outer).reshape(d, d + 1, d + 1)   # sum_m g_m / var_md xi_m xi_m^T
+        rhs = (first * iv).T @ xi                           # (d, d + 1): sum_m sum_t g_mt x_td / var_md xi_m
+        # the prior: `prior` frames at unit precision that say "identity" (row i maps mu to mu_i)
+        identity = np.concatenate([np.zeros((d, 1)), np.eye(d)], axis=1)
+        gram += prior * np.eye(d + 1)[None]
+        rhs += prior * identity
+        transform = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]   # (d, d + 1): row i = [b_i, A_i]
+        means[states] = np.einsum("dj,smj->smd", transform, np.concatenate([np.ones(mu[states].shape[:2] + (1,)), mu[states]], axis=2))
+    return model.with_means(means, name or f"{model.name}+mllr")

@@ -4,8 +4,10 @@
   (``models/acoustic/<name>.npz``); :func:`choose_model` keeps the one under which the
   recording's speech frames are most likely. It only scores Gaussians (no decoding), so trying
   every model costs a few milliseconds per second of audio.
-* **MAP adaptation** (:func:`adapt_to_alignment`): after a first pass, the Gaussian means move
-  towards the speaker's own frames (Gauvain & Lee 1994), then the recording is decoded again.
+* **Speaker adaptation** (:func:`adapt_to_alignment`): after a first pass, the Gaussian means
+  move towards the speaker's own frames, by MLLR transforms shared by all states of a class
+  (Leggetter & Woodland 1995) and/or MAP per component (Gauvain & Lee 1994); the recording is
+  then aligned again, and the two steps can repeat (align, adapt, realign).
 
 docs/audio.md records where each of these measured better and is therefore switched on.
 """
@@ -13,16 +15,29 @@ docs/audio.md records where each of these measured better and is therefore switc
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
 
-from rewrite.audio.acoustic import AcousticModel, map_adapt_means
+from rewrite.audio.acoustic import AcousticModel, map_adapt_means, mllr_adapt_means
 from rewrite.resources import model_path, models_dir
 
 MAP_TAU = 20.0
 """Prior weight (frames) of the speaker-independent means in MAP adaptation."""
+
+MLLR_PRIOR = 200.0
+"""Pseudo-frames pulling each MLLR transform towards the identity."""
+
+ADAPT_METHOD = "mllr"
+"""What :func:`adapt_to_alignment` does: ``"mllr"``, ``"map"`` or ``"mllr+map"``."""
+
+ADAPT_PASSES = 2
+"""Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on."""
+
+WARP_BY_DEFAULT = False
+"""Whether :func:`rewrite.audio.segment` picks a vocal-tract-length warp per recording (:func:`choose_warp`)."""
+
 
 ADAPT_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` adapts to each recording unless told (see docs/audio.md)."""
@@ -57,13 +72,58 @@ def voice_score(model: AcousticModel, loglik: np.ndarray) -> float:
     return float(frames.max(axis=1).mean())
 
 
+VOICE_FRAME_STEP = 3
+"""The voice comparison looks at every 3rd frame: neighbouring 10 ms frames say the same about
+the voice, and only the chosen model then scores all frames."""
+
+
 def choose_model(models: Mapping[str, AcousticModel], feats: np.ndarray) -> tuple[AcousticModel, np.ndarray]:
     """The model (voice) that fits the recording best, with its state log-likelihoods of ``feats``."""
-    scored = [(model, model.log_likelihoods(feats)) for model in models.values()]
-    return max(scored, key=lambda pair: voice_score(*pair))
+    sample = feats[::VOICE_FRAME_STEP]
+    best = max(models.values(), key=lambda model: voice_score(model, model.log_likelihoods(sample)))
+    return best, best.log_likelihoods(feats)
+
+
+WARPS: tuple[float, ...] = (0.88, 0.94, 1.0, 1.06, 1.12)
+"""Vocal-tract-length warp factors :func:`choose_warp` tries (1.0: none)."""
+
+
+def choose_warp(model: AcousticModel, wave: np.ndarray, warps: Sequence[float] | None = None,
+                ) -> tuple[float, np.ndarray, np.ndarray]:
+    """Vocal tract length normalisation: the filterbank warp under which ``model`` fits best.
+
+    Each warp factor gives the recording's features as a speaker with a vocal tract that much
+    longer or shorter would produce them (:func:`rewrite.audio.features.warped_frequencies`);
+    the one whose speech frames score highest under ``model`` (:func:`voice_score`, every
+    :data:`VOICE_FRAME_STEP`-th frame) is kept, as in Lee & Rose (1998) but at alignment time.
+
+    Returns
+    -------
+    (warp, features, state log-likelihoods of the features under ``model``)
+    """
+    from rewrite.audio.features import features
+
+    warps = WARPS if warps is None else warps
+    candidates = [(w, features(wave, warp=w)) for w in warps]
+    warp, feats = max(candidates, key=lambda c: voice_score(model, model.log_likelihoods(c[1][::VOICE_FRAME_STEP])))
+    return warp, feats, model.log_likelihoods(feats)
 
 
 def adapt_to_alignment(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,
-                       tau: float = MAP_TAU) -> AcousticModel:
-    """MAP-adapted copy of ``model`` from a first-pass state alignment of the same recording."""
-    return map_adapt_means(model, feats, state_path, tau=tau, name=f"{model.name}+map")
+                       method: str | None = None, tau: float = MAP_TAU, prior: float = MLLR_PRIOR) -> AcousticModel:
+    """Speaker-adapted copy of ``model`` from a state alignment of the same recording.
+
+    ``method`` (default :data:`ADAPT_METHOD`): ``"mllr"`` (one transform for silence, one for
+    all speech states), ``"map"``, or ``"mllr+map"`` (MAP on top of the MLLR-adapted means).
+    """
+    method = ADAPT_METHOD if method is None else method
+    if method not in ("mllr", "map", "mllr+map"):
+        raise ValueError(f"unknown adaptation method {method!r}")
+    adapted = model
+    if method.startswith("mllr"):
+        sil = np.array(model.states_of("sil"))
+        speech = np.setdiff1d(np.arange(model.n_states), sil)
+        adapted = mllr_adapt_means(model, feats, state_path, [sil, speech], prior=prior, name=f"{model.name}+mllr")
+    if method.endswith("map"):
+        adapted = map_adapt_means(adapted, feats, state_path, tau=tau, name=f"{adapted.name}+map")
+    return adapted

@@ -92,7 +92,7 @@ class Perturbation:
 
 
 def estimate_phone(segments: Sequence[np.ndarray], state_frames: Sequence[np.ndarray], n_mix: int,
-                   seed: int, bw_iterations: int = 4, max_frames: int = 15000,
+                   seed: int, bw_iterations: int = 4, max_frames: int = 15000, pad_to: int | None = None,
                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Gaussian mixtures of one phone's three states.
 
@@ -106,9 +106,12 @@ def estimate_phone(segments: Sequence[np.ndarray], state_frames: Sequence[np.nda
         Mixture components per state; fewer when the phone has little data (about 40 frames per
         component at least), the unused ones get weight 0.
 
+    pad_to
+        Components in the returned arrays (default ``n_mix``; the model's widest state).
+
     Returns
     -------
-    means, variances : (3, n_mix, n_dims); weights : (3, n_mix)
+    means, variances : (3, pad_to, n_dims); weights : (3, pad_to)
     """
     from hmmlearn.hmm import GMMHMM
     from sklearn.mixture import GaussianMixture
@@ -145,15 +148,23 @@ def estimate_phone(segments: Sequence[np.ndarray], state_frames: Sequence[np.nda
             warnings.simplefilter("ignore")
             hmm.fit(np.concatenate(chosen), lengths=[len(c) for c in chosen])
         means, covars, weights = hmm.means_, hmm.covars_, hmm.weights_
-    pad = n_mix - k
+    pad = (n_mix if pad_to is None else pad_to) - k
     return (np.pad(means, ((0, 0), (0, pad), (0, 0))),
             np.pad(covars, ((0, 0), (0, pad), (0, 0)), constant_values=1.0),
             np.pad(weights, ((0, 0), (0, pad))))
 
 
 def estimate(utterances: Sequence[Utterance], paths: Sequence[np.ndarray], n_mix: int, seed: int,
-             previous: AcousticModel | None = None, log: Callable[[str], None] = print) -> AcousticModel:
-    """Re-estimate every phone from the current state alignment ``paths`` (one per utterance)."""
+             previous: AcousticModel | None = None, log: Callable[[str], None] = print,
+             sil_mix: int | None = None) -> AcousticModel:
+    """Re-estimate every phone from the current state alignment ``paths`` (one per utterance).
+
+    ``sil_mix`` (default ``n_mix``) Gaussians per state model silence, which is far more varied
+    than any phone (digital silence, room tone, hiss, rumble, breath) and has the most data;
+    its Baum-Welch sees proportionally more frames.
+    """
+    sil_mix = n_mix if sil_mix is None else sil_mix
+    widest = max(n_mix, sil_mix)
     n_states = STATES_PER_PHONE * len(MODEL_PHONES)
     n_dims = utterances[0].feats.shape[1]
     segments: dict[int, list[np.ndarray]] = defaultdict(list)
@@ -172,16 +183,17 @@ def estimate(utterances: Sequence[Utterance], paths: Sequence[np.ndarray], n_mix
                 durations[path[a]] += b - a
                 visits[path[a]] += 1
 
-    means = np.zeros((n_states, n_mix, n_dims), dtype=np.float32)
-    variances = np.ones((n_states, n_mix, n_dims), dtype=np.float32)
-    weights = np.zeros((n_states, n_mix), dtype=np.float32)
+    means = np.zeros((n_states, widest, n_dims), dtype=np.float32)
+    variances = np.ones((n_states, widest, n_dims), dtype=np.float32)
+    weights = np.zeros((n_states, widest), dtype=np.float32)
     trained: set[int] = set()
     for p, phone in enumerate(MODEL_PHONES):
         states = range(STATES_PER_PHONE * p, STATES_PER_PHONE * (p + 1))
         frames = [np.concatenate(state_frames[s]) if state_frames[s] else np.zeros((0, n_dims)) for s in states]
         if min(len(f) for f in frames) < 10:
             continue
-        m, v, w = estimate_phone(segments[p], frames, n_mix, seed + p)
+        mix = sil_mix if phone == SIL else n_mix
+        m, v, w = estimate_phone(segments[p], frames, mix, seed + p, max_frames=15000 * mix // n_mix, pad_to=widest)
         means[states.start:states.stop], variances[states.start:states.stop], weights[states.start:states.stop] = m, v, w
         trained.add(p)
         log(f"  {phone:>3}: {len(segments[p]):5d} segments, {sum(len(f) for f in frames):6d} frames")
@@ -267,13 +279,13 @@ def _span_graph(model: AcousticModel, prons: tuple[tuple[str, ...], ...]) -> dec
 
 
 def train(utterances: Sequence[Utterance], *, n_mix: int = 8, iterations: int = 4, seed: int = 0,
-          log: Callable[[str], None] = print) -> AcousticModel:
+          log: Callable[[str], None] = print, sil_mix: int | None = None) -> AcousticModel:
     """Flat start, then ``iterations`` rounds of re-estimation and re-alignment."""
     paths = [flat_start(u) for u in utterances]
     model = None
     for it in range(iterations + 1):
         log(f"iteration {it}: re-estimating")
-        model = estimate(utterances, paths, n_mix, seed, previous=model, log=log)
+        model = estimate(utterances, paths, n_mix, seed, previous=model, log=log, sil_mix=sil_mix)
         if it == iterations:
             break
         _GRAPHS.clear()
@@ -461,14 +473,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--name", default=None,
                         help="file and model name to save a single voice under (default: the voice, e.g. male)")
     parser.add_argument("--grid-voice", default="male", help="the voice the GRID speaker trains (s1 is male)")
-    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", "/work/cache")) / "audio-features")
+    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", "/work/cache")) / "audio-features",
+                        help="feature cache folder (a subfolder per front end, features.FRONT_END)")
     parser.add_argument("--out", type=Path, default=Path("models/acoustic"))
     parser.add_argument("--mix", type=int, default=8, help="Gaussians per state")
+    parser.add_argument("--sil-mix", type=int, default=None, help="Gaussians per state of sil (default: --mix)")
     parser.add_argument("--iterations", type=int, default=4, help="re-alignment rounds")
     parser.add_argument("--perturb", type=int, default=0,
                         help="perturbed copies (speed 0.9/1.0/1.1, coloured noise at 5-30 dB SNR) of every utterance to add")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
+    from rewrite.audio.features import FRONT_END
+
+    args.cache = args.cache / FRONT_END
     if args.name and "," in args.voices:
         parser.error("--name names one model: train one voice at a time with it")
 
@@ -489,11 +506,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.perturb:
             data += perturbed_copies(data, args.perturb, args.cache, args.seed)
         print(f"{voice}: {len(data)} utterances, {sum(u.feats.shape[0] for u in data) * HOP_SECONDS / 60:.1f} min", flush=True)
-        model = train(data, n_mix=args.mix, iterations=args.iterations, seed=args.seed)
+        model = train(data, n_mix=args.mix, iterations=args.iterations, seed=args.seed, sil_mix=args.sil_mix)
         info = {"voice": voice, "grid_clips": len(grid) if voice == args.grid_voice else 0,
                 "synthetic_utterances": originals - (len(grid) if voice == args.grid_voice else 0),
-                "perturbed_copies": args.perturb,
-                "mix": args.mix, "iterations": args.iterations, "seed": args.seed,
+                "perturbed_copies": args.perturb, "front_end": FRONT_END,
+                "mix": args.mix, "sil_mix": args.sil_mix or args.mix, "iterations": args.iterations, "seed": args.seed,
                 "command": "python -m rewrite.audio.train " + " ".join(argv if argv is not None else sys.argv[1:]),
                 "date": datetime.date.today().isoformat()}
         name = args.name or voice
