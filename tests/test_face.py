@@ -224,6 +224,8 @@ def test_two_faces_follow_the_chosen_person(tmp_path):
     path = write_video(tmp_path / "big_small.mp4", np.concatenate([padded, right], axis=2))
     largest = track_video(path, person="largest")
     assert (largest.landmarks[largest.present][..., 0] > 360).all()
+    with pytest.raises(NoFaceError, match="never a face number 2 .*choose a smaller index"):
+        track_video(write_video(tmp_path / "two-short.mp4", np.concatenate([left[:5], right[:5]], axis=2)), person=2)
 
 
 def test_rolled_head_gives_the_same_lip_shape(tmp_path, tracks):

@@ -619,9 +619,13 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
             fps, width, height = reader.fps, reader.width, reader.height
         track = finish(raw, fps, width, height)
         if not track.present.any():
+            if isinstance(person, int) and np.any(track.status == Status.OTHER_PERSON):
+                what_to_do = (f"faces were seen, but never a face number {person} (counted from the left, from 0): "
+                              "choose a smaller index, or 'auto'")
+            else:
+                what_to_do = "give footage where the speaker's face is visible and roughly frontal"
             raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
-                              f"({describe_ranges(track.unusable_ranges())}); give footage where the speaker's "
-                              "face is visible and roughly frontal")
+                              f"({describe_ranges(track.unusable_ranges())}); {what_to_do}")
         if sink is not None:
             sink.flush()
             write_mouth_images(sink.name, raw, track, mouth_images)
