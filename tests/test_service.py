@@ -414,8 +414,10 @@ def test_sigterm_hands_the_running_job_back(env: Env, subject: str) -> None:
     if env.service.backend.split:
         env.service.start_worker()  # embedded: `rewrite serve` starts a new one
     done = env.a.jobs.wait(job.id, timeout=120)
-    assert done.state == "succeeded" and done.attempts == 2
-    assert _only_output(env.service, job.id) == ["out-2"]
+    # a second attempt finished it; under heavy load (3 s test leases) a lease may also expire
+    # once more and give a third: either way exactly one result, the last run's
+    assert done.state == "succeeded" and done.attempts >= 2
+    assert _only_output(env.service, job.id) == [f"out-{done.attempts}"]
 
 
 def test_many_jobs_from_many_threads(env: Env, subject: str) -> None:
