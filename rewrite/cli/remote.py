@@ -33,8 +33,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     commands = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=type(parser))
     parser.set_defaults(func=lambda args, ctx: parser.print_help() or 2)
 
-    subject = commands.add_parser("subject", help="subjects: footage of a person").add_subparsers(
-        title="subject commands", metavar="COMMAND", parser_class=type(parser))
+    subject = _group(commands, "subject", "subjects: footage of a person")
     create = subject.add_parser("create", help="upload footage and analyse it")
     create.add_argument("videos", nargs="+", type=existing_file, metavar="VIDEO")
     create.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
@@ -68,8 +67,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help=f"download the results here, named after the audio files ({OVERWRITE_NOTE})")
     batch.set_defaults(func=_asking_for_a_key(_batch))
 
-    job = commands.add_parser("job", help="jobs: follow, cancel, download").add_subparsers(
-        title="job commands", metavar="COMMAND", parser_class=type(parser))
+    job = _group(commands, "job", "jobs: follow, cancel, download")
     show = job.add_parser("show", help="a job's state")
     show.add_argument("job_id")
     show.add_argument("--wait", action="store_true", help="wait until it ends")
@@ -88,6 +86,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     download.add_argument("output", type=Path, help=f"where to save it ({OVERWRITE_NOTE})")
     download.add_argument("--artifact", metavar="NAME", help="e.g. alignment.TextGrid, selection.json")
     download.set_defaults(func=_asking_for_a_key(_job_download))
+
+
+def _group(commands: argparse._SubParsersAction, name: str, help_text: str) -> argparse._SubParsersAction:
+    """A command group (``subject``, ``job``) whose bare name prints its own commands (exit 2)."""
+    group = commands.add_parser(name, help=help_text, description=help_text)
+    group.set_defaults(func=lambda args, ctx: group.print_help() or 2)
+    return group.add_subparsers(title=f"{name} commands", metavar="COMMAND", parser_class=type(group))
 
 
 def _dub_options(parser: argparse.ArgumentParser) -> None:

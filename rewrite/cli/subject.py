@@ -16,6 +16,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     """Add ``rewrite subject build|reindex|report`` to the subcommands."""
     parser = sub.add_parser("subject", help="build and inspect subject databases (triphone clips of footage)",
                             description="Build and inspect subject databases.")
+    parser.set_defaults(func=lambda args, ctx: parser.print_help() or 2)  # bare `rewrite subject`: its actions
     actions = parser.add_subparsers(title="actions", metavar="ACTION", parser_class=type(parser))
     build = actions.add_parser(
         "build", help="cut footage into a triphone-clip database",
