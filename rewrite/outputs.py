@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import errno
 import os
+import secrets
 import tempfile
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
@@ -105,13 +106,13 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[Path]:
     ...     tmp.write_text("{}")
     """
     path = Path(path)
+    partial = path.with_name(f".{path.stem}.{secrets.token_hex(4)}.partial{path.suffix}")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
-        handle, name = tempfile.mkstemp(prefix=f".{path.stem}.", suffix=f".partial{path.suffix}", dir=path.parent)
+        # created like any new file (mode 0o666 less the umask; mkstemp's would be 0o600)
+        os.close(os.open(partial, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666))
     except OSError as error:
         raise _output_error(path, error) from None
-    os.close(handle)
-    partial = Path(name)
     try:
         yield partial
         os.replace(partial, path)

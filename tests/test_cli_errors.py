@@ -125,6 +125,7 @@ def test_align_replaces_an_existing_output_only_when_it_has_a_new_one(capsys, tm
     assert main(["-q", "align", str(CLIP), "--transcript", str(sample_video("bbaf2n").parents[1] / "transcripts" /
                                                                 "bbaf2n.txt"), "-o", str(out)]) == 0
     assert '"words"' in out.read_text() and sorted(p.name for p in tmp_path.iterdir()) == ["line.json", "silence.wav"]
+    assert out.stat().st_mode & 0o777 == silent.stat().st_mode & 0o777   # the usual mode, not a temporary file's 0600
 
 
 def test_transcripts_that_are_not_text_are_one_line_errors(capsys, tmp_path):
