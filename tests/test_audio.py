@@ -109,18 +109,6 @@ def test_noise_marker_in_the_transcript_takes_the_noise_not_letters(clips):
     assert np.median(_boundary_errors(shifted, without)) < 0.03
 
 
-def test_a_filler_the_speaker_did_not_say_is_left_out(clips):
-    """Conversational transcripts write "uh"/"um" unreliably: the aligner may skip one."""
-    from rewrite.audio.lexicon import default_lexicon
-
-    assert () in default_lexicon().entry("uh").pronunciations
-    wave, text, ref = clips["bbaf2n"]
-    words = text.split()
-    seg = segment(wave, " ".join(words[:2] + ["uh"] + words[2:]))
-    assert [w.label for w in seg.words] == words  # nothing was said between "blue" and "at"
-    assert np.mean(_boundary_errors(ref, seg) <= 0.020) >= 0.6
-
-
 def test_mismatching_transcript_warns_with_low_word_scores(clips):
     wave, text, _ = clips["bbaf2n"]
     good = segment(wave, text)

@@ -51,7 +51,7 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     ----------
     pronunciations
         One entry per word: its alternative pronunciations, each a sequence of phones of the
-        model (the aligner picks the best-fitting one); an empty one lets the word be left out.
+        model (the aligner picks the best-fitting one).
     """
     builder = decode.GraphBuilder()
     sil_middle = model.states_of("sil")[1:2]
@@ -75,10 +75,7 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
 
 def _add_pronunciation(builder: decode.GraphBuilder, model: AcousticModel, pron: Sequence[str], word: int,
                        entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
-    """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model;
-    the empty pronunciation (a filler the speaker may not have said) passes straight through."""
-    if not pron:
-        return list(entries)
+    """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
     if tuple(pron) == (NOISE,):
         return _add_garbage(builder, model, word, entries)
     return [decode.add_phone_chain(builder, model, pron, word, entries)]

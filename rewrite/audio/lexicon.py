@@ -39,11 +39,6 @@ ALIASES: dict[str, str] = {
 }
 """Informal spellings read as a dictionary word (only used when CMUdict lacks the spelling)."""
 
-FILLERS: frozenset[str] = frozenset({"uh", "um", "er", "erm", "ah", "hmm", "mm", "uhm"})
-"""Hesitation words, which transcripts of conversational speech write where the speaker did not
-say them and leave out where they did: each gets the empty pronunciation as its last variant,
-so the aligner may leave it out (it then has no interval)."""
-
 
 @dataclass(frozen=True)
 class Entry:
@@ -121,7 +116,7 @@ class Lexicon:
             return Entry(word, ((NOISE,),), guessed=False)
         known = self._dictionary.get(word) or self._dictionary.get(ALIASES.get(word, ""))
         if known:
-            return Entry(word, tuple(known) + (((),) if word in FILLERS else ()), guessed=False)
+            return Entry(word, tuple(known), guessed=False)
         return Entry(word, tuple(self.guess(word)), guessed=True)
 
     def guess(self, word: str, n: int = 1) -> list[Pronunciation]:
