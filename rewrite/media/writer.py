@@ -130,6 +130,9 @@ class VideoWriter:
         context.color_primaries = context.color_trc = _BT709
         context.color_range = _VIDEO_RANGE
         context.options = {"crf": str(crf), "preset": preset}
+        # PyAV's default is slice threading, which x264 runs ~1.8x slower than the frame
+        # threading the ffmpeg CLI uses (bench/media.py); AUTO lets x264 thread by frames
+        context.thread_type = "AUTO"
         return stream
 
     def _add_audio_stream(self) -> av.audio.stream.AudioStream:
