@@ -16,7 +16,8 @@ install: $(BIN)/rewrite
 demo: install            ## lip-sync the bundled sample: out/demo.mp4
 	$(BIN)/rewrite run -o out/demo.mp4
 
-test: install            ## the whole test suite (what CI runs)
+test: install            ## the whole test suite (what CI runs); starts the local Redis and PostgreSQL if installed
+	bash .ci/services
 	$(BIN)/python -m pytest -q
 
 BENCHMARKS := media align face reconstruct composite service

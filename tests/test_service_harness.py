@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import os
 import secrets
+import shutil
 import signal
 import socket
 import subprocess
@@ -21,6 +22,7 @@ from pathlib import Path
 
 import httpx
 import numpy as np
+import pytest
 
 from app.store import Store
 from rewrite.resources import sample_dir
@@ -91,6 +93,7 @@ def backend(name: str) -> Iterator[Backend]:
     import psycopg
     import redis
 
+    _skip_without_servers()
     token = secrets.token_hex(4)
     schema, queue_name = f"rewrite_test_{token}", f"rewrite_test_{token}"
     user = _postgres_user()
@@ -109,6 +112,25 @@ def backend(name: str) -> Iterator[Backend]:
         if keys:
             client.delete(*keys)
         client.close()
+
+
+def _reachable(port: int) -> bool:
+    try:
+        socket.create_connection(("127.0.0.1", port), timeout=2).close()
+        return True
+    except OSError:
+        return False
+
+
+def _skip_without_servers() -> None:
+    """Skip the scale-out backend on a machine that has no Redis or PostgreSQL server installed
+    (``make test`` starts installed ones through ``.ci/services``); an installed server that does
+    not answer is a failure, not a skip, so CI cannot lose these tests silently."""
+    missing = [name for name, port, binary in (("Redis", 6379, "redis-server"), ("PostgreSQL", 5432, "pg_ctlcluster"))
+               if not _reachable(port) and shutil.which(binary) is None]
+    if missing:
+        pytest.skip(f"{' and '.join(missing)} not installed here: the redis+postgres backend is not tested "
+                    "(install redis-server and postgresql, then make test starts them)")
 
 
 def _postgres_user() -> str:
