@@ -87,15 +87,18 @@ class Creation:
             validate.write_text(path, text)
 
     def remove(self) -> None:
+        """Undo :meth:`install` when the rows could not be inserted: no input files without a job."""
         for job in self.jobs:
             shutil.rmtree(files.job_dir(self.data_dir, job["id"]), ignore_errors=True)
 
 
 def _service(request: Request) -> Service:
+    """The :class:`Service` of the app handling ``request`` (a FastAPI dependency)."""
     return request.app.state.service
 
 
 def _owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
+    """The owner id of the request's API key; 401 without a valid key (a FastAPI dependency)."""
     return _service(request).keys.owner(authorization)
 
 
@@ -129,6 +132,22 @@ _DUB_OPTIONS = {
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
+    """Build the service's app: the ``/v1`` routes, health, readiness and metrics.
+
+    Creates the store's schema and the uploads dir first, so a misconfigured store, queue or data
+    dir fails at startup rather than on the first request.
+
+    Parameters
+    ----------
+    settings
+        The configuration; default: read from the environment (``REWRITE_*``).
+
+    Raises
+    ------
+    app.settings.ConfigError
+        No API keys are configured (and not ``open``), the keys file is unreadable, or a store or
+        queue URL is not one the service knows.
+    """
     settings = settings or Settings()
     settings.check_auth()
     files.uploads_dir(settings.data_dir).mkdir(parents=True, exist_ok=True)
@@ -176,6 +195,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
 
 def _install_error_handlers(app: FastAPI) -> None:
+    """Every error answer is ``{"error": {"code", "message"}}``; an unexpected exception is logged
+    and answered with a 500 that shows no traceback."""
+
     @app.exception_handler(ApiError)
     async def api_error(_request: Request, error: ApiError) -> JSONResponse:
         return JSONResponse(error.body(), status_code=error.status, headers=error.headers)
@@ -206,6 +228,7 @@ def _install_error_handlers(app: FastAPI) -> None:
 
 
 def _job(service: Service, owner: str, job_id: str) -> Row:
+    """The owner's job ``job_id``; 404 if it does not exist or belongs to someone else."""
     row = service.store.get_job(owner, job_id)
     if row is None:
         raise not_found("job", job_id)
@@ -213,6 +236,7 @@ def _job(service: Service, owner: str, job_id: str) -> Row:
 
 
 def _subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Row, Row]:
+    """The owner's subject and its analysis job; 404 if the subject is not the owner's."""
     row = service.store.get_subject(owner, subject_id)
     if row is None:
         raise not_found("subject", subject_id)
@@ -237,6 +261,7 @@ async def _long_poll(request: Request, load: Callable[[], Row], row: Row, wait: 
 def _new_job(owner: str, kind: str, subject_id: str, now: float, *, inputs: dict[str, Any],
              options: dict[str, Any] | None = None, batch_id: str | None = None,
              webhook_url: str | None = None, runnable: bool = True) -> Row:
+    """A new queued job row; not ``runnable`` means it waits for its subject's analysis (not enqueued)."""
     return dict(id=new_id("job"), owner=owner, kind=kind, subject_id=subject_id, batch_id=batch_id, state=QUEUED,
                 stage=None if runnable else "waiting_for_subject", progress=0.0, created_at=now,
                 enqueued_at=now if runnable else None, updated_at=now, stages={}, attempt=0,
@@ -281,6 +306,7 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
 
 
 def _dub_options(service: Service, form: Form) -> dict[str, Any]:
+    """The validated ``alpha`` and ``debug`` fields of a dub form, as the job's ``options``."""
     options: dict[str, Any] = {}
     alpha = validate.parse_alpha(form.value("alpha"))
     if alpha is not None:
@@ -292,6 +318,8 @@ def _dub_options(service: Service, form: Form) -> dict[str, Any]:
 
 
 def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[str, Any]] | None:
+    """The optional background video of a dub form, probed once (a batch shares it): (upload,
+    probe, description), or None."""
     uploads = form.files_named("background")
     if len(uploads) > 1:
         raise ApiError(422, "bad_option", "send at most one background video")
@@ -339,6 +367,8 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
 
 
 def _replay(service: Service, owner: str, key: str, request_hash: str) -> str | None:
+    """The resource id an earlier request with this idempotency key created, or None if none did;
+    409 if that request had another body (a reused key must not silently return something else)."""
     found = service.store.find_idempotent(owner, key)
     if found is None:
         return None
@@ -363,15 +393,18 @@ def _enqueue_runnable(service: Service, new_jobs: list[Row]) -> None:
 
 
 def _job_json(service: Service, owner: str, job_id: str) -> dict[str, Any]:
+    """The owner's job as the API shows it (what a POST answers with, also on replay)."""
     return schemas.job_view(_job(service, owner, job_id), time.time()).model_dump(mode="json")
 
 
 def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, Any]:
+    """The owner's subject as the API shows it."""
     row, job = _subject_rows(service, owner, subject_id)
     return schemas.subject_view(row, job, time.time()).model_dump(mode="json")
 
 
 def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
+    """The owner's batch with its jobs as the API shows it; 404 if not the owner's."""
     row = service.store.get_batch(owner, batch_id)
     if row is None:
         raise not_found("batch", batch_id)
@@ -379,6 +412,7 @@ def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
 
 
 def _page_args(limit: int, cursor: str | None) -> dict[str, Any]:
+    """Paging arguments for :meth:`app.store.Store.page`; a cursor we did not issue is a 422, not a 500."""
     if cursor is not None:
         try:
             decode_cursor(cursor)
@@ -391,6 +425,8 @@ def _page_args(limit: int, cursor: str | None) -> dict[str, Any]:
 
 
 def _router() -> APIRouter:
+    """The ``/v1`` routes. Their OpenAPI text comes from ``summary`` (the handlers have no
+    docstrings on purpose: FastAPI would publish them as the operation descriptions)."""
     router = APIRouter(prefix="/v1", responses=_ERRORS)
 
     @router.post("/subjects", status_code=202, response_model=schemas.Subject, tags=["subjects"],

@@ -18,6 +18,7 @@ OPEN_OWNER = "local"  # owner of everything under `rewrite serve --open`
 
 
 def owner_id(key: str) -> str:
+    """The id rows are owned by: a hash of the API key, so the store never holds a key."""
     return hashlib.sha256(key.encode()).hexdigest()[:24]
 
 
@@ -37,6 +38,7 @@ class KeyRing:
         self._refresh()
 
     def _refresh(self) -> None:
+        """Re-read the keys when the keys file changed (a cheap stat per request otherwise)."""
         path = self.settings.api_keys_file
         stamp = path.stat().st_mtime if path is not None and path.exists() else None
         if self._owners and stamp == self._stamp:

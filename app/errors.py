@@ -14,6 +14,7 @@ class ApiError(Exception):
         self.headers = headers or {}
 
     def body(self) -> dict[str, dict[str, str]]:
+        """The JSON body of the answer (:class:`app.schemas.ErrorBody`)."""
         return {"error": {"code": self.code, "message": self.message}}
 
 

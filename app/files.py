@@ -23,22 +23,27 @@ _RUN_DIR = re.compile(r"^(work|out)-\d+$")
 
 
 def uploads_dir(data_dir: Path) -> Path:
+    """Where uploads are received before they are validated and moved to a job."""
     return data_dir / "uploads"
 
 
 def job_dir(data_dir: Path, job_id: str) -> Path:
+    """Everything of one job: its inputs and its runs."""
     return data_dir / "jobs" / job_id
 
 
 def input_dir(data_dir: Path, job_id: str) -> Path:
+    """The job's validated inputs, written once by the API and read by each run."""
     return job_dir(data_dir, job_id) / "input"
 
 
 def work_dir(data_dir: Path, job_id: str, attempt: int) -> Path:
+    """Where run ``attempt`` writes (no other run touches it)."""
     return job_dir(data_dir, job_id) / f"work-{attempt}"
 
 
 def out_dir(data_dir: Path, job_id: str, attempt: int) -> Path:
+    """Run ``attempt``'s output once complete (renamed from :func:`work_dir`)."""
     return job_dir(data_dir, job_id) / f"out-{attempt}"
 
 

@@ -21,12 +21,15 @@ DURATION_BUCKETS = (1.0, 2.5, 5.0, 10.0, 30.0, 60.0, 120.0, 300.0, 600.0, 1800.0
 
 
 class JobCollector(Collector):
+    """Job, queue and worker figures, read from the store and the queue at each scrape."""
+
     def __init__(self, store: Store, queue: JobQueue, live_within: float) -> None:
         self.store = store
         self.queue = queue
         self.live_within = live_within
 
     def collect(self) -> Iterator[Metric]:
+        """Jobs by kind and state, queue depth and messages, failures by code, run times, live workers."""
         counts = self.store.job_counts()
         jobs = GaugeMetricFamily("rewrite_jobs", "Jobs in the store by kind and state", labels=["kind", "state"])
         by_state: dict[tuple[str, str], int] = {}
@@ -72,6 +75,7 @@ class HttpMetrics:
                                  buckets=(0.005, 0.01, 0.025, 0.05, 0.1, 0.25, 0.5, 1.0, 2.5, 5.0, 10.0, 30.0))
 
     async def middleware(self, request: Request, call_next: Callable[[Request], Awaitable[Response]]) -> Response:
+        """Count and time one request (an exception counts as a 500)."""
         start = time.perf_counter()
         status = 500
         try:

@@ -41,6 +41,7 @@ class JobQueue:
         self._task = self.huey.task(name=RUN_JOB)(run_job)
 
     def enqueue(self, job_id: str) -> None:
+        """Tell the workers that job ``job_id`` may be runnable (a duplicate message is harmless)."""
         self.huey.enqueue(self._task.s(job_id))
 
     def pending_job_ids(self) -> set[str]:
@@ -48,6 +49,7 @@ class JobQueue:
         return {str(task.args[0]) for task in self.huey.pending() if task.args}
 
     def depth(self) -> int:
+        """Messages waiting in the queue (``/readyz``, ``/metrics``)."""
         return int(self.huey.pending_count())
 
     def ping(self) -> None:

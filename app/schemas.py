@@ -16,15 +16,21 @@ _SUBJECT_STATE = {QUEUED: "queued", RUNNING: "analyzing", SUCCEEDED: "ready"}
 
 
 class ErrorInfo(BaseModel):
+    """Why a request or a job failed."""
+
     code: str = Field(description="stable machine-readable name, e.g. no_face, not_media")
     message: str = Field(description="what is wrong and what to do")
 
 
 class ErrorBody(BaseModel):
+    """The body of every error answer."""
+
     error: ErrorInfo
 
 
 class Timings(BaseModel):
+    """When a job was created, started and ended, and where its time went."""
+
     created_at: datetime
     started_at: datetime | None = None
     finished_at: datetime | None = None
@@ -34,6 +40,8 @@ class Timings(BaseModel):
 
 
 class Webhook(BaseModel):
+    """Delivery state of a job's webhook (POSTed when the job ends)."""
+
     url: str
     state: Literal["pending", "delivered", "failed"] | None
     attempts: int
@@ -41,6 +49,8 @@ class Webhook(BaseModel):
 
 
 class Job(BaseModel):
+    """One unit of work: a subject's analysis or one dub. Poll it (``?wait=`` long-polls) until it ends."""
+
     id: str
     kind: Literal["subject", "dub"] = Field(description="subject: analyse footage; dub: make new video")
     state: JobState
@@ -60,6 +70,8 @@ class Job(BaseModel):
 
 
 class Subject(BaseModel):
+    """Footage of one person, analysed once and reused by every dub job."""
+
     id: str
     name: str
     state: SubjectState
@@ -70,6 +82,8 @@ class Subject(BaseModel):
 
 
 class Batch(BaseModel):
+    """Many dub jobs of one subject, submitted together."""
+
     id: str
     subject_id: str
     created_at: datetime
@@ -80,24 +94,35 @@ class Batch(BaseModel):
 
 
 class JobPage(BaseModel):
+    """One page of jobs, newest first."""
+
     items: list[Job]
     next_cursor: str | None = Field(None, description="pass as ?cursor= for the next page")
 
 
 class SubjectPage(BaseModel):
+    """One page of subjects, newest first."""
+
     items: list[Subject]
     next_cursor: str | None = None
 
 
 class WebhookSecret(BaseModel):
+    """The key to check webhook signatures with."""
+
     secret: str = Field(description="HMAC-SHA256 key of this API key's webhooks")
 
 
 def _time(value: float | None) -> datetime | None:
+    """A store timestamp (epoch seconds) as an aware UTC datetime."""
     return None if value is None else datetime.fromtimestamp(value, tz=timezone.utc)
 
 
 def job_view(row: Row, now: float) -> Job:
+    """The API's view of a job row; ``now`` ends the running time of a job still running.
+
+    URLs of the result and artifacts are given only once the job succeeded (they 409 before).
+    """
     started, finished = row["started_at"], row["finished_at"]
     succeeded = row["state"] == SUCCEEDED
     return Job(
@@ -120,12 +145,14 @@ def job_view(row: Row, now: float) -> Job:
 
 
 def subject_view(row: Row, job: Row, now: float, *, with_coverage: bool = True) -> Subject:
+    """The API's view of a subject row and its analysis job; lists leave the (large) coverage out."""
     return Subject(id=row["id"], name=row["name"], state=_SUBJECT_STATE.get(job["state"], job["state"]),
                    created_at=_time(row["created_at"]), videos=row["videos"], job=job_view(job, now),
                    coverage=row["report"] if with_coverage else None)
 
 
 def batch_state(states: list[str]) -> str:
+    """One state for a batch from its jobs' states (see :attr:`Batch.state`)."""
     if all(state == QUEUED for state in states):
         return QUEUED
     if any(state not in FINAL_STATES for state in states):
@@ -136,6 +163,7 @@ def batch_state(states: list[str]) -> str:
 
 
 def batch_view(row: Row, job_rows: list[Row], now: float) -> Batch:
+    """The API's view of a batch row and its jobs."""
     states = [job["state"] for job in job_rows]
     return Batch(id=row["id"], subject_id=row["subject_id"], created_at=_time(row["created_at"]),
                  state=batch_state(states), counts={s: states.count(s) for s in sorted(set(states))},

@@ -63,12 +63,14 @@ class Settings(BaseSettings):
     @field_validator("data_dir")
     @classmethod
     def _absolute(cls, value: Path) -> Path:
+        """Absolute, so that workers started in another directory find the same data dir."""
         return value.expanduser().resolve()
 
     # --- derived -------------------------------------------------------------------------------
 
     @property
     def max_upload_bytes(self) -> int:
+        """``max_upload_mb`` in bytes: the per-file limit uploads are checked against as they stream."""
         return int(self.max_upload_mb * 1024 * 1024)
 
     @property

@@ -123,6 +123,7 @@ def new_id(prefix: str) -> str:
 
 
 def encode_cursor(row: Row) -> str:
+    """The opaque ``?cursor=`` that continues a page after ``row`` (its creation time and id)."""
     return base64.urlsafe_b64encode(f"{row['created_at']!r}|{row['id']}".encode()).decode()
 
 
@@ -162,6 +163,8 @@ class Store:
     """Every query the API and the workers make, as short transactions."""
 
     def __init__(self, url: str) -> None:
+        """Connect to ``url`` (``sqlite:///...`` or ``postgresql://...``); SQLite gets a separate
+        engine for writes, which take the write lock at ``BEGIN``."""
         self.url = url
         if url.startswith("sqlite"):
             self._writer = _sqlite_engine(url, "BEGIN IMMEDIATE")
@@ -178,21 +181,25 @@ class Store:
 
     @contextmanager
     def write(self) -> Iterator[Connection]:
+        """A write transaction (committed on exit, rolled back on an exception)."""
         with self._writer.begin() as conn:
             yield conn
 
     @contextmanager
     def read(self) -> Iterator[Connection]:
+        """A read-only transaction (never waits for SQLite's write lock)."""
         with self._reader.begin() as conn:
             yield conn
 
     def ping(self) -> None:
+        """Raise if the store cannot be reached (``/readyz``)."""
         with self.read() as conn:
             conn.execute(sa.text("SELECT 1"))
 
     # --- creating work (API) -------------------------------------------------------------------
 
     def find_idempotent(self, owner: str, key: str) -> Row | None:
+        """The idempotency record of the owner's ``key``: the request's hash and the resource it made."""
         with self.read() as conn:
             row = conn.execute(sa.select(idempotency).where(
                 idempotency.c.owner == owner, idempotency.c.key == key)).first()
@@ -235,20 +242,25 @@ class Store:
         return dict(row._mapping) if row else None
 
     def get_job(self, owner: str | None, job_id: str) -> Row | None:
+        """A job by id (``owner`` None: any owner's, for the workers)."""
         return self._get(jobs, owner, job_id)
 
     def get_subject(self, owner: str | None, subject_id: str) -> Row | None:
+        """A subject by id (``owner`` None: any owner's, for the workers)."""
         return self._get(subjects, owner, subject_id)
 
     def get_batch(self, owner: str, batch_id: str) -> Row | None:
+        """The owner's batch by id."""
         return self._get(batches, owner, batch_id)
 
     def jobs_by_id(self, job_ids: Sequence[str]) -> dict[str, Row]:
+        """Several jobs in one query, by id (a page of subjects and their analysis jobs)."""
         with self.read() as conn:
             rows = conn.execute(sa.select(jobs).where(jobs.c.id.in_(list(job_ids)))).all()
         return {row.id: dict(row._mapping) for row in rows}
 
     def batch_jobs(self, batch_id: str) -> list[Row]:
+        """A batch's jobs in the order they were submitted."""
         with self.read() as conn:
             rows = conn.execute(sa.select(jobs).where(jobs.c.batch_id == batch_id)
                                 .order_by(jobs.c.created_at, jobs.c.id)).all()
@@ -365,12 +377,14 @@ class Store:
                 state=FAILED, error_code=code, error_message=message, **_ended(now))).rowcount
 
     def mark_enqueued(self, job_ids: Sequence[str]) -> None:
+        """Record that these jobs were (re-)queued now, so the sweep does not queue them again."""
         with self.write() as conn:
             conn.execute(jobs.update().where(jobs.c.id.in_(list(job_ids))).values(enqueued_at=time.time()))
 
     # --- recovery (sweep) ----------------------------------------------------------------------
 
     def expired_runs(self) -> list[Row]:
+        """Running jobs whose lease ran out: their worker died or hangs."""
         with self.read() as conn:
             rows = conn.execute(sa.select(jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id).where(
                 jobs.c.state == RUNNING, jobs.c.lease_until < time.time())).all()
@@ -412,6 +426,7 @@ class Store:
     # --- webhooks (workers) --------------------------------------------------------------------
 
     def due_webhooks(self, limit: int = 20) -> list[Row]:
+        """Jobs with a webhook delivery due now, most overdue first."""
         with self.read() as conn:
             rows = conn.execute(sa.select(jobs).where(
                 jobs.c.webhook_state == "pending", jobs.c.webhook_next_at <= time.time())
@@ -428,6 +443,7 @@ class Store:
                 webhook_attempts=attempts + 1, webhook_next_at=now + hold_seconds)).rowcount)
 
     def webhook_outcome(self, job_id: str, *, state: str, error: str | None, next_at: float | None) -> None:
+        """Record a delivery's outcome: its state, its error, and when to try again (None: never)."""
         with self.write() as conn:
             conn.execute(jobs.update().where(jobs.c.id == job_id).values(
                 webhook_state=state, webhook_error=error, webhook_next_at=next_at))
@@ -435,6 +451,7 @@ class Store:
     # --- workers and metrics -------------------------------------------------------------------
 
     def worker_seen(self, worker: str, host: str, pid: int, started_at: float) -> None:
+        """Record that a worker is alive (and forget workers not seen for an hour)."""
         now = time.time()
         with self.write() as conn:
             if not conn.execute(workers.update().where(workers.c.id == worker).values(seen_at=now)).rowcount:
@@ -442,10 +459,12 @@ class Store:
             conn.execute(workers.delete().where(workers.c.seen_at < now - 3600))
 
     def worker_gone(self, worker: str) -> None:
+        """Forget a worker that stopped cleanly, so ``/readyz`` stops counting it at once."""
         with self.write() as conn:
             conn.execute(workers.delete().where(workers.c.id == worker))
 
     def live_workers(self, within_seconds: float) -> list[Row]:
+        """Workers seen within the last ``within_seconds``."""
         with self.read() as conn:
             rows = conn.execute(sa.select(workers).where(workers.c.seen_at >= time.time() - within_seconds)).all()
         return [dict(r._mapping) for r in rows]

@@ -24,6 +24,8 @@ _SINGLE_THREADED = {name: "1" for name in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THRE
 
 
 class Supervisor:
+    """``count`` worker processes, restarted when they exit, stopped together."""
+
     def __init__(self, count: int) -> None:
         self.count = count
         self.processes: list[subprocess.Popen[bytes]] = []
@@ -31,15 +33,18 @@ class Supervisor:
         self._thread = threading.Thread(target=self._watch, name="supervisor", daemon=True)
 
     def _spawn(self) -> subprocess.Popen[bytes]:
+        """One worker process, single-threaded and told our pid (it stops if we are gone)."""
         env = {**_SINGLE_THREADED, **os.environ, PARENT_ENV: str(os.getpid())}
         return subprocess.Popen([sys.executable, "-m", "app.worker"], env=env)
 
     def start(self) -> None:
+        """Start the workers and the thread that restarts those that die."""
         self.processes = [self._spawn() for _ in range(self.count)]
         if self.count:
             self._thread.start()
 
     def _watch(self) -> None:
+        """Restart workers that exit, pausing when they keep dying (a broken setup, not a crash)."""
         restarts: list[float] = []
         while not self._stopping.wait(0.5):
             for index, process in enumerate(self.processes):

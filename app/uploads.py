@@ -52,6 +52,7 @@ class Form:
     digest: str = ""
 
     def values(self, name: str) -> list[str]:
+        """Every value of a repeatable text field, in request order (e.g. one transcript per file)."""
         return [value for key, value in self.fields if key == name]
 
     def value(self, name: str) -> str | None:
@@ -62,9 +63,11 @@ class Form:
         return values[0].strip() or None if values else None
 
     def files_named(self, name: str) -> list[UploadedFile]:
+        """The files sent under field ``name``, in request order."""
         return [f for f in self.files if f.field == name]
 
     def discard(self) -> None:
+        """Delete what is still staged (files already moved to a job are not here any more)."""
         shutil.rmtree(self.directory, ignore_errors=True)
 
 
@@ -96,6 +99,7 @@ class _Receiver:
         self._text = bytearray()
 
     def callbacks(self) -> dict[str, Callable[..., None]]:
+        """The callbacks to give :class:`multipart.MultipartParser`."""
         return {
             "on_part_begin": self._part_begin,
             "on_header_field": lambda data, start, end: self._append_header("_header_name", data[start:end]),
@@ -107,16 +111,20 @@ class _Receiver:
         }
 
     def _append_header(self, attr: str, data: bytes) -> None:
+        """Header names and values may arrive in pieces split across chunks."""
         setattr(self, attr, getattr(self, attr) + data)
 
     def _part_begin(self) -> None:
+        """A new part: forget the previous part's headers."""
         self._headers = {}
 
     def _header_end(self) -> None:
+        """One header of a part is complete."""
         self._headers[self._header_name.strip().lower()] = self._header_value.strip()
         self._header_name = self._header_value = b""
 
     def _headers_finished(self) -> None:
+        """A part's headers are in: refuse an unexpected field or too many, open a file part's file."""
         _, params = parse_options_header(self._headers.get(b"content-disposition", b""))
         self._name = params.get(b"name", b"").decode("utf-8", "replace")
         filename = params.get(b"filename")
@@ -142,6 +150,7 @@ class _Receiver:
             self._text = bytearray()
 
     def _part_data(self, data: bytes, start: int, end: int) -> None:
+        """A chunk of a part's body: append it to the text, or write and hash it (within the limits)."""
         chunk = data[start:end]
         if self._file is None:
             self._text += chunk
@@ -159,6 +168,7 @@ class _Receiver:
         self._hash.update(chunk)
 
     def _part_end(self) -> None:
+        """A part is complete: keep it and add it to the request digest."""
         if self._file is not None:
             assert self._out is not None
             self._out.close()
@@ -179,6 +189,7 @@ class _Receiver:
         self.digest.update(record.encode())
 
     def close(self) -> None:
+        """Close the file of a part left unfinished by an error."""
         if self._out is not None:
             self._out.close()
 

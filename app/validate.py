@@ -26,6 +26,9 @@ _EXTENSIONS = {"mov": ".mp4", "matroska": ".mkv", "avi": ".avi", "mpeg": ".mpg",
 
 @dataclass(frozen=True)
 class Limits:
+    """Longest media accepted, in seconds (``REWRITE_MAX_VIDEO_SECONDS``, ``REWRITE_MAX_AUDIO_SECONDS``):
+    the upload size limit alone would let a tiny, very long file tie up a worker."""
+
     max_video_seconds: float
     max_audio_seconds: float
 
@@ -66,6 +69,7 @@ def stored_name(stem: str, info: MediaInfo) -> str:
 
 
 def parse_alpha(text: str | None) -> float | None:
+    """The ``alpha`` field as a number in [0, 1], or None when not given; 422 otherwise."""
     if text is None:
         return None
     try:
@@ -88,6 +92,7 @@ def parse_debug(values: list[str], allowed: tuple[str, ...]) -> list[str]:
 
 
 def parse_webhook_url(text: str | None) -> str | None:
+    """The ``webhook_url`` field if it is an http(s) URL with a host, or None when not given; 422 otherwise."""
     if text is None:
         return None
     parts = urlsplit(text)
@@ -97,6 +102,7 @@ def parse_webhook_url(text: str | None) -> str | None:
 
 
 def parse_name(text: str | None, default: str) -> str:
+    """A subject's display name, whitespace collapsed; ``default`` (the first video's filename) if empty."""
     name = re.sub(r"\s+", " ", text or "").strip()
     if len(name) > 200:
         raise ApiError(422, "bad_option", "name is longer than 200 characters; shorten it")
@@ -114,5 +120,6 @@ def transcripts_for(files: list[UploadedFile], transcripts: list[str], what: str
 
 
 def write_text(path: Path, text: str | None) -> None:
+    """Write a transcript input file; no file at all means the job has no transcript."""
     if text is not None:
         path.write_text(text + "\n", encoding="utf-8")

@@ -25,6 +25,7 @@ log = logging.getLogger("rewrite.webhooks")
 
 
 def payload(row: Row) -> bytes:
+    """The body POSTed for a job that ended: the event name and the job as ``GET /v1/jobs/{id}`` shows it."""
     return json.dumps({"event": f"job.{row['state']}", "job": job_view(row, time.time()).model_dump(mode="json")},
                       separators=(",", ":")).encode()
 

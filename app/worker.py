@@ -86,6 +86,7 @@ class Run:
             raise Canceled(f"job {self.job_id} was canceled")
 
     def overall(self, stage: str, fraction: float) -> float:
+        """Progress over the whole job: the stages before ``stage`` by their weights, plus ``fraction`` of it."""
         done = 0.0
         for name, weight in self.weights.items():
             if name == stage:
@@ -94,9 +95,11 @@ class Run:
         return round(self.row["progress"] or 0.0, 4)
 
     def heartbeat(self) -> None:
+        """Renew the lease (heartbeat thread); notes a cancel request or a lost lease for :meth:`progress`."""
         self._apply(self.store.report_progress(self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds))
 
     def _apply(self, cancel_requested: bool | None) -> None:
+        """Act on the store's answer to a lease renewal: None = the lease is lost."""
         if cancel_requested is None:
             self.lost.set()
         elif cancel_requested:
@@ -104,6 +107,9 @@ class Run:
 
 
 class Worker:
+    """One worker process: huey's consumer running one job at a time, plus the heartbeat and
+    housekeeping threads (see the module docstring)."""
+
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
         settings.data_dir.mkdir(parents=True, exist_ok=True)
@@ -118,6 +124,7 @@ class Worker:
     # --- running a job -------------------------------------------------------------------------
 
     def run_job(self, job_id: str) -> None:
+        """The queue's task: claim job ``job_id`` and run it, unless the store says it is not ours to run."""
         row = self.store.claim(job_id, self.id, self.settings.lease_seconds)
         if row is None:
             return  # canceled, finished, or taken by another worker: a stale or duplicate message
@@ -130,6 +137,7 @@ class Worker:
             self.webhooks_due.set()
 
     def _execute(self, run: Run) -> None:
+        """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""
         data = self.settings.data_dir
         files.remove_runs(data, run.job_id)
         work = files.work_dir(data, run.job_id, run.attempt)
@@ -173,6 +181,7 @@ class Worker:
             shutil.rmtree(out, ignore_errors=True)
 
     def _end(self, run: Run, state: str, *, subject: dict[str, Any] | None = None, **values: Any) -> bool:
+        """Record the run's final state, fenced to this run; False if the run had lost the job meanwhile."""
         values.setdefault("stages", run.stages)
         ended = self.store.finish(run.job_id, run.attempt, state, subject=subject, **values)
         if not ended:
@@ -196,6 +205,7 @@ class Worker:
             self.store.fail_waiting(subject_id, "subject_failed", f"{why}; create a new subject")
 
     def _build_subject(self, run: Run, work: Path) -> tuple[dict[str, str], str, Any]:
+        """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report)."""
         from rewrite import pipeline
 
         folder = files.input_dir(self.settings.data_dir, run.job_id)
@@ -212,6 +222,7 @@ class Worker:
         return {"report.json": "report.json"}, "subject", report
 
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
+        """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
         from rewrite import pipeline
 
         subject = self.store.get_subject(None, run.row["subject_id"])
@@ -269,6 +280,7 @@ class Worker:
     # --- background threads --------------------------------------------------------------------
 
     def _heartbeat_loop(self) -> None:
+        """Renew the running job's lease four times per lease period, so that a live worker keeps it."""
         while not self.stopping.wait(self.settings.lease_seconds / 4):
             run = self.current
             if run is not None:
@@ -278,6 +290,7 @@ class Worker:
                     log.exception("heartbeat failed")
 
     def _housekeeping_loop(self) -> None:
+        """Check in, sweep, deliver due webhooks; stop if the supervising ``rewrite serve`` is gone."""
         next_sweep = 0.0
         next_seen = 0.0
         supervisor = os.environ.get(PARENT_ENV)
@@ -353,6 +366,8 @@ class Worker:
 
 
 class SubjectGone(UserError):
+    """The dub's subject was deleted between the job's creation and its run."""
+
     code = "subject_missing"
 
 
@@ -365,6 +380,7 @@ def _one(folder: Path, stem: str) -> Path:
 
 
 def _text(path: Path) -> str | None:
+    """An input transcript's text, or None when the job has none."""
     return path.read_text(encoding="utf-8").strip() if path.exists() else None
 
 

@@ -76,11 +76,14 @@ class ClientError(UserError):
 
 
 def _time(value: str | None) -> datetime | None:
+    """A timestamp of the service's JSON (ISO 8601), or None."""
     return datetime.fromisoformat(value) if value else None
 
 
 @dataclass(frozen=True)
 class JobError:
+    """Why a job failed: a stable ``code`` (e.g. ``no_face``) and a message saying what to do."""
+
     code: str
     message: str
 
@@ -157,6 +160,8 @@ class Subject:
 
 @dataclass(frozen=True)
 class Batch:
+    """Dub jobs of one subject submitted together; ``state`` sums up theirs, ``counts`` by state."""
+
     id: str
     subject_id: str
     state: str
@@ -176,6 +181,8 @@ T = TypeVar("T")
 
 @dataclass(frozen=True)
 class Page(Generic[T]):
+    """One page of a listing; ``next_cursor`` fetches the next (None on the last page)."""
+
     items: list[T]
     next_cursor: str | None
 
@@ -206,9 +213,11 @@ class Client:
         self._http.close()
 
     def __enter__(self) -> Client:
+        """The client itself; leaving the block closes it."""
         return self
 
     def __exit__(self, *_exc: object) -> None:
+        """Close the connection pool."""
         self.close()
 
     def webhook_secret(self) -> str:
@@ -243,6 +252,7 @@ class Client:
         return response
 
     def _sleep(self, attempt: int) -> None:
+        """Back off before the next attempt; the jitter keeps many clients from retrying in step."""
         time.sleep(self.backoff * 2 ** attempt * random.uniform(0.5, 1.5))
 
     def download(self, path: str, destination: PathLike) -> Path:
@@ -262,6 +272,7 @@ class Client:
                 partial.unlink(missing_ok=True)
 
     def _download(self, path: str, destination: Path, partial: Path) -> Path:
+        """The transfer of :meth:`download`, resuming into ``partial`` while the ETag is unchanged."""
         etag: str | None = None
         for attempt in range(self.retries + 1):
             have = partial.stat().st_size if partial.exists() else 0
@@ -288,6 +299,7 @@ class Client:
 
 
 def _api_error(response: httpx.Response) -> ApiError:
+    """The :class:`ApiError` of an error answer (the service's JSON body, or whatever a proxy sent)."""
     try:
         error = response.json()["error"]
         return ApiError(response.status_code, error["code"], error["message"])
@@ -326,10 +338,13 @@ def _option_fields(options: Mapping[str, Any]) -> tuple[dict[str, Any], list[tup
 
 
 def _idempotency(key: str | None) -> dict[str, str]:
+    """The Idempotency-Key header: the caller's key, or a fresh one so that retries of this call are safe."""
     return {"Idempotency-Key": key or uuid.uuid4().hex}
 
 
 class _Resource:
+    """What the resource groups (``client.subjects``, ``.jobs``, ``.batches``) share."""
+
     def __init__(self, client: Client) -> None:
         self._client = client
 
@@ -355,6 +370,7 @@ class _Resource:
 
 
 def _progress_bar(job_id: str) -> Any:
+    """A tqdm bar on stderr, or None when stderr is not a terminal (logs stay clean) or tqdm is missing."""
     if not sys.stderr.isatty():
         return None
     try:
@@ -365,6 +381,8 @@ def _progress_bar(job_id: str) -> Any:
 
 
 class Subjects(_Resource):
+    """``client.subjects``: footage of a person, analysed once, used by many dubs."""
+
     def create(self, videos: Sequence[PathLike], transcripts: Sequence[Transcript] | None = None, *,
                name: str | None = None, webhook_url: str | None = None,
                idempotency_key: str | None = None) -> Subject:
@@ -401,6 +419,8 @@ class Subjects(_Resource):
 
 
 class Jobs(_Resource):
+    """``client.jobs``: dub jobs (and the analysis jobs of subjects)."""
+
     def create(self, subject_id: str, audio: PathLike, transcript: Transcript = None, *,
                idempotency_key: str | None = None, **options: Any) -> Job:
         """Dub ``audio`` with a subject. Options: ``alpha`` (0..1), ``background`` (a video
@@ -452,6 +472,8 @@ class Jobs(_Resource):
 
 
 class Batches(_Resource):
+    """``client.batches``: many dub jobs of one subject in one request."""
+
     def create(self, subject_id: str, audios: Sequence[PathLike], transcripts: Sequence[Transcript] | None = None,
                *, idempotency_key: str | None = None, **options: Any) -> Batch:
         """Dub many audio files with one subject, one job each, sharing the options of

@@ -96,6 +96,7 @@ def _group(commands: argparse._SubParsersAction, name: str, help_text: str) -> a
 
 
 def _dub_options(parser: argparse.ArgumentParser) -> None:
+    """The options ``remote dub`` and ``remote batch`` share (those of :meth:`rewrite.client.Jobs.create`)."""
     parser.add_argument("--alpha", type=alpha, metavar="A",
                         help="selection weight of phoneme context vs lip shape in [0, 1] (default: measured)")
     parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
@@ -119,17 +120,20 @@ def _asking_for_a_key(command: Callable[[argparse.Namespace, CliContext], int]) 
 
 
 def _client(args: argparse.Namespace) -> Any:
+    """A :class:`rewrite.client.Client` for ``--url``/``--api-key`` (imported late: the CLI starts fast)."""
     from rewrite.client import Client
 
     return Client(args.url, api_key=args.api_key)
 
 
 def _print(record: dict[str, Any]) -> None:
+    """Print a record as the service returned it, as JSON on stdout (scripts parse it)."""
     json.dump(record, sys.stdout, indent=1)
     sys.stdout.write("\n")
 
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
+    """The dub options given on the command line, as :meth:`rewrite.client.Jobs.create` takes them."""
     return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
             "webhook_url": args.webhook_url}
 
@@ -145,6 +149,7 @@ def _transcripts(paths: list[Path] | None, files: list[Path], what: str) -> list
 
 
 def _check(job: Any) -> None:
+    """Turn a job that ended badly into a one-line error (exit status 1)."""
     if job.state == "failed":
         raise UserError(f"job {job.id} failed: {job.error.message} ({job.error.code})")
     if job.state == "canceled":
@@ -152,6 +157,7 @@ def _check(job: Any) -> None:
 
 
 def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote subject create``: upload footage, wait for its analysis unless ``--no-wait``."""
     transcripts = _transcripts(args.transcript, args.videos, "videos")
     with _client(args) as client:
         subject = client.subjects.create(args.videos, transcripts=transcripts, name=args.name)
@@ -163,24 +169,28 @@ def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _subject_show(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote subject show``: one subject's record."""
     with _client(args) as client:
         _print(client.subjects.get(args.subject_id).raw)
     return 0
 
 
 def _subject_list(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote subject list``: your subjects (first 100)."""
     with _client(args) as client:
         _print({"items": [s.raw for s in client.subjects.list(limit=100).items]})
     return 0
 
 
 def _subject_delete(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote subject delete``: delete a subject and its footage."""
     with _client(args) as client:
         client.subjects.delete(args.subject_id)
     return 0
 
 
 def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote dub``: one dub job; waits and downloads to ``-o`` unless ``--no-wait``."""
     if args.output is not None:
         check_output(args.output, suffixes=VIDEO_SUFFIXES, what="-o", inputs=[args.audio, args.background])
     transcript = read_text(args.transcript) if args.transcript is not None else None
@@ -196,6 +206,7 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote batch``: one job per audio file; downloads to ``--output-dir``; fails if any job did."""
     transcripts = _transcripts(args.transcript, args.audios, "audio files")
     if args.output_dir is not None:
         writable_dir(args.output_dir, what="--output-dir")
@@ -221,6 +232,7 @@ def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _job_show(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote job show``: a job's record (``--wait``: once it has ended)."""
     with _client(args) as client:
         job = client.jobs.wait(args.job_id, progress=not ctx.quiet) if args.wait else client.jobs.get(args.job_id)
         _print(job.raw)
@@ -228,6 +240,7 @@ def _job_show(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _job_list(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote job list``: your jobs, filtered, newest first."""
     with _client(args) as client:
         page = client.jobs.list(state=args.state, subject_id=args.subject_id, batch_id=args.batch_id, limit=args.limit)
         _print({"items": [j.raw for j in page.items], "next_cursor": page.next_cursor})
@@ -235,12 +248,14 @@ def _job_list(args: argparse.Namespace, ctx: CliContext) -> int:
 
 
 def _job_cancel(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote job cancel``: cancel a job."""
     with _client(args) as client:
         _print(client.jobs.cancel(args.job_id).raw)
     return 0
 
 
 def _job_download(args: argparse.Namespace, ctx: CliContext) -> int:
+    """``remote job download``: a job's result or one of its artifacts."""
     check_output(args.output, suffixes=() if args.artifact else VIDEO_SUFFIXES, what="output")
     with _client(args) as client:
         if args.artifact:

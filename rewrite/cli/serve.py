@@ -57,6 +57,7 @@ def apply_data_dir(args: argparse.Namespace) -> None:
 
 
 def _loopback(host: str) -> bool:
+    """Whether ``host`` resolves to a loopback address (``--open`` may listen only there)."""
     try:
         return ipaddress.ip_address(socket.gethostbyname(host)).is_loopback
     except (OSError, ValueError):
@@ -122,4 +123,5 @@ def _listen(host: str, port: int) -> socket.socket:
 
 
 def _exit_quietly(signum: int, _frame: object) -> None:
+    """SIGINT/SIGTERM handler: unwind to ``run``'s ``finally`` (stop the workers), no traceback."""
     raise SystemExit(0)
