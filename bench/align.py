@@ -165,7 +165,7 @@ def run(grid_limit: int | None) -> dict:
     texts = {u.id: lexicon.transcribe(u.transcript) for u in clips + speech}
     for text in texts.values():
         sphinx.add_words(text.entries)
-    systems = {"ours": _ours(False), "ours+MAP": _ours(True), "pocketsphinx": (
+    systems = {"ours": _ours(False), "ours+adapt": _ours(True), "pocketsphinx": (
         lambda wave, transcript: sphinx.align(wave, _sphinx_words(lexicon, transcript)), sphinx.recognize)}
     for align_fn, recognize_fn in systems.values():  # warm-up: numba compilation, model loading
         align_fn(waves[clips[0].id], clips[0].transcript)
@@ -341,11 +341,14 @@ def plot_drift(out: Path, sphinx: Sphinx) -> None:
             theirs = []
         for name, hyp, colour in (("ours", ours, "tab:blue"), ("PocketSphinx", theirs, "tab:orange")):
             pairs = phone_boundary_pairs(ref, hyp)
-            within = np.mean([abs(h - r) <= 0.020 for r, h in pairs]) * 100 if pairs else float("nan")
+            within = summary([abs(h - r) for r, h in pairs])["within_20ms"]   # the table's rounding
             ax.plot([r for r, _ in pairs], [1000 * (h - r) for r, h in pairs], ".-", ms=2, lw=0.7, color=colour,
                     label=f"{name}: {within:.0f}% within 20 ms" if pairs else f"{name}: no alignment")
         ax.axhspan(-20, 20, color="green", alpha=0.15)
         ax.set_yscale("symlog", linthresh=50)
+        low, high = ax.get_ylim()
+        ticks = [t for t in (-1000, -100, -20, 0, 20, 100, 1000) if low <= t <= high]
+        ax.set_yticks(ticks, [str(t) for t in ticks])
         for word in utt.reference.words:
             ax.text((word.start + word.end) / 2, 0.02, word.label, transform=ax.get_xaxis_transform(),
                     rotation=90, fontsize=6, ha="center", va="bottom", color="0.3")
