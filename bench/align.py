@@ -1,6 +1,7 @@
 """Audio analysis benchmark: our HMM aligner/recogniser side by side with PocketSphinx.
 
     OMP_NUM_THREADS=1 python bench/align.py [--grid-limit N] [--json OUT.json]
+    OMP_NUM_THREADS=1 python bench/align.py --tuning [--adapt]   # ours on the tuning sets of docs/audio.md
 
 1. GRID held-out clips (``bench/grid_split.py``): word-boundary error against the corpus' word
    alignments (% of word starts/ends within 20 ms, mean absolute error).
@@ -275,6 +276,50 @@ def print_table(r: dict) -> None:
         print(f"  {rec} ({r['speech_voice'][rec]} model): " + "; ".join(f"{s} {v['within_20ms']:.1f}% <=20 ms, MAE {v['mae_ms']:.1f} ms (n={v['n']})" for s, v in by.items()))
 
 
+TUNING_CLIPS = 30
+TUNING_PERTURBATION = {"speed": 1.1, "snr_db": 15.0, "noise_slope": 1.0}
+"""GRID-perturbed: a shorter vocal tract and faster speech (speed 1.1) in pink noise at 15 dB SNR."""
+
+
+def _grid_perturbed(clips, waves, group: int = 10) -> list[tuple[np.ndarray, str, list[tuple[str, float, float]]]]:
+    """``(wave, transcript, reference words)`` of the clips concatenated ``group`` at a time
+    (~30 s, as long as the MFA recordings, where drifts happen) and perturbed
+    (:data:`TUNING_PERTURBATION`, noise seed = group number)."""
+    from rewrite.audio.train import Perturbation, perturb
+
+    speed = TUNING_PERTURBATION["speed"]
+    out = []
+    for k in range(0, len(clips), group):
+        part = clips[k:k + group]
+        ref, offset = [], 0.0
+        for u in part:
+            ref += [(w.label, (w.start + offset) / speed, (w.end + offset) / speed) for w in u.reference.words]
+            offset += waves[u.id].size / 16000
+        wave = perturb(np.concatenate([waves[u.id] for u in part]), Perturbation(**TUNING_PERTURBATION, seed=k // group))
+        out.append((wave, " ".join(u.transcript for u in part), ref))
+    return out
+
+
+def tuning(adapt_speaker: bool) -> str:
+    """One line of our aligner's figures on the tuning sets of docs/audio.md (GRID: the first
+    :data:`TUNING_CLIPS` held-out clips; GRID-perturbed: the same clips, :func:`_grid_perturbed`)
+    and on ``speech/``, which is reported to look at, never to choose on."""
+    align_fn = _ours(adapt_speaker)[0]
+    clips = grid_clips(GRID_DIR, held_out_ids()[:TUNING_CLIPS])
+    waves = {u.id: load_audio(u.audio) for u in clips}
+    grid = [e for u in clips for e in word_boundary_errors(
+        [(w.label, w.start, w.end) for w in u.reference.words], align_fn(waves[u.id], u.transcript)[0])]
+    perturbed = [e for wave, text, ref in _grid_perturbed(clips, waves) for e in word_boundary_errors(ref, align_fn(wave, text)[0])]
+    speech, by_recording = [], []
+    for u in textgrid_speech(SPEECH_DIR / "mfa") + textgrid_speech(SPEECH_DIR / "praatio"):
+        errors = phone_boundary_errors([(p.label, p.start, p.end) for p in u.reference.phones], align_fn(load_audio(u.audio), u.transcript)[1])
+        speech += errors
+        by_recording.append(f"{u.id} {summary(errors)['within_20ms']:.0f}")
+    g, p, sp = summary(grid), summary(perturbed), summary(speech, (0.020, 0.025))
+    return (f"GRID {g['within_20ms']:.1f} % / {g['mae_ms']:.1f} ms | GRID-perturbed {p['within_20ms']:.1f} % / {p['mae_ms']:.0f} ms | "
+            f"speech/ {sp['within_20ms']:.1f} % (25 ms: {sp['within_25ms']:.1f} %) / {sp['mae_ms']:.0f} ms ({', '.join(by_recording)})")
+
+
 def plot_alignments(out: Path, sphinx: Sphinx) -> None:
     """Spectrograms of one held-out GRID clip and one speech recording with the phone boundaries
     of the reference, ours and PocketSphinx drawn under them (``docs/audio-alignment.png``)."""
@@ -368,7 +413,13 @@ def main() -> None:
     parser.add_argument("--plot", type=Path, help="also draw the alignments of two recordings into this PNG")
     parser.add_argument("--drift", type=Path, help="also draw the phone boundary errors over time of every speech/ recording")
     parser.add_argument("--skip-run", action="store_true", help="only draw (--plot, --drift), no measurement")
+    parser.add_argument("--tuning", action="store_true",
+                        help="instead of the comparison: our figures on the tuning sets of docs/audio.md (and speech/)")
+    parser.add_argument("--adapt", action="store_true", help="with --tuning: speaker adaptation on")
     args = parser.parse_args()
+    if args.tuning:
+        print(tuning(args.adapt))
+        return
     if args.plot:
         plot_alignments(args.plot, Sphinx())
     if args.drift:
