@@ -55,6 +55,8 @@ class Settings(BaseSettings):
     max_attempts: int = Field(3, ge=1, description="runs of a job (worker crashes) before it fails")
     log_level: str = Field("INFO", description="worker log level (DEBUG, INFO, WARNING, ERROR)")
     worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
+    warm_up: bool = Field(True, description="workers pay the pipeline's one-off costs before taking jobs, not in "
+                                            "their first job (rewrite.pipeline.warm_up)")
     webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")

@@ -340,11 +340,18 @@ class Worker:
     # --- process -------------------------------------------------------------------------------
 
     def serve(self) -> None:
-        """Run until SIGINT/SIGTERM; a job still running then goes back to the queue."""
-        from rewrite import pipeline  # noqa: F401  (import once now: fail early, first job not slower)
+        """Run until SIGINT/SIGTERM; a job still running then goes back to the queue.
+
+        The pipeline is imported (a broken install fails here, not in a job) and warmed up before
+        the worker first checks in, so ``/readyz`` counts only workers whose next job runs at full
+        speed; a SIGTERM meanwhile just ends the process, which holds no job yet.
+        """
+        from rewrite import pipeline  # noqa: F401
 
         self.store.create_schema()
         self.sweep()
+        if self.settings.warm_up:
+            _warm_up()
         threads = [threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True),
                    threading.Thread(target=self._housekeeping_loop, name="housekeeping", daemon=True)]
         for thread in threads:
@@ -377,6 +384,21 @@ def _one(folder: Path, stem: str) -> Path:
     if len(matches) != 1:
         raise FileNotFoundError(f"{folder}/{stem}.*: expected one input file, found {len(matches)}")
     return matches[0]
+
+
+def _warm_up() -> None:
+    """:func:`rewrite.pipeline.warm_up`, logged; a failure is only logged, since a job that hits
+    the same problem records it for its client, while a worker that exits is restarted in a loop."""
+    from rewrite.pipeline import warm_up
+
+    start = time.perf_counter()
+    try:
+        parts = warm_up()
+    except Exception:
+        log.exception("warm-up failed; taking jobs anyway (the first one pays the one-off costs)")
+        return
+    log.info("warmed up in %.1f s (%s)", time.perf_counter() - start,
+             ", ".join(f"{name} {seconds:.1f} s" for name, seconds in parts.items()))
 
 
 def _text(path: Path) -> str | None:

@@ -140,6 +140,50 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     return DubResult(out_path, artifacts, chosen, mouth_plan)
 
 
+# ---------------------------------------------------------------------------- process warm-up
+
+WARM_UP_CLIP = "bbaf2n"
+"""The bundled sample clip :func:`warm_up` works on: 3 s of speech, its transcript, a frontal face."""
+
+
+def warm_up() -> dict[str, float]:
+    """Pay the one-off costs of a process's first job now, before a job waits for them.
+
+    The first alignment in a process imports librosa and SciPy's signal package (both loaded
+    lazily), reads the acoustic models and CMUdict, and loads the numba-compiled Viterbi kernels
+    (compiled on their first use ever, from numba's cache after that); the first tracking starts
+    OpenCV's dnn runtime. A job worker calls this before it takes jobs (:mod:`app.worker`), so its
+    first job costs what every later one does (docs/BENCHMARKS.md, "Service"). The work is real
+    and small: a forced alignment and a free phone recognition of the bundled sample clip
+    :data:`WARM_UP_CLIP`, and the tracking of its face; once warm, calling it again costs well
+    under a second.
+
+    Returns
+    -------
+    dict of str to float
+        Seconds per part (``align``, ``recognise``, ``track``), for the caller's log.
+    """
+    import time
+
+    from rewrite.audio import segment
+    from rewrite.face import track_video
+    from rewrite.media import load_audio
+    from rewrite.resources import sample_dir
+
+    sample = sample_dir() / "grid_s1"
+    video = sample / "video" / f"{WARM_UP_CLIP}.mp4"
+    transcript = (sample / "transcripts" / f"{WARM_UP_CLIP}.txt").read_text(encoding="utf-8")
+    parts = {"align": lambda: segment(load_audio(video, sr=16000), transcript),
+             "recognise": lambda: segment(load_audio(video, sr=16000)),
+             "track": lambda: track_video(video)}
+    seconds = {}
+    for name, work in parts.items():
+        start = time.perf_counter()
+        work()
+        seconds[name] = round(time.perf_counter() - start, 3)
+    return seconds
+
+
 # ---------------------------------------------------------------------------- one shot (rewrite run)
 
 SUBJECT_CACHE_ENV = "REWRITE_CACHE_DIR"

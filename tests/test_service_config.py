@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import re
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -105,3 +106,34 @@ def test_a_job_that_keeps_killing_workers_fails(tmp_path: Path) -> None:
         assert store.recover(job_id, attempt, max_attempts=2) == (QUEUED if attempt == 1 else FAILED)
     row = store.get_job(None, job_id)
     assert row["state"] == FAILED and row["error_code"] == "worker_lost"
+
+
+_FIRST_ALIGNMENT = """
+import sys, time
+from rewrite.audio import segment
+from rewrite.media import load_audio
+from rewrite.pipeline import warm_up
+from rewrite.resources import sample_dir
+
+if sys.argv[1] == "warm":
+    warm_up()
+clip = sample_dir() / "grid_s1"
+audio = load_audio(clip / "video" / "bbbm3a.mp4", sr=16000)  # not the warm-up's clip
+text = (clip / "transcripts" / "bbbm3a.txt").read_text()
+start = time.perf_counter()
+segment(audio, text)
+print(time.perf_counter() - start)
+"""
+
+
+def test_warm_up_takes_the_one_off_costs_out_of_the_first_job() -> None:
+    """A fresh process's first alignment, as a worker's first job would run it: after
+    ``warm_up()`` it costs a fraction of what it costs cold (librosa's lazy imports, CMUdict and
+    the models, numba's kernels are then loaded already)."""
+    seconds = {}
+    for mode in ("cold", "warm"):
+        done = subprocess.run([sys.executable, "-c", _FIRST_ALIGNMENT, mode], capture_output=True, text=True,
+                              timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
+        assert done.returncode == 0, done.stderr
+        seconds[mode] = float(done.stdout.split()[-1])
+    assert seconds["warm"] < seconds["cold"] / 3, seconds
