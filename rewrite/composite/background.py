@@ -85,17 +85,19 @@ def face_centre_and_size(to_reference: np.ndarray,
     Returns
     -------
     centre : float64[N, 2]
-        Image position of the reference centre per frame.
+        Image position of the reference centre per frame (NaN where there is no face, M = 0).
     size : float64[N]
-        Image pixels per reference pixel per frame (NaN where there is no face, M = 0).
+        Image pixels per reference pixel per frame (NaN where there is no face).
     """
-    to_image = np.linalg.pinv(to_reference.astype(np.float64))
-    point = np.array([reference_centre[0], reference_centre[1], 1.0])
-    mapped = to_image @ point
-    with np.errstate(divide="ignore", invalid="ignore"):  # frames without a face have M = 0
-        centre = mapped[:, :2] / mapped[:, 2:3]
-    size = np.sqrt(np.abs(np.linalg.det(to_image[:, :2, :2])))
-    return centre, np.where(size > 0, size, np.nan)
+    matrices = np.asarray(to_reference, dtype=np.float64)
+    face = np.abs(np.linalg.det(matrices)) > 0  # frames without a face have M = 0, which has no inverse
+    to_image = np.linalg.inv(matrices[face])
+    centre = np.full((len(matrices), 2), np.nan)
+    size = np.full(len(matrices), np.nan)
+    mapped = to_image @ np.array([reference_centre[0], reference_centre[1], 1.0])
+    centre[face] = mapped[:, :2] / mapped[:, 2:3]
+    size[face] = np.sqrt(np.abs(np.linalg.det(to_image[:, :2, :2])))
+    return centre, size
 
 
 def detect_cuts(present: np.ndarray, centre: np.ndarray, size: np.ndarray, reference_size: float) -> np.ndarray:
