@@ -11,7 +11,7 @@ import pytest
 from conftest import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 
 from rewrite.errors import SubjectError, UserError
-from rewrite.face import MOUTH_SIZE
+from rewrite.face import MOUTH_SIZE, FaceTrack
 from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
 from rewrite.subject.report import coverage, summary
@@ -114,7 +114,7 @@ def test_wrong_version_and_missing_directory_are_clear_errors(sample_subject_dir
     manifest = json.loads((copy / "subject.json").read_text())
     manifest["version"] = VERSION + 1
     (copy / "subject.json").write_text(json.dumps(manifest))
-    with pytest.raises(SubjectError, match=f"version {VERSION + 1} .*rebuild"):
+    with pytest.raises(SubjectError, match=f"version {VERSION + 1} .*'rewrite subject reindex {copy}'.*rebuild"):
         Subject.load(copy)
 
 
@@ -132,9 +132,11 @@ def test_append_extends_the_subject(tmp_path):
     out = tmp_path / "subject"
     first = build([sample_video("lbwr2n")], out, transcripts=[sample_text("lbwr2n")], workers=1)
     assert first.generation == 1 and (out / "index-0001.npz").is_file()
+    assert summary(first).startswith("Subject: 1 video, ")
     extended = build([sample_video("sgiv2p"), sample_video("lbwr2n")], out,
                      transcripts=[sample_text("sgiv2p"), sample_text("lbwr2n")], append=True, workers=1)
     assert extended.generation == 2 and not (out / "index-0001.npz").exists()
+    assert not (out / "landmarks-0001.npy").exists() and summary(extended).startswith("Subject: 2 videos, ")
     assert [v.id for v in extended.videos] == ["lbwr2n", "sgiv2p"]
     assert any("already in the subject" in w for w in extended.warnings)  # the duplicate was skipped
     n = len(first.clips)
@@ -142,6 +144,9 @@ def test_append_extends_the_subject(tmp_path):
     assert extended.videos[1].offset == first.videos[0].frames
     reloaded = Subject.load(out)
     assert np.array_equal(reloaded.frames.lip, extended.frames.lip)
+    # the appended generation's landmarks are the old ones followed by the new video's
+    assert np.array_equal(reloaded.landmarks[:len(first.frames)], first.track(0).landmarks)
+    assert np.array_equal(reloaded.track(1).landmarks, FaceTrack.load(out / reloaded.videos[1].track).landmarks)
     assert json.loads((out / "report.json").read_text())["videos"] == 2
 
     # re-indexing from the stored files (and re-segmenting the footage copies) gives the same tables

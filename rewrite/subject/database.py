@@ -3,15 +3,17 @@
 A subject directory holds copies of the source footage (the compositing stage needs their frames
 as backgrounds), per video the segmentation and the face track, the pose-normalised mouth images
 as ``.npy`` files that are memory-mapped rather than read, and one *index* file with the two tables
-selection and time alignment work on:
+selection, time alignment and compositing work on:
 
 * the frame table: per global frame (all videos' frames numbered one after another) its video,
-  face presence, unusable-frame status and lip vector;
+  face presence, unusable-frame status, lip vector, transform to the reference face and mesh
+  score; the frames' landmarks sit beside it in one memory-mapped ``.npy``, so a dub reads the
+  face track of every frame it needs without opening a file per video;
 * the clip table: per triphone clip its video, phone context, viseme classes, phone boundaries
   in frames, frame range, lip samples and whether every frame of it has a usable face.
 
-``subject.json`` names the index file of the current generation; it is replaced last and
-atomically, so a build or an append that stops half-way leaves the previous subject intact.
+``subject.json`` names the index and landmark files of the current generation; it is replaced last
+and atomically, so a build or an append that stops half-way leaves the previous subject intact.
 """
 
 from __future__ import annotations
@@ -23,7 +25,9 @@ import re
 import shutil
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
+from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -34,9 +38,13 @@ from rewrite.progress import ProgressFn, report
 from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_lips, contexts, phone_timeline
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
+if TYPE_CHECKING:  # the face stage (mediapipe, cv2) loads only when a track is needed
+    from rewrite.face import FaceTrack
+
 FORMAT = "video-rewrite-subject"
-VERSION = 1
-"""Format version; :meth:`Subject.load` refuses any other (rebuild the subject)."""
+VERSION = 2
+"""Format version; :meth:`Subject.load` refuses any other (reindex or rebuild the subject).
+Version 2 added the frames' transforms, scores and landmarks (version 1 kept them per video only)."""
 
 MANIFEST = "subject.json"
 
@@ -62,20 +70,56 @@ class SubjectVideo:
 
 
 @dataclass(frozen=True)
-class FrameTable:
-    """Per global frame: ``video`` int32, ``present`` bool, ``status`` uint8, ``lip`` float32[N, 4]."""
+class _Table:
+    """Columns of equal length, saved in the index as ``<prefix>_<column>`` arrays."""
 
     video: np.ndarray
-    present: np.ndarray
-    status: np.ndarray
-    lip: np.ndarray
 
     def __len__(self) -> int:
         return len(self.video)
 
+    @classmethod
+    def concat(cls, tables: Sequence[_Table]):
+        return cls(**{n: np.concatenate([getattr(t, n) for t in tables]) for n in cls.__dataclass_fields__})
+
+    @classmethod
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str):
+        return cls(**{n: arrays[f"{prefix}_{n}"] for n in cls.__dataclass_fields__})
+
+    def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        return {f"{prefix}_{n}": getattr(self, n) for n in self.__dataclass_fields__}
+
 
 @dataclass(frozen=True)
-class ClipTable:
+class FrameTable(_Table):
+    """Per global frame, the face track of the subject's footage (less the landmarks, which
+    :attr:`Subject.landmarks` memory-maps).
+
+    Attributes
+    ----------
+    video
+        ``int32[N]`` index into ``Subject.videos``.
+    present
+        ``bool[N]``: the frame has a usable face.
+    status
+        ``uint8[N]``: :class:`rewrite.face.Status` (why a frame is unusable).
+    lip
+        ``float32[N, 4]`` lip vector (:attr:`rewrite.face.FaceTrack.lip`).
+    to_reference
+        ``float32[N, 3, 3]`` transform from image pixels to the reference face (zeros without a face).
+    score
+        ``float32[N]`` face-mesh confidence.
+    """
+
+    present: np.ndarray
+    status: np.ndarray
+    lip: np.ndarray
+    to_reference: np.ndarray
+    score: np.ndarray
+
+
+@dataclass(frozen=True)
+class ClipTable(_Table):
     """Per triphone clip (``C`` rows, ordered by video, then by phone).
 
     Attributes
@@ -101,7 +145,6 @@ class ClipTable:
         ``bool[C]``: every frame of the clip has a usable face.
     """
 
-    video: np.ndarray
     position: np.ndarray
     phones: np.ndarray
     visemes: np.ndarray
@@ -109,9 +152,6 @@ class ClipTable:
     frames: np.ndarray
     lip: np.ndarray
     usable: np.ndarray
-
-    def __len__(self) -> int:
-        return len(self.video)
 
     def name(self, clip: int) -> str:
         """The clip's triphone, ``"T-IY-P"`` style."""
@@ -123,11 +163,6 @@ class ClipTable:
         same = np.zeros(len(self), dtype=bool)
         same[:-1] = self.video[1:] == self.video[:-1]
         return np.where(same, nxt, -1)
-
-
-def _concat(tables: Sequence, cls: type):
-    names = list(cls.__dataclass_fields__)
-    return cls(**{n: np.concatenate([getattr(t, n) for t in tables]) for n in names})
 
 
 def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip: np.ndarray,
@@ -168,7 +203,7 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
 
 @dataclass
 class Subject:
-    """A loaded subject directory (:meth:`load`); mouth images and tracks are read on demand."""
+    """A loaded subject directory (:meth:`load`); mouth images and landmarks are memory-mapped."""
 
     root: Path
     videos: list[SubjectVideo]
@@ -178,8 +213,9 @@ class Subject:
     lip_scale: np.ndarray
     generation: int
     created_with: str
+    landmarks_file: str
     warnings: list[str] = field(default_factory=list)
-    _mouths: dict[int, np.ndarray] = field(default_factory=dict, repr=False)
+    _maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
 
     # ------------------------------------------------------------------ reading
 
@@ -194,32 +230,36 @@ class Subject:
         """
         root = Path(directory)
         manifest = _read_manifest(root)
-        index_path = root / manifest["index"]
         try:
-            with np.load(index_path) as data:
+            with np.load(root / manifest["index"]) as data:
                 arrays = {k: data[k] for k in data.files}
-            frames = FrameTable(**{n: arrays[f"frame_{n}"] for n in FrameTable.__dataclass_fields__})
-            clips = ClipTable(**{n: arrays[f"clip_{n}"] for n in ClipTable.__dataclass_fields__})
+            frames = FrameTable.from_arrays(arrays, "frame")
+            clips = ClipTable.from_arrays(arrays, "clip")
             videos = [SubjectVideo(**v) for v in manifest["videos"]]
         except (OSError, KeyError, TypeError, ValueError) as exc:
             raise SubjectError(f"{root}: the subject's index {manifest['index']} is damaged ({exc}); "
-                               "rebuild the subject with 'rewrite subject build'") from None
-        return cls(root=root, videos=videos, frames=frames, clips=clips,
-                   mouth_shape=tuple(manifest["mouth_shape"]), lip_scale=np.asarray(manifest["lip_scale"], dtype=np.float32),
-                   generation=int(manifest["generation"]), created_with=manifest.get("created_with", "?"),
-                   warnings=list(manifest.get("warnings", [])))
+                               f"rebuild it with 'rewrite subject reindex {root}'") from None
+        subject = cls(root=root, videos=videos, frames=frames, clips=clips,
+                      mouth_shape=tuple(manifest["mouth_shape"]),
+                      lip_scale=np.asarray(manifest["lip_scale"], dtype=np.float32),
+                      generation=int(manifest["generation"]), created_with=manifest.get("created_with", "?"),
+                      landmarks_file=manifest["landmarks"], warnings=list(manifest.get("warnings", [])))
+        if subject.landmarks.shape[:1] != (len(frames),):  # mapped now: it outlives a later generation's clean-up
+            raise SubjectError(f"{subject.path(subject.landmarks_file)}: has {len(subject.landmarks)} frames, the index "
+                               f"{len(frames)}; rebuild it from the face tracks with 'rewrite subject reindex {root}'")
+        return subject
 
-    @property
+    @cached_property
     def video_offsets(self) -> np.ndarray:
         """``int64[V]`` global number of each video's first frame."""
         return np.array([v.offset for v in self.videos], dtype=np.int64)
 
-    @property
+    @cached_property
     def video_fps(self) -> np.ndarray:
         """``float64[V]`` frame rate of each video."""
         return np.array([v.fps for v in self.videos], dtype=np.float64)
 
-    @property
+    @cached_property
     def video_frames(self) -> np.ndarray:
         """``int64[V]`` frames per video."""
         return np.array([v.frames for v in self.videos], dtype=np.int64)
@@ -227,11 +267,24 @@ class Subject:
     def path(self, relative: str) -> Path:
         return self.root / relative
 
+    def _map(self, relative: str, remedy: str) -> np.ndarray:
+        """The ``.npy`` file ``relative`` memory-mapped (once); ``remedy`` says how to repair it."""
+        if relative not in self._maps:
+            try:
+                self._maps[relative] = np.load(self.path(relative), mmap_mode="r")
+            except (OSError, ValueError) as exc:
+                raise SubjectError(f"{self.path(relative)}: missing or damaged ({exc}); {remedy}") from None
+        return self._maps[relative]
+
+    @property
+    def landmarks(self) -> np.ndarray:
+        """``float32[N, 468, 2]`` face-mesh landmarks of every global frame in image pixels
+        (memory-mapped, zeros without a face)."""
+        return self._map(self.landmarks_file, f"rebuild it from the face tracks with 'rewrite subject reindex {self.root}'")
+
     def mouths(self, video: int) -> np.ndarray:
         """The mouth images of one video, ``uint8[N, H, W, 3]`` memory-mapped (read on access)."""
-        if video not in self._mouths:
-            self._mouths[video] = np.load(self.path(self.videos[video].mouths), mmap_mode="r")
-        return self._mouths[video]
+        return self._map(self.videos[video].mouths, "rebuild the subject from its footage with 'rewrite subject build'")
 
     def mouth_images(self, frames: np.ndarray) -> np.ndarray:
         """Mouth images of global frames ``int[...]``, as ``uint8[..., H, W, 3]`` (a copy)."""
@@ -244,11 +297,17 @@ class Subject:
             out[rows] = self.mouths(int(v))[flat[rows] - self.videos[v].offset]
         return out.reshape(*frames.shape, *self.mouth_shape)
 
-    def track(self, video: int):
-        """The :class:`rewrite.face.FaceTrack` of one video (read from disk)."""
+    def track(self, video: int) -> FaceTrack:
+        """The :class:`rewrite.face.FaceTrack` of one video, a view of the frame table (its
+        landmarks stay memory-mapped), so asking for every video's track reads no file."""
         from rewrite.face import FaceTrack
 
-        return FaceTrack.load(self.path(self.videos[video].track))
+        v = self.videos[video]
+        rows = slice(v.offset, v.offset + v.frames)
+        f = self.frames
+        return FaceTrack(fps=v.fps, width=v.width, height=v.height, present=f.present[rows], status=f.status[rows],
+                         landmarks=self.landmarks[rows], to_reference=f.to_reference[rows], lip=f.lip[rows],
+                         score=f.score[rows])
 
     def segmentation(self, video: int) -> Segmentation:
         """The :class:`~rewrite.audio.segmentation.Segmentation` of one video."""
@@ -264,6 +323,11 @@ class Subject:
 # ---------------------------------------------------------------------------------- manifest
 
 def _read_manifest(root: Path, *, check_version: bool = True) -> dict:
+    """The manifest of ``root``, checked; ``check_version=False`` accepts any version's (for a
+    re-index, which needs only the video records)."""
+    if root.exists() and not root.is_dir():
+        raise SubjectError(f"{root}: is a file, not a subject directory; give the directory that "
+                           "'rewrite subject build VIDEO -o DIR' made")
     if not root.is_dir():
         raise SubjectError(f"{root}: no such subject directory; build one with 'rewrite subject build VIDEO -o {root}'")
     path = root / MANIFEST
@@ -278,9 +342,10 @@ def _read_manifest(root: Path, *, check_version: bool = True) -> dict:
     version = manifest.get("version")
     if check_version and version != VERSION:
         raise SubjectError(f"{root}: subject format version {version} is not supported by this video-rewrite "
-                           f"(it reads version {VERSION}); rebuild the subject from its footage "
-                           f"(the copies are in {root / 'footage'}) with 'rewrite subject build'")
-    for key in ("index", "videos", "mouth_shape", "lip_scale", "generation"):
+                           f"(it reads version {VERSION}); bring it up to date with 'rewrite subject reindex {root}' "
+                           "(no tracking again), or rebuild it from its footage with 'rewrite subject build'")
+    needed = ("index", "landmarks", "videos", "mouth_shape", "lip_scale", "generation") if check_version else ("videos", "generation")
+    for key in needed:
         if key not in manifest:
             raise SubjectError(f"{path}: the manifest lacks {key!r}; rebuild the subject")
     return manifest
@@ -319,7 +384,7 @@ class _Pending:
     sha256: str
     transcript: str | None
     segmentation: Segmentation | None = None
-    track: object | None = None
+    track: FaceTrack | None = None
 
     def files(self, root: Path) -> dict[str, Path]:
         return {"segmentation": root / "segmentation" / f"{self.id}.json",
@@ -337,7 +402,7 @@ def _segment_video(source: Path, transcript: str | None, out: Path) -> Segmentat
     return segmentation
 
 
-def _track_video(source: Path, files: dict[str, Path]):
+def _track_video(source: Path, files: dict[str, Path]) -> FaceTrack:
     """Stage ``track`` for one video (a process-pool job): face track and mouth images, saved,
     and the footage copied."""
     from rewrite.face import track_video
@@ -345,7 +410,19 @@ def _track_video(source: Path, files: dict[str, Path]):
     track = track_video(source, mouth_images=files["mouths"])
     track.save(files["track"])
     shutil.copyfile(source, files["footage"])
-    return track
+    return _stored_track(files["track"])
+
+
+def _stored_track(path: Path) -> FaceTrack:
+    """The face track as stored (landmarks to 0.01 px, lip vectors in float16): the index is
+    made from it, so a build and a later re-index of the same files give the same subject."""
+    from rewrite.face import FaceTrack
+
+    try:
+        return FaceTrack.load(path)
+    except UserError as error:
+        raise SubjectError(f"{path}: the subject's face track is missing or damaged ({error}); rebuild the subject "
+                           "from its footage with 'rewrite subject build'") from None
 
 
 def _init_worker() -> None:
@@ -516,15 +593,16 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
             progress: ProgressFn | None = None) -> Subject:
     """Rebuild a subject's index (and report) from the files it keeps, without tracking again.
 
-    For a subject made by an older version (its index is rebuilt from the stored segmentations
-    and face tracks) or, with ``resegment``, to segment the footage copies again with the
-    current acoustic models (their stored transcripts are used). Stages ``segment`` (only with
-    ``resegment``) and ``index``.
+    For a subject made by an older version, of any format version (its index and landmark file
+    are rebuilt from the stored segmentations and face tracks: this is how a version-1 subject
+    becomes the current version) or, with ``resegment``, to segment the footage copies again
+    with the current acoustic models (their stored transcripts are used). Stages ``segment``
+    (only with ``resegment``) and ``index``.
 
     Raises
     ------
     SubjectError
-        When the directory is not a readable subject.
+        When the directory is not a readable subject, or a face track it keeps is missing.
     """
     from rewrite.subject.report import write_report
 
@@ -542,14 +620,13 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
     else:
         fresh = [None] * len(items)
     from rewrite.audio.segmentation import read
-    from rewrite.face import FaceTrack
 
     for video, item, segmentation in zip(videos, items, fresh):
         stored = root / video.segmentation
         if segmentation is not None:
             item.files(root)["segmentation"].with_suffix(".new.json").replace(stored)
         item.segmentation = segmentation or read(stored)
-        item.track = FaceTrack.load(root / video.track)
+        item.track = _stored_track(root / video.track)
     report(progress, "index", 0.0)
     subject = _write_index(root, None, items, warnings, replaces=int(manifest["generation"]))
     write_report(subject)
@@ -574,7 +651,7 @@ def _existing(root: Path, append: bool) -> Subject | None:
 
 def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warnings: list[str], *,
                  replaces: int | None = None) -> Subject:
-    """Write the next generation's index and manifest; returns the loaded subject.
+    """Write the next generation's index, landmarks and manifest; returns the loaded subject.
 
     ``old`` is kept and ``pending`` appended to it; with ``old=None`` the index holds ``pending``
     only, replacing generation ``replaces`` (a re-index) when given.
@@ -582,6 +659,7 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     videos = list(old.videos) if old else []
     frame_tables = [old.frames] if old else []
     clip_tables = [old.clips] if old else []
+    landmark_parts = [old.landmarks] if old else []
     offset = len(old.frames) if old else 0
     mouth_shape = tuple(old.mouth_shape) if old else None
     for item in pending:
@@ -603,33 +681,51 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
             footage=f"footage/{item.id}{item.source.suffix.lower()}", segmentation=f"segmentation/{item.id}.json",
             track=f"tracks/{item.id}.npz", mouths=f"mouths/{item.id}.npy"))
         frame_tables.append(FrameTable(video=np.full(n, index, dtype=np.int32), present=present,
-                                       status=np.asarray(track.status, dtype=np.uint8), lip=lip))
+                                       status=np.asarray(track.status, dtype=np.uint8), lip=lip,
+                                       to_reference=np.asarray(track.to_reference, dtype=np.float32),
+                                       score=np.asarray(track.score, dtype=np.float32)))
         clip_tables.append(video_clips(item.segmentation, float(track.fps), present, lip, video=index, offset=offset))
+        landmark_parts.append(track.landmarks)
         offset += n
-    frames = _concat(frame_tables, FrameTable)
-    clips = _concat(clip_tables, ClipTable)
+    frames = FrameTable.concat(frame_tables)
+    clips = ClipTable.concat(clip_tables)
     if not clips.usable.any():
         raise SubjectError("no clip of this footage has a usable face in every frame; use footage where the "
                            "face is visible and frontal")
     lip_scale = _lip_scale(frames)
     previous = old.generation if old else replaces
     generation = previous + 1 if previous else 1
-    index_name = f"index-{generation:04d}.npz"
-    arrays = {f"frame_{k}": v for k, v in asdict(frames).items()} | {f"clip_{k}": v for k, v in asdict(clips).items()}
+    index_name, landmarks_name = f"index-{generation:04d}.npz", f"landmarks-{generation:04d}.npy"
+    _write_landmarks(root / landmarks_name, landmark_parts)
     tmp = root / (index_name + ".tmp")
     with open(tmp, "wb") as f:
-        np.savez(f, **arrays)
+        np.savez(f, **frames.arrays("frame"), **clips.arrays("clip"))
     os.replace(tmp, root / index_name)
     manifest = {
         "format": FORMAT, "version": VERSION, "generation": generation, "index": index_name,
-        "created_with": f"video-rewrite {__version__}", "samples_per_phone": SAMPLES_PER_PHONE,
-        "phones": list(PHONES), "mouth_shape": list(mouth_shape), "lip_scale": [float(x) for x in lip_scale],
-        "videos": [asdict(v) for v in videos], "warnings": warnings,
+        "landmarks": landmarks_name, "created_with": f"video-rewrite {__version__}",
+        "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES), "mouth_shape": list(mouth_shape),
+        "lip_scale": [float(x) for x in lip_scale], "videos": [asdict(v) for v in videos], "warnings": warnings,
     }
     _atomic_write(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
     if previous:
-        (root / f"index-{previous:04d}.npz").unlink(missing_ok=True)
+        _remove([root / f"index-{previous:04d}.npz", root / f"landmarks-{previous:04d}.npy"])
     return Subject.load(root)
+
+
+def _write_landmarks(path: Path, parts: list[np.ndarray]) -> None:
+    """Concatenate per-video landmark arrays into one ``.npy`` (atomically), part by part, so
+    an append copies the old generation's memory map without holding it in memory."""
+    tmp = path.with_name(path.name + ".tmp")
+    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32,
+                                    shape=(sum(len(p) for p in parts), *parts[0].shape[1:]))
+    row = 0
+    for part in parts:
+        out[row:row + len(part)] = part
+        row += len(part)
+    out.flush()
+    del out
+    os.replace(tmp, path)
 
 
 def _lip_scale(frames: FrameTable) -> np.ndarray:

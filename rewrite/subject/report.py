@@ -164,12 +164,17 @@ def coverage(subject: Subject, pool: Sequence[PoolSentence] | None = None) -> di
     }
 
 
+def counted(n: int, noun: str) -> str:
+    """``"1 video"``, ``"2 videos"``: a count with its noun in the right number (regular plurals)."""
+    return f"{n} {noun}" if n == 1 else f"{n} {noun}s"
+
+
 def summary_text(report: dict) -> str:
     """The readable summary of a :func:`coverage` report."""
     lines = [
-        f"Subject: {report['videos']} videos, {report['frames']} frames ({report['duration_s']:.1f} s), "
-        f"{report['usable_clips']} of {report['clips']} triphone clips usable, "
-        f"{report['distinct_triphones']} distinct triphones.",
+        f"Subject: {counted(report['videos'], 'video')}, {counted(report['frames'], 'frame')} "
+        f"({report['duration_s']:.1f} s), {report['usable_clips']} of {counted(report['clips'], 'triphone clip')} usable, "
+        f"{counted(report['distinct_triphones'], 'distinct triphone')}.",
     ]
     unusable = report["unusable_frames"]
     if unusable["total"]:
@@ -192,7 +197,9 @@ def summary_text(report: dict) -> str:
     if report["suggested_sentences"]:
         lines.append("To fill the gaps, record the subject saying:")
         for s in report["suggested_sentences"]:
-            adds = f"{len(s['new_triphones'])} triphones" + (f", phonemes {' '.join(s['new_phonemes'])}" if s["new_phonemes"] else "")
+            adds = counted(len(s["new_triphones"]), "triphone")
+            if s["new_phonemes"]:
+                adds += f", {'phoneme' if len(s['new_phonemes']) == 1 else 'phonemes'} {' '.join(s['new_phonemes'])}"
             lines.append(f"  - \"{s['text']}\"  (adds {adds})")
     for warning in report["warnings"]:
         lines.append(f"Warning: {warning}")

@@ -1,0 +1,118 @@
+"""Subject format version 2 on real footage: the frame table serves every face track, and subjects
+of format version 1 (face tracks only per video) are refused with a clear error and upgraded by a
+re-index, by ``rewrite subject reindex`` and by the subject cache of ``rewrite run``."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+
+from rewrite.cli import main
+from rewrite.errors import SubjectError, UserError
+from rewrite.face import FaceTrack
+from rewrite.pipeline import cached_subject, subject_cache_key
+from rewrite.subject import VERSION, Subject, reindex
+
+TRACK_FIELDS = ("present", "status", "landmarks", "to_reference", "lip", "score")
+
+
+@pytest.fixture(scope="module")
+def subject(sample_subject_dir) -> Subject:
+    return Subject.load(sample_subject_dir)
+
+
+def as_version_1(directory: Path) -> Path:
+    """Turn a subject directory into the layout format version 1 had: no landmark file, no
+    transforms or scores in the index, no ``landmarks`` key in the manifest."""
+    manifest_path = directory / "subject.json"
+    manifest = json.loads(manifest_path.read_text())
+    (directory / manifest.pop("landmarks")).unlink()
+    index = directory / manifest["index"]
+    with np.load(index) as data:
+        arrays = {k: data[k] for k in data.files if k not in ("frame_to_reference", "frame_score")}
+    with open(index, "wb") as f:
+        np.savez(f, **arrays)
+    manifest["version"] = 1
+    manifest_path.write_text(json.dumps(manifest))
+    return directory
+
+
+def assert_same_tables(a: Subject, b: Subject) -> None:
+    for table in ("frames", "clips"):
+        for name, column in vars(getattr(a, table)).items():
+            assert np.array_equal(column, getattr(getattr(b, table), name)), (table, name)
+    assert np.array_equal(a.landmarks, b.landmarks)
+
+
+def test_tracks_come_from_the_frame_table_as_stored(sample_subject_dir, subject, tmp_path):
+    assert subject.landmarks.shape == (len(subject.frames), 468, 2) and isinstance(subject.landmarks, np.memmap)
+    for v, video in enumerate(subject.videos):
+        stored, served = FaceTrack.load(sample_subject_dir / video.track), subject.track(v)
+        assert (served.fps, served.width, served.height) == (stored.fps, stored.width, stored.height)
+        for name in TRACK_FIELDS:  # the index is made from the stored track: a re-index changes nothing
+            assert getattr(served, name).dtype == getattr(stored, name).dtype, name
+            assert np.array_equal(getattr(served, name), getattr(stored, name)), name
+    # no per-video track file is read: a copy without them serves the same tracks
+    copy = tmp_path / "no-tracks"
+    shutil.copytree(sample_subject_dir, copy, ignore=shutil.ignore_patterns("tracks", "footage", "mouths"))
+    last = len(subject.videos) - 1
+    assert np.array_equal(Subject.load(copy).track(last).landmarks, subject.track(last).landmarks)
+
+
+def test_a_version_1_subject_says_to_reindex_and_reindex_upgrades_it(sample_subject_dir, subject, tmp_path, capsys):
+    old = as_version_1(shutil.copytree(sample_subject_dir, tmp_path / "old"))
+    with pytest.raises(SubjectError, match=f"version 1 .*'rewrite subject reindex {old}'") as caught:
+        Subject.load(old)
+    assert isinstance(caught.value, UserError)
+    assert main(["subject", "report", str(old)]) == 2
+    assert f"rewrite subject reindex {old}" in capsys.readouterr().err
+
+    assert main(["-q", "subject", "reindex", str(old)]) == 0
+    assert capsys.readouterr().out.strip() == str(old)
+    manifest = json.loads((old / "subject.json").read_text())
+    assert manifest["version"] == VERSION and manifest["generation"] == subject.generation + 1
+    assert not (old / f"index-{subject.generation:04d}.npz").exists()
+    assert_same_tables(Subject.load(old), subject)
+
+
+def test_reindex_without_a_face_track_is_a_clear_error(sample_subject_dir, tmp_path):
+    old = as_version_1(shutil.copytree(sample_subject_dir, tmp_path / "old", ignore=shutil.ignore_patterns("footage")))
+    (old / "tracks" / f"{SAMPLE_SUBJECT_CLIPS[1]}.npz").unlink()
+    with pytest.raises(SubjectError, match=f"{SAMPLE_SUBJECT_CLIPS[1]}.npz: the subject's face track is missing.*rebuild"):
+        reindex(old)
+    assert json.loads((old / "subject.json").read_text())["version"] == 1  # left as it was
+
+
+def test_a_missing_landmark_file_says_to_reindex(sample_subject_dir, subject, tmp_path):
+    copy = shutil.copytree(sample_subject_dir, tmp_path / "copy", ignore=shutil.ignore_patterns("footage"))
+    (copy / subject.landmarks_file).unlink()
+    with pytest.raises(SubjectError, match=f"{subject.landmarks_file}: missing or damaged .*'rewrite subject reindex {copy}'"):
+        Subject.load(copy)
+    assert_same_tables(reindex(copy), subject)
+
+
+def test_a_file_is_not_a_subject_directory(tmp_path):
+    path = tmp_path / "subject.mp4"
+    path.write_bytes(b"not a directory")
+    with pytest.raises(SubjectError, match="is a file, not a subject directory"):
+        Subject.load(path)
+    with pytest.raises(SubjectError, match="is a file, not a subject directory"):
+        reindex(path)
+
+
+def test_the_run_cache_rebuilds_a_version_1_subject(sample_subject_dir, subject, tmp_path):
+    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
+    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
+    cache = tmp_path / "cache"
+    entry = cache / subject_cache_key(videos, texts)
+    as_version_1(shutil.copytree(sample_subject_dir, entry))
+    assert cached_subject(videos, texts, cache_dir=cache) == entry
+    rebuilt = Subject.load(entry)
+    assert json.loads((entry / "subject.json").read_text())["version"] == VERSION
+    assert np.array_equal(rebuilt.clips.phones, subject.clips.phones)
+    assert [p.name for p in cache.iterdir()] == [entry.name]
