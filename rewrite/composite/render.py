@@ -16,6 +16,7 @@ import tempfile
 from collections.abc import Callable, Collection, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -30,6 +31,10 @@ from rewrite.face.track import prefetch
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
+
+if TYPE_CHECKING:  # annotations only: the subject and timing stages need not load with compositing
+    from rewrite.subject import Subject
+    from rewrite.timing import MouthPlan
 
 PINGPONG_CACHE_BYTES = 1 << 30
 """Largest ping-pong stretch, in decoded bytes (1080p: ~170 frames; 360x288: ~3400)."""
@@ -277,7 +282,7 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
             report(progress, "render", (n + 1) / n_out)
 
 
-def _audio_duration(audio) -> float:
+def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
     if isinstance(audio, tuple):
         samples, rate = audio
         return len(samples) / float(rate)
@@ -287,8 +292,9 @@ def _audio_duration(audio) -> float:
     return float(info.duration)
 
 
-def render(subject, plan, audio, out_path, *, background: str | Path | Footage | None = None,
-           debug: Collection[str] = (), progress: ProgressFn | None = None) -> dict[str, Path]:
+def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarray, int], out_path: str | Path, *,
+           background: str | Path | Footage | None = None, debug: Collection[str] = (),
+           progress: ProgressFn | None = None) -> dict[str, Path]:
     """Stitch the planned mouths into background footage and write ``out_path`` (H.264 + AAC mp4).
 
     Parameters
@@ -339,7 +345,7 @@ def render(subject, plan, audio, out_path, *, background: str | Path | Footage |
     return {f"{kind}{path.suffix}": path for kind, path in paths.items()}
 
 
-def _fit_plan(plan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
+def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
     """The plan's sources and weights for exactly ``n_out`` frames (its last row repeats if short)."""
     rows = np.minimum(np.arange(n_out), len(plan.sources) - 1)
     return np.asarray(plan.sources)[rows], np.asarray(plan.weights, np.float32)[rows]
@@ -353,12 +359,12 @@ def track_background(path: Path, progress: ProgressFn | None = None) -> Footage:
     return Footage(path, track_video(path, progress=tracking if progress else None))
 
 
-def subject_footage(subject, tracks: Sequence[FaceTrack]) -> list[Footage]:
+def subject_footage(subject: Subject, tracks: Sequence[FaceTrack]) -> list[Footage]:
     """The subject's source videos with their face tracks, as background candidates."""
     return [Footage(subject.footage(v), track) for v, track in enumerate(tracks)]
 
 
-def subject_library(subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
+def subject_library(subject: Subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
     """The subject's mouth images and landmarks of the global ``frames`` a plan shows.
 
     Raises
