@@ -7,19 +7,29 @@ sequence of target triphones, ``alpha * D_p + (1 - alpha) * D_s``:
   clip's phones fit the target's: 0 for the same five phones, larger the more visemes differ.
 * ``D_s`` (lip shape, :func:`lip_shape_distance`) says how well two consecutive clips agree where
   they overlap: clips for ``T-IY-P`` and ``IY-P-AA`` both show ``IY`` and ``P``, and their lip
-  vectors there should match, or the mouth will jump when one is blended into the next.
+  vectors there should match, or the cross-fade from one into the next shows two mouths at once.
 
-One addition to the paper, measured: the per-clip cost also counts how far the clip's centre
-phone must be stretched, ``D_t = |log(source duration / target duration)|`` (a clip said at
-another speaking rate moves its mouth differently), weighted by ``beta`` inside the phoneme term:
-``alpha * (D_p + beta * D_t) + (1 - alpha) * D_s``. With ``beta = 0`` the cost is the paper's.
+Two additions to the paper, both measured (docs/selection.md) and both in the per-clip cost:
 
-The search is a Viterbi pass over pruned candidate sets: at each position the ``candidates`` clips
-of lowest D_p, plus the natural successors (the next clip of the same footage) of the previous
-position's candidates when they fit as well as the worst kept candidate. The successors make
-stretches of real footage available as a whole (their D_s is exactly 0), which is what lets the
-search reproduce a sentence the subject actually said. The work per position is bounded, so the
-cost grows linearly with the length of the audio.
+* ``D_t`` (:func:`stretch`), how far the clip's centre phone must be stretched onto the target's,
+  ``|log(source duration / target duration)|``: a phone said at another speaking rate moves the
+  mouth differently.
+* ``D_c`` (:func:`consensus_distance`), how far the clip's lip shapes over its centre phone lie
+  from the *consensus* of the position: the mean lip track of the position's
+  ``CONSENSUS_CLIPS`` best-fitting candidates. Many clips fit a target's phones equally well,
+  but they are renditions that differ (emphasis, a mis-segmented boundary, a half-closed jaw);
+  the one closest to their mean is the typical one, the best guess of a rendition nobody has
+  seen (under squared error the mean is the optimal guess). It is the largest gain measured.
+
+The cost is ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``; ``beta = gamma = 0``
+is the paper's.
+
+The search is a Viterbi pass over pruned candidate sets: at each position the ``candidates``
+usable clips of least per-clip cost ``D_p + beta * D_t`` (so clips that tie on D_p are told apart
+by their timing, not by their order in the table), plus the natural successors (the next clip of
+the same footage) of the previous position's candidates when they fit as well as the worst kept
+candidate: their D_s is exactly 0, so a stretch of real footage can run on as a whole. The work
+per position is bounded, so the cost grows linearly with the length of the audio.
 """
 
 from __future__ import annotations
@@ -34,20 +44,24 @@ from rewrite.subject.clips import PhoneTimeline, contexts, phone_timeline
 from rewrite.subject.database import Subject
 from rewrite.subject.visemes import PHONES, context_distance
 
-DEFAULT_ALPHA = 0.95
-"""Weight of D_p against D_s: the best mean inner-lip correlation on the validation clips of
-``bench/reconstruct.py`` with ``DEFAULT_BETA`` (the curve is in docs/selection.md)."""
+DEFAULT_ALPHA = 0.98
+"""Weight of the per-clip cost against D_s, chosen on the validation clips of
+``bench/reconstruct.py`` (the curve and the rule are in docs/selection.md)."""
 
 DEFAULT_BETA = 0.2
-"""Weight of the stretch term D_t next to D_p: on the GRID validation clips it raises the mean
-inner-lip correlation from 0.86 to 0.88 at alpha 0.9 (0.1-0.4 all help; docs/selection.md)."""
+"""Weight of the stretch term D_t in the per-clip cost (docs/selection.md)."""
+
+DEFAULT_GAMMA = 0.1
+"""Weight of the consensus term D_c in the per-clip cost (docs/selection.md)."""
 
 STRETCH_FLOOR = 0.01
 """Seconds added to both durations in D_t, so that zero-length edge phones compare finitely."""
 
 DEFAULT_CANDIDATES = 64
-"""Clips kept per position by D_p before the DP (plus at most as many natural successors): on the
-GRID subject 64 reconstructs better than 8 or 24 and as well as 128 or 256 (docs/selection.md)."""
+"""Clips kept per position before the DP (plus at most as many natural successors)."""
+
+CONSENSUS_CLIPS = 32
+"""The best-fitting candidates (by ``D_p + beta * D_t``) whose mean lip track is the consensus."""
 
 
 @dataclass(frozen=True)
@@ -68,12 +82,14 @@ class Selection:
         ``float32[T]`` lip-shape distance of each chosen clip to the previous one (0 at ``t = 0``).
     d_t
         ``float32[T]`` stretch of each chosen clip's centre phone onto the target's (log ratio).
+    d_c
+        ``float32[T]`` lip-shape distance of each chosen clip to its position's consensus.
     fallback
         ``bool[T]``: the chosen clip's triphone is not the target triphone.
     available
         ``bool[T]``: the subject has a usable clip of the target triphone at all (a fallback where
         this is False was forced; one where it is True was the lip-shape trade-off).
-    alpha, beta
+    alpha, beta, gamma
         The weights used.
     """
 
@@ -83,18 +99,21 @@ class Selection:
     d_p: np.ndarray
     d_s: np.ndarray
     d_t: np.ndarray
+    d_c: np.ndarray
     fallback: np.ndarray
     available: np.ndarray
     alpha: float
     beta: float
+    gamma: float
 
     def __len__(self) -> int:
         return len(self.clips)
 
     @property
     def cost(self) -> float:
-        """The minimised total ``sum(alpha * (d_p + beta * d_t) + (1 - alpha) * d_s)``."""
-        return float(np.sum(self.alpha * (self.d_p + self.beta * self.d_t) + (1 - self.alpha) * self.d_s))
+        """The minimised total ``sum(alpha * (d_p + beta * d_t + gamma * d_c) + (1 - alpha) * d_s)``."""
+        per_clip = self.d_p + self.beta * self.d_t + self.gamma * self.d_c
+        return float(np.sum(self.alpha * per_clip + (1 - self.alpha) * self.d_s))
 
     def rows(self, subject: Subject) -> list[dict]:
         """One JSON-ready record per target triphone (the ``dub --report`` table)."""
@@ -111,14 +130,14 @@ class Selection:
                 "clip_triphone": subject.clips.name(int(clip)),
                 "video": video.id,
                 "frames": [int(f) - video.offset for f in subject.clips.frames[clip]],
-                "d_p": round(float(self.d_p[t]), 4),
-                "d_s": round(float(self.d_s[t]), 4),
-                "d_t": round(float(self.d_t[t]), 4),
+                **{name: round(float(getattr(self, name)[t]), 4) for name in ("d_p", "d_s", "d_t", "d_c")},
                 "fallback": bool(self.fallback[t]),
                 "available": bool(self.available[t]),
             })
         return out
 
+
+# ------------------------------------------------------------------------------------ distances
 
 def overlap_vectors(lips: np.ndarray, side: str, overlap_weights: np.ndarray) -> np.ndarray:
     """The part of clips' lip samples that overlaps a neighbour, weighted, as flat vectors.
@@ -165,53 +184,46 @@ def lip_shape_distance(previous: np.ndarray, following: np.ndarray) -> np.ndarra
         cross-fading one clip into the next would have to hide. 0 for a clip and its natural
         successor in the footage.
     """
-    difference = previous[:, None, :] - following[None, :, :]
-    return np.sqrt(np.einsum("ijv,ijv->ij", difference, difference)).astype(np.float32)
+    squared = (np.einsum("iv,iv->i", previous, previous)[:, None] + np.einsum("jv,jv->j", following, following)[None, :]
+               - 2.0 * previous @ following.T)
+    return np.sqrt(np.maximum(squared, 0.0)).astype(np.float32)
 
 
-def _triphone_codes(phones: np.ndarray) -> np.ndarray:
-    """An integer per (left, centre, right) triple of ``int[..., 5]`` contexts."""
-    n = len(PHONES)
-    p = phones.astype(np.int64)
-    return (p[..., 1] * n + p[..., 2]) * n + p[..., 3]
+def consensus_distance(lips: np.ndarray, consensus: np.ndarray) -> np.ndarray:
+    """D_c: root mean squared lip-vector distance of clips' centre phone to the consensus.
 
+    Parameters
+    ----------
+    lips
+        ``float[..., S, 4]`` centre-phone lip samples of the clips (in lip-scale units).
+    consensus
+        ``float[S, 4]`` (or broadcasting to ``lips``): the mean of the same samples over the
+        position's best-fitting candidates.
 
-class _CandidateFinder:
-    """The ``k`` clips of lowest D_p for a target context.
-
-    D_p depends only on a clip's five context phones, and many clips share them (the same words
-    said again), so it is computed once per distinct context and per distinct target.
+    Returns
+    -------
+    float32[...]
     """
-
-    def __init__(self, phones: np.ndarray, pool: np.ndarray, k: int):
-        self.k = min(k, len(pool))
-        self.contexts, inverse = np.unique(phones[pool], axis=0, return_inverse=True)
-        inverse = inverse.ravel()
-        grouped = np.argsort(inverse, kind="stable")
-        self.members = pool[grouped]  # clips grouped by context, in clip order within a group
-        self.starts = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(self.contexts)))])
-        self.cache: dict[bytes, tuple[np.ndarray, np.ndarray]] = {}
-
-    def best(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        key = target.tobytes()
-        hit = self.cache.get(key)
-        if hit is None:
-            d_p = context_distance(self.contexts, target)
-            order = np.argsort(d_p, kind="stable")
-            sizes = self.starts[order + 1] - self.starts[order]
-            needed = int(np.searchsorted(np.cumsum(sizes), self.k)) + 1
-            chosen = order[:needed]
-            clips = np.concatenate([self.members[self.starts[c]:self.starts[c + 1]] for c in chosen])[: self.k]
-            values = np.repeat(d_p[chosen], sizes[:needed])[: self.k]
-            hit = self.cache[key] = (clips, values)
-        return hit
+    return np.sqrt(np.mean(np.sum((lips - consensus) ** 2, axis=-1), axis=-1)).astype(np.float32)
 
 
-def _target(segmentation: Segmentation) -> tuple[PhoneTimeline, np.ndarray]:
-    if not segmentation.phones and segmentation.duration <= 0:
-        raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
-    timeline = phone_timeline(segmentation)
-    return timeline, contexts(timeline.labels)
+def stretch(source_seconds: np.ndarray, target_seconds: np.ndarray) -> np.ndarray:
+    """D_t: ``|log|`` of the ratio of clips' centre-phone durations to the target's (broadcast).
+
+    ``source_seconds`` are the clips' centre-phone durations (:func:`centre_seconds`).
+    """
+    return np.abs(np.log((source_seconds + STRETCH_FLOOR) / (target_seconds + STRETCH_FLOOR))).astype(np.float32)
+
+
+def centre_seconds(subject: Subject) -> np.ndarray:
+    """``float64[C]``: the duration of every clip's centre phone in seconds."""
+    table = subject.clips
+    return (table.bounds[:, 2] - table.bounds[:, 1]) / subject.video_fps[table.video]
+
+
+def _scaled_lips(subject: Subject) -> np.ndarray:
+    """Clip lip samples in units of the subject's lip spread, so the four components weigh alike."""
+    return subject.clips.lip / subject.lip_scale
 
 
 def _overlap_weights(durations: np.ndarray) -> np.ndarray:
@@ -222,49 +234,129 @@ def _overlap_weights(durations: np.ndarray) -> np.ndarray:
     return np.where(total > 0, shared / np.where(total > 0, total, 1), 0.5)
 
 
-def _scaled_lips(subject: Subject) -> np.ndarray:
-    """Clip lip samples in units of the subject's lip spread, so the four components weigh alike."""
-    return subject.clips.lip / subject.lip_scale
+def _triphone_codes(phones: np.ndarray) -> np.ndarray:
+    """An integer per (left, centre, right) triple of ``int[..., 5]`` contexts."""
+    n = len(PHONES)
+    p = phones.astype(np.int64)
+    return (p[..., 1] * n + p[..., 2]) * n + p[..., 3]
 
 
-def stretch(subject: Subject, clips: np.ndarray, target_durations: np.ndarray) -> np.ndarray:
-    """D_t: ``|log|`` of the ratio of each clip's centre-phone duration to the target's (broadcast)."""
-    table = subject.clips
-    fps = subject.video_fps[table.video[clips]]
-    source = (table.bounds[clips, 2] - table.bounds[clips, 1]) / fps
-    return np.abs(np.log((source + STRETCH_FLOOR) / (target_durations + STRETCH_FLOOR))).astype(np.float32)
+# ------------------------------------------------------------------------------------ targets
 
+@dataclass(frozen=True)
+class _Targets:
+    """The target positions of an audio with what every clip sequence is scored against."""
+
+    timeline: PhoneTimeline
+    contexts: np.ndarray          # int8[T, 5]
+    durations: np.ndarray         # float64[T] seconds
+    candidates: list[np.ndarray]  # per position: int64[<= K] clips, by per-clip cost
+    consensus: np.ndarray         # float32[T, S, 4]
+
+
+class _CandidateFinder:
+    """The usable clips of least ``D_p + beta * D_t`` for a target position.
+
+    D_p depends only on a clip's five context phones, and many clips share them (the same words
+    said again), so it is computed once per distinct context and per distinct target context.
+    Since ``D_t >= 0``, a clip whose D_p alone exceeds the ``k``-th best per-clip cost cannot be
+    among the ``k`` best, which bounds the clips whose D_t is needed.
+    """
+
+    def __init__(self, subject: Subject, k: int, beta: float):
+        table = subject.clips
+        pool = np.flatnonzero(table.usable)
+        if len(pool) == 0:
+            raise SubjectError(f"{subject.root}: no clip of this subject has a usable face in all its frames; "
+                               "rebuild it from footage where the face is visible")
+        self.k, self.beta = min(k, len(pool)), beta
+        self.seconds = centre_seconds(subject)
+        self.contexts, inverse = np.unique(table.phones[pool], axis=0, return_inverse=True)
+        inverse = inverse.ravel()
+        self.members = pool[np.argsort(inverse, kind="stable")]  # clips grouped by context, in clip order
+        self.starts = np.concatenate([[0], np.cumsum(np.bincount(inverse, minlength=len(self.contexts)))])
+        self._by_context: dict[bytes, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+    def _ranked_contexts(self, target: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Contexts in order of D_p, their D_p and the cumulative clip count."""
+        key = target.tobytes()
+        if key not in self._by_context:
+            d_p = context_distance(self.contexts, target)
+            order = np.argsort(d_p, kind="stable")
+            self._by_context[key] = (order, d_p[order], np.cumsum(self.starts[order + 1] - self.starts[order]))
+        return self._by_context[key]
+
+    def best(self, target: np.ndarray, duration: float) -> np.ndarray:
+        """``int64[k]`` clips of least per-clip cost, best first (ties: table order, so the result
+        does not depend on how the contexts happen to be ranked)."""
+        order, d_p, counts = self._ranked_contexts(target)
+        enough = int(np.searchsorted(counts, self.k)) + 1  # contexts holding at least k clips
+        bound = self._costs(order[:enough], d_p[:enough], duration)[1]
+        bound = np.partition(bound, self.k - 1)[self.k - 1]
+        reach = max(enough, int(np.searchsorted(d_p, bound, side="right")))
+        clips, cost = self._costs(order[:reach], d_p[:reach], duration)
+        return clips[np.lexsort((clips, cost))[: self.k]]
+
+    def _costs(self, contexts: np.ndarray, d_p: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
+        """The clips of ``contexts`` and their per-clip cost (``d_p`` is the contexts')."""
+        sizes = self.starts[contexts + 1] - self.starts[contexts]
+        ends = np.cumsum(sizes)
+        rows = np.arange(ends[-1]) + np.repeat(self.starts[contexts] - (ends - sizes), sizes)
+        clips = self.members[rows]
+        return clips, np.repeat(d_p, sizes) + self.beta * stretch(self.seconds[clips], duration)
+
+
+def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int) -> _Targets:
+    if not segmentation.phones and segmentation.duration <= 0:
+        raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
+    timeline = phone_timeline(segmentation)
+    target = contexts(timeline.labels)
+    durations = np.diff(timeline.bounds)
+    finder = _CandidateFinder(subject, candidates, beta)
+    best = [finder.best(target[t], durations[t]) for t in range(len(target))]
+    centre = _scaled_lips(subject)[:, 1]
+    consensus = np.stack([centre[clips[:CONSENSUS_CLIPS]].mean(axis=0) for clips in best]).astype(np.float32)
+    return _Targets(timeline, target, durations, best, consensus)
+
+
+# ------------------------------------------------------------------------------------ selection
 
 def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
-             beta: float = DEFAULT_BETA) -> Selection:
-    """The :class:`Selection` of a given clip sequence: its D_p, D_s and fallbacks.
+             beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA,
+             candidates: int = DEFAULT_CANDIDATES) -> Selection:
+    """The :class:`Selection` of a given clip sequence: its distances and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
     the sequence of least cost.
     """
-    timeline, target = _target(segmentation)
+    return _scored(subject, _targets(subject, segmentation, beta, candidates), clips, alpha, beta, gamma)
+
+
+def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float, beta: float,
+            gamma: float) -> Selection:
     clips = np.asarray(clips, dtype=np.int64)
-    if len(clips) != len(target):
-        raise ValueError(f"{len(clips)} clips for {len(target)} target positions")
+    if len(clips) != len(targets.contexts):
+        raise ValueError(f"{len(clips)} clips for {len(targets.contexts)} target positions")
     table = subject.clips
-    d_p = context_distance(table.phones[clips], target)
     lips = _scaled_lips(subject)
-    overlap = _overlap_weights(np.diff(timeline.bounds))
-    previous = overlap_vectors(lips[clips[:-1]], "right", overlap)
-    following = overlap_vectors(lips[clips[1:]], "left", overlap)
+    overlap = _overlap_weights(targets.durations)
     d_s = np.zeros(len(clips), dtype=np.float32)
-    d_s[1:] = np.sqrt(np.sum((previous - following) ** 2, axis=1))
-    pool = np.flatnonzero(table.usable)
-    target_codes = _triphone_codes(target)
-    fallback = _triphone_codes(table.phones[clips]) != target_codes
-    available = np.isin(target_codes, _triphone_codes(table.phones[pool]))
-    d_t = stretch(subject, clips, np.diff(timeline.bounds))
-    return Selection(timeline, target, clips, d_p, d_s, d_t, fallback, available, float(alpha), float(beta))
+    d_s[1:] = np.linalg.norm(overlap_vectors(lips[clips[:-1]], "right", overlap)
+                             - overlap_vectors(lips[clips[1:]], "left", overlap), axis=1)
+    target_codes = _triphone_codes(targets.contexts)
+    return Selection(
+        timeline=targets.timeline, contexts=targets.contexts, clips=clips,
+        d_p=context_distance(table.phones[clips], targets.contexts), d_s=d_s,
+        d_t=stretch(centre_seconds(subject)[clips], targets.durations), d_c=consensus_distance(lips[clips, 1], targets.consensus),
+        fallback=_triphone_codes(table.phones[clips]) != target_codes,
+        available=np.isin(target_codes, _triphone_codes(table.phones[table.usable])),
+        alpha=float(alpha), beta=float(beta), gamma=float(gamma))
 
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
-           beta: float = DEFAULT_BETA, candidates: int = DEFAULT_CANDIDATES) -> Selection:
-    """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t) + (1 - alpha) * D_s``.
+           beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA,
+           candidates: int = DEFAULT_CANDIDATES) -> Selection:
+    """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
     Parameters
     ----------
@@ -273,11 +365,13 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     segmentation
         Phones of the new audio.
     alpha
-        In [0, 1]: 1 ranks by phoneme context alone, 0 by lip-shape continuity alone.
-    beta
-        Weight of the stretch term D_t next to D_p (0: the paper's cost).
+        In [0, 1]: the weight of the per-clip cost against the lip-shape continuity D_s
+        (1: each position on its own).
+    beta, gamma
+        Weights of the stretch term D_t and the consensus term D_c next to D_p (0 and 0: the
+        paper's cost).
     candidates
-        Clips kept per position by D_p (the pruning that keeps the search linear).
+        Clips kept per position (the pruning that keeps the search linear).
 
     Raises
     ------
@@ -288,47 +382,45 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
-    timeline, target = _target(segmentation)
+    targets = _targets(subject, segmentation, beta, candidates)
     table = subject.clips
-    pool = np.flatnonzero(table.usable)
-    if len(pool) == 0:
-        raise SubjectError(f"{subject.root}: no clip of this subject has a usable face in all its frames; "
-                           "rebuild it from footage where the face is visible")
-    durations = np.diff(timeline.bounds)
-    overlap = _overlap_weights(durations)
     lips = _scaled_lips(subject)
-    finder = _CandidateFinder(table.phones, pool, candidates)
+    overlap = _overlap_weights(targets.durations)
     successor = table.successors()
+    seconds = centre_seconds(subject)
+    candidate = np.zeros(len(table), dtype=bool)  # scratch: the current position's candidates
 
     sets: list[np.ndarray] = []
     back: list[np.ndarray] = []
     cost = np.zeros(0)
-    for t in range(len(target)):
-        best, best_d_p = finder.best(target[t])
-        if t > 0:
-            follow = successor[sets[-1]]
-            follow = follow[(follow >= 0) & ~(follow[:, None] == best[None, :]).any(axis=1)]
-            if len(follow):
-                follow_d_p = context_distance(table.phones[follow], target[t])
-                keep = follow_d_p <= best_d_p[-1]
-                best = np.concatenate([best, follow[keep]])
-                best_d_p = np.concatenate([best_d_p, follow_d_p[keep]])
-        local = best_d_p + beta * stretch(subject, best, durations[t])
+    for t, best in enumerate(targets.candidates):
+        d_p = context_distance(table.phones[best], targets.contexts[t])
+        if t > 0:  # natural successors of the previous candidates that fit as well as the worst kept
+            follow = successor[sets[-1]]  # distinct, since successor is one-to-one
+            follow = follow[follow >= 0]
+            candidate[best] = True
+            follow = np.sort(follow[table.usable[follow] & ~candidate[follow]])
+            candidate[best] = False
+            follow_d_p = context_distance(table.phones[follow], targets.contexts[t])
+            keep = follow_d_p <= d_p.max()
+            best, d_p = np.concatenate([best, follow[keep]]), np.concatenate([d_p, follow_d_p[keep]])
+        per_clip = (d_p + beta * stretch(seconds[best], targets.durations[t])
+                    + gamma * consensus_distance(lips[best, 1], targets.consensus[t]))
         if t == 0:
-            cost = alpha * local
+            cost = alpha * per_clip
             back.append(np.full(len(best), -1))
         else:
             d_s = lip_shape_distance(overlap_vectors(lips[sets[-1]], "right", overlap[t - 1]),
                                      overlap_vectors(lips[best], "left", overlap[t - 1]))  # (I, J)
             total = cost[:, None] + (1 - alpha) * d_s
             arg = np.argmin(total, axis=0)
-            cost = total[arg, np.arange(len(best))] + alpha * local
+            cost = total[arg, np.arange(len(best))] + alpha * per_clip
             back.append(arg)
         sets.append(best)
 
-    path = np.empty(len(target), dtype=np.int64)
+    path = np.empty(len(sets), dtype=np.int64)
     path[-1] = int(np.argmin(cost))
-    for t in range(len(target) - 1, 0, -1):
+    for t in range(len(sets) - 1, 0, -1):
         path[t - 1] = back[t][path[t]]
-    chosen = np.array([sets[t][path[t]] for t in range(len(target))], dtype=np.int64)
-    return evaluate(subject, segmentation, chosen, alpha=alpha, beta=beta)
+    chosen = np.array([sets[t][path[t]] for t in range(len(sets))], dtype=np.int64)
+    return _scored(subject, targets, chosen, alpha, beta, gamma)

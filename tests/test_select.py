@@ -9,9 +9,10 @@ from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError
-from rewrite.select import evaluate, lip_shape_distance, overlap_vectors, select
+from rewrite.select import (CONSENSUS_CLIPS, DEFAULT_BETA, _CandidateFinder, centre_seconds, consensus_distance,
+                            evaluate, lip_shape_distance, overlap_vectors, select, stretch)
 from rewrite.subject import Subject
-from rewrite.subject.clips import phone_timeline
+from rewrite.subject.clips import contexts, phone_timeline
 from rewrite.subject.visemes import VISEME_OF, context_distance
 
 HELD_OUT = "bbaf2n"  # "bin blue at f two now": never in the subject
@@ -35,19 +36,23 @@ def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha
     rows = np.flatnonzero(subject.clips.video == video)
     assert np.array_equal(chosen.clips, rows)
     assert not chosen.fallback.any() and chosen.available.all()
-    assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0)
-    assert chosen.cost == pytest.approx(0, abs=1e-6) and np.allclose(chosen.d_t, 0, atol=1e-5)
+    assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0) and np.allclose(chosen.d_t, 0, atol=1e-5)
+    # what is left is the consensus term: its own clips are compared with the best-fitting 32
+    assert chosen.cost == pytest.approx(alpha * chosen.gamma * chosen.d_c.sum(), rel=1e-5)
 
 
 def test_the_same_audio_segmented_again_gives_the_same_clips(subject):
     clip = SAMPLE_SUBJECT_CLIPS[4]
     seg = segment(sample_video(clip), sample_text(clip))
-    chosen = select(subject, seg)
+    # the recording's own clips run on as a whole (D_s = 0); with the default alpha other renditions
+    # of the same contexts may be more typical (D_c) at the start and end
+    chosen = select(subject, seg, alpha=0.5)
     assert np.all(subject.clips.video[chosen.clips] == 4)
+    assert np.mean(subject.clips.video[select(subject, seg).clips] == 4) > 0.75
 
 
 def test_missing_triphones_fall_back_to_the_closest_clip(subject, held_out):
-    chosen = select(subject, held_out, alpha=1.0, beta=0.0)  # the paper's D_p alone
+    chosen = select(subject, held_out, alpha=1.0, beta=0.0, gamma=0.0)  # the paper's D_p alone
     names = chosen.timeline.names
     have = {subject.clips.name(i) for i in np.flatnonzero(subject.clips.usable)}
     assert np.array_equal(chosen.available, [n in have for n in names])
@@ -73,9 +78,53 @@ def test_full_selection_costs_no_more_than_d_p_only(subject, held_out):
     d_p_only = evaluate(subject, held_out, select(subject, held_out, alpha=1.0).clips, alpha=0.5)
     assert full.cost <= d_p_only.cost + 1e-6
     again = evaluate(subject, held_out, full.clips, alpha=0.5)
-    assert np.allclose(again.d_p, full.d_p) and np.allclose(again.d_s, full.d_s) and np.allclose(again.d_t, full.d_t)
+    for name in ("d_p", "d_s", "d_t", "d_c"):
+        assert np.allclose(getattr(again, name), getattr(full, name)), name
     assert np.all(full.d_t >= 0) and full.d_t.max() > 0
     assert not np.any(subject.clips.usable[full.clips] == 0)
+
+
+def per_clip_ranking(subject, target: np.ndarray, duration: float) -> np.ndarray:
+    """Every usable clip by ``D_p + beta * D_t`` (ties in table order), computed clip by clip."""
+    pool = np.flatnonzero(subject.clips.usable)
+    cost = (context_distance(subject.clips.phones[pool], target)
+            + DEFAULT_BETA * stretch(centre_seconds(subject)[pool], duration))
+    return pool[np.lexsort((pool, cost))]
+
+
+@pytest.mark.parametrize("k", [1, 8, 64])
+def test_candidates_are_the_usable_clips_of_least_per_clip_cost(subject, held_out, k):
+    """The finder ranks contexts, not clips, and stops at a D_p bound: it must still give exactly
+    the k best clips."""
+    timeline = phone_timeline(held_out)
+    targets, durations = contexts(timeline.labels), np.diff(timeline.bounds)
+    finder = _CandidateFinder(subject, k, DEFAULT_BETA)
+    for t in range(len(targets)):
+        expected = per_clip_ranking(subject, targets[t], durations[t])[:k]
+        assert np.array_equal(finder.best(targets[t], durations[t]), expected), t
+
+
+def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fitting_clips(subject, held_out):
+    chosen = select(subject, held_out)
+    timeline = phone_timeline(held_out)
+    durations = np.diff(timeline.bounds)
+    centre = subject.clips.lip[:, 1] / subject.lip_scale  # the centre phone's lip samples, lip-scale units
+    for t in range(len(chosen)):
+        consensus = centre[per_clip_ranking(subject, chosen.contexts[t], durations[t])[:CONSENSUS_CLIPS]].mean(axis=0)
+        expected = np.sqrt(np.mean(np.sum((centre[chosen.clips[t]] - consensus) ** 2, axis=1)))
+        assert chosen.d_c[t] == pytest.approx(expected, rel=1e-4, abs=1e-6), t
+    assert chosen.d_c.max() > 0.1  # the chosen renditions are not all the typical one
+    samples = np.random.default_rng(0).normal(size=(5, 4, 4))
+    assert np.allclose(consensus_distance(samples, samples), 0)
+    assert consensus_distance(samples[0], samples[0] + [0.0, 3.0, 0.0, 4.0]) == pytest.approx(5.0)
+
+
+def test_the_consensus_term_picks_typical_renditions(subject, held_out):
+    """Raising gamma (per-clip cost alone) lowers D_c and never at a smaller total per-clip cost."""
+    plain = select(subject, held_out, alpha=1.0, gamma=0.0)
+    typical = select(subject, held_out, alpha=1.0, gamma=1.0)
+    assert typical.d_c.sum() < plain.d_c.sum()
+    assert (typical.d_p + typical.beta * typical.d_t).sum() >= (plain.d_p + plain.beta * plain.d_t).sum() - 1e-6
 
 
 def test_lip_shape_distance_values(subject):
