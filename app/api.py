@@ -229,17 +229,19 @@ def _install_error_handlers(app: FastAPI) -> None:
 
 def _job(service: Service, owner: str, job_id: str) -> Row:
     """The owner's job ``job_id``; 404 if it does not exist or belongs to someone else."""
-    row = service.store.get_job(owner, job_id)
+    return _found(service.store.get_job(owner, job_id), "job", job_id)
+
+
+def _found(row: Row | None, what: str, ident: str) -> Row:
+    """``row`` if the store found it; else 404, also for another owner's (see :func:`app.errors.not_found`)."""
     if row is None:
-        raise not_found("job", job_id)
+        raise not_found(what, ident)
     return row
 
 
 def _subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Row, Row]:
     """The owner's subject and its analysis job; 404 if the subject is not the owner's."""
-    row = service.store.get_subject(owner, subject_id)
-    if row is None:
-        raise not_found("subject", subject_id)
+    row = _found(service.store.get_subject(owner, subject_id), "subject", subject_id)
     job = service.store.get_job(owner, row["job_id"])
     assert job is not None, "a subject's analysis job is deleted only with the subject"
     return row, job
@@ -303,6 +305,21 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
         creation.moves.append((upload.path, folder / validate.stored_name("background", background_info)))
         inputs["background"] = background_described
     return inputs
+
+
+def _dub_form(service: Service, owner: str, form: Form, *, single: bool
+              ) -> tuple[Row, bool, list[UploadedFile], dict[str, Any], str | None]:
+    """What ``POST /v1/jobs`` (``single``: exactly one audio) and ``POST /v1/batches`` (one or
+    more) share, checked in this order: the subject and whether it is built, the audio files,
+    the options and the webhook URL."""
+    subject, ready = _ready_subject(service, owner, form.value("subject_id"))
+    audios = form.files_named("audio")
+    if single and len(audios) != 1:
+        raise ApiError(422, "bad_option", f"send exactly one 'audio' file (got {len(audios)}); "
+                                          "POST /v1/batches takes many")
+    if not audios:
+        raise ApiError(422, "bad_option", "send one or more 'audio' files")
+    return subject, ready, audios, _dub_options(service, form), validate.parse_webhook_url(form.value("webhook_url"))
 
 
 def _dub_options(service: Service, form: Form) -> dict[str, Any]:
@@ -405,9 +422,7 @@ def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, An
 
 def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
     """The owner's batch with its jobs as the API shows it; 404 if not the owner's."""
-    row = service.store.get_batch(owner, batch_id)
-    if row is None:
-        raise not_found("batch", batch_id)
+    row = _found(service.store.get_batch(owner, batch_id), "batch", batch_id)
     return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time()).model_dump(mode="json")
 
 
@@ -499,13 +514,7 @@ def _router() -> APIRouter:
     async def create_job(request: Request, service: ServiceDep, owner: OwnerDep,
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
-            subject, ready = _ready_subject(service, owner, form.value("subject_id"))
-            audios = form.files_named("audio")
-            if len(audios) != 1:
-                raise ApiError(422, "bad_option", f"send exactly one 'audio' file (got {len(audios)}); "
-                                                  "POST /v1/batches takes many")
-            options = _dub_options(service, form)
-            webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
+            subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=True)
             job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
                            webhook_url=webhook_url, runnable=ready)
             creation = Creation(service.settings.data_dir, job["id"], [job])
@@ -525,13 +534,8 @@ def _router() -> APIRouter:
     async def create_batch(request: Request, service: ServiceDep, owner: OwnerDep,
                            idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
-            subject, ready = _ready_subject(service, owner, form.value("subject_id"))
-            audios = form.files_named("audio")
-            if not audios:
-                raise ApiError(422, "bad_option", "send one or more 'audio' files")
+            subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=False)
             transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
-            options = _dub_options(service, form)
-            webhook_url = validate.parse_webhook_url(form.value("webhook_url"))
             background = _background(service, form)
             now = time.time()
             batch_id = new_id("bat")

@@ -321,6 +321,14 @@ def _transcript_text(transcript: Transcript) -> str:
     return transcript
 
 
+def _transcript_texts(transcripts: Sequence[Transcript], files: Sequence[PathLike], what: str) -> list[str]:
+    """One transcript text per file, in order ('' where a file has none); the counts must match,
+    or transcripts would be paired with the wrong files."""
+    if len(transcripts) != len(files):
+        raise ClientError(f"{len(transcripts)} transcripts for {len(files)} {what}; give one per file, in order")
+    return [_transcript_text(t) for t in transcripts]
+
+
 def _option_fields(options: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, PathLike]]]:
     """Dub options as form fields; ``background`` is a file, ``debug`` a list of names."""
     fields: dict[str, Any] = {}
@@ -390,9 +398,7 @@ class Subjects(_Resource):
         and start its analysis."""
         data: dict[str, Any] = {"name": name or "", "webhook_url": webhook_url or ""}
         if transcripts is not None:
-            if len(transcripts) != len(videos):
-                raise ClientError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video")
-            data["transcript"] = [_transcript_text(t) for t in transcripts]
+            data["transcript"] = _transcript_texts(transcripts, videos, "videos")
         response = self._client.request("POST", "/v1/subjects", data=data, upload=[("video", v) for v in videos],
                                         headers=_idempotency(idempotency_key))
         return Subject.from_json(response.json())
@@ -481,9 +487,7 @@ class Batches(_Resource):
         fields, upload = _option_fields(options)
         data: dict[str, Any] = {"subject_id": subject_id, **fields}
         if transcripts is not None:
-            if len(transcripts) != len(audios):
-                raise ClientError(f"{len(transcripts)} transcripts for {len(audios)} audio files; give one per file")
-            data["transcript"] = [_transcript_text(t) for t in transcripts]
+            data["transcript"] = _transcript_texts(transcripts, audios, "audio files")
         response = self._client.request("POST", "/v1/batches", data=data,
                                         upload=[*(("audio", a) for a in audios), *upload],
                                         headers=_idempotency(idempotency_key))

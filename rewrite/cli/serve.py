@@ -12,10 +12,14 @@ import signal
 import socket
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from rewrite.cli.common import CliContext, number_in
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
+
+if TYPE_CHECKING:
+    from app.settings import Settings
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -50,10 +54,19 @@ def add_data_dir(parser: argparse.ArgumentParser) -> None:
                              "default ~/.local/share/video-rewrite)")
 
 
-def apply_data_dir(args: argparse.Namespace) -> None:
-    """Flags become environment variables, so worker processes and the app see the same settings."""
+def service_settings(args: argparse.Namespace) -> Settings:
+    """The service settings once ``--data-dir`` is applied, with a writable data dir.
+
+    The flag becomes ``REWRITE_DATA_DIR``, so that worker processes and the app read the same
+    settings as this process.
+    """
+    from app.settings import Settings
+
     if args.data_dir is not None:
         os.environ["REWRITE_DATA_DIR"] = str(writable_dir(args.data_dir, what="--data-dir").resolve())
+    settings = Settings()
+    writable_dir(settings.data_dir, what="data dir (REWRITE_DATA_DIR)")
+    return settings
 
 
 def _loopback(host: str) -> bool:
@@ -69,18 +82,15 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     import uvicorn
 
     from app.api import create_app
-    from app.settings import Settings
     from app.supervisor import Supervisor
 
     if args.workers < 0:
         raise UserError(f"--workers {args.workers}: give 0 or more worker processes")
-    apply_data_dir(args)
     if args.open:
         os.environ["REWRITE_OPEN"] = "1"
     if args.keys_file is not None:
         os.environ["REWRITE_API_KEYS_FILE"] = str(args.keys_file.resolve())
-    settings = Settings()
-    writable_dir(settings.data_dir, what="data dir (REWRITE_DATA_DIR)")
+    settings = service_settings(args)
     if settings.open and not _loopback(args.host):
         raise UserError(f"--open serves without authentication, so it only listens on a loopback address, not "
                         f"{args.host}; drop --host or configure API keys (REWRITE_API_KEYS)")

@@ -9,9 +9,8 @@ import signal
 import threading
 
 from rewrite.cli.common import CliContext
-from rewrite.cli.serve import add_data_dir, apply_data_dir
+from rewrite.cli.serve import add_data_dir, service_settings
 from rewrite.errors import UserError
-from rewrite.outputs import writable_dir
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -31,10 +30,7 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
     """Run worker processes until SIGINT/SIGTERM (a running job goes back to the queue)."""
     if args.processes < 1:
         raise UserError(f"--processes {args.processes}: give 1 or more")
-    apply_data_dir(args)
-    from app.settings import Settings
-
-    writable_dir(Settings().data_dir, what="data dir (REWRITE_DATA_DIR)")
+    service_settings(args)
     if args.processes == 1:
         from app.worker import main
 
