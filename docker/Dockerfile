@@ -6,11 +6,17 @@ FROM python:3.11-slim AS build
 ENV PIP_NO_CACHE_DIR=1 PIP_DISABLE_PIP_VERSION_CHECK=1
 RUN python -m venv /opt/venv
 WORKDIR /src
-# Dependencies first (cached while only the code changes), then the package itself.
-COPY pyproject.toml README.md ./
+# The dependencies pyproject.toml declares first, in their own layer (kept while only the code
+# changes), then the package itself without them. Nothing is downloaded at run time: the models
+# are in the repository (models/, copied below).
+COPY pyproject.toml ./
+RUN python -c "import tomllib; print('\n'.join(tomllib.load(open('pyproject.toml', 'rb'))['project']['dependencies']))" \
+        > requirements.txt \
+    && /opt/venv/bin/pip install -r requirements.txt
+COPY README.md ./
 COPY rewrite ./rewrite
 COPY app ./app
-RUN /opt/venv/bin/pip install .
+RUN /opt/venv/bin/pip install --no-deps . && /opt/venv/bin/pip check
 
 FROM python:3.11-slim
 LABEL org.opencontainers.image.title="video-rewrite" \
@@ -26,7 +32,13 @@ ENV PATH=/opt/venv/bin:$PATH \
     OMP_NUM_THREADS=1 \
     OPENBLAS_NUM_THREADS=1 \
     REWRITE_MODELS_DIR=/opt/video-rewrite/models \
-    REWRITE_DATA_DIR=/data
+    REWRITE_DATA_DIR=/data \
+    NUMBA_CACHE_DIR=/opt/video-rewrite/numba-cache
+# Compile the aligner's numba kernels into the image: otherwise every new container compiles them
+# in its workers' warm-up (20-56 s measured on 2 busy cores; loading them takes ~2.6 s). numba
+# uses a cache directory only if it may write there, hence the chown.
+RUN python -c "from rewrite.pipeline import warm_up; warm_up()" \
+    && chown -R rewrite:rewrite /opt/video-rewrite/numba-cache
 USER rewrite
 WORKDIR /data
 VOLUME ["/data"]
