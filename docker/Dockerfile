@@ -35,8 +35,8 @@ ENV PATH=/opt/venv/bin:$PATH \
     REWRITE_DATA_DIR=/data \
     NUMBA_CACHE_DIR=/opt/video-rewrite/numba-cache
 # Compile the aligner's numba kernels into the image: otherwise every new container compiles them
-# in its workers' warm-up (20-56 s measured on 2 busy cores; loading them takes ~2.6 s). numba
-# uses a cache directory only if it may write there, hence the chown.
+# in its workers' warm-up (20-56 s measured on 2 busy cores; with them compiled, the warm-up's
+# alignment takes ~2.6 s). numba uses a cache directory only if it may write there: the chown.
 RUN python -c "from rewrite.pipeline import warm_up; warm_up()" \
     && chown -R rewrite:rewrite /opt/video-rewrite/numba-cache
 USER rewrite
