@@ -62,6 +62,13 @@ def decoded(path) -> np.ndarray:
         return np.stack(list(reader))
 
 
+def region_changes(reference, other, regions) -> np.ndarray:
+    """``float[frames, regions]``: mean absolute difference of each region, frame by frame (streamed:
+    the 1920-pixel case would need gigabytes as whole int arrays)."""
+    with VideoReader(reference) as a, VideoReader(other) as b:
+        return np.array([[np.abs(x[r].astype(np.int16) - y[r]).mean() for r in regions] for x, y in zip(a, b)])
+
+
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
     mse = float(np.mean((a.astype(np.float64) - b) ** 2))
     return 10 * np.log10(255.0 ** 2 / max(mse, 1e-9))
@@ -151,13 +158,16 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     assert (info.width, info.height) == (source.width, source.height)
     assert info.fps == pytest.approx(fps)
     assert abs(info.frame_count / fps - 0.6) <= 1 / fps
-    # the mouth region changed, the eyes did not (beyond re-encoding)
-    result = decoded(out)
-    frame = len(result) // 2   # one frame in int: all of them would be 3.4 GB at 1920 pixels
-    before, after = decoded(background)[frame].astype(int), result[frame].astype(int)
+    # the mouth region changed, the eyes did not, beyond what re-encoding alone changes (at 224
+    # pixels that is 2-3 grey levels a pixel, as much as a closed mouth pasted over a closed one)
+    reencoded = tmp_path / f"reencoded{width}.mp4"
+    with VideoReader(background) as reader, VideoWriter(reencoded, fps, reader.width, reader.height) as writer:
+        for frame in reader:
+            writer.write(frame)
     h, w = source.height, source.width
     eyes = (slice(int(0.3 * h), int(0.42 * h)), slice(int(0.3 * w), int(0.7 * w)))
     mouth = (slice(int(0.68 * h), int(0.8 * h)), slice(int(0.4 * w), int(0.6 * w)))
-    eyes_change = np.abs(before[eyes] - after[eyes]).mean()
-    mouth_change = np.abs(before[mouth] - after[mouth]).mean()
-    assert eyes_change < 2.5 and mouth_change > eyes_change + 2
+    rendered = region_changes(background, out, [eyes, mouth])
+    noise = region_changes(background, reencoded, [eyes, mouth])[: len(rendered)]
+    eyes_excess, mouth_excess = np.median(rendered - noise, axis=0)
+    assert abs(eyes_excess) < 0.5 and mouth_excess > 1.5
