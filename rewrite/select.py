@@ -61,7 +61,8 @@ DEFAULT_CANDIDATES = 64
 """Clips kept per position before the DP (plus at most as many natural successors)."""
 
 CONSENSUS_CLIPS = 32
-"""The best-fitting candidates (by ``D_p + beta * D_t``) whose mean lip track is the consensus."""
+"""The best-fitting candidates (by ``D_p + beta * D_t``) whose mean lip track is the consensus
+(8 to 32 reconstruct alike on the validation clips, 64 a little worse: docs/selection.md)."""
 
 
 @dataclass(frozen=True)
@@ -306,7 +307,7 @@ class _CandidateFinder:
         return clips, np.repeat(d_p, sizes) + self.beta * stretch(self.seconds[clips], duration)
 
 
-def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int) -> _Targets:
+def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int, consensus: int) -> _Targets:
     if not segmentation.phones and segmentation.duration <= 0:
         raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
     timeline = phone_timeline(segmentation)
@@ -315,21 +316,24 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     finder = _CandidateFinder(subject, candidates, beta)
     best = [finder.best(target[t], durations[t]) for t in range(len(target))]
     centre = _scaled_lips(subject)[:, 1]
-    consensus = np.stack([centre[clips[:CONSENSUS_CLIPS]].mean(axis=0) for clips in best]).astype(np.float32)
-    return _Targets(timeline, target, durations, best, consensus)
+    if consensus < 1:
+        raise ValueError(f"consensus must count at least one clip, not {consensus}")
+    means = np.stack([centre[clips[:consensus]].mean(axis=0) for clips in best]).astype(np.float32)
+    return _Targets(timeline, target, durations, best, means)
 
 
 # ------------------------------------------------------------------------------------ selection
 
 def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
-             beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA,
-             candidates: int = DEFAULT_CANDIDATES) -> Selection:
+             beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
+             consensus: int = CONSENSUS_CLIPS) -> Selection:
     """The :class:`Selection` of a given clip sequence: its distances and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
-    the sequence of least cost.
+    the sequence of least cost (the keywords are :func:`select`'s).
     """
-    return _scored(subject, _targets(subject, segmentation, beta, candidates), clips, alpha, beta, gamma)
+    targets = _targets(subject, segmentation, beta, candidates, consensus)
+    return _scored(subject, targets, clips, alpha, beta, gamma)
 
 
 def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float, beta: float,
@@ -354,8 +358,8 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
 
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
-           beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA,
-           candidates: int = DEFAULT_CANDIDATES) -> Selection:
+           beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
+           consensus: int = CONSENSUS_CLIPS) -> Selection:
     """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
     Parameters
@@ -372,6 +376,9 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         paper's cost).
     candidates
         Clips kept per position (the pruning that keeps the search linear).
+    consensus
+        The best-fitting candidates whose mean is a position's consensus (at most ``candidates``
+        count).
 
     Raises
     ------
@@ -382,7 +389,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
-    targets = _targets(subject, segmentation, beta, candidates)
+    targets = _targets(subject, segmentation, beta, candidates, consensus)
     table = subject.clips
     lips = _scaled_lips(subject)
     overlap = _overlap_weights(targets.durations)

@@ -104,13 +104,14 @@ def test_candidates_are_the_usable_clips_of_least_per_clip_cost(subject, held_ou
         assert np.array_equal(finder.best(targets[t], durations[t]), expected), t
 
 
-def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fitting_clips(subject, held_out):
-    chosen = select(subject, held_out)
+@pytest.mark.parametrize("clips", [CONSENSUS_CLIPS, 8])
+def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fitting_clips(subject, held_out, clips):
+    chosen = select(subject, held_out, consensus=clips)
     timeline = phone_timeline(held_out)
     durations = np.diff(timeline.bounds)
     centre = subject.clips.lip[:, 1] / subject.lip_scale  # the centre phone's lip samples, lip-scale units
     for t in range(len(chosen)):
-        consensus = centre[per_clip_ranking(subject, chosen.contexts[t], durations[t])[:CONSENSUS_CLIPS]].mean(axis=0)
+        consensus = centre[per_clip_ranking(subject, chosen.contexts[t], durations[t])[:clips]].mean(axis=0)
         expected = np.sqrt(np.mean(np.sum((centre[chosen.clips[t]] - consensus) ** 2, axis=1)))
         assert chosen.d_c[t] == pytest.approx(expected, rel=1e-4, abs=1e-6), t
     assert chosen.d_c.max() > 0.1  # the chosen renditions are not all the typical one
@@ -147,6 +148,8 @@ def test_bad_arguments(subject):
         select(subject, Segmentation([], [], 0.0))
     with pytest.raises(ValueError, match="alpha"):
         select(subject, Segmentation([], [Interval("sil", 0, 1)], 1.0), alpha=1.5)
+    with pytest.raises(ValueError, match="consensus"):
+        select(subject, Segmentation([], [Interval("sil", 0, 1)], 1.0), consensus=0)
 
 
 def test_silence_only_audio_selects_a_resting_mouth(subject):
