@@ -1,38 +1,66 @@
 """Reconstruction benchmark: does the selected and time-aligned mouth move like the real one?
 
-A subject is built from the GRID s1 training clips (``bench/grid_split.py``) minus a validation
-set. Each held-out clip is then dubbed with its *own* real audio and transcript onto that subject
-(which never saw the clip), and the synthesized lip track is compared with the clip's real one:
+A subject is built from the GRID s1 training clips (``bench/grid_split.py``) minus 40 validation
+clips. Each held-out test clip is then dubbed with its *own* real audio and transcript onto that
+subject (which never saw the clip), and the synthesized lip track is compared with the clip's real
+one, on the frames where the real clip has a face:
 
-- ``r``: Pearson correlation of the inner lip height over the clip's frames;
+- ``r``: Pearson correlation of the inner lip height over the clip;
 - ``lip err``: mean Euclidean error of the 4-element lip vector (inter-ocular distances);
 - ``mouth lm``: mean distance of the 40 mouth landmarks in reference space, divided by the
-  reference inter-ocular distance.
+  reference inter-ocular distance;
+- ``xfade``: cross-fade mismatch, the mean absolute difference (grey levels) between the two
+  mouth images a cross-fade blends, weighted by the blend weight and averaged over all output
+  frames: how much of a double mouth the video shows where one clip fades into the next (what
+  D_s is there to prevent; the lip metrics cannot see it, since a blend of two lip shapes is
+  itself a plausible lip shape).
 
-Methods, in the same run on the same clips:
+Methods, in the same run on the same clips (docs/selection.md explains the terms):
 
 - ``background``: the unchanged background footage the compositor would pick (no lip sync);
 - ``random``: a random usable clip per target phone, with the same time alignment;
-- ``D_p only``: the selection with ``alpha = 1`` (phoneme context and stretch, no lip-shape term);
-- ``full, paper cost``: the selection with the default alpha and the paper's two terms only
-  (``beta = 0``: no stretch term);
-- ``full``: the shipped selection (``rewrite.select.DEFAULT_ALPHA`` and ``DEFAULT_BETA``).
+- ``D_p only``: ``alpha = 1``, ``beta = gamma = 0``: the phoneme context alone;
+- ``paper cost``: ``alpha * D_p + (1 - alpha) * D_s`` (``beta = gamma = 0``) at its own
+  validation-best alpha;
+- ``full - D_c``: the previous release (``alpha 0.95``, ``beta 0.2``, no consensus term);
+- ``full - D_s``: the shipped per-clip cost alone (``alpha = 1``): no lip-shape continuity;
+- ``full``: the shipped selection (``DEFAULT_ALPHA``, ``DEFAULT_BETA``, ``DEFAULT_GAMMA``).
 
-The alpha curve is measured on the validation clips (training clips left out of the subject), not
-on the test clips. The first ``--render-clips`` test clips are also rendered through
-``rewrite.composite.render`` and the output videos tracked again with ``rewrite.face.track_video``
-(the same tracker), so the table has figures for what users see, too.
+Each mean comes with a 95 % bootstrap interval over clips, and ``full`` is compared with every
+other method clip by clip (mean paired difference with its 95 % bootstrap interval, and the share
+of clips where ``full`` is better).
 
-Speed: the subject build's wall time (extrapolated to 45 minutes of footage), loading the subject,
-and selection + time alignment of concatenated held-out segmentations of 30, 60 and 120 s.
+Validation (everything chosen here is chosen on it, never on the test clips): the 40 validation
+clips plus ``--loo-clips`` training clips of the subject, each dubbed with the clips of its *own*
+video left out of the subject. The alpha curve on it (``--alphas``, at ``DEFAULT_GAMMA``) chooses
+``DEFAULT_ALPHA`` by the one-standard-error rule: the smallest alpha (the most weight on
+lip-shape continuity) whose mean validation r lies within one standard error (paired, over
+validation clips) of the best alpha's. The gamma curve (``--gammas``, at ``DEFAULT_ALPHA``)
+chooses ``DEFAULT_GAMMA`` by the same rule: the smallest gamma (the cost closest to the paper's)
+within one standard error of the best. The defaults are right when each curve chooses the other's
+default (a fixed point, checked by the printout). ``--consensus`` compares numbers of clips in the
+consensus (``CONSENSUS_CLIPS``; no direction is simpler there, so the best mean counts). The test
+clips' curves are shown for comparison only.
 
-    .venv/bin/python bench/reconstruct.py [--subject-clips N] [--test-clips N] [--render-clips N]
-        [--workers 2] [--rebuild] [--work out/bench/reconstruct] [--plots docs/img]
+The first ``--render-clips`` test clips are also rendered through ``rewrite.composite.render`` and
+the output videos tracked again with ``rewrite.face.track_video`` (the same tracker), so the table
+has figures for what users see, too.
+
+Speed: the subject build's wall time (or ``--time-build MINUTES`` for a timed throw-away build),
+loading the subject, selection + time alignment of concatenated held-out segmentations of 30, 60
+and 120 s, and dub start-up (everything before the first frame is composited: the subject's face
+tracks for the mouths and the background choice) from the subject's frame table against reading
+every video's track file as before format version 2, side by side.
+
+    OMP_NUM_THREADS=1 .venv/bin/python bench/reconstruct.py [--test-clips N] [--loo-clips 200]
+        [--render-clips 6] [--alphas ...] [--gammas ...] [--consensus ...] [--workers 2] [--rebuild]
+        [--work out/bench/reconstruct] [--plots docs/img]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import os
 import sys
@@ -47,19 +75,21 @@ from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.segmentation import Interval, Segmentation, read  # noqa: E402
 from rewrite.composite import render  # noqa: E402
-from rewrite.errors import UserError  # noqa: E402
-from rewrite.composite.render import choose_background, subject_footage  # noqa: E402
+from rewrite.composite.render import choose_background, subject_footage, subject_library  # noqa: E402
+from rewrite.errors import Canceled, SubjectError, UserError  # noqa: E402
 from rewrite.face import FaceTrack, track_video  # noqa: E402
 from rewrite.face.lips import MOUTH_POINTS  # noqa: E402
 from rewrite.face.reference import REFERENCE_IOD  # noqa: E402
-from rewrite.select import DEFAULT_ALPHA, evaluate, select  # noqa: E402
+from rewrite.select import CONSENSUS_CLIPS, DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA, evaluate, select  # noqa: E402
 from rewrite.subject import Subject, build, reindex  # noqa: E402
 from rewrite.subject.clips import phone_timeline  # noqa: E402
-from rewrite.timing import plan  # noqa: E402
+from rewrite.timing import MouthPlan, plan  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-METHODS = ("background", "random", "D_p only", "full, paper cost", "full")
 INNER = 2  # index of the inner lip height in the lip vector
+METRICS = ("r", "lip_err", "mouth_lm", "xfade")
+BETTER = {"r": 1, "lip_err": -1, "mouth_lm": -1, "xfade": -1}  # sign of "better"
+PREVIOUS_RELEASE = {"alpha": 0.95, "beta": 0.2, "gamma": 0.0}
 
 
 # ------------------------------------------------------------------------------------ data
@@ -86,7 +116,8 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegm
     """The benchmark subject, built (timed) unless a build of the same clips is cached in ``work``.
 
     ``resegment`` re-segments a cached subject's footage with the current acoustic models
-    (``rewrite.subject.reindex``) and forgets the cached target segmentations.
+    (``rewrite.subject.reindex``) and forgets the cached target segmentations. A cached subject of
+    an older format version is re-indexed (no tracking).
     """
     directory, stats_path = work / "subject", work / "build.json"
     if not rebuild and stats_path.is_file() and (directory / "subject.json").is_file():
@@ -97,7 +128,11 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegm
                 reindex(directory, resegment=True, workers=workers)
                 for path in (work / "targets").glob("*.json"):
                     path.unlink()
-            return Subject.load(directory), stats
+            try:
+                return Subject.load(directory), stats
+            except SubjectError as error:
+                print(f"re-indexing the cached subject ({error})", flush=True)
+                return reindex(directory, workers=workers), stats
     if directory.exists():
         import shutil
         shutil.rmtree(directory)
@@ -142,9 +177,19 @@ def timed_build(minutes: float, workers: int) -> dict:
             "load_average": [load, os.getloadavg()[0]]}
 
 
-def target(work: Path, clip: str) -> tuple[Segmentation, FaceTrack] | None:
-    """The clip's segmentation (from its audio and transcript) and its real face track, cached;
-    None when the audio stage refuses the clip (it is then left out of the benchmark, and said so)."""
+@dataclasses.dataclass(frozen=True)
+class Target:
+    """A clip to reconstruct: its segmentation, its real face track and the subject to dub it from."""
+
+    name: str
+    segmentation: Segmentation
+    real: FaceTrack
+    subject: Subject
+
+
+def held_out_target(work: Path, clip: str, subject: Subject) -> Target | None:
+    """A clip outside the subject: its segmentation (from its audio and transcript) and its real face
+    track, cached; None when the audio stage refuses the clip (it is then left out, and said so)."""
     seg_path, track_path = work / "targets" / f"{clip}.json", work / "real" / f"{clip}.npz"
     seg_path.parent.mkdir(parents=True, exist_ok=True)
     track_path.parent.mkdir(parents=True, exist_ok=True)
@@ -156,61 +201,101 @@ def target(work: Path, clip: str) -> tuple[Segmentation, FaceTrack] | None:
             return None
     if not track_path.is_file():
         track_video(video(clip)).save(track_path)
-    return read(seg_path), FaceTrack.load(track_path)
+    return Target(clip, read(seg_path), FaceTrack.load(track_path), subject)
+
+
+def without_video(subject: Subject, v: int) -> Subject:
+    """The subject with video ``v``'s clips made unusable: a training clip becomes a clip it never saw."""
+    clips = subject.clips
+    return dataclasses.replace(subject, clips=dataclasses.replace(clips, usable=clips.usable & (clips.video != v)))
+
+
+def leave_one_out_targets(subject: Subject, n: int, seed: int = 1) -> list[Target]:
+    """``n`` training clips of the subject, each to be dubbed from the subject without its own video."""
+    chosen = np.random.default_rng(seed).choice(len(subject.videos), size=min(n, len(subject.videos)), replace=False)
+    return [Target(subject.videos[v].id, subject.segmentation(int(v)), subject.track(int(v)), without_video(subject, int(v)))
+            for v in chosen]
 
 
 # ------------------------------------------------------------------------------------ geometry
 
-def reference_mouth(track: FaceTrack) -> np.ndarray:
-    """``float32[N, 40, 2]`` mouth landmarks of every frame in reference pixels (via M)."""
-    points = track.landmarks[:, MOUTH_POINTS].astype(np.float64)
+def reference_mouth(landmarks: np.ndarray, to_reference: np.ndarray) -> np.ndarray:
+    """``float32[N, 40, 2]`` mouth landmarks of every frame in reference pixels (via M), from a face
+    track's ``landmarks[N, 468, 2]`` and ``to_reference[N, 3, 3]``."""
+    points = np.asarray(landmarks[:, MOUTH_POINTS], dtype=np.float64)
     homogeneous = np.concatenate([points, np.ones((*points.shape[:2], 1))], axis=2)
-    mapped = np.einsum("nij,npj->npi", track.to_reference.astype(np.float64), homogeneous)
+    mapped = np.einsum("nij,npj->npi", np.asarray(to_reference, dtype=np.float64), homogeneous)
     return (mapped[..., :2] / np.where(np.abs(mapped[..., 2:]) > 1e-9, mapped[..., 2:], 1)).astype(np.float32)
 
 
-def metrics(lip: np.ndarray, mouth: np.ndarray, real: FaceTrack, real_mouth: np.ndarray) -> dict:
+def metrics(lip: np.ndarray, mouth: np.ndarray, real: FaceTrack) -> dict:
     """Correlation of inner lip height, lip-vector error and mouth-landmark error on the real clip's
     frames that have a face."""
     n = min(len(lip), len(real.lip))
     ok = real.present[:n]
     a, b = lip[:n][ok], real.lip[:n][ok]
     r = float(np.corrcoef(a[:, INNER], b[:, INNER])[0, 1]) if a[:, INNER].std() > 0 and b[:, INNER].std() > 0 else 0.0
+    real_mouth = reference_mouth(real.landmarks[:n], real.to_reference[:n])[ok]
     return {"r": r, "lip_err": float(np.linalg.norm(a - b, axis=1).mean()),
-            "mouth_lm": float(np.linalg.norm(mouth[:n][ok] - real_mouth[:n][ok], axis=2).mean() / REFERENCE_IOD)}
+            "mouth_lm": float(np.linalg.norm(mouth[:n][ok] - real_mouth, axis=2).mean() / REFERENCE_IOD)}
+
+
+def crossfade_mismatch(subject: Subject, mouth_plan: MouthPlan) -> float:
+    """Mean over output frames of the neighbour's blend weight times the mean absolute difference
+    (grey levels) of the two clips' mouth images it is blended with, each image less its mean
+    colour (the compositor matches colour; what it cannot hide is two mouth shapes at once)."""
+    weights = mouth_plan.weights.astype(np.float64)
+    own, near = weights[:, :2].sum(axis=1), weights[:, 2:].sum(axis=1)
+    rows = np.flatnonzero(near > 0)
+    if len(rows) == 0:
+        return 0.0
+    images = subject.mouth_images(mouth_plan.sources[rows]).astype(np.float32)  # (n, 4, H, W, 3)
+    w = (weights[rows] / np.where(np.arange(4) < 2, own[rows, None], near[rows, None])).astype(np.float32)
+    centre = np.einsum("nk,nkhwc->nhwc", w[:, :2], images[:, :2])
+    neighbour = np.einsum("nk,nkhwc->nhwc", w[:, 2:], images[:, 2:])
+    difference = (centre - centre.mean(axis=(1, 2), keepdims=True)) - (neighbour - neighbour.mean(axis=(1, 2), keepdims=True))
+    return float((near[rows] * np.abs(difference).mean(axis=(1, 2, 3))).sum() / len(weights))
 
 
 # ------------------------------------------------------------------------------------ methods
 
 class Bench:
-    def __init__(self, subject: Subject, seed: int = 0):
+    def __init__(self, subject: Subject, paper_alpha: float, seed: int = 0):
         self.subject = subject
-        self.tracks = [subject.track(v) for v in range(len(subject.videos))]
-        self.mouth = np.concatenate([reference_mouth(t) for t in self.tracks])
-        self.footage = subject_footage(subject, self.tracks)
-        self.pool = np.flatnonzero(subject.clips.usable)
+        self.mouth = reference_mouth(subject.landmarks, subject.frames.to_reference)
+        self.footage = subject_footage(subject, [subject.track(v) for v in range(len(subject.videos))])
         self.rng = np.random.default_rng(seed)
-        self.fps = self.tracks[0].fps
+        self.fps = subject.videos[0].fps
+        self.methods: dict[str, dict | None] = {
+            "background": None, "random": None,
+            "D_p only": {"alpha": 1.0, "beta": 0.0, "gamma": 0.0},
+            "paper cost": {"alpha": paper_alpha, "beta": 0.0, "gamma": 0.0},
+            "full - D_c": dict(PREVIOUS_RELEASE),
+            "full - D_s": {"alpha": 1.0},
+            "full": {},
+        }
 
-    def selection(self, method: str, seg: Segmentation, alpha: float):
+    def selection(self, method: str, target: Target, **weights):
         if method == "random":
-            n = len(phone_timeline(seg))
-            return evaluate(self.subject, seg, self.rng.choice(self.pool, n), alpha=alpha)
-        if method == "full, paper cost":
-            return select(self.subject, seg, alpha=alpha, beta=0.0)
-        return select(self.subject, seg, alpha=1.0 if method == "D_p only" else alpha)
+            pool = np.flatnonzero(target.subject.clips.usable)
+            return evaluate(target.subject, target.segmentation, self.rng.choice(pool, len(phone_timeline(target.segmentation))))
+        return select(target.subject, target.segmentation, **(self.methods.get(method) or {}) | weights)
 
-    def synthesize(self, method: str, seg: Segmentation, n_frames: int, alpha: float):
-        """(lip, mouth landmarks, plan or None, selection or None) of one method."""
+    def synthesize(self, method: str, target: Target, **weights) -> tuple[np.ndarray, np.ndarray, MouthPlan | None]:
+        """(lip track, mouth landmarks, plan or None) of one method."""
         if method == "background":
-            chosen = choose_background(self.footage, n_frames, self.fps)
+            chosen = choose_background(self.footage, len(target.real.lip), self.fps)
             v = next(i for i, f in enumerate(self.footage) if f is chosen.footage)
             frames = self.subject.videos[v].offset + chosen.frames
-            return self.subject.frames.lip[frames], self.mouth[frames], None, None
-        chosen = self.selection(method, seg, alpha)
-        mouth_plan = plan(self.subject, chosen, seg, self.fps)
+            return self.subject.frames.lip[frames], self.mouth[frames], None
+        mouth_plan = plan(target.subject, self.selection(method, target, **weights), target.segmentation, self.fps)
         mouth = np.einsum("nk,nkpd->npd", mouth_plan.weights, self.mouth[mouth_plan.sources])
-        return mouth_plan.lip, mouth, mouth_plan, chosen
+        return mouth_plan.lip, mouth, mouth_plan
+
+    def score(self, method: str, target: Target, **weights) -> dict:
+        lip, mouth, mouth_plan = self.synthesize(method, target, **weights)
+        xfade = crossfade_mismatch(target.subject, mouth_plan) if mouth_plan is not None else 0.0
+        return metrics(lip, mouth, target.real) | {"xfade": xfade}
 
 
 def concatenated(segs: list[Segmentation], seconds: float) -> Segmentation:
@@ -226,15 +311,69 @@ def concatenated(segs: list[Segmentation], seconds: float) -> Segmentation:
     return Segmentation(words, phones, t)
 
 
+# ------------------------------------------------------------------------------------ statistics
+
+def bootstrap_mean(values: np.ndarray, resamples: int = 2000, seed: int = 0) -> tuple[float, float, float]:
+    """Mean and its 95 % bootstrap interval over clips."""
+    values = np.asarray(values, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    means = values[rng.integers(0, len(values), (resamples, len(values)))].mean(axis=1)
+    return float(values.mean()), float(np.percentile(means, 2.5)), float(np.percentile(means, 97.5))
+
+
+def paired(full: np.ndarray, other: np.ndarray, better: int) -> dict:
+    """``full - other`` clip by clip: mean, 95 % bootstrap interval, share of clips where full is better."""
+    diff = np.asarray(full, dtype=np.float64) - np.asarray(other, dtype=np.float64)
+    mean, low, high = bootstrap_mean(diff)
+    return {"mean": mean, "low": low, "high": high, "win": float(np.mean(better * diff > 0)),
+            "ties": float(np.mean(diff == 0))}
+
+
+def one_se_choice(values: list[float], per_clip: np.ndarray) -> tuple[float, float, np.ndarray]:
+    """The one-standard-error rule on ``per_clip[value, clip]`` validation r: the best value, the
+    chosen one (the smallest within one paired standard error of the best: for alpha the most
+    weight on D_s, which the lip metrics cannot see; for gamma the cost closest to the paper's)
+    and each value's standard error against the best."""
+    means = per_clip.mean(axis=1)
+    best = int(np.argmax(means))
+    diff = per_clip - per_clip[best]
+    se = diff.std(axis=1, ddof=1) / np.sqrt(per_clip.shape[1])
+    within = [i for i in range(len(values)) if means[i] >= means[best] - se[i]]
+    return values[best], min(values[i] for i in within), se
+
+
 # ------------------------------------------------------------------------------------ report
 
-def table(rows: dict[str, list[dict]], keys=("r", "lip_err", "mouth_lm")) -> str:
-    out = ["| method | clips | inner-lip r (mean) | lip-vector error | mouth-landmark error |", "| --- | --- | --- | --- | --- |"]
+def table(rows: dict[str, list[dict]], keys=METRICS) -> str:
+    names = {"r": "inner-lip r", "lip_err": "lip-vector error", "mouth_lm": "mouth-landmark error",
+             "xfade": "cross-fade mismatch"}
+    out = ["| method | clips | " + " | ".join(names[k] for k in keys) + " |", "| --- | ---: |" + " ---: |" * len(keys)]
+    digits = {"r": 3, "lip_err": 4, "mouth_lm": 4, "xfade": 2}
     for method, items in rows.items():
         if not items:
             continue
-        means = [np.mean([m[k] for m in items]) for k in keys]
-        out.append(f"| {method} | {len(items)} | {means[0]:.3f} | {means[1]:.4f} | {means[2]:.4f} |")
+        cells = []
+        for k in keys:
+            mean, low, high = bootstrap_mean([m[k] for m in items])
+            d = digits[k]
+            cells.append(f"{mean:.{d}f} [{low:.{d}f}, {high:.{d}f}]")
+        out.append(f"| {method} | {len(items)} | " + " | ".join(cells) + " |")
+    return "\n".join(out)
+
+
+def paired_table(rows: dict[str, list[dict]], keys=METRICS) -> str:
+    out = ["| full against | " + " | ".join(f"{k}: diff [95 %], full better" for k in keys) + " |",
+           "| --- |" + " ---: |" * len(keys)]
+    digits = {"r": 4, "lip_err": 5, "mouth_lm": 5, "xfade": 3}
+    for method, items in rows.items():
+        if method == "full" or not items:
+            continue
+        cells = []
+        for k in keys:
+            p = paired([m[k] for m in rows["full"]], [m[k] for m in items], BETTER[k])
+            d = digits[k]
+            cells.append(f"{p['mean']:+.{d}f} [{p['low']:+.{d}f}, {p['high']:+.{d}f}], {100 * p['win']:.0f} %")
+        out.append(f"| {method} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
@@ -247,7 +386,7 @@ def plot_lips(path: Path, examples: list[tuple[str, np.ndarray, dict[str, np.nda
     for ax, (clip, real, synth, fps) in zip(np.atleast_1d(axes), examples):
         t = np.arange(len(real)) / fps
         ax.plot(t, real, color="black", lw=2, label="real")
-        for method, style in (("full", "-"), ("D_p only", "--"), ("random", ":")):
+        for method, style in (("full", "-"), ("full - D_s", "--"), ("D_p only", ":")):
             n = min(len(real), len(synth[method]))
             r = np.corrcoef(real[:n], synth[method][:n])[0, 1]
             ax.plot(t[:n], synth[method][:n], style, lw=1.4, label=f"{method} (r={r:.2f})")
@@ -260,39 +399,142 @@ def plot_lips(path: Path, examples: list[tuple[str, np.ndarray, dict[str, np.nda
     plt.close(fig)
 
 
-def plot_alpha(path: Path, alphas: list[float], validation: list[float], test: list[float], chosen: float) -> None:
+def plot_curve(path: Path, weight: str, values: list[float], curves: dict, chosen: float, best: float,
+               xlabel: str) -> None:
+    """Validation r (with its paired standard error against the best value) and cross-fade
+    mismatch against one weight; the test clips' r for comparison (and the paper cost's, if given)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 3.4))
-    ax.plot(alphas, validation, "o-", label="validation clips (chooses alpha)")
-    ax.plot(alphas, test, "s--", label="held-out test clips")
-    ax.axvline(chosen, color="grey", lw=1, ls=":")
-    ax.set_xlabel("alpha (weight of D_p; 1 - alpha weighs D_s)")
-    ax.set_ylabel("mean inner-lip-height r")
-    ax.legend(fontsize=8)
-    ax.grid(alpha=0.3)
+    x = np.arange(len(values))  # the values crowd (alpha near 1): equal spacing, labelled
+    fig, (top, bottom) = plt.subplots(2, 1, figsize=(7, 5.4), sharex=True)
+    top.errorbar(x, curves["validation_r"], yerr=curves["validation_se"], fmt="o-", capsize=3,
+                 label=f"validation ({curves['validation_clips']} clips; bars: paired SE against the best)")
+    top.plot(x, curves["test_r"], "s--", label=f"held-out test ({curves['test_clips']} clips, not used to choose)")
+    if "paper_r" in curves:
+        top.plot(x, curves["paper_r"], "^:", color="grey", label="paper cost (beta = gamma = 0), validation")
+    top.set_ylabel("mean inner-lip r")
+    top.legend(fontsize=7, loc="lower left")
+    bottom.plot(x, curves["validation_xfade"], "o-", label="validation")
+    bottom.plot(x, curves["test_xfade"], "s--", label="held-out test")
+    bottom.set_ylabel("cross-fade mismatch\n(grey levels)")
+    bottom.set_xticks(x, [f"{v:g}" for v in values])
+    bottom.set_xlabel(xlabel)
+    bottom.legend(fontsize=7)
+    for ax in (top, bottom):
+        ax.axvline(values.index(chosen), color="green", lw=1, ls=":")
+        ax.axvline(values.index(best), color="grey", lw=1, ls=":")
+        ax.grid(alpha=0.3)
+    top.set_title(f"{weight} chosen on validation: {chosen:g} (one-SE rule; best mean r at {best:g})", fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
+# ------------------------------------------------------------------------------------ speed
+
+def startup(subject: Subject, target: Target, audio: Path, repeats: int = 3) -> dict:
+    """Dub start-up in seconds: everything before the first frame is composited.
+
+    ``frame table``: :func:`rewrite.composite.render` itself (subject load included) up to its
+    first frame, with the face tracks served by the subject's frame table; ``track files``: the
+    same preparation (tracks, mouth library, background choice) reading every video's track file,
+    as the renderer did before format version 2. Alternated, ``repeats`` times each.
+    """
+    mouth_plan = plan(subject, select(subject, target.segmentation), target.segmentation, subject.videos[0].fps)
+
+    def stop(stage: str, fraction: float) -> None:
+        if stage == "render" and fraction == 0.0:
+            raise Canceled("measured up to the first frame")
+
+    def frame_table() -> None:
+        try:
+            render(Subject.load(subject.root), mouth_plan, audio, ROOT / "out" / "startup.mp4", progress=stop)
+        except Canceled:
+            pass
+
+    def track_files() -> None:
+        loaded = Subject.load(subject.root)
+        tracks = [FaceTrack.load(loaded.path(v.track)) for v in loaded.videos]
+        subject_library(loaded, tracks, mouth_plan.sources)
+        choose_background(subject_footage(loaded, tracks), len(mouth_plan), mouth_plan.fps)
+
+    times: dict[str, list[float]] = {"frame table": [], "track files": []}
+    for _ in range(repeats):
+        for name, run in (("frame table", frame_table), ("track files", track_files)):
+            start = time.perf_counter()
+            run()
+            times[name].append(time.perf_counter() - start)
+    return {name: float(np.median(values)) for name, values in times.items()}
+
+
+def selection_speed(subject: Subject, segs: list[Segmentation]) -> dict:
+    """Median of 3 of selection + time alignment of long real-speech targets, wall and CPU time
+    (the CPU time says what the wall time would be on an idle core of this machine)."""
+    speed = {}
+    for seconds in (30.0, 60.0, 120.0):
+        long_seg = concatenated(segs, seconds)
+        wall, cpu = [], []
+        for _ in range(3):
+            t0, c0 = time.perf_counter(), time.process_time()
+            chosen = select(subject, long_seg)
+            plan(subject, chosen, long_seg, 25.0)
+            wall.append(time.perf_counter() - t0)
+            cpu.append(time.process_time() - c0)
+        speed[seconds] = {"audio_s": long_seg.duration, "seconds": float(np.median(wall)),
+                          "cpu_seconds": float(np.median(cpu)), "positions": len(chosen)}
+    return speed
+
+
 # ------------------------------------------------------------------------------------ main
+
+def curve(bench: Bench, weight: str, values: list[float], validation: list[Target], test: list[Target]) -> dict:
+    """Per value of one weight of the full cost (the others at their defaults): validation and
+    test r and cross-fade mismatch, and the per-clip validation r (for the standard errors)."""
+    def run(targets: list[Target], **weights) -> np.ndarray:
+        return np.array([[bench.score("full", t, **weights)[k] for k in ("r", "xfade")] for t in targets])
+
+    val = np.stack([run(validation, **{weight: v}) for v in values])  # (value, clip, 2)
+    test_scores = np.stack([run(test, **{weight: v}) for v in values])
+    return {"per_clip_r": val[..., 0], "validation_r": val[..., 0].mean(axis=1).tolist(),
+            "validation_xfade": val[..., 1].mean(axis=1).tolist(),
+            "test_r": test_scores[..., 0].mean(axis=1).tolist(), "test_xfade": test_scores[..., 1].mean(axis=1).tolist(),
+            "validation_clips": len(validation), "test_clips": len(test)}
+
+
+def chosen_on_validation(name: str, values: list[float], curves: dict, default: float) -> tuple[float, float]:
+    """Apply the one-SE rule to a curve, print it, and return (best, chosen) value."""
+    best, chosen, se = one_se_choice(values, curves.pop("per_clip_r"))
+    curves["validation_se"] = se.tolist()
+    print(f"{name} curve (mean inner-lip r; cross-fade mismatch):")
+    for i, v in enumerate(values):
+        paper = f" | paper cost validation r {curves['paper_r'][i]:.4f}" if "paper_r" in curves else ""
+        print(f"  {name} {v:<6g} validation r {curves['validation_r'][i]:.4f} (SE vs best {se[i]:.4f}) "
+              f"xfade {curves['validation_xfade'][i]:.2f} | test r {curves['test_r'][i]:.4f} "
+              f"xfade {curves['test_xfade'][i]:.2f}{paper}")
+    print(f"validation: best {name} {best:g}, one-SE choice {chosen:g}; code default {default:g}")
+    return best, chosen
+
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subject-clips", type=int, help="training clips in the subject (default: all but validation)")
     parser.add_argument("--validation-clips", type=int, default=40)
+    parser.add_argument("--loo-clips", type=int, default=200,
+                        help="training clips of the subject also used for validation, each without its own video")
     parser.add_argument("--test-clips", type=int, help="held-out clips to dub (default: all 90)")
-    parser.add_argument("--render-clips", type=int, default=12, help="test clips also rendered and re-tracked")
+    parser.add_argument("--render-clips", type=int, default=6, help="test clips also rendered and re-tracked")
     parser.add_argument("--workers", type=int, default=2)
     parser.add_argument("--rebuild", action="store_true", help="build the subject again even if cached")
     parser.add_argument("--resegment", action="store_true",
                         help="re-segment the cached subject and targets with the current acoustic models (no re-tracking)")
     parser.add_argument("--time-build", type=float, metavar="MINUTES",
                         help="only time a build of this many minutes of footage (e.g. 45) and exit")
-    parser.add_argument("--alphas", default="0,0.1,0.2,0.3,0.4,0.5,0.6,0.7,0.8,0.9,1")
+    parser.add_argument("--alphas", default="0.8,0.9,0.95,0.97,0.98,0.99,0.995,1")
+    parser.add_argument("--gammas", default="0,0.025,0.05,0.1,0.2,0.4")
+    parser.add_argument("--consensus", default="8,16,32,64",
+                        help="numbers of best-fitting clips whose mean is the consensus, to compare on validation")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
     args = parser.parse_args()
@@ -306,107 +548,101 @@ def main() -> None:
         (args.work / "build-timing.json").write_text(json.dumps(stats, indent=1))
         return
 
-    subject_clips, validation, test = split(args.subject_clips, args.validation_clips, args.test_clips)
+    subject_clips, validation_clips, test_clips = split(args.subject_clips, args.validation_clips, args.test_clips)
     subject, build_stats = subject_of(args.work, subject_clips, args.workers, args.rebuild, args.resegment)
     start = time.perf_counter()
     Subject.load(subject.root)
     load_s = time.perf_counter() - start
-    bench = Bench(subject)
-    targets = {clip: target(args.work, clip) for clip in validation + test}
-    left_out = sorted(clip for clip, t in targets.items() if t is None)
-    validation = [c for c in validation if targets[c] is not None]
-    test = [c for c in test if targets[c] is not None]
+    held = {c: held_out_target(args.work, c, subject) for c in validation_clips + test_clips}
+    left_out = sorted(c for c, t in held.items() if t is None)
+    validation = [held[c] for c in validation_clips if held[c]] + leave_one_out_targets(subject, args.loo_clips)
+    test = [held[c] for c in test_clips if held[c]]
 
-    # alpha: chosen on the validation clips; the test clips' curve is shown for comparison only
-    alphas = [float(a) for a in args.alphas.split(",")]
-    curves = {}
-    for name, clips in (("validation", validation), ("test", test)):
-        curves[name] = []
-        for alpha in alphas:
-            rs = []
-            for clip in clips:
-                seg, real = targets[clip]
-                lip, mouth, _, _ = bench.synthesize("full", seg, len(real.lip), alpha)
-                rs.append(metrics(lip, mouth, real, reference_mouth(real))["r"])
-            curves[name].append(float(np.mean(rs)))
-    best_alpha = alphas[int(np.argmax(curves["validation"]))]
-    alpha = DEFAULT_ALPHA
-    print("alpha curve (mean inner-lip r):")
-    for a, v, t in zip(alphas, curves["validation"], curves["test"]):
-        print(f"  alpha {a:.2f}: validation {v:.3f}  test {t:.3f}")
-    print(f"best alpha on validation: {best_alpha}; code default DEFAULT_ALPHA = {alpha}")
-    plot_alpha(args.plots / "alpha-curve.png", alphas, curves["validation"], curves["test"], best_alpha)
+    # alpha and gamma: chosen on the validation clips (each curve with the other weights at their
+    # defaults); the test clips' curves are shown for comparison only
+    alphas = sorted(float(a) for a in args.alphas.split(","))
+    gammas = sorted(float(g) for g in args.gammas.split(","))
+    bench = Bench(subject, paper_alpha=1.0)
+    curves = curve(bench, "alpha", alphas, validation, test)
+    curves["paper_r"] = [float(np.mean([bench.score("full", t, alpha=a, beta=0.0, gamma=0.0)["r"] for t in validation]))
+                         for a in alphas]
+    best_alpha, chosen_alpha = chosen_on_validation("alpha", alphas, curves, DEFAULT_ALPHA)
+    paper_alpha = alphas[int(np.argmax(curves["paper_r"]))]
+    bench.methods["paper cost"]["alpha"] = paper_alpha
+    print(f"paper cost's best alpha {paper_alpha:g}; beta {DEFAULT_BETA:g}")
+    plot_curve(args.plots / "alpha-curve.png", "alpha", alphas, curves, chosen_alpha, best_alpha,
+               "alpha (weight of the per-clip cost; 1 - alpha weighs D_s)")
+    gamma_curves = curve(bench, "gamma", gammas, validation, test)
+    best_gamma, chosen_gamma = chosen_on_validation("gamma", gammas, gamma_curves, DEFAULT_GAMMA)
+    plot_curve(args.plots / "gamma-curve.png", "gamma", gammas, gamma_curves, chosen_gamma, best_gamma,
+               "gamma (weight of the consensus term D_c in the per-clip cost)")
+    counts = sorted(int(k) for k in args.consensus.split(","))
+    consensus_curves = curve(bench, "consensus", counts, validation, test)
+    best_consensus, _ = chosen_on_validation("consensus", counts, consensus_curves, CONSENSUS_CLIPS)
 
-    # the four methods on the test clips, internal tracks and (first clips) rendered video
-    internal = {m: [] for m in METHODS}
-    rendered = {m: [] for m in METHODS}
-    examples = []
-    details = []
+    # every method on the test clips: internal tracks and (first clips) the rendered video
+    internal: dict[str, list[dict]] = {m: [] for m in bench.methods}
+    rendered: dict[str, list[dict]] = {m: [] for m in bench.methods}
+    examples, details = [], []
     render_dir = args.work / "rendered"
     render_dir.mkdir(exist_ok=True)
-    for k, clip in enumerate(test):
-        seg, real = targets[clip]
-        real_mouth = reference_mouth(real)
-        synth_inner = {}
-        for method in METHODS:
-            lip, mouth, mouth_plan, chosen = bench.synthesize(method, seg, len(real.lip), alpha)
-            scores = metrics(lip, mouth, real, real_mouth)
+    for k, target in enumerate(test):
+        inner = {}
+        for method in bench.methods:
+            lip, mouth, mouth_plan = bench.synthesize(method, target)
+            scores = metrics(lip, mouth, target.real)
+            scores["xfade"] = crossfade_mismatch(subject, mouth_plan) if mouth_plan is not None else 0.0
             internal[method].append(scores)
-            synth_inner[method] = lip[:, INNER]
-            if chosen is not None:
-                scores |= {"fallbacks": int(chosen.fallback.sum()), "positions": len(chosen),
-                           "d_p": float(chosen.d_p.mean()), "d_s": float(chosen.d_s.mean())}
-            details.append({"clip": clip, "method": method} | scores)
+            inner[method] = lip[:, INNER]
+            details.append({"clip": target.name, "method": method} | scores)
             if k < args.render_clips:
                 if mouth_plan is None:  # the background is shown unchanged: its track is the rendered one
-                    rendered[method].append(metrics(lip, mouth, real, real_mouth))
+                    rendered[method].append(scores)
                     continue
-                out = render_dir / f"{clip}-{method.replace(' ', '_')}.mp4"
-                render(subject, mouth_plan, video(clip), out)
+                out = render_dir / f"{target.name}-{method.replace(' ', '_')}.mp4"
+                render(subject, mouth_plan, video(target.name), out)
                 retracked = track_video(out)
-                rendered[method].append(metrics(retracked.lip, reference_mouth(retracked), real, real_mouth))
+                again = metrics(retracked.lip, reference_mouth(retracked.landmarks, retracked.to_reference), target.real)
+                rendered[method].append(again | {"xfade": scores["xfade"]})
         if len(examples) < 4:
-            examples.append((clip, real.lip[:, INNER], synth_inner, real.fps))
-        print(f"  {clip}: " + "  ".join(f"{m} r={internal[m][-1]['r']:.2f}" for m in METHODS), flush=True)
+            examples.append((target.name, target.real.lip[:, INNER], inner, target.real.fps))
+        print(f"  {target.name}: " + "  ".join(f"{m} r={internal[m][-1]['r']:.2f}" for m in bench.methods), flush=True)
     plot_lips(args.plots / "reconstruct-lip.png", examples)
 
-    # speed: selection + alignment of long real-speech targets
-    segs = [targets[c][0] for c in test]
-    speed = {}
-    for seconds in (30.0, 60.0, 120.0):
-        long_seg = concatenated(segs, seconds)
-        times = []
-        for _ in range(3):
-            t0 = time.perf_counter()
-            chosen = select(subject, long_seg, alpha=alpha)
-            plan(subject, chosen, long_seg, 25.0)
-            times.append(time.perf_counter() - t0)
-        speed[seconds] = {"audio_s": long_seg.duration, "seconds": float(np.median(times)), "positions": len(chosen)}
+    speed = selection_speed(subject, [t.segmentation for t in test])
+    start_up = startup(subject, test[0], video(test[0].name))
 
     print()
     print(f"subject: {len(subject.videos)} clips, {build_stats['footage_s'] / 60:.1f} min of footage, "
           f"{len(subject.clips)} triphone clips ({int(subject.clips.usable.sum())} usable); load {load_s * 1000:.0f} ms")
     build_45 = build_stats["wall_s"] * 45 * 60 / build_stats["footage_s"]
     print(f"build: {build_stats['wall_s']:.0f} s wall with {build_stats['workers']} workers "
-          f"({build_stats['footage_s'] / build_stats['wall_s']:.2f}x real time; stages "
-          + ", ".join(f"{k} {v:.0f} s" for k, v in build_stats["stages_s"].items())
-          + f"); extrapolated to 45 min of footage: {build_45 / 60:.1f} min (goal < 15)")
-    if "load_average" in build_stats:
-        print(f"  load average {build_stats['load_average'][0]:.1f} -> {build_stats['load_average'][1]:.1f} on 2 cores")
+          f"({build_stats['footage_s'] / build_stats['wall_s']:.2f}x real time); extrapolated to 45 min of footage: "
+          f"{build_45 / 60:.1f} min (goal < 15)")
     for seconds, s in speed.items():
         print(f"select + align {s['audio_s']:.0f} s of audio ({s['positions']} phones): {s['seconds'] * 1000:.0f} ms "
-              f"({s['audio_s'] / s['seconds']:.0f}x real time)")
+              f"wall, {s['cpu_seconds'] * 1000:.0f} ms CPU ({s['audio_s'] / s['seconds']:.0f}x real time)")
+    print(f"dub start-up (before the first frame, median of 3, alternated): frame table {start_up['frame table']:.2f} s, "
+          f"reading every track file {start_up['track files']:.2f} s "
+          f"({start_up['track files'] / start_up['frame table']:.1f}x); load average {os.getloadavg()[0]:.1f}")
     if left_out:
         print(f"clips left out (the audio stage refused them): {', '.join(left_out)}")
-    print(f"\nheld-out test clips, alpha = {alpha} (internal lip tracks):")
+    print(f"\nheld-out test clips (internal lip tracks), mean [95 % bootstrap interval]; "
+          f"full = alpha {DEFAULT_ALPHA:g}, beta {DEFAULT_BETA:g}, gamma {DEFAULT_GAMMA:g}; paper cost alpha {paper_alpha:g}:")
     print(table(internal))
+    print("\nfull against each method, clip by clip:")
+    print(paired_table(internal))
     print(f"\nrendered through rewrite.composite and re-tracked ({args.render_clips} clips):")
     print(table(rendered))
+    print(paired_table(rendered))
     (args.work / "results.json").write_text(json.dumps({
-        "alpha": alpha, "best_alpha_validation": best_alpha, "left_out": left_out, "alphas": alphas, "curves": curves,
-        "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
-        "speed": {str(k): v for k, v in speed.items()}, "details": details,
-        "rendered": {m: v for m, v in rendered.items()},
+        "alpha": DEFAULT_ALPHA, "beta": DEFAULT_BETA, "gamma": DEFAULT_GAMMA, "best_alpha_validation": best_alpha,
+        "one_se_alpha_validation": chosen_alpha, "best_gamma_validation": best_gamma,
+        "one_se_gamma_validation": chosen_gamma, "paper_alpha": paper_alpha, "left_out": left_out, "alphas": alphas,
+        "gammas": gammas, "curves": curves, "gamma_curves": gamma_curves, "consensus": counts,
+        "consensus_curves": consensus_curves, "best_consensus_validation": best_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
+        "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up, "details": details,
+        "rendered": rendered,
     }, indent=1))
 
 
