@@ -26,7 +26,7 @@ from rewrite.errors import SubjectError, UserError
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
-from rewrite.subject import Subject, build
+from rewrite.subject import Subject, build, load_or_upgrade
 from rewrite.timing import MouthPlan, plan
 
 
@@ -59,13 +59,15 @@ def output_fps(subject: Subject) -> float:
 
 
 def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation) -> dict:
-    """The ``--report`` document: every target triphone with its clip, D_p, D_s and fallback flag."""
+    """The ``--report`` document: every target triphone with its clip, its distances (D_p, D_s,
+    D_t, D_c) and fallback flag, and their means."""
     rows = selection.rows(subject)
     fallbacks = [r for r in rows if r["fallback"]]
     return {
         "subject": str(subject.root),
         "alpha": selection.alpha,
         "beta": selection.beta,
+        "gamma": selection.gamma,
         "duration": segmentation.duration,
         "triphones": len(rows),
         "fallbacks": len(fallbacks),
@@ -74,6 +76,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "mean_d_p": round(float(np.mean(selection.d_p)), 4),
         "mean_d_s": round(float(np.mean(selection.d_s)), 4),
         "mean_d_t": round(float(np.mean(selection.d_t)), 4),
+        "mean_d_c": round(float(np.mean(selection.d_c)), 4),
         "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
         "guessed_words": segmentation.guessed_words,
         "warnings": segmentation.warnings,
@@ -108,7 +111,8 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     Raises
     ------
     rewrite.errors.SubjectError
-        The subject directory is missing, of another version or unusable.
+        The subject directory is missing, of a newer version or unusable (one of an older
+        version is upgraded in place first: :func:`rewrite.subject.load_or_upgrade`).
     rewrite.outputs.OutputError
         ``out_path`` cannot be written, or is the audio or background file itself.
     rewrite.errors.MediaError, rewrite.errors.NoSpeechError
@@ -116,7 +120,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     """
     from rewrite.audio import segment
 
-    subject = Subject.load(subject_dir)
+    subject = load_or_upgrade(subject_dir)  # a subject stored by an older release keeps working
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(audio, background))
     # before the long work: a background that is not a video fails here, not after the alignment

@@ -1,11 +1,13 @@
 """Subject format version 2 on real footage: the frame table serves every face track, and subjects
 of format version 1 (face tracks only per video) are refused with a clear error and upgraded by a
-re-index, by ``rewrite subject reindex`` and by the subject cache of ``rewrite run``."""
+re-index, by ``rewrite subject reindex``, by the subject cache of ``rewrite run`` and, in place,
+by ``dub`` (``load_or_upgrade``), which the service's stored subjects need."""
 
 from __future__ import annotations
 
 import json
 import shutil
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -15,8 +17,8 @@ from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.cli import main
 from rewrite.errors import SubjectError, UserError
 from rewrite.face import FaceTrack
-from rewrite.pipeline import cached_subject, subject_cache_key
-from rewrite.subject import VERSION, Subject, reindex
+from rewrite.pipeline import cached_subject, dub, subject_cache_key
+from rewrite.subject import VERSION, Subject, load_or_upgrade, reindex
 
 TRACK_FIELDS = ("present", "status", "landmarks", "to_reference", "lip", "score")
 
@@ -116,3 +118,30 @@ def test_the_run_cache_rebuilds_a_version_1_subject(sample_subject_dir, subject,
     assert json.loads((entry / "subject.json").read_text())["version"] == VERSION
     assert np.array_equal(rebuilt.clips.phones, subject.clips.phones)
     assert [p.name for p in cache.iterdir()] == [entry.name]
+
+
+def test_a_version_1_subject_is_upgraded_once_by_concurrent_loads(sample_subject_dir, subject, tmp_path):
+    old = as_version_1(shutil.copytree(sample_subject_dir, tmp_path / "old", ignore=shutil.ignore_patterns("footage")))
+    with ThreadPoolExecutor(3) as pool:  # three workers picking up jobs on the same old subject
+        loaded = list(pool.map(lambda _: load_or_upgrade(old), range(3)))
+    assert {s.generation for s in loaded} == {subject.generation + 1}  # one re-index, not three
+    for each in loaded:
+        assert_same_tables(each, subject)
+    assert load_or_upgrade(old).generation == subject.generation + 1  # current: left alone
+
+
+def test_dub_upgrades_a_version_1_subject_in_place(sample_subject_dir, tmp_path):
+    old = as_version_1(shutil.copytree(sample_subject_dir, tmp_path / "old"))  # with footage: the background
+    result = dub(old, sample_video("bgan4n"), tmp_path / "out.mp4", transcript=sample_text("bgan4n"))
+    assert result.video.is_file()
+    assert json.loads((old / "subject.json").read_text())["version"] == VERSION
+
+
+def test_a_newer_subject_version_is_refused_not_upgraded(sample_subject_dir, tmp_path):
+    newer = shutil.copytree(sample_subject_dir, tmp_path / "newer", ignore=shutil.ignore_patterns("footage"))
+    manifest = json.loads((newer / "subject.json").read_text())
+    manifest["version"] = VERSION + 1
+    (newer / "subject.json").write_text(json.dumps(manifest))
+    with pytest.raises(SubjectError, match=f"version {VERSION + 1} is not supported"):
+        load_or_upgrade(newer)
+    assert json.loads((newer / "subject.json").read_text()) == manifest

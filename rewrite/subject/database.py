@@ -18,6 +18,7 @@ and atomically, so a build or an append that stops half-way leaves the previous 
 
 from __future__ import annotations
 
+import fcntl
 import hashlib
 import json
 import os
@@ -632,6 +633,36 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
     write_report(subject)
     report(progress, "index", 1.0)
     return subject
+
+
+def load_or_upgrade(directory: str | Path) -> Subject:
+    """:meth:`Subject.load`, first re-indexing a subject of an older format version in place.
+
+    For callers whose users cannot run ``rewrite subject reindex`` themselves (the service's
+    stored subjects) or should not have to (``rewrite dub``): the upgrade keeps every file the
+    subject holds and takes seconds (no tracking again). Several processes dubbing the same old
+    subject at once upgrade it once, one after the other under an exclusive lock on the
+    directory; a subject of a *newer* version is left alone (``Subject.load`` says why).
+
+    Raises
+    ------
+    SubjectError
+        When the directory is not a readable subject, or an old one cannot be upgraded (a face
+        track it needs is missing, or the directory is read-only).
+    """
+    root = Path(directory)
+    version = _read_manifest(root, check_version=False).get("version")
+    if isinstance(version, int) and version < VERSION:
+        try:
+            with open(root / ".upgrade.lock", "a") as lock:
+                fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+                if _read_manifest(root, check_version=False).get("version") != VERSION:  # not done meanwhile
+                    reindex(root)
+        except OSError as exc:
+            raise SubjectError(f"{root}: subject format version {version} must be upgraded to version {VERSION} "
+                               f"and it could not be written here ({exc.strerror or exc}); copy the subject to a "
+                               "writable place and run 'rewrite subject reindex DIR' on the copy") from None
+    return Subject.load(root)
 
 
 def _existing(root: Path, append: bool) -> Subject | None:
