@@ -463,7 +463,7 @@ def phone_sequences(utterances: Iterable[Utterance]) -> list[list[str]]:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m rewrite.audio.train", description=__doc__.splitlines()[0])
     parser.add_argument("--grid-dir", type=Path, default=None,
-                        help="GRID corpus folder (default: $REWRITE_GRID_DIR or ../shared/data/grid_s1); its "
+                        help="GRID corpus folder with video/*.mp4 and align/*.align (default: $REWRITE_GRID_DIR); its "
                              "held-out clips (bench/grid_split.py rule: every 10th id) are never used")
     parser.add_argument("--synth-dir", type=Path, default=None,
                         help="synthetic corpus (python -m rewrite.audio.synth) to add, per gender")
@@ -473,7 +473,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--name", default=None,
                         help="file and model name to save a single voice under (default: the voice, e.g. male)")
     parser.add_argument("--grid-voice", default="male", help="the voice the GRID speaker trains (s1 is male)")
-    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", "/work/cache")) / "audio-features",
+    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", Path.home() / ".cache" / "video-rewrite")) / "audio-features",
                         help="feature cache folder (a subfolder per front end, features.FRONT_END)")
     parser.add_argument("--out", type=Path, default=Path("models/acoustic"))
     parser.add_argument("--mix", type=int, default=8, help="Gaussians per state")
@@ -489,8 +489,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.name and "," in args.voices:
         parser.error("--name names one model: train one voice at a time with it")
 
-    grid_dir = args.grid_dir or Path(os.environ.get("REWRITE_GRID_DIR", Path(__file__).resolve().parents[2] / ".." / "shared" / "data" / "grid_s1"))
-    ids = sorted(p.stem for p in (grid_dir / "video").glob("*.mp4"))
+    grid_dir = args.grid_dir or (Path(os.environ["REWRITE_GRID_DIR"]) if os.environ.get("REWRITE_GRID_DIR") else None)
+    if grid_dir is None:
+        if args.grid_voice in args.voices.split(","):
+            parser.error(f"the GRID speaker trains the {args.grid_voice} voice: give --grid-dir DIR (the GRID corpus, "
+                         "video/*.mp4 and align/*.align) or set REWRITE_GRID_DIR")
+        ids = []
+    else:
+        ids = sorted(p.stem for p in (grid_dir / "video").glob("*.mp4"))
+        if not ids:
+            parser.error(f"{grid_dir}: no GRID clips (video/*.mp4) there; give the GRID corpus folder")
     held_out = set(ids[::10])
     train_ids = [i for i in ids if i not in held_out]
     args.out.mkdir(parents=True, exist_ok=True)
@@ -520,7 +528,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     # the bigram of free recognition: GRID training transcripts only, so every run writes the same one
     PhoneBigram.estimate(phone_sequences(grid), MODEL_PHONES).save(args.out / "phone_bigram.npz")
-    (args.out / "training.json").write_text(json.dumps({"grid_dir": str(grid_dir), "train_clips": len(train_ids),
+    (args.out / "training.json").write_text(json.dumps({"grid_dir": str(grid_dir) if grid_dir else None, "train_clips": len(train_ids),
                                                         "held_out_clips": len(held_out)}, indent=2))
     return 0
 
