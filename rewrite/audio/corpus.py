@@ -3,8 +3,8 @@
 Every loader returns :class:`Utterance` records: an audio (or video) file, its transcript and a
 reference :class:`~rewrite.audio.segmentation.Segmentation` (words only for GRID, words and
 phones for TextGrid corpora). They read wherever they are pointed; the product never calls them
-(its data is in the repository), training scripts and ``bench/`` point them at ``../shared``
-or at the synthetic corpus made by :mod:`rewrite.audio.synth`.
+(its data is in the repository), training scripts and ``bench/`` point them at the developers'
+corpus checkout or at the synthetic corpus made by :mod:`rewrite.audio.synth`.
 
 Layouts read
 ------------
@@ -116,7 +116,8 @@ def grid_clips(grid_dir: str | Path, ids: Iterable[str] | None = None) -> list[U
 def textgrid_speech(directory: str | Path, *, source: str | None = None) -> list[Utterance]:
     """Every ``<name>.wav`` of ``directory`` (recursively) that has a TextGrid, with its reference.
 
-    Used for ``../shared/data/speech/{mfa,praatio}`` and for the synthetic corpus. A wav whose
+    Used for the benchmark's real speech recordings (MFA and praatIO examples) and for the
+    synthetic corpus. A wav whose
     TextGrid cannot be read raises (a broken reference must not go unnoticed).
     """
     directory = Path(directory)
