@@ -210,6 +210,12 @@ def without_video(subject: Subject, v: int) -> Subject:
     return dataclasses.replace(subject, clips=dataclasses.replace(clips, usable=clips.usable & (clips.video != v)))
 
 
+def only_videos(subject: Subject, videos: np.ndarray) -> Subject:
+    """The subject with only the clips of ``videos`` usable: a small subject without a new build."""
+    clips = subject.clips
+    return dataclasses.replace(subject, clips=dataclasses.replace(clips, usable=clips.usable & np.isin(clips.video, videos)))
+
+
 def leave_one_out_targets(subject: Subject, n: int, seed: int = 1) -> list[Target]:
     """``n`` training clips of the subject, each to be dubbed from the subject without its own video."""
     chosen = np.random.default_rng(seed).choice(len(subject.videos), size=min(n, len(subject.videos)), replace=False)
@@ -228,16 +234,25 @@ def reference_mouth(landmarks: np.ndarray, to_reference: np.ndarray) -> np.ndarr
     return (mapped[..., :2] / np.where(np.abs(mapped[..., 2:]) > 1e-9, mapped[..., 2:], 1)).astype(np.float32)
 
 
-def metrics(lip: np.ndarray, mouth: np.ndarray, real: FaceTrack) -> dict:
-    """Correlation of inner lip height, lip-vector error and mouth-landmark error on the real clip's
-    frames that have a face."""
+def lip_metrics(lip: np.ndarray, real: FaceTrack) -> dict:
+    """Correlation of inner lip height, lip-vector error and the inner lip height's standard
+    deviation over the real one's (below 1: the dub articulates less) on the real clip's frames
+    that have a face."""
     n = min(len(lip), len(real.lip))
     ok = real.present[:n]
     a, b = lip[:n][ok], real.lip[:n][ok]
     r = float(np.corrcoef(a[:, INNER], b[:, INNER])[0, 1]) if a[:, INNER].std() > 0 and b[:, INNER].std() > 0 else 0.0
-    real_mouth = reference_mouth(real.landmarks[:n], real.to_reference[:n])[ok]
     return {"r": r, "lip_err": float(np.linalg.norm(a - b, axis=1).mean()),
-            "mouth_lm": float(np.linalg.norm(mouth[:n][ok] - real_mouth, axis=2).mean() / REFERENCE_IOD)}
+            "std_ratio": float(a[:, INNER].std() / max(b[:, INNER].std(), 1e-9))}
+
+
+def metrics(lip: np.ndarray, mouth: np.ndarray, real: FaceTrack) -> dict:
+    """:func:`lip_metrics` and the mouth-landmark error."""
+    n = min(len(lip), len(real.lip))
+    ok = real.present[:n]
+    real_mouth = reference_mouth(real.landmarks[:n], real.to_reference[:n])[ok]
+    return lip_metrics(lip, real) | {
+        "mouth_lm": float(np.linalg.norm(mouth[:n][ok] - real_mouth, axis=2).mean() / REFERENCE_IOD)}
 
 
 def crossfade_mismatch(subject: Subject, mouth_plan: MouthPlan) -> float:
@@ -487,6 +502,66 @@ def selection_speed(subject: Subject, segs: list[Segmentation]) -> dict:
     return speed
 
 
+# ------------------------------------------------------------------------------------ small subjects
+
+CONSENSUS_VARIANTS = {
+    "gamma 0": {"gamma": 0.0},
+    "consensus of all 32 (gamma 0.1)": {"gamma": 0.1, "margin": 1.0},
+    "full (best fit class)": {},
+}
+"""The consensus term compared on small subjects: none, the previous release's (the mean of the 32
+best-ranked clips, whatever their context) and the shipped one (``CONSENSUS_MARGIN``)."""
+
+
+def small_subject_comparison(subject: Subject, held: list[Target], sizes: list[int], seeds: int,
+                             others: int) -> dict:
+    """Validation lip metrics of :data:`CONSENSUS_VARIANTS` on subjects of ``sizes`` clips.
+
+    Each small subject is ``seeds`` random draws of the big subject's videos (only their clips
+    usable); it is validated on the 40 validation clips plus ``others`` random subject videos it
+    does not hold. A size at least the big subject's is the big subject with its usual validation
+    (the 40 clips and ``others`` leave-own-video-out clips). Returns the per-clip metrics by size
+    and variant.
+    """
+    fps = subject.videos[0].fps
+    out: dict[int, dict[str, list[dict]]] = {}
+    for size in sizes:
+        out[size] = {name: [] for name in CONSENSUS_VARIANTS}
+        for seed in range(seeds if size < len(subject.videos) else 1):
+            if size >= len(subject.videos):
+                targets = held + leave_one_out_targets(subject, others)
+            else:
+                rng = np.random.default_rng(100 + seed)
+                videos = rng.choice(len(subject.videos), size=size, replace=False)
+                small = only_videos(subject, videos)
+                rest = rng.choice(np.setdiff1d(np.arange(len(subject.videos)), videos), size=others, replace=False)
+                targets = [dataclasses.replace(t, subject=small) for t in held] + [
+                    Target(subject.videos[v].id, subject.segmentation(int(v)), subject.track(int(v)), small) for v in rest]
+            for name, weights in CONSENSUS_VARIANTS.items():
+                for t in targets:
+                    mouth_plan = plan(t.subject, select(t.subject, t.segmentation, **weights), t.segmentation, fps)
+                    out[size][name].append(lip_metrics(mouth_plan.lip, t.real))
+    return out
+
+
+def print_small_subjects(results: dict) -> None:
+    keys = ("r", "lip_err", "std_ratio")
+    print("consensus term by subject size (validation clips; internal lip tracks), mean and, against "
+          "the previous consensus of all 32, mean paired difference [95 %] and share of clips better:")
+    print("| subject clips | variant | clips | inner-lip r | lip-vector error | inner std / real | "
+          "r vs all 32 | error vs all 32 |")
+    print("| ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for size, by_variant in results.items():
+        previous = by_variant["consensus of all 32 (gamma 0.1)"]
+        for name, rows in by_variant.items():
+            means = [np.mean([m[k] for m in rows]) for k in keys]
+            cells = ["(reference)", "(reference)"] if rows is previous else []
+            for k, d in (("r", 4), ("lip_err", 5)) if rows is not previous else ():
+                p = paired([m[k] for m in rows], [m[k] for m in previous], BETTER[k])
+                cells.append(f"{p['mean']:+.{d}f} [{p['low']:+.{d}f}, {p['high']:+.{d}f}], {100 * p['win']:.0f} %")
+            print(f"| {size} | {name} | {len(rows)} | {means[0]:.4f} | {means[1]:.4f} | {means[2]:.3f} | " + " | ".join(cells) + " |")
+
+
 # ------------------------------------------------------------------------------------ main
 
 def curve(bench: Bench, weight: str, values: list[float], validation: list[Target], test: list[Target]) -> dict:
@@ -535,6 +610,9 @@ def main() -> None:
     parser.add_argument("--gammas", default="0,0.025,0.05,0.1,0.2,0.4")
     parser.add_argument("--consensus", default="8,16,32,64",
                         help="numbers of best-fitting clips whose mean is the consensus, to compare on validation")
+    parser.add_argument("--small-subjects", metavar="SIZES",
+                        help="only compare the consensus variants on subjects of these many clips (e.g. 32,100,770) and exit")
+    parser.add_argument("--seeds", type=int, default=3, help="random small subjects per size (--small-subjects)")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
     args = parser.parse_args()
@@ -555,6 +633,12 @@ def main() -> None:
     load_s = time.perf_counter() - start
     held = {c: held_out_target(args.work, c, subject) for c in validation_clips + test_clips}
     left_out = sorted(c for c, t in held.items() if t is None)
+    if args.small_subjects:
+        results = small_subject_comparison(subject, [held[c] for c in validation_clips if held[c]],
+                                           [int(k) for k in args.small_subjects.split(",")], args.seeds, args.loo_clips)
+        print_small_subjects(results)
+        (args.work / "small-subjects.json").write_text(json.dumps({str(k): v for k, v in results.items()}, indent=1))
+        return
     validation = [held[c] for c in validation_clips if held[c]] + leave_one_out_targets(subject, args.loo_clips)
     test = [held[c] for c in test_clips if held[c]]
 

@@ -15,8 +15,10 @@ Two additions to the paper, both measured (docs/selection.md) and both in the pe
   ``|log(source duration / target duration)|``: a phone said at another speaking rate moves the
   mouth differently.
 * ``D_c`` (:func:`consensus_distance`), how far the clip's lip shapes over its centre phone lie
-  from the *consensus* of the position: the mean lip track of the position's
-  ``CONSENSUS_CLIPS`` best-fitting candidates. Many clips fit a target's phones equally well,
+  from the *consensus* of the position: the mean lip track of those of the position's
+  ``CONSENSUS_CLIPS`` best-fitting candidates whose D_p is within ``CONSENSUS_MARGIN`` of the best
+  D_p (the best fit class: on a small subject the 32 best include clips of other contexts, whose
+  mean is a generic, half-open mouth that shrinks articulation). Many clips fit a target's phones equally well,
   but they are renditions that differ (emphasis, a mis-segmented boundary, a half-closed jaw);
   the one closest to their mean is the typical one, the best guess of a rendition nobody has
   seen (under squared error the mean is the optimal guess). It is the largest gain measured.
@@ -51,7 +53,7 @@ DEFAULT_ALPHA = 0.98
 DEFAULT_BETA = 0.2
 """Weight of the stretch term D_t in the per-clip cost (docs/selection.md)."""
 
-DEFAULT_GAMMA = 0.1
+DEFAULT_GAMMA = 0.2
 """Weight of the consensus term D_c in the per-clip cost (docs/selection.md)."""
 
 STRETCH_FLOOR = 0.01
@@ -63,6 +65,12 @@ DEFAULT_CANDIDATES = 64
 CONSENSUS_CLIPS = 32
 """The best-fitting candidates (by ``D_p + beta * D_t``) whose mean lip track is the consensus
 (8 to 32 reconstruct alike on the validation clips, 64 a little worse: docs/selection.md)."""
+
+CONSENSUS_MARGIN = 0.05
+"""Of the ``CONSENSUS_CLIPS`` best-fitting candidates only those with D_p at most this much above
+the best D_p make the consensus, so that it is the mean of renditions of the target's context, not
+of whatever else a small subject has (measured on subjects of 32, 100 and 770 clips:
+docs/selection.md)."""
 
 
 @dataclass(frozen=True)
@@ -255,6 +263,31 @@ class _Targets:
     consensus: np.ndarray         # float32[T, S, 4]
 
 
+def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: float) -> np.ndarray:
+    """The clips whose mean is a position's consensus.
+
+    Parameters
+    ----------
+    best
+        ``int[K]`` the position's candidates, best per-clip cost first.
+    d_p
+        ``float[K]`` their D_p.
+    count
+        How many of the first candidates are considered (``CONSENSUS_CLIPS``).
+    margin
+        Of those, only the ones whose D_p is at most ``margin`` above their best D_p are kept: the
+        best fit class, whatever its size (a clip of another context is a rendition of another
+        mouth movement, and averaging it in regresses the consensus towards a generic mouth).
+
+    Returns
+    -------
+    int[<= count]
+        Never empty: the clip of least D_p among them is always kept.
+    """
+    first, first_d_p = best[:count], d_p[:count]
+    return first[first_d_p <= first_d_p.min() + margin]
+
+
 class _CandidateFinder:
     """The usable clips of least ``D_p + beta * D_t`` for a target position.
 
@@ -307,7 +340,8 @@ class _CandidateFinder:
         return clips, np.repeat(d_p, sizes) + self.beta * stretch(self.seconds[clips], duration)
 
 
-def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int, consensus: int) -> _Targets:
+def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int, consensus: int,
+             margin: float) -> _Targets:
     if not segmentation.phones and segmentation.duration <= 0:
         raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
     timeline = phone_timeline(segmentation)
@@ -318,7 +352,9 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     centre = _scaled_lips(subject)[:, 1]
     if consensus < 1:
         raise ValueError(f"consensus must count at least one clip, not {consensus}")
-    means = np.stack([centre[clips[:consensus]].mean(axis=0) for clips in best]).astype(np.float32)
+    phones = subject.clips.phones
+    means = np.stack([centre[consensus_members(clips, context_distance(phones[clips], target[t]), consensus, margin)]
+                      .mean(axis=0) for t, clips in enumerate(best)]).astype(np.float32)
     return _Targets(timeline, target, durations, best, means)
 
 
@@ -326,13 +362,13 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
 
 def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
              beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-             consensus: int = CONSENSUS_CLIPS) -> Selection:
+             consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN) -> Selection:
     """The :class:`Selection` of a given clip sequence: its distances and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
     the sequence of least cost (the keywords are :func:`select`'s).
     """
-    targets = _targets(subject, segmentation, beta, candidates, consensus)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
     return _scored(subject, targets, clips, alpha, beta, gamma)
 
 
@@ -359,7 +395,7 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
            beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-           consensus: int = CONSENSUS_CLIPS) -> Selection:
+           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN) -> Selection:
     """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
     Parameters
@@ -376,9 +412,10 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         paper's cost).
     candidates
         Clips kept per position (the pruning that keeps the search linear).
-    consensus
-        The best-fitting candidates whose mean is a position's consensus (at most ``candidates``
-        count).
+    consensus, margin
+        The best-fitting candidates considered for a position's consensus (at most ``candidates``
+        count) and how far above the best of them in D_p a clip may lie to count
+        (:func:`consensus_members`; ``margin=1`` counts them all, as D_p lies in [0, 1]).
 
     Raises
     ------
@@ -389,7 +426,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     """
     if not 0.0 <= alpha <= 1.0:
         raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
-    targets = _targets(subject, segmentation, beta, candidates, consensus)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
     table = subject.clips
     lips = _scaled_lips(subject)
     overlap = _overlap_weights(targets.durations)

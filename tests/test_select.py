@@ -9,8 +9,9 @@ from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError
-from rewrite.select import (CONSENSUS_CLIPS, DEFAULT_BETA, _CandidateFinder, centre_seconds, consensus_distance,
-                            evaluate, lip_shape_distance, overlap_vectors, select, stretch)
+from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, DEFAULT_BETA, _CandidateFinder, centre_seconds,
+                            consensus_distance, consensus_members, evaluate, lip_shape_distance, overlap_vectors, select,
+                            stretch)
 from rewrite.subject import Subject
 from rewrite.subject.clips import contexts, phone_timeline
 from rewrite.subject.visemes import VISEME_OF, context_distance
@@ -104,20 +105,46 @@ def test_candidates_are_the_usable_clips_of_least_per_clip_cost(subject, held_ou
         assert np.array_equal(finder.best(targets[t], durations[t]), expected), t
 
 
-@pytest.mark.parametrize("clips", [CONSENSUS_CLIPS, 8])
-def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fitting_clips(subject, held_out, clips):
-    chosen = select(subject, held_out, consensus=clips)
+@pytest.mark.parametrize(("clips", "margin"), [(CONSENSUS_CLIPS, CONSENSUS_MARGIN), (8, CONSENSUS_MARGIN), (CONSENSUS_CLIPS, 1.0)])
+def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fit_class(subject, held_out, clips, margin):
+    """The consensus is the mean of those of the ``clips`` best-ranked clips whose D_p is within
+    ``margin`` of the best D_p (``margin=1``: all of them)."""
+    chosen = select(subject, held_out, consensus=clips, margin=margin)
     timeline = phone_timeline(held_out)
     durations = np.diff(timeline.bounds)
     centre = subject.clips.lip[:, 1] / subject.lip_scale  # the centre phone's lip samples, lip-scale units
     for t in range(len(chosen)):
-        consensus = centre[per_clip_ranking(subject, chosen.contexts[t], durations[t])[:clips]].mean(axis=0)
+        ranked = per_clip_ranking(subject, chosen.contexts[t], durations[t])[:clips]
+        d_p = context_distance(subject.clips.phones[ranked], chosen.contexts[t])
+        consensus = centre[ranked[d_p <= d_p.min() + margin + 1e-6]].mean(axis=0)
         expected = np.sqrt(np.mean(np.sum((centre[chosen.clips[t]] - consensus) ** 2, axis=1)))
         assert chosen.d_c[t] == pytest.approx(expected, rel=1e-4, abs=1e-6), t
     assert chosen.d_c.max() > 0.1  # the chosen renditions are not all the typical one
     samples = np.random.default_rng(0).normal(size=(5, 4, 4))
     assert np.allclose(consensus_distance(samples, samples), 0)
     assert consensus_distance(samples[0], samples[0] + [0.0, 3.0, 0.0, 4.0]) == pytest.approx(5.0)
+
+
+def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_out):
+    """On this 32-clip subject the 32 best-ranked clips of most positions include clips of other
+    contexts; they must not enter the consensus (they pull it towards a generic mouth)."""
+    timeline = phone_timeline(held_out)
+    targets, durations = contexts(timeline.labels), np.diff(timeline.bounds)
+    mixed = 0
+    for t in range(len(targets)):
+        ranked = per_clip_ranking(subject, targets[t], durations[t])[:CONSENSUS_CLIPS]
+        d_p = context_distance(subject.clips.phones[ranked], targets[t])
+        members = consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN)
+        member_d_p = context_distance(subject.clips.phones[members], targets[t])
+        assert ranked[np.argmin(d_p)] in members and member_d_p.max() <= d_p.min() + CONSENSUS_MARGIN + 1e-6, t
+        assert np.array_equal(members, ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]), t
+        mixed += len(members) < len(ranked)
+    assert mixed > len(targets) // 2
+    # and the selection's D_c is measured against that consensus, not against all 32
+    wide = select(subject, held_out, margin=1.0)
+    narrow = select(subject, held_out)
+    assert not np.allclose(evaluate(subject, held_out, narrow.clips, margin=1.0).d_c, narrow.d_c)
+    assert np.allclose(evaluate(subject, held_out, wide.clips, margin=1.0).d_c, wide.d_c)
 
 
 def test_the_consensus_term_picks_typical_renditions(subject, held_out):
