@@ -107,7 +107,9 @@ def test_a_file_is_not_a_subject_directory(tmp_path):
         reindex(path)
 
 
-def test_the_run_cache_rebuilds_a_version_1_subject(sample_subject_dir, subject, tmp_path):
+def test_the_run_cache_rebuilds_an_entry_that_does_not_load(sample_subject_dir, subject, tmp_path):
+    # the key holds the format version, so an old release's entry is never found under a new key;
+    # what can be found is an entry that no longer loads (here: one in the old layout)
     videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
     texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
     cache = tmp_path / "cache"
@@ -145,3 +147,12 @@ def test_a_newer_subject_version_is_refused_not_upgraded(sample_subject_dir, tmp
     with pytest.raises(SubjectError, match=f"version {VERSION + 1} is not supported"):
         load_or_upgrade(newer)
     assert json.loads((newer / "subject.json").read_text()) == manifest
+
+
+def test_concurrent_reindexes_take_turns(sample_subject_dir, subject, tmp_path):
+    copy = shutil.copytree(sample_subject_dir, tmp_path / "copy", ignore=shutil.ignore_patterns("footage"))
+    with ThreadPoolExecutor(2) as pool:  # at once they would write the same temporary files
+        done = list(pool.map(lambda _: reindex(copy), range(2)))
+    assert sorted(s.generation for s in done) == [subject.generation + 1, subject.generation + 2]
+    assert_same_tables(Subject.load(copy), subject)
+    assert not list(copy.glob("*.tmp")) and len(list(copy.glob("index-*.npz"))) == 1

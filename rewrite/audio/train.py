@@ -473,8 +473,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--name", default=None,
                         help="file and model name to save a single voice under (default: the voice, e.g. male)")
     parser.add_argument("--grid-voice", default="male", help="the voice the GRID speaker trains (s1 is male)")
-    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_CACHE", Path.home() / ".cache" / "video-rewrite")) / "audio-features",
-                        help="feature cache folder (a subfolder per front end, features.FRONT_END)")
+    parser.add_argument("--cache", type=Path, default=Path(os.environ.get("REWRITE_FEATURE_CACHE", Path.home() / ".cache" / "video-rewrite" / "audio-features")),
+                        help="feature cache folder, a subfolder per front end, features.FRONT_END (default: "
+                             "$REWRITE_FEATURE_CACHE or ~/.cache/video-rewrite/audio-features)")
     parser.add_argument("--out", type=Path, default=Path("models/acoustic"))
     parser.add_argument("--mix", type=int, default=8, help="Gaussians per state")
     parser.add_argument("--sil-mix", type=int, default=None, help="Gaussians per state of sil (default: --mix)")
@@ -526,9 +527,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"wrote {args.out / f'{name}.npz'}", flush=True)
     from rewrite.audio.recognize import PhoneBigram
 
+    if not grid:  # a bigram of no transcripts would be flat: keep the one already there
+        print(f"no GRID transcripts: {args.out / 'phone_bigram.npz'} left as it is", flush=True)
+        return 0
     # the bigram of free recognition: GRID training transcripts only, so every run writes the same one
     PhoneBigram.estimate(phone_sequences(grid), MODEL_PHONES).save(args.out / "phone_bigram.npz")
-    (args.out / "training.json").write_text(json.dumps({"grid_dir": str(grid_dir) if grid_dir else None, "train_clips": len(train_ids),
+    (args.out / "training.json").write_text(json.dumps({"grid_dir": str(grid_dir), "train_clips": len(train_ids),
                                                         "held_out_clips": len(held_out)}, indent=2))
     return 0
 

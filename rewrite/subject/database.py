@@ -24,11 +24,12 @@ import json
 import os
 import re
 import shutil
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import asdict, dataclass, field
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Self
 
 import numpy as np
 
@@ -80,14 +81,17 @@ class _Table:
         return len(self.video)
 
     @classmethod
-    def concat(cls, tables: Sequence[_Table]):
+    def concat(cls, tables: Sequence[Self]) -> Self:
+        """The tables one after the other (videos appended to a subject)."""
         return cls(**{n: np.concatenate([getattr(t, n) for t in tables]) for n in cls.__dataclass_fields__})
 
     @classmethod
-    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str):
+    def from_arrays(cls, arrays: dict[str, np.ndarray], prefix: str) -> Self:
+        """The table from the index's ``<prefix>_<column>`` arrays."""
         return cls(**{n: arrays[f"{prefix}_{n}"] for n in cls.__dataclass_fields__})
 
     def arrays(self, prefix: str) -> dict[str, np.ndarray]:
+        """The columns as the index stores them, ``<prefix>_<column>``."""
         return {f"{prefix}_{n}": getattr(self, n) for n in self.__dataclass_fields__}
 
 
@@ -605,9 +609,31 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
     SubjectError
         When the directory is not a readable subject, or a face track it keeps is missing.
     """
+    root = Path(directory)
+    _read_manifest(root, check_version=False)  # a clear error before the lock file is made
+    with _exclusive(root):
+        return _reindex(root, resegment=resegment, workers=workers, progress=progress)
+
+
+@contextmanager
+def _exclusive(root: Path) -> Iterator[None]:
+    """Hold the subject's re-index lock (``flock`` on ``root/.upgrade.lock``), so that processes
+    writing a new generation of the same subject (a re-index, an automatic upgrade) take turns:
+    at the same time they would write the same temporary files."""
+    try:
+        lock = open(root / ".upgrade.lock", "a")
+    except OSError as exc:
+        raise SubjectError(f"{root}: the subject cannot be written here ({exc.strerror or exc}); copy it to a "
+                           "writable place and run 'rewrite subject reindex DIR' on the copy") from None
+    with lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
+        yield
+
+
+def _reindex(root: Path, *, resegment: bool, workers: int | None, progress: ProgressFn | None) -> Subject:
+    """:func:`reindex` under the lock."""
     from rewrite.subject.report import write_report
 
-    root = Path(directory)
     manifest = _read_manifest(root, check_version=False)
     videos = [SubjectVideo(**v) for v in manifest["videos"]]
     items = [_Pending(Path(v.source), v.id, v.sha256, v.transcript) for v in videos]
@@ -653,15 +679,16 @@ def load_or_upgrade(directory: str | Path) -> Subject:
     root = Path(directory)
     version = _read_manifest(root, check_version=False).get("version")
     if isinstance(version, int) and version < VERSION:
-        try:
-            with open(root / ".upgrade.lock", "a") as lock:
-                fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
-                if _read_manifest(root, check_version=False).get("version") != VERSION:  # not done meanwhile
-                    reindex(root)
-        except OSError as exc:
-            raise SubjectError(f"{root}: subject format version {version} must be upgraded to version {VERSION} "
-                               f"and it could not be written here ({exc.strerror or exc}); copy the subject to a "
-                               "writable place and run 'rewrite subject reindex DIR' on the copy") from None
+        with _exclusive(root):
+            if _read_manifest(root, check_version=False).get("version") != VERSION:  # not done meanwhile
+                try:
+                    _reindex(root, resegment=False, workers=None, progress=None)
+                except SubjectError as exc:  # a file the upgrade needs is missing: say what was being done
+                    raise SubjectError(f"upgrading the subject from format version {version} to {VERSION}: {exc}") from None
+                except OSError as exc:  # e.g. the disk is full: the old generation is still in place
+                    raise SubjectError(f"{root}: upgrading the subject from format version {version} to {VERSION} "
+                                       f"failed ({exc}); free the space or fix the cause, then run "
+                                       f"'rewrite subject reindex {root}'") from None
     return Subject.load(root)
 
 
@@ -695,7 +722,11 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     mouth_shape = tuple(old.mouth_shape) if old else None
     for item in pending:
         track = item.track
-        mouths = np.load(root / "mouths" / f"{item.id}.npy", mmap_mode="r")
+        try:
+            mouths = np.load(root / "mouths" / f"{item.id}.npy", mmap_mode="r")
+        except (OSError, ValueError) as exc:
+            raise SubjectError(f"{root / 'mouths' / f'{item.id}.npy'}: the subject's mouth images are missing or "
+                               f"damaged ({exc}); rebuild the subject from its footage") from None
         if mouth_shape is None:
             mouth_shape = tuple(mouths.shape[1:])
         elif tuple(mouths.shape[1:]) != mouth_shape:
@@ -727,11 +758,14 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     previous = old.generation if old else replaces
     generation = previous + 1 if previous else 1
     index_name, landmarks_name = f"index-{generation:04d}.npz", f"landmarks-{generation:04d}.npy"
-    _write_landmarks(root / landmarks_name, landmark_parts)
-    tmp = root / (index_name + ".tmp")
-    with open(tmp, "wb") as f:
-        np.savez(f, **frames.arrays("frame"), **clips.arrays("clip"))
-    os.replace(tmp, root / index_name)
+    written = [root / landmarks_name, root / index_name]
+    try:
+        _write_landmarks(written[0], landmark_parts)
+        with _replacing(written[1]) as tmp, open(tmp, "wb") as f:
+            np.savez(f, **frames.arrays("frame"), **clips.arrays("clip"))
+    except BaseException:  # a failed write (a full disk) leaves the old generation and no half-made files
+        _remove(written)
+        raise
     manifest = {
         "format": FORMAT, "version": VERSION, "generation": generation, "index": index_name,
         "landmarks": landmarks_name, "created_with": f"video-rewrite {__version__}",
@@ -747,15 +781,27 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
 def _write_landmarks(path: Path, parts: list[np.ndarray]) -> None:
     """Concatenate per-video landmark arrays into one ``.npy`` (atomically), part by part, so
     an append copies the old generation's memory map without holding it in memory."""
+    with _replacing(path) as tmp:
+        out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32,
+                                        shape=(sum(len(p) for p in parts), *parts[0].shape[1:]))
+        row = 0
+        for part in parts:
+            out[row:row + len(part)] = part
+            row += len(part)
+        out.flush()
+        del out
+
+
+@contextmanager
+def _replacing(path: Path) -> Iterator[Path]:
+    """A temporary path beside ``path`` that becomes ``path`` when the block succeeds and is
+    removed when it fails."""
     tmp = path.with_name(path.name + ".tmp")
-    out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32,
-                                    shape=(sum(len(p) for p in parts), *parts[0].shape[1:]))
-    row = 0
-    for part in parts:
-        out[row:row + len(part)] = part
-        row += len(part)
-    out.flush()
-    del out
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     os.replace(tmp, path)
 
 
