@@ -36,7 +36,9 @@ ENV PATH=/opt/venv/bin:$PATH \
     NUMBA_CACHE_DIR=/opt/video-rewrite/numba-cache
 # Compile the aligner's numba kernels into the image: otherwise every new container compiles them
 # in its workers' warm-up (20-56 s measured on 2 busy cores; with them compiled, the warm-up's
-# alignment takes ~2.6 s). numba uses a cache directory only if it may write there: the chown.
+# alignment takes ~2.6 s). numba's cache is keyed by the CPU model: on hosts with another CPU than
+# the build machine's, the first warm-up compiles again. numba uses a cache directory only if it
+# may write there: the chown.
 RUN python -c "from rewrite.pipeline import warm_up; warm_up()" \
     && chown -R rewrite:rewrite /opt/video-rewrite/numba-cache
 USER rewrite

@@ -126,8 +126,9 @@ def _skip_without_servers() -> None:
     """Skip the scale-out backend on a machine that has no Redis or PostgreSQL server installed
     (``make test`` starts installed ones through ``.ci/services``); an installed server that does
     not answer is a failure, not a skip, so CI cannot lose these tests silently."""
-    missing = [name for name, port, binary in (("Redis", 6379, "redis-server"), ("PostgreSQL", 5432, "pg_ctlcluster"))
-               if not _reachable(port) and shutil.which(binary) is None]
+    servers = (("Redis", 6379, ("redis-server",)), ("PostgreSQL", 5432, ("pg_ctlcluster", "pg_ctl", "postgres")))
+    missing = [name for name, port, binaries in servers
+               if not _reachable(port) and not any(shutil.which(b) for b in binaries)]
     if missing:
         pytest.skip(f"{' and '.join(missing)} not installed here: the redis+postgres backend is not tested "
                     "(install redis-server and postgresql, then make test starts them)")
