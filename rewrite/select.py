@@ -193,6 +193,8 @@ def lip_shape_distance(previous: np.ndarray, following: np.ndarray) -> np.ndarra
         cross-fading one clip into the next would have to hide. 0 for a clip and its natural
         successor in the footage.
     """
+    # in float64: the expanded square cancels, and in float32 a clip and its successor got up to 0.01
+    previous, following = np.asarray(previous, dtype=np.float64), np.asarray(following, dtype=np.float64)
     squared = (np.einsum("iv,iv->i", previous, previous)[:, None] + np.einsum("jv,jv->j", following, following)[None, :]
                - 2.0 * previous @ following.T)
     return np.sqrt(np.maximum(squared, 0.0)).astype(np.float32)
@@ -350,8 +352,6 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     finder = _CandidateFinder(subject, candidates, beta)
     best = [finder.best(target[t], durations[t]) for t in range(len(target))]
     centre = _scaled_lips(subject)[:, 1]
-    if consensus < 1:
-        raise ValueError(f"consensus must count at least one clip, not {consensus}")
     phones = subject.clips.phones
     means = np.stack([centre[consensus_members(clips, context_distance(phones[clips], target[t]), consensus, margin)]
                       .mean(axis=0) for t, clips in enumerate(best)]).astype(np.float32)
@@ -368,8 +368,22 @@ def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *,
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
     the sequence of least cost (the keywords are :func:`select`'s).
     """
+    _check_settings(alpha, beta, gamma, candidates, consensus, margin)
     targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
     return _scored(subject, targets, clips, alpha, beta, gamma)
+
+
+def _check_settings(alpha: float, beta: float, gamma: float, candidates: int, consensus: int, margin: float) -> None:
+    """Refuse, before any work, settings the search is not defined for (the candidate finder's
+    bound needs ``beta >= 0``; negative weights would reward distance)."""
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
+    for name, value in (("beta", beta), ("gamma", gamma), ("margin", margin)):
+        if not value >= 0.0:
+            raise ValueError(f"{name} must be at least 0, not {value}")
+    for name, value in (("candidates", candidates), ("consensus", consensus)):
+        if value < 1:
+            raise ValueError(f"{name} must count at least one clip, not {value}")
 
 
 def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float, beta: float,
@@ -424,8 +438,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     SubjectError
         When the subject has no usable clip.
     """
-    if not 0.0 <= alpha <= 1.0:
-        raise ValueError(f"alpha must lie in [0, 1], not {alpha}")
+    _check_settings(alpha, beta, gamma, candidates, consensus, margin)
     targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
     table = subject.clips
     lips = _scaled_lips(subject)

@@ -175,8 +175,25 @@ def test_bad_arguments(subject):
         select(subject, Segmentation([], [], 0.0))
     with pytest.raises(ValueError, match="alpha"):
         select(subject, Segmentation([], [Interval("sil", 0, 1)], 1.0), alpha=1.5)
-    with pytest.raises(ValueError, match="consensus"):
-        select(subject, Segmentation([], [Interval("sil", 0, 1)], 1.0), consensus=0)
+    silence = Segmentation([], [Interval("sil", 0, 1)], 1.0)
+    for bad in ({"consensus": 0}, {"candidates": 0}, {"beta": -0.1}, {"gamma": -1.0}, {"margin": float("nan")}):
+        name = next(iter(bad))
+        with pytest.raises(ValueError, match=name):
+            select(subject, silence, **bad)
+        with pytest.raises(ValueError, match=name):
+            evaluate(subject, silence, np.zeros(3, dtype=np.int64), **bad)
+
+
+def test_a_clip_and_its_natural_successor_have_no_lip_shape_distance(subject):
+    successor = subject.clips.successors()
+    clips = np.flatnonzero(successor >= 0)
+    lips = subject.clips.lip / subject.lip_scale
+    weights = np.array([0.3, 0.7])
+    previous = overlap_vectors(lips[clips], "right", weights)
+    following = overlap_vectors(lips[successor[clips]], "left", weights)
+    distances = lip_shape_distance(previous, following)
+    assert np.abs(np.diagonal(distances)).max() < 1e-5   # the same frames seen from both clips
+    assert np.median(distances) > 0.5                     # other pairs differ
 
 
 def test_silence_only_audio_selects_a_resting_mouth(subject):
