@@ -29,7 +29,7 @@ import sqlalchemy as sa
 from app.store import jobs as jobs_table
 from rewrite.client import ApiError, Client, verify_webhook
 from rewrite.media import probe
-from test_service_harness import (HELD_OUT, KEY_A, KEY_B, REWRITE, SUBJECT_CLIPS, FlakyProxy, Service,
+from test_service_harness import (HELD_OUT, KEY_A, KEY_B, REWRITE, SAMPLE, SUBJECT_CLIPS, FlakyProxy, Service,
                                   running_service, transcript, video, write_wav)
 
 HTTP = httpx.Client(timeout=60)  # raw calls: generous, the machine is shared
@@ -288,8 +288,11 @@ def test_idempotency_key(env: Env, subject: str) -> None:
 def test_long_poll_cancel_and_delete(env: Env, subject: str) -> None:
     """A dub waiting for its subject stays queued (long poll returns after the wait), is dropped
     by cancel; a running analysis stops at its next stage; a canceled subject takes no jobs."""
-    # 12 s of footage: an analysis long enough to be caught waiting and running.
-    other = env.a.subjects.create([video(c) for c in (*SUBJECT_CLIPS, "swih6n")], name="to cancel")
+    # 36 s of footage: an analysis long enough to be caught waiting and running (with warmed-up
+    # workers 12 s were sometimes analysed before the cancel reached the last stage boundary)
+    clips = [row.split("\t")[0] for row in (SAMPLE / "manifest.tsv").read_text().splitlines()[1:]
+             if row.split("\t")[1] == "subject"][:12]
+    other = env.a.subjects.create([video(c) for c in clips], name="to cancel")
     waiting = env.a.jobs.create(other.id, video(HELD_OUT[2]))
     assert waiting.state == "queued" and waiting.stage == "waiting_for_subject"
     start = time.monotonic()
