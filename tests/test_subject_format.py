@@ -155,4 +155,5 @@ def test_concurrent_reindexes_take_turns(sample_subject_dir, subject, tmp_path):
         done = list(pool.map(lambda _: reindex(copy), range(2)))
     assert sorted(s.generation for s in done) == [subject.generation + 1, subject.generation + 2]
     assert_same_tables(Subject.load(copy), subject)
-    assert not list(copy.glob("*.tmp")) and len(list(copy.glob("index-*.npz"))) == 1
+    assert not list(copy.glob("*.tmp")) and not list(copy.glob(".*.partial*"))
+    assert len(list(copy.glob("index-*.npz"))) == 1

@@ -36,6 +36,7 @@ import numpy as np
 from rewrite import __version__
 from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoVideoStreamError, SubjectError, UserError
+from rewrite.outputs import atomic_output
 from rewrite.progress import ProgressFn, report
 from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_lips, contexts, phone_timeline
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
@@ -354,12 +355,6 @@ def _read_manifest(root: Path, *, check_version: bool = True) -> dict:
         if key not in manifest:
             raise SubjectError(f"{path}: the manifest lacks {key!r}; rebuild the subject")
     return manifest
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text, encoding="utf-8")
-    os.replace(tmp, path)
 
 
 def _sha256(path: Path) -> str:
@@ -761,7 +756,7 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     written = [root / landmarks_name, root / index_name]
     try:
         _write_landmarks(written[0], landmark_parts)
-        with _replacing(written[1]) as tmp, open(tmp, "wb") as f:
+        with atomic_output(written[1]) as tmp, open(tmp, "wb") as f:
             np.savez(f, **frames.arrays("frame"), **clips.arrays("clip"))
     except BaseException:  # a failed write (a full disk) leaves the old generation and no half-made files
         _remove(written)
@@ -772,7 +767,8 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
         "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES), "mouth_shape": list(mouth_shape),
         "lip_scale": [float(x) for x in lip_scale], "videos": [asdict(v) for v in videos], "warnings": warnings,
     }
-    _atomic_write(root / MANIFEST, json.dumps(manifest, indent=1) + "\n")
+    with atomic_output(root / MANIFEST) as tmp:
+        tmp.write_text(json.dumps(manifest, indent=1) + "\n", encoding="utf-8")
     if previous:
         _remove([root / f"index-{previous:04d}.npz", root / f"landmarks-{previous:04d}.npy"])
     return Subject.load(root)
@@ -781,7 +777,7 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
 def _write_landmarks(path: Path, parts: list[np.ndarray]) -> None:
     """Concatenate per-video landmark arrays into one ``.npy`` (atomically), part by part, so
     an append copies the old generation's memory map without holding it in memory."""
-    with _replacing(path) as tmp:
+    with atomic_output(path) as tmp:
         out = np.lib.format.open_memmap(tmp, mode="w+", dtype=np.float32,
                                         shape=(sum(len(p) for p in parts), *parts[0].shape[1:]))
         row = 0
@@ -790,19 +786,6 @@ def _write_landmarks(path: Path, parts: list[np.ndarray]) -> None:
             row += len(part)
         out.flush()
         del out
-
-
-@contextmanager
-def _replacing(path: Path) -> Iterator[Path]:
-    """A temporary path beside ``path`` that becomes ``path`` when the block succeeds and is
-    removed when it fails."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        yield tmp
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
-    os.replace(tmp, path)
 
 
 def _lip_scale(frames: FrameTable) -> np.ndarray:
