@@ -262,6 +262,7 @@ class _Targets:
     contexts: np.ndarray          # int8[T, 5]
     durations: np.ndarray         # float64[T] seconds
     candidates: list[np.ndarray]  # per position: int64[<= K] clips, by per-clip cost
+    candidate_d_p: list[np.ndarray]  # per position: float[<= K] D_p of those clips
     consensus: np.ndarray         # float32[T, S, 4]
 
 
@@ -353,9 +354,10 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     best = [finder.best(target[t], durations[t]) for t in range(len(target))]
     centre = _scaled_lips(subject)[:, 1]
     phones = subject.clips.phones
-    means = np.stack([centre[consensus_members(clips, context_distance(phones[clips], target[t]), consensus, margin)]
-                      .mean(axis=0) for t, clips in enumerate(best)]).astype(np.float32)
-    return _Targets(timeline, target, durations, best, means)
+    d_p = [context_distance(phones[clips], target[t]) for t, clips in enumerate(best)]
+    means = np.stack([centre[consensus_members(clips, d, consensus, margin)].mean(axis=0)
+                      for clips, d in zip(best, d_p)]).astype(np.float32)
+    return _Targets(timeline, target, durations, best, d_p, means)
 
 
 # ------------------------------------------------------------------------------------ selection
@@ -450,8 +452,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     sets: list[np.ndarray] = []
     back: list[np.ndarray] = []
     cost = np.zeros(0)
-    for t, best in enumerate(targets.candidates):
-        d_p = context_distance(table.phones[best], targets.contexts[t])
+    for t, (best, d_p) in enumerate(zip(targets.candidates, targets.candidate_d_p)):
         if t > 0:  # natural successors of the previous candidates that fit as well as the worst kept
             follow = successor[sets[-1]]  # distinct, since successor is one-to-one
             follow = follow[follow >= 0]
