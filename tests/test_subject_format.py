@@ -18,7 +18,7 @@ from rewrite.cli import main
 from rewrite.errors import SubjectError, UserError
 from rewrite.face import FaceTrack
 from rewrite.pipeline import cached_subject, dub, subject_cache_key
-from rewrite.subject import VERSION, Subject, load_or_upgrade, reindex
+from rewrite.subject import VERSION, Subject, build, load_or_upgrade, reindex
 
 TRACK_FIELDS = ("present", "status", "landmarks", "to_reference", "lip", "score")
 
@@ -157,3 +157,17 @@ def test_concurrent_reindexes_take_turns(sample_subject_dir, subject, tmp_path):
     assert_same_tables(Subject.load(copy), subject)
     assert not list(copy.glob("*.tmp")) and not list(copy.glob(".*.partial*"))
     assert len(list(copy.glob("index-*.npz"))) == 1
+
+
+def test_an_append_and_a_reindex_of_one_subject_take_turns(sample_subject_dir, subject, tmp_path):
+    copy = shutil.copytree(sample_subject_dir, tmp_path / "copy")
+    new = "bgan4n"  # a held-out clip, not in the subject yet
+    with ThreadPoolExecutor(2) as pool:  # the append re-indexes too: at once one would overwrite the other
+        appending = pool.submit(build, [sample_video(new)], copy, transcripts=[sample_text(new)], append=True, workers=1)
+        reindexing = pool.submit(reindex, copy)
+        done = [appending.result(), reindexing.result()]
+    assert sorted(s.generation for s in done) == [subject.generation + 1, subject.generation + 2]
+    final = Subject.load(copy)
+    assert final.generation == subject.generation + 2 and new in [v.id for v in final.videos]
+    assert len(final.clips) > len(subject.clips)
+    assert len(list(copy.glob("index-*.npz"))) == 1 and not list(copy.glob(".*.partial*"))

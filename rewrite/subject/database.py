@@ -512,9 +512,6 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         The first error of a video when every video failed (otherwise failed videos are left out
         and listed in the subject's warnings).
     """
-    from rewrite.media import probe
-    from rewrite.subject.report import write_report
-
     videos = [Path(v) for v in videos]
     if not videos:
         raise UserError("no videos given; name at least one video of the subject talking")
@@ -523,6 +520,18 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     if len(transcripts) != len(videos):
         raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one (or None) per video")
     root = Path(out_dir)
+    if append and (root / MANIFEST).is_file():
+        with _exclusive(root):  # a re-index, an upgrade or another append of this subject waits its turn
+            return _build(videos, root, transcripts, append, progress, workers)
+    return _build(videos, root, transcripts, append, progress, workers)
+
+
+def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], append: bool,
+           progress: ProgressFn | None, workers: int | None) -> Subject:
+    """:func:`build` after its arguments are checked (an append: under the subject's lock)."""
+    from rewrite.media import probe
+    from rewrite.subject.report import write_report
+
     old = _existing(root, append)
     for path in videos:  # fail on unreadable media before any long work
         if probe(path).video is None:
@@ -613,7 +622,7 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
 @contextmanager
 def _exclusive(root: Path) -> Iterator[None]:
     """Hold the subject's re-index lock (``flock`` on ``root/.upgrade.lock``), so that processes
-    writing a new generation of the same subject (a re-index, an automatic upgrade) take turns:
+    writing a new generation of the same subject (a re-index, an automatic upgrade, an append) take turns:
     at the same time they would write the same temporary files."""
     try:
         lock = open(root / ".upgrade.lock", "a")
