@@ -7,7 +7,9 @@
    alignments (% of word starts/ends within 20 ms, mean absolute error).
 2. ``../shared/data/speech`` (MFA and praatIO recordings): phone-boundary error against the
    reference TextGrids, both systems mapped to the same 39-phoneme set (% within 20 and 25 ms,
-   MAE) over the phones the two phone strings agree on (edit-distance pairing).
+   MAE) over the phones the two phone strings agree on (edit-distance pairing). A recording a
+   system fails to align counts every reference boundary as a 1 s error, as a failed GRID clip
+   does; the "every system aligned" rows leave such recordings out for all systems.
 3. Free phone recognition on the GRID held-out clips: phone error rate against the lexicon
    pronunciations of the transcript (closest variant per word), silences excluded.
 4. Speed: real-time factor of forced alignment (audio seconds per second of compute, one
@@ -36,7 +38,7 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.align_metrics import phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors  # noqa: E402
+from bench.align_metrics import SILENCES, phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors  # noqa: E402
 from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
@@ -209,7 +211,11 @@ def run(grid_limit: int | None) -> dict:
             if u.source == "grid":
                 word_err[name][u.id] = word_boundary_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
             else:
-                errors = phone_boundary_errors([(p.label, p.start, p.end) for p in u.reference.phones], hyp_phones)
+                reference = [(p.label, p.start, p.end) for p in u.reference.phones]
+                if not hyp_phones:  # the system failed: as on GRID, every reference boundary counts as a 1 s error
+                    errors = [1.0] * (2 * sum(label not in SILENCES for label, _, _ in reference))
+                else:
+                    errors = phone_boundary_errors(reference, hyp_phones)
                 phone_err[name][u.id] = errors
                 by_recording.setdefault(u.id, {})[name] = summary(errors, (0.020, 0.025))
         if u.source == "grid":
@@ -248,7 +254,7 @@ def print_table(r: dict) -> None:
         (f"speech/ phone boundaries within 20 ms (%, {r['speech_recordings']} recordings)", ("speech_phone_boundaries", "within_20ms"), "{:.1f}"),
         ("speech/ phone boundaries within 25 ms (%)", ("speech_phone_boundaries", "within_25ms"), "{:.1f}"),
         ("speech/ phone boundary MAE (ms)", ("speech_phone_boundaries", "mae_ms"), "{:.1f}"),
-        ("speech/ matched phone boundaries scored", ("speech_phone_boundaries", "n"), "{:d}"),
+        ("speech/ phone boundaries scored (matched, or missed by a failed alignment)", ("speech_phone_boundaries", "n"), "{:d}"),
         ("... on the recordings every system aligned: within 20 ms (%)", ("speech_phone_boundaries_common", "within_20ms"), "{:.1f}"),
         ("... on the recordings every system aligned: within 25 ms (%)", ("speech_phone_boundaries_common", "within_25ms"), "{:.1f}"),
         ("... on the recordings every system aligned: MAE (ms)", ("speech_phone_boundaries_common", "mae_ms"), "{:.1f}"),
