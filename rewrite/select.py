@@ -46,7 +46,7 @@ from rewrite.subject.clips import PhoneTimeline, contexts, phone_timeline
 from rewrite.subject.database import Subject
 from rewrite.subject.visemes import PHONES, context_distance
 
-DEFAULT_ALPHA = 0.98
+DEFAULT_ALPHA = 0.95
 """Weight of the per-clip cost against D_s, chosen on the validation clips of
 ``bench/reconstruct.py`` (the curve and the rule are in docs/selection.md)."""
 

@@ -628,7 +628,8 @@ def _exclusive(root: Path) -> Iterator[None]:
         lock = open(root / ".upgrade.lock", "a")
     except OSError as exc:
         raise SubjectError(f"{root}: the subject cannot be written here ({exc.strerror or exc}); copy it to a "
-                           "writable place and run 'rewrite subject reindex DIR' on the copy") from None
+                           "writable place and work on the copy (a subject of an older format version: "
+                           "run 'rewrite subject reindex COPY' first)") from None
     with lock:
         fcntl.flock(lock, fcntl.LOCK_EX)  # released when the file closes
         yield
