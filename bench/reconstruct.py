@@ -39,8 +39,9 @@ validation clips) of the best alpha's. The gamma curve (``--gammas``, at ``DEFAU
 chooses ``DEFAULT_GAMMA`` by the same rule: the smallest gamma (the cost closest to the paper's)
 within one standard error of the best. The defaults are right when each curve chooses the other's
 default (a fixed point, checked by the printout). ``--consensus`` compares numbers of clips in the
-consensus (``CONSENSUS_CLIPS``; no direction is simpler there, so the best mean counts). The test
-clips' curves are shown for comparison only.
+consensus (``CONSENSUS_CLIPS``; no direction is simpler there, so the default stays unless another
+count beats it by more than one standard error). The test clips' curves are shown for
+comparison only.
 
 The first ``--render-clips`` test clips are also rendered through ``rewrite.composite.render`` and
 the output videos tracked again with ``rewrite.face.track_video`` (the same tracker), so the table
