@@ -8,8 +8,9 @@
 2. ``../shared/data/speech`` (MFA and praatIO recordings): phone-boundary error against the
    reference TextGrids, both systems mapped to the same 39-phoneme set (% within 20 and 25 ms,
    MAE) over the phones the two phone strings agree on (edit-distance pairing). A recording a
-   system fails to align counts every reference boundary as a 1 s error, as a failed GRID clip
-   does; the "every system aligned" rows leave such recordings out for all systems.
+   system fails to align counts the start and end of every non-silence reference phone as 1 s
+   errors, as a failed GRID clip does; the "every system aligned" rows leave such recordings out
+   for all systems.
 3. Free phone recognition on the GRID held-out clips: phone error rate against the lexicon
    pronunciations of the transcript (closest variant per word), silences excluded.
 4. Speed: real-time factor of forced alignment (audio seconds per second of compute, one

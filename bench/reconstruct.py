@@ -431,7 +431,7 @@ def plot_curve(path: Path, weight: str, values: list[float], curves: dict, chose
     if "paper_r" in curves:
         top.plot(x, curves["paper_r"], "^:", color="grey", label="paper cost (beta = gamma = 0), validation")
     top.set_ylabel("mean inner-lip r")
-    top.legend(fontsize=7, loc="lower left")
+    top.legend(fontsize=7, loc="best")  # where it covers the fewest points
     bottom.plot(x, curves["validation_xfade"], "o-", label="validation")
     bottom.plot(x, curves["test_xfade"], "s--", label="held-out test")
     bottom.set_ylabel("cross-fade mismatch\n(grey levels)")
@@ -579,17 +579,28 @@ def curve(bench: Bench, weight: str, values: list[float], validation: list[Targe
             "validation_clips": len(validation), "test_clips": len(test)}
 
 
-def chosen_on_validation(name: str, values: list[float], curves: dict, default: float) -> tuple[float, float]:
-    """Apply the one-SE rule to a curve, print it, and return (best, chosen) value."""
+def chosen_on_validation(name: str, values: list[float], curves: dict, default: float, *,
+                         keep_default: bool = False) -> tuple[float, float]:
+    """Apply the one-SE rule to a curve, print it, and return (best, chosen) value.
+
+    ``keep_default``: the rule for a setting with no simpler direction (the consensus count):
+    the default stays unless the best value beats it by more than the default's standard error.
+    """
     best, chosen, se = one_se_choice(values, curves.pop("per_clip_r"))
     curves["validation_se"] = se.tolist()
+    rule = "one-SE choice"
+    if keep_default:
+        rule = "choice (the default unless beaten by more than one SE)"
+        at = values.index(default) if default in values else None
+        r = curves["validation_r"]
+        chosen = default if at is not None and r[values.index(best)] - r[at] <= se[at] else best
     print(f"{name} curve (mean inner-lip r; cross-fade mismatch):")
     for i, v in enumerate(values):
         paper = f" | paper cost validation r {curves['paper_r'][i]:.4f}" if "paper_r" in curves else ""
         print(f"  {name} {v:<6g} validation r {curves['validation_r'][i]:.4f} (SE vs best {se[i]:.4f}) "
               f"xfade {curves['validation_xfade'][i]:.2f} | test r {curves['test_r'][i]:.4f} "
               f"xfade {curves['test_xfade'][i]:.2f}{paper}")
-    print(f"validation: best {name} {best:g}, one-SE choice {chosen:g}; code default {default:g}")
+    print(f"validation: best {name} {best:g}, {rule} {chosen:g}; code default {default:g}")
     return best, chosen
 
 
@@ -663,7 +674,8 @@ def main() -> None:
                "gamma (weight of the consensus term D_c in the per-clip cost)")
     counts = sorted(int(k) for k in args.consensus.split(","))
     consensus_curves = curve(bench, "consensus", counts, validation, test)
-    best_consensus, _ = chosen_on_validation("consensus", counts, consensus_curves, CONSENSUS_CLIPS)
+    best_consensus, chosen_consensus = chosen_on_validation("consensus", counts, consensus_curves, CONSENSUS_CLIPS,
+                                                            keep_default=True)
 
     # every method on the test clips: internal tracks and (first clips) the rendered video
     internal: dict[str, list[dict]] = {m: [] for m in bench.methods}
@@ -725,7 +737,8 @@ def main() -> None:
         "one_se_alpha_validation": chosen_alpha, "best_gamma_validation": best_gamma,
         "one_se_gamma_validation": chosen_gamma, "paper_alpha": paper_alpha, "left_out": left_out, "alphas": alphas,
         "gammas": gammas, "curves": curves, "gamma_curves": gamma_curves, "consensus": counts,
-        "consensus_curves": consensus_curves, "best_consensus_validation": best_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
+        "consensus_curves": consensus_curves, "best_consensus_validation": best_consensus,
+        "chosen_consensus_validation": chosen_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
         "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up, "details": details,
         "rendered": rendered,
     }, indent=1))

@@ -64,7 +64,8 @@ DEFAULT_CANDIDATES = 64
 
 CONSENSUS_CLIPS = 32
 """The best-fitting candidates (by ``D_p + beta * D_t``) whose mean lip track is the consensus
-(8 to 32 reconstruct alike on the validation clips, 64 a little worse: docs/selection.md)."""
+(16 and 32 reconstruct alike on the validation clips, 8 and 64 a little worse; the default stays
+unless another count beats it by more than one standard error: docs/selection.md)."""
 
 CONSENSUS_MARGIN = 0.05
 """Of the ``CONSENSUS_CLIPS`` best-fitting candidates only those with D_p at most this much above
