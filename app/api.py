@@ -157,7 +157,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     service = Service(settings, store, queue, KeyRing(settings),
                       validate.Limits(settings.max_video_seconds, settings.max_audio_seconds), _debug_outputs())
 
-    app = FastAPI(title="video-rewrite", version="1",
+    app = FastAPI(title="video-rewrite", version="1", docs_url=None,  # /docs: app.studio serves it offline
                   description="Make the person in your footage mouth new audio (Video Rewrite, Bregler et al. "
                               "1997). Upload footage once as a subject, then submit dub jobs with new audio.")
     app.state.service = service
@@ -191,6 +191,9 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return Response(generate_latest(registry), media_type=CONTENT_TYPE_LATEST)
 
     app.include_router(_router())
+    from app import studio  # imports this module: only once it is complete
+
+    studio.install(app)
     return app
 
 
