@@ -81,6 +81,7 @@ def create_subject(driver: Any, name: str, videos: list[Path], transcripts: list
     from selenium.webdriver.common.by import By
 
     driver.get(driver.current_url.split("#")[0] + "#subjects")
+    driver.execute_script("document.getElementById('subject-form').reset()")  # a file input adds to its files
     driver.find_element(By.ID, "subject-name").send_keys(name)
     driver.find_element(By.ID, "subject-videos").send_keys("\n".join(str(v) for v in videos))
     for index, text in enumerate(transcripts):
@@ -102,6 +103,7 @@ def dub_line(driver: Any, audio: Path, transcript: str | None, compare: bool = T
     driver.get(driver.current_url.split("#")[0] + "#line")
     wait_for(lambda: driver.execute_script("return document.getElementById('line-subject').value.startsWith('sub')"),
              10, "a subject to choose")
+    driver.execute_script("document.getElementById('line-audio').value = ''")
     driver.find_element(By.ID, "line-audio").send_keys(str(audio))
     if transcript:
         driver.find_element(By.ID, "line-transcript").send_keys(transcript)
@@ -115,11 +117,12 @@ def dub_line(driver: Any, audio: Path, transcript: str | None, compare: bool = T
         sample = driver.execute_script(
             "const p = document.querySelector('#line-job progress');"
             "const l = document.querySelector('#line-job .progress-block label');"
-            "return p ? [l.textContent, p.value] : null;")
+            "const t = document.querySelector('#line-job .progress-block .stages');"
+            "return p ? [l.textContent + (t ? ' | ' + t.textContent : ''), p.value] : null;")
         if sample and (not seen or tuple(sample) != seen[-1]):
             seen.append((sample[0], float(sample[1])))
         return driver.execute_script("return document.querySelector('#line-job .timeline .seg.phone') !== null"
                                      " || document.querySelector('#line-job .error') !== null")
 
-    wait_for(progressed, 120, "the dub's result", every=0.1)
+    wait_for(progressed, 120, "the dub's result", every=0.05)
     return seen

@@ -17,7 +17,7 @@ import pytest
 
 from rewrite.subject.visemes import VISEME_OF
 from studio_browser import chromium, create_subject, dub_line, enter_key, have_browser, text_of, wait_for, wait_subject_ready
-from test_service_harness import HELD_OUT, KEY_A, KEY_B, Service, running_service, transcript, video, write_wav
+from test_service_harness import HELD_OUT, KEY_A, KEY_B, Backend, Service, transcript, video, write_wav
 
 FOOTAGE = ("bgwb7a", "praxzp")  # 6 s of footage: enough for a subject with a coverage report
 LINE = HELD_OUT[0]
@@ -39,14 +39,20 @@ def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     root = tmp_path_factory.mktemp("studio")
     downloads = root / "downloads"
     downloads.mkdir()
-    with running_service("embedded", root, workers=1) as service, chromium(downloads) as driver:
-        driver.get(service.url + "/")
-        yield Studio(service, driver, downloads, root)
+    # No warm-up: the first job pays the one-off costs instead, sooner than a warm-up and a job.
+    service = Service(Backend("embedded", {"REWRITE_WARM_UP": "false"}, None, split=False), root / "data", workers=1)
+    try:
+        service.start()
+        with chromium(downloads) as driver:
+            driver.get(service.url + "/")
+            yield Studio(service, driver, downloads, root)
+    finally:
+        service.stop()
 
 
 def _api(studio: Studio, path: str, key: str = KEY_A, **kwargs: Any) -> httpx.Response:
-    return httpx.request(kwargs.pop("method", "GET"), studio.service.url + path,
-                         headers={"Authorization": f"Bearer {key}"}, timeout=30, **kwargs)
+    headers = {"Authorization": f"Bearer {key}", **kwargs.pop("headers", {})}
+    return httpx.request(kwargs.pop("method", "GET"), studio.service.url + path, headers=headers, timeout=30, **kwargs)
 
 
 def test_studio_end_to_end(studio: Studio) -> None:
@@ -86,8 +92,8 @@ def test_studio_end_to_end(studio: Studio) -> None:
     assert driver.execute_script("return document.querySelector('#line-job .error')") is None, text_of(driver, "line-job")
     values = [value for _label, value in seen]
     assert len(set(values)) >= 3 and values == sorted(values), seen  # it moved, and only forwards
-    stages = {m.group(1) for label, _ in seen if (m := re.search(r"· ([a-z ]+) ·", label))}
-    assert len(stages) >= 2, seen
+    stages = {name for label, _ in seen for name in re.findall(r"(segment|select|render)", label)}
+    assert stages == {"segment", "select", "render"}, seen  # each stage shown, running or with its time
 
     job_id = driver.execute_script("return document.getElementById('line-job').dataset.job")
     job = _api(studio, f"/v1/jobs/{job_id}").json()
@@ -123,15 +129,6 @@ def test_studio_end_to_end(studio: Studio) -> None:
                                   ".map((a) => a.dataset.download)")
     assert set(links) == {"result.mp4", *job["artifacts"]}
 
-    # The job list: a finished job can be deleted, and then the API no longer has it.
-    driver.get(studio.service.url + "/#jobs")
-    wait_for(lambda: driver.execute_script(f"return document.querySelector(\"#job-rows tr[data-job='{job_id}']\")"),
-             10, "the job's row")
-    driver.find_element(By.CSS_SELECTOR, f"#job-rows tr[data-job='{job_id}'] button.danger").click()
-    wait_for(lambda: not driver.execute_script(f"return document.querySelector(\"#job-rows tr[data-job='{job_id}']\")"),
-             10, "the row to go")
-    assert _api(studio, f"/v1/jobs/{job_id}").status_code == 404
-
 
 def test_studio_endpoints(studio: Studio) -> None:
     """The JSON and media the studio reads, checked against the artifacts they come from."""
@@ -146,6 +143,17 @@ def test_studio_endpoints(studio: Studio) -> None:
     deleted = _api(studio, f"/v1/jobs/{job['id']}", method="DELETE")
     assert deleted.status_code == 409 and deleted.json()["error"]["code"] == "job_active"
     _api(studio, f"/v1/jobs/{job['id']}/cancel", method="POST")
+    wait_for(lambda: _api(studio, f"/v1/jobs/{job['id']}").json()["state"] == "canceled", 30, "the cancel")
+
+    # The job list shows it ended; its Delete button removes it from the page and from the API.
+    driver = studio.driver
+    driver.get(studio.service.url + "/#jobs")
+    row = f"#job-rows tr[data-job='{job['id']}']"
+    wait_for(lambda: driver.execute_script(f"return document.querySelector(\"{row} button.danger\")"), 10,
+             "the ended job's Delete button").click()
+    wait_for(lambda: not driver.execute_script(f"return document.querySelector(\"{row}\")"), 10, "the row to go")
+    assert _api(studio, f"/v1/jobs/{job['id']}").status_code == 404
+    assert not (studio.service.data_dir / "jobs" / job["id"]).exists()
 
     job = jobs[0]
     timeline = _api(studio, f"/v1/jobs/{job['id']}/timeline").json()

@@ -272,7 +272,20 @@ $("line-form").addEventListener("submit", async (event) => {
   state.lineJob = job.id;
   state.jobs.set(job.id, job);
   renderLineJob(job);
+  watchLine(job);
 });
+
+// Follow the line's job by long polling: every stage and progress step shows as soon as it happens.
+async function watchLine(job) {
+  while (!FINAL.has(job.state) && state.lineJob === job.id) {
+    try {
+      job = await Api.get(`/v1/jobs/${job.id}?wait=20`);
+    } catch (error) {
+      return toast(error.message, "error");
+    }
+    if (state.lineJob === job.id) renderLineJob(job);
+  }
+}
 
 function renderLineJob(job) {
   const box = $("line-job");
@@ -378,11 +391,28 @@ $("batch-form").addEventListener("submit", async (event) => {
 function renderBatch() {
   if (!state.batchId) return;
   const jobs = [...state.jobs.values()].filter((j) => j.batch_id === state.batchId).reverse();
-  $("batch-rows").replaceChildren(...jobs.map((job) => el("tr", { "data-job": job.id },
+  syncRows($("batch-rows"), jobs, (job) => el("tr", { "data-job": job.id },
     el("td", { text: job.inputs.audio ? job.inputs.audio.filename : shortId(job.id) }),
     el("td", {}, el("span", { class: `state ${job.state}`, text: job.state })),
     el("td", {}, el("progress", { max: "1", value: String(job.progress || 0), "aria-label": `Progress of ${shortId(job.id)}` })),
-    el("td", {}, job.state === "succeeded" ? resultLinks(job) : el("span", { text: job.error ? job.error.message : job.stage || "" })))));
+    el("td", {}, job.state === "succeeded" ? resultLinks(job) : el("span", { text: job.error ? job.error.message : job.stage || "" }))));
+}
+
+// Put one row per job in `tbody`, rebuilding only the rows whose job changed, so the focus of a
+// keyboard user stays where it is while the list updates.
+function syncRows(tbody, jobs, build) {
+  const current = new Map([...tbody.children].map((row) => [row.dataset.job, row]));
+  const rows = jobs.map((job) => {
+    const signature = JSON.stringify([job.state, job.progress, job.stage, job.error && job.error.code]);
+    const old = current.get(job.id);
+    if (old && old.dataset.signature === signature) return old;
+    const row = build(job);
+    row.dataset.signature = signature;
+    if (old) old.replaceWith(row);
+    return row;
+  });
+  const same = rows.length === tbody.children.length && rows.every((row, i) => tbody.children[i] === row);
+  if (!same) tbody.replaceChildren(...rows);
 }
 
 function resultLinks(job) {
@@ -417,7 +447,7 @@ function renderJobs() {
   const active = jobs.filter((j) => !FINAL.has(j.state)).length;
   $("active-count").hidden = !active;
   $("active-count").textContent = String(active);
-  $("job-rows").replaceChildren(...jobs.map((job) => el("tr", { "data-job": job.id },
+  syncRows($("job-rows"), jobs, (job) => el("tr", { "data-job": job.id },
     el("td", {}, job.kind === "dub" && job.state === "succeeded"
       ? el("button", { type: "button", class: "link", text: shortId(job.id), onclick: () => { location.hash = "#line"; state.lineJob = job.id; renderLineJob(job); } })
       : el("code", { text: shortId(job.id) })),
@@ -427,7 +457,7 @@ function renderJobs() {
     el("td", { text: new Date(job.timings.created_at).toLocaleTimeString() }),
     el("td", {}, FINAL.has(job.state)
       ? el("button", { type: "button", class: "danger", text: "Delete", "aria-label": `Delete job ${shortId(job.id)}`, onclick: () => deleteJob(job) })
-      : el("button", { type: "button", text: "Cancel", "aria-label": `Cancel job ${shortId(job.id)}`, onclick: () => cancelJob(job.id) })))));
+      : el("button", { type: "button", text: "Cancel", "aria-label": `Cancel job ${shortId(job.id)}`, onclick: () => cancelJob(job.id) }))));
 }
 
 function notifyEnded(job) {
