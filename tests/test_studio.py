@@ -6,6 +6,7 @@ download; plus the studio's JSON endpoints and ``/docs`` served without a CDN.""
 
 from __future__ import annotations
 
+import os
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
@@ -34,6 +35,8 @@ class Studio:
 @pytest.fixture(scope="module")
 def studio(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Studio]:
     if not have_browser():
+        if os.environ.get("CI"):  # CI must not lose these tests silently
+            pytest.fail("chromium and chromium-driver are missing on CI; .ci/run installs them")
         pytest.skip("chromium and chromium-driver are not installed (apt-get install chromium chromium-driver; "
                     ".ci/run installs them)")
     root = tmp_path_factory.mktemp("studio")

@@ -143,7 +143,8 @@ $("subject-form").addEventListener("submit", async (event) => {
 async function refreshSubjects() {
   const page = await Api.get("/v1/subjects?limit=100");
   state.subjects = page.items;
-  $("subject-list").replaceChildren(...page.items.map((s) => el("li", {},
+  if (!page.items.length) $("subject-list").replaceChildren(el("li", { class: "hint", text: "None yet: upload footage of the person on the left." }));
+  else $("subject-list").replaceChildren(...page.items.map((s) => el("li", {},
     el("button", { type: "button", class: "link", onclick: () => openSubject(s.id), text: s.name }),
     el("span", { class: `state ${s.state}`, text: s.state }))));
   for (const id of ["line-subject", "batch-subject"]) {
@@ -188,6 +189,7 @@ function renderSubject(subject) {
 
 function coverageBlock(report) {
   const visemes = Object.entries(report.visemes || {});
+  const most = Math.max(1, ...visemes.map(([, count]) => count));
   const phonemes = Object.keys(report.phonemes || {});
   const missingPhonemes = report.missing_phonemes || [];
   const missingVisemes = report.missing_visemes || [];
@@ -204,7 +206,7 @@ function coverageBlock(report) {
       el("dt", { text: "Triphones" }), el("dd", { text: `${report.distinct_triphones} distinct; ${Math.round(report.common_triphone_coverage * 1000) / 10} % of common English triphones` })),
     el("div", { class: "viseme-bars", role: "img", "aria-label": `Clips per viseme class; ${missingVisemes.length} classes have none` },
       ...visemes.map(([name, count]) => el("div", { class: count ? "bar" : "bar gap", title: `${name}: ${count} clip(s)` },
-        el("span", { style: `height:${Math.min(100, 6 + count * 6)}%` }), el("small", { text: name.replace(/[/]/g, "") })))),
+        el("span", { style: `height:${(100 * count) / most}%` }), el("small", { text: name.replace(/[/]/g, "") })))),
     el("h4", { text: "Gaps" }),
     el("p", { class: "hint", text: "Viseme classes with no clip (those mouths fall back on the nearest class):" }), chips(missingVisemes),
     el("p", { class: "hint", text: "Missing phonemes:" }), chips(missingPhonemes),

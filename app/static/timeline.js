@@ -3,7 +3,7 @@
 // video there and shows where its mouth came from and what it cost.
 "use strict";
 
-const PIXELS_PER_SECOND = 180;
+const PIXELS_PER_SECOND = 420;  // room for the label of a 50 ms phone
 
 function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
@@ -31,7 +31,7 @@ const fmt = (value, digits = 2) => (value === null || value === undefined ? "–
 // Build the timeline of `data` (GET /v1/jobs/{id}/timeline) controlling `video`; `onSource(phone)`
 // is called to play the footage a phone came from.
 function buildTimeline(data, video, onSource) {
-  const width = Math.max(600, Math.round(data.duration * PIXELS_PER_SECOND));
+  const width = Math.round(data.duration * PIXELS_PER_SECOND);
   const place = (start, end) => `left:${(start / data.duration) * 100}%;width:${((end - start) / data.duration) * 100}%`;
   const videos = [...new Set(data.phones.filter((p) => p.source).map((p) => p.source.video))];
   const detail = el("div", { class: "phone-detail", "aria-live": "polite", id: "phone-detail" },
@@ -56,7 +56,7 @@ function buildTimeline(data, video, onSource) {
     text: p.source ? p.source.video.replace(/^video-/, "v") : "",
   }));
   const playhead = el("div", { class: "playhead", "aria-hidden": "true" });
-  const lanes = el("div", { class: "lanes", style: `width:${width}px` },
+  const lanes = el("div", { class: "lanes", style: `width:max(100%, ${width}px)` },
     track("Words", words), track("Phones", phones), track("Visemes", visemes), track("Footage", sources), playhead);
   const scroller = el("div", { class: "timeline-scroll", tabindex: "0", "aria-label": "Timeline (scroll sideways)" }, lanes);
 
