@@ -31,6 +31,7 @@ async function start() {
   }
   $("forget-key").hidden = !Api.key();
   route();
+  lineOptions().catch(() => {});  // optional extras: the form works without them
   await refreshSubjects();
   poll();
 }
@@ -228,6 +229,27 @@ function progressBlock(job, what) {
 
 // --- one line ---------------------------------------------------------------------------------
 
+// Options of POST /v1/jobs that this service has beyond the form's own (a background video, insert
+// times, ...), read from its OpenAPI schema, so the form offers exactly what the API accepts.
+const EXTRA_OPTIONS = ["background", "at", "until", "person"];
+
+async function lineOptions() {
+  const schema = await (await fetch("/openapi.json")).json();
+  const body = schema.paths["/v1/jobs"].post.requestBody.content["multipart/form-data"].schema.properties;
+  const box = $("insert-options");
+  for (const name of EXTRA_OPTIONS.filter((n) => body[n]) ) {
+    const spec = body[name];
+    const id = `line-${name}`;
+    const input = spec.format === "binary"
+      ? el("input", { id, name, type: "file", accept: "video/*", "data-api-names": name })
+      : el("input", { id, name, type: spec.type === "number" ? "number" : "text", step: "any", "data-api-names": name });
+    box.append(el("label", { for: id, text: `${name[0].toUpperCase()}${name.slice(1)} (optional)` }),
+      el("p", { class: "hint", text: spec.description || "" }), input,
+      el("p", { class: "field-error", id: `${id}-error`, role: "alert" }));
+  }
+  box.hidden = !box.children.length;
+}
+
 let recorder = null;
 let recorded = null;
 $("record-button").addEventListener("click", async () => {
@@ -268,7 +290,10 @@ $("line-form").addEventListener("submit", async (event) => {
     if ($("line-transcript").value.trim()) body.append("transcript", $("line-transcript").value.trim());
     body.append("alpha", $("line-alpha").value);
     if ($("line-compare").checked) body.append("debug", "side_by_side");
-    for (const input of $("insert-options").querySelectorAll("input")) if (input.value) body.append(input.name, input.value);
+    for (const input of $("insert-options").querySelectorAll("input")) {
+      if (input.type === "file" && input.files.length) body.append(input.name, input.files[0]);
+      else if (input.type !== "file" && input.value.trim()) body.append(input.name, input.value.trim());
+    }
   }, $("line-upload"));
   if (!job) return;
   state.lineJob = job.id;
