@@ -37,6 +37,8 @@ def chromium(downloads: Path, size: tuple[int, int] = DESKTOP) -> Iterator[Any]:
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
                 "--disable-component-update", "--disable-sync", "--no-first-run", "--disable-dev-shm-usage",
                 "--autoplay-policy=no-user-gesture-required", f"--user-data-dir={profile}",
+                # a synthetic microphone, allowed without a prompt: recording a line can be tested
+                "--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
                 f"--window-size={size[0]},{size[1]}"):
         options.add_argument(arg)
     options.add_experimental_option("prefs", {"download.default_directory": str(downloads),

@@ -89,6 +89,14 @@ def test_studio_end_to_end(studio: Studio) -> None:
     assert "Record these sentences next" in detail and "Gaps" in detail
     assert driver.execute_script("return document.querySelectorAll('#subject-detail .viseme-bars .bar').length") == 26
 
+    # Recording a line in the page (Chromium's synthetic microphone): it becomes the line's audio.
+    driver.get(studio.service.url + "/#line")
+    driver.find_element(By.ID, "record-button").click()
+    wait_for(lambda: "recording" in text_of(driver, "record-state"), 10, "the recording to start")
+    driver.find_element(By.ID, "record-button").click()
+    wait_for(lambda: "recorded" in text_of(driver, "record-state"), 10, "the recording")
+    assert driver.execute_script("return document.getElementById('record-preview').src.startsWith('blob:')")
+
     # A line with its transcript: progress moves through the stages, then the result.
     audio = write_wav(studio.tmp / "line.wav", (LINE,))
     seen = dub_line(driver, audio, transcript(LINE).read_text().strip())
@@ -98,6 +106,7 @@ def test_studio_end_to_end(studio: Studio) -> None:
     stages = {name for label, _ in seen for name in re.findall(r"(segment|select|render)", label)}
     assert stages == {"segment", "select", "render"}, seen  # each stage shown, running or with its time
 
+    wait_for(lambda: "Line line.wav succeeded" in text_of(driver, "toasts"), 10, "the notice that it ended")
     job_id = driver.execute_script("return document.getElementById('line-job').dataset.job")
     job = _api(studio, f"/v1/jobs/{job_id}").json()
     assert job["state"] == "succeeded"

@@ -348,6 +348,7 @@ async function renderResult(box, head, job) {
     const index = Number(s.video.replace(/^video-/, ""));
     const fps = (subject.videos[index] && subject.videos[index].fps) || 25;
     source.src = await Api.objectUrl(`/v1/subjects/${job.subject_id}/footage/${s.video}`);
+    sourcePane.hidden = false;
     const from = s.frames[0] / fps;
     const until = (s.frames.at(-1) + 1) / fps;
     source.currentTime = from;
@@ -356,14 +357,15 @@ async function renderResult(box, head, job) {
     source.play().catch(() => {});
     sourceCaption.textContent = `Footage ${s.video}, frames ${s.frames[0]}–${s.frames.at(-1)}: the mouth of /${phone.phone}/`;
   };
-  const sourceCaption = el("figcaption", { text: "Select a phone, then “Play this footage clip”." });
+  const sourceCaption = el("figcaption", { text: "" });
+  const sourcePane = el("figure", { class: "pane small", hidden: true }, source, sourceCaption);
   const summary = timeline.selection;
   const downloads = [["result.mp4", job.result_url], ...Object.entries(job.artifacts).map(([name, url]) => [name, url])];
   box.replaceChildren(head,
     el("div", { class: "compare" }, originalPane, el("figure", { class: "pane" }, dubbed, el("figcaption", { text: "Dubbed" }))),
     buildTimeline(timeline, dubbed, playSource),
+    sourcePane,
     el("div", { class: "grid2" },
-      el("figure", { class: "pane small" }, source, sourceCaption),
       el("div", {},
         el("h4", { text: "Selection" }),
         el("dl", { class: "facts" },
@@ -375,7 +377,8 @@ async function renderResult(box, head, job) {
         el("ul", { class: "warnings" }, ...(timeline.warnings.length || summary.guessed_words.length
           ? [...timeline.warnings.map((w) => el("li", { text: w })),
              ...(summary.guessed_words.length ? [el("li", { text: `pronunciation guessed for: ${summary.guessed_words.join(", ")}` })] : [])]
-          : [el("li", { text: "none" })])),
+          : [el("li", { text: "none" })]))),
+      el("div", {},
         el("h4", { text: "Downloads" }),
         el("ul", { class: "downloads" }, ...downloads.map(([name, url]) => el("li", {},
           el("a", { href: url, "data-download": name, onclick: (event) => {

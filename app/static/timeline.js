@@ -78,6 +78,8 @@ function buildTimeline(data, video, onSource) {
 
   video.addEventListener("timeupdate", () => {
     playhead.style.left = `${(video.currentTime / data.duration) * 100}%`;
+    const x = playhead.offsetLeft;  // keep the playhead in view while the video plays
+    if (x < scroller.scrollLeft || x > scroller.scrollLeft + scroller.clientWidth - 80) scroller.scrollLeft = Math.max(0, x - 80);
   });
   const legend = el("p", { class: "legend" }, "Footage videos: ",
     ...videos.map((v, i) => el("span", { class: "swatch", style: `background:${sourceColour(i)}`, text: v })),
