@@ -198,3 +198,26 @@ def test_docs_work_offline(studio: Studio) -> None:
     wait_for(lambda: studio.driver.find_elements(By.CSS_SELECTOR, ".opblock"), 20, "Swagger UI's operations")
     paths = {e.text for e in studio.driver.find_elements(By.CSS_SELECTOR, ".opblock-summary-path")}
     assert "/v1/jobs/{job_id}/timeline" in {p.replace("\u200b", "") for p in paths}
+
+
+def test_every_screen_labelled_and_fits(studio: Studio) -> None:
+    """Every control of every screen has a label, and no screen scrolls sideways at 1280x800 or at
+    a phone's width (390 px)."""
+    from studio_browser import DESKTOP, PHONE
+
+    driver = studio.driver
+    unlabelled_js = ("return [...document.querySelectorAll('.screen:not([hidden]) :is(input, select, textarea, button)')]"
+                     ".filter((c) => c.offsetParent !== null && !(c.labels && c.labels.length)"
+                     " && !c.getAttribute('aria-label') && !c.textContent.trim()).map((c) => c.outerHTML)")
+    try:
+        for size in (DESKTOP, PHONE):
+            driver.set_window_size(*size)
+            for screen in ("subjects", "line", "batch", "jobs"):
+                driver.get(f"{studio.service.url}/#{screen}")
+                wait_for(lambda: driver.execute_script(f"return !document.getElementById('{screen}-screen').hidden"),
+                         10, f"the {screen} screen")
+                assert driver.execute_script(unlabelled_js) == [], (size, screen)
+                overflow = driver.execute_script("return document.documentElement.scrollWidth - window.innerWidth")
+                assert overflow <= 0, (size, screen, overflow)
+    finally:
+        driver.set_window_size(*DESKTOP)
