@@ -219,5 +219,22 @@ def test_every_screen_labelled_and_fits(studio: Studio) -> None:
                 assert driver.execute_script(unlabelled_js) == [], (size, screen)
                 overflow = driver.execute_script("return document.documentElement.scrollWidth - window.innerWidth")
                 assert overflow <= 0, (size, screen, overflow)
+        # The keyboard alone reaches every control of the line form, in reading order.
+        from selenium.webdriver.common.action_chains import ActionChains
+        from selenium.webdriver.common.keys import Keys
+
+        driver.set_window_size(*DESKTOP)
+        driver.get(f"{studio.service.url}/#line")
+        wait_for(lambda: driver.execute_script("return !document.getElementById('line-screen').hidden"), 10, "line")
+        driver.find_element("css selector", "nav a[data-screen='line']").click()
+        reached = []
+        for _ in range(25):
+            ActionChains(driver).send_keys(Keys.TAB).perform()
+            reached.append(driver.execute_script("const e = document.activeElement;"
+                                                 "return e.id || (e.type === 'submit' ? e.form.id + ':submit' : e.tagName)"))
+        wanted = ["line-subject", "line-audio", "record-button", "line-transcript", "line-alpha", "line-compare",
+                  "line-form:submit"]
+        positions = [reached.index(name) for name in wanted if name in reached]
+        assert len(positions) == len(wanted) and positions == sorted(positions), reached
     finally:
         driver.set_window_size(*DESKTOP)
