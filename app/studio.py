@@ -38,6 +38,11 @@ from app.store import jobs as jobs_table
 
 STATIC = Path(__file__).resolve().parent / "static"
 _VIDEO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,120}$")
+# The page loads nothing from another host (also a guard against injected markup); media play from
+# blob URLs; the timeline positions its segments with style attributes.
+_STUDIO_HEADERS = {"Cache-Control": "no-cache",
+                   "Content-Security-Policy": "default-src 'self'; media-src 'self' blob:; img-src 'self' data: blob:; "
+                                              "style-src 'self' 'unsafe-inline'; frame-ancestors 'none'"}
 
 
 def install(app: FastAPI) -> None:
@@ -48,7 +53,7 @@ def install(app: FastAPI) -> None:
 
     @app.get("/", include_in_schema=False)
     def studio() -> FileResponse:
-        return FileResponse(STATIC / "index.html", media_type="text/html", headers={"Cache-Control": "no-cache"})
+        return FileResponse(STATIC / "index.html", media_type="text/html", headers=_STUDIO_HEADERS)
 
     @app.get("/docs", include_in_schema=False)
     def docs() -> HTMLResponse:

@@ -140,6 +140,10 @@ def test_studio_end_to_end(studio: Studio) -> None:
     links = driver.execute_script("return [...document.querySelectorAll('#line-job a[data-download]')]"
                                   ".map((a) => a.dataset.download)")
     assert set(links) == {"result.mp4", *job["artifacts"]}
+    # The page loads from this service only (its CSP), and nothing it does breaks that policy.
+    assert "default-src 'self'" in httpx.get(studio.service.url + "/", timeout=10).headers["content-security-policy"]
+    violations = [e for e in driver.get_log("browser") if "Content Security Policy" in e["message"]]
+    assert violations == [], violations
 
 
 def test_studio_endpoints(studio: Studio) -> None:

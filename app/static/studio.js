@@ -62,6 +62,7 @@ function toast(text, kind = "info", action = null) {
   const item = el("div", { class: `toast ${kind}` }, el("span", { text }), action,
     el("button", { type: "button", class: "link", "aria-label": "Dismiss", text: "×", onclick: () => item.remove() }));
   $("toasts").append(item);
+  while ($("toasts").children.length > 3) $("toasts").firstElementChild.remove();  // the newest three
   setTimeout(() => item.remove(), 12000);
 }
 
