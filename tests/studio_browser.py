@@ -41,6 +41,7 @@ def chromium(downloads: Path, size: tuple[int, int] = DESKTOP) -> Iterator[Any]:
                 "--use-fake-device-for-media-stream", "--use-fake-ui-for-media-stream",
                 f"--window-size={size[0]},{size[1]}"):
         options.add_argument(arg)
+    options.set_capability("goog:loggingPrefs", {"browser": "ALL"})  # the console, for CSP violations
     options.add_experimental_option("prefs", {"download.default_directory": str(downloads),
                                               "download.prompt_for_download": False})
     driver = webdriver.Chrome(service=Service(CHROMEDRIVER), options=options)
