@@ -93,6 +93,7 @@ function renderLineJob(job) {
   const box = $("line-job");
   box.hidden = false;
   if (box.dataset.job === job.id && box.dataset.state === job.state && job.state === "succeeded") return;
+  if (!FINAL.has(job.state) && box.dataset.job === job.id && updateProgress(box, job, "Progress")) return;
   box.dataset.job = job.id;
   box.dataset.state = job.state;
   const head = el("h3", { text: `Line ${shortId(job.id)} ` }, el("span", { class: `state ${job.state}`, text: job.state }));

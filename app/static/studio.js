@@ -123,6 +123,32 @@ const transcriptsOf = (container) => [...container.querySelectorAll("[data-trans
 const shortId = (id) => id.slice(0, 12);
 const pct = (value) => `${Math.round((value || 0) * 100)} %`;
 
+// A job's state, stage, progress, the seconds of the stages done, and a Cancel button.
+function progressBlock(job, what) {
+  const stages = Object.entries(job.timings.stages || {});
+  return el("div", { class: "progress-block", "data-job": job.id },
+    el("label", { for: `progress-${job.id}`, text: `${what}: ${job.state}${job.stage ? ` · ${job.stage.replace(/_/g, " ")}` : ""} · ${pct(job.progress)}` }),
+    el("progress", { id: `progress-${job.id}`, max: "1", value: String(job.progress || 0) }),
+    stages.length ? el("p", { class: "hint stages", text: stages.map(([s, t]) => `${s} ${t.toFixed(1)} s`).join(" · ") } ) : null,
+    el("button", { type: "button", text: "Cancel", onclick: () => cancelJob(job.id) }));
+}
+
+// Bring the progress block of `job` in `box` up to date in place, so a keyboard user's focus (on
+// Cancel) stays; false if `box` shows no block of this job.
+function updateProgress(box, job, what) {
+  const block = box.querySelector(`.progress-block[data-job="${job.id}"]`);
+  if (!block) return false;
+  const fresh = progressBlock(job, what);
+  block.querySelector("label").textContent = fresh.querySelector("label").textContent;
+  block.querySelector("progress").value = job.progress || 0;
+  block.querySelector(".stages")?.remove();
+  const stages = fresh.querySelector(".stages");
+  if (stages) block.querySelector("progress").after(stages);
+  const badge = box.querySelector("h3 .state");
+  if (badge) { badge.textContent = job.state; badge.className = `state ${job.state}`; }
+  return true;
+}
+
 // --- batch ------------------------------------------------------------------------------------
 
 $("batch-form").addEventListener("submit", async (event) => {

@@ -49,6 +49,8 @@ function renderSubject(subject) {
   const box = $("subject-detail");
   box.hidden = false;
   const job = subject.job;
+  if (!FINAL.has(job.state) && box.dataset.subject === subject.id && updateProgress(box, job, "Analysis")) return;
+  box.dataset.subject = subject.id;
   const parts = [el("h3", { text: `${subject.name}` }, el("span", { class: `state ${subject.state}`, text: subject.state })),
     el("p", { class: "hint", text: `${subject.videos.length} video(s), ${subject.videos.reduce((t, v) => t + v.duration, 0).toFixed(1)} s · id ${subject.id}` })];
   if (!FINAL.has(job.state)) {
@@ -96,14 +98,5 @@ function coverageBlock(report) {
     el("ol", { class: "suggestions" }, ...(report.suggested_sentences || []).map((s) => el("li", {}, el("q", { text: s.text }),
       el("small", { class: "hint", text: ` adds ${s.new_phonemes.length} phoneme(s), ${s.new_triphones.length} triphone(s)` })))),
     ...(report.warnings || []).map((w) => el("p", { class: "warning", text: w })));
-}
-
-function progressBlock(job, what) {
-  const stages = Object.entries(job.timings.stages || {});
-  return el("div", { class: "progress-block" },
-    el("label", { for: `progress-${job.id}`, text: `${what}: ${job.state}${job.stage ? ` · ${job.stage.replace(/_/g, " ")}` : ""} · ${pct(job.progress)}` }),
-    el("progress", { id: `progress-${job.id}`, max: "1", value: String(job.progress || 0), "data-job": job.id }),
-    stages.length ? el("p", { class: "hint stages", text: stages.map(([s, t]) => `${s} ${t.toFixed(1)} s`).join(" · ") } ) : null,
-    el("button", { type: "button", text: "Cancel", onclick: () => cancelJob(job.id) }));
 }
 
