@@ -14,12 +14,12 @@ the aligned phones with little posterior mass, so the scores drop and :func:`ali
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from rewrite.audio import decode
+from rewrite.audio import decode, doubt
 from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.phones import NOISE, SIL
@@ -30,6 +30,24 @@ MISMATCH_SCORE = 0.05
 
 GARBAGE_FRAMES = 150
 """Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
+
+RECOVER_MIN_SCORE = 0.2
+"""Median word score from which doubtful words get a second pass with :data:`SKIP_LOGP` and
+:data:`UNTRANSCRIBED_LOGP` paths around them; below it the model fits the speaker too poorly for
+a skip or a garbage stretch to be told from a word said (measured: docs/audio.md)."""
+
+SKIP_LOGP = -50.0
+"""Log probability of skipping one transcript word (a word the audio does not say); only one
+word in a row can be skipped. Measured on the bundled clips (docs/audio.md, "Transcripts that
+differ from the audio")."""
+
+UNTRANSCRIBED_LOGP = -50.0
+UNTRANSCRIBED_FRAME_LOGP = -2.0
+"""Log probability of entering the garbage model for speech the transcript lacks, and of each of
+its frames (so that a word's own slow end stays with the word)."""
+
+UNTRANSCRIBED_WORD = -2
+"""``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
@@ -44,7 +62,8 @@ class Alignment:
     warnings: list[str]
 
 
-def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Sequence[str]]]) -> decode.Graph:
+def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
+                     recover: Collection[int] = ()) -> decode.Graph:
     """The composite HMM of a transcript.
 
     Parameters
@@ -52,22 +71,43 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     pronunciations
         One entry per word: its alternative pronunciations, each a sequence of phones of the
         model (the aligner picks the best-fitting one).
+    recover
+        Indices of doubtful words, given the two paths that let an alignment recover from a
+        transcript that differs from the audio: the word may be skipped (:data:`SKIP_LOGP`; the
+        audio does not say it), and an optional garbage model (:data:`UNTRANSCRIBED_LOGP`) may
+        take speech just before and after it (a word the transcript lacks; its nodes belong to
+        word :data:`UNTRANSCRIBED_WORD`).
     """
     builder = decode.GraphBuilder()
     sil_middle = model.states_of("sil")[1:2]
+    recover = frozenset(recover)
+
+    def untranscribed(entries: list[tuple[int, float]], index: int) -> list[tuple[int, float]]:
+        """``entries`` plus the exit of a garbage model between word ``index - 1`` and ``index``."""
+        if not ({index - 1, index} & recover):
+            return entries
+        node, leave = decode.add_phone(builder, model, "sil", UNTRANSCRIBED_WORD,
+                                       [(n, w + UNTRANSCRIBED_LOGP) for n, w in entries],
+                                       states=[model.n_states + 1], loop_of=sil_middle[0])
+        return entries + [(node, leave)]
+
     exits: list[tuple[int, float]] = [(-1, 0.0)]
     lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
-    exits = exits + [lead]
+    into_word = untranscribed(exits + [lead], 0)   # entries of the next word, without a skip
+    skips: list[tuple[int, float]] = []            # entries of the next word that skip the one before it
     for index, prons in enumerate(pronunciations):
-        word_exits = [out for pron in prons for out in _add_pronunciation(builder, model, pron, index, exits)]
+        entries = into_word + skips
+        word_exits = [out for pron in prons for out in _add_pronunciation(builder, model, pron, index, entries)]
         if index < len(pronunciations) - 1:
             pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
                                      label="sp", states=sil_middle)
             exits = [(n, w + _PAUSE_LOGP) for n, w in word_exits] + [pause]
         else:
             exits = word_exits
-    tail = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the utterance may also end with the last word
-    for node, logp in exits + [tail]:
+        skips = [(n, w + SKIP_LOGP) for n, w in into_word] if index in recover and len(pronunciations) > 1 else []
+        into_word = untranscribed(exits, index + 1)
+    tail = decode.add_phone(builder, model, "sil", -1, into_word + skips)   # optional: the utterance may also end with the last word
+    for node, logp in into_word + skips + [tail]:
         if node >= 0:
             builder.final[node] = max(builder.final.get(node, decode.NEG_INF), logp)
     return builder.build(forward_only=True)
@@ -121,29 +161,52 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
         When the audio is too short for the transcript (fewer 10 ms frames than the shortest
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
-    graph = transcript_graph(model, pronunciations)
     loglik = model.log_likelihoods(feats) if loglik is None else loglik
-    has_garbage = bool((graph.node_state >= model.n_states).any())
-    path = decode.viterbi(with_garbage(loglik) if has_garbage else loglik, graph, progress=progress)
-    if path[0] < 0:
-        return _even_alignment(words, pronunciations, feats.shape[0])
     posterior = decode.frame_posteriors(model, loglik)
-    phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
-    phones, word_spans = _intervals(path, graph, phone_post)
-    word_items = [Interval(words[w], frame_time(a), frame_time(b), float(np.mean(phone_post[a:b])))
-                  for w, a, b in word_spans]
+    noise = frozenset(i for i, prons in enumerate(pronunciations) if (NOISE,) in map(tuple, prons))
+    everything = range(len(words))
+    result = _viterbi_pass(model, loglik, posterior, words, pronunciations, everything, progress)
+    if result is None:
+        return _even_alignment(words, pronunciations, feats.shape[0])
+    median = _median_score(result[3], result[4], len(words))
+    if median < RECOVER_MIN_SCORE:   # the model fits too poorly to tell a skip from a word: align every word
+        result = _viterbi_pass(model, loglik, posterior, words, pronunciations, (), None) or result
+        median = _median_score(result[3], result[4], len(words))
+    graph, path, phones, word_spans, word_items = result
     warnings = []
-    if word_items:
-        median = float(np.median([w.score for w in word_items]))
-        if median < MISMATCH_SCORE:
-            warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
-                            "check that it is the transcript of this recording")
+    if word_items and median < MISMATCH_SCORE:
+        warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
+                        "check that it is the transcript of this recording")
+    warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise)
     states = graph.node_state[path]
     return Alignment(phones, word_items, np.where(states < model.n_states, states, -1), warnings)
 
 
+def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval], n_words: int) -> float:
+    """Median word score over the transcript, a skipped word counting as 0."""
+    scores = dict(zip((i for i, _, _ in word_spans), (w.score for w in word_items)))
+    return float(np.median([scores.get(i, 0.0) for i in range(n_words)])) if n_words else 0.0
+
+
+def _viterbi_pass(model: AcousticModel, loglik: np.ndarray, posterior: np.ndarray, words: Sequence[str],
+                  pronunciations: Sequence[Sequence[Sequence[str]]], recover: Collection[int],
+                  progress: Callable[[float], None] | None):
+    """``(graph, path, phones, word spans, words)`` of one Viterbi pass, None if no path fits."""
+    graph = transcript_graph(model, pronunciations, recover=recover)
+    has_garbage = bool((graph.node_state >= model.n_states).any())
+    path = decode.viterbi(with_garbage(loglik) if has_garbage else loglik, graph, progress=progress)
+    if path[0] < 0:
+        return None
+    phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
+    phones, word_spans = _intervals(path, graph, phone_post)
+    word_items = [Interval(words[w], frame_time(a), frame_time(b), float(np.mean(phone_post[a:b])))
+                  for w, a, b in word_spans]
+    return graph, path, phones, word_spans, word_items
+
+
 def with_garbage(loglik: np.ndarray) -> np.ndarray:
-    """State log-likelihoods plus one last column, the garbage model of noise markers.
+    """State log-likelihoods plus two columns: the garbage model of noise markers, and the same
+    less :data:`UNTRANSCRIBED_FRAME_LOGP` for speech the transcript lacks.
 
     The garbage model is the uniform mixture of all states (log of their mean likelihood): any
     sound, speech or not, fits it about as well as the states of a poorly fitting speaker's
@@ -153,7 +216,7 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     """
     top = loglik.max(axis=1, keepdims=True)
     mean = np.log(np.exp(loglik - top).mean(axis=1, keepdims=True)) + top
-    return np.hstack([loglik, mean.astype(np.float32)])
+    return np.hstack([loglik, mean.astype(np.float32), (mean + UNTRANSCRIBED_FRAME_LOGP).astype(np.float32)])
 
 
 def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:

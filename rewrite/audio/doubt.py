@@ -1,0 +1,111 @@
+"""Doubtful parts of a forced alignment, named in plain words for the ``warnings`` of a result.
+
+A forced aligner always returns *some* timing, also for a transcript that is not what the audio
+says; these checks are what keeps a wrong alignment from passing silently. They read only the
+Viterbi path through the transcript graph and the per-frame phone posteriors, never the acoustic
+model's internals, so they hold for any model the decoder scores:
+
+* words the aligner skipped (the audio does not seem to say them);
+* speech the garbage path took (the transcript seems to lack a word there);
+* words squeezed to the minimum duration (every state of every phone held for one frame: the
+  path went through the word without the audio saying it);
+* a non-silence phone held for longer than :data:`LONG_PHONE_SECONDS` (speech stretched over
+  audio that does not fit it, typically after a misplaced word);
+* words whose confidence (mean frame posterior of their phones) is below :data:`LOW_WORD_SCORE`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from rewrite.audio import decode
+from rewrite.audio.features import frame_time
+from rewrite.audio.phones import SIL, SP
+from rewrite.audio.segmentation import Interval
+
+LONG_PHONE_SECONDS = 0.8
+"""A non-silence phone longer than this is doubtful (the longest reference phone of the
+``speech/`` recordings, spontaneous speech with hesitations, lasts 0.67 s)."""
+
+LOW_WORD_SCORE = 0.05
+"""Word confidence below which a word is reported as doubtful."""
+
+UNTRANSCRIBED_SECONDS = 0.25
+"""Garbage-path stretches shorter than this are not reported (a breath, a click)."""
+
+_MAX_NAMED = 8   # words named per warning; the rest are counted
+
+
+def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval],
+           phones: Sequence[Interval], path: np.ndarray, graph: decode.Graph, untranscribed_word: int,
+           noise: frozenset[int] = frozenset()) -> list[str]:
+    """Warnings on the doubtful parts of one alignment (empty when nothing is doubtful).
+
+    Parameters
+    ----------
+    words
+        The transcript's words.
+    word_spans, word_items
+        The aligned words: ``(index in words, first frame, end frame)`` and their intervals
+        (skipped words are absent).
+    phones
+        The aligned phone intervals.
+    path, graph
+        The Viterbi node path and the graph it runs through.
+    untranscribed_word
+        The ``node_word`` of the garbage nodes that take speech the transcript lacks.
+    noise
+        Indices of noise markers (``<cough>``): never squeezed or low-scored by speech.
+    """
+    out: list[str] = []
+    word_index = [i for i, _, _ in word_spans]
+    aligned = set(word_index)
+    skipped = [i for i in range(len(words)) if i not in aligned]
+    if skipped:
+        out.append(f"not heard in the audio, left out of the alignment: {_name(words, skipped)}; "
+                   "check the transcript there")
+    stretches = []
+    for a, b, node in decode.segments(path, graph):
+        if graph.node_word[node] == untranscribed_word and frame_time(b) - frame_time(a) >= UNTRANSCRIBED_SECONDS:
+            before = max((i for i, _, end in word_spans if end <= a), default=None)
+            where = f"after {words[before]!r} (word {before + 1})" if before is not None else "before the first word"
+            stretches.append(f"{frame_time(a):.2f}-{frame_time(b):.2f} s {where}")
+    if stretches:
+        more = f" and {len(stretches) - _MAX_NAMED} more" if len(stretches) > _MAX_NAMED else ""
+        out.append(f"speech not in the transcript at {', '.join(stretches[:_MAX_NAMED])}{more}: "
+                   "words missing from the transcript? that speech is timed as silence")
+    squeezed = squeezed_words(word_spans, path, noise)
+    if squeezed:
+        out.append(f"squeezed to the minimum duration (probably not said where aligned): {_name(words, squeezed, word_items, word_index)}")
+    long = [p for p in phones if p.label not in (SIL, SP) and p.duration > LONG_PHONE_SECONDS]
+    if long:
+        listed = ", ".join(f"{p.label} at {p.start:.2f}-{p.end:.2f} s" for p in long[:_MAX_NAMED])
+        out.append(f"phones held implausibly long (over {LONG_PHONE_SECONDS} s): {listed}; the words around them are probably misplaced")
+    low = [i for i in low_score_words(word_spans, word_items, noise) if i not in squeezed]
+    if low:
+        out.append(f"low confidence (score below {LOW_WORD_SCORE}): {_name(words, low, word_items, word_index)}")
+    return out
+
+
+def squeezed_words(word_spans: Sequence[tuple[int, int, int]], path: np.ndarray,
+                   noise: frozenset[int] = frozenset()) -> list[int]:
+    """Words whose path holds every node for one frame only (no state repeated)."""
+    return [i for i, a, b in word_spans if i not in noise and np.unique(path[a:b]).size == b - a]
+
+
+def low_score_words(word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval],
+                    noise: frozenset[int] = frozenset()) -> list[int]:
+    """Words whose confidence is below :data:`LOW_WORD_SCORE`."""
+    return [i for (i, _, _), item in zip(word_spans, word_items)
+            if i not in noise and item.score is not None and item.score < LOW_WORD_SCORE]
+
+
+def _name(words: Sequence[str], indices: Sequence[int], items: Sequence[Interval] = (),
+          item_index: Sequence[int] = ()) -> str:
+    """``'seven' (word 4, at 1.20 s), ...``: which words, where, at most :data:`_MAX_NAMED`."""
+    at = {i: item.start for i, item in zip(item_index, items)}
+    names = [f"{words[i]!r} (word {i + 1}" + (f", at {at[i]:.2f} s)" if i in at else ")") for i in indices[:_MAX_NAMED]]
+    more = len(indices) - _MAX_NAMED
+    return ", ".join(names) + (f" and {more} more" if more > 0 else "")
