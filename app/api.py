@@ -120,7 +120,7 @@ def _multipart(fields: dict[str, dict[str, Any]], required: list[str]) -> dict[s
 _FILE = {"type": "string", "format": "binary"}
 _FILES = {"type": "array", "items": _FILE}
 _TEXT = {"type": "string"}
-_DUB_FILES = {"audio", "background"}
+_DUB_FILES = {"audio", "background", "alignment"}
 _DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url"}
 _DUB_OPTIONS = {
     "alpha": {"type": "number", "minimum": 0, "maximum": 1,
@@ -129,6 +129,8 @@ _DUB_OPTIONS = {
     "background": dict(_FILE, description="background video to paste the mouth into (default: the footage)"),
     "webhook_url": {"type": "string", "description": "POSTed (signed) when each job ends"},
 }
+_ALIGNMENT = dict(_FILE, description="phone alignment of the audio made elsewhere (.TextGrid or .json, ARPAbet, TIMIT, "
+                                     "SAMPA or IPA), used instead of aligning; not with a transcript")
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -293,13 +295,19 @@ def _ready_subject(service: Service, owner: str, subject_id: str | None) -> tupl
 
 def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, transcript: str | None,
                 background: tuple[UploadedFile, Any, dict[str, Any]] | None,
-                creation: Creation) -> dict[str, Any]:
+                creation: Creation, alignment: UploadedFile | None = None) -> dict[str, Any]:
     """Probe one audio upload and plan where its files go; returns the job's ``inputs``."""
     info, described = validate.check_media(audio, validate.AUDIO, service.limits)
     folder = files.input_dir(service.settings.data_dir, job_id)
     creation.moves.append((audio.path, folder / validate.stored_name("audio", info)))
     creation.texts.append((folder / "transcript.txt", transcript))
     inputs: dict[str, Any] = {"audio": described, "transcript": transcript is not None}
+    if alignment is not None:
+        if transcript is not None:
+            raise ApiError(422, "bad_option", "send a transcript or an alignment of the audio, not both: the alignment's "
+                                              "timing is used as it is, the transcript is aligned by the service")
+        suffix, inputs["alignment"] = validate.check_alignment(alignment, info.duration, audio.filename)
+        creation.moves.append((alignment.path, folder / f"alignment{suffix}"))
     if background is not None:
         upload, background_info, background_described = background
         creation.moves.append((upload.path, folder / validate.stored_name("background", background_info)))
@@ -447,6 +455,8 @@ def _router() -> APIRouter:
     @router.post("/subjects", status_code=202, response_model=schemas.Subject, tags=["subjects"],
                  summary="upload footage of a person and analyse it",
                  openapi_extra=_multipart({"video": _FILES, "transcript": {"type": "array", "items": _TEXT},
+                                           "alignment": dict(_FILES, description="one phone alignment (.TextGrid/.json) "
+                                                             "per video, in order, used instead of aligning it"),
                                            "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"]}, ["video"]))
     async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
                              idempotency_key: IdempotencyKey = None) -> JSONResponse:
@@ -455,6 +465,7 @@ def _router() -> APIRouter:
             if not videos:
                 raise ApiError(422, "bad_option", "send at least one 'video' file of the person talking")
             transcripts = validate.transcripts_for(videos, form.values("transcript"), "video")
+            alignments = validate.alignments_for(videos, form.files_named("alignment"), "video")
             now = time.time()
             subject_id = new_id("sub")
             job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={},
@@ -462,18 +473,21 @@ def _router() -> APIRouter:
             creation = Creation(service.settings.data_dir, subject_id, [job])
             folder = files.input_dir(service.settings.data_dir, job["id"])
             described_videos = []
-            for index, (upload, transcript) in enumerate(zip(videos, transcripts)):
+            for index, (upload, transcript, alignment) in enumerate(zip(videos, transcripts, alignments)):
                 info, described = validate.check_media(upload, validate.FOOTAGE, service.limits)
                 creation.moves.append((upload.path, folder / validate.stored_name(f"video-{index}", info)))
                 creation.texts.append((folder / f"transcript-{index}.txt", transcript))
                 described_videos.append(dict(described, transcript=transcript is not None))
+                if alignment is not None:
+                    suffix, described_videos[-1]["alignment"] = validate.check_alignment(alignment, info.duration, upload.filename)
+                    creation.moves.append((alignment.path, folder / f"alignment-{index}{suffix}"))
             job["inputs"] = {"videos": described_videos}
             creation.subject = dict(id=subject_id, owner=owner, job_id=job["id"], created_at=now,
                                     name=validate.parse_name(form.value("name"), videos[0].filename),
                                     videos=described_videos)
             return creation
 
-        return await _create(request, service, owner, idempotency_key, file_fields={"video"},
+        return await _create(request, service, owner, idempotency_key, file_fields={"video", "alignment"},
                              text_fields={"transcript", "name", "webhook_url"}, plan=plan,
                              render=lambda ident: _subject_json(service, owner, ident))
 
@@ -509,7 +523,8 @@ def _router() -> APIRouter:
 
     @router.post("/jobs", status_code=202, response_model=schemas.Job, tags=["jobs"],
                  summary="dub new audio with a subject",
-                 openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILE, "transcript": _TEXT, **_DUB_OPTIONS},
+                 openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILE, "transcript": _TEXT, "alignment": _ALIGNMENT,
+                                           **_DUB_OPTIONS},
                                           ["subject_id", "audio"]))
     async def create_job(request: Request, service: ServiceDep, owner: OwnerDep,
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
@@ -518,8 +533,9 @@ def _router() -> APIRouter:
             job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
                            webhook_url=webhook_url, runnable=ready)
             creation = Creation(service.settings.data_dir, job["id"], [job])
+            alignment = validate.alignments_for(audios, form.files_named("alignment"), "audio")[0]
             job["inputs"] = _dub_inputs(service, form, job["id"], audios[0], form.value("transcript"),
-                                        _background(service, form), creation)
+                                        _background(service, form), creation, alignment)
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,
@@ -536,16 +552,17 @@ def _router() -> APIRouter:
         def plan(form: Form) -> Creation:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=False)
             transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
+            alignments = validate.alignments_for(audios, form.files_named("alignment"), "audio")
             background = _background(service, form)
             now = time.time()
             batch_id = new_id("bat")
             creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],
                                                          created_at=now))
-            for audio, transcript in zip(audios, transcripts):
+            for audio, transcript, alignment in zip(audios, transcripts, alignments):
                 job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options=options, batch_id=batch_id,
                                webhook_url=webhook_url, runnable=ready)
                 creation.jobs.append(job)
-                job["inputs"] = _dub_inputs(service, form, job["id"], audio, transcript, background, creation)
+                job["inputs"] = _dub_inputs(service, form, job["id"], audio, transcript, background, creation, alignment)
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,

@@ -123,3 +123,37 @@ def write_text(path: Path, text: str | None) -> None:
     """Write a transcript input file; no file at all means the job has no transcript."""
     if text is not None:
         path.write_text(text + "\n", encoding="utf-8")
+
+
+def check_alignment(upload: UploadedFile, duration: float, media_name: str) -> tuple[str, dict[str, Any]]:
+    """Read an uploaded alignment (TextGrid/JSON, any phone alphabet the reader knows) and check it
+    against the duration of the media it times; returns its stored name's suffix and a
+    description for the job record. 422 ``bad_alignment`` when it is unreadable or does not fit."""
+    import shutil
+    import tempfile
+
+    from rewrite.audio import SegmentationError, read_alignment
+
+    suffix = Path(upload.filename).suffix.lower()
+    if suffix not in (".textgrid", ".json"):
+        raise ApiError(422, "bad_alignment", f"{upload.filename!r}: an alignment must be a .TextGrid (Praat) or a .json "
+                                             "file (rewrite align -o OUT.json); name the upload with its suffix")
+    with tempfile.TemporaryDirectory() as work:   # the reader picks the format by suffix
+        named = Path(work) / f"alignment{suffix}"
+        shutil.copyfile(upload.path, named)
+        try:
+            seg = read_alignment(named, duration)
+        except SegmentationError as error:
+            message = str(error).replace(str(named), repr(upload.filename)).replace("the audio", repr(media_name))
+            raise ApiError(422, "bad_alignment", message) from None
+    return suffix, {"filename": upload.filename, "words": len(seg.words), "phones": len(seg.phones)}
+
+
+def alignments_for(files: list[UploadedFile], alignments: list[UploadedFile], what: str) -> list[UploadedFile | None]:
+    """Pair ``alignment`` uploads with files in order: none at all, or one per file."""
+    if not alignments:
+        return [None] * len(files)
+    if len(alignments) != len(files):
+        raise ApiError(422, "bad_option", f"{len(alignments)} alignment files for {len(files)} {what} files; "
+                                          f"send one alignment per {what} file, in the same order, or none")
+    return list(alignments)

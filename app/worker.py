@@ -212,7 +212,9 @@ class Worker:
         count = len(run.row["inputs"]["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
-        pipeline.build_subject(videos, work / "subject", transcripts=transcripts, progress=run.progress)
+        alignments = [next(folder.glob(f"alignment-{i}.*"), None) for i in range(count)]
+        pipeline.build_subject(videos, work / "subject", transcripts=transcripts, alignments=alignments,
+                               progress=run.progress)
         report_file = work / "subject" / "report.json"
         if not report_file.exists():
             return {}, "subject", None
@@ -234,7 +236,8 @@ class Worker:
         background = folder.glob("background.*")
         out_path = work / "result.mp4"
         result = pipeline.dub(self.settings.data_dir / subject["path"], _one(folder, "audio"), out_path,
-                              transcript=_text(folder / "transcript.txt"), alpha=options.get("alpha"),
+                              transcript=_text(folder / "transcript.txt"), alignment=next(folder.glob("alignment.*"), None),
+                              alpha=options.get("alpha"),
                               background=next(background, None), debug=tuple(options.get("debug", ())),
                               progress=run.progress)
         if Path(result.video) != out_path:

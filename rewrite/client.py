@@ -330,14 +330,14 @@ def _transcript_texts(transcripts: Sequence[Transcript], files: Sequence[PathLik
 
 
 def _option_fields(options: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, PathLike]]]:
-    """Dub options as form fields; ``background`` is a file, ``debug`` a list of names."""
+    """Dub options as form fields; ``background`` and ``alignment`` are files, ``debug`` a list of names."""
     fields: dict[str, Any] = {}
     upload: list[tuple[str, PathLike]] = []
     for name, value in options.items():
         if value is None:
             continue
-        if name == "background":
-            upload.append(("background", value))
+        if name in ("background", "alignment"):
+            upload.append((name, value))
         elif name == "debug":
             fields["debug"] = ",".join([value] if isinstance(value, str) else list(value))
         else:
@@ -392,14 +392,18 @@ class Subjects(_Resource):
     """``client.subjects``: footage of a person, analysed once, used by many dubs."""
 
     def create(self, videos: Sequence[PathLike], transcripts: Sequence[Transcript] | None = None, *,
-               name: str | None = None, webhook_url: str | None = None,
+               alignments: Sequence[PathLike] | None = None, name: str | None = None, webhook_url: str | None = None,
                idempotency_key: str | None = None) -> Subject:
-        """Upload footage of one person (one or more videos, each optionally with its transcript)
-        and start its analysis."""
+        """Upload footage of one person (one or more videos, each optionally with its transcript,
+        or with its phone alignment file, ``.TextGrid``/``.json``, one per video, used instead of
+        aligning) and start its analysis."""
         data: dict[str, Any] = {"name": name or "", "webhook_url": webhook_url or ""}
         if transcripts is not None:
             data["transcript"] = _transcript_texts(transcripts, videos, "videos")
-        response = self._client.request("POST", "/v1/subjects", data=data, upload=[("video", v) for v in videos],
+        if alignments is not None and len(alignments) != len(videos):
+            raise ClientError(f"{len(alignments)} alignments for {len(videos)} videos; give one per video, in order")
+        upload = [("video", v) for v in videos] + [("alignment", a) for a in alignments or ()]
+        response = self._client.request("POST", "/v1/subjects", data=data, upload=upload,
                                         headers=_idempotency(idempotency_key))
         return Subject.from_json(response.json())
 
@@ -430,7 +434,8 @@ class Jobs(_Resource):
     def create(self, subject_id: str, audio: PathLike, transcript: Transcript = None, *,
                idempotency_key: str | None = None, **options: Any) -> Job:
         """Dub ``audio`` with a subject. Options: ``alpha`` (0..1), ``background`` (a video
-        path), ``debug`` (names of debug outputs), ``webhook_url``."""
+        path), ``alignment`` (a ``.TextGrid``/``.json`` phone alignment of the audio, used instead
+        of aligning it; not with a transcript), ``debug`` (names of debug outputs), ``webhook_url``."""
         fields, upload = _option_fields(options)
         data = {"subject_id": subject_id, "transcript": _transcript_text(transcript), **fields}
         response = self._client.request("POST", "/v1/jobs", data=data, upload=[("audio", audio), *upload],

@@ -41,13 +41,14 @@ class DubResult:
 
 
 def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
-                  append: bool = False, progress: ProgressFn | None = None) -> Subject:
+                  alignments: Sequence[str | Path | None] | None = None, append: bool = False,
+                  progress: ProgressFn | None = None) -> Subject:
     """Build (or with ``append`` extend) the subject directory ``out_dir`` from footage.
 
     See :func:`rewrite.subject.build`; ``transcripts`` holds one plain-text transcript or None
-    per video.
+    per video, ``alignments`` one alignment file or None per video (used instead of aligning).
     """
-    return build(videos, out_dir, transcripts=transcripts, append=append, progress=progress)
+    return build(videos, out_dir, transcripts=transcripts, alignments=alignments, append=append, progress=progress)
 
 
 def output_fps(subject: Subject) -> float:
@@ -60,7 +61,8 @@ def output_fps(subject: Subject) -> float:
 
 def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation) -> dict:
     """The ``--report`` document: every target triphone with its clip, its distances (D_p, D_s,
-    D_t, D_c) and fallback flag, and their means."""
+    D_t, D_c) and fallback flag, and their means; the audio's words with their confidence, and
+    the alignment's warnings (``doubtful_alignment`` when there are any)."""
     rows = selection.rows(subject)
     fallbacks = [r for r in rows if r["fallback"]]
     return {
@@ -80,12 +82,14 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
         "guessed_words": segmentation.guessed_words,
         "warnings": segmentation.warnings,
+        "doubtful_alignment": bool(segmentation.warnings),
+        "words": [{"word": w.label, "start": w.start, "end": w.end, "confidence": w.score} for w in segmentation.words],
         "selection": rows,
     }
 
 
 def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, transcript: str | None = None,
-        alpha: float | None = None, background: str | Path | None = None, debug: Sequence[str] = (),
+        alignment: str | Path | None = None, alpha: float | None = None, background: str | Path | None = None, debug: Sequence[str] = (),
         progress: ProgressFn | None = None) -> DubResult:
     """Make the subject in ``subject_dir`` mouth ``audio``; writes ``out_path`` (mp4) and side files.
 
@@ -103,6 +107,9 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         The mp4 to write.
     transcript
         Plain text of what is said in ``audio`` (forced alignment); None recognises the phones.
+    alignment
+        A TextGrid/JSON phone alignment of ``audio`` made elsewhere, used instead of aligning
+        (:func:`rewrite.audio.read_alignment`); not with ``transcript``.
     alpha
         Selection weight of D_p against D_s; None uses :data:`rewrite.select.DEFAULT_ALPHA`.
     background, debug
@@ -117,15 +124,23 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         ``out_path`` cannot be written, or is the audio or background file itself.
     rewrite.errors.MediaError, rewrite.errors.NoSpeechError
         The audio is missing, unreadable, empty, or holds no speech.
+    rewrite.audio.SegmentationError
+        The alignment file is unreadable or does not fit the audio.
     """
-    from rewrite.audio import segment
+    from rewrite.audio import read_alignment, segment
+
+    _check_one_timing(transcript, alignment)
 
     subject = load_or_upgrade(subject_dir)  # a subject stored by an older release keeps working
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(audio, background))
     # before the long work: a background that is not a video fails here, not after the alignment
     fps = footage_fps(background) if background is not None else output_fps(subject)
-    segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
+    if alignment is not None:
+        segmentation = read_alignment(alignment, audio)
+        report(progress, "segment", 1.0)
+    else:
+        segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
     chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
     mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
@@ -199,6 +214,7 @@ _BUILD_PACKAGES = ("media", "audio", "face", "subject")
 
 def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *,
         video_transcripts: Sequence[str | None] | None = None, audio_transcript: str | None = None,
+        video_alignments: Sequence[str | Path | None] | None = None, audio_alignment: str | Path | None = None,
         cache_dir: str | Path | None = None, progress: ProgressFn | None = None, **dub_options) -> DubResult:
     """One shot: build the subject of ``videos`` (or reuse the cached one), then :func:`dub` ``audio``.
 
@@ -219,6 +235,8 @@ def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *
         One plain-text transcript or None per video.
     audio_transcript
         Plain text of ``audio``.
+    video_alignments, audio_alignment
+        Alignment files (TextGrid/JSON) used instead of aligning each video or the audio.
     cache_dir
         Where subjects are cached; default ``$REWRITE_CACHE_DIR`` or ``~/.cache/video-rewrite/subjects``.
     progress
@@ -226,8 +244,16 @@ def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *
     **dub_options
         ``alpha``, ``background``, ``debug``: see :func:`dub`.
     """
-    subject_dir = cached_subject(videos, video_transcripts, cache_dir=cache_dir, progress=progress)
-    return dub(subject_dir, audio, out_path, transcript=audio_transcript, progress=progress, **dub_options)
+    _check_one_timing(audio_transcript, audio_alignment)   # before a long build
+    subject_dir = cached_subject(videos, video_transcripts, alignments=video_alignments, cache_dir=cache_dir, progress=progress)
+    return dub(subject_dir, audio, out_path, transcript=audio_transcript, alignment=audio_alignment, progress=progress,
+               **dub_options)
+
+
+def _check_one_timing(transcript: str | None, alignment: str | Path | None) -> None:
+    if alignment is not None and transcript is not None:
+        raise UserError("both a transcript and an alignment of the audio were given; give one: the alignment's "
+                        "timing is used as it is, the transcript is aligned here")
 
 
 def default_cache_dir() -> Path:
@@ -238,10 +264,12 @@ def default_cache_dir() -> Path:
     return base / "video-rewrite" / "subjects"
 
 
-def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None) -> str:
-    """Hex digest naming the subject that ``videos`` with ``transcripts`` build with this code and models.
+def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None,
+                      alignments: Sequence[str | Path | None] | None = None) -> str:
+    """Hex digest naming the subject that ``videos`` with ``transcripts`` (or ``alignments``) build
+    with this code and models.
 
-    Covers each video's bytes and transcript in order, the package version, the subject format
+    Covers each video's bytes and transcript (or alignment file's bytes) in order, the package version, the subject format
     version, every shipped model file and the source of the stages that build a subject.
     """
     from rewrite import __version__
@@ -256,6 +284,9 @@ def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | 
         _hash_file(digest, check_file(video))
         text = transcripts[i] if transcripts is not None else None
         digest.update(b"\0none\0" if text is None else b"\0text\0" + text.encode("utf-8") + b"\0")
+        if alignments is not None and alignments[i] is not None:
+            digest.update(b"\0alignment\0")
+            _hash_file(digest, check_file(alignments[i]))
     package = Path(__file__).resolve().parent
     code = sorted(p for name in _BUILD_PACKAGES for p in (package / name).rglob("*.py"))
     for path in code + sorted(p for p in models_dir().rglob("*") if p.is_file()):
@@ -271,7 +302,7 @@ def _hash_file(digest, path: Path) -> None:
 
 
 def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None = None, *,
-                   cache_dir: str | Path | None = None, progress: ProgressFn | None = None) -> Path:
+                   alignments: Sequence[str | Path | None] | None = None, cache_dir: str | Path | None = None, progress: ProgressFn | None = None) -> Path:
     """The cached subject directory of ``videos``, built first if it is not in the cache yet.
 
     Built in a private temporary directory beside the cache entry and renamed into place, so a
@@ -279,7 +310,7 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     (the second to finish keeps the first's result).
     """
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    target = root / subject_cache_key(videos, transcripts)
+    target = root / subject_cache_key(videos, transcripts, alignments)
     try:
         Subject.load(target)
         return target
@@ -289,7 +320,7 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     root.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=root))
     try:
-        build_subject(videos, partial / "subject", transcripts=transcripts, progress=progress)
+        build_subject(videos, partial / "subject", transcripts=transcripts, alignments=alignments, progress=progress)
         try:
             os.rename(partial / "subject", target)
         except OSError:

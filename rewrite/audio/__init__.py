@@ -13,7 +13,10 @@ their triphones. Pieces, in data-flow order:
 * :mod:`~rewrite.audio.decode`: Viterbi over composite HMM graphs (bounded memory, linear time);
   :mod:`~rewrite.audio.align` (forced alignment) and :mod:`~rewrite.audio.recognize` (phone loop
   with a phone bigram) build the graphs.
-* :mod:`~rewrite.audio.segmentation`: the result and its TextGrid/JSON files.
+* :mod:`~rewrite.audio.doubt`: the warnings on doubtful parts of an alignment.
+* :mod:`~rewrite.audio.segmentation`: the result and its TextGrid/JSON files;
+  :mod:`~rewrite.audio.given` (:func:`read_alignment`): an alignment made elsewhere, checked
+  against its audio.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from rewrite.audio.given import read_alignment
 from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
@@ -31,7 +35,7 @@ from rewrite.progress import ProgressFn, report
 if TYPE_CHECKING:
     from rewrite.audio.acoustic import AcousticModel
 
-__all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
+__all__ = ["segment", "read_alignment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
 
 SILENT_RMS = 1e-3
 """Audio whose RMS level stays below this (-60 dBFS) in every 10 ms is treated as silent."""
@@ -81,13 +85,16 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     UserError
         Bad input: not a mono waveform, unreadable media, a transcript without words.
     """
-    from rewrite.audio import adapt, align, recognize
+    from rewrite.audio import adapt, align, condition, recognize
     from rewrite.audio.features import SAMPLE_RATE, features
 
     report(progress, "segment", 0.0)
     wave = _waveform(audio)
     duration = wave.shape[0] / SAMPLE_RATE
     _check_not_silent(wave)
+    first, end = condition.speech_span(wave)   # long silence at the ends left out, a standard level
+    wave = condition.normalise_level(wave[first:end])
+    offset, span = first / SAMPLE_RATE, wave.shape[0] / SAMPLE_RATE
     feats = features(wave)
     model, loglik = adapt.choose_model(adapt.shipped_models(), feats)
     if adapt.WARP_BY_DEFAULT:
@@ -106,7 +113,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):
             adapted = adapt.adapt_to_alignment(model, feats, state_path)
             phones, state_path = recognize.recognize_features(adapted, bigram, feats)
-        seg = Segmentation([], _clip(phones, duration), duration)
+        seg = Segmentation([], condition.restore_phones(_clip(phones, span), offset, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
         from rewrite.audio.text import is_noise_marker
@@ -121,7 +128,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(model, feats, result.state_path)
             result = align.align_features(adapted, feats, words, prons)
-        seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
+        seg = Segmentation(condition.shift(_clip(result.words, span), offset),
+                           condition.restore_phones(_clip(result.phones, span), offset, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)
     return seg

@@ -10,8 +10,9 @@ Files (chosen by suffix, see :meth:`Segmentation.write` and :func:`read`):
 
 * ``.TextGrid``: Praat's long text format, an IntervalTier ``words`` and an IntervalTier
   ``phones`` spanning ``[0, duration]``; time not covered by a word is written as an empty
-  interval, as Praat and the Montreal Forced Aligner do. Scores, guessed words and warnings
-  have no place in a TextGrid and are not written. Reading accepts the long and the short text
+  interval, as Praat and the Montreal Forced Aligner do. When the words have scores, a third
+  IntervalTier ``confidence`` repeats the word intervals with each word's score as its text
+  (``"0.83"``); guessed words and warnings have no place in a TextGrid and are not written. Reading accepts the long and the short text
   format, UTF-8 or UTF-16, tiers named ``words``/``word`` and ``phones``/``phone``/``phons``
   (also MFA's ``<speaker> - words``), and phone labels of any alphabet that
   :mod:`rewrite.audio.phones` maps (ARPAbet with stress, TIMIT, Festival, SAMPA, IPA); empty
@@ -243,10 +244,12 @@ def _to_textgrid(seg: Segmentation) -> str:
         "xmin = 0 ",
         f"xmax = {seg.duration!r} ",
         "tiers? <exists> ",
-        "size = 2 ",
-        "item []: ",
     ]
-    for k, (name, tier) in enumerate((("words", seg.words), ("phones", seg.phones)), 1):
+    tiers = [("words", seg.words), ("phones", seg.phones)]
+    if any(w.score is not None for w in seg.words):
+        tiers.append(("confidence", [Interval("" if w.score is None else f"{w.score:.2f}", w.start, w.end) for w in seg.words]))
+    lines += [f"size = {len(tiers)} ", "item []: "]
+    for k, (name, tier) in enumerate(tiers, 1):
         lines.append(f"    item [{k}]:")
         lines += _tier_lines(name, tier, seg.duration)
     return "\n".join(lines) + "\n"
@@ -347,13 +350,22 @@ def _find_tier(tiers: dict[str, list], names: tuple[str, ...]) -> list | None:
     return None
 
 
+def _score(text: str) -> float | None:
+    try:
+        value = float(text)
+    except ValueError:
+        return None
+    return value if math.isfinite(value) else None
+
+
 def _from_textgrid(path: Path, text: str, alphabet: str | None) -> Segmentation:
     _, xmax, tiers = _parse_textgrid(path, text)
     word_tier = _find_tier(tiers, _WORD_TIER_NAMES)
     phone_tier = _find_tier(tiers, _PHONE_TIER_NAMES)
     if word_tier is None and phone_tier is None:
         raise SegmentationError(f"{path}: no tier named 'words' or 'phones' (found: {', '.join(map(repr, tiers)) or 'none'}); rename the tiers")
-    words = [Interval(label.strip(), start, end) for label, start, end in word_tier or []
+    scores = {(start, end): _score(label) for label, start, end in _find_tier(tiers, ("confidence",)) or []}
+    words = [Interval(label.strip(), start, end, scores.get((start, end))) for label, start, end in word_tier or []
              if label.strip().lower() not in _NOT_WORDS and end > start]
     phones: list[Interval] = []
     if phone_tier:

@@ -1,4 +1,4 @@
-"""``rewrite dub SUBJECT_DIR AUDIO [--transcript FILE] -o OUT.mp4 [--report REPORT.json] [--alpha A]``."""
+"""``rewrite dub SUBJECT_DIR AUDIO [--transcript FILE | --alignment FILE] -o OUT.mp4 [--report REPORT.json] [--alpha A]``."""
 
 from __future__ import annotations
 
@@ -31,6 +31,22 @@ def add_render_options(parser: argparse.ArgumentParser) -> None:
                         help=f"also write a debug view beside the output: {', '.join(DEBUG_KINDS)} (repeatable)")
 
 
+def add_alignment_option(parser: argparse.ArgumentParser, flag: str) -> None:
+    """``--alignment FILE``: the new audio's timing from another aligner, instead of aligning it."""
+    parser.add_argument(flag, type=existing_file, metavar="FILE",
+                        help="phone alignment of the audio (TextGrid with tiers words/phones, or JSON; ARPAbet, "
+                             "TIMIT, SAMPA or IPA labels), used as it is instead of aligning; not with a transcript")
+
+
+def print_warnings(command: str, result) -> None:
+    """The alignment's warnings (doubtful words, transcript mismatch) from the dub's report, on stderr."""
+    import json
+
+    report = json.loads(Path(result.artifacts["selection.json"]).read_text(encoding="utf-8"))
+    for warning in report.get("warnings", []):
+        print(f"rewrite {command}: warning: {warning}", file=sys.stderr)
+
+
 def check_render_outputs(args: argparse.Namespace, inputs: list[Path | None]) -> None:
     """Refuse, before any work, an output that cannot be written or would overwrite an input."""
     stem = args.output.with_suffix("")
@@ -49,6 +65,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("audio", metavar="AUDIO", help="the new audio (any file with sound)")
     parser.add_argument("--transcript", metavar="FILE",
                         help="plain-text transcript of the audio (forced alignment; without it phones are recognised)")
+    add_alignment_option(parser, "--alignment")
     add_render_options(parser)
     parser.add_argument("--report", type=Path, metavar="REPORT.json",
                         help="also copy the selection report here: each target triphone, its clip, D_p, D_s, fallback")
@@ -60,17 +77,18 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
 
     audio = existing_file(args.audio)  # checked here, so a bad path is a one-line error
     transcript_path = existing_file(args.transcript) if args.transcript is not None else None
-    inputs = [audio, transcript_path, args.background]
+    inputs = [audio, transcript_path, args.alignment, args.background]
     check_render_outputs(args, inputs)
     if args.report is not None:
         check_output(args.report, suffixes=(".json",), what="--report", inputs=inputs)
     transcript = read_text(transcript_path) if transcript_path is not None else None
     with progress_bar(ctx) as progress:
-        result = dub(args.subject, audio, args.output, transcript=transcript, alpha=args.alpha,
+        result = dub(args.subject, audio, args.output, transcript=transcript, alignment=args.alignment, alpha=args.alpha,
                      background=args.background, debug=tuple(args.debug_output), progress=progress)
     if args.report is not None:
         with atomic_output(args.report) as partial:
             shutil.copyfile(result.artifacts["selection.json"], partial)
+    print_warnings("dub", result)
     if not ctx.quiet and result.selection is not None:
         fallbacks = int(result.selection.fallback.sum())
         print(f"{len(result.selection)} triphones, {fallbacks} approximated by other clips", file=sys.stderr)

@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 
 from rewrite.cli.common import CliContext, existing_file, progress_bar, read_text
-from rewrite.cli.dub import add_render_options, check_render_outputs
+from rewrite.cli.dub import add_alignment_option, add_render_options, check_render_outputs, print_warnings
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
 
@@ -33,6 +33,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="plain-text transcript of each --video, in the same order (all or none)")
     parser.add_argument("--audio-transcript", type=existing_file, metavar="FILE",
                         help="plain-text transcript of the audio (forced alignment; without it phones are recognised)")
+    parser.add_argument("--video-alignment", type=existing_file, action="append", default=[], metavar="FILE",
+                        help="phone alignment (TextGrid/JSON) of each --video, in the same order (all or none), "
+                             "used instead of aligning the footage")
+    add_alignment_option(parser, "--alignment")
     add_render_options(parser)
     parser.add_argument("--cache-dir", type=Path, metavar="DIR",
                         help="where built subjects are cached (default: $REWRITE_CACHE_DIR or "
@@ -71,13 +75,14 @@ def sample_inputs(work_dir: Path) -> tuple[list[Path], list[str], Path, str]:
 def _run(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import default_cache_dir
 
-    inputs = [*args.video, args.audio, *args.video_transcript, args.audio_transcript, args.background]
+    inputs = [*args.video, args.audio, *args.video_transcript, args.audio_transcript, *args.video_alignment,
+              args.alignment, args.background]
     check_render_outputs(args, inputs)
     cache_dir = writable_dir(args.cache_dir if args.cache_dir is not None else default_cache_dir(),
                              what="--cache-dir")
     if not args.video and args.audio is None:
-        if args.video_transcript or args.audio_transcript:
-            raise UserError("transcripts were given without --video/--audio; give the footage and the audio too")
+        if args.video_transcript or args.audio_transcript or args.video_alignment or args.alignment:
+            raise UserError("transcripts or alignments were given without --video/--audio; give the footage and the audio too")
         with tempfile.TemporaryDirectory(prefix="rewrite-sample-") as work:
             videos, transcripts, audio, audio_text = sample_inputs(Path(work))
             if not ctx.quiet:
@@ -90,6 +95,9 @@ def _run(args: argparse.Namespace, ctx: CliContext) -> int:
     if args.video_transcript and len(args.video_transcript) != len(args.video):
         raise UserError(f"{len(args.video_transcript)} --video-transcript for {len(args.video)} --video; "
                         "give one transcript per video, in the same order, or none")
+    if args.video_alignment and len(args.video_alignment) != len(args.video):
+        raise UserError(f"{len(args.video_alignment)} --video-alignment for {len(args.video)} --video; "
+                        "give one alignment per video, in the same order, or none")
     transcripts = [read_text(p) for p in args.video_transcript] or None
     audio_text = read_text(args.audio_transcript) if args.audio_transcript else None
     return _dub_footage(args, ctx, cache_dir, args.video, transcripts, args.audio, audio_text)
@@ -101,8 +109,9 @@ def _dub_footage(args: argparse.Namespace, ctx: CliContext, cache_dir: Path, vid
 
     with progress_bar(ctx) as progress:
         result = run(videos, audio, args.output, video_transcripts=transcripts, audio_transcript=audio_text,
-                     cache_dir=cache_dir, progress=progress, alpha=args.alpha, background=args.background,
+                     video_alignments=args.video_alignment or None, audio_alignment=args.alignment, cache_dir=cache_dir, progress=progress, alpha=args.alpha, background=args.background,
                      debug=tuple(args.debug_output))
+    print_warnings("run", result)
     if not ctx.quiet:
         for name, path in result.artifacts.items():
             print(f"  {name}: {path}", file=sys.stderr)

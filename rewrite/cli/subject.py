@@ -1,4 +1,4 @@
-"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``,
+"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] [--alignments DIR] -o SUBJECT_DIR [--append]``,
 ``rewrite subject reindex SUBJECT_DIR [--resegment]`` and ``rewrite subject report SUBJECT_DIR``."""
 
 from __future__ import annotations
@@ -27,6 +27,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     build.add_argument("--transcripts", type=Path, metavar="DIR",
                        help="directory of <video-stem>.txt plain-text transcripts (forced alignment where present, "
                             "free phone recognition where not)")
+    build.add_argument("--alignments", type=Path, metavar="DIR",
+                       help="directory of <video-stem>.TextGrid or .json phone alignments made elsewhere, used instead of "
+                            "aligning those videos (before a transcript of the same video)")
     build.add_argument("-o", "--output", type=Path, required=True, metavar="SUBJECT_DIR", help="the subject directory to write")
     build.add_argument("--append", action="store_true", help="add the footage to the existing subject in SUBJECT_DIR")
     build.set_defaults(func=_build)
@@ -54,6 +57,17 @@ def read_transcripts(directory: Path | None, videos: list[Path]) -> list[str | N
     return [read_text(path) if path.is_file() else None for path in paths]
 
 
+def find_alignments(directory: Path | None, videos: list[Path]) -> list[Path | None]:
+    """``<stem>.TextGrid`` (or ``.json``) from ``directory`` for each video (None where there is none)."""
+    if directory is None:
+        return [None] * len(videos)
+    if not directory.is_dir():
+        raise UserError(f"{directory}: no such alignments directory; give the directory holding <video-stem>.TextGrid files")
+    found = {p.name.lower(): p for p in directory.iterdir()}
+    return [next((found[n] for n in (f"{v.stem.lower()}.textgrid", f"{v.stem.lower()}.json") if n in found), None)
+            for v in videos]
+
+
 def _build(args: argparse.Namespace, ctx: CliContext) -> int:
     from rewrite.pipeline import build_subject
     from rewrite.subject.report import summary
@@ -61,8 +75,10 @@ def _build(args: argparse.Namespace, ctx: CliContext) -> int:
     videos = [existing_file(v) for v in args.videos]  # checked here, so a bad path is a one-line error
     writable_dir(args.output, what="subject directory")
     transcripts = read_transcripts(args.transcripts, videos)
+    alignments = find_alignments(args.alignments, videos)
     with progress_bar(ctx) as progress:
-        subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append, progress=progress)
+        subject = build_subject(videos, args.output, transcripts=transcripts, alignments=alignments, append=args.append,
+                                progress=progress)
     if not ctx.quiet:
         print(summary(subject), file=sys.stderr)
     for warning in subject.warnings:

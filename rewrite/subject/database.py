@@ -385,6 +385,7 @@ class _Pending:
     transcript: str | None
     segmentation: Segmentation | None = None
     track: FaceTrack | None = None
+    alignment: Path | None = None   # a given alignment file, used instead of aligning
 
     def files(self, root: Path) -> dict[str, Path]:
         return {"segmentation": root / "segmentation" / f"{self.id}.json",
@@ -393,11 +394,12 @@ class _Pending:
                 "footage": root / "footage" / f"{self.id}{self.source.suffix.lower()}"}
 
 
-def _segment_video(source: Path, transcript: str | None, out: Path) -> Segmentation:
-    """Stage ``segment`` for one video (a process-pool job): phones of its soundtrack, saved."""
-    from rewrite.audio import segment
+def _segment_video(source: Path, transcript: str | None, alignment: Path | None, out: Path) -> Segmentation:
+    """Stage ``segment`` for one video (a process-pool job): phones of its soundtrack (or its
+    given alignment, checked against the soundtrack), saved."""
+    from rewrite.audio import read_alignment, segment
 
-    segmentation = segment(source, transcript)
+    segmentation = read_alignment(alignment, source) if alignment is not None else segment(source, transcript)
     segmentation.write(out)
     return segmentation
 
@@ -478,7 +480,7 @@ def default_workers() -> int:
 
 
 def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
-          append: bool = False, progress: ProgressFn | None = None, workers: int | None = None) -> Subject:
+          alignments: Sequence[str | Path | None] | None = None, append: bool = False, progress: ProgressFn | None = None, workers: int | None = None) -> Subject:
     """Build a subject directory from footage, or add footage to one (``append``).
 
     Stages reported to ``progress``: ``segment`` (phonemes of each video's audio, forced
@@ -493,6 +495,9 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         The subject directory. It must not exist or be empty, unless ``append``.
     transcripts
         One plain-text transcript (or None) per video.
+    alignments
+        One alignment file (TextGrid/JSON, :func:`rewrite.audio.read_alignment`) or None per
+        video: its timing is used instead of aligning the video's soundtrack.
     append
         Add the videos to the subject in ``out_dir`` (created when missing). A video already in
         the subject (same content) is skipped with a warning.
@@ -519,6 +524,10 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         transcripts = [None] * len(videos)
     if len(transcripts) != len(videos):
         raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one (or None) per video")
+    alignments = [None if a is None else Path(a) for a in (alignments or [None] * len(videos))]
+    if len(alignments) != len(videos):
+        raise UserError(f"{len(alignments)} alignments for {len(videos)} videos; give one (or None) per video")
+    transcripts = list(zip(transcripts, alignments))
     root = Path(out_dir)
     if append and (root / MANIFEST).is_file():
         with _exclusive(root):  # a re-index, an upgrade or another append of this subject waits its turn
@@ -526,7 +535,7 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     return _build(videos, root, transcripts, append, progress, workers)
 
 
-def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], append: bool,
+def _build(videos: list[Path], root: Path, transcripts: Sequence[tuple[str | None, Path | None]], append: bool,
            progress: ProgressFn | None, workers: int | None) -> Subject:
     """:func:`build` after its arguments are checked (an append: under the subject's lock)."""
     from rewrite.media import probe
@@ -541,7 +550,7 @@ def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], ap
     known = {v.sha256: v.id for v in old.videos} if old else {}
     taken = set(known.values())
     pending: list[_Pending] = []
-    for path, text in zip(videos, transcripts):
+    for path, (text, alignment) in zip(videos, transcripts):
         digest = _sha256(path)
         if digest in known:
             warnings.append(f"{path}: already in the subject as {known[digest]!r}; skipped")
@@ -549,7 +558,7 @@ def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], ap
         vid = _unique_id(path.stem, taken)
         taken.add(vid)
         known[digest] = vid
-        pending.append(_Pending(path, vid, digest, text.strip() if text and text.strip() else None))
+        pending.append(_Pending(path, vid, digest, text.strip() if text and text.strip() else None, alignment=alignment))
     if not pending:
         if old is None:
             raise UserError("every video given is a duplicate of another; nothing to build")
@@ -565,7 +574,7 @@ def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], ap
     failures: list[UserError] = []
     try:
         segmentations = _run_stage("segment", _segment_video, pending,
-                                   [(p.source, p.transcript, p.files(root)["segmentation"]) for p in pending],
+                                   [(p.source, p.transcript, p.alignment, p.files(root)["segmentation"]) for p in pending],
                                    workers, progress, warnings, failures)
         for item, segmentation in zip(pending, segmentations):
             item.segmentation = segmentation
@@ -646,7 +655,7 @@ def _reindex(root: Path, *, resegment: bool, workers: int | None, progress: Prog
     if resegment:
         failures: list[UserError] = []
         fresh = _run_stage("segment", _segment_video, items,
-                           [(root / v.footage, v.transcript, item.files(root)["segmentation"].with_suffix(".new.json"))
+                           [(root / v.footage, v.transcript, None, item.files(root)["segmentation"].with_suffix(".new.json"))
                             for v, item in zip(videos, items)],
                            default_workers() if workers is None else max(1, workers), progress, warnings, failures)
     else:
