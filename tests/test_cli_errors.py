@@ -139,6 +139,27 @@ def test_transcripts_that_are_not_text_are_one_line_errors(capsys, tmp_path):
                                                   "--transcript", str(latin1), "--transcript", str(latin1))
 
 
+def test_alignments_that_do_not_fit_are_one_line_errors(capsys, tmp_path, sample_subject_dir):
+    """An alignment of another (longer) recording, a file of words only, a broken file, a count
+    that does not match the videos: each refused, saying what is wrong and what to do."""
+    from rewrite.audio import Interval, Segmentation
+
+    out = str(tmp_path / "o.mp4")
+    longer = Segmentation([Interval("hello", 0.5, 4.5)], [Interval("sil", 0.0, 0.5), Interval("HH", 0.5, 4.5)], 5.0)
+    cases = {
+        "run to 5.00 s but the audio lasts 2.98 s": longer.write(tmp_path / "longer.TextGrid"),
+        "has no phone intervals": Segmentation([Interval("bin", 0.5, 1.0)], [], 3.0).write(tmp_path / "words.json"),
+        "not valid JSON": tmp_path / "broken.json",
+    }
+    (tmp_path / "broken.json").write_text("{\"words\": [")
+    for message, path in cases.items():
+        assert message in _one_line_error(capsys, "dub", str(sample_subject_dir), str(CLIP), "--alignment", str(path), "-o", out)
+    assert "one alignment per video" in _one_line_error(
+        capsys, "run", "--video", str(CLIP), "--video", str(CLIP), "--video-alignment", str(cases["has no phone intervals"]),
+        "--audio", str(CLIP), "-o", out)
+    assert not Path(out).exists()
+
+
 def test_remote_options_are_checked_before_any_upload(capsys, tmp_path):
     assert "is not a service URL" in _one_line_error(capsys, "remote", "--url", "localhost:8000", "subject", "list")
     assert "outside [0, 1]" in _one_line_error(capsys, "remote", "dub", "sub_x", str(CLIP), "--alpha", "2")

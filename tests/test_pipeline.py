@@ -42,6 +42,8 @@ def test_selection_report_lists_every_target_triphone(dubbed):
         assert set(row) >= {"triphone", "clip", "clip_triphone", "video", "d_p", "d_s", "fallback", "start", "end"}
         assert row["fallback"] == (row["triphone"] != row["clip_triphone"])
     assert rows[0]["start"] == 0 and rows[-1]["end"] == pytest.approx(report["duration"], abs=1e-3)
+    assert [w["word"] for w in report["words"]] == sample_text(AUDIO).split()
+    assert all(0 < w["confidence"] <= 1 for w in report["words"]) and report["doubtful_alignment"] is False
 
 
 def test_cli_build_report_and_dub(tmp_path, capsys):
@@ -61,6 +63,36 @@ def test_cli_build_report_and_dub(tmp_path, capsys):
                  "--report", str(report), "--alpha", "0.7"]) == 0
     assert probe(out).video is not None
     assert json.loads(report.read_text())["alpha"] == 0.7
+
+
+def test_build_and_dub_with_alignments_made_elsewhere(dubbed, tmp_path, capsys):
+    """``subject build --alignments DIR`` and ``dub --alignment FILE``: the timing is used as given."""
+    from rewrite.audio import read
+
+    alignments = tmp_path / "alignments"
+    alignments.mkdir()
+    assert main(["-q", "align", str(sample_video("pgbrzn")), "--transcript", str(_text_file(tmp_path, "pgbrzn")),
+                 "-o", str(alignments / "pgbrzn.json")]) == 0
+    subject = tmp_path / "subject"
+    assert main(["-q", "subject", "build", str(sample_video("pgbrzn")), "--alignments", str(alignments),
+                 "-o", str(subject)]) == 0
+    stored = json.loads(next((subject / "segmentation").glob("*.json")).read_text())
+    assert stored["phones"] == json.loads((alignments / "pgbrzn.json").read_text())["phones"]
+    given = dubbed.artifacts["alignment.TextGrid"]   # a TextGrid of the dub's audio, as another tool would hand it over
+    out = tmp_path / "dub.mp4"
+    capsys.readouterr()
+    assert main(["-q", "dub", str(subject), str(sample_video(AUDIO)), "--alignment", str(given), "-o", str(out)]) == 0
+    phones = [(p.label, p.start, p.end) for p in read(tmp_path / "dub.alignment.TextGrid").phones]
+    assert phones == [(p.label, p.start, p.end) for p in read(given).phones]
+    assert "both a transcript and an alignment" in one_line_error(
+        capsys, ["dub", str(subject), str(sample_video(AUDIO)), "--alignment", str(given),
+                 "--transcript", str(_text_file(tmp_path, AUDIO)), "-o", str(tmp_path / "two.mp4")])
+
+
+def _text_file(tmp_path, clip: str):
+    path = tmp_path / f"{clip}.txt"
+    path.write_text(sample_text(clip))
+    return path
 
 
 def one_line_error(capsys, argv) -> str:
