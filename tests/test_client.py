@@ -74,3 +74,35 @@ def test_client_retries_until_the_service_is_up(tmp_path: Path) -> None:
         server.terminate()
         server.wait(30)
     assert result.get("ready", {}).get("status") == "ready", result
+
+
+def test_alignment_files_are_uploaded_and_checked_against_the_media(tmp_path: Path) -> None:
+    """A real `rewrite serve` (no workers): an alignment that fits is accepted with its subject or
+    job, one of a longer recording is a 422 naming both files, one with a transcript too is refused."""
+    from rewrite.audio import Interval, Segmentation
+    from rewrite.client import ApiError
+    from test_service_harness import video
+
+    clip = video("bbaf2n")   # 3 s
+    fits = Segmentation([Interval("bin", 0.9, 1.2)], [Interval("sil", 0.0, 0.9), Interval("B", 0.9, 1.0),
+                                                        Interval("IH", 1.0, 1.1), Interval("N", 1.1, 1.2)], 3.0)
+    good = fits.write(tmp_path / "take.TextGrid")
+    late = Segmentation(fits.words, fits.phones + [Interval("sil", 1.2, 9.0)], 9.0).write(tmp_path / "other.json")
+    port = free_port()
+    env = {**os.environ, **TEST_SETTINGS, "REWRITE_DATA_DIR": str(tmp_path / "data")}
+    server = subprocess.Popen([REWRITE, "serve", "--open", "--port", str(port), "--workers", "0"], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        with Client(f"http://127.0.0.1:{port}", retries=20, backoff=0.5) as client:
+            with pytest.raises(ApiError) as refused:
+                client.subjects.create([clip], alignments=[late])
+            assert (refused.value.status, refused.value.code) == (422, "bad_alignment")
+            assert "'other.json'" in refused.value.message and "'bbaf2n.mp4' lasts 3.00 s" in refused.value.message
+            subject = client.subjects.create([clip], alignments=[good])
+            job = client.jobs.create(subject.id, clip, alignment=good)
+            assert job.inputs["alignment"] == {"filename": "take.TextGrid", "words": 1, "phones": 5}
+            with pytest.raises(ApiError, match="not both"):
+                client.jobs.create(subject.id, clip, "bin blue", alignment=good)
+    finally:
+        server.terminate()
+        server.wait(30)
