@@ -84,10 +84,10 @@ def test_alignment_files_are_uploaded_and_checked_against_the_media(tmp_path: Pa
     from test_service_harness import video
 
     clip = video("bbaf2n")   # 3 s
-    fits = Segmentation([Interval("bin", 0.9, 1.2)], [Interval("sil", 0.0, 0.9), Interval("B", 0.9, 1.0),
-                                                        Interval("IH", 1.0, 1.1), Interval("N", 1.1, 1.2)], 3.0)
+    fits = Segmentation([Interval("bin", 0.9, 2.1)], [Interval("sil", 0.0, 0.9), Interval("B", 0.9, 1.0),
+                                                        Interval("IH", 1.0, 1.1), Interval("N", 1.1, 2.1)], 3.0)
     good = fits.write(tmp_path / "take.TextGrid")
-    late = Segmentation(fits.words, fits.phones + [Interval("sil", 1.2, 9.0)], 9.0).write(tmp_path / "other.json")
+    late = Segmentation(fits.words, fits.phones + [Interval("sil", 2.1, 9.0)], 9.0).write(tmp_path / "other.json")
     port = free_port()
     env = {**os.environ, **TEST_SETTINGS, "REWRITE_DATA_DIR": str(tmp_path / "data")}
     server = subprocess.Popen([REWRITE, "serve", "--open", "--port", str(port), "--workers", "0"], env=env,
