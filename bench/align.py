@@ -2,6 +2,7 @@
 
     OMP_NUM_THREADS=1 python bench/align.py [--grid-limit N] [--json OUT.json]
     OMP_NUM_THREADS=1 python bench/align.py --tuning [--adapt]   # ours on the tuning sets of docs/audio.md
+    OMP_NUM_THREADS=1 python bench/align.py --degraded [--grid-limit N]   # degraded copies (bench/robust.py)
 
 1. GRID held-out clips (``bench/grid_split.py``): word-boundary error against the corpus' word
    alignments (% of word starts/ends within 20 ms, mean absolute error).
@@ -423,7 +424,17 @@ def main() -> None:
     parser.add_argument("--tuning", action="store_true",
                         help="instead of the comparison: our figures on the tuning sets of docs/audio.md (and speech/)")
     parser.add_argument("--adapt", action="store_true", help="with --tuning: speaker adaptation on")
+    parser.add_argument("--degraded", action="store_true",
+                        help="instead of the comparison: both systems on degraded copies (bench/degrade.py, bench/robust.py)")
     args = parser.parse_args()
+    if args.degraded:
+        from bench.robust import TABLE_HEAD, run_degraded
+
+        print(TABLE_HEAD)
+        rows = run_degraded(args.grid_limit, Sphinx(), default_lexicon(), _sphinx_words)
+        if args.json:
+            args.json.write_text(json.dumps(rows, indent=2))
+        return
     if args.tuning:
         print(tuning(args.adapt))
         return

@@ -16,12 +16,16 @@ def word_boundary_errors(ref: Sequence[tuple[str, float, float]], hyp: Sequence[
     """|start error| and |end error| of each word, pairing the i-th reference and hypothesis word.
 
     Both sides align the same transcript, so the words correspond one to one; a hypothesis
-    missing words (a system failure) counts its missing boundaries as errors of 1 s.
+    missing words (a system failure, or a word our aligner skipped as not heard) is paired by
+    label in order, and each missing word counts its boundaries as errors of 1 s.
     """
-    errors = []
-    for i, (_, start, end) in enumerate(ref):
-        if i < len(hyp):
-            errors += [abs(hyp[i][1] - start), abs(hyp[i][2] - end)]
+    if len(hyp) == len(ref):
+        return [e for (_, start, end), (_, h_start, h_end) in zip(ref, hyp) for e in (abs(h_start - start), abs(h_end - end))]
+    errors, j = [], 0
+    for label, start, end in ref:
+        if j < len(hyp) and hyp[j][0] == label:
+            errors += [abs(hyp[j][1] - start), abs(hyp[j][2] - end)]
+            j += 1
         else:
             errors += [1.0, 1.0]
     return errors

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import statistics
 import sys
 from pathlib import Path
 
@@ -23,7 +24,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     parser.add_argument("--transcript", type=Path, metavar="FILE",
                         help="plain-text transcript of the speech (UTF-8); without it, phones are recognised freely")
     parser.add_argument("-o", "--output", required=True, type=Path, metavar="OUT",
-                        help="where to write the segmentation: .TextGrid (Praat, tiers words and phones) or .json (with scores); "
+                        help="where to write the segmentation: .TextGrid (Praat, tiers words, phones and the words' confidence) or "
+                             ".json (with scores and warnings); "
                              f"{OVERWRITE_NOTE}")
     parser.set_defaults(func=run)
 
@@ -43,5 +45,8 @@ def run(args: argparse.Namespace, ctx: CliContext) -> int:
         print(f"rewrite align: warning: {warning}", file=sys.stderr)
     if not ctx.quiet:
         what = f"{len(seg.words)} words, " if transcript is not None else ""
+        if seg.words:
+            lowest = min(seg.words, key=lambda w: w.score)
+            what += f"confidence median {statistics.median(w.score for w in seg.words):.2f}, lowest {lowest.label!r} {lowest.score:.2f}; "
         print(f"{args.output}: {what}{len(seg.phones)} phones over {seg.duration:.2f} s", file=sys.stderr)
     return 0
