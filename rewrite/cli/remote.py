@@ -38,6 +38,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     create.add_argument("videos", nargs="+", type=existing_file, metavar="VIDEO")
     create.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
                         help="transcript of each video, in order (give it once per video, or not at all)")
+    create.add_argument("--alignment", action="append", type=existing_file, metavar="FILE",
+                        help="phone alignment (.TextGrid/.json) of each video, in order (once per video, or not at all), "
+                             "used instead of aligning it")
     create.add_argument("--name", help="a name to recognise the subject by")
     create.add_argument("--no-wait", action="store_true", help="return at once instead of waiting for the analysis")
     create.set_defaults(func=_asking_for_a_key(_subject_create))
@@ -52,6 +55,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     dub.add_argument("subject_id")
     dub.add_argument("audio", type=existing_file)
     dub.add_argument("--transcript", type=existing_file, metavar="FILE", help="what is said in the audio")
+    dub.add_argument("--alignment", type=existing_file, metavar="FILE",
+                     help="phone alignment (.TextGrid/.json) of the audio, used instead of aligning it; not with --transcript")
     _dub_options(dub)
     dub.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
                      help=f"download the result here ({OVERWRITE_NOTE})")
@@ -160,7 +165,7 @@ def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
     """``remote subject create``: upload footage, wait for its analysis unless ``--no-wait``."""
     transcripts = _transcripts(args.transcript, args.videos, "videos")
     with _client(args) as client:
-        subject = client.subjects.create(args.videos, transcripts=transcripts, name=args.name)
+        subject = client.subjects.create(args.videos, transcripts=transcripts, alignments=args.alignment, name=args.name)
         if not args.no_wait:
             subject = client.subjects.wait(subject.id, progress=not ctx.quiet)
             _check(subject.job)
@@ -195,7 +200,7 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
         check_output(args.output, suffixes=VIDEO_SUFFIXES, what="-o", inputs=[args.audio, args.background])
     transcript = read_text(args.transcript) if args.transcript is not None else None
     with _client(args) as client:
-        job = client.jobs.create(args.subject_id, args.audio, transcript, **_options(args))
+        job = client.jobs.create(args.subject_id, args.audio, transcript, alignment=args.alignment, **_options(args))
         if not args.no_wait:
             job = client.jobs.wait(job.id, progress=not ctx.quiet)
             _check(job)
