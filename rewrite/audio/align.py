@@ -7,9 +7,15 @@ them. A noise marker of the transcript (``<cough>``, pronounced :data:`~rewrite.
 is a one-state garbage model (:func:`with_garbage`) reported as ``sil``. The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
 band in bounded memory and linear time, whatever the length of the audio.
 
+A transcript with a word too many or too few: :func:`align_features` first aligns with a skip
+around every word and an optional garbage model between words (:func:`transcript_graph`'s
+``recover``), keeping that only where the model fits the speaker well enough to tell them apart
+(:data:`RECOVER_MIN_SCORE`).
+
 Confidence: each phone and word gets the mean frame posterior of its aligned phone
 (:func:`rewrite.audio.decode.frame_posteriors`). Audio that does not say the transcript leaves
-the aligned phones with little posterior mass, so the scores drop and :func:`align` warns.
+the aligned phones with little posterior mass, so the scores drop and :func:`align_features`
+warns; :mod:`rewrite.audio.doubt` names the doubtful words.
 """
 
 from __future__ import annotations
@@ -32,14 +38,14 @@ GARBAGE_FRAMES = 150
 """Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
 
 RECOVER_MIN_SCORE = 0.2
-"""Median word score from which doubtful words get a second pass with :data:`SKIP_LOGP` and
-:data:`UNTRANSCRIBED_LOGP` paths around them; below it the model fits the speaker too poorly for
-a skip or a garbage stretch to be told from a word said (measured: docs/audio.md)."""
+"""Median word score (a skipped word counting 0) an alignment with the recovery paths of
+:func:`transcript_graph` must reach to be kept; below it the model fits the speaker too poorly
+for a skip or a garbage stretch to be told from a word said, and the transcript is aligned again
+without them (measured: docs/audio.md, "Transcripts that differ from the audio")."""
 
 SKIP_LOGP = -50.0
 """Log probability of skipping one transcript word (a word the audio does not say); only one
-word in a row can be skipped. Measured on the bundled clips (docs/audio.md, "Transcripts that
-differ from the audio")."""
+word in a row can be skipped (docs/audio.md, "Transcripts that differ from the audio")."""
 
 UNTRANSCRIBED_LOGP = -50.0
 UNTRANSCRIBED_FRAME_LOGP = -2.0
@@ -72,7 +78,7 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
         One entry per word: its alternative pronunciations, each a sequence of phones of the
         model (the aligner picks the best-fitting one).
     recover
-        Indices of doubtful words, given the two paths that let an alignment recover from a
+        Indices of the words given the two paths that let an alignment recover from a
         transcript that differs from the audio: the word may be skipped (:data:`SKIP_LOGP`; the
         audio does not say it), and an optional garbage model (:data:`UNTRANSCRIBED_LOGP`) may
         take speech just before and after it (a word the transcript lacks; its nodes belong to
