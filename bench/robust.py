@@ -4,8 +4,9 @@
     OMP_NUM_THREADS=1 python bench/robust.py --rss          # peak RSS aligning 1 and 10 minutes
 
 1. Every degradation of :func:`bench.degrade.degraded_set` applied to the held-out GRID clips
-   (word boundaries against the corpus alignment) and to the ``speech/`` recordings (phone
-   boundaries against their TextGrids), reference timings carried over. Per row: % of
+   (word boundaries against the corpus alignment) and to the three short ``speech/praatio``
+   recordings of other speakers (phone boundaries against their TextGrids; the 30 s MFA ones
+   are left out to keep the run within minutes), reference timings carried over. Per row: % of
    boundaries within 20 ms, mean error, words more than 0.5 s off, and for ours how many of the
    recordings with such a word carry a warning (a misplacement the user is told about).
 2. ``--rss``: peak resident memory of a fresh process aligning 1 and 10 minutes of concatenated
@@ -25,11 +26,10 @@ import subprocess  # noqa: E402
 import sys  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.align_metrics import SILENCES, phone_boundary_errors, word_boundary_errors  # noqa: E402
+from bench.align_metrics import SILENCES, phone_boundary_errors, summary, word_boundary_errors  # noqa: E402
 from bench.degrade import degraded_set  # noqa: E402
 from bench.grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
 
@@ -45,8 +45,7 @@ def run_degraded(grid_limit: int | None, sphinx, lexicon, sphinx_words) -> list[
     from rewrite.media import load_audio
 
     clips = grid_clips(GRID_DIR, held_out_ids()[:grid_limit])
-    speech_dir = GRID_DIR.parent / "speech"
-    speech = textgrid_speech(speech_dir / "mfa") + textgrid_speech(speech_dir / "praatio")
+    speech = textgrid_speech(GRID_DIR.parent / "speech" / "praatio")   # the three short ones: 13 degradations x 2 systems
     waves = {u.id: load_audio(u.audio) for u in clips + speech}
     for u in clips + speech:
         sphinx.add_words(lexicon.transcribe(u.transcript).entries)
@@ -88,10 +87,9 @@ def run_degraded(grid_limit: int | None, sphinx, lexicon, sphinx_words) -> list[
                 if errors and max(errors) > FAR:
                     far += 1
                     far_warned += bool(warnings)
-            g, s = np.asarray(grid_errors), np.asarray(speech_errors)
-            rows.append({"degradation": name, "system": system,
-                         "grid_within_20ms": float(100 * np.mean(g <= 0.020)), "grid_mae_ms": float(1000 * g.mean()),
-                         "speech_within_20ms": float(100 * np.mean(s <= 0.020)) if s.size else float("nan"),
+            g, s = summary(grid_errors), summary(speech_errors)
+            rows.append({"degradation": name, "system": system, "grid_within_20ms": g["within_20ms"],
+                         "grid_mae_ms": g["mae_ms"], "speech_within_20ms": s["within_20ms"],
                          "recordings": len(clips) + len(speech), "far": far, "far_warned": far_warned, "failed": failed})
             print(_row(rows[-1]), flush=True)
     return rows
@@ -104,7 +102,7 @@ def _row(r: dict) -> str:
 
 
 TABLE_HEAD = ("| degradation | system | GRID word boundaries <= 20 ms (%) | GRID MAE (ms) | speech/ phone boundaries "
-              "<= 20 ms (%) | recordings with a word > 0.5 s off | ... of them warned | alignments failed |\n"
+              "<= 20 ms (%, praatIO) | recordings with a word > 0.5 s off | ... of them warned | alignments failed |\n"
               "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
 
 
