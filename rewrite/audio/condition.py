@@ -3,8 +3,8 @@
 Both are independent of the acoustic model. A recording 30 dB quieter than the training speech
 puts its quiet phones under the front end's power floor, and seconds of near-silence before
 and after the speech dominate the per-utterance feature normalisation (CMVN); each moved words
-by up to 1.5 s and 6 s on the bundled clips (docs/audio.md, "Robust inputs"). So the wave is
-scaled to :data:`TARGET_RMS`, and only the stretch from :data:`MARGIN_SECONDS` before the first
+by up to 1.5 s and 6 s on the bundled clips (docs/audio.md, "Robust inputs"). So a wave far
+from :data:`TARGET_RMS` is scaled to it, and only the stretch from :data:`MARGIN_SECONDS` before the first
 to that much after the last frame within :data:`SPEECH_DB` of the loud frames is analysed; the
 times are shifted back and the cut ends reported as ``sil`` (:func:`restore_phones`).
 """
@@ -19,6 +19,11 @@ from rewrite.audio.segmentation import Interval
 
 TARGET_RMS = 0.23
 """RMS of the loud (95th percentile) 10 ms frames after scaling: the median of six GRID clips."""
+
+LEVEL_TOLERANCE_DB = 10.0
+"""Recordings within this many dB of :data:`TARGET_RMS` are left as they are: the front end is
+level-invariant but for its power floor, and rescaling the GRID clips by their 1-3 dB moved
+boundaries of two of 30 clips (1.4 points within 20 ms fewer)."""
 
 SPEECH_DB = 35.0
 """Frames within this many dB of the loud frames may be speech; quieter ones at the ends are cut."""
@@ -46,10 +51,13 @@ def speech_span(wave: np.ndarray) -> tuple[int, int]:
 
 
 def normalise_level(wave: np.ndarray) -> np.ndarray:
-    """``wave`` scaled so that its loud frames have RMS :data:`TARGET_RMS` (silent: unchanged)."""
+    """``wave`` scaled so that its loud frames have RMS :data:`TARGET_RMS`, when it is more than
+    :data:`LEVEL_TOLERANCE_DB` away from it (silent: unchanged)."""
     rms = frame_rms(wave)
     loud = float(np.percentile(rms, 95)) if rms.size else 0.0
-    return wave if loud <= 0.0 else (wave * np.float32(TARGET_RMS / loud)).astype(np.float32)
+    if loud <= 0.0 or abs(20 * np.log10(loud / TARGET_RMS)) <= LEVEL_TOLERANCE_DB:
+        return wave
+    return (wave * np.float32(TARGET_RMS / loud)).astype(np.float32)
 
 
 def shift(intervals: list[Interval], offset: float) -> list[Interval]:
