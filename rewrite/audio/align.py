@@ -55,6 +55,7 @@ its frames (so that a word's own slow end stays with the word)."""
 UNTRANSCRIBED_WORD = -2
 """``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
+_GARBAGE_BLOCK = 6000   # frames (one minute) per block of with_garbage
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
 
@@ -220,9 +221,14 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     cough or a cut-off word without being preferred over words the audio says. No constant
     was tuned: the training and tuning data have no noise markers.
     """
-    top = loglik.max(axis=1, keepdims=True)
-    mean = np.log(np.exp(loglik - top).mean(axis=1, keepdims=True)) + top
-    return np.hstack([loglik, mean.astype(np.float32), (mean + UNTRANSCRIBED_FRAME_LOGP).astype(np.float32)])
+    out = np.empty((loglik.shape[0], loglik.shape[1] + 2), dtype=np.float32)
+    out[:, :-2] = loglik
+    for a in range(0, loglik.shape[0], _GARBAGE_BLOCK):   # in blocks: no temporaries the size of the recording
+        block = loglik[a:a + _GARBAGE_BLOCK]
+        top = block.max(axis=1)
+        out[a:a + _GARBAGE_BLOCK, -2] = np.log(np.exp(block - top[:, None]).mean(axis=1)) + top
+    out[:, -1] = out[:, -2] + UNTRANSCRIBED_FRAME_LOGP
+    return out
 
 
 def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:
