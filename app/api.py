@@ -545,7 +545,9 @@ def _router() -> APIRouter:
     @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
                  summary="dub many audio files with one subject (one job each)",
                  openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILES,
-                                           "transcript": {"type": "array", "items": _TEXT}, **_DUB_OPTIONS},
+                                           "transcript": {"type": "array", "items": _TEXT},
+                                           "alignment": dict(_FILES, description="one phone alignment per audio file, "
+                                                             "in order, used instead of aligning it"), **_DUB_OPTIONS},
                                           ["subject_id", "audio"]))
     async def create_batch(request: Request, service: ServiceDep, owner: OwnerDep,
                            idempotency_key: IdempotencyKey = None) -> JSONResponse:
