@@ -13,10 +13,12 @@ from urllib.parse import urlsplit
 from app.errors import ApiError
 from app.uploads import UploadedFile
 from rewrite.errors import MediaError, NotMediaError
-from rewrite.media import MediaInfo, probe
+from rewrite.media import MediaInfo, VideoInfo, probe
 
 # What each upload is for, and the streams that use needs.
 FOOTAGE, AUDIO, BACKGROUND = "video", "audio", "background"
+MAX_PIXELS = 7680 * 4320  # 8K UHD
+MAX_FPS = 1000
 
 # Stored file extension by FFmpeg demuxer (first name of ``container.format.name``); the
 # extension is informative only, readers probe content.
@@ -56,11 +58,24 @@ def check_media(upload: UploadedFile, use: str, limits: Limits) -> tuple[MediaIn
         variable = "REWRITE_MAX_AUDIO_SECONDS" if use == AUDIO else "REWRITE_MAX_VIDEO_SECONDS"
         raise ApiError(413, "too_long", f"{name!r} lasts {info.duration:.0f} s; the limit is {limit:g} s "
                                         f"({variable}); cut it into shorter pieces")
+    if info.video is not None and use in (FOOTAGE, BACKGROUND):
+        _check_picture(name, info.video)
     described: dict[str, Any] = {"filename": name, "bytes": upload.size, "duration": round(info.duration, 3)}
     if info.video is not None:
         described.update(width=info.video.display_width, height=info.video.display_height,
                          fps=round(info.video.fps, 3))
     return info, described
+
+
+def _check_picture(name: str, video: VideoInfo) -> None:
+    """413 for a picture larger than 8K or a frame rate no camera records: a small file may
+    declare them (a damaged or crafted header), and a worker would decode that many pixels."""
+    if video.width * video.height > MAX_PIXELS:
+        raise ApiError(413, "too_large_picture", f"{name!r} is {video.width}x{video.height} pixels; the limit is "
+                                                 f"{MAX_PIXELS // 1_000_000} megapixels (8K); scale it down")
+    if not 0 < video.fps <= MAX_FPS:
+        raise ApiError(422, "corrupt_media", f"{name!r} declares {video.fps:g} frames per second; give a video "
+                                             f"of at most {MAX_FPS} fps (re-export it if the header is damaged)")
 
 
 def stored_name(stem: str, info: MediaInfo) -> str:

@@ -48,9 +48,7 @@ def looks_like_media(head: bytes) -> bool:
     Used only to choose between "not a media file" and "damaged media file" after FFmpeg
     failed to open it, so the user is told the right thing to do.
     """
-    if head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4:
-        return True
-        return False
+    return head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4
 
 
 def check_file(path: PathLike) -> Path:
@@ -143,11 +141,12 @@ def media_errors(path: PathLike, doing: str) -> Iterator[None]:
     """Map FFmpeg errors raised while ``doing`` something with ``path`` to :class:`CorruptMediaError`.
 
     Decoding only fails on damaged data (a readable header was checked when opening), so a
-    decode-time FFmpeg error means the file is corrupt or truncated.
+    decode-time FFmpeg error means the file is corrupt or truncated. PyAV turns some absurd header
+    values (a zero time base, a huge count) into Python's arithmetic errors; those are the file's too.
     """
     try:
         yield
-    except av.error.FFmpegError as error:
+    except (av.error.FFmpegError, ZeroDivisionError, OverflowError) as error:
         raise CorruptMediaError(
             f"{path}: the media data is damaged or truncated ({_reason(error)} while {doing}); "
             "re-export or re-download the file"

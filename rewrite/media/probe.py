@@ -15,7 +15,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from rewrite.errors import EmptyMediaError
+from rewrite.errors import CorruptMediaError, EmptyMediaError
 from rewrite.media._container import PathLike, check_complete, media_errors, open_input, stated_end
 
 # Frame intervals varying by more than this fraction of the median mean the rate is variable
@@ -121,17 +121,31 @@ def probe(path: PathLike) -> MediaInfo:
 
 
 def probe_container(container: av.container.InputContainer, path: Path) -> MediaInfo:
-    """:func:`probe` on an already opened container (the reader uses it to avoid reopening)."""
-    video = _video_info(container, path) if container.streams.video else None
-    audio = [
-        AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
-                  channels=int(s.codec_context.channels or 0))
-        for s in container.streams.audio
-    ]
-    duration = _container_duration(container, video)
+    """:func:`probe` on an already opened container (the reader uses it to avoid reopening).
+
+    Every step runs under :func:`media_errors`: a damaged header can make any PyAV call fail
+    (a seek on a bit-flipped MP4 raises ``av.error.PermissionError``), and that is the file's fault.
+    """
+    with media_errors(path, "reading the file's streams"):
+        for stream in (*container.streams.video[:1], *container.streams.audio):
+            _check_decodable(stream, path)
+        video = _video_info(container, path) if container.streams.video else None
+        audio = [
+            AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
+                      channels=int(s.codec_context.channels or 0))
+            for s in container.streams.audio
+        ]
+        duration = _container_duration(container, video)
     if duration <= 0 and (video is None or video.frame_count == 0):
         raise EmptyMediaError(f"{path}: the file has zero length (no frames or samples); re-export it")
     return MediaInfo(path=path, container=container.format.name, duration=duration, video=video, audio=audio)
+
+
+def _check_decodable(stream: av.stream.Stream, path: Path) -> None:
+    """A stream FFmpeg has no decoder for (an unknown or damaged codec tag) cannot be used."""
+    if stream.codec_context is None:
+        raise CorruptMediaError(f"{path}: its {stream.type} stream uses a codec FFmpeg cannot decode (unknown or "
+                                "damaged codec tag); re-export the file (e.g. as H.264/AAC mp4 or PCM wav)")
 
 
 def square_pixel_size(width: int, height: int, pixel_aspect: Fraction) -> tuple[int, int]:

@@ -173,12 +173,12 @@ class VideoReader:
         """Decoded frames with their time on the file timeline, from the keyframe before ``start``."""
         stream = self._stream
         time_base = stream.time_base
-        if self.start > 0:
-            target = int((self.start + self._origin) / time_base)
-            with media_errors(self.path, "seeking"):
+        with media_errors(self.path, "seeking"):
+            if self.start > 0:
+                target = int((self.start + self._origin) / time_base)
                 self._container.seek(target, stream=stream, backward=True, any_frame=False)
-        else:
-            self._container.seek(0)
+            else:
+                self._container.seek(0)
         last: Fraction | None = None
         step = 1 / self.rate
         with media_errors(self.path, "decoding video"):
@@ -198,8 +198,9 @@ class VideoReader:
         range, FFmpeg's default), so full-range phone video is not crushed.
         """
         width, height = self._decoded_size
-        converted = self._reformatter.reformat(frame, width=width, height=height, format=self._format,
-                                               src_color_range=frame.color_range, interpolation="AREA")
+        with media_errors(self.path, "converting a decoded frame"):
+            converted = self._reformatter.reformat(frame, width=width, height=height, format=self._format,
+                                                   src_color_range=frame.color_range, interpolation="AREA")
         image = converted.to_ndarray()
         if self._rotate is not None:
             return cv2.rotate(image, self._rotate)
