@@ -319,7 +319,8 @@ def _dub_form(service: Service, owner: str, form: Form, *, single: bool
                                           "POST /v1/batches takes many")
     if not audios:
         raise ApiError(422, "bad_option", "send one or more 'audio' files")
-    return subject, ready, audios, _dub_options(service, form), validate.parse_webhook_url(form.value("webhook_url"))
+    webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
+    return subject, ready, audios, _dub_options(service, form), webhook_url
 
 
 def _dub_options(service: Service, form: Form) -> dict[str, Any]:
@@ -457,8 +458,8 @@ def _router() -> APIRouter:
             transcripts = validate.transcripts_for(videos, form.values("transcript"), "video")
             now = time.time()
             subject_id = new_id("sub")
-            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={},
-                           webhook_url=validate.parse_webhook_url(form.value("webhook_url")))
+            webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
+            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, webhook_url=webhook_url)
             creation = Creation(service.settings.data_dir, subject_id, [job])
             folder = files.input_dir(service.settings.data_dir, job["id"])
             described_videos = []

@@ -61,6 +61,8 @@ class Settings(BaseSettings):
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")
     webhook_timeout_seconds: float = Field(10.0, gt=0, description="time a receiver has to answer")
+    webhook_allow_private: bool = Field(False, description="allow webhooks to loopback, private and link-local "
+                                                           "addresses (local use and tests)")
 
     @field_validator("data_dir")
     @classmethod

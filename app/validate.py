@@ -12,6 +12,7 @@ from urllib.parse import urlsplit
 
 from app.errors import ApiError
 from app.uploads import UploadedFile
+from app.webhooks import UnsafeTarget, checked_addresses
 from rewrite.errors import MediaError, NotMediaError
 from rewrite.media import MediaInfo, VideoInfo, probe
 
@@ -106,13 +107,23 @@ def parse_debug(values: list[str], allowed: tuple[str, ...]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def parse_webhook_url(text: str | None) -> str | None:
-    """The ``webhook_url`` field if it is an http(s) URL with a host, or None when not given; 422 otherwise."""
+def parse_webhook_url(text: str | None, allow_private: bool) -> str | None:
+    """The ``webhook_url`` field if it is an http(s) URL whose host resolves to public addresses
+    (any, if ``allow_private``), or None when not given; 422 otherwise (:mod:`app.webhooks`)."""
     if text is None:
         return None
-    parts = urlsplit(text)
-    if parts.scheme not in ("http", "https") or not parts.hostname or len(text) > 2000:
+    try:
+        parts = urlsplit(text)
+        valid = parts.scheme in ("http", "https") and bool(parts.hostname) and len(text) <= 2000
+        _ = parts.port  # a port that is not a number raises here
+    except ValueError:
+        valid = False
+    if not valid:
         raise ApiError(422, "bad_option", f"webhook_url={text[:100]!r}: give an http:// or https:// URL")
+    try:
+        checked_addresses(text, allow_private)
+    except UnsafeTarget as error:
+        raise ApiError(422, "unsafe_webhook", f"webhook_url={text[:100]!r}: {error}") from None
     return text
 
 

@@ -42,6 +42,7 @@ TEST_SETTINGS = {
     "REWRITE_LEASE_SECONDS": "3",
     "REWRITE_SWEEP_SECONDS": "1",
     "REWRITE_WEBHOOK_BACKOFF_SECONDS": "0.3",
+    "REWRITE_WEBHOOK_ALLOW_PRIVATE": "1",  # the tests' receivers listen on 127.0.0.1
     "REWRITE_MAX_UPLOAD_MB": "1",
     "REWRITE_MAX_AUDIO_SECONDS": "10",
     "REWRITE_WORKERS": "1",  # subject builds without a nested process pool
