@@ -32,6 +32,7 @@ from app import files, schemas, validate
 from app.auth import KeyRing, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import HttpMetrics, JobCollector
+from app.outages import QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
 from app.queue import JobQueue
 from app.settings import Settings
 from app.store import (CANCELED, DUB_JOB, FAILED, FINAL_STATES, JOB_STATES, QUEUED, SUBJECT_JOB, SUCCEEDED,
@@ -44,7 +45,7 @@ log = logging.getLogger("rewrite.api")
 
 LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
-_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422)}
+_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422, 503)}
 
 
 @dataclass
@@ -174,17 +175,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["operations"], summary="the store, the queue and the data dir work",
              responses={503: {"model": schemas.ErrorBody}})
     def readyz() -> JSONResponse:
-        try:
-            store.ping()
-            depth = queue.depth()
-            probe_file = settings.data_dir / f".ready-{os.getpid()}"
-            probe_file.write_bytes(b"ok")
-            probe_file.unlink()
-        except Exception as error:  # any failure means not ready; say which
-            return JSONResponse({"error": {"code": "not_ready", "message": f"{type(error).__name__}: {error}"}},
-                                status_code=503)
+        down = _unreachable(store, queue, settings.data_dir)
+        if down:  # unauthenticated: name what is down, never its address or the driver's message
+            return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
+                                 "down": sorted(down)}, status_code=503,
+                                headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
         live = store.live_workers(3 * settings.checkin_seconds)
-        return JSONResponse({"status": "ready", "queue_depth": depth, "workers": len(live)})
+        return JSONResponse({"status": "ready", "queue_depth": queue.depth(), "workers": len(live)})
 
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
     def metrics() -> Response:
@@ -192,6 +189,28 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(_router())
     return app
+
+
+def _unreachable(store: Store, queue: JobQueue, data_dir: Path) -> dict[str, str]:
+    """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir": what is wrong}``."""
+    down: dict[str, str] = {}
+    checks = {"store": (store.ping, f"the {STORE} ({store.url.split(':')[0].split('+')[0]}) is unreachable"),
+              "queue": (queue.ping, f"the {QUEUE} is unreachable"),
+              "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable")}
+    for name, (check, message) in checks.items():
+        try:
+            check()
+        except Exception:  # noqa: BLE001 - any failure means not ready; logged, not shown
+            log.warning("readyz: %s", message, exc_info=True)
+            down[name] = message
+    return down
+
+
+def _probe_write(data_dir: Path) -> None:
+    """Write and remove a small file in the data dir."""
+    probe_file = data_dir / f".ready-{os.getpid()}"
+    probe_file.write_bytes(b"ok")
+    probe_file.unlink()
 
 
 def _install_error_handlers(app: FastAPI) -> None:
@@ -219,6 +238,13 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(Exception)
     async def internal(request: Request, error: Exception) -> JSONResponse:
+        dependency = error.dependency if isinstance(error, Unavailable) else down_dependency(error)
+        if dependency is not None:
+            log.warning("%s %s: the %s is unreachable (%s)", request.method, request.url.path, dependency,
+                        type(error).__name__)
+            return JSONResponse({"error": {"code": "unavailable", "message": f"the service's {dependency} is "
+                                           f"unreachable for a moment; retry in {RETRY_AFTER_SECONDS} s"}},
+                                status_code=503, headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
         log.exception("internal error on %s %s", request.method, request.url.path)
         return JSONResponse({"error": {"code": "internal", "message": "internal error; the operators have the "
                                                                       "details in the service log"}}, status_code=500)
@@ -380,7 +406,13 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
         raise
     finally:
         form.discard()
-    await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
+    try:
+        await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
+    except Exception as error:  # the jobs are recorded; the workers' sweep sends their messages later
+        if down_dependency(error) is None:
+            raise
+        log.warning("created %s but could not queue it (the %s is unreachable); the sweep will",
+                    creation.resource, down_dependency(error))
     return JSONResponse(await run_in_threadpool(render, creation.resource), status_code=202)
 
 

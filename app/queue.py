@@ -23,7 +23,10 @@ class JobQueue:
     def __init__(self, settings: Settings, handler: Callable[[str], None] | None = None) -> None:
         url = settings.queue_url
         if url.startswith(("redis://", "rediss://", "unix://")):
-            self.huey: Huey = RedisHuey(settings.queue_name, url=url, results=False)
+            # bounded waits (longer than huey's 1 s blocking read): a Redis that does not answer
+            # is an outage, not a hung request or worker
+            self.huey: Huey = RedisHuey(settings.queue_name, url=url, results=False, socket_connect_timeout=3,
+                                        socket_timeout=5)
         elif not url:
             settings.data_dir.mkdir(parents=True, exist_ok=True)
             self.huey = SqliteHuey(settings.queue_name, filename=str(settings.data_dir / "queue.sqlite3"),

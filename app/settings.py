@@ -53,6 +53,8 @@ class Settings(BaseSettings):
     lease_seconds: float = Field(30.0, gt=0, description="a running job whose worker is silent this long is re-queued")
     sweep_seconds: float = Field(10.0, gt=0, description="how often workers look for expired leases and lost messages")
     max_attempts: int = Field(3, ge=1, description="runs of a job (worker crashes) before it fails")
+    worker_timeout_seconds: float = Field(10.0, gt=0, description="a worker process silent this long is dead: "
+                                                                  "its running job is taken over")
     log_level: str = Field("INFO", description="worker log level (DEBUG, INFO, WARNING, ERROR)")
     worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
     warm_up: bool = Field(True, description="workers pay the pipeline's one-off costs before taking jobs, not in "
@@ -79,9 +81,9 @@ class Settings(BaseSettings):
 
     @property
     def checkin_seconds(self) -> float:
-        """How often a worker records that it is alive (``/readyz`` counts workers seen within
-        three times this)."""
-        return min(15.0, self.lease_seconds / 2)
+        """How often a worker process records that it is alive and renews its job's lease
+        (``/readyz`` counts workers seen within three times this)."""
+        return min(self.lease_seconds, self.worker_timeout_seconds) / 4
 
     @property
     def store_url(self) -> str:

@@ -170,7 +170,9 @@ class Store:
             self._writer = _sqlite_engine(url, "BEGIN IMMEDIATE")
             self._reader = _sqlite_engine(url, "BEGIN")
         else:
-            self._writer = self._reader = sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+            # bounded waits: a database that does not answer is an outage (503), not a hung request
+            self._writer = self._reader = sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20,
+                                                           pool_timeout=10, connect_args={"connect_timeout": 5})
 
     def create_schema(self) -> None:
         """Create missing tables (safe to call from every process at start)."""
@@ -383,18 +385,28 @@ class Store:
 
     # --- recovery (sweep) ----------------------------------------------------------------------
 
-    def expired_runs(self) -> list[Row]:
-        """Running jobs whose lease ran out: their worker died or hangs."""
+    @staticmethod
+    def _abandoned(now: float, silent_since: float | None) -> sa.ColumnElement[bool]:
+        """A running job's lease ran out, or (``silent_since`` given) its worker process has not
+        checked in since then (killed: its heartbeat stopped, which shows long before the lease)."""
+        expired = jobs.c.lease_until < now
+        if silent_since is None:
+            return expired
+        alive = sa.exists().where(workers.c.id == jobs.c.worker, workers.c.seen_at >= silent_since)
+        return sa.or_(expired, ~alive)
+
+    def expired_runs(self, silent_since: float | None = None) -> list[Row]:
+        """Running jobs whose worker died or hangs (see :meth:`_abandoned`)."""
         with self.read() as conn:
             rows = conn.execute(sa.select(jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id).where(
-                jobs.c.state == RUNNING, jobs.c.lease_until < time.time())).all()
+                jobs.c.state == RUNNING, self._abandoned(time.time(), silent_since))).all()
         return [dict(r._mapping) for r in rows]
 
-    def recover(self, job_id: str, attempt: int, max_attempts: int) -> str | None:
-        """Take an expired run back: re-queue it, or end it if canceled meanwhile or out of
+    def recover(self, job_id: str, attempt: int, max_attempts: int, silent_since: float | None = None) -> str | None:
+        """Take an abandoned run back: re-queue it, or end it if canceled meanwhile or out of
         attempts. Returns the new state, or None if someone else already did."""
         now = time.time()
-        still_expired = sa.and_(self._run(job_id, attempt), jobs.c.lease_until < now)
+        still_expired = sa.and_(self._run(job_id, attempt), self._abandoned(now, silent_since))
         final = _ended(now)
         with self.write() as conn:
             row = conn.execute(sa.select(jobs.c.cancel_requested).where(still_expired)).first()

@@ -19,7 +19,7 @@ from rewrite.media import MediaInfo, VideoInfo, probe
 # What each upload is for, and the streams that use needs.
 FOOTAGE, AUDIO, BACKGROUND = "video", "audio", "background"
 MAX_PIXELS = 7680 * 4320  # 8K UHD
-MAX_FPS = 1000
+MIN_FPS, MAX_FPS = 1, 1000
 
 # Stored file extension by FFmpeg demuxer (first name of ``container.format.name``); the
 # extension is informative only, readers probe content.
@@ -74,9 +74,9 @@ def _check_picture(name: str, video: VideoInfo) -> None:
     if video.width * video.height > MAX_PIXELS:
         raise ApiError(413, "too_large_picture", f"{name!r} is {video.width}x{video.height} pixels; the limit is "
                                                  f"{MAX_PIXELS // 1_000_000} megapixels (8K); scale it down")
-    if not 0 < video.fps <= MAX_FPS:
+    if not MIN_FPS <= video.fps <= MAX_FPS:
         raise ApiError(422, "corrupt_media", f"{name!r} declares {video.fps:g} frames per second; give a video "
-                                             f"of at most {MAX_FPS} fps (re-export it if the header is damaged)")
+                                             f"of {MIN_FPS} to {MAX_FPS} fps (re-export it if the header is damaged)")
 
 
 def stored_name(stem: str, info: MediaInfo) -> str:

@@ -3,18 +3,25 @@
 One process runs one job at a time (the pipeline is CPU-bound; run more processes for more
 cores). Besides huey's consumer it runs two threads:
 
-- *heartbeat*: renews the lease of the running job every ``lease_seconds / 4`` and notices a
-  cancel request or a lost lease;
+- *heartbeat*: records that the process is alive and renews the lease of the running job every
+  ``min(lease_seconds, worker_timeout_seconds) / 4``, and notices a cancel request or a lost lease;
+  a killed process's job is taken over once its heartbeat has been silent for
+  ``worker_timeout_seconds``, long before its lease would run out;
 - *housekeeping*: every ``sweep_seconds``, re-queues jobs whose worker died (expired lease) and
   jobs whose queue message was lost, removes abandoned uploads; and sends due webhooks.
 
 A run writes into ``jobs/<id>/work-<n>`` and publishes by renaming it to ``out-<n>``, then
 records it with a write fenced to run ``n``; leftovers of dead runs are removed when the next
 run starts, so each job ends with exactly one output directory.
+
+While the job store or the queue is unreachable (:mod:`app.outages`) a worker takes no new job
+(its claim waits for the store), skips progress writes, and retries recording a job's end until
+the store is back, so an outage delays jobs but fails none.
 """
 
 from __future__ import annotations
 
+import errno
 import json
 import logging
 import os
@@ -31,6 +38,7 @@ from typing import Any
 import httpx
 
 from app import files, webhooks
+from app.outages import Unavailable, down_dependency, retrying
 from app.queue import JobQueue
 from app.settings import Settings
 from app.supervisor import PARENT_ENV
@@ -77,9 +85,14 @@ class Run:
         self.stages[stage] = round(now - self._stage_start, 3)
         if changed or now - self._last_write >= _PROGRESS_WRITE_SECONDS:
             self._last_write = now
-            self._apply(self.store.report_progress(
-                self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds, stage=stage,
-                progress=self.overall(stage, fraction), stages=self.stages))
+            try:
+                self._apply(self.store.report_progress(
+                    self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds, stage=stage,
+                    progress=self.overall(stage, fraction), stages=self.stages))
+            except Exception as error:  # the store is down: progress can wait, the job goes on
+                if down_dependency(error) is None:
+                    raise
+                log.warning("job %s: progress not recorded (%s unreachable)", self.job_id, down_dependency(error))
         if self.lost.is_set():
             raise LeaseLost(self.job_id)
         if self.canceled.is_set():
@@ -120,12 +133,15 @@ class Worker:
         self.current: Run | None = None
         self.stopping = threading.Event()
         self.webhooks_due = threading.Event()
+        self._store_ok_since: float | None = None  # monotonic time of the first heartbeat since an outage
 
     # --- running a job -------------------------------------------------------------------------
 
     def run_job(self, job_id: str) -> None:
         """The queue's task: claim job ``job_id`` and run it, unless the store says it is not ours to run."""
-        row = self.store.claim(job_id, self.id, self.settings.lease_seconds)
+        # waits while the store is down: this process takes no other job meanwhile
+        row = retrying(lambda: self.store.claim(job_id, self.id, self.settings.lease_seconds), f"job {job_id}: claim",
+                       log, stop=self.stopping)
         if row is None:
             return  # canceled, finished, or taken by another worker: a stale or duplicate message
         run = Run(self.store, self.settings, row)
@@ -139,12 +155,12 @@ class Worker:
     def _execute(self, run: Run) -> None:
         """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""
         data = self.settings.data_dir
-        files.remove_runs(data, run.job_id)
         work = files.work_dir(data, run.job_id, run.attempt)
-        work.mkdir(parents=True)
         kind = run.row["kind"]
         log.info("job %s: run %d (%s) started", run.job_id, run.attempt, kind)
         try:
+            files.remove_runs(data, run.job_id)
+            work.mkdir(parents=True)
             if kind == SUBJECT_JOB:
                 outcome = self._build_subject(run, work)
             else:
@@ -159,11 +175,20 @@ class Worker:
             return
         except UserError as error:
             shutil.rmtree(work, ignore_errors=True)
-            self._end(run, FAILED, error_code=error.code, error_message=self._public(run, str(error)))
+            if _disk_full(error):
+                self._disk_full_end(run)
+            else:
+                self._end(run, FAILED, error_code=error.code, error_message=self._public(run, str(error)))
+            return
+        except Unavailable:  # stopping during an outage: the sweep re-runs the job
+            shutil.rmtree(work, ignore_errors=True)
             return
         except Exception as error:  # a bug or a broken environment: record it, keep the worker alive
-            log.exception("job %s: run %d crashed", run.job_id, run.attempt)
             shutil.rmtree(work, ignore_errors=True)
+            if _disk_full(error):
+                self._disk_full_end(run)
+                return
+            log.exception("job %s: run %d crashed", run.job_id, run.attempt)
             self._end(run, FAILED, error_code="internal",
                       error_message=f"internal error in stage {run._stage or 'start'} ({type(error).__name__}); "
                                     "the operators have the details in the worker log")
@@ -180,16 +205,25 @@ class Worker:
         else:
             shutil.rmtree(out, ignore_errors=True)
 
+    def _disk_full_end(self, run: Run) -> None:
+        """Fail a run that found the data dir full (its work dir is already removed)."""
+        log.error("job %s: run %d: no space left in the data dir", run.job_id, run.attempt)
+        self._end(run, FAILED, error_code="disk_full",
+                  error_message="the service ran out of disk space while making this job's output; nothing was "
+                                "kept; submit it again later (the operators see it in the worker log)")
+
     def _end(self, run: Run, state: str, *, subject: dict[str, Any] | None = None, **values: Any) -> bool:
         """Record the run's final state, fenced to this run; False if the run had lost the job meanwhile."""
         values.setdefault("stages", run.stages)
-        ended = self.store.finish(run.job_id, run.attempt, state, subject=subject, **values)
+        ended = retrying(lambda: self.store.finish(run.job_id, run.attempt, state, subject=subject, **values),
+                         f"job {run.job_id}: recording its end", log, stop=self.stopping)
         if not ended:
             log.warning("job %s: run %d ended (%s) after losing its lease; discarded", run.job_id, run.attempt, state)
             return False
         log.info("job %s: run %d %s", run.job_id, run.attempt, state)
         if run.row["kind"] == SUBJECT_JOB:
-            self._subject_ended(run.row["subject_id"], state, values.get("error_message"))
+            retrying(lambda: self._subject_ended(run.row["subject_id"], state, values.get("error_message")),
+                     f"job {run.job_id}: releasing the subject's waiting jobs", log, stop=self.stopping)
         return True
 
     def _subject_ended(self, subject_id: str, state: str, message: str | None) -> None:
@@ -225,7 +259,8 @@ class Worker:
         """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
         from rewrite import pipeline
 
-        subject = self.store.get_subject(None, run.row["subject_id"])
+        subject = retrying(lambda: self.store.get_subject(None, run.row["subject_id"]), f"job {run.job_id}: subject",
+                           log, stop=self.stopping)
         if subject is None or subject["path"] is None:
             raise SubjectGone(f"subject {run.row['subject_id']!r} was deleted before this job ran; "
                               "create the subject again")
@@ -280,19 +315,37 @@ class Worker:
     # --- background threads --------------------------------------------------------------------
 
     def _heartbeat_loop(self) -> None:
-        """Renew the running job's lease four times per lease period, so that a live worker keeps it."""
-        while not self.stopping.wait(self.settings.lease_seconds / 4):
-            run = self.current
-            if run is not None:
-                try:
+        """Record that this process is alive and renew the running job's lease, four times per
+        timeout, so that a live worker keeps its job and a dead one loses it within the timeout."""
+        outage = False
+        while True:
+            try:
+                self._check_in()
+                run = self.current
+                if run is not None:
                     run.heartbeat()
-                except Exception:  # the store is unreachable: keep trying; the lease decides
+                if self._store_ok_since is None:
+                    self._store_ok_since = time.monotonic()
+                if outage:
+                    log.warning("heartbeat: the job store is back")
+                outage = False
+            except Exception as error:  # keep trying; the lease and the timeout decide
+                self._store_ok_since = None
+                if down_dependency(error) is None:
                     log.exception("heartbeat failed")
+                elif not outage:
+                    log.warning("heartbeat: the job store is unreachable (%s); retrying", type(error).__name__)
+                outage = True
+            if self.stopping.wait(self.settings.checkin_seconds):
+                return
+
+    def _check_in(self) -> None:
+        """The process heartbeat (``workers.seen_at``), which ``/readyz`` and takeovers read."""
+        self.store.worker_seen(self.id, socket.gethostname(), os.getpid(), self.started_at)
 
     def _housekeeping_loop(self) -> None:
         """Check in, sweep, deliver due webhooks; stop if the supervising ``rewrite serve`` is gone."""
         next_sweep = 0.0
-        next_seen = 0.0
         supervisor = os.environ.get(PARENT_ENV)
         with httpx.Client() as client:
             while not self.stopping.is_set():
@@ -302,26 +355,35 @@ class Worker:
                     return
                 try:
                     now = time.monotonic()
-                    if now >= next_seen:
-                        self.store.worker_seen(self.id, socket.gethostname(), os.getpid(), self.started_at)
-                        next_seen = now + self.settings.checkin_seconds
                     if now >= next_sweep:
                         self.sweep()
                         next_sweep = now + self.settings.sweep_seconds
                     for row in self.store.due_webhooks():
                         webhooks.deliver(self.settings, self.store, row, client)
-                except Exception:
-                    log.exception("housekeeping failed; retrying")
+                except Exception as error:
+                    if down_dependency(error) is None:
+                        log.exception("housekeeping failed; retrying")
+                    else:  # the heartbeat logs the outage once
+                        log.debug("housekeeping: the %s is unreachable", down_dependency(error))
                 self.webhooks_due.wait(1.0)
                 self.webhooks_due.clear()
 
     def sweep(self) -> None:
-        """Recover what crashes lose: runs whose worker died, queue messages that vanished."""
-        for run in self.store.expired_runs():
-            state = self.store.recover(run["id"], run["attempt"], self.settings.max_attempts)
+        """Recover what crashes lose: runs whose worker died, queue messages that vanished.
+
+        A run is taken over when its lease expired or, once this process has reached the store
+        for a whole timeout (after an outage every worker's last check-in looks old), when its
+        worker process has been silent for ``worker_timeout_seconds``.
+        """
+        timeout = self.settings.worker_timeout_seconds
+        ok_since = self._store_ok_since
+        silent_since = time.time() - timeout if ok_since is not None and time.monotonic() - ok_since > timeout else None
+        for run in self.store.expired_runs(silent_since):
+            state = self.store.recover(run["id"], run["attempt"], self.settings.max_attempts, silent_since)
             if state is None:
                 continue
-            log.warning("job %s: run %d's worker stopped renewing its lease; job now %s", run["id"], run["attempt"], state)
+            log.warning("job %s: run %d's worker stopped (lease or heartbeat); job now %s", run["id"], run["attempt"],
+                        state)
             if state == QUEUED:
                 self.queue.enqueue(run["id"])
             elif run["kind"] == SUBJECT_JOB:
@@ -352,6 +414,7 @@ class Worker:
         self.sweep()
         if self.settings.warm_up:
             _warm_up()
+        self._check_in()  # before the first claim, so no sweep mistakes this worker's runs for a dead one's
         threads = [threading.Thread(target=self._heartbeat_loop, name="heartbeat", daemon=True),
                    threading.Thread(target=self._housekeeping_loop, name="housekeeping", daemon=True)]
         for thread in threads:
@@ -376,6 +439,16 @@ class SubjectGone(UserError):
     """The dub's subject was deleted between the job's creation and its run."""
 
     code = "subject_missing"
+
+
+def _disk_full(error: BaseException) -> bool:
+    """Whether ``error`` (or what caused it) is a write that found no space left on the device."""
+    seen: BaseException | None = error
+    while seen is not None:
+        if isinstance(seen, OSError) and seen.errno in (errno.ENOSPC, errno.EDQUOT):
+            return True
+        seen = seen.__cause__ or seen.__context__
+    return False
 
 
 def _one(folder: Path, stem: str) -> Path:

@@ -94,11 +94,24 @@ def open_input(path: PathLike) -> av.container.InputContainer:
         container.close()
         raise EmptyMediaError(f"{path}: the file holds no audio or video streams; re-export it with its audio/video")
     try:
+        _check_streams(container, path)
         _check_not_truncated(container, path)
     except CorruptMediaError:
         container.close()
         raise
     return container
+
+
+def _check_streams(container: av.container.InputContainer, path: Path) -> None:
+    """Every audio and video stream has a decoder and a usable time base (a damaged header can
+    give an unknown codec tag, or a time scale of 0 that PyAV turns into a division by zero)."""
+    with media_errors(path, "reading the stream headers"):
+        for stream in (*container.streams.video, *container.streams.audio):
+            if stream.codec_context is None:
+                raise CorruptMediaError(
+                    f"{path}: its {stream.type} stream uses a codec FFmpeg cannot decode (unknown or damaged codec "
+                    "tag); re-export the file (e.g. as H.264/AAC mp4 or PCM wav)")
+            _ = stream.time_base, stream.start_time, stream.duration
 
 
 def _check_not_truncated(container: av.container.InputContainer, path: Path) -> None:

@@ -15,7 +15,7 @@ from pathlib import Path
 import av
 import numpy as np
 
-from rewrite.errors import CorruptMediaError, EmptyMediaError
+from rewrite.errors import EmptyMediaError
 from rewrite.media._container import PathLike, check_complete, media_errors, open_input, stated_end
 
 # Frame intervals varying by more than this fraction of the median mean the rate is variable
@@ -127,8 +127,6 @@ def probe_container(container: av.container.InputContainer, path: Path) -> Media
     (a seek on a bit-flipped MP4 raises ``av.error.PermissionError``), and that is the file's fault.
     """
     with media_errors(path, "reading the file's streams"):
-        for stream in (*container.streams.video[:1], *container.streams.audio):
-            _check_decodable(stream, path)
         video = _video_info(container, path) if container.streams.video else None
         audio = [
             AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
@@ -139,13 +137,6 @@ def probe_container(container: av.container.InputContainer, path: Path) -> Media
     if duration <= 0 and (video is None or video.frame_count == 0):
         raise EmptyMediaError(f"{path}: the file has zero length (no frames or samples); re-export it")
     return MediaInfo(path=path, container=container.format.name, duration=duration, video=video, audio=audio)
-
-
-def _check_decodable(stream: av.stream.Stream, path: Path) -> None:
-    """A stream FFmpeg has no decoder for (an unknown or damaged codec tag) cannot be used."""
-    if stream.codec_context is None:
-        raise CorruptMediaError(f"{path}: its {stream.type} stream uses a codec FFmpeg cannot decode (unknown or "
-                                "damaged codec tag); re-export the file (e.g. as H.264/AAC mp4 or PCM wav)")
 
 
 def square_pixel_size(width: int, height: int, pixel_aspect: Fraction) -> tuple[int, int]:

@@ -35,6 +35,8 @@ _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROT
 # Decoded frames the background decoder may run ahead of the consumer (memory: this many
 # decoded YUV frames, ~1.4 MB each at 1280x720).
 _DECODE_AHEAD = 8
+# A file declaring fewer frames per second than this has a damaged header (no camera records it).
+_MIN_FILE_FPS = 0.5
 
 
 def exact_rate(fps: float | Fraction) -> Fraction:
@@ -49,7 +51,10 @@ def exact_rate(fps: float | Fraction) -> Fraction:
     ntsc = Fraction(round(rate * Fraction(1001, 1000)) * 1000, 1001)
     if rate.denominator != 1 and abs(rate - ntsc) < Fraction(1, 200):
         return ntsc
-    return rate.limit_denominator(1001)
+    rate = rate.limit_denominator(1001)
+    if rate <= 0:
+        raise UserError(f"frame rate {fps} is too low (below 1/1001 frames per second); pass e.g. 25 or 29.97")
+    return rate
 
 
 class VideoReader:
@@ -121,6 +126,9 @@ class VideoReader:
                                      "give a video of the person talking")
         if video.frame_count == 0:
             raise EmptyMediaError(f"{self.path}: the video stream holds no frames; re-export the video")
+        if fps is None and not video.fps >= _MIN_FILE_FPS:
+            raise CorruptMediaError(f"{self.path}: the video declares {video.fps:g} frames per second; its header is "
+                                    "damaged; re-export the video")
         self._stream = self._container.streams.video[0]
         self.rate = exact_rate(fps if fps is not None else video.fps)
         self.fps = float(self.rate)

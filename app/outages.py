@@ -1,0 +1,76 @@
+"""Telling a dependency outage (the job store or the queue unreachable) from a bug, and riding it out.
+
+An outage is not the client's fault and not a bug: the API answers ``503`` with ``Retry-After``
+naming the dependency (never its address), and a worker waits for it with backoff, logging once
+when it starts and once when it ends instead of a traceback per try, rather than failing the job.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from collections.abc import Callable
+from typing import TypeVar
+
+import redis.exceptions
+import sqlalchemy as sa
+
+STORE, QUEUE = "job store", "queue"
+RETRY_AFTER_SECONDS = 5
+_BACKOFF_START, _BACKOFF_MAX = 0.2, 5.0
+
+T = TypeVar("T")
+
+
+def down_dependency(error: BaseException) -> str | None:
+    """Which dependency ``error`` says is unreachable (:data:`STORE` or :data:`QUEUE`), or None
+    if it is something else (a bug, bad input). A lost connection, a refused one, a timeout, a
+    database shutting down or restarting, SQLite's lock timeout all count."""
+    if isinstance(error, (sa.exc.OperationalError, sa.exc.InterfaceError, sa.exc.TimeoutError)):
+        return STORE
+    if isinstance(error, sa.exc.DBAPIError) and error.connection_invalidated:
+        return STORE
+    if isinstance(error, (redis.exceptions.ConnectionError, redis.exceptions.TimeoutError,
+                          redis.exceptions.BusyLoadingError)):
+        return QUEUE
+    return None
+
+
+class Unavailable(Exception):
+    """A dependency was down for longer than the caller could wait."""
+
+    def __init__(self, dependency: str) -> None:
+        super().__init__(f"the {dependency} is unreachable")
+        self.dependency = dependency
+
+
+def retrying(action: Callable[[], T], what: str, log: logging.Logger, *, stop: threading.Event | None = None,
+             give_up_after: float | None = None) -> T:
+    """Run ``action``, retrying with exponential backoff while a dependency is down.
+
+    Other errors propagate at once. Stops retrying (raising :class:`Unavailable`) when ``stop``
+    is set or after ``give_up_after`` seconds; waits for ever otherwise.
+    """
+    delay = _BACKOFF_START
+    started: float | None = None
+    while True:
+        try:
+            result = action()
+        except Exception as error:
+            dependency = down_dependency(error)
+            if dependency is None:
+                raise
+            now = time.monotonic()
+            if started is None:
+                started = now
+                log.warning("%s: the %s is unreachable (%s); retrying until it is back", what, dependency,
+                            type(error).__name__)
+            if (stop is not None and stop.is_set()) or (give_up_after is not None and now - started > give_up_after):
+                raise Unavailable(dependency) from error
+            (stop or threading.Event()).wait(delay)
+            delay = min(_BACKOFF_MAX, delay * 2)
+            continue
+        if started is not None:
+            log.warning("%s: the dependency is back after %.1f s", what, time.monotonic() - started)
+        return result
