@@ -28,12 +28,13 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
-from app import files, schemas, validate
+from app import files, quotas, schemas, validate
 from app.auth import KeyRing, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import HttpMetrics, JobCollector
-from app.outages import QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
+from app.outages import OUTAGE_ERRORS, QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
 from app.queue import JobQueue
+from app.quotas import RequestRate
 from app.settings import Settings
 from app.store import (CANCELED, DUB_JOB, FAILED, FINAL_STATES, JOB_STATES, QUEUED, SUBJECT_JOB, SUCCEEDED,
                        Row, Store, decode_cursor, new_id)
@@ -45,7 +46,7 @@ log = logging.getLogger("rewrite.api")
 
 LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
-_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422, 503)}
+_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422, 429, 503)}
 
 
 @dataclass
@@ -58,6 +59,7 @@ class Service:
     keys: KeyRing
     limits: validate.Limits
     debug_outputs: tuple[str, ...]  # what dub(debug=...) can make
+    rate: RequestRate = field(default_factory=RequestRate)
 
 
 @dataclass
@@ -99,8 +101,12 @@ def _service(request: Request) -> Service:
 
 
 def _owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
-    """The owner id of the request's API key; 401 without a valid key (a FastAPI dependency)."""
-    return _service(request).keys.owner(authorization)
+    """The owner id of the request's API key; 401 without a valid key, 429 over its request rate
+    (a FastAPI dependency)."""
+    service = _service(request)
+    owner = service.keys.owner(authorization)
+    service.rate.check(owner, service.keys.quota(owner))
+    return owner
 
 
 ServiceDep = Annotated[Service, Depends(_service)]
@@ -163,7 +169,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "1997). Upload footage once as a subject, then submit dub jobs with new audio.")
     app.state.service = service
     registry = CollectorRegistry()
-    registry.register(JobCollector(store, queue, live_within=3 * settings.checkin_seconds))
+    registry.register(JobCollector(store, queue, live_within=settings.worker_timeout_seconds))
     http_metrics = HttpMetrics(registry)
     app.middleware("http")(http_metrics.middleware)
     _install_error_handlers(app)
@@ -180,7 +186,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
                                  "down": sorted(down)}, status_code=503,
                                 headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
-        live = store.live_workers(3 * settings.checkin_seconds)
+        live = store.live_workers(settings.worker_timeout_seconds)
         return JSONResponse({"status": "ready", "queue_depth": queue.depth(), "workers": len(live)})
 
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
@@ -236,15 +242,21 @@ def _install_error_handlers(app: FastAPI) -> None:
     async def disconnected(_request: Request, _error: ClientDisconnect) -> Response:
         return Response(status_code=499)
 
+    async def unavailable(request: Request, error: Exception) -> JSONResponse:
+        dependency = error.dependency if isinstance(error, Unavailable) else down_dependency(error)
+        if dependency is None:  # another database or Redis error: a bug, answered by `internal`
+            raise error
+        log.warning("%s %s: the %s is unreachable (%s)", request.method, request.url.path, dependency,
+                    type(error).__name__)
+        return JSONResponse({"error": {"code": "unavailable", "message": f"the service's {dependency} is "
+                                       f"unreachable for a moment; retry in {RETRY_AFTER_SECONDS} s"}},
+                            status_code=503, headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
+
+    for kind in OUTAGE_ERRORS:
+        app.exception_handler(kind)(unavailable)
+
     @app.exception_handler(Exception)
     async def internal(request: Request, error: Exception) -> JSONResponse:
-        dependency = error.dependency if isinstance(error, Unavailable) else down_dependency(error)
-        if dependency is not None:
-            log.warning("%s %s: the %s is unreachable (%s)", request.method, request.url.path, dependency,
-                        type(error).__name__)
-            return JSONResponse({"error": {"code": "unavailable", "message": f"the service's {dependency} is "
-                                           f"unreachable for a moment; retry in {RETRY_AFTER_SECONDS} s"}},
-                                status_code=503, headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
         log.exception("internal error on %s %s", request.method, request.url.path)
         return JSONResponse({"error": {"code": "internal", "message": "internal error; the operators have the "
                                                                       "details in the service log"}}, status_code=500)
@@ -391,6 +403,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
                 return JSONResponse(await run_in_threadpool(render, replay), status_code=202,
                                     headers={"Idempotent-Replayed": "true"})
         creation = await run_in_threadpool(plan, form)
+        await run_in_threadpool(_check_queued, service, owner, creation)
         await run_in_threadpool(creation.install)
         created = await run_in_threadpool(lambda: service.store.create(
             owner=owner, idempotency_key=key, request_hash=request_hash, resource=creation.resource,
@@ -414,6 +427,13 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
         log.warning("created %s but could not queue it (the %s is unreachable); the sweep will",
                     creation.resource, down_dependency(error))
     return JSONResponse(await run_in_threadpool(render, creation.resource), status_code=202)
+
+
+def _check_queued(service: Service, owner: str, creation: Creation) -> None:
+    """429 if the new jobs would put the owner over its quota of waiting jobs."""
+    quota = service.keys.quota(owner)
+    if quota.queued is not None:
+        quotas.check_queued(owner, quota, service.store.count_jobs(owner, QUEUED), len(creation.jobs))
 
 
 def _replay(service: Service, owner: str, key: str, request_hash: str) -> str | None:

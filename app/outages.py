@@ -23,6 +23,20 @@ _BACKOFF_START, _BACKOFF_MAX = 0.2, 5.0
 T = TypeVar("T")
 
 
+class Unavailable(Exception):
+    """A dependency was down for longer than the caller could wait."""
+
+    def __init__(self, dependency: str) -> None:
+        super().__init__(f"the {dependency} is unreachable")
+        self.dependency = dependency
+
+
+# The exception types an outage shows up as (:func:`down_dependency` says which ones are).
+OUTAGE_ERRORS: tuple[type[Exception], ...] = (sa.exc.DBAPIError, sa.exc.TimeoutError, redis.exceptions.ConnectionError,
+                                              redis.exceptions.TimeoutError, redis.exceptions.BusyLoadingError,
+                                              Unavailable)
+
+
 def down_dependency(error: BaseException) -> str | None:
     """Which dependency ``error`` says is unreachable (:data:`STORE` or :data:`QUEUE`), or None
     if it is something else (a bug, bad input). A lost connection, a refused one, a timeout, a
@@ -35,14 +49,6 @@ def down_dependency(error: BaseException) -> str | None:
                           redis.exceptions.BusyLoadingError)):
         return QUEUE
     return None
-
-
-class Unavailable(Exception):
-    """A dependency was down for longer than the caller could wait."""
-
-    def __init__(self, dependency: str) -> None:
-        super().__init__(f"the {dependency} is unreachable")
-        self.dependency = dependency
 
 
 def retrying(action: Callable[[], T], what: str, log: logging.Logger, *, stop: threading.Event | None = None,

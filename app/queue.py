@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import redis
 from huey import Huey, RedisHuey, SqliteHuey
 
 from app.settings import ConfigError, Settings
@@ -25,8 +26,8 @@ class JobQueue:
         if url.startswith(("redis://", "rediss://", "unix://")):
             # bounded waits (longer than huey's 1 s blocking read): a Redis that does not answer
             # is an outage, not a hung request or worker
-            self.huey: Huey = RedisHuey(settings.queue_name, url=url, results=False, socket_connect_timeout=3,
-                                        socket_timeout=5)
+            pool = redis.ConnectionPool.from_url(url, socket_connect_timeout=3, socket_timeout=5)
+            self.huey: Huey = RedisHuey(settings.queue_name, connection_pool=pool, results=False)
         elif not url:
             settings.data_dir.mkdir(parents=True, exist_ok=True)
             self.huey = SqliteHuey(settings.queue_name, filename=str(settings.data_dir / "queue.sqlite3"),

@@ -59,6 +59,9 @@ class Settings(BaseSettings):
     worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
     warm_up: bool = Field(True, description="workers pay the pipeline's one-off costs before taking jobs, not in "
                                             "their first job (rewrite.pipeline.warm_up)")
+    quota_running: int = Field(0, ge=0, description="default per key: jobs running at once (0: no limit)")
+    quota_queued: int = Field(0, ge=0, description="default per key: jobs waiting to run (0: no limit)")
+    quota_requests_per_minute: int = Field(0, ge=0, description="default per key: requests a minute (0: no limit)")
     webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")
@@ -82,7 +85,7 @@ class Settings(BaseSettings):
     @property
     def checkin_seconds(self) -> float:
         """How often a worker process records that it is alive and renews its job's lease
-        (``/readyz`` counts workers seen within three times this)."""
+        (``/readyz`` counts workers seen within ``worker_timeout_seconds``, four times this or more)."""
         return min(self.lease_seconds, self.worker_timeout_seconds) / 4
 
     @property
@@ -96,18 +99,19 @@ class Settings(BaseSettings):
             raise ConfigError(f"REWRITE_DATABASE_URL={url!r}: use sqlite:///PATH or postgresql://USER@HOST/DB")
         return url
 
-    def api_key_set(self) -> frozenset[str]:
-        """The accepted keys: ``REWRITE_API_KEYS`` plus the keys file (re-read on every call, so
-        keys can be rotated without a restart; the caller caches by the file's mtime)."""
-        keys = {k.strip() for k in self.api_keys.split(",") if k.strip()}
+    def api_key_lines(self) -> list[str]:
+        """The key entries: ``REWRITE_API_KEYS`` (comma-separated) plus the keys file's lines (re-read
+        on every call, so keys can be rotated without a restart; :class:`app.auth.KeyRing` caches by
+        the file's mtime). An entry is a key or ``sha256:HEX``, then optional per-key quotas."""
+        lines = [k.strip() for k in self.api_keys.split(",") if k.strip()]
         if self.api_keys_file is not None:
             try:
-                lines = self.api_keys_file.read_text().splitlines()
+                text = self.api_keys_file.read_text().splitlines()
             except OSError as error:
                 raise ConfigError(f"REWRITE_API_KEYS_FILE={self.api_keys_file}: {error.strerror}; "
                                   "point it at a readable file with one key per line") from None
-            keys |= {line.strip() for line in lines if line.strip() and not line.lstrip().startswith("#")}
-        return frozenset(keys)
+            lines += [line.strip() for line in text if line.strip() and not line.lstrip().startswith("#")]
+        return lines
 
     @cached_property
     def webhook_key(self) -> bytes:
@@ -134,6 +138,6 @@ class Settings(BaseSettings):
 
     def check_auth(self) -> None:
         """Refuse to start with no way to authenticate, unless explicitly open."""
-        if not self.open and not self.api_key_set():
+        if not self.open and not self.api_key_lines():
             raise ConfigError("no API keys configured: set REWRITE_API_KEYS=KEY[,KEY...] or "
                               "REWRITE_API_KEYS_FILE=FILE, or run `rewrite serve --open` for local use")

@@ -15,7 +15,7 @@ from __future__ import annotations
 import base64
 import secrets
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -316,11 +316,32 @@ class Store:
 
     # --- running work (workers) ----------------------------------------------------------------
 
-    def claim(self, job_id: str, worker: str, lease_seconds: float) -> Row | None:
+    def count_jobs(self, owner: str, state: str) -> int:
+        """How many of the owner's jobs are in ``state`` (quotas)."""
+        with self.read() as conn:
+            return int(conn.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                jobs.c.owner == owner, jobs.c.state == state)).scalar_one())
+
+    def claim(self, job_id: str, worker: str, lease_seconds: float,
+              running_limit: Callable[[str], int | None] | None = None) -> Row | None:
         """Start a run of a queued job: the returned row has the new ``attempt`` number; None if
-        the job is not queued (canceled, already taken, finished)."""
+        the job is not queued (canceled, already taken, finished) or if its owner already has
+        ``running_limit(owner)`` jobs running (it stays queued; the sweep offers it again).
+
+        Claims of one owner's jobs are serialised (SQLite: the write lock taken at ``BEGIN``;
+        PostgreSQL: a transaction-scoped advisory lock on the owner), so concurrent workers cannot
+        both pass the running limit."""
         now = time.time()
         with self.write() as conn:
+            owner = conn.execute(sa.select(jobs.c.owner).where(jobs.c.id == job_id, jobs.c.state == QUEUED)).scalar()
+            limit = running_limit(owner) if owner is not None and running_limit is not None else None
+            if limit is not None:
+                if conn.dialect.name == "postgresql":
+                    conn.execute(sa.select(sa.func.pg_advisory_xact_lock(sa.func.hashtext(owner))))
+                running = conn.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                    jobs.c.owner == owner, jobs.c.state == RUNNING)).scalar_one()
+                if running >= limit:
+                    return None
             claimed = conn.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.state == QUEUED).values(
                 state=RUNNING, attempt=jobs.c.attempt + 1, worker=worker, lease_until=now + lease_seconds,
                 started_at=sa.func.coalesce(jobs.c.started_at, now), updated_at=now, stage=None,

@@ -38,6 +38,7 @@ from typing import Any
 import httpx
 
 from app import files, webhooks
+from app.auth import KeyRing
 from app.outages import Unavailable, down_dependency, retrying
 from app.queue import JobQueue
 from app.settings import Settings
@@ -128,6 +129,7 @@ class Worker:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         self.store = Store(settings.store_url)
         self.queue = JobQueue(settings, handler=self.run_job)
+        self.keys = KeyRing(settings)  # for the per-key quota of running jobs
         self.id = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(3)}"
         self.started_at = time.time()
         self.current: Run | None = None
@@ -140,8 +142,9 @@ class Worker:
     def run_job(self, job_id: str) -> None:
         """The queue's task: claim job ``job_id`` and run it, unless the store says it is not ours to run."""
         # waits while the store is down: this process takes no other job meanwhile
-        row = retrying(lambda: self.store.claim(job_id, self.id, self.settings.lease_seconds), f"job {job_id}: claim",
-                       log, stop=self.stopping)
+        row = retrying(lambda: self.store.claim(job_id, self.id, self.settings.lease_seconds,
+                                                running_limit=lambda owner: self.keys.quota(owner).running),
+                       f"job {job_id}: claim", log, stop=self.stopping)
         if row is None:
             return  # canceled, finished, or taken by another worker: a stale or duplicate message
         run = Run(self.store, self.settings, row)

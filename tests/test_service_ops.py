@@ -1,8 +1,10 @@
 """Operating the service in the open (issue 16), without starting a server: webhook targets,
-API key hashes, on a real SQLite store and real sockets."""
+API key hashes and quotas, on a real SQLite store, real sockets and the real app in-process."""
 
 from __future__ import annotations
 
+import hashlib
+import os
 import threading
 import time
 from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
@@ -12,9 +14,11 @@ import httpx
 import pytest
 
 from app import webhooks
+from app.auth import KeyRing, Quota, key_id, owner_id
 from app.errors import ApiError
-from app.settings import Settings
-from app.store import SUCCEEDED, Store, new_id
+from app.quotas import RequestRate
+from app.settings import ConfigError, Settings
+from app.store import QUEUED, SUCCEEDED, Store, new_id
 from app.validate import parse_webhook_url
 
 _INTERNAL = ("http://127.0.0.1:9/hook", "http://localhost/x", "http://10.1.2.3/", "http://192.168.0.10:8080/",
@@ -88,3 +92,78 @@ def test_delivery_rechecks_the_target(tmp_path: Path) -> None:
         assert _Receiver.hits == [f"localhost:{server.server_port}"]
     finally:
         server.shutdown()
+
+
+def test_keys_file_holds_hashes_and_quotas(tmp_path: Path) -> None:
+    keys = tmp_path / "keys"
+    digest = hashlib.sha256(b"team-a-key").hexdigest()
+    keys.write_text(f"# team a, by hash\nsha256:{digest} running=2 queued=5 rpm=3\nplain-key\n")
+    ring = KeyRing(Settings(data_dir=tmp_path, api_keys_file=keys, quota_queued=7))
+    owner = ring.owner("Bearer team-a-key")
+    assert owner == owner_id("team-a-key") and key_id(owner) == owner[:8]
+    assert ring.quota(owner) == Quota(running=2, queued=5, requests_per_minute=3)
+    assert ring.quota(ring.owner("Bearer plain-key")) == Quota(queued=7)  # the service defaults
+    with pytest.raises(ApiError):
+        ring.owner(f"Bearer sha256:{digest}")  # the hash is not a key
+    for bad in (f"sha256:{digest[:-1]}", "key speed=9", "key running=-1"):
+        keys.write_text(bad + "\n")
+        os.utime(keys, (time.time() + 5, time.time() + 5))
+        with pytest.raises(ConfigError):
+            KeyRing(Settings(data_dir=tmp_path, api_keys_file=keys))
+
+
+def test_request_rate_quota_answers_429_with_retry_after() -> None:
+    rate = RequestRate(window_seconds=0.5)
+    quota = Quota(requests_per_minute=3)
+    for _ in range(3):
+        rate.check("o", quota)
+    with pytest.raises(ApiError) as limited:
+        rate.check("o", quota)
+    assert limited.value.status == 429 and int(limited.value.headers["Retry-After"]) >= 1
+    rate.check("other", quota)  # per key
+    time.sleep(0.6)
+    rate.check("o", quota)  # the window moved on
+
+
+def test_running_quota_holds_jobs_back_until_one_ends(tmp_path: Path) -> None:
+    store = Store(Settings(data_dir=tmp_path).store_url)
+    store.create_schema()
+    first, second = (_queued_job(store, "o") for _ in range(2))
+    other = _queued_job(store, "p")
+    one_each = lambda owner: 1  # noqa: E731
+    assert store.claim(first, "w1", 30, running_limit=one_each)["attempt"] == 1
+    assert store.claim(second, "w2", 30, running_limit=one_each) is None  # held back, still queued
+    assert store.get_job(None, second)["state"] == QUEUED
+    assert store.claim(other, "w2", 30, running_limit=one_each) is not None  # another key is not held back
+    assert store.finish(first, 1, SUCCEEDED)
+    assert store.claim(second, "w2", 30, running_limit=one_each)["attempt"] == 1
+
+
+def _queued_job(store: Store, owner: str) -> str:
+    now = time.time()
+    job_id = new_id("job")
+    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
+        id=job_id, owner=owner, kind="dub", subject_id="sub_x", state=QUEUED, progress=0.0, created_at=now,
+        enqueued_at=now, updated_at=now, stages={}, attempt=0, cancel_requested=False, options={}, inputs={},
+        artifacts={}, webhook_attempts=0)])
+    return job_id
+
+
+def test_queued_quota_refuses_new_jobs_with_429(tmp_path: Path) -> None:
+    """The real app in-process, on SQLite: a key with ``queued=1`` gets its first subject, then 429."""
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+    from test_service_harness import video
+
+    settings = Settings(data_dir=tmp_path, api_keys="k queued=1,other")
+    clip = video("bgwb7a").read_bytes()
+    with TestClient(create_app(settings)) as client:
+        post = lambda key: client.post("/v1/subjects", headers={"Authorization": f"Bearer {key}"},  # noqa: E731
+                                       files=[("video", ("take.mp4", clip))])
+        assert post("k").status_code == 202
+        refused = post("k")
+        assert refused.status_code == 429 and refused.json()["error"]["code"] == "quota_queued"
+        assert refused.headers["Retry-After"] == "30"
+        assert post("other").status_code == 202
+    assert len(list((tmp_path / "jobs").iterdir())) == 2 and not any((tmp_path / "uploads").iterdir())
