@@ -31,7 +31,7 @@ from starlette.requests import ClientDisconnect
 from app import files, quotas, schemas, validate
 from app.auth import KeyRing, webhook_secret
 from app.errors import ApiError, not_found
-from app.metrics import HttpMetrics, JobCollector
+from app.metrics import DiskCollector, HttpMetrics, JobCollector
 from app.outages import OUTAGE_ERRORS, QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
 from app.queue import JobQueue
 from app.quotas import RequestRate
@@ -46,7 +46,7 @@ log = logging.getLogger("rewrite.api")
 
 LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
-_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422, 429, 503)}
+_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 410, 413, 415, 422, 429, 503, 507)}
 
 
 @dataclass
@@ -170,6 +170,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.service = service
     registry = CollectorRegistry()
     registry.register(JobCollector(store, queue, live_within=settings.worker_timeout_seconds))
+    registry.register(DiskCollector(settings.data_dir))
     http_metrics = HttpMetrics(registry)
     app.middleware("http")(http_metrics.middleware)
     _install_error_handlers(app)
@@ -181,7 +182,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["operations"], summary="the store, the queue and the data dir work",
              responses={503: {"model": schemas.ErrorBody}})
     def readyz() -> JSONResponse:
-        down = _unreachable(store, queue, settings.data_dir)
+        down = _unreachable(store, queue, settings.data_dir, settings.min_free_mb)
         if down:  # unauthenticated: name what is down, never its address or the driver's message
             return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
                                  "down": sorted(down)}, status_code=503,
@@ -197,12 +198,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     return app
 
 
-def _unreachable(store: Store, queue: JobQueue, data_dir: Path) -> dict[str, str]:
-    """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir": what is wrong}``."""
+def _unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: float) -> dict[str, str]:
+    """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir" | "disk": what is wrong}``."""
     down: dict[str, str] = {}
     checks = {"store": (store.ping, f"the {STORE} ({store.url.split(':')[0].split('+')[0]}) is unreachable"),
               "queue": (queue.ping, f"the {QUEUE} is unreachable"),
-              "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable")}
+              "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable"),
+              "disk": (lambda: files.check_space(data_dir, 0, min_free_mb), "the data dir is below its free-space "
+                                                                             "floor (REWRITE_MIN_FREE_MB)")}
     for name, (check, message) in checks.items():
         try:
             check()
@@ -391,6 +394,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
     """The common path of every upload: receive, dedupe by idempotency key, validate, put the
     files in place, record, enqueue. Any failure leaves nothing behind."""
     settings = service.settings
+    files.check_space(settings.data_dir, int(request.headers.get("content-length") or 0), settings.min_free_mb)
     staging = files.uploads_dir(settings.data_dir) / secrets.token_hex(12)
     form = await receive_form(request, staging, file_fields=file_fields, text_fields=text_fields,
                               max_file_bytes=settings.max_upload_bytes, max_files=settings.max_files)
@@ -464,7 +468,12 @@ def _enqueue_runnable(service: Service, new_jobs: list[Row]) -> None:
 
 def _job_json(service: Service, owner: str, job_id: str) -> dict[str, Any]:
     """The owner's job as the API shows it (what a POST answers with, also on replay)."""
-    return schemas.job_view(_job(service, owner, job_id), time.time()).model_dump(mode="json")
+    return _job_view(service, _job(service, owner, job_id)).model_dump(mode="json")
+
+
+def _job_view(service: Service, row: Row, now: float | None = None) -> schemas.Job:
+    """:func:`app.schemas.job_view` with this service's retention (for ``expires_at``)."""
+    return schemas.job_view(row, time.time() if now is None else now, retention=service.settings.retention_seconds)
 
 
 def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, Any]:
@@ -476,7 +485,8 @@ def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, An
 def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
     """The owner's batch with its jobs as the API shows it; 404 if not the owner's."""
     row = _found(service.store.get_batch(owner, batch_id), "batch", batch_id)
-    return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time()).model_dump(mode="json")
+    return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time(),
+                              retention=service.settings.retention_seconds).model_dump(mode="json")
 
 
 def _page_args(limit: int, cursor: str | None) -> dict[str, Any]:
@@ -621,7 +631,7 @@ def _router() -> APIRouter:
         rows, next_cursor = service.store.page(jobs_table, owner, **_page_args(limit, cursor), state=states,
                                                kind=kind, subject_id=subject_id, batch_id=batch_id)
         now = time.time()
-        return schemas.JobPage(items=[schemas.job_view(row, now) for row in rows], next_cursor=next_cursor)
+        return schemas.JobPage(items=[_job_view(service, row, now) for row in rows], next_cursor=next_cursor)
 
     @router.get("/jobs/{job_id}", response_model=schemas.Job, tags=["jobs"],
                 summary="a job: state, stage, progress, timings, error")
@@ -630,7 +640,7 @@ def _router() -> APIRouter:
         row = await run_in_threadpool(_job, service, owner, job_id)
         if wait > 0:
             row = await _long_poll(request, lambda: _job(service, owner, job_id), row, wait)
-        return schemas.job_view(row, time.time()).model_dump(mode="json")
+        return _job_view(service, row).model_dump(mode="json")
 
     @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job, tags=["jobs"],
                  summary="cancel: a queued job ends now, a running one at its next stage")
@@ -641,7 +651,7 @@ def _router() -> APIRouter:
             if row["kind"] == SUBJECT_JOB and row["state"] == CANCELED:
                 service.store.fail_waiting(row["subject_id"], "subject_failed",
                                            "the subject's analysis was canceled; create a new subject")
-        return schemas.job_view(row, time.time()).model_dump(mode="json")
+        return _job_view(service, row).model_dump(mode="json")
 
     @router.get("/jobs/{job_id}/result", tags=["jobs"], summary="the dubbed mp4 (HTTP Range supported)",
                 response_class=FileResponse, responses={200: {"content": {"video/mp4": {}}}})
@@ -665,7 +675,9 @@ def _router() -> APIRouter:
 
 
 def _output_file(service: Service, row: Row, name: str) -> Path:
-    """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409 else."""
+    """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409/410 else."""
+    if row["expired_at"] is not None:
+        raise _expired(service, row)
     if row["state"] != SUCCEEDED:
         raise ApiError(409, "not_ready", f"job {row['id']} is {row['state']}; the output exists once it has "
                                          "succeeded (GET /v1/jobs/{id}?wait=30 to wait)")
@@ -674,4 +686,14 @@ def _output_file(service: Service, row: Row, name: str) -> Path:
         names["result"] = "result.mp4"
     if name not in names:
         raise ApiError(404, "not_found", f"job {row['id']} has no output {name!r}; it has {sorted(names)}")
-    return service.settings.data_dir / row["output_dir"] / names[name]
+    path = service.settings.data_dir / row["output_dir"] / names[name]
+    if not path.exists():  # retention deleted it between reading the row and here
+        raise _expired(service, row)
+    return path
+
+
+def _expired(service: Service, row: Row) -> ApiError:
+    """410: the job's outputs were deleted by retention."""
+    return ApiError(410, "expired", f"job {row['id']}'s outputs were deleted: results are kept "
+                                    f"{service.settings.retention} after a job ends (REWRITE_RETENTION); "
+                                    "submit the job again")

@@ -19,6 +19,8 @@ import shutil
 import time
 from pathlib import Path
 
+from app.errors import ApiError
+
 _RUN_DIR = re.compile(r"^(work|out)-\d+$")
 
 
@@ -69,6 +71,16 @@ def remove_stale_uploads(data_dir: Path, older_than_seconds: float) -> None:
                 shutil.rmtree(child, ignore_errors=True)
         except FileNotFoundError:
             pass
+
+
+def check_space(data_dir: Path, incoming: int, floor_mb: float) -> None:
+    """507 if writing ``incoming`` bytes would leave less than ``floor_mb`` free in the data dir:
+    uploads are refused before the disk is full, so running jobs can still write their results."""
+    free = shutil.disk_usage(data_dir).free
+    if free - incoming < floor_mb * 1024 * 1024:
+        raise ApiError(507, "insufficient_storage", f"the service is short of disk space ({free // 2**20} MB free, "
+                                                    f"{floor_mb:g} MB kept free); retry later",
+                       headers={"Retry-After": "300"})
 
 
 def relative(data_dir: Path, path: Path) -> str:

@@ -3,8 +3,11 @@ worker on every host and survive restarts; HTTP figures are this API process's o
 
 from __future__ import annotations
 
+import shutil
 import time
 from collections.abc import Awaitable, Callable, Iterator
+
+from pathlib import Path
 
 from prometheus_client import CollectorRegistry, Counter, Histogram
 from prometheus_client.core import CounterMetricFamily, GaugeMetricFamily, HistogramMetricFamily, Metric
@@ -62,6 +65,22 @@ class JobCollector(Collector):
         workers = GaugeMetricFamily("rewrite_workers", "Workers seen recently")
         workers.add_metric([], len(self.store.live_workers(self.live_within)))
         yield workers
+
+
+class DiskCollector(Collector):
+    """Space of the data dir's filesystem at each scrape (uploads get 507 below the floor)."""
+
+    def __init__(self, data_dir: Path) -> None:
+        self.data_dir = data_dir
+
+    def collect(self) -> Iterator[Metric]:
+        """Total, used and free bytes."""
+        usage = shutil.disk_usage(self.data_dir)
+        for name, value in (("total", usage.total), ("used", usage.used), ("free", usage.free)):
+            gauge = GaugeMetricFamily(f"rewrite_data_dir_{name}_bytes", f"{name.capitalize()} bytes of the data "
+                                                                         "dir's filesystem")
+            gauge.add_metric([], value)
+            yield gauge
 
 
 class HttpMetrics:

@@ -67,6 +67,10 @@ class Job(BaseModel):
     result_url: str | None = Field(None, description="the mp4 (dub jobs that succeeded)")
     artifacts: dict[str, str] = Field(default_factory=dict, description="name -> URL")
     webhook: Webhook | None = None
+    expires_at: datetime | None = Field(None, description="when the result and inputs of this ended dub job are "
+                                                          "deleted (REWRITE_RETENTION after its end); "
+                                                          "afterwards its outputs answer 410")
+    expired: bool = Field(False, description="the result and inputs were deleted (retention)")
 
 
 class Subject(BaseModel):
@@ -118,13 +122,16 @@ def _time(value: float | None) -> datetime | None:
     return None if value is None else datetime.fromtimestamp(value, tz=timezone.utc)
 
 
-def job_view(row: Row, now: float) -> Job:
+def job_view(row: Row, now: float, *, retention: float | None = None) -> Job:
     """The API's view of a job row; ``now`` ends the running time of a job still running.
 
-    URLs of the result and artifacts are given only once the job succeeded (they 409 before).
+    URLs of the result and artifacts are given only once the job succeeded (they 409 before) and
+    until it expired; ``expires_at`` is shown for ended dub jobs when ``retention`` (seconds) is given.
     """
     started, finished = row["started_at"], row["finished_at"]
-    succeeded = row["state"] == SUCCEEDED
+    expired = row.get("expired_at") is not None
+    succeeded = row["state"] == SUCCEEDED and not expired
+    keeps = retention is not None and finished is not None and row["kind"] == "dub"
     return Job(
         id=row["id"], kind=row["kind"], state=row["state"], stage=row["stage"], progress=row["progress"] or 0.0,
         subject_id=row["subject_id"], batch_id=row["batch_id"], attempts=row["attempt"],
@@ -141,6 +148,7 @@ def job_view(row: Row, now: float) -> Job:
         if succeeded else {},
         webhook=Webhook(url=row["webhook_url"], state=row["webhook_state"], attempts=row["webhook_attempts"],
                         last_error=row["webhook_error"]) if row["webhook_url"] else None,
+        expires_at=_time(finished + retention) if keeps else None, expired=expired,
     )
 
 
@@ -162,9 +170,9 @@ def batch_state(states: list[str]) -> str:
     return FAILED if FAILED in states else CANCELED
 
 
-def batch_view(row: Row, job_rows: list[Row], now: float) -> Batch:
+def batch_view(row: Row, job_rows: list[Row], now: float, *, retention: float | None = None) -> Batch:
     """The API's view of a batch row and its jobs."""
     states = [job["state"] for job in job_rows]
     return Batch(id=row["id"], subject_id=row["subject_id"], created_at=_time(row["created_at"]),
                  state=batch_state(states), counts={s: states.count(s) for s in sorted(set(states))},
-                 jobs=[job_view(job, now) for job in job_rows])
+                 jobs=[job_view(job, now, retention=retention) for job in job_rows])

@@ -10,6 +10,7 @@ directory (a shared volume), and runs the same code.
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from functools import cached_property
 from pathlib import Path
@@ -25,6 +26,17 @@ def default_data_dir() -> Path:
     survives reboots, unlike ``/tmp``."""
     base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
     return Path(base) / "video-rewrite"
+
+
+_UNITS = {"": 1, "s": 1, "m": 60, "h": 3600, "d": 86400}
+
+
+def parse_duration(text: str) -> float:
+    """``"7d"``, ``"12h"``, ``"30m"``, ``"90s"`` or ``"3600"`` in seconds; ValueError otherwise."""
+    found = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([smhd]?)\s*", text)
+    if not found or float(found.group(1)) <= 0:
+        raise ValueError(f"{text!r} is not a duration: give seconds, or a number with s, m, h or d (e.g. 7d)")
+    return float(found.group(1)) * _UNITS[found.group(2)]
 
 
 class ConfigError(UserError):
@@ -59,6 +71,10 @@ class Settings(BaseSettings):
     worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
     warm_up: bool = Field(True, description="workers pay the pipeline's one-off costs before taking jobs, not in "
                                             "their first job (rewrite.pipeline.warm_up)")
+    retention: str = Field("7d", description="results, uploads of finished jobs and idempotency records are kept "
+                                             "this long: seconds, or a number with s, m, h, d")
+    min_free_mb: float = Field(1024.0, ge=0, description="free space the data dir keeps: uploads beyond it get "
+                                                         "507, /readyz fails below it")
     quota_running: int = Field(0, ge=0, description="default per key: jobs running at once (0: no limit)")
     quota_queued: int = Field(0, ge=0, description="default per key: jobs waiting to run (0: no limit)")
     quota_requests_per_minute: int = Field(0, ge=0, description="default per key: requests a minute (0: no limit)")
@@ -75,7 +91,19 @@ class Settings(BaseSettings):
         """Absolute, so that workers started in another directory find the same data dir."""
         return value.expanduser().resolve()
 
+    @field_validator("retention")
+    @classmethod
+    def _duration(cls, value: str) -> str:
+        """A duration the service can read (checked at start, not at the first sweep)."""
+        parse_duration(value)
+        return value
+
     # --- derived -------------------------------------------------------------------------------
+
+    @property
+    def retention_seconds(self) -> float:
+        """``retention`` in seconds."""
+        return parse_duration(self.retention)
 
     @property
     def max_upload_bytes(self) -> int:

@@ -75,6 +75,7 @@ jobs = sa.Table(
     sa.Column("webhook_attempts", sa.Integer, nullable=False, default=0),
     sa.Column("webhook_next_at", sa.Float),
     sa.Column("webhook_error", sa.Text),
+    sa.Column("expired_at", sa.Float),  # when retention deleted the job's files (dub jobs)
     sa.Index("ix_jobs_owner_created", "owner", "created_at", "id"),
     sa.Index("ix_jobs_state", "state", "lease_until"),
     sa.Index("ix_jobs_subject", "subject_id", "state"),
@@ -175,11 +176,23 @@ class Store:
                                                            pool_timeout=10, connect_args={"connect_timeout": 5})
 
     def create_schema(self) -> None:
-        """Create missing tables (safe to call from every process at start)."""
+        """Create missing tables and add missing (nullable) columns to existing ones, so a store
+        made by an older version keeps working (safe to call from every process at start)."""
         try:
             metadata.create_all(self._writer)
         except sa.exc.IntegrityError:  # another process created them at the same moment
             metadata.create_all(self._writer)
+        inspector = sa.inspect(self._writer)
+        for table in metadata.tables.values():
+            present = {column["name"] for column in inspector.get_columns(table.name)}
+            for column in table.columns:
+                if column.name not in present and column.nullable:
+                    kind = column.type.compile(dialect=self._writer.dialect)
+                    try:
+                        with self.write() as conn:
+                            conn.exec_driver_sql(f'ALTER TABLE {table.name} ADD COLUMN "{column.name}" {kind}')
+                    except (sa.exc.OperationalError, sa.exc.ProgrammingError):  # another process added it
+                        pass
 
     @contextmanager
     def write(self) -> Iterator[Connection]:
@@ -480,6 +493,30 @@ class Store:
         with self.write() as conn:
             conn.execute(jobs.update().where(jobs.c.id == job_id).values(
                 webhook_state=state, webhook_error=error, webhook_next_at=next_at))
+
+    # --- retention (sweep) ---------------------------------------------------------------------
+
+    def expire_jobs(self, finished_before: float, limit: int) -> list[str]:
+        """Mark up to ``limit`` dub jobs that ended before ``finished_before`` as expired (their
+        result and inputs are to be deleted); returns their ids. Subjects' analysis jobs stay."""
+        now = time.time()
+        with self.write() as conn:
+            ids = list(conn.execute(sa.select(jobs.c.id).where(
+                jobs.c.kind == DUB_JOB, jobs.c.state.in_(FINAL_STATES), jobs.c.finished_at < finished_before,
+                jobs.c.expired_at.is_(None)).order_by(jobs.c.finished_at).limit(limit)).scalars())
+            if ids:
+                conn.execute(jobs.update().where(jobs.c.id.in_(ids), jobs.c.expired_at.is_(None)).values(
+                    expired_at=now, output_dir=None, artifacts={}))
+        return ids
+
+    def expire_idempotency(self, created_before: float, limit: int) -> int:
+        """Delete up to ``limit`` idempotency records older than ``created_before``."""
+        with self.write() as conn:
+            keys = conn.execute(sa.select(idempotency.c.owner, idempotency.c.key).where(
+                idempotency.c.created_at < created_before).limit(limit)).all()
+            for owner, key in keys:
+                conn.execute(idempotency.delete().where(idempotency.c.owner == owner, idempotency.c.key == key))
+        return len(keys)
 
     # --- workers and metrics -------------------------------------------------------------------
 

@@ -88,9 +88,10 @@ def _pinned(url: str, address: str) -> tuple[str, dict[str, str], dict[str, str]
     return urlunsplit(parts._replace(netloc=netloc)), {"Host": host_header}, extensions
 
 
-def payload(row: Row) -> bytes:
+def payload(row: Row, retention: float | None = None) -> bytes:
     """The body POSTed for a job that ended: the event name and the job as ``GET /v1/jobs/{id}`` shows it."""
-    return json.dumps({"event": f"job.{row['state']}", "job": job_view(row, time.time()).model_dump(mode="json")},
+    job = job_view(row, time.time(), retention=retention).model_dump(mode="json")
+    return json.dumps({"event": f"job.{row['state']}", "job": job},
                       separators=(",", ":")).encode()
 
 
@@ -99,7 +100,7 @@ def deliver(settings: Settings, store: Store, row: Row, client: httpx.Client) ->
     attempts = row["webhook_attempts"]
     if not store.claim_webhook(row["id"], attempts, hold_seconds=settings.webhook_timeout_seconds + 30):
         return
-    body = payload(row)
+    body = payload(row, settings.retention_seconds)
     headers = {
         "Content-Type": "application/json",
         "User-Agent": f"video-rewrite/{__version__}",

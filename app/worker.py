@@ -53,6 +53,7 @@ STAGE_WEIGHTS = {SUBJECT_JOB: {"segment": 0.15, "track": 0.75, "index": 0.10},
                  DUB_JOB: {"segment": 0.2, "select": 0.1, "render": 0.7}}
 _PROGRESS_WRITE_SECONDS = 0.5  # at most this often per job (stage changes are written at once)
 _STALE_UPLOAD_SECONDS = 3600.0
+_EXPIRE_BATCH = 200  # jobs and idempotency records per sweep
 
 
 class LeaseLost(Exception):
@@ -401,6 +402,18 @@ class Worker:
                 for job_id in lost:
                     self.queue.enqueue(job_id)
         files.remove_stale_uploads(self.settings.data_dir, _STALE_UPLOAD_SECONDS)
+        self.expire()
+
+    def expire(self) -> None:
+        """Retention: delete the files of dub jobs that ended ``REWRITE_RETENTION`` ago, and old
+        idempotency records, in bounded batches (a backlog is worked off over several sweeps)."""
+        before = time.time() - self.settings.retention_seconds
+        expired = self.store.expire_jobs(before, _EXPIRE_BATCH)
+        for job_id in expired:
+            shutil.rmtree(files.job_dir(self.settings.data_dir, job_id), ignore_errors=True)
+        forgotten = self.store.expire_idempotency(before, _EXPIRE_BATCH)
+        if expired or forgotten:
+            log.info("retention: %d job(s) expired, %d idempotency record(s) forgotten", len(expired), forgotten)
 
     # --- process -------------------------------------------------------------------------------
 

@@ -116,7 +116,8 @@ def uploads(seed: int, count: int, *, wav: bytes, mp4: bytes, subject_id: str, l
             what, data = mutate(mp4, rng)
             yield Upload(f"{tag}:{what}", "/v1/subjects", [("video", ("take.mp4", data, "video/mp4"))])
         elif kind == "extension":  # real content under a lying name and type
-            data = rng.choice((wav, mp4, b"%PDF-1.4\n" + rng.randbytes(2000), b"\x89PNG\r\n\x1a\n" + rng.randbytes(500)))
+            data = rng.choice((wav, mp4, b"%PDF-1.4\n" + rng.randbytes(2000),
+                               b"\x89PNG\r\n\x1a\n" + rng.randbytes(500)))
             name = rng.choice(("line.txt", "line.exe", "line.mp4", "line", ".wav", "line.wav.php"))
             yield Upload(f"{tag}:{name}", "/v1/jobs", [("audio", (name, data, rng.choice(
                 ("text/plain", "application/octet-stream", "video/mp4", "audio/wav"))))], {"subject_id": subject_id})
@@ -126,7 +127,8 @@ def uploads(seed: int, count: int, *, wav: bytes, mp4: bytes, subject_id: str, l
                          {"subject_id": subject_id, "transcript": text})
         elif kind == "name":
             name = rng.choice(HOSTILE_TEXT)
-            yield Upload(f"{tag}", "/v1/subjects", [("video", (name, mp4, "video/mp4"))], {"name": rng.choice(HOSTILE_TEXT)})
+            yield Upload(f"{tag}", "/v1/subjects", [("video", (name, mp4, "video/mp4"))],
+                         {"name": rng.choice(HOSTILE_TEXT)})
         elif kind == "empty":
             yield Upload(f"{tag}", "/v1/jobs", [("audio", ("line.wav", b"", "audio/wav"))], {"subject_id": subject_id})
         elif kind == "over_limit":
@@ -146,8 +148,8 @@ def uploads(seed: int, count: int, *, wav: bytes, mp4: bytes, subject_id: str, l
                 yield Upload(f"{tag}:field_limit+1", "/v1/jobs", [("audio", ("line.wav", wav, "audio/wav"))],
                              {"subject_id": subject_id, "transcript": "a" * (256 * 1024 + 1)})
         else:
-            body = rng.choice((b"", rng.randbytes(rng.randint(1, 5000)), b"--x\r\n" * 1000,
-                               b'--x\r\nContent-Disposition: form-data; name="audio"; filename="a"\r\n\r\n' + wav[:1000]))
+            part = b'--x\r\nContent-Disposition: form-data; name="audio"; filename="a"\r\n\r\n'
+            body = rng.choice((b"", rng.randbytes(rng.randint(1, 5000)), b"--x\r\n" * 1000, part + wav[:1000]))
             yield Upload(f"{tag}:{len(body)}", rng.choice(("/v1/jobs", "/v1/subjects")), raw_body=body,
                          headers={"Content-Type": rng.choice(("multipart/form-data; boundary=x", "multipart/form-data",
                                                               "application/json", "text/plain"))})

@@ -1,5 +1,6 @@
 """Operating the service in the open (issue 16), without starting a server: webhook targets,
-API key hashes and quotas, on a real SQLite store, real sockets and the real app in-process."""
+API key hashes and quotas, retention and the disk floor, on a real SQLite store, real sockets
+and the real app in-process."""
 
 from __future__ import annotations
 
@@ -12,13 +13,14 @@ from pathlib import Path
 
 import httpx
 import pytest
+import sqlalchemy as sa
 
 from app import webhooks
 from app.auth import KeyRing, Quota, key_id, owner_id
 from app.errors import ApiError
 from app.quotas import RequestRate
 from app.settings import ConfigError, Settings
-from app.store import QUEUED, SUCCEEDED, Store, new_id
+from app.store import QUEUED, SUCCEEDED, Store, idempotency, new_id
 from app.validate import parse_webhook_url
 
 _INTERNAL = ("http://127.0.0.1:9/hook", "http://localhost/x", "http://10.1.2.3/", "http://192.168.0.10:8080/",
@@ -167,3 +169,72 @@ def test_queued_quota_refuses_new_jobs_with_429(tmp_path: Path) -> None:
         assert refused.headers["Retry-After"] == "30"
         assert post("other").status_code == 202
     assert len(list((tmp_path / "jobs").iterdir())) == 2 and not any((tmp_path / "uploads").iterdir())
+
+
+def _ended_dub(store: Store, owner: str, finished_at: float, data_dir: Path, kind: str = "dub") -> str:
+    job_id = new_id("job")
+    output = data_dir / "jobs" / job_id / "out-1"
+    output.mkdir(parents=True)
+    (output / "result.mp4").write_bytes(b"mp4")
+    (data_dir / "jobs" / job_id / "input").mkdir()
+    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
+        id=job_id, owner=owner, kind=kind, subject_id="sub_x", state=SUCCEEDED, progress=1.0, created_at=finished_at,
+        started_at=finished_at, finished_at=finished_at, updated_at=finished_at, stages={}, attempt=1,
+        cancel_requested=False, options={}, inputs={}, artifacts={}, output_dir=f"jobs/{job_id}/out-1",
+        webhook_attempts=0)])
+    return job_id
+
+
+def test_retention_deletes_old_results_in_batches_and_answers_410(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+    from app.worker import Worker
+
+    settings = Settings(data_dir=tmp_path, api_keys="k", retention="60s")
+    app = create_app(settings)
+    store, owner = Store(settings.store_url), owner_id("k")
+    old = _ended_dub(store, owner, time.time() - 120, tmp_path)
+    fresh = _ended_dub(store, owner, time.time() - 10, tmp_path)
+    analysis = _ended_dub(store, owner, time.time() - 120, tmp_path, kind="subject")  # subjects stay
+    store.create(owner=owner, idempotency_key="old-key", request_hash="h", resource=old)
+    with store.write() as conn:
+        conn.execute(sa.update(idempotency).values(created_at=time.time() - 120))
+    Worker(settings).expire()
+    assert not (tmp_path / "jobs" / old).exists()
+    assert (tmp_path / "jobs" / fresh / "out-1" / "result.mp4").exists() and (tmp_path / "jobs" / analysis).exists()
+    assert store.find_idempotent(owner, "old-key") is None
+    with TestClient(app) as client:
+        auth = {"Authorization": "Bearer k"}
+        gone = client.get(f"/v1/jobs/{old}/result", headers=auth)
+        assert gone.status_code == 410 and "REWRITE_RETENTION" in gone.json()["error"]["message"]
+        view = client.get(f"/v1/jobs/{old}", headers=auth).json()
+        assert view["expired"] and view["result_url"] is None
+        kept = client.get(f"/v1/jobs/{fresh}", headers=auth).json()
+        assert not kept["expired"] and kept["expires_at"] is not None
+        assert client.get(f"/v1/jobs/{fresh}/result", headers=auth).content == b"mp4"
+        assert "rewrite_data_dir_free_bytes" in client.get("/metrics").text
+
+
+def test_disk_floor_refuses_uploads_with_507_and_fails_readiness(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+
+    settings = Settings(data_dir=tmp_path, api_keys="k", min_free_mb=1e12)  # more than any disk has
+    with TestClient(create_app(settings)) as client:
+        refused = client.post("/v1/subjects", headers={"Authorization": "Bearer k"},
+                              files=[("video", ("take.mp4", b"x" * 1000))])
+        assert refused.status_code == 507 and refused.json()["error"]["code"] == "insufficient_storage"
+        ready = client.get("/readyz")
+        assert ready.status_code == 503 and ready.json()["down"] == ["disk"]
+    assert not any((tmp_path / "uploads").iterdir())
+
+
+def test_schema_gains_new_columns_on_an_old_store(tmp_path: Path) -> None:
+    url = Settings(data_dir=tmp_path).store_url
+    engine = sa.create_engine(url)
+    with engine.begin() as conn:  # a jobs table from before retention
+        conn.exec_driver_sql("CREATE TABLE jobs (id VARCHAR(32) PRIMARY KEY, owner VARCHAR(32))")
+    Store(url).create_schema()
+    assert "expired_at" in {c["name"] for c in sa.inspect(engine).get_columns("jobs")}
