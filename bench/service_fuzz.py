@@ -15,6 +15,7 @@ died (0), files left behind (0: no staged upload, no job directory without its j
 from __future__ import annotations
 
 import argparse
+import os
 import random
 import sys
 import tempfile
@@ -61,6 +62,7 @@ def main() -> None:
     parser.add_argument("--run-subjects", type=int, default=2, help="accepted subjects built")
     parser.add_argument("--seed", type=int, default=16)
     args = parser.parse_args()
+    os.environ["REWRITE_WARM_UP"] = "0"  # first-job speed is not measured here; start in seconds
     root = Path(tempfile.mkdtemp(prefix="fuzz-bench-"))
     samples = (write_wav(root / "line.wav", ("bbaf2n",)).read_bytes(), video("bbaf2n").read_bytes())
 

@@ -171,6 +171,7 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=50)
     parser.add_argument("--faults", default=",".join(FAULTS))
     args = parser.parse_args()
+    os.environ["REWRITE_WARM_UP"] = "0"  # first-job speed is not measured here; start in seconds
     results = []
     with tempfile.TemporaryDirectory() as tmp, private_servers() as servers:
         backend = servers.backend()

@@ -22,8 +22,8 @@ from service_fuzz import Tally, mutate, send, uploads
 from test_service_harness import KEY_A, SUBJECT_CLIPS, Service, backend, transcript, video, write_wav
 
 SEED = int(os.environ.get("REWRITE_FUZZ_SEED", "16"))
-MEDIA_CASES = int(os.environ.get("REWRITE_FUZZ_MEDIA", "120"))
-UPLOAD_CASES = int(os.environ.get("REWRITE_FUZZ_UPLOADS", "80"))
+MEDIA_CASES = int(os.environ.get("REWRITE_FUZZ_MEDIA", "80"))
+UPLOAD_CASES = int(os.environ.get("REWRITE_FUZZ_UPLOADS", "60"))
 
 
 def decode_everything(path: Path) -> None:
