@@ -41,7 +41,7 @@ from app import files, webhooks
 from app.auth import KeyRing
 from app.outages import Unavailable, down_dependency, retrying
 from app.queue import JobQueue
-from app.settings import Settings
+from app.settings import ConfigError, Settings
 from app.supervisor import PARENT_ENV
 from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Row, Store
 from rewrite.errors import Canceled, UserError
@@ -130,7 +130,7 @@ class Worker:
         settings.data_dir.mkdir(parents=True, exist_ok=True)
         self.store = Store(settings.store_url)
         self.queue = JobQueue(settings, handler=self.run_job)
-        self.keys = KeyRing(settings)  # for the per-key quota of running jobs
+        self.keys: KeyRing | None = None  # for the per-key quota of running jobs, read when needed
         self.id = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(3)}"
         self.started_at = time.time()
         self.current: Run | None = None
@@ -144,7 +144,7 @@ class Worker:
         """The queue's task: claim job ``job_id`` and run it, unless the store says it is not ours to run."""
         # waits while the store is down: this process takes no other job meanwhile
         row = retrying(lambda: self.store.claim(job_id, self.id, self.settings.lease_seconds,
-                                                running_limit=lambda owner: self.keys.quota(owner).running),
+                                                running_limit=self._running_limit),
                        f"job {job_id}: claim", log, stop=self.stopping)
         if row is None:
             return  # canceled, finished, or taken by another worker: a stale or duplicate message
@@ -155,6 +155,16 @@ class Worker:
         finally:
             self.current = None
             self.webhooks_due.set()
+
+    def _running_limit(self, owner: str) -> int | None:
+        """The owner's quota of running jobs: from the keys (file), else the service default."""
+        try:
+            if self.keys is None:
+                self.keys = KeyRing(self.settings)
+            return self.keys.quota(owner).running
+        except ConfigError as error:  # e.g. the keys file is only on the API hosts
+            log.warning("per-key quotas unknown here (%s); using REWRITE_QUOTA_RUNNING", error)
+            return self.settings.quota_running or None
 
     def _execute(self, run: Run) -> None:
         """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""
