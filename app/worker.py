@@ -334,10 +334,10 @@ class Worker:
         outage = False
         while True:
             try:
-                self._check_in()
                 run = self.current
-                if run is not None:
+                if run is not None:  # the lease first: it is the shorter deadline in tight setups
                     run.heartbeat()
+                self._check_in()
                 if self._store_ok_since is None:
                     self._store_ok_since = time.monotonic()
                 if outage:
