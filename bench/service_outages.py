@@ -177,8 +177,9 @@ def main() -> int:
         backend = servers.backend()
         backend.env.update({"REWRITE_LEASE_SECONDS": "30", "REWRITE_WORKER_TIMEOUT_SECONDS": "10",
                             "REWRITE_SWEEP_SECONDS": "2"})  # the shipped lease and timeout
-        service = Service(backend, Path(tmp) / "data", workers=2).start()
+        service = Service(backend, Path(tmp) / "data", workers=2)
         try:
+            service.start()
             with Client(service.url, KEY_A) as client:
                 subject = client.subjects.create([video(c) for c in SUBJECT_CLIPS],
                                                  [transcript(c) for c in SUBJECT_CLIPS])

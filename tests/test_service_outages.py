@@ -50,9 +50,10 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
     with private_servers() as servers:
         backend = servers.backend()
         backend.env.update(SETTINGS)
-        service = Service(backend, tmp_path / "data", workers=2).start()
+        service = Service(backend, tmp_path / "data", workers=2)
         http = httpx.Client(timeout=30)
         try:
+            service.start()
             url = service.url
             # a killed worker: its job is running again on the other worker within seconds
             first = _create_subject(http, url).json()["job"]["id"]
