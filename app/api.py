@@ -337,6 +337,7 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
                 creation: Creation) -> dict[str, Any]:
     """Probe one audio upload and plan where its files go; returns the job's ``inputs``."""
     info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+    validate.check_transcript(transcript, info.duration, audio.filename)
     folder = files.input_dir(service.settings.data_dir, job_id)
     creation.moves.append((audio.path, folder / validate.stored_name("audio", info)))
     creation.texts.append((folder / "transcript.txt", transcript))
@@ -527,6 +528,7 @@ def _router() -> APIRouter:
             described_videos = []
             for index, (upload, transcript) in enumerate(zip(videos, transcripts)):
                 info, described = validate.check_media(upload, validate.FOOTAGE, service.limits)
+                validate.check_transcript(transcript, info.duration, upload.filename)
                 creation.moves.append((upload.path, folder / validate.stored_name(f"video-{index}", info)))
                 creation.texts.append((folder / f"transcript-{index}.txt", transcript))
                 described_videos.append(dict(described, transcript=transcript is not None))

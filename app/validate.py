@@ -20,6 +20,9 @@ from rewrite.media import MediaInfo, VideoInfo, probe
 FOOTAGE, AUDIO, BACKGROUND = "video", "audio", "background"
 MAX_PIXELS = 7680 * 4320  # 8K UHD
 MIN_FPS, MAX_FPS = 1, 1000
+# Transcripts: speech runs at ~15 characters a second (fast speech below 25); the base allows
+# punctuation and short clips. The longest English dictionary words have under 50 letters.
+TRANSCRIPT_CHARS_BASE, TRANSCRIPT_CHARS_PER_SECOND, MAX_WORD_CHARS = 200, 40, 60
 
 # Stored file extension by FFmpeg demuxer (first name of ``container.format.name``); the
 # extension is informative only, readers probe content.
@@ -143,6 +146,23 @@ def transcripts_for(files: list[UploadedFile], transcripts: list[str], what: str
         raise ApiError(422, "bad_option", f"{len(transcripts)} transcript fields for {len(files)} {what} files; "
                                           "send one per file (an empty one where there is none) or none at all")
     return [text.strip() or None for text in transcripts]
+
+
+def check_transcript(text: str | None, duration: float, name: str) -> None:
+    """422 for a transcript no one could speak in ``duration`` seconds, or with a "word" longer
+    than any language has: aligning it would tie up a worker for a very long time (a 20,000-letter
+    word sent to letter-to-sound, found by the fuzz, ran for more than 10 minutes)."""
+    if text is None:
+        return
+    longest = max((len(word) for word in text.split()), default=0)
+    if longest > MAX_WORD_CHARS:
+        raise ApiError(422, "bad_transcript", f"the transcript of {name!r} has a word of {longest} characters; "
+                                              f"words have at most {MAX_WORD_CHARS}: send the words spoken")
+    limit = TRANSCRIPT_CHARS_BASE + TRANSCRIPT_CHARS_PER_SECOND * duration
+    if len(text) > limit:
+        raise ApiError(422, "bad_transcript", f"the transcript of {name!r} has {len(text)} characters for "
+                                              f"{duration:.1f} s of audio (at most {limit:.0f}: faster than anyone "
+                                              "speaks); send the transcript of this recording only")
 
 
 def write_text(path: Path, text: str | None) -> None:

@@ -238,3 +238,14 @@ def test_schema_gains_new_columns_on_an_old_store(tmp_path: Path) -> None:
         conn.exec_driver_sql("CREATE TABLE jobs (id VARCHAR(32) PRIMARY KEY, owner VARCHAR(32))")
     Store(url).create_schema()
     assert "expired_at" in {c["name"] for c in sa.inspect(engine).get_columns("jobs")}
+
+
+def test_transcripts_no_one_could_speak_are_refused() -> None:
+    from app.validate import check_transcript
+
+    check_transcript("bin blue at f two now", 3.0, "line.wav")  # a GRID sentence
+    check_transcript(None, 3.0, "line.wav")
+    for text in ("a" * 20_000, "bin blue " * 100):  # a 20,000-letter word (found by the fuzz); 900 chars in 3 s
+        with pytest.raises(ApiError) as refused:
+            check_transcript(text, 3.0, "line.wav")
+        assert refused.value.status == 422 and refused.value.code == "bad_transcript"
