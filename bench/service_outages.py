@@ -133,7 +133,11 @@ def run_fault(fault: str, count: int, servers: PrivateServers, service: Service,
     while time.monotonic() < deadline:
         if next_done is None and _finished(service) > finished_at_back:
             next_done = time.monotonic() - back
-        if all(_state(service, i) in ("succeeded", "failed", "canceled") for i in ids + watcher.created):
+        if watcher.is_alive() and all(_state(service, i) in ("succeeded", "failed", "canceled") for i in ids):
+            watcher.stop.set()  # the batch is done: no more new jobs, wait for the watcher's own
+            watcher.join()
+        if not watcher.is_alive() and all(_state(service, i) in ("succeeded", "failed", "canceled")
+                                          for i in ids + watcher.created):
             break
         time.sleep(1)
     watcher.stop.set()
