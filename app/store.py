@@ -432,7 +432,8 @@ class Store:
     def expired_runs(self, silent_since: float | None = None) -> list[Row]:
         """Running jobs whose worker died or hangs (see :meth:`_abandoned`)."""
         with self.read() as conn:
-            rows = conn.execute(sa.select(jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id).where(
+            columns = (jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id, jobs.c.lease_until)
+            rows = conn.execute(sa.select(*columns).where(
                 jobs.c.state == RUNNING, self._abandoned(time.time(), silent_since))).all()
         return [dict(r._mapping) for r in rows]
 
@@ -520,13 +521,21 @@ class Store:
 
     # --- workers and metrics -------------------------------------------------------------------
 
-    def worker_seen(self, worker: str, host: str, pid: int, started_at: float) -> None:
-        """Record that a worker is alive (and forget workers not seen for an hour)."""
+    def worker_seen(self, worker: str, host: str, pid: int, started_at: float,
+                    run: tuple[str, int] | None = None, lease_seconds: float = 0.0) -> bool | None:
+        """Record that a worker is alive (and forget workers not seen for an hour); with ``run``
+        (job id, attempt), renew that run's lease in the same transaction (one write per
+        heartbeat, which matters under SQLite's single writer) and answer as :meth:`report_progress`."""
         now = time.time()
         with self.write() as conn:
             if not conn.execute(workers.update().where(workers.c.id == worker).values(seen_at=now)).rowcount:
                 conn.execute(workers.insert().values(id=worker, host=host, pid=pid, started_at=started_at, seen_at=now))
             conn.execute(workers.delete().where(workers.c.seen_at < now - 3600))
+            if run is None:
+                return None
+            if not conn.execute(jobs.update().where(self._run(*run)).values(lease_until=now + lease_seconds)).rowcount:
+                return None
+            return bool(conn.execute(sa.select(jobs.c.cancel_requested).where(jobs.c.id == run[0])).scalar_one())
 
     def worker_gone(self, worker: str) -> None:
         """Forget a worker that stopped cleanly, so ``/readyz`` stops counting it at once."""

@@ -88,7 +88,7 @@ class Run:
         if changed or now - self._last_write >= _PROGRESS_WRITE_SECONDS:
             self._last_write = now
             try:
-                self._apply(self.store.report_progress(
+                self.note_lease(self.store.report_progress(
                     self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds, stage=stage,
                     progress=self.overall(stage, fraction), stages=self.stages))
             except Exception as error:  # the store is down: progress can wait, the job goes on
@@ -109,11 +109,7 @@ class Run:
             done += weight
         return round(self.row["progress"] or 0.0, 4)
 
-    def heartbeat(self) -> None:
-        """Renew the lease (heartbeat thread); notes a cancel request or a lost lease for :meth:`progress`."""
-        self._apply(self.store.report_progress(self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds))
-
-    def _apply(self, cancel_requested: bool | None) -> None:
+    def note_lease(self, cancel_requested: bool | None) -> None:
         """Act on the store's answer to a lease renewal: None = the lease is lost."""
         if cancel_requested is None:
             self.lost.set()
@@ -334,10 +330,7 @@ class Worker:
         outage = False
         while True:
             try:
-                run = self.current
-                if run is not None:  # the lease first: it is the shorter deadline in tight setups
-                    run.heartbeat()
-                self._check_in()
+                self._check_in(self.current)
                 if self._store_ok_since is None:
                     self._store_ok_since = time.monotonic()
                 if outage:
@@ -353,9 +346,15 @@ class Worker:
             if self.stopping.wait(self.settings.checkin_seconds):
                 return
 
-    def _check_in(self) -> None:
-        """The process heartbeat (``workers.seen_at``), which ``/readyz`` and takeovers read."""
-        self.store.worker_seen(self.id, socket.gethostname(), os.getpid(), self.started_at)
+    def _check_in(self, run: Run | None = None) -> None:
+        """The process heartbeat (``workers.seen_at``, which ``/readyz`` and takeovers read) and,
+        in the same write, the renewal of the running job's lease; notes a cancel request or a
+        lost lease for :meth:`Run.progress`."""
+        answer = self.store.worker_seen(self.id, socket.gethostname(), os.getpid(), self.started_at,
+                                        run=(run.job_id, run.attempt) if run is not None else None,
+                                        lease_seconds=self.settings.lease_seconds)
+        if run is not None:
+            run.note_lease(answer)
 
     def _housekeeping_loop(self) -> None:
         """Check in, sweep, deliver due webhooks; stop if the supervising ``rewrite serve`` is gone."""
@@ -396,8 +395,8 @@ class Worker:
             state = self.store.recover(run["id"], run["attempt"], self.settings.max_attempts, silent_since)
             if state is None:
                 continue
-            log.warning("job %s: run %d's worker stopped (lease or heartbeat); job now %s", run["id"], run["attempt"],
-                        state)
+            why = "its lease expired" if run["lease_until"] < time.time() else "its worker's heartbeat stopped"
+            log.warning("job %s: run %d taken over (%s); job now %s", run["id"], run["attempt"], why, state)
             if state == QUEUED:
                 self.queue.enqueue(run["id"])
             elif run["kind"] == SUBJECT_JOB:
