@@ -185,7 +185,7 @@ class Service:
     def start_worker(self) -> None:
         self.worker_processes.append(self._spawn("worker"))
 
-    def wait_ready(self, timeout: float = 180.0) -> None:  # warm-ups on a loaded 2-core machine
+    def wait_ready(self, timeout: float = 300.0) -> None:  # warm-ups on a loaded 2-core machine
         """Until /readyz answers and all workers have checked in."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
