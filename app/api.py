@@ -29,7 +29,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
 from app import files, quotas, schemas, validate
-from app.auth import KeyRing, webhook_secret
+from app.auth import KeyRing, key_id, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import DiskCollector, HttpMetrics, JobCollector
 from app.outages import OUTAGE_ERRORS, QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
@@ -424,6 +424,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
         raise
     finally:
         form.discard()
+    log.info("key %s created %s (%d job(s))", key_id(owner), creation.resource, len(creation.jobs))
     try:
         await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
     except Exception as error:  # the jobs are recorded; the workers' sweep sends their messages later
