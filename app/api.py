@@ -32,7 +32,7 @@ from app import files, quotas, schemas, validate
 from app.auth import KeyRing, key_id, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import DiskCollector, HttpMetrics, JobCollector
-from app.outages import OUTAGE_ERRORS, QUEUE, RETRY_AFTER_SECONDS, STORE, Unavailable, down_dependency
+from app.outages import OUTAGE_ERRORS, RETRY_AFTER_SECONDS, Unavailable, down_dependency, unreachable
 from app.queue import JobQueue
 from app.quotas import RequestRate
 from app.settings import Settings
@@ -182,7 +182,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["operations"], summary="the store, the queue and the data dir work",
              responses={503: {"model": schemas.ErrorBody}})
     def readyz() -> JSONResponse:
-        down = _unreachable(store, queue, settings.data_dir, settings.min_free_mb)
+        down = unreachable(store, queue, settings.data_dir, settings.min_free_mb)
         if down:  # unauthenticated: name what is down, never its address or the driver's message
             return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
                                  "down": sorted(down)}, status_code=503,
@@ -196,30 +196,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(_router())
     return app
-
-
-def _unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: float) -> dict[str, str]:
-    """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir" | "disk": what is wrong}``."""
-    down: dict[str, str] = {}
-    checks = {"store": (store.ping, f"the {STORE} ({store.url.split(':')[0].split('+')[0]}) is unreachable"),
-              "queue": (queue.ping, f"the {QUEUE} is unreachable"),
-              "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable"),
-              "disk": (lambda: files.check_space(data_dir, 0, min_free_mb), "the data dir is below its free-space "
-                                                                             "floor (REWRITE_MIN_FREE_MB)")}
-    for name, (check, message) in checks.items():
-        try:
-            check()
-        except Exception:  # noqa: BLE001 - any failure means not ready; logged, not shown
-            log.warning("readyz: %s", message, exc_info=True)
-            down[name] = message
-    return down
-
-
-def _probe_write(data_dir: Path) -> None:
-    """Write and remove a small file in the data dir."""
-    probe_file = data_dir / f".ready-{os.getpid()}"
-    probe_file.write_bytes(b"ok")
-    probe_file.unlink()
 
 
 def _install_error_handlers(app: FastAPI) -> None:

@@ -8,13 +8,23 @@ when it starts and once when it ends instead of a traceback per try, rather than
 from __future__ import annotations
 
 import logging
+import os
 import threading
 import time
 from collections.abc import Callable
-from typing import TypeVar
+from pathlib import Path
+from typing import TYPE_CHECKING, TypeVar
 
 import redis.exceptions
 import sqlalchemy as sa
+
+from app import files
+
+if TYPE_CHECKING:
+    from app.queue import JobQueue
+    from app.store import Store
+
+log = logging.getLogger("rewrite.outages")
 
 STORE, QUEUE = "job store", "queue"
 RETRY_AFTER_SECONDS = 5
@@ -80,3 +90,28 @@ def retrying(action: Callable[[], T], what: str, log: logging.Logger, *, stop: t
         if started is not None:
             log.warning("%s: the dependency is back after %.1f s", what, time.monotonic() - started)
         return result
+
+
+def unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: float) -> dict[str, str]:
+    """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir" | "disk": what is wrong}``
+    (the messages name dependencies, never their addresses: ``/readyz`` is unauthenticated)."""
+    down: dict[str, str] = {}
+    checks = {"store": (store.ping, f"the {STORE} ({store.url.split(':')[0].split('+')[0]}) is unreachable"),
+              "queue": (queue.ping, f"the {QUEUE} is unreachable"),
+              "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable"),
+              "disk": (lambda: files.check_space(data_dir, 0, min_free_mb), "the data dir is below its free-space "
+                                                                             "floor (REWRITE_MIN_FREE_MB)")}
+    for name, (check, message) in checks.items():
+        try:
+            check()
+        except Exception as error:  # noqa: BLE001 - any failure means not ready; logged, not shown
+            log.warning("readyz: %s (%s)", message, type(error).__name__)
+            down[name] = message
+    return down
+
+
+def _probe_write(data_dir: Path) -> None:
+    """Write and remove a small file in the data dir."""
+    probe_file = data_dir / f".ready-{os.getpid()}"
+    probe_file.write_bytes(b"ok")
+    probe_file.unlink()
