@@ -28,11 +28,13 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
-from app import files, schemas, validate
-from app.auth import KeyRing, webhook_secret
+from app import files, quotas, schemas, validate
+from app.auth import KeyRing, key_id, webhook_secret
 from app.errors import ApiError, not_found
-from app.metrics import HttpMetrics, JobCollector
+from app.metrics import DiskCollector, HttpMetrics, JobCollector
+from app.outages import OUTAGE_ERRORS, RETRY_AFTER_SECONDS, Unavailable, down_dependency, unreachable
 from app.queue import JobQueue
+from app.quotas import RequestRate
 from app.settings import Settings
 from app.store import (CANCELED, DUB_JOB, FAILED, FINAL_STATES, JOB_STATES, QUEUED, SUBJECT_JOB, SUCCEEDED,
                        Row, Store, decode_cursor, new_id)
@@ -44,7 +46,7 @@ log = logging.getLogger("rewrite.api")
 
 LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
-_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 413, 415, 422)}
+_ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 410, 413, 415, 422, 429, 503, 507)}
 
 
 @dataclass
@@ -57,6 +59,7 @@ class Service:
     keys: KeyRing
     limits: validate.Limits
     debug_outputs: tuple[str, ...]  # what dub(debug=...) can make
+    rate: RequestRate = field(default_factory=RequestRate)
 
 
 @dataclass
@@ -98,8 +101,12 @@ def _service(request: Request) -> Service:
 
 
 def _owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
-    """The owner id of the request's API key; 401 without a valid key (a FastAPI dependency)."""
-    return _service(request).keys.owner(authorization)
+    """The owner id of the request's API key; 401 without a valid key, 429 over its request rate
+    (a FastAPI dependency)."""
+    service = _service(request)
+    owner = service.keys.owner(authorization)
+    service.rate.check(owner, service.keys.quota(owner))
+    return owner
 
 
 ServiceDep = Annotated[Service, Depends(_service)]
@@ -164,7 +171,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
                               "1997). Upload footage once as a subject, then submit dub jobs with new audio.")
     app.state.service = service
     registry = CollectorRegistry()
-    registry.register(JobCollector(store, queue, live_within=3 * settings.checkin_seconds))
+    registry.register(JobCollector(store, queue, live_within=settings.worker_timeout_seconds))
+    registry.register(DiskCollector(settings.data_dir))
     http_metrics = HttpMetrics(registry)
     app.middleware("http")(http_metrics.middleware)
     _install_error_handlers(app)
@@ -176,17 +184,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/readyz", tags=["operations"], summary="the store, the queue and the data dir work",
              responses={503: {"model": schemas.ErrorBody}})
     def readyz() -> JSONResponse:
-        try:
-            store.ping()
-            depth = queue.depth()
-            probe_file = settings.data_dir / f".ready-{os.getpid()}"
-            probe_file.write_bytes(b"ok")
-            probe_file.unlink()
-        except Exception as error:  # any failure means not ready; say which
-            return JSONResponse({"error": {"code": "not_ready", "message": f"{type(error).__name__}: {error}"}},
-                                status_code=503)
-        live = store.live_workers(3 * settings.checkin_seconds)
-        return JSONResponse({"status": "ready", "queue_depth": depth, "workers": len(live)})
+        down = unreachable(store, queue, settings.data_dir, settings.min_free_mb)
+        if down:  # unauthenticated: name what is down, never its address or the driver's message
+            return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
+                                 "down": sorted(down)}, status_code=503,
+                                headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
+        live = store.live_workers(settings.worker_timeout_seconds)
+        return JSONResponse({"status": "ready", "queue_depth": queue.depth(), "workers": len(live)})
 
     @app.get("/metrics", tags=["operations"], summary="Prometheus metrics")
     def metrics() -> Response:
@@ -221,6 +225,19 @@ def _install_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(ClientDisconnect)
     async def disconnected(_request: Request, _error: ClientDisconnect) -> Response:
         return Response(status_code=499)
+
+    async def unavailable(request: Request, error: Exception) -> JSONResponse:
+        dependency = error.dependency if isinstance(error, Unavailable) else down_dependency(error)
+        if dependency is None:  # another database or Redis error: a bug, answered by `internal`
+            raise error
+        log.warning("%s %s: the %s is unreachable (%s)", request.method, request.url.path, dependency,
+                    type(error).__name__)
+        return JSONResponse({"error": {"code": "unavailable", "message": f"the service's {dependency} is "
+                                       f"unreachable for a moment; retry in {RETRY_AFTER_SECONDS} s"}},
+                            status_code=503, headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
+
+    for kind in OUTAGE_ERRORS:
+        app.exception_handler(kind)(unavailable)
 
     @app.exception_handler(Exception)
     async def internal(request: Request, error: Exception) -> JSONResponse:
@@ -301,6 +318,7 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
                 creation: Creation, alignment: UploadedFile | None = None) -> dict[str, Any]:
     """Probe one audio upload and plan where its files go; returns the job's ``inputs``."""
     info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+    validate.check_transcript(transcript, info.duration, audio.filename)
     folder = files.input_dir(service.settings.data_dir, job_id)
     creation.moves.append((audio.path, folder / validate.stored_name("audio", info)))
     creation.texts.append((folder / "transcript.txt", transcript))
@@ -330,7 +348,8 @@ def _dub_form(service: Service, owner: str, form: Form, *, single: bool
                                           "POST /v1/batches takes many")
     if not audios:
         raise ApiError(422, "bad_option", "send one or more 'audio' files")
-    return subject, ready, audios, _dub_options(service, form), validate.parse_webhook_url(form.value("webhook_url"))
+    webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
+    return subject, ready, audios, _dub_options(service, form), webhook_url
 
 
 def _dub_options(service: Service, form: Form) -> dict[str, Any]:
@@ -363,6 +382,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
     """The common path of every upload: receive, dedupe by idempotency key, validate, put the
     files in place, record, enqueue. Any failure leaves nothing behind."""
     settings = service.settings
+    files.check_space(settings.data_dir, int(request.headers.get("content-length") or 0), settings.min_free_mb)
     staging = files.uploads_dir(settings.data_dir) / secrets.token_hex(12)
     form = await receive_form(request, staging, file_fields=file_fields, text_fields=text_fields,
                               max_file_bytes=settings.max_upload_bytes, max_files=settings.max_files)
@@ -375,6 +395,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
                 return JSONResponse(await run_in_threadpool(render, replay), status_code=202,
                                     headers={"Idempotent-Replayed": "true"})
         creation = await run_in_threadpool(plan, form)
+        await run_in_threadpool(_check_queued, service, owner, creation)
         await run_in_threadpool(creation.install)
         created = await run_in_threadpool(lambda: service.store.create(
             owner=owner, idempotency_key=key, request_hash=request_hash, resource=creation.resource,
@@ -390,8 +411,22 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
         raise
     finally:
         form.discard()
-    await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
+    log.info("key %s created %s (%d job(s))", key_id(owner), creation.resource, len(creation.jobs))
+    try:
+        await run_in_threadpool(_enqueue_runnable, service, creation.jobs)
+    except Exception as error:  # the jobs are recorded; the workers' sweep sends their messages later
+        if down_dependency(error) is None:
+            raise
+        log.warning("created %s but could not queue it (the %s is unreachable); the sweep will",
+                    creation.resource, down_dependency(error))
     return JSONResponse(await run_in_threadpool(render, creation.resource), status_code=202)
+
+
+def _check_queued(service: Service, owner: str, creation: Creation) -> None:
+    """429 if the new jobs would put the owner over its quota of waiting jobs."""
+    quota = service.keys.quota(owner)
+    if quota.queued is not None:
+        quotas.check_queued(owner, quota, service.store.count_jobs(owner, QUEUED), len(creation.jobs))
 
 
 def _replay(service: Service, owner: str, key: str, request_hash: str) -> str | None:
@@ -422,7 +457,12 @@ def _enqueue_runnable(service: Service, new_jobs: list[Row]) -> None:
 
 def _job_json(service: Service, owner: str, job_id: str) -> dict[str, Any]:
     """The owner's job as the API shows it (what a POST answers with, also on replay)."""
-    return schemas.job_view(_job(service, owner, job_id), time.time()).model_dump(mode="json")
+    return _job_view(service, _job(service, owner, job_id)).model_dump(mode="json")
+
+
+def _job_view(service: Service, row: Row, now: float | None = None) -> schemas.Job:
+    """:func:`app.schemas.job_view` with this service's retention (for ``expires_at``)."""
+    return schemas.job_view(row, time.time() if now is None else now, retention=service.settings.retention_seconds)
 
 
 def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, Any]:
@@ -434,7 +474,8 @@ def _subject_json(service: Service, owner: str, subject_id: str) -> dict[str, An
 def _batch_json(service: Service, owner: str, batch_id: str) -> dict[str, Any]:
     """The owner's batch with its jobs as the API shows it; 404 if not the owner's."""
     row = _found(service.store.get_batch(owner, batch_id), "batch", batch_id)
-    return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time()).model_dump(mode="json")
+    return schemas.batch_view(row, service.store.batch_jobs(batch_id), time.time(),
+                              retention=service.settings.retention_seconds).model_dump(mode="json")
 
 
 def _page_args(limit: int, cursor: str | None) -> dict[str, Any]:
@@ -471,13 +512,14 @@ def _router() -> APIRouter:
             alignments = validate.alignments_for(videos, form.files_named("alignment"), "video")
             now = time.time()
             subject_id = new_id("sub")
-            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={},
-                           webhook_url=validate.parse_webhook_url(form.value("webhook_url")))
+            webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
+            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, webhook_url=webhook_url)
             creation = Creation(service.settings.data_dir, subject_id, [job])
             folder = files.input_dir(service.settings.data_dir, job["id"])
             described_videos = []
             for index, (upload, transcript, alignment) in enumerate(zip(videos, transcripts, alignments)):
                 info, described = validate.check_media(upload, validate.FOOTAGE, service.limits)
+                validate.check_transcript(transcript, info.duration, upload.filename)
                 creation.moves.append((upload.path, folder / validate.stored_name(f"video-{index}", info)))
                 creation.texts.append((folder / f"transcript-{index}.txt", transcript))
                 described_videos.append(dict(described, transcript=transcript is not None))
@@ -590,7 +632,7 @@ def _router() -> APIRouter:
         rows, next_cursor = service.store.page(jobs_table, owner, **_page_args(limit, cursor), state=states,
                                                kind=kind, subject_id=subject_id, batch_id=batch_id)
         now = time.time()
-        return schemas.JobPage(items=[schemas.job_view(row, now) for row in rows], next_cursor=next_cursor)
+        return schemas.JobPage(items=[_job_view(service, row, now) for row in rows], next_cursor=next_cursor)
 
     @router.get("/jobs/{job_id}", response_model=schemas.Job, tags=["jobs"],
                 summary="a job: state, stage, progress, timings, error")
@@ -599,7 +641,7 @@ def _router() -> APIRouter:
         row = await run_in_threadpool(_job, service, owner, job_id)
         if wait > 0:
             row = await _long_poll(request, lambda: _job(service, owner, job_id), row, wait)
-        return schemas.job_view(row, time.time()).model_dump(mode="json")
+        return _job_view(service, row).model_dump(mode="json")
 
     @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job, tags=["jobs"],
                  summary="cancel: a queued job ends now, a running one at its next stage")
@@ -610,7 +652,7 @@ def _router() -> APIRouter:
             if row["kind"] == SUBJECT_JOB and row["state"] == CANCELED:
                 service.store.fail_waiting(row["subject_id"], "subject_failed",
                                            "the subject's analysis was canceled; create a new subject")
-        return schemas.job_view(row, time.time()).model_dump(mode="json")
+        return _job_view(service, row).model_dump(mode="json")
 
     @router.get("/jobs/{job_id}/result", tags=["jobs"], summary="the dubbed mp4 (HTTP Range supported)",
                 response_class=FileResponse, responses={200: {"content": {"video/mp4": {}}}})
@@ -634,7 +676,9 @@ def _router() -> APIRouter:
 
 
 def _output_file(service: Service, row: Row, name: str) -> Path:
-    """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409 else."""
+    """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409/410 else."""
+    if row["expired_at"] is not None:
+        raise _expired(service, row)
     if row["state"] != SUCCEEDED:
         raise ApiError(409, "not_ready", f"job {row['id']} is {row['state']}; the output exists once it has "
                                          "succeeded (GET /v1/jobs/{id}?wait=30 to wait)")
@@ -643,4 +687,14 @@ def _output_file(service: Service, row: Row, name: str) -> Path:
         names["result"] = "result.mp4"
     if name not in names:
         raise ApiError(404, "not_found", f"job {row['id']} has no output {name!r}; it has {sorted(names)}")
-    return service.settings.data_dir / row["output_dir"] / names[name]
+    path = service.settings.data_dir / row["output_dir"] / names[name]
+    if not path.exists():  # retention deleted it between reading the row and here
+        raise _expired(service, row)
+    return path
+
+
+def _expired(service: Service, row: Row) -> ApiError:
+    """410: the job's outputs were deleted by retention."""
+    return ApiError(410, "expired", f"job {row['id']}'s outputs were deleted: results are kept "
+                                    f"{service.settings.retention} after a job ends (REWRITE_RETENTION); "
+                                    "submit the job again")

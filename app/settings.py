@@ -10,6 +10,7 @@ directory (a shared volume), and runs the same code.
 from __future__ import annotations
 
 import os
+import re
 import secrets
 from functools import cached_property
 from pathlib import Path
@@ -25,6 +26,17 @@ def default_data_dir() -> Path:
     survives reboots, unlike ``/tmp``."""
     base = os.environ.get("XDG_DATA_HOME") or Path.home() / ".local" / "share"
     return Path(base) / "video-rewrite"
+
+
+_UNITS = {"": 1, "s": 1, "m": 60, "h": 3600, "d": 86400}
+
+
+def parse_duration(text: str) -> float:
+    """``"7d"``, ``"12h"``, ``"30m"``, ``"90s"`` or ``"3600"`` in seconds; ValueError otherwise."""
+    found = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([smhd]?)\s*", text)
+    if not found or float(found.group(1)) <= 0:
+        raise ValueError(f"{text!r} is not a duration: give seconds, or a number with s, m, h or d (e.g. 7d)")
+    return float(found.group(1)) * _UNITS[found.group(2)]
 
 
 class ConfigError(UserError):
@@ -53,14 +65,25 @@ class Settings(BaseSettings):
     lease_seconds: float = Field(30.0, gt=0, description="a running job whose worker is silent this long is re-queued")
     sweep_seconds: float = Field(10.0, gt=0, description="how often workers look for expired leases and lost messages")
     max_attempts: int = Field(3, ge=1, description="runs of a job (worker crashes) before it fails")
+    worker_timeout_seconds: float = Field(10.0, gt=0, description="a worker process silent this long is dead: "
+                                                                  "its running job is taken over")
     log_level: str = Field("INFO", description="worker log level (DEBUG, INFO, WARNING, ERROR)")
     worker_nice: int = Field(10, ge=0, le=19, description="CPU priority of workers (nice), so the API stays responsive")
     warm_up: bool = Field(True, description="workers pay the pipeline's one-off costs before taking jobs, not in "
                                             "their first job (rewrite.pipeline.warm_up)")
+    retention: str = Field("7d", description="results, uploads of finished jobs and idempotency records are kept "
+                                             "this long: seconds, or a number with s, m, h, d")
+    min_free_mb: float = Field(1024.0, ge=0, description="free space the data dir keeps: uploads beyond it get "
+                                                         "507, /readyz fails below it")
+    quota_running: int = Field(0, ge=0, description="default per key: jobs running at once (0: no limit)")
+    quota_queued: int = Field(0, ge=0, description="default per key: jobs waiting to run (0: no limit)")
+    quota_requests_per_minute: int = Field(0, ge=0, description="default per key: requests a minute (0: no limit)")
     webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")
     webhook_timeout_seconds: float = Field(10.0, gt=0, description="time a receiver has to answer")
+    webhook_allow_private: bool = Field(False, description="allow webhooks to loopback, private and link-local "
+                                                           "addresses (local use and tests)")
 
     @field_validator("data_dir")
     @classmethod
@@ -68,7 +91,19 @@ class Settings(BaseSettings):
         """Absolute, so that workers started in another directory find the same data dir."""
         return value.expanduser().resolve()
 
+    @field_validator("retention")
+    @classmethod
+    def _duration(cls, value: str) -> str:
+        """A duration the service can read (checked at start, not at the first sweep)."""
+        parse_duration(value)
+        return value
+
     # --- derived -------------------------------------------------------------------------------
+
+    @property
+    def retention_seconds(self) -> float:
+        """``retention`` in seconds."""
+        return parse_duration(self.retention)
 
     @property
     def max_upload_bytes(self) -> int:
@@ -77,9 +112,9 @@ class Settings(BaseSettings):
 
     @property
     def checkin_seconds(self) -> float:
-        """How often a worker records that it is alive (``/readyz`` counts workers seen within
-        three times this)."""
-        return min(15.0, self.lease_seconds / 2)
+        """How often a worker process records that it is alive and renews its job's lease
+        (``/readyz`` counts workers seen within ``worker_timeout_seconds``, four times this or more)."""
+        return min(self.lease_seconds, self.worker_timeout_seconds) / 4
 
     @property
     def store_url(self) -> str:
@@ -92,18 +127,19 @@ class Settings(BaseSettings):
             raise ConfigError(f"REWRITE_DATABASE_URL={url!r}: use sqlite:///PATH or postgresql://USER@HOST/DB")
         return url
 
-    def api_key_set(self) -> frozenset[str]:
-        """The accepted keys: ``REWRITE_API_KEYS`` plus the keys file (re-read on every call, so
-        keys can be rotated without a restart; the caller caches by the file's mtime)."""
-        keys = {k.strip() for k in self.api_keys.split(",") if k.strip()}
+    def api_key_lines(self) -> list[str]:
+        """The key entries: ``REWRITE_API_KEYS`` (comma-separated) plus the keys file's lines (re-read
+        on every call, so keys can be rotated without a restart; :class:`app.auth.KeyRing` caches by
+        the file's mtime). An entry is a key or ``sha256:HEX``, then optional per-key quotas."""
+        lines = [k.strip() for k in self.api_keys.split(",") if k.strip()]
         if self.api_keys_file is not None:
             try:
-                lines = self.api_keys_file.read_text().splitlines()
+                text = self.api_keys_file.read_text().splitlines()
             except OSError as error:
                 raise ConfigError(f"REWRITE_API_KEYS_FILE={self.api_keys_file}: {error.strerror}; "
                                   "point it at a readable file with one key per line") from None
-            keys |= {line.strip() for line in lines if line.strip() and not line.lstrip().startswith("#")}
-        return frozenset(keys)
+            lines += [line.strip() for line in text if line.strip() and not line.lstrip().startswith("#")]
+        return lines
 
     @cached_property
     def webhook_key(self) -> bytes:
@@ -130,6 +166,6 @@ class Settings(BaseSettings):
 
     def check_auth(self) -> None:
         """Refuse to start with no way to authenticate, unless explicitly open."""
-        if not self.open and not self.api_key_set():
+        if not self.open and not self.api_key_lines():
             raise ConfigError("no API keys configured: set REWRITE_API_KEYS=KEY[,KEY...] or "
                               "REWRITE_API_KEYS_FILE=FILE, or run `rewrite serve --open` for local use")

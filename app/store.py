@@ -15,7 +15,7 @@ from __future__ import annotations
 import base64
 import secrets
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any
 
@@ -75,6 +75,7 @@ jobs = sa.Table(
     sa.Column("webhook_attempts", sa.Integer, nullable=False, default=0),
     sa.Column("webhook_next_at", sa.Float),
     sa.Column("webhook_error", sa.Text),
+    sa.Column("expired_at", sa.Float),  # when retention deleted the job's files (dub jobs)
     sa.Index("ix_jobs_owner_created", "owner", "created_at", "id"),
     sa.Index("ix_jobs_state", "state", "lease_until"),
     sa.Index("ix_jobs_subject", "subject_id", "state"),
@@ -170,14 +171,28 @@ class Store:
             self._writer = _sqlite_engine(url, "BEGIN IMMEDIATE")
             self._reader = _sqlite_engine(url, "BEGIN")
         else:
-            self._writer = self._reader = sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20)
+            # bounded waits: a database that does not answer is an outage (503), not a hung request
+            self._writer = self._reader = sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20,
+                                                           pool_timeout=10, connect_args={"connect_timeout": 5})
 
     def create_schema(self) -> None:
-        """Create missing tables (safe to call from every process at start)."""
+        """Create missing tables and add missing (nullable) columns to existing ones, so a store
+        made by an older version keeps working (safe to call from every process at start)."""
         try:
             metadata.create_all(self._writer)
         except sa.exc.IntegrityError:  # another process created them at the same moment
             metadata.create_all(self._writer)
+        inspector = sa.inspect(self._writer)
+        for table in metadata.tables.values():
+            present = {column["name"] for column in inspector.get_columns(table.name)}
+            for column in table.columns:
+                if column.name not in present and column.nullable:
+                    kind = column.type.compile(dialect=self._writer.dialect)
+                    try:
+                        with self.write() as conn:
+                            conn.exec_driver_sql(f'ALTER TABLE {table.name} ADD COLUMN "{column.name}" {kind}')
+                    except (sa.exc.OperationalError, sa.exc.ProgrammingError):  # another process added it
+                        pass
 
     @contextmanager
     def write(self) -> Iterator[Connection]:
@@ -314,11 +329,32 @@ class Store:
 
     # --- running work (workers) ----------------------------------------------------------------
 
-    def claim(self, job_id: str, worker: str, lease_seconds: float) -> Row | None:
+    def count_jobs(self, owner: str, state: str) -> int:
+        """How many of the owner's jobs are in ``state`` (quotas)."""
+        with self.read() as conn:
+            return int(conn.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                jobs.c.owner == owner, jobs.c.state == state)).scalar_one())
+
+    def claim(self, job_id: str, worker: str, lease_seconds: float,
+              running_limit: Callable[[str], int | None] | None = None) -> Row | None:
         """Start a run of a queued job: the returned row has the new ``attempt`` number; None if
-        the job is not queued (canceled, already taken, finished)."""
+        the job is not queued (canceled, already taken, finished) or if its owner already has
+        ``running_limit(owner)`` jobs running (it stays queued; the sweep offers it again).
+
+        Claims of one owner's jobs are serialised (SQLite: the write lock taken at ``BEGIN``;
+        PostgreSQL: a transaction-scoped advisory lock on the owner), so concurrent workers cannot
+        both pass the running limit."""
         now = time.time()
         with self.write() as conn:
+            owner = conn.execute(sa.select(jobs.c.owner).where(jobs.c.id == job_id, jobs.c.state == QUEUED)).scalar()
+            limit = running_limit(owner) if owner is not None and running_limit is not None else None
+            if limit is not None:
+                if conn.dialect.name == "postgresql":
+                    conn.execute(sa.select(sa.func.pg_advisory_xact_lock(sa.func.hashtext(owner))))
+                running = conn.execute(sa.select(sa.func.count()).select_from(jobs).where(
+                    jobs.c.owner == owner, jobs.c.state == RUNNING)).scalar_one()
+                if running >= limit:
+                    return None
             claimed = conn.execute(jobs.update().where(jobs.c.id == job_id, jobs.c.state == QUEUED).values(
                 state=RUNNING, attempt=jobs.c.attempt + 1, worker=worker, lease_until=now + lease_seconds,
                 started_at=sa.func.coalesce(jobs.c.started_at, now), updated_at=now, stage=None,
@@ -383,18 +419,29 @@ class Store:
 
     # --- recovery (sweep) ----------------------------------------------------------------------
 
-    def expired_runs(self) -> list[Row]:
-        """Running jobs whose lease ran out: their worker died or hangs."""
+    @staticmethod
+    def _abandoned(now: float, silent_since: float | None) -> sa.ColumnElement[bool]:
+        """A running job's lease ran out, or (``silent_since`` given) its worker process has not
+        checked in since then (killed: its heartbeat stopped, which shows long before the lease)."""
+        expired = jobs.c.lease_until < now
+        if silent_since is None:
+            return expired
+        alive = sa.exists().where(workers.c.id == jobs.c.worker, workers.c.seen_at >= silent_since)
+        return sa.or_(expired, ~alive)
+
+    def expired_runs(self, silent_since: float | None = None) -> list[Row]:
+        """Running jobs whose worker died or hangs (see :meth:`_abandoned`)."""
         with self.read() as conn:
-            rows = conn.execute(sa.select(jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id).where(
-                jobs.c.state == RUNNING, jobs.c.lease_until < time.time())).all()
+            columns = (jobs.c.id, jobs.c.attempt, jobs.c.kind, jobs.c.subject_id, jobs.c.lease_until)
+            rows = conn.execute(sa.select(*columns).where(
+                jobs.c.state == RUNNING, self._abandoned(time.time(), silent_since))).all()
         return [dict(r._mapping) for r in rows]
 
-    def recover(self, job_id: str, attempt: int, max_attempts: int) -> str | None:
-        """Take an expired run back: re-queue it, or end it if canceled meanwhile or out of
+    def recover(self, job_id: str, attempt: int, max_attempts: int, silent_since: float | None = None) -> str | None:
+        """Take an abandoned run back: re-queue it, or end it if canceled meanwhile or out of
         attempts. Returns the new state, or None if someone else already did."""
         now = time.time()
-        still_expired = sa.and_(self._run(job_id, attempt), jobs.c.lease_until < now)
+        still_expired = sa.and_(self._run(job_id, attempt), self._abandoned(now, silent_since))
         final = _ended(now)
         with self.write() as conn:
             row = conn.execute(sa.select(jobs.c.cancel_requested).where(still_expired)).first()
@@ -448,15 +495,47 @@ class Store:
             conn.execute(jobs.update().where(jobs.c.id == job_id).values(
                 webhook_state=state, webhook_error=error, webhook_next_at=next_at))
 
+    # --- retention (sweep) ---------------------------------------------------------------------
+
+    def expire_jobs(self, finished_before: float, limit: int) -> list[str]:
+        """Mark up to ``limit`` dub jobs that ended before ``finished_before`` as expired (their
+        result and inputs are to be deleted); returns their ids. Subjects' analysis jobs stay."""
+        now = time.time()
+        with self.write() as conn:
+            ids = list(conn.execute(sa.select(jobs.c.id).where(
+                jobs.c.kind == DUB_JOB, jobs.c.state.in_(FINAL_STATES), jobs.c.finished_at < finished_before,
+                jobs.c.expired_at.is_(None)).order_by(jobs.c.finished_at).limit(limit)).scalars())
+            if ids:
+                conn.execute(jobs.update().where(jobs.c.id.in_(ids), jobs.c.expired_at.is_(None)).values(
+                    expired_at=now, output_dir=None, artifacts={}))
+        return ids
+
+    def expire_idempotency(self, created_before: float, limit: int) -> int:
+        """Delete up to ``limit`` idempotency records older than ``created_before``."""
+        with self.write() as conn:
+            keys = conn.execute(sa.select(idempotency.c.owner, idempotency.c.key).where(
+                idempotency.c.created_at < created_before).limit(limit)).all()
+            for owner, key in keys:
+                conn.execute(idempotency.delete().where(idempotency.c.owner == owner, idempotency.c.key == key))
+        return len(keys)
+
     # --- workers and metrics -------------------------------------------------------------------
 
-    def worker_seen(self, worker: str, host: str, pid: int, started_at: float) -> None:
-        """Record that a worker is alive (and forget workers not seen for an hour)."""
+    def worker_seen(self, worker: str, host: str, pid: int, started_at: float,
+                    run: tuple[str, int] | None = None, lease_seconds: float = 0.0) -> bool | None:
+        """Record that a worker is alive (and forget workers not seen for an hour); with ``run``
+        (job id, attempt), renew that run's lease in the same transaction (one write per
+        heartbeat, which matters under SQLite's single writer) and answer as :meth:`report_progress`."""
         now = time.time()
         with self.write() as conn:
             if not conn.execute(workers.update().where(workers.c.id == worker).values(seen_at=now)).rowcount:
                 conn.execute(workers.insert().values(id=worker, host=host, pid=pid, started_at=started_at, seen_at=now))
             conn.execute(workers.delete().where(workers.c.seen_at < now - 3600))
+            if run is None:
+                return None
+            if not conn.execute(jobs.update().where(self._run(*run)).values(lease_until=now + lease_seconds)).rowcount:
+                return None
+            return bool(conn.execute(sa.select(jobs.c.cancel_requested).where(jobs.c.id == run[0])).scalar_one())
 
     def worker_gone(self, worker: str) -> None:
         """Forget a worker that stopped cleanly, so ``/readyz`` stops counting it at once."""

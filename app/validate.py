@@ -12,11 +12,17 @@ from urllib.parse import urlsplit
 
 from app.errors import ApiError
 from app.uploads import UploadedFile
+from app.webhooks import UnsafeTarget, checked_addresses
 from rewrite.errors import MediaError, NotMediaError
-from rewrite.media import MediaInfo, probe
+from rewrite.media import MediaInfo, VideoInfo, probe
 
 # What each upload is for, and the streams that use needs.
 FOOTAGE, AUDIO, BACKGROUND = "video", "audio", "background"
+MAX_PIXELS = 7680 * 4320  # 8K UHD
+MIN_FPS, MAX_FPS = 1, 1000
+# Transcripts: speech runs at ~15 characters a second (fast speech below 25); the base allows
+# punctuation and short clips. The longest English dictionary words have under 50 letters.
+TRANSCRIPT_CHARS_BASE, TRANSCRIPT_CHARS_PER_SECOND, MAX_WORD_CHARS = 200, 40, 60
 
 # Stored file extension by FFmpeg demuxer (first name of ``container.format.name``); the
 # extension is informative only, readers probe content.
@@ -56,11 +62,24 @@ def check_media(upload: UploadedFile, use: str, limits: Limits) -> tuple[MediaIn
         variable = "REWRITE_MAX_AUDIO_SECONDS" if use == AUDIO else "REWRITE_MAX_VIDEO_SECONDS"
         raise ApiError(413, "too_long", f"{name!r} lasts {info.duration:.0f} s; the limit is {limit:g} s "
                                         f"({variable}); cut it into shorter pieces")
+    if info.video is not None and use in (FOOTAGE, BACKGROUND):
+        _check_picture(name, info.video)
     described: dict[str, Any] = {"filename": name, "bytes": upload.size, "duration": round(info.duration, 3)}
     if info.video is not None:
         described.update(width=info.video.display_width, height=info.video.display_height,
                          fps=round(info.video.fps, 3))
     return info, described
+
+
+def _check_picture(name: str, video: VideoInfo) -> None:
+    """413 for a picture larger than 8K or a frame rate no camera records: a small file may
+    declare them (a damaged or crafted header), and a worker would decode that many pixels."""
+    if video.width * video.height > MAX_PIXELS:
+        raise ApiError(413, "too_large_picture", f"{name!r} is {video.width}x{video.height} pixels; the limit is "
+                                                 f"{MAX_PIXELS // 1_000_000} megapixels (8K); scale it down")
+    if not MIN_FPS <= video.fps <= MAX_FPS:
+        raise ApiError(422, "corrupt_media", f"{name!r} declares {video.fps:g} frames per second; give a video "
+                                             f"of {MIN_FPS} to {MAX_FPS} fps (re-export it if the header is damaged)")
 
 
 def stored_name(stem: str, info: MediaInfo) -> str:
@@ -91,13 +110,23 @@ def parse_debug(values: list[str], allowed: tuple[str, ...]) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def parse_webhook_url(text: str | None) -> str | None:
-    """The ``webhook_url`` field if it is an http(s) URL with a host, or None when not given; 422 otherwise."""
+def parse_webhook_url(text: str | None, allow_private: bool) -> str | None:
+    """The ``webhook_url`` field if it is an http(s) URL whose host resolves to public addresses
+    (any, if ``allow_private``), or None when not given; 422 otherwise (:mod:`app.webhooks`)."""
     if text is None:
         return None
-    parts = urlsplit(text)
-    if parts.scheme not in ("http", "https") or not parts.hostname or len(text) > 2000:
+    try:
+        parts = urlsplit(text)
+        valid = parts.scheme in ("http", "https") and bool(parts.hostname) and len(text) <= 2000
+        _ = parts.port  # a port that is not a number raises here
+    except ValueError:
+        valid = False
+    if not valid:
         raise ApiError(422, "bad_option", f"webhook_url={text[:100]!r}: give an http:// or https:// URL")
+    try:
+        checked_addresses(text, allow_private)
+    except UnsafeTarget as error:
+        raise ApiError(422, "unsafe_webhook", f"webhook_url={text[:100]!r}: {error}") from None
     return text
 
 
@@ -117,6 +146,23 @@ def transcripts_for(files: list[UploadedFile], transcripts: list[str], what: str
         raise ApiError(422, "bad_option", f"{len(transcripts)} transcript fields for {len(files)} {what} files; "
                                           "send one per file (an empty one where there is none) or none at all")
     return [text.strip() or None for text in transcripts]
+
+
+def check_transcript(text: str | None, duration: float, name: str) -> None:
+    """422 for a transcript no one could speak in ``duration`` seconds, or with a "word" longer
+    than any language has: aligning it would tie up a worker for a very long time (a 20,000-letter
+    word sent to letter-to-sound, found by the fuzz, ran for more than 10 minutes)."""
+    if text is None:
+        return
+    longest = max((len(word) for word in text.split()), default=0)
+    if longest > MAX_WORD_CHARS:
+        raise ApiError(422, "bad_transcript", f"the transcript of {name!r} has a word of {longest} characters; "
+                                              f"words have at most {MAX_WORD_CHARS}: send the words spoken")
+    limit = TRANSCRIPT_CHARS_BASE + TRANSCRIPT_CHARS_PER_SECOND * duration
+    if len(text) > limit:
+        raise ApiError(422, "bad_transcript", f"the transcript of {name!r} has {len(text)} characters for "
+                                              f"{duration:.1f} s of audio (at most {limit:.0f}: faster than anyone "
+                                              "speaks); send the transcript of this recording only")
 
 
 def write_text(path: Path, text: str | None) -> None:

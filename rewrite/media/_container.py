@@ -48,9 +48,7 @@ def looks_like_media(head: bytes) -> bool:
     Used only to choose between "not a media file" and "damaged media file" after FFmpeg
     failed to open it, so the user is told the right thing to do.
     """
-    if head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4:
-        return True
-        return False
+    return head.startswith(_MAGIC_AT_0) or head[4:8] in _MAGIC_AT_4
 
 
 def check_file(path: PathLike) -> Path:
@@ -96,11 +94,24 @@ def open_input(path: PathLike) -> av.container.InputContainer:
         container.close()
         raise EmptyMediaError(f"{path}: the file holds no audio or video streams; re-export it with its audio/video")
     try:
+        _check_streams(container, path)
         _check_not_truncated(container, path)
     except CorruptMediaError:
         container.close()
         raise
     return container
+
+
+def _check_streams(container: av.container.InputContainer, path: Path) -> None:
+    """Every audio and video stream has a decoder and a usable time base (a damaged header can
+    give an unknown codec tag, or a time scale of 0 that PyAV turns into a division by zero)."""
+    with media_errors(path, "reading the stream headers"):
+        for stream in (*container.streams.video, *container.streams.audio):
+            if stream.codec_context is None:
+                raise CorruptMediaError(
+                    f"{path}: its {stream.type} stream uses a codec FFmpeg cannot decode (unknown or damaged codec "
+                    "tag); re-export the file (e.g. as H.264/AAC mp4 or PCM wav)")
+            _ = stream.time_base, stream.start_time, stream.duration
 
 
 def _check_not_truncated(container: av.container.InputContainer, path: Path) -> None:
@@ -143,11 +154,12 @@ def media_errors(path: PathLike, doing: str) -> Iterator[None]:
     """Map FFmpeg errors raised while ``doing`` something with ``path`` to :class:`CorruptMediaError`.
 
     Decoding only fails on damaged data (a readable header was checked when opening), so a
-    decode-time FFmpeg error means the file is corrupt or truncated.
+    decode-time FFmpeg error means the file is corrupt or truncated. PyAV turns some absurd header
+    values (a zero time base, a huge count) into Python's arithmetic errors; those are the file's too.
     """
     try:
         yield
-    except av.error.FFmpegError as error:
+    except (av.error.FFmpegError, ZeroDivisionError, OverflowError) as error:
         raise CorruptMediaError(
             f"{path}: the media data is damaged or truncated ({_reason(error)} while {doing}); "
             "re-export or re-download the file"

@@ -121,14 +121,19 @@ def probe(path: PathLike) -> MediaInfo:
 
 
 def probe_container(container: av.container.InputContainer, path: Path) -> MediaInfo:
-    """:func:`probe` on an already opened container (the reader uses it to avoid reopening)."""
-    video = _video_info(container, path) if container.streams.video else None
-    audio = [
-        AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
-                  channels=int(s.codec_context.channels or 0))
-        for s in container.streams.audio
-    ]
-    duration = _container_duration(container, video)
+    """:func:`probe` on an already opened container (the reader uses it to avoid reopening).
+
+    Every step runs under :func:`media_errors`: a damaged header can make any PyAV call fail
+    (a seek on a bit-flipped MP4 raises ``av.error.PermissionError``), and that is the file's fault.
+    """
+    with media_errors(path, "reading the file's streams"):
+        video = _video_info(container, path) if container.streams.video else None
+        audio = [
+            AudioInfo(codec=s.codec_context.name, sample_rate=int(s.codec_context.sample_rate or 0),
+                      channels=int(s.codec_context.channels or 0))
+            for s in container.streams.audio
+        ]
+        duration = _container_duration(container, video)
     if duration <= 0 and (video is None or video.frame_count == 0):
         raise EmptyMediaError(f"{path}: the file has zero length (no frames or samples); re-export it")
     return MediaInfo(path=path, container=container.format.name, duration=duration, video=video, audio=audio)
