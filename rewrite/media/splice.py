@@ -1,0 +1,308 @@
+"""Replace stretches of a video's soundtrack and leave every other sample as it was.
+
+Insert mode (:mod:`rewrite.composite.insert`) puts new lines into a long edit: the sound outside
+the replaced windows must stay the edit's own. Re-encoding the whole AAC track would change every
+sample (AAC is lossy), so an AAC track in an MP4/MOV is *copied packet by packet* and only the
+packets inside a window are replaced by freshly encoded ones. An AAC packet holds 1024 samples,
+and the decoder overlaps each packet with the one before, so replacing packets ``[a, b]``
+changes the decoded samples of packets ``a .. b+1`` only: the replaced packets are chosen so that
+stretch lies inside the window, and decoding the output gives the edit's samples outside it
+exactly (docs/compositing.md, "Insert mode"). The new sound fades in and out inside the window,
+after a guard of the edit's own sound at each edge that covers the splice's overlap.
+
+Other audio codecs or containers have no packet grid to splice on: their track is decoded,
+the windows replaced, and the whole track re-encoded as AAC (the samples outside the windows then
+differ by the codec's loss; the report says so).
+"""
+
+from __future__ import annotations
+
+import heapq
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass
+from fractions import Fraction
+from pathlib import Path
+
+import av
+import numpy as np
+import soxr
+
+from rewrite.errors import NoAudioStreamError
+from rewrite.media._container import PathLike, media_errors, open_input
+
+AAC_FRAME = 1024
+"""Samples per AAC-LC packet."""
+
+BLEND_SECONDS = 0.04
+"""Length of the cross-fade between the edit's sound and the new line at each window edge."""
+
+GUARD_PACKETS = 2
+"""AAC packets of the edit's own sound kept at each window edge before the fade (the splice overlap)."""
+
+_BITRATE_PER_CHANNEL = 128_000
+
+
+@dataclass(frozen=True)
+class Replacement:
+    """New sound for the window ``[start, stop)`` seconds of the edit's timeline.
+
+    ``samples`` (float32 ``(n,)`` or ``(n, channels)`` at ``rate``) start at ``start``; shorter
+    than the window, the rest is silence; longer, the end is cut.
+    """
+
+    start: float
+    stop: float
+    samples: np.ndarray
+    rate: int
+
+
+@dataclass(frozen=True)
+class SpliceResult:
+    """How the soundtrack was made: ``copied`` is True when the edit's AAC packets were kept."""
+
+    copied: bool
+    packets_replaced: int
+
+
+def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
+                      replacements: Sequence[Replacement]) -> SpliceResult:
+    """Write ``out_path`` (mp4): the video stream of ``video`` and the edit's sound with ``replacements``.
+
+    ``video`` is a video-only file whose frame 0 is the edit's time zero (as
+    :class:`rewrite.media.VideoWriter` writes it). Both inputs are read packet by packet, so
+    memory does not grow with the edit's length.
+
+    Raises
+    ------
+    NoAudioStreamError
+        The edit has no sound to replace a stretch of.
+    """
+    with open_input(edit) as source, open_input(video) as picture:
+        if not source.streams.audio:
+            raise NoAudioStreamError(f"{edit}: has no audio track, so there is no dialogue to replace; "
+                                     "give the edit with its sound")
+        track = source.streams.audio[0]
+        copy = track.codec_context.name == "aac" and source.format.name.startswith("mov") \
+            and (track.codec_context.profile or "LC") == "LC"
+        with av.open(str(out_path), mode="w", format="mp4", options={"movflags": "+faststart"}) as output:
+            video_out = output.add_stream_from_template(picture.streams.video[0])
+            if copy:
+                audio_out = output.add_stream_from_template(track)
+                sound = _copied_packets(Path(edit), source, track, replacements)
+            else:
+                rate, layout = _aac_format(track)
+                audio_out = output.add_stream("aac", rate=rate, layout=layout)
+                audio_out.bit_rate = _BITRATE_PER_CHANNEL * audio_out.codec_context.channels
+                sound = _reencoded_packets(Path(edit), replacements, rate, layout)
+            pictures = _timed(picture.demux(picture.streams.video[0]), Fraction(0))
+            replaced = 0
+            with media_errors(edit, "copying the sound"):
+                for _, packet, kind in heapq.merge(pictures, sound, key=lambda item: item[0]):
+                    packet.stream = video_out if kind == "video" else audio_out
+                    replaced += kind == "new"
+                    output.mux(packet)
+    return SpliceResult(copy, replaced)
+
+
+def _timed(packets: Iterable[av.Packet], origin: Fraction, kind: str = "video"
+           ) -> Iterator[tuple[Fraction, av.Packet, str]]:
+    """Packets with data, keyed by decode time (seconds from ``origin``), for interleaving."""
+    for packet in packets:
+        if packet.size == 0 or packet.dts is None:
+            continue
+        yield packet.dts * packet.time_base - origin, packet, kind
+
+
+def _copied_packets(edit: Path, source: av.container.InputContainer, track: av.audio.stream.AudioStream,
+                    replacements: Sequence[Replacement]) -> Iterator[tuple[Fraction, av.Packet, str]]:
+    """The edit's AAC packets on the output's timeline, those inside a window swapped for new ones."""
+    rate = track.codec_context.sample_rate
+    origin = Fraction(source.start_time or 0, av.time_base)
+    shift = round(origin / track.time_base)  # the output's zero is the edit's time zero
+    grid = _packet_grid(edit, track, origin)
+    new = {}
+    for item in replacements:
+        new.update(_window_packets(edit, track, origin, grid, item))
+    for packet in source.demux(track):
+        if packet.size == 0 or packet.pts is None:
+            continue
+        sample = round((packet.pts * track.time_base - origin) * rate)
+        kind = "copy"
+        if sample in new:
+            data = new.pop(sample)
+            fresh = av.Packet(bytes(data))
+            fresh.pts, fresh.dts, fresh.duration = packet.pts, packet.dts, packet.duration
+            fresh.time_base = packet.time_base
+            packet, kind = fresh, "new"
+        packet.pts, packet.dts = packet.pts - shift, packet.dts - shift
+        yield packet.dts * packet.time_base, packet, kind
+
+
+def _packet_grid(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction) -> int:
+    """Where the edit's AAC packets start, modulo 1024 samples (the grid new packets must sit on)."""
+    rate = track.codec_context.sample_rate
+    with open_input(edit) as container:
+        for packet in container.demux(container.streams.audio[0]):
+            if packet.pts is not None:
+                return round((packet.pts * packet.time_base - origin) * rate) % AAC_FRAME
+    return 0
+
+
+def _window_packets(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction, grid: int,
+                    item: Replacement) -> dict[int, bytes]:
+    """New AAC packets for one window, by the edit-timeline sample where each one's sound starts.
+
+    Packets starting at ``s`` with ``start <= s`` and ``s + 2 * 1024 <= stop`` are replaced:
+    the decoded sound they touch (``s .. s + 2048``) stays inside the window.
+    """
+    rate = track.codec_context.sample_rate
+    layout = track.codec_context.layout.name
+    channels = track.codec_context.channels
+    first = round(item.start * rate)
+    last = round(item.stop * rate)
+    margin = (GUARD_PACKETS + 2) * AAC_FRAME
+    begin = max(0, first - margin)
+    begin -= (begin - grid) % AAC_FRAME  # on the edit's packet grid
+    start_sample, original = _decode_span(edit, track, origin, begin, last + margin)
+    mixed = _mix(original, start_sample, item, rate, channels)
+    encoder = av.CodecContext.create("aac", "w")
+    encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
+    encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
+    encoder.time_base = Fraction(1, rate)
+    encoder.options = {"aac_pns": "0"}  # noise substitution would advance the decoder's noise generator
+    packets = {}
+    blocks = ((start_sample + i, mixed[:, i:i + AAC_FRAME]) for i in range(0, mixed.shape[1], AAC_FRAME))
+    for packet in _encode(encoder, blocks, layout):
+        begin = int(packet.pts)
+        if first <= begin and begin + 2 * AAC_FRAME <= last:
+            packets[begin] = bytes(packet)
+    return packets
+
+
+def _decode_span(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction, begin: int, end: int
+                 ) -> tuple[int, np.ndarray]:
+    """The edit's decoded samples from about ``begin`` to ``end`` (edit-timeline samples): (first sample, fltp)."""
+    rate = track.codec_context.sample_rate
+    blocks, first = [], None
+    with open_input(edit) as container:
+        stream = container.streams.audio[0]
+        target = int((Fraction(max(0, begin - 4 * AAC_FRAME), rate) + origin) / stream.time_base)
+        container.seek(target, stream=stream, backward=True)
+        resampler = av.AudioResampler(format="fltp")
+        for frame in container.decode(stream):
+            at = round((frame.pts * frame.time_base - origin) * rate)
+            if at + frame.samples <= begin:
+                continue
+            for converted in resampler.resample(frame):
+                if first is None:
+                    first = at
+                blocks.append(converted.to_ndarray().astype(np.float32))
+            if at >= end:
+                break
+    if first is None:
+        return begin, np.zeros((track.codec_context.channels, max(0, end - begin)), np.float32)
+    samples = np.concatenate(blocks, axis=1)
+    if first > begin:  # the track starts late: silence before it
+        samples = np.concatenate([np.zeros((samples.shape[0], first - begin), np.float32), samples], axis=1)
+        first = begin
+    return begin, samples[:, begin - first:end - first]
+
+
+def line_gain(n: int, rate: int) -> np.ndarray:
+    """``float32[n]``: the new line's share over a window of ``n`` samples (the edit's is 1 minus it).
+
+    Zero for the guard at each edge (the splice overlap, :data:`GUARD_PACKETS`), then a raised-cosine
+    fade of :data:`BLEND_SECONDS`; both shrink for a very short window.
+    """
+    guard = min(GUARD_PACKETS * AAC_FRAME, n // 4)
+    fade = max(1, min(round(BLEND_SECONDS * rate), n // 4))
+    position = np.arange(n, dtype=np.float64)
+    rise = np.clip((position - guard) / fade, 0, 1)
+    fall = np.clip((n - guard - position) / fade, 0, 1)
+    ramp = np.minimum(rise, fall)
+    return (0.5 - 0.5 * np.cos(np.pi * ramp)).astype(np.float32)
+
+
+def _line_samples(item: Replacement, rate: int, channels: int, n: int) -> np.ndarray:
+    """The line at the edit's rate and channel count, cut or padded with silence to ``n`` samples."""
+    samples = np.asarray(item.samples, np.float32)
+    samples = samples[:, None] if samples.ndim == 1 else samples
+    if item.rate != rate:
+        samples = soxr.resample(samples, item.rate, rate, quality="HQ").astype(np.float32)
+        samples = samples[:, None] if samples.ndim == 1 else samples
+    samples = samples.T
+    if samples.shape[0] != channels:
+        samples = np.repeat(samples.mean(axis=0, keepdims=True), channels, axis=0)
+    out = np.zeros((channels, n), np.float32)
+    out[:, :min(n, samples.shape[1])] = samples[:, :n]
+    return out
+
+
+def _mix(original: np.ndarray, start_sample: int, item: Replacement, rate: int, channels: int) -> np.ndarray:
+    """``original`` (fltp from ``start_sample``) with the window of ``item`` cross-faded to the line."""
+    first, last = round(item.start * rate), round(item.stop * rate)
+    lo, hi = max(first - start_sample, 0), min(last - start_sample, original.shape[1])
+    if hi <= lo:
+        return original
+    n = last - first
+    gain = line_gain(n, rate)[lo + start_sample - first:hi + start_sample - first]
+    line = _line_samples(item, rate, channels, n)[:, lo + start_sample - first:hi + start_sample - first]
+    mixed = original.copy()
+    mixed[:, lo:hi] = original[:, lo:hi] * (1 - gain) + line * gain
+    return mixed
+
+
+def _encode(encoder: av.CodecContext, blocks: Iterable[tuple[int, np.ndarray]], layout: str
+            ) -> Iterator[av.Packet]:
+    """AAC packets of consecutive ``(first sample, fltp block)`` blocks, fed in 1024-sample frames;
+    ``packet.pts`` is the sample where the packet's sound starts (the encoder's priming is before the first)."""
+    pending, position = None, None
+    for start, block in blocks:
+        if pending is None:
+            pending, position = block, start
+        else:
+            pending = np.concatenate([pending, block], axis=1)
+        while pending.shape[1] >= AAC_FRAME:
+            yield from encoder.encode(_frame(pending[:, :AAC_FRAME], position, encoder, layout))
+            pending, position = pending[:, AAC_FRAME:], position + AAC_FRAME
+    if pending is not None and pending.shape[1]:
+        yield from encoder.encode(_frame(pending, position, encoder, layout))
+    yield from encoder.encode(None)
+
+
+def _frame(block: np.ndarray, start: int, encoder: av.CodecContext, layout: str) -> av.AudioFrame:
+    frame = av.AudioFrame.from_ndarray(np.ascontiguousarray(block, np.float32), format="fltp", layout=layout)
+    frame.sample_rate, frame.pts, frame.time_base = encoder.sample_rate, start, encoder.time_base
+    return frame
+
+
+_AAC_RATES = frozenset({96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000})
+
+
+def _aac_format(track: av.audio.stream.AudioStream) -> tuple[int, str]:
+    rate = track.codec_context.sample_rate
+    return (rate if rate in _AAC_RATES else 48000), ("mono" if track.codec_context.channels == 1 else "stereo")
+
+
+def _reencoded_packets(edit: Path, replacements: Sequence[Replacement], rate: int, layout: str
+                       ) -> Iterator[tuple[Fraction, av.Packet, str]]:
+    """The whole soundtrack decoded, the windows replaced, encoded as AAC (a track that cannot be copied)."""
+    from rewrite.media.audio import decoded_audio
+
+    channels = 1 if layout == "mono" else 2
+    encoder = av.CodecContext.create("aac", "w")
+    encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
+    encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
+    encoder.time_base = Fraction(1, rate)
+
+    def mixed_blocks() -> Iterator[tuple[int, np.ndarray]]:
+        position = 0
+        for _, block in decoded_audio(edit, rate=rate, layout=layout):
+            for item in replacements:
+                block = _mix(block, position, item, rate, channels)
+            yield position, block
+            position += block.shape[1]
+
+    for packet in _encode(encoder, mixed_blocks(), layout):
+        packet.time_base = encoder.time_base
+        yield packet.dts * packet.time_base, packet, "audio"
