@@ -8,6 +8,7 @@ progress callback raising :class:`rewrite.errors.Canceled` stops the work at the
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -23,6 +24,7 @@ import numpy as np
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
 from rewrite.errors import SubjectError, UserError
+from rewrite.face.track import Person
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
@@ -32,22 +34,34 @@ from rewrite.timing import MouthPlan, plan
 
 @dataclass(frozen=True)
 class DubResult:
-    """What :func:`dub` made: the video, and the side files (``artifacts``, by name)."""
+    """What :func:`dub` made: the video, and the side files (``artifacts``, by name); in insert
+    mode ``insert`` is the report's ``insert`` part (windows, person, sound)."""
 
     video: Path
     artifacts: dict[str, Path] = field(default_factory=dict)
     selection: Selection | None = None
     plan: MouthPlan | None = None
+    insert: dict | None = None
+
+
+@dataclass(frozen=True)
+class LineRequest:
+    """One line for :func:`dub_lines`: its audio, transcript, and where it goes in the edit (seconds)."""
+
+    audio: str | Path
+    at: float
+    until: float | None = None
+    transcript: str | None = None
 
 
 def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
-                  append: bool = False, progress: ProgressFn | None = None) -> Subject:
+                  append: bool = False, person: Person = "auto", progress: ProgressFn | None = None) -> Subject:
     """Build (or with ``append`` extend) the subject directory ``out_dir`` from footage.
 
     See :func:`rewrite.subject.build`; ``transcripts`` holds one plain-text transcript or None
-    per video.
+    per video; ``person`` says whose face to follow (:data:`rewrite.face.track.Person`).
     """
-    return build(videos, out_dir, transcripts=transcripts, append=append, progress=progress)
+    return build(videos, out_dir, transcripts=transcripts, append=append, progress=progress, person=person)
 
 
 def output_fps(subject: Subject) -> float:
@@ -86,6 +100,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
 
 def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, transcript: str | None = None,
         alpha: float | None = None, background: str | Path | None = None, debug: Sequence[str] = (),
+        at: float | None = None, until: float | None = None, person: Person = "auto",
         progress: ProgressFn | None = None) -> DubResult:
     """Make the subject in ``subject_dir`` mouth ``audio``; writes ``out_path`` (mp4) and side files.
 
@@ -107,6 +122,12 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         Selection weight of D_p against D_s; None uses :data:`rewrite.select.DEFAULT_ALPHA`.
     background, debug
         Passed to the renderer (a background video to stitch into; debug outputs wanted).
+    at, until
+        Insert mode: the line replaces ``background`` (the edit) from ``at`` seconds for its
+        duration, or until ``until`` (padded with the closed mouth and silence, or cut); the
+        output is the whole edit (:func:`dub_lines` with one line).
+    person
+        Whose face to follow in ``background`` (:data:`rewrite.face.track.Person`).
 
     Raises
     ------
@@ -120,6 +141,15 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     """
     from rewrite.audio import segment
 
+    if at is not None or until is not None:
+        if at is None or background is None:
+            raise UserError("--until and --at need --at and --background EDIT: insert mode puts the line into "
+                            "an edit at a time")
+        if debug:
+            raise UserError("--debug-output is not available in insert mode (--at); dub the line without --at "
+                            "to look at its debug views")
+        return dub_lines(subject_dir, background, [LineRequest(audio, at, until, transcript)], out_path,
+                         alpha=alpha, person=person, progress=progress)
     subject = load_or_upgrade(subject_dir)  # a subject stored by an older release keeps working
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(audio, background))
@@ -140,8 +170,71 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         selection.write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
                              encoding="utf-8")
         artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
-                                progress=progress))
+                                person=person, progress=progress))
     return DubResult(out_path, artifacts, chosen, mouth_plan)
+
+
+def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineRequest], out_path: str | Path, *,
+              alpha: float | None = None, person: Person = "auto", progress: ProgressFn | None = None) -> DubResult:
+    """Insert mode: every line of ``lines`` put into ``edit`` at its time; one output, the edit's length.
+
+    Outside the lines' windows, video and sound are the edit's (:mod:`rewrite.composite.insert`).
+    Side files: ``<stem>.selection.json`` (the ``insert`` part: windows, lines placed, person
+    followed; and per line its :func:`selection_report`) and the alignment of each line,
+    ``<stem>.alignment.TextGrid`` for one line, ``<stem>.lineN.alignment.TextGrid`` for several.
+
+    Raises
+    ------
+    rewrite.errors.UserError
+        A line outside the edit, or two lines overlapping (checked before any alignment).
+    """
+    from rewrite.audio import segment
+    from rewrite.composite.insert import Line, line_seconds, place_lines, render_insert
+
+    if not lines:
+        raise UserError("no lines to insert; give at least one")
+    subject = load_or_upgrade(subject_dir)
+    out_path = Path(out_path)
+    check_output(out_path, what="the output video", inputs=(edit, *(line.audio for line in lines)))
+    fps = footage_fps(edit)
+    duration = frames_in(edit) / fps
+    place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps)  # fail early
+    stem = out_path.with_suffix("")
+    names = ["alignment.TextGrid"] if len(lines) == 1 else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)]
+    artifacts = {name: Path(f"{stem}.{name}") for name in names}
+    artifacts["selection.json"] = Path(f"{stem}.selection.json")
+    placed, reports, selections = [], [], []
+    for n, line in enumerate(lines):
+        def line_progress(stage: str, fraction: float, n: int = n) -> None:
+            report(progress, stage, (n + fraction) / len(lines))
+
+        segmentation = segment(line.audio, line.transcript, progress=line_progress if progress else None)
+        chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
+        placed.append(Line(plan(subject, chosen, segmentation, fps), line.audio, line.at, line.until))
+        reports.append((segmentation, selection_report(subject, chosen, segmentation)))
+        selections.append(chosen)
+    report(progress, "select", 1.0)
+    with contextlib.ExitStack() as outputs:
+        for name, (segmentation, _) in zip(names, reports):
+            segmentation.write(outputs.enter_context(atomic_output(artifacts[name])))
+        result = render_insert(subject, edit, placed, out_path, person=person, progress=progress)
+        insert = {"edit": str(edit), **result.as_dict()}
+        for window, line in zip(insert["windows"], lines):
+            window["audio"] = str(line.audio)
+        document = {"insert": insert, "lines": [r for _, r in reports]}
+        if len(lines) == 1:
+            document = {**reports[0][1], "insert": insert}
+        outputs.enter_context(atomic_output(artifacts["selection.json"])).write_text(
+            json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    return DubResult(out_path, artifacts, selections[0], placed[0].plan, insert)
+
+
+def frames_in(video: str | Path) -> int:
+    """Frames of a video at its own rate (what insert mode reads and writes)."""
+    from rewrite.media import VideoReader
+
+    with VideoReader(video) as reader:
+        return reader.frame_count
 
 
 # ---------------------------------------------------------------------------- process warm-up

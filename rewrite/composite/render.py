@@ -13,7 +13,7 @@ memory-mapped file, capped at :data:`PINGPONG_CACHE_BYTES`.
 from __future__ import annotations
 
 import tempfile
-from collections.abc import Callable, Collection, Iterator, Sequence
+from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -27,7 +27,7 @@ from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
 from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
 from rewrite.face import FaceTrack, track_video
-from rewrite.face.track import prefetch
+from rewrite.face.track import Person, prefetch
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
@@ -256,8 +256,12 @@ def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarra
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
                   *, match_light: bool = True, feathered: bool = True, keep_original: bool = True,
-                  progress: ProgressFn | None = None) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
+                  frames: Iterable[np.ndarray] | None = None, progress: ProgressFn | None = None
+                  ) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """Yield ``(original, result, composite)`` per output frame (the compositing loop without I/O).
+
+    ``frames`` are the background frames when the caller decodes them (insert mode streams the
+    whole edit and hands over a window's frames); by default they are read from the footage.
 
     ``match_light`` and ``feathered`` switch off illumination matching / the soft mask (the naive
     paste :mod:`bench.composite` compares against). ``original`` is a copy of the background frame,
@@ -267,7 +271,8 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
     path, fps = background.footage.path, background.footage.track.fps
-    for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
+    decoded = background_frames(path, fps, background.frames) if frames is None else frames
+    for n, frame in enumerate(prefetch(decoded)):
         original = frame.copy() if keep_original else None
         if prepared.usable[n]:
             mouth = planned_mouth(library, sources[n], weights[n])
@@ -294,7 +299,7 @@ def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
 
 def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarray, int], out_path: str | Path, *,
            background: str | Path | Footage | None = None, debug: Collection[str] = (),
-           progress: ProgressFn | None = None) -> dict[str, Path]:
+           person: Person = "auto", progress: ProgressFn | None = None) -> dict[str, Path]:
     """Stitch the planned mouths into background footage and write ``out_path`` (H.264 + AAC mp4).
 
     Parameters
@@ -311,6 +316,8 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
         Use this video as background (tracked here) instead of choosing from the subject's footage.
     debug : collection of str
         Any of :data:`rewrite.composite.debug.KINDS`, written beside ``out_path``.
+    person : Person
+        Whose face to follow in a ``background`` path (:data:`rewrite.face.track.Person`).
     progress : ProgressFn, optional
         Reports stage ``"render"``.
 
@@ -330,7 +337,7 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     if background is None:
         chosen = choose_background(subject_footage(subject, tracks), n_out, fps)
     else:
-        footage = background if isinstance(background, Footage) else track_background(Path(background), progress)
+        footage = background if isinstance(background, Footage) else track_background(Path(background), progress, person)
         chosen = user_background(footage, n_out, fps)
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
@@ -351,12 +358,12 @@ def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(plan.sources)[rows], np.asarray(plan.weights, np.float32)[rows]
 
 
-def track_background(path: Path, progress: ProgressFn | None = None) -> Footage:
-    """Track the user's background video (reported as part of stage ``"render"``)."""
+def track_background(path: Path, progress: ProgressFn | None = None, person: Person = "auto") -> Footage:
+    """Track the user's background video, following ``person`` (reported as part of stage ``"render"``)."""
     def tracking(stage: str, fraction: float) -> None:
         report(progress, "render", 0.5 * fraction)
 
-    return Footage(path, track_video(path, progress=tracking if progress else None))
+    return Footage(path, track_video(path, person=person, progress=tracking if progress else None))
 
 
 def subject_footage(subject: Subject, tracks: Sequence[FaceTrack]) -> list[Footage]:

@@ -13,6 +13,7 @@ Frames are never guessed: a frame without a usable face of the followed person g
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
 import queue
@@ -47,9 +48,20 @@ OCCLUDED_CONTRAST = 0.4
 CUT_THRESHOLD = 0.06
 """Mean absolute difference of consecutive frames' thumbnails that marks a shot cut."""
 
-Person = str | int
-"""Which face to follow: ``"auto"`` (largest and most central), ``"largest"``, ``"center"``, or
-the index of the face counted from the left of the frame at the start of a shot."""
+@dataclass(frozen=True)
+class PersonAt:
+    """The person whose face is nearest the pixel ``(x, y)``; ``t`` (seconds) is the frame the
+    point was read on, where the followed face must cover it (checked after tracking)."""
+
+    x: float
+    y: float
+    t: float = 0.0
+
+
+Person = str | int | PersonAt
+"""Which face to follow: ``"auto"`` (largest and most central), ``"largest"``, ``"center"``, the
+index of the face counted from the left of the frame at the start of a shot, or the face nearest
+a point (:class:`PersonAt`)."""
 
 
 class Status(IntEnum):
@@ -278,20 +290,59 @@ def choose_person(faces: list[Detection], person: Person, width: int, height: in
         return max(faces, key=centrality)
     if person == "auto":
         return max(faces, key=lambda f: math.sqrt(f.area) * centrality(f))
+    if isinstance(person, PersonAt):
+        return min(faces, key=lambda f: float(np.linalg.norm(f.centre - np.array([person.x, person.y]))))
     if isinstance(person, int) and not isinstance(person, bool):
         ordered = sorted(faces, key=lambda f: f.centre[0])
         return ordered[person] if 0 <= person < len(ordered) else None
     raise UserError(f"person must be 'auto', 'largest', 'center' or a face index from the left, got {person!r}")
 
 
+PERSON_CHOICES = "auto, largest, center, a face index counted from the left (0, 1, ...) or a point X,Y[@T]"
+
+
 def parse_person(value: str) -> Person:
-    """A ``person`` option from text (command line): a rule name or an integer index."""
+    """A ``person`` option from text (command line, API): a rule name, an integer index, or
+    ``X,Y`` / ``X,Y@T`` (pixels of the frame at T seconds, default 0)."""
     value = value.strip().lower()
     if value.lstrip("-").isdigit():
         return int(value)
     if value in ("auto", "largest", "center", "centre"):
         return "center" if value == "centre" else value
-    raise UserError(f"--person {value!r}: use auto, largest, center or a face index counted from the left (0, 1, ...)")
+    point, _, time = value.partition("@")
+    try:
+        x, y = (float(part) for part in point.split(","))
+        at = PersonAt(x, y, float(time) if time else 0.0)
+    except ValueError:
+        at = None
+    if at is not None and min(at.x, at.y, at.t) >= 0:
+        return at
+    raise UserError(f"--person {value!r}: use {PERSON_CHOICES}")
+
+
+def person_text(person: Person) -> str:
+    """``person`` as :func:`parse_person` reads it (for reports)."""
+    if isinstance(person, PersonAt):
+        return f"{person.x:g},{person.y:g}@{person.t:g}"
+    return str(person)
+
+
+def check_person_at(track: FaceTrack, person: Person, start: float, path: str | Path) -> None:
+    """Refuse a track whose face does not cover the :class:`PersonAt` point at its time.
+
+    Tracks starting at ``start`` seconds; a point read outside the tracked span is not checked.
+    """
+    if not isinstance(person, PersonAt):
+        return
+    frame = round((person.t - start) * track.fps)
+    if not 0 <= frame < len(track):
+        return
+    points = track.landmarks[frame]
+    lo, hi = points.min(axis=0), points.max(axis=0)
+    if not track.present[frame] or not (lo[0] <= person.x <= hi[0] and lo[1] <= person.y <= hi[1]):
+        raise NoFaceError(f"{path}: at {person.t:g} s the face followed for --person {person_text(person)} does not "
+                          "cover that point (or no usable face is there); give a point on the face (pixels of "
+                          "that frame), or another time")
 
 
 # -- the tracking pass -------------------------------------------------------------------------
@@ -582,7 +633,7 @@ def describe_ranges(ranges: list[tuple[int, int, Status]], limit: int = 6) -> st
 
 
 def track_video(path: str | Path, *, mouth_images: str | Path | None = None, person: Person = "auto",
-                progress: ProgressFn | None = None) -> FaceTrack:
+                start: float = 0.0, frames: int | None = None, progress: ProgressFn | None = None) -> FaceTrack:
     """The face track of a video file.
 
     Parameters
@@ -594,6 +645,9 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
         ``(N, MOUTH_SIZE[1], MOUTH_SIZE[0], 3)`` uint8 (zeros where no face); memory-mappable.
     person : Person
         Which face to follow when several are visible.
+    start, frames : float, int, optional
+        Track only ``frames`` frames from ``start`` seconds (a window of a long edit); frame 0 of
+        the track is the frame at ``start``.
     progress : ProgressFn, optional
         Called with ``("track", fraction)``.
 
@@ -613,8 +667,9 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
             folder = Path(mouth_images).resolve().parent
             folder.mkdir(parents=True, exist_ok=True)
             sink = scratch.enter_context(tempfile.NamedTemporaryFile(dir=folder, suffix=".mouths.tmp"))
-        with VideoReader(path) as reader:
-            raw = follow(prefetch(reader), reader.fps, person=person, frame_count=reader.frame_count,
+        with VideoReader(path, start=start) as reader:
+            count = reader.frame_count if frames is None else min(frames, reader.frame_count)
+            raw = follow(prefetch(itertools.islice(reader, count)), reader.fps, person=person, frame_count=count,
                          mouth_sink=sink, progress=progress)
             fps, width, height = reader.fps, reader.width, reader.height
         track = finish(raw, fps, width, height)
@@ -626,6 +681,7 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
                 what_to_do = "give footage where the speaker's face is visible and roughly frontal"
             raise NoFaceError(f"{path}: no usable face in any of its {len(track)} frames "
                               f"({describe_ranges(track.unusable_ranges())}); {what_to_do}")
+        check_person_at(track, person, start, path)
         if sink is not None:
             sink.flush()
             write_mouth_images(sink.name, raw, track, mouth_images)

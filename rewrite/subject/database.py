@@ -43,6 +43,7 @@ from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
 if TYPE_CHECKING:  # the face stage (mediapipe, cv2) loads only when a track is needed
     from rewrite.face import FaceTrack
+    from rewrite.face.track import Person
 
 FORMAT = "video-rewrite-subject"
 VERSION = 2
@@ -402,12 +403,12 @@ def _segment_video(source: Path, transcript: str | None, out: Path) -> Segmentat
     return segmentation
 
 
-def _track_video(source: Path, files: dict[str, Path]) -> FaceTrack:
-    """Stage ``track`` for one video (a process-pool job): face track and mouth images, saved,
-    and the footage copied."""
+def _track_video(source: Path, files: dict[str, Path], person: Person = "auto") -> FaceTrack:
+    """Stage ``track`` for one video (a process-pool job): face track and mouth images of the
+    ``person`` followed, saved, and the footage copied."""
     from rewrite.face import track_video
 
-    track = track_video(source, mouth_images=files["mouths"])
+    track = track_video(source, mouth_images=files["mouths"], person=person)
     track.save(files["track"])
     shutil.copyfile(source, files["footage"])
     return _stored_track(files["track"])
@@ -417,6 +418,7 @@ def _stored_track(path: Path) -> FaceTrack:
     """The face track as stored (landmarks to 0.01 px, lip vectors in float16): the index is
     made from it, so a build and a later re-index of the same files give the same subject."""
     from rewrite.face import FaceTrack
+    from rewrite.face.track import Person
 
     try:
         return FaceTrack.load(path)
@@ -478,7 +480,8 @@ def default_workers() -> int:
 
 
 def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
-          append: bool = False, progress: ProgressFn | None = None, workers: int | None = None) -> Subject:
+          append: bool = False, progress: ProgressFn | None = None, workers: int | None = None,
+          person: Person = "auto") -> Subject:
     """Build a subject directory from footage, or add footage to one (``append``).
 
     Stages reported to ``progress``: ``segment`` (phonemes of each video's audio, forced
@@ -501,6 +504,8 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
         ``forkserver`` method (safe in a threaded program such as the service), which imports the
         main module again: a script calling this with ``workers > 1`` needs the usual
         ``if __name__ == "__main__":`` guard.
+    person
+        Whose face to follow where several are visible (:data:`rewrite.face.track.Person`).
 
     Raises
     ------
@@ -522,12 +527,12 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     root = Path(out_dir)
     if append and (root / MANIFEST).is_file():
         with _exclusive(root):  # a re-index, an upgrade or another append of this subject waits its turn
-            return _build(videos, root, transcripts, append, progress, workers)
-    return _build(videos, root, transcripts, append, progress, workers)
+            return _build(videos, root, transcripts, append, progress, workers, person)
+    return _build(videos, root, transcripts, append, progress, workers, person)
 
 
 def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], append: bool,
-           progress: ProgressFn | None, workers: int | None) -> Subject:
+           progress: ProgressFn | None, workers: int | None, person: Person = "auto") -> Subject:
     """:func:`build` after its arguments are checked (an append: under the subject's lock)."""
     from rewrite.media import probe
     from rewrite.subject.report import write_report
@@ -570,7 +575,7 @@ def _build(videos: list[Path], root: Path, transcripts: Sequence[str | None], ap
         for item, segmentation in zip(pending, segmentations):
             item.segmentation = segmentation
         pending = [p for p in pending if p.segmentation is not None]
-        tracks = _run_stage("track", _track_video, pending, [(p.source, p.files(root)) for p in pending],
+        tracks = _run_stage("track", _track_video, pending, [(p.source, p.files(root), person) for p in pending],
                             workers, progress, warnings, failures)
         for item, track in zip(pending, tracks):
             item.track = track

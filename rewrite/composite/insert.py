@@ -1,0 +1,205 @@
+"""Insert mode: new lines put into a long edit at given times, everything else left as it was.
+
+An ADR editor replaces one line of a finished edit: the output is the edit (same length, size
+and frame rate), with the mouth changed only inside each line's window and the line's sound in
+place of the dialogue there. Outside the windows the frames are the edit's, decoded and
+re-encoded at :data:`INSERT_CRF` (near-lossless), and the sound is the edit's own AAC packets
+(:mod:`rewrite.media.splice`). At each window edge the composite fades in and out over
+:data:`BLEND_SECONDS`, inside the window.
+
+Only the windows are tracked, and the edit streams through once (decode, composite inside the
+windows, encode), so memory and tracking time do not grow with the edit's length.
+"""
+
+from __future__ import annotations
+
+import itertools
+import tempfile
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+import cv2
+import numpy as np
+
+from rewrite.composite.render import (Background, Footage, _fit_plan, render_frames, subject_library)
+from rewrite.errors import NoFaceError, UserError
+from rewrite.face import track_video
+from rewrite.face.track import Person, person_text
+from rewrite.media import VideoReader, VideoWriter
+from rewrite.media.audio import decoded_audio
+from rewrite.media.splice import Replacement, splice_soundtrack
+from rewrite.outputs import atomic_output
+from rewrite.progress import ProgressFn, report
+
+if TYPE_CHECKING:
+    from rewrite.subject import Subject
+    from rewrite.timing import MouthPlan
+
+INSERT_CRF = 12
+"""x264 quality of the re-encoded edit: frames outside the windows stay within ~45 dB of the input."""
+
+BLEND_SECONDS = 0.12
+"""Length of the fade between the edit's mouth and the new one at each window edge (inside it)."""
+
+AudioSource = str | Path | tuple[np.ndarray, int]
+
+
+@dataclass(frozen=True)
+class Line:
+    """One new line for the edit: its mouth plan, its sound, and where it goes (seconds)."""
+
+    plan: MouthPlan
+    audio: AudioSource
+    at: float
+    until: float | None = None
+
+
+@dataclass(frozen=True)
+class Window:
+    """Where a line goes: seconds ``[start, stop)`` of the edit, frames ``[first, first + count)``."""
+
+    start: float
+    stop: float
+    first: int
+    count: int
+    line_seconds: float
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {"start": round(self.start, 4), "stop": round(self.stop, 4), "first_frame": self.first,
+                "frames": self.count, "line_seconds": round(self.line_seconds, 4),
+                "fit": "padded" if self.stop - self.start > self.line_seconds + 1e-6
+                else "trimmed" if self.stop - self.start < self.line_seconds - 1e-6 else "exact"}
+
+
+def place_lines(lines: Sequence[tuple[float, float | None, float]], edit_seconds: float, fps: float) -> list[Window]:
+    """The windows of ``(at, until, line seconds)`` lines in an edit of ``edit_seconds`` at ``fps``.
+
+    Raises
+    ------
+    UserError
+        A window before 0, past the edit's end, empty, or overlapping another (lines are named by
+        their position in the request, from 1).
+    """
+    windows = []
+    for number, (at, until, seconds) in enumerate(lines, 1):
+        stop = at + seconds if until is None else until
+        name = f"line {number}" if len(lines) > 1 else "the line"
+        if at < 0 or at >= edit_seconds:
+            raise UserError(f"{name}: --at {at:g} s is outside the edit (0 to {edit_seconds:.3f} s); give a time inside it")
+        if stop <= at:
+            raise UserError(f"{name}: --until {stop:g} s is not after --at {at:g} s; give a later --until")
+        if stop > edit_seconds + 0.5 / fps:
+            raise UserError(f"{name}: it would end at {stop:.3f} s, after the edit's end ({edit_seconds:.3f} s); "
+                            "give an earlier --at, or --until to trim it")
+        stop = min(stop, edit_seconds)
+        first, end = round(at * fps), round(stop * fps)
+        windows.append((number, Window(at, stop, first, max(1, end - first), seconds)))
+    ordered = sorted(windows, key=lambda item: item[1].start)
+    for (a, before), (b, after) in itertools.pairwise(ordered):
+        if after.start < before.stop:
+            raise UserError(f"line {b} ({after.start:g}-{after.stop:g} s) overlaps line {a} "
+                            f"({before.start:g}-{before.stop:g} s); move one, or shorten it with until")
+    return [window for _, window in windows]
+
+
+def line_samples(audio: AudioSource) -> tuple[np.ndarray, int]:
+    """A line's sound as float32 ``(n, channels)`` and its rate (lines are seconds long)."""
+    if isinstance(audio, tuple):
+        samples, rate = audio
+        samples = np.asarray(samples)
+        if np.issubdtype(samples.dtype, np.integer):
+            samples = samples / float(np.iinfo(samples.dtype).max)
+        return np.asarray(samples, np.float32), int(rate)
+    blocks = list(decoded_audio(audio))
+    return np.concatenate([block for _, block in blocks], axis=1).T, blocks[0][0]
+
+
+def line_seconds(audio: AudioSource) -> float:
+    samples, rate = line_samples(audio)
+    return len(samples) / rate
+
+
+@dataclass(frozen=True)
+class InsertResult:
+    """What :func:`render_insert` did: the windows (in the lines' order), the person followed,
+    whether the edit's sound was copied (False: re-encoded), and the frames composited."""
+
+    windows: list[Window]
+    person: str
+    sound_copied: bool
+    frames_changed: int
+
+    def as_dict(self) -> dict:
+        return {"person": self.person, "sound": "copied" if self.sound_copied else "re-encoded",
+                "frames_changed": self.frames_changed, "windows": [w.as_dict() for w in self.windows]}
+
+
+def fade(count: int, fps: float) -> np.ndarray:
+    """``float32[count]``: the composite's weight over a window (rises and falls over :data:`BLEND_SECONDS`)."""
+    steps = max(1, round(BLEND_SECONDS * fps))
+    n = np.arange(count)
+    return np.clip(np.minimum((n + 1) / (steps + 1), (count - n) / (steps + 1)), 0, 1).astype(np.float32)
+
+
+def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out_path: str | Path, *,
+                  person: Person = "auto", progress: ProgressFn | None = None) -> InsertResult:
+    """Write ``out_path``: ``edit`` with every line of ``lines`` in place (see the module docstring).
+
+    Raises
+    ------
+    UserError
+        Lines outside the edit or overlapping (:func:`place_lines`).
+    NoFaceError
+        No usable face of ``person`` inside a window.
+    """
+    edit = Path(edit)
+    with VideoReader(edit) as probe_reader:
+        rate, fps = probe_reader.rate, probe_reader.fps
+        n_frames, width, height = probe_reader.frame_count, probe_reader.width, probe_reader.height
+    sounds = [line_samples(line.audio) for line in lines]
+    windows = place_lines([(line.at, line.until, len(s) / r) for line, (s, r) in zip(lines, sounds)],
+                          n_frames / fps, fps)
+    report(progress, "render", 0.0)
+    tracks, plans = [], []
+    for number, (line, window) in enumerate(zip(lines, windows), 1):
+        try:
+            tracks.append(track_video(edit, person=person, start=window.first / rate, frames=window.count))
+        except NoFaceError as error:
+            raise NoFaceError(f"line {number} at {window.start:g}-{window.stop:g} s: {error}") from None
+        plans.append(_fit_plan(line.plan, window.count))
+        report(progress, "render", 0.2 * number / len(lines))
+    library = subject_library(subject, [subject.track(v) for v in range(len(subject.videos))],
+                              np.concatenate([sources for sources, _ in plans]))
+    changed = 0
+    order = sorted(range(len(windows)), key=lambda i: windows[i].first)
+    with (atomic_output(out_path) as partial, tempfile.TemporaryDirectory(prefix="rewrite-insert-") as tmp,
+          VideoReader(edit) as reader):
+        picture = Path(tmp) / "video.mp4"
+        with VideoWriter(picture, rate, width, height, crf=INSERT_CRF) as writer:
+            frames = iter(reader)
+            for i in order:
+                window, (sources, weights) = windows[i], plans[i]
+                _copy_frames(frames, writer, window.first - writer.frames_written)
+                background = Background(Footage(edit, tracks[i]), np.arange(window.count))
+                weight = fade(window.count, fps)
+                shown = render_frames(background, library, sources, weights,
+                                      frames=itertools.islice(frames, window.count))
+                for n, (original, result, composite) in enumerate(shown):
+                    changed += composite.roi is not None
+                    if weight[n] < 1:
+                        result = cv2.addWeighted(result, float(weight[n]), original, 1.0 - float(weight[n]), 0.0)
+                    writer.write(result)
+                report(progress, "render", 0.2 + 0.75 * writer.frames_written / n_frames)
+            _copy_frames(frames, writer, n_frames - writer.frames_written)
+        replacements = [Replacement(w.start, w.stop, s, r) for w, (s, r) in zip(windows, sounds)]
+        spliced = splice_soundtrack(edit, picture, partial, replacements)
+    report(progress, "render", 1.0)
+    return InsertResult(windows, person_text(person), spliced.copied, changed)
+
+
+def _copy_frames(frames, writer: VideoWriter, count: int) -> None:
+    """Re-encode the next ``count`` frames of the edit unchanged."""
+    for frame in itertools.islice(frames, max(0, count)):
+        writer.write(frame)
