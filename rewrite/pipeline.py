@@ -317,9 +317,11 @@ def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *
     progress
         Stages ``segment``, ``track``, ``index`` (only when building), then those of :func:`dub`.
     **dub_options
-        ``alpha``, ``background``, ``debug``: see :func:`dub`.
+        ``alpha``, ``background``, ``debug``, ``at``, ``until``, ``person``: see :func:`dub`; the
+        ``person`` is also the one the subject is built of.
     """
-    subject_dir = cached_subject(videos, video_transcripts, cache_dir=cache_dir, progress=progress)
+    person = dub_options.get("person", "auto")
+    subject_dir = cached_subject(videos, video_transcripts, cache_dir=cache_dir, progress=progress, person=person)
     return dub(subject_dir, audio, out_path, transcript=audio_transcript, progress=progress, **dub_options)
 
 
@@ -331,11 +333,13 @@ def default_cache_dir() -> Path:
     return base / "video-rewrite" / "subjects"
 
 
-def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None) -> str:
+def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None,
+                      person: Person = "auto") -> str:
     """Hex digest naming the subject that ``videos`` with ``transcripts`` build with this code and models.
 
     Covers each video's bytes and transcript in order, the package version, the subject format
-    version, every shipped model file and the source of the stages that build a subject.
+    version, every shipped model file and the source of the stages that build a subject, and
+    the person followed (other than ``auto``).
     """
     from rewrite import __version__
     from rewrite.media._container import check_file
@@ -344,7 +348,11 @@ def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | 
 
     if transcripts is not None and len(transcripts) != len(videos):
         raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video (or none)")
+    from rewrite.face.track import person_text
+
     digest = hashlib.sha256(f"{__version__}\0{FORMAT}\0{VERSION}\0".encode())
+    if person != "auto":
+        digest.update(f"person\0{person_text(person)}\0".encode())
     for i, video in enumerate(videos):
         _hash_file(digest, check_file(video))
         text = transcripts[i] if transcripts is not None else None
@@ -364,7 +372,8 @@ def _hash_file(digest, path: Path) -> None:
 
 
 def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None = None, *,
-                   cache_dir: str | Path | None = None, progress: ProgressFn | None = None) -> Path:
+                   cache_dir: str | Path | None = None, progress: ProgressFn | None = None,
+                   person: Person = "auto") -> Path:
     """The cached subject directory of ``videos``, built first if it is not in the cache yet.
 
     Built in a private temporary directory beside the cache entry and renamed into place, so a
@@ -372,7 +381,7 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     (the second to finish keeps the first's result).
     """
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    target = root / subject_cache_key(videos, transcripts)
+    target = root / subject_cache_key(videos, transcripts, person)
     try:
         Subject.load(target)
         return target
@@ -382,7 +391,7 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     root.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=root))
     try:
-        build_subject(videos, partial / "subject", transcripts=transcripts, progress=progress)
+        build_subject(videos, partial / "subject", transcripts=transcripts, person=person, progress=progress)
         try:
             os.rename(partial / "subject", target)
         except OSError:

@@ -1,4 +1,5 @@
-"""``rewrite dub SUBJECT_DIR AUDIO [--transcript FILE] -o OUT.mp4 [--report REPORT.json] [--alpha A]``."""
+"""``rewrite dub SUBJECT_DIR AUDIO [--transcript FILE] -o OUT.mp4 [--report REPORT.json] [--alpha A]
+[--background EDIT [--at S [--until S]] [--person WHO]]``."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import sys
 from pathlib import Path
 
 from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, number_in, progress_bar, read_text
+from rewrite.errors import UserError
 from rewrite.outputs import atomic_output, check_output
 
 VIDEO_SUFFIXES = (".mp4", ".m4v", ".mov")
@@ -16,6 +18,12 @@ DEBUG_KINDS = ("side_by_side", "mask_overlay", "contact_sheet")  # rewrite.compo
 
 alpha = number_in(0, 1, "alpha")
 """argparse type of ``--alpha``: the selection weight of D_p against D_s, in [0, 1]."""
+
+seconds = number_in(0, 24 * 3600, "a time in seconds")
+"""argparse type of ``--at`` and ``--until``: seconds on the edit's timeline."""
+
+PERSON_HELP = ("whose face to follow when several are visible: auto (largest, most central), largest, center, "
+               "an index counted from the left (0, 1, ...), or X,Y[@T]: the face at that pixel of the frame at T s")
 
 
 def add_render_options(parser: argparse.ArgumentParser) -> None:
@@ -29,6 +37,26 @@ def add_render_options(parser: argparse.ArgumentParser) -> None:
                         help="stitch the mouth into this video instead of a stretch chosen from the footage")
     parser.add_argument("--debug-output", action="append", default=[], choices=DEBUG_KINDS, metavar="KIND",
                         help=f"also write a debug view beside the output: {', '.join(DEBUG_KINDS)} (repeatable)")
+    parser.add_argument("--at", type=seconds, metavar="SECONDS",
+                        help="insert mode: the line replaces the dialogue of --background EDIT from this time; the "
+                             "output is the whole edit, changed only there")
+    parser.add_argument("--until", type=seconds, metavar="SECONDS",
+                        help="with --at: replace up to this time instead of the line's length (a longer stretch is "
+                             "padded with the closed mouth and silence, a shorter one cuts the line)")
+    parser.add_argument("--person", default="auto", metavar="WHO", help=PERSON_HELP)
+
+
+def insert_options(args: argparse.Namespace) -> dict:
+    """``at``, ``until`` and ``person`` for :func:`rewrite.pipeline.dub`, checked."""
+    from rewrite.face.track import parse_person
+
+    if (args.at is not None or args.until is not None) and args.background is None:
+        raise UserError("--at/--until put the line into an edit: give the edit as --background EDIT.mp4")
+    if args.until is not None and args.at is None:
+        raise UserError("--until needs --at (where the line starts)")
+    if args.until is not None and args.until <= args.at:
+        raise UserError(f"--until {args.until:g} is not after --at {args.at:g}; give a later --until")
+    return {"at": args.at, "until": args.until, "person": parse_person(args.person)}
 
 
 def check_render_outputs(args: argparse.Namespace, inputs: list[Path | None]) -> None:
@@ -67,12 +95,22 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
     transcript = read_text(transcript_path) if transcript_path is not None else None
     with progress_bar(ctx) as progress:
         result = dub(args.subject, audio, args.output, transcript=transcript, alpha=args.alpha,
-                     background=args.background, debug=tuple(args.debug_output), progress=progress)
+                     background=args.background, debug=tuple(args.debug_output), progress=progress,
+                     **insert_options(args))
     if args.report is not None:
         with atomic_output(args.report) as partial:
             shutil.copyfile(result.artifacts["selection.json"], partial)
     if not ctx.quiet and result.selection is not None:
         fallbacks = int(result.selection.fallback.sum())
         print(f"{len(result.selection)} triphones, {fallbacks} approximated by other clips", file=sys.stderr)
+        if result.insert is not None:
+            print(insert_summary(result.insert), file=sys.stderr)
     print(result.video)
     return 0
+
+
+def insert_summary(insert: dict) -> str:
+    """One line per placed line of the report's ``insert`` part, and the person followed."""
+    rows = [f"line {n} at {w['start']:g}-{w['stop']:g} s ({w['frames']} frames, {w['fit']})"
+            for n, w in enumerate(insert["windows"], 1)]
+    return "; ".join(rows) + f"; person {insert['person']}; sound outside {insert['sound']}"

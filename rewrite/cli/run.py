@@ -15,7 +15,7 @@ import tempfile
 from pathlib import Path
 
 from rewrite.cli.common import CliContext, existing_file, progress_bar, read_text
-from rewrite.cli.dub import add_render_options, check_render_outputs
+from rewrite.cli.dub import add_render_options, check_render_outputs, insert_options, insert_summary
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
 
@@ -102,10 +102,12 @@ def _dub_footage(args: argparse.Namespace, ctx: CliContext, cache_dir: Path, vid
     with progress_bar(ctx) as progress:
         result = run(videos, audio, args.output, video_transcripts=transcripts, audio_transcript=audio_text,
                      cache_dir=cache_dir, progress=progress, alpha=args.alpha, background=args.background,
-                     debug=tuple(args.debug_output))
+                     debug=tuple(args.debug_output), **insert_options(args))
     if not ctx.quiet:
         for name, path in result.artifacts.items():
             print(f"  {name}: {path}", file=sys.stderr)
+        if result.insert is not None:
+            print(insert_summary(result.insert), file=sys.stderr)
         print(f"rewrite run: wrote {result.video}", file=sys.stderr)
     print(result.video)
     return 0

@@ -1,4 +1,4 @@
-"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append]``,
+"""``rewrite subject build VIDEO [VIDEO ...] [--transcripts DIR] -o SUBJECT_DIR [--append] [--person WHO]``,
 ``rewrite subject reindex SUBJECT_DIR [--resegment]`` and ``rewrite subject report SUBJECT_DIR``."""
 
 from __future__ import annotations
@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from rewrite.cli.common import CliContext, existing_file, progress_bar, read_text
+from rewrite.cli.dub import PERSON_HELP
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
 
@@ -29,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                             "free phone recognition where not)")
     build.add_argument("-o", "--output", type=Path, required=True, metavar="SUBJECT_DIR", help="the subject directory to write")
     build.add_argument("--append", action="store_true", help="add the footage to the existing subject in SUBJECT_DIR")
+    build.add_argument("--person", default="auto", metavar="WHO", help=PERSON_HELP)
     build.set_defaults(func=_build)
     again = actions.add_parser(
         "reindex", help="rebuild a subject's clip table from the files it keeps (no tracking)",
@@ -55,6 +57,7 @@ def read_transcripts(directory: Path | None, videos: list[Path]) -> list[str | N
 
 
 def _build(args: argparse.Namespace, ctx: CliContext) -> int:
+    from rewrite.face.track import parse_person
     from rewrite.pipeline import build_subject
     from rewrite.subject.report import summary
 
@@ -62,7 +65,8 @@ def _build(args: argparse.Namespace, ctx: CliContext) -> int:
     writable_dir(args.output, what="subject directory")
     transcripts = read_transcripts(args.transcripts, videos)
     with progress_bar(ctx) as progress:
-        subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append, progress=progress)
+        subject = build_subject(videos, args.output, transcripts=transcripts, append=args.append,
+                                person=parse_person(args.person), progress=progress)
     if not ctx.quiet:
         print(summary(subject), file=sys.stderr)
     for warning in subject.warnings:

@@ -8,6 +8,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, progress_bar
+from rewrite.cli.dub import PERSON_HELP
 from rewrite.errors import UserError
 from rewrite.outputs import atomic_output, check_output
 
@@ -26,9 +27,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="also write a video of the landmarks, normalised mouth and lip curves")
     parser.add_argument("--mouths", type=Path, metavar="MOUTHS.npy",
                         help="also write the pose-normalised mouth images (N, H, W, 3) uint8")
-    parser.add_argument("--person", default="auto",
-                        help="whose face to follow when several are visible: auto (largest, most central), "
-                             "largest, center, or an index counted from the left (0, 1, ...)")
+    parser.add_argument("--person", default="auto", metavar="WHO", help=PERSON_HELP)
     parser.set_defaults(func=run)
 
 
