@@ -28,7 +28,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
-from app import files, schemas, validate
+from app import files, insert, schemas, validate
 from app.auth import KeyRing, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import HttpMetrics, JobCollector
@@ -121,13 +121,19 @@ _FILE = {"type": "string", "format": "binary"}
 _FILES = {"type": "array", "items": _FILE}
 _TEXT = {"type": "string"}
 _DUB_FILES = {"audio", "background"}
-_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url"}
+_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url", "at", "until", "person"}
 _DUB_OPTIONS = {
     "alpha": {"type": "number", "minimum": 0, "maximum": 1,
               "description": "weight of phoneme context against lip-shape continuity in clip selection"},
     "debug": {"type": "string", "description": "comma-separated debug outputs to add to the artifacts"},
     "background": dict(_FILE, description="background video to paste the mouth into (default: the footage)"),
     "webhook_url": {"type": "string", "description": "POSTed (signed) when each job ends"},
+    "at": {"type": "number", "description": "insert mode: the line replaces the background edit's dialogue from this "
+                                            "time (s); the result is the whole edit. In a batch, one per audio: all "
+                                            "lines go into one edit, one job"},
+    "until": {"type": "number", "description": "with at: replace up to this time (s) instead of the line's length"},
+    "person": {"type": "string", "description": "whose face to follow: auto, largest, center, a face index from the "
+                                                "left, or a point x,y@t (pixels of the frame at t s)"},
 }
 
 
@@ -331,7 +337,38 @@ def _dub_options(service: Service, form: Form) -> dict[str, Any]:
     debug = form.values("debug")
     if any(value.strip() for value in debug):
         options["debug"] = validate.parse_debug(debug, service.debug_outputs)
+    person = insert.person_option(form)
+    if person is not None:
+        options["person"] = person
     return options
+
+
+def _insert_options(form: Form, options: dict[str, Any], audios: list[UploadedFile], service: Service,
+                    background: tuple[UploadedFile, Any, dict[str, Any]] | None) -> list[dict[str, Any]] | None:
+    """The lines' ``at``/``until`` of a dub form, checked against the edit (422), or None (no insert)."""
+    times = insert.insert_times(form, len(audios), background is not None)
+    if times is None:
+        return None
+    seconds = [validate.check_media(audio, validate.AUDIO, service.limits)[0].duration for audio in audios]
+    insert.check_windows(times, seconds, background[1])
+    if options.get("debug"):
+        raise ApiError(422, "bad_option", "debug outputs are not available in insert mode (at)")
+    return times
+
+
+def _lines_inputs(service: Service, job_id: str, audios: list[UploadedFile], transcripts: list[str | None],
+                  background: tuple[UploadedFile, Any, dict[str, Any]], creation: Creation) -> dict[str, Any]:
+    """Inputs of a job putting several lines into one edit: ``line-N.*``, ``transcript-N.txt``, the background."""
+    folder = files.input_dir(service.settings.data_dir, job_id)
+    lines = []
+    for n, (audio, transcript) in enumerate(zip(audios, transcripts)):
+        info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+        creation.moves.append((audio.path, folder / validate.stored_name(f"line-{n}", info)))
+        creation.texts.append((folder / f"transcript-{n}.txt", transcript))
+        lines.append({"audio": described, "transcript": transcript is not None})
+    upload, info, described = background
+    creation.moves.append((upload.path, folder / validate.stored_name("background", info)))
+    return {"lines": lines, "background": described}
 
 
 def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[str, Any]] | None:
@@ -515,11 +552,15 @@ def _router() -> APIRouter:
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=True)
+            background = _background(service, form)
+            times = _insert_options(form, options, audios, service, background)
+            if times is not None:
+                options.update(times[0])
             job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
                            webhook_url=webhook_url, runnable=ready)
             creation = Creation(service.settings.data_dir, job["id"], [job])
             job["inputs"] = _dub_inputs(service, form, job["id"], audios[0], form.value("transcript"),
-                                        _background(service, form), creation)
+                                        background, creation)
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,
@@ -527,7 +568,7 @@ def _router() -> APIRouter:
                              render=lambda ident: _job_json(service, owner, ident))
 
     @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
-                 summary="dub many audio files with one subject (one job each)",
+                 summary="dub many audio files with one subject (one job each; with at, one job placing them all in the edit)",
                  openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILES,
                                            "transcript": {"type": "array", "items": _TEXT}, **_DUB_OPTIONS},
                                           ["subject_id", "audio"]))
@@ -541,6 +582,13 @@ def _router() -> APIRouter:
             batch_id = new_id("bat")
             creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],
                                                          created_at=now))
+            times = _insert_options(form, options, audios, service, background)
+            if times is not None:  # every line into the one edit: one job, one output
+                job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options={**options, "lines": times},
+                               batch_id=batch_id, webhook_url=webhook_url, runnable=ready)
+                creation.jobs.append(job)
+                job["inputs"] = _lines_inputs(service, job["id"], audios, transcripts, background, creation)
+                return creation
             for audio, transcript in zip(audios, transcripts):
                 job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options=options, batch_id=batch_id,
                                webhook_url=webhook_url, runnable=ready)

@@ -207,6 +207,7 @@ class Worker:
     def _build_subject(self, run: Run, work: Path) -> tuple[dict[str, str], str, Any]:
         """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report)."""
         from rewrite import pipeline
+        from rewrite.face.track import parse_person
 
         folder = files.input_dir(self.settings.data_dir, run.job_id)
         count = len(run.row["inputs"]["videos"])
@@ -231,12 +232,21 @@ class Worker:
                               "create the subject again")
         folder = files.input_dir(self.settings.data_dir, run.job_id)
         options = run.row["options"] or {}
-        background = folder.glob("background.*")
+        background = next(folder.glob("background.*"), None)
         out_path = work / "result.mp4"
-        result = pipeline.dub(self.settings.data_dir / subject["path"], _one(folder, "audio"), out_path,
-                              transcript=_text(folder / "transcript.txt"), alpha=options.get("alpha"),
-                              background=next(background, None), debug=tuple(options.get("debug", ())),
-                              progress=run.progress)
+        person = parse_person(options.get("person", "auto"))
+        subject_dir = self.settings.data_dir / subject["path"]
+        if "lines" in options:  # a batch of lines into one edit
+            lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"], _text(folder / f"transcript-{n}.txt"))
+                     for n, t in enumerate(options["lines"])]
+            result = pipeline.dub_lines(subject_dir, background, lines, out_path, alpha=options.get("alpha"),
+                                        person=person, progress=run.progress)
+        else:
+            result = pipeline.dub(subject_dir, _one(folder, "audio"), out_path,
+                                  transcript=_text(folder / "transcript.txt"), alpha=options.get("alpha"),
+                                  background=background, debug=tuple(options.get("debug", ())),
+                                  at=options.get("at"), until=options.get("until"), person=person,
+                                  progress=run.progress)
         if Path(result.video) != out_path:
             os.replace(result.video, out_path)
         artifacts = {}
@@ -257,6 +267,7 @@ class Worker:
         data = str(self.settings.data_dir)
         inputs = run.row["inputs"] or {}
         named = {f"video-{i}": video["filename"] for i, video in enumerate(inputs.get("videos", []))}
+        named.update({f"line-{i}": line["audio"]["filename"] for i, line in enumerate(inputs.get("lines", []))})
         for key in ("audio", "background"):
             if isinstance(inputs.get(key), dict):
                 named[key] = inputs[key]["filename"]

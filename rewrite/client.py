@@ -330,7 +330,8 @@ def _transcript_texts(transcripts: Sequence[Transcript], files: Sequence[PathLik
 
 
 def _option_fields(options: Mapping[str, Any]) -> tuple[dict[str, Any], list[tuple[str, PathLike]]]:
-    """Dub options as form fields; ``background`` is a file, ``debug`` a list of names."""
+    """Dub options as form fields; ``background`` is a file, ``debug`` a list of names, ``at`` and
+    ``until`` a number or (batches) a list, one per audio (None in ``until``: the line's length)."""
     fields: dict[str, Any] = {}
     upload: list[tuple[str, PathLike]] = []
     for name, value in options.items():
@@ -340,6 +341,8 @@ def _option_fields(options: Mapping[str, Any]) -> tuple[dict[str, Any], list[tup
             upload.append(("background", value))
         elif name == "debug":
             fields["debug"] = ",".join([value] if isinstance(value, str) else list(value))
+        elif name in ("at", "until") and isinstance(value, (list, tuple)):
+            fields[name] = ["" if v is None else str(v) for v in value]
         else:
             fields[name] = str(value)
     return fields, upload
@@ -430,7 +433,9 @@ class Jobs(_Resource):
     def create(self, subject_id: str, audio: PathLike, transcript: Transcript = None, *,
                idempotency_key: str | None = None, **options: Any) -> Job:
         """Dub ``audio`` with a subject. Options: ``alpha`` (0..1), ``background`` (a video
-        path), ``debug`` (names of debug outputs), ``webhook_url``."""
+        path), ``debug`` (names of debug outputs), ``webhook_url``; ``at`` and ``until`` (seconds:
+        insert mode, the line put into the ``background`` edit), ``person`` (whose face: auto,
+        largest, center, a face index, or ``"x,y@t"``)."""
         fields, upload = _option_fields(options)
         data = {"subject_id": subject_id, "transcript": _transcript_text(transcript), **fields}
         response = self._client.request("POST", "/v1/jobs", data=data, upload=[("audio", audio), *upload],
@@ -483,7 +488,8 @@ class Batches(_Resource):
     def create(self, subject_id: str, audios: Sequence[PathLike], transcripts: Sequence[Transcript] | None = None,
                *, idempotency_key: str | None = None, **options: Any) -> Batch:
         """Dub many audio files with one subject, one job each, sharing the options of
-        :meth:`Jobs.create`."""
+        :meth:`Jobs.create`. With ``at`` (a list, one time per audio; ``until`` likewise), every
+        line goes into the ``background`` edit: one job, one output with all of them in place."""
         fields, upload = _option_fields(options)
         data: dict[str, Any] = {"subject_id": subject_id, **fields}
         if transcripts is not None:

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from rewrite.cli.common import OVERWRITE_NOTE, CliContext, existing_file, read_text
-from rewrite.cli.dub import DEBUG_KINDS, VIDEO_SUFFIXES, alpha
+from rewrite.cli.dub import DEBUG_KINDS, PERSON_HELP, VIDEO_SUFFIXES, alpha, seconds
 from rewrite.errors import UserError
 from rewrite.outputs import check_output, writable_dir
 
@@ -53,6 +53,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     dub.add_argument("audio", type=existing_file)
     dub.add_argument("--transcript", type=existing_file, metavar="FILE", help="what is said in the audio")
     _dub_options(dub)
+    dub.add_argument("--at", type=seconds, metavar="SECONDS",
+                     help="insert mode: put the line into the --background edit from this time (the result is the edit)")
+    dub.add_argument("--until", type=seconds, metavar="SECONDS", help="with --at: replace up to this time")
     dub.add_argument("-o", "--output", type=Path, metavar="OUT.mp4",
                      help=f"download the result here ({OVERWRITE_NOTE})")
     dub.set_defaults(func=_asking_for_a_key(_dub))
@@ -63,6 +66,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     batch.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
                        help="transcript of each audio file, in order (once per file, or not at all)")
     _dub_options(batch)
+    batch.add_argument("--at", type=seconds, action="append", metavar="SECONDS",
+                       help="one per audio, in order: every line goes into the --background edit at its time; one "
+                            "job, one output (<edit stem>.mp4 in --output-dir)")
+    batch.add_argument("--until", type=seconds, action="append", metavar="SECONDS",
+                       help="with --at: one per audio, where each line's stretch ends")
     batch.add_argument("-o", "--output-dir", type=Path, metavar="DIR",
                        help=f"download the results here, named after the audio files ({OVERWRITE_NOTE})")
     batch.set_defaults(func=_asking_for_a_key(_batch))
@@ -102,6 +110,7 @@ def _dub_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
     parser.add_argument("--debug-output", action="append", choices=DEBUG_KINDS, metavar="KIND",
                         help=f"also make a debug view (an artifact of the job): {', '.join(DEBUG_KINDS)} (repeatable)")
+    parser.add_argument("--person", metavar="WHO", help=PERSON_HELP)
     parser.add_argument("--webhook-url", help="POSTed (signed) when each job ends")
     parser.add_argument("--no-wait", action="store_true", help="return at once instead of waiting")
 
@@ -135,7 +144,7 @@ def _print(record: dict[str, Any]) -> None:
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     """The dub options given on the command line, as :meth:`rewrite.client.Jobs.create` takes them."""
     return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
-            "webhook_url": args.webhook_url}
+            "webhook_url": args.webhook_url, "person": args.person, "at": args.at, "until": args.until}
 
 
 def _transcripts(paths: list[Path] | None, files: list[Path], what: str) -> list[str] | None:
@@ -220,9 +229,10 @@ def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
             batch = client.batches.wait(batch.id, progress=not ctx.quiet)
             if args.output_dir is not None:
                 args.output_dir.mkdir(parents=True, exist_ok=True)
-                for audio, job in zip(args.audios, batch.jobs):
+                stems = [args.background.stem] if args.at else [audio.stem for audio in args.audios]
+                for stem, job in zip(stems, batch.jobs):
                     if job.state == "succeeded":
-                        client.jobs.download(job.id, args.output_dir / f"{audio.stem}.mp4")
+                        client.jobs.download(job.id, args.output_dir / f"{stem}.mp4")
         _print(batch.raw)
         failed = [job for job in batch.jobs if job.state != "succeeded"]
     if not args.no_wait and failed:
