@@ -71,7 +71,8 @@ def check_windows(times: list[dict[str, float | None]], line_seconds: list[float
 
     fps = float(edit_info.video.fps)
     try:
-        place_lines([(t["at"], t["until"], s) for t, s in zip(times, line_seconds)], float(edit_info.duration), fps)
+        place_lines([(t["at"], t["until"], s) for t, s in zip(times, line_seconds)], float(edit_info.duration), fps,
+                    float(edit_info.video.start_time))
     except UserError as error:
         message = str(error).replace("--at", "at").replace("--until", "until")
         raise ApiError(422, "bad_window", message) from None

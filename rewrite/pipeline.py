@@ -189,16 +189,16 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
         A line outside the edit, or two lines overlapping (checked before any alignment).
     """
     from rewrite.audio import segment
-    from rewrite.composite.insert import Line, line_seconds, place_lines, render_insert
+    from rewrite.composite.insert import Line, edit_seconds, line_seconds, place_lines, render_insert
 
     if not lines:
         raise UserError("no lines to insert; give at least one")
     subject = load_or_upgrade(subject_dir)
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(edit, *(line.audio for line in lines)))
-    fps = footage_fps(edit)
-    duration = frames_in(edit) / fps
-    place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps)  # fail early
+    duration, fps, video_start = edit_seconds(Path(edit))
+    place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps,
+                video_start)  # before the long work
     stem = out_path.with_suffix("")
     names = ["alignment.TextGrid"] if len(lines) == 1 else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)]
     artifacts = {name: Path(f"{stem}.{name}") for name in names}
@@ -227,14 +227,6 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
         outputs.enter_context(atomic_output(artifacts["selection.json"])).write_text(
             json.dumps(document, indent=1) + "\n", encoding="utf-8")
     return DubResult(out_path, artifacts, selections[0], placed[0].plan, insert)
-
-
-def frames_in(video: str | Path) -> int:
-    """Frames of a video at its own rate (what insert mode reads and writes)."""
-    from rewrite.media import VideoReader
-
-    with VideoReader(video) as reader:
-        return reader.frame_count
 
 
 # ---------------------------------------------------------------------------- process warm-up

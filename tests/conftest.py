@@ -52,3 +52,33 @@ def sample_subject_dir(tmp_path_factory) -> Path:
     texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
     build_subject(videos, tmp / "subject", transcripts=texts)
     return tmp / "subject"
+
+
+EDIT_CLIPS = ("bbbm1s", "pgbrzn", "lbaq5s")
+"""Bundled clips joined into :func:`sample_edit` (9 s)."""
+
+
+def joined_edit(clips: list[Path], out: Path, *, side_by_side: Path | None = None) -> Path:
+    """An edit as an editor exports it: ``clips`` joined (picture and sound) by the bundled ffmpeg,
+    AAC without noise substitution; with ``side_by_side``, that clip's picture is put to the right
+    of the first clip's (two people in frame, the sound the first clip's)."""
+    import subprocess
+
+    import imageio_ffmpeg
+
+    listing = out.with_suffix(".txt")
+    listing.write_text("".join(f"file '{c}'\n" for c in clips), encoding="utf-8")
+    inputs = ["-f", "concat", "-safe", "0", "-i", str(listing)]
+    if side_by_side is not None:
+        inputs = ["-i", str(clips[0]), "-i", str(side_by_side), "-filter_complex", "[0:v][1:v]hstack=inputs=2[v]",
+                  "-map", "[v]", "-map", "0:a"]
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-loglevel", "error", "-y", *inputs, "-c:v", "libx264",
+                    "-preset", "veryfast", "-crf", "18", "-pix_fmt", "yuv420p", "-c:a", "aac", "-b:a", "128k",
+                    "-aac_pns", "0", str(out)], check=True)
+    return out
+
+
+@pytest.fixture(scope="session")
+def sample_edit(tmp_path_factory) -> Path:
+    """9 s of edit (three bundled clips not used as line audio) for insert mode."""
+    return joined_edit([sample_video(c) for c in EDIT_CLIPS], tmp_path_factory.mktemp("edit") / "edit.mp4")

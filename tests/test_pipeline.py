@@ -6,6 +6,7 @@ import json
 import shutil
 import wave
 
+import numpy as np
 import pytest
 from conftest import sample_text, sample_video
 
@@ -99,3 +100,69 @@ def test_empty_audio_is_a_user_error_in_the_library(sample_subject_dir, tmp_path
         w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
     with pytest.raises(UserError):
         dub(sample_subject_dir, empty, tmp_path / "o.mp4")
+
+
+# --- insert mode: a line put into an edit at a time ----------------------------------------------------
+
+def _frame_psnr(a, b) -> list[float]:
+    """PSNR per frame of two videos of the same length."""
+    from rewrite.media import VideoReader
+
+    values = []
+    with VideoReader(a) as left, VideoReader(b) as right:
+        assert left.frame_count == right.frame_count and left.fps == right.fps
+        for x, y in zip(left, right):
+            mse = float(np.mean((x.astype(np.float32) - y) ** 2))
+            values.append(10 * np.log10(255 ** 2 / max(mse, 1e-10)))
+    return values
+
+
+def _sound(path):
+    from rewrite.media.audio import decoded_audio
+
+    blocks = list(decoded_audio(path))
+    return np.concatenate([b for _, b in blocks], axis=1), blocks[0][0]
+
+
+def test_insert_mode_changes_only_the_window(sample_subject_dir, sample_edit, tmp_path):
+    line = sample_video("bbaf2n")  # 3 s, not in the edit
+    out = tmp_path / "edit-fixed.mp4"
+    result = dub(sample_subject_dir, line, out, transcript=sample_text("bbaf2n"), background=sample_edit, at=3.0)
+    window = result.insert["windows"][0]
+    assert window["start"] == 3.0 and window["fit"] == "exact" and abs(window["stop"] - 6.0) < 0.05
+    assert result.insert["sound"] == "copied" and result.insert["person"] == "auto"
+    assert probe(out).video.frame_count == probe(sample_edit).video.frame_count  # the edit's length, not the line's
+    assert abs(probe(out).duration - probe(sample_edit).duration) < 0.04
+    psnr = np.array(_frame_psnr(sample_edit, out))
+    inside = np.zeros(len(psnr), bool)
+    inside[window["first_frame"]:window["first_frame"] + window["frames"]] = True
+    assert psnr[~inside].min() >= 40  # outside: the edit's frames, re-encoded near-losslessly
+    assert psnr[inside].min() < psnr[~inside].min() - 3  # inside: the mouth changed
+    original, rate = _sound(sample_edit)
+    output, _ = _sound(out)
+    assert original.shape == output.shape
+    same = np.ones(original.shape[1], bool)
+    same[round(window["start"] * rate):round(window["stop"] * rate)] = False
+    assert np.array_equal(original[:, same], output[:, same])  # outside: sample-identical after decoding
+    assert not np.allclose(original[:, ~same], output[:, ~same], atol=1e-2)  # inside: the new line
+    report = json.loads(result.artifacts["selection.json"].read_text())
+    assert report["insert"]["windows"][0]["first_frame"] == window["first_frame"] and report["triphones"] > 5
+
+
+def test_insert_until_pads_lines_and_refuses_overlaps(sample_subject_dir, sample_edit, tmp_path):
+    from rewrite.pipeline import LineRequest, dub_lines
+
+    line = sample_video("bbaf2n")
+    lines = [LineRequest(line, 0.5, 4.5, sample_text("bbaf2n")), LineRequest(line, 5.0, 6.0, sample_text("bbaf2n"))]
+    result = dub_lines(sample_subject_dir, sample_edit, lines, tmp_path / "two.mp4")
+    first, second = result.insert["windows"]
+    assert (first["fit"], second["fit"]) == ("padded", "trimmed") and second["frames"] == 25
+    assert set(result.artifacts) == {"line1.alignment.TextGrid", "line2.alignment.TextGrid", "selection.json"}
+    output, rate = _sound(tmp_path / "two.mp4")
+    # past the line's end (3 s), the padded stretch is silence
+    assert np.abs(output[:, round(3.7 * rate):round(4.3 * rate)]).max() < 1e-2
+    with pytest.raises(UserError, match="overlaps line 1"):
+        dub_lines(sample_subject_dir, sample_edit, [lines[0], LineRequest(line, 4.0)], tmp_path / "bad.mp4")
+    with pytest.raises(UserError, match="after the edit's end"):
+        dub(sample_subject_dir, line, tmp_path / "bad.mp4", background=sample_edit, at=8.0)
+    assert not (tmp_path / "bad.mp4").exists()

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import av
 import cv2
 import numpy as np
 
@@ -28,6 +29,7 @@ from rewrite.errors import NoFaceError, UserError
 from rewrite.face import track_video
 from rewrite.face.track import Person, person_text
 from rewrite.media import VideoReader, VideoWriter
+from rewrite.media._container import open_input
 from rewrite.media.audio import decoded_audio
 from rewrite.media.splice import Replacement, splice_soundtrack
 from rewrite.outputs import atomic_output
@@ -73,8 +75,10 @@ class Window:
                 else "trimmed" if self.stop - self.start < self.line_seconds - 1e-6 else "exact"}
 
 
-def place_lines(lines: Sequence[tuple[float, float | None, float]], edit_seconds: float, fps: float) -> list[Window]:
-    """The windows of ``(at, until, line seconds)`` lines in an edit of ``edit_seconds`` at ``fps``.
+def place_lines(lines: Sequence[tuple[float, float | None, float]], edit_seconds: float, fps: float,
+                video_start: float = 0.0) -> list[Window]:
+    """The windows of ``(at, until, line seconds)`` lines in an edit of ``edit_seconds`` at ``fps``
+    whose first frame is at ``video_start`` seconds (frames are counted from it).
 
     Raises
     ------
@@ -94,7 +98,7 @@ def place_lines(lines: Sequence[tuple[float, float | None, float]], edit_seconds
             raise UserError(f"{name}: it would end at {stop:.3f} s, after the edit's end ({edit_seconds:.3f} s); "
                             "give an earlier --at, or --until to trim it")
         stop = min(stop, edit_seconds)
-        first, end = round(at * fps), round(stop * fps)
+        first, end = max(0, round((at - video_start) * fps)), round((stop - video_start) * fps)
         windows.append((number, Window(at, stop, first, max(1, end - first), seconds)))
     ordered = sorted(windows, key=lambda item: item[1].start)
     for (a, before), (b, after) in itertools.pairwise(ordered):
@@ -155,17 +159,19 @@ def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out
         No usable face of ``person`` inside a window.
     """
     edit = Path(edit)
-    with VideoReader(edit) as probe_reader:
+    video_start = first_frame_time(edit)
+    with VideoReader(edit, start=video_start) as probe_reader:
         rate, fps = probe_reader.rate, probe_reader.fps
         n_frames, width, height = probe_reader.frame_count, probe_reader.width, probe_reader.height
     sounds = [line_samples(line.audio) for line in lines]
     windows = place_lines([(line.at, line.until, len(s) / r) for line, (s, r) in zip(lines, sounds)],
-                          n_frames / fps, fps)
+                          video_start + n_frames / fps, fps, video_start)
     report(progress, "render", 0.0)
     tracks, plans = [], []
     for number, (line, window) in enumerate(zip(lines, windows), 1):
         try:
-            tracks.append(track_video(edit, person=person, start=window.first / rate, frames=window.count))
+            tracks.append(track_video(edit, person=person, start=video_start + window.first / rate,
+                                      frames=window.count))
         except NoFaceError as error:
             raise NoFaceError(f"line {number} at {window.start:g}-{window.stop:g} s: {error}") from None
         plans.append(_fit_plan(line.plan, window.count))
@@ -175,7 +181,7 @@ def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out
     changed = 0
     order = sorted(range(len(windows)), key=lambda i: windows[i].first)
     with (atomic_output(out_path) as partial, tempfile.TemporaryDirectory(prefix="rewrite-insert-") as tmp,
-          VideoReader(edit) as reader):
+          VideoReader(edit, start=video_start) as reader):
         picture = Path(tmp) / "video.mp4"
         with VideoWriter(picture, rate, width, height, crf=INSERT_CRF) as writer:
             frames = iter(reader)
@@ -194,9 +200,24 @@ def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out
                 report(progress, "render", 0.2 + 0.75 * writer.frames_written / n_frames)
             _copy_frames(frames, writer, n_frames - writer.frames_written)
         replacements = [Replacement(w.start, w.stop, s, r) for w, (s, r) in zip(windows, sounds)]
-        spliced = splice_soundtrack(edit, picture, partial, replacements)
+        spliced = splice_soundtrack(edit, picture, partial, replacements, video_start=video_start)
     report(progress, "render", 1.0)
     return InsertResult(windows, person_text(person), spliced.copied, changed)
+
+
+def first_frame_time(edit: Path) -> float:
+    """Seconds from the edit's time zero to its first frame (x264's B-frame delay, an offset track):
+    the output keeps it, so every frame stays at its time."""
+    with open_input(edit) as container:
+        stream = container.streams.video[0]
+        return max(0.0, float((stream.start_time or 0) * stream.time_base) - (container.start_time or 0) / av.time_base)
+
+
+def edit_seconds(edit: Path) -> tuple[float, float, float]:
+    """(length in seconds to the last frame's end, frame rate, first frame's time) of an edit."""
+    start = first_frame_time(edit)
+    with VideoReader(edit, start=start) as reader:
+        return start + reader.frame_count / reader.fps, reader.fps, start
 
 
 def _copy_frames(frames, writer: VideoWriter, count: int) -> None:

@@ -65,12 +65,12 @@ class SpliceResult:
 
 
 def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
-                      replacements: Sequence[Replacement]) -> SpliceResult:
+                      replacements: Sequence[Replacement], *, video_start: float = 0.0) -> SpliceResult:
     """Write ``out_path`` (mp4): the video stream of ``video`` and the edit's sound with ``replacements``.
 
-    ``video`` is a video-only file whose frame 0 is the edit's time zero (as
-    :class:`rewrite.media.VideoWriter` writes it). Both inputs are read packet by packet, so
-    memory does not grow with the edit's length.
+    ``video`` is a video-only file (as :class:`rewrite.media.VideoWriter` writes it) whose frame
+    0 is shown ``video_start`` seconds after the edit's time zero (where the edit's own first
+    frame is). Both inputs are read packet by packet, so memory does not grow with the edit's length.
 
     Raises
     ------
@@ -94,7 +94,7 @@ def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
                 audio_out = output.add_stream("aac", rate=rate, layout=layout)
                 audio_out.bit_rate = _BITRATE_PER_CHANNEL * audio_out.codec_context.channels
                 sound = _reencoded_packets(Path(edit), replacements, rate, layout)
-            pictures = _timed(picture.demux(picture.streams.video[0]), Fraction(0))
+            pictures = _timed(picture.demux(picture.streams.video[0]), Fraction(video_start).limit_denominator(100_000))
             replaced = 0
             with media_errors(edit, "copying the sound"):
                 for _, packet, kind in heapq.merge(pictures, sound, key=lambda item: item[0]):
@@ -104,33 +104,32 @@ def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
     return SpliceResult(copy, replaced)
 
 
-def _timed(packets: Iterable[av.Packet], origin: Fraction, kind: str = "video"
-           ) -> Iterator[tuple[Fraction, av.Packet, str]]:
-    """Packets with data, keyed by decode time (seconds from ``origin``), for interleaving."""
+def _timed(packets: Iterable[av.Packet], delay: Fraction) -> Iterator[tuple[Fraction, av.Packet, str]]:
+    """Video packets with data, ``delay`` seconds later, keyed by decode time for interleaving."""
     for packet in packets:
         if packet.size == 0 or packet.dts is None:
             continue
-        yield packet.dts * packet.time_base - origin, packet, kind
+        shift = round(delay / packet.time_base)
+        packet.pts, packet.dts = packet.pts + shift, packet.dts + shift
+        yield packet.dts * packet.time_base, packet, "video"
 
 
 def _copied_packets(edit: Path, source: av.container.InputContainer, track: av.audio.stream.AudioStream,
                     replacements: Sequence[Replacement]) -> Iterator[tuple[Fraction, av.Packet, str]]:
-    """The edit's AAC packets on the output's timeline, those inside a window swapped for new ones."""
-    rate = track.codec_context.sample_rate
+    """The edit's AAC packets on the output's timeline, those inside a window swapped for new ones.
+
+    Positions are counted as a decoder plays the track: packet ``k`` sounds from sample
+    ``first + 1024 * k`` (``first``: the first packet's time, negative for the encoder's priming),
+    whatever its timestamp says; joined clips leave timestamp jumps of a few samples that players
+    do not honour, and neither does :func:`rewrite.media.load_audio`.
+    """
     origin = Fraction(source.start_time or 0, av.time_base)
     shift = round(origin / track.time_base)  # the output's zero is the edit's time zero
-    grid = _packet_grid(edit, track, origin)
-    new = {}
-    for item in replacements:
-        new.update(_window_packets(edit, track, origin, grid, item))
-    for packet in source.demux(track):
-        if packet.size == 0 or packet.pts is None:
-            continue
-        sample = round((packet.pts * track.time_base - origin) * rate)
+    new = _new_packets(edit, track, origin, replacements)
+    for index, packet in enumerate(p for p in source.demux(track) if p.size and p.pts is not None):
         kind = "copy"
-        if sample in new:
-            data = new.pop(sample)
-            fresh = av.Packet(bytes(data))
+        if index in new:
+            fresh = av.Packet(new.pop(index))
             fresh.pts, fresh.dts, fresh.duration = packet.pts, packet.dts, packet.duration
             fresh.time_base = packet.time_base
             packet, kind = fresh, "new"
@@ -138,74 +137,72 @@ def _copied_packets(edit: Path, source: av.container.InputContainer, track: av.a
         yield packet.dts * packet.time_base, packet, kind
 
 
-def _packet_grid(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction) -> int:
-    """Where the edit's AAC packets start, modulo 1024 samples (the grid new packets must sit on)."""
-    rate = track.codec_context.sample_rate
-    with open_input(edit) as container:
-        for packet in container.demux(container.streams.audio[0]):
-            if packet.pts is not None:
-                return round((packet.pts * packet.time_base - origin) * rate) % AAC_FRAME
-    return 0
+def _new_packets(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction,
+                 replacements: Sequence[Replacement]) -> dict[int, bytes]:
+    """New AAC packets for every window, by packet index (one demuxing pass, no decoding outside).
 
-
-def _window_packets(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction, grid: int,
-                    item: Replacement) -> dict[int, bytes]:
-    """New AAC packets for one window, by the edit-timeline sample where each one's sound starts.
-
-    Packets starting at ``s`` with ``start <= s`` and ``s + 2 * 1024 <= stop`` are replaced:
-    the decoded sound they touch (``s .. s + 2048``) stays inside the window.
+    For a window ``[start, stop)``, packets ``k`` whose sound starts at ``s_k >= start`` with
+    ``s_k + 2 * 1024 <= stop`` are replaced: the decoded sound they touch (``s_k .. s_k + 2048``)
+    stays inside the window. The edit's packets around each window are decoded for the mix.
     """
     rate = track.codec_context.sample_rate
-    layout = track.codec_context.layout.name
-    channels = track.codec_context.channels
-    first = round(item.start * rate)
-    last = round(item.stop * rate)
-    margin = (GUARD_PACKETS + 2) * AAC_FRAME
-    begin = max(0, first - margin)
-    begin -= (begin - grid) % AAC_FRAME  # on the edit's packet grid
-    start_sample, original = _decode_span(edit, track, origin, begin, last + margin)
-    mixed = _mix(original, start_sample, item, rate, channels)
+    margin = GUARD_PACKETS + 4  # packets decoded and encoded before the first replaced one
+    first_sample, spans = None, []
+    with open_input(edit) as container:
+        stream = container.streams.audio[0]
+        kept: dict[int, av.Packet] = {}
+        for index, packet in enumerate(p for p in container.demux(stream) if p.size and p.pts is not None):
+            if first_sample is None:
+                first_sample = round((packet.pts * stream.time_base - origin) * rate)
+                spans = [_packet_span(item, rate, first_sample) for item in replacements]
+            if any(lo - margin <= index <= hi + margin for lo, hi in spans):
+                kept[index] = packet
+    new: dict[int, bytes] = {}
+    for item, (lo, hi) in zip(replacements, spans):
+        if hi >= lo:
+            new.update(_window_packets(track, kept, first_sample, item, range(lo - margin, hi + margin + 1), lo, hi))
+    return new
+
+
+def _packet_span(item: Replacement, rate: int, first_sample: int) -> tuple[int, int]:
+    """Indices ``(lo, hi)`` of the packets a window replaces (``hi < lo``: none)."""
+    start, stop = round(item.start * rate), round(item.stop * rate)
+    lo = -(-(start - first_sample) // AAC_FRAME)
+    hi = (stop - 2 * AAC_FRAME - first_sample) // AAC_FRAME
+    return max(lo, 0), hi
+
+
+def _window_packets(track: av.audio.stream.AudioStream, kept: dict[int, av.Packet], first_sample: int,
+                    item: Replacement, around: range, lo: int, hi: int) -> dict[int, bytes]:
+    """Packets ``lo..hi`` re-encoded from the edit's decoded sound there with the line mixed in."""
+    context = track.codec_context
+    rate, layout, channels = context.sample_rate, context.layout.name, context.channels
+    decoder = av.CodecContext.create("aac", "r")
+    decoder.extradata = context.extradata
+    decoder.sample_rate, decoder.layout = rate, layout
+    resampler = av.AudioResampler(format="fltp", layout=layout, rate=rate)
+    blocks, begin = [], None
+    for index in around:
+        if index not in kept:
+            continue
+        for frame in decoder.decode(kept[index]):
+            for converted in resampler.resample(frame):
+                blocks.append(converted.to_ndarray().astype(np.float32))
+        if begin is None:
+            begin = first_sample + index * AAC_FRAME
+    original = np.concatenate(blocks, axis=1)
+    mixed = _mix(original, begin, item, rate, channels)
     encoder = av.CodecContext.create("aac", "w")
     encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
     encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
     encoder.time_base = Fraction(1, rate)
     encoder.options = {"aac_pns": "0"}  # noise substitution would advance the decoder's noise generator
     packets = {}
-    blocks = ((start_sample + i, mixed[:, i:i + AAC_FRAME]) for i in range(0, mixed.shape[1], AAC_FRAME))
-    for packet in _encode(encoder, blocks, layout):
-        begin = int(packet.pts)
-        if first <= begin and begin + 2 * AAC_FRAME <= last:
-            packets[begin] = bytes(packet)
+    for packet in _encode(encoder, [(begin, mixed)], layout):
+        index = (int(packet.pts) - first_sample) // AAC_FRAME
+        if lo <= index <= hi:
+            packets[index] = bytes(packet)
     return packets
-
-
-def _decode_span(edit: Path, track: av.audio.stream.AudioStream, origin: Fraction, begin: int, end: int
-                 ) -> tuple[int, np.ndarray]:
-    """The edit's decoded samples from about ``begin`` to ``end`` (edit-timeline samples): (first sample, fltp)."""
-    rate = track.codec_context.sample_rate
-    blocks, first = [], None
-    with open_input(edit) as container:
-        stream = container.streams.audio[0]
-        target = int((Fraction(max(0, begin - 4 * AAC_FRAME), rate) + origin) / stream.time_base)
-        container.seek(target, stream=stream, backward=True)
-        resampler = av.AudioResampler(format="fltp")
-        for frame in container.decode(stream):
-            at = round((frame.pts * frame.time_base - origin) * rate)
-            if at + frame.samples <= begin:
-                continue
-            for converted in resampler.resample(frame):
-                if first is None:
-                    first = at
-                blocks.append(converted.to_ndarray().astype(np.float32))
-            if at >= end:
-                break
-    if first is None:
-        return begin, np.zeros((track.codec_context.channels, max(0, end - begin)), np.float32)
-    samples = np.concatenate(blocks, axis=1)
-    if first > begin:  # the track starts late: silence before it
-        samples = np.concatenate([np.zeros((samples.shape[0], first - begin), np.float32), samples], axis=1)
-        first = begin
-    return begin, samples[:, begin - first:end - first]
 
 
 def line_gain(n: int, rate: int) -> np.ndarray:
