@@ -175,3 +175,21 @@ def test_transcript_audio_pair_is_still_a_working_dub(tmp_path, sample_subject_d
     assert sorted(p.name for p in out.parent.iterdir()) == [
         "dubbed.alignment.TextGrid", "dubbed.contact_sheet.png", "dubbed.mp4", "dubbed.selection.json"]
     assert (tmp_path / "reports" / "selection.json").read_bytes() == (out.parent / "dubbed.selection.json").read_bytes()
+
+
+def test_insert_and_person_options_are_checked_before_the_work(capsys, tmp_path, sample_subject_dir, sample_edit):
+    out = str(tmp_path / "out.mp4")
+    dub = ["dub", str(sample_subject_dir), str(CLIP), "-o", out]
+    assert "give the edit as --background" in _one_line_error(capsys, *dub, "--at", "2")
+    assert "--until needs --at" in _one_line_error(capsys, *dub, "--background", str(sample_edit), "--until", "2")
+    assert "is not after --at" in _one_line_error(capsys, *dub, "--background", str(sample_edit), "--at", "3",
+                                                  "--until", "2")
+    assert "a point X,Y[@T]" in _one_line_error(capsys, *dub, "--person", "left")
+    assert "after the edit's end" in _one_line_error(capsys, *dub, "--background", str(sample_edit), "--at", "8.5")
+    assert "is not a number" in _one_line_error(capsys, *dub, "--background", str(sample_edit), "--at", "soon")
+    assert "a point X,Y[@T]" in _one_line_error(capsys, "subject", "build", str(CLIP), "-o", str(tmp_path / "s"),
+                                                "--person", "1,2,3")
+    assert "a point X,Y[@T]" in _one_line_error(capsys, "remote", "dub", "sub_x", str(CLIP), "--person", "x")
+    assert "--until needs --at" in _one_line_error(capsys, "remote", "batch", "sub_x", str(CLIP), "--background",
+                                                   str(sample_edit), "--until", "3")
+    assert not (tmp_path / "out.mp4").exists()

@@ -171,3 +171,31 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     noise = region_changes(background, reencoded, [eyes, mouth])[: len(rendered)]
     eyes_excess, mouth_excess = np.median(rendered - noise, axis=0)
     assert abs(eyes_excess) < 0.5 and mouth_excess > 1.5
+
+
+def test_person_picks_each_of_two_people_and_leaves_the_other_unchanged(sample_subject_dir, tmp_path):
+    """Two talking clips side by side; insert mode with --person 0 then 1 changes that mouth only."""
+    from conftest import joined_edit
+
+    from rewrite.pipeline import dub
+
+    two = joined_edit([video("bbbm1s")], tmp_path / "two.mp4", side_by_side=video("pgbrzn"))
+    changed = {}
+    for person in (0, 1):
+        out = tmp_path / f"person{person}.mp4"
+        result = dub(sample_subject_dir, video("bbaf2n"), out, transcript=text("bbaf2n"), background=two,
+                     at=0.5, until=2.0, person=person)
+        assert result.insert["person"] == str(person) and result.insert["frames_changed"] > 30
+        window = result.insert["windows"][0]
+        halves = []
+        with VideoReader(two) as before, VideoReader(out) as after:
+            for x, y in zip(before, after):
+                w = x.shape[1] // 2
+                halves.append([cv2.PSNR(x[:, :w], y[:, :w]), cv2.PSNR(x[:, w:], y[:, w:])])
+        halves = np.array(halves)
+        inside = slice(window["first_frame"] + 5, window["first_frame"] + window["frames"] - 5)
+        other = 1 - person
+        assert halves[:, other].min() >= 40  # the other face: the input's frames, frame for frame
+        assert halves[inside, person].min() < halves[:, other].min() - 3  # this face: a new mouth
+        changed[person] = halves[inside, person].mean()
+    assert set(changed) == {0, 1}

@@ -143,6 +143,14 @@ def _print(record: dict[str, Any]) -> None:
 
 def _options(args: argparse.Namespace) -> dict[str, Any]:
     """The dub options given on the command line, as :meth:`rewrite.client.Jobs.create` takes them."""
+    if args.person is not None:
+        from rewrite.face.track import parse_person
+
+        parse_person(args.person)  # a typo is an error here, not after the upload
+    if (args.at or args.until) and args.background is None:
+        raise UserError("--at/--until put the line into an edit: give the edit as --background EDIT.mp4")
+    if args.until and not args.at:
+        raise UserError("--until needs --at (where the line starts)")
     return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
             "webhook_url": args.webhook_url, "person": args.person, "at": args.at, "until": args.until}
 
