@@ -113,7 +113,7 @@ def sound_outside(edit: Path, out: Path, windows: list[tuple[float, float]]) -> 
             "lengths": [int(a.shape[1]), int(b.shape[1])]}
 
 
-def lip_sync(out: Path, start: float, frames: int, clip: str) -> float:
+def lip_sync(out: Path, start: float, frames: int | None, clip: str) -> float:
     """Correlation of the inner lip height in the output's window with that of the clip's real footage."""
     real = track_video(GRID_DIR / "video" / f"{clip}.mp4")
     dubbed = track_video(out, start=start, frames=frames)
@@ -148,9 +148,22 @@ def fidelity(subject: Path, work: Path) -> list[dict]:
                      "frames": frames, "psnr_outside_min": round(worst, 2), "psnr_inside_mean": round(inside, 2),
                      "duration_in": round(probe(edit).duration, 4), "duration_out": round(probe(out).duration, 4),
                      "sound": done["sound"], **sound_outside(edit, out, span),
-                     "lip_r": round(lip_sync(out, window["first_frame"] / 25.0, window["frames"], line_clip), 3)})
+                     "lip_r": round(lip_sync(out, window["start"], window["frames"], line_clip), 3),
+                     "lip_r_edit_unchanged": round(lip_sync(edit, window["start"], window["frames"], line_clip), 3)})
         print(json.dumps(rows[-1]), flush=True)
+    rows.append({"plain_dub_lip_r": round(plain_dub_sync(subject, line_clip, work), 3)})
+    print(json.dumps(rows[-1]), flush=True)
     return rows
+
+
+def plain_dub_sync(subject: Path, clip: str, work: Path) -> float:
+    """The same line dubbed without insert mode (a background chosen from the footage), re-tracked:
+    the sync the subject gives, to compare the insert with."""
+    from rewrite.pipeline import dub
+
+    out = work / "plain.mp4"
+    dub(subject, GRID_DIR / "video" / f"{clip}.mp4", out, transcript=transcripts()[clip])
+    return lip_sync(out, 0.0, None, clip)
 
 
 def child_insert(subject: Path, edit: Path, lines: list[tuple[str, float]], out: Path) -> tuple[float, float]:

@@ -481,3 +481,34 @@ def test_api_restart_keeps_every_record_and_result(env: Env, subject: str) -> No
     env.service.wait_ready()
     assert snapshot() == before
     assert env.a.subjects.get(subject).ready
+
+
+def test_insert_batch_puts_every_line_into_one_edit(env: Env, subject: str, tmp_path: Path) -> None:
+    """A batch with ``at``: one job, one output of the edit's length with each line in place;
+    overlapping lines and a bad person are 422 before anything is stored."""
+    from conftest import joined_edit
+
+    edit = joined_edit([video("bbbm1s"), video("pgbrzn")], tmp_path / "edit.mp4")  # 6 s
+    lines = [write_wav(tmp_path / f"{c}.wav", (c,)) for c in HELD_OUT[:2]]
+    texts = [transcript(c) for c in HELD_OUT[:2]]
+    for options, code in (({"at": [0.5, 2.0]}, "bad_window"), ({"at": [0.5, 3.2], "person": "left"}, "bad_option"),
+                          ({"at": [0.5]}, "bad_option")):
+        with pytest.raises(ApiError) as refused:
+            env.a.batches.create(subject, lines, texts, background=edit, **options)
+        assert refused.value.status == 422 and refused.value.code == code, refused.value
+    assert "overlaps line 1" in _post(env.service.url, "/v1/batches", [
+        ("audio", ("a.wav", lines[0].read_bytes())), ("audio", ("b.wav", lines[1].read_bytes())),
+        ("background", ("edit.mp4", edit.read_bytes()))], {"subject_id": subject, "at": ["0.5", "2"]}).text
+    batch = env.a.batches.create(subject, lines, texts, background=edit, at=[0.1, 3.1], until=[3.0, 5.9],
+                                 person="0")
+    assert len(batch.jobs) == 1
+    job = env.a.jobs.wait(batch.jobs[0].id, timeout=180)
+    assert job.state == "succeeded", job.error
+    assert job.options["lines"] == [{"at": 0.1, "until": 3.0}, {"at": 3.1, "until": 5.9}]
+    result = env.a.jobs.download(job.id, tmp_path / "fixed.mp4")
+    assert probe(result).video.frame_count == probe(edit).video.frame_count
+    report = json.loads(env.a.jobs.artifact(job.id, "selection.json", tmp_path / "sel.json").read_text())
+    windows = report["insert"]["windows"]
+    assert [w["start"] for w in windows] == [0.1, 3.1] and windows[1]["fit"] == "trimmed"
+    assert report["insert"]["person"] == "0" and len(report["lines"]) == 2
+    assert str(env.service.data_dir) not in json.dumps(report)
