@@ -70,6 +70,7 @@ class Creation:
     batch: Row | None = None
     moves: list[tuple[Path, Path]] = field(default_factory=list)  # staged upload -> input file
     texts: list[tuple[Path, str | None]] = field(default_factory=list)  # transcript files
+    links: list[tuple[Path, Path]] = field(default_factory=list)  # an earlier job's input -> input file
 
     def install(self) -> None:
         """Move the uploads into the jobs' input dirs (an upload used by several jobs, such as a
@@ -83,6 +84,8 @@ class Creation:
             else:
                 os.replace(source, target)
                 moved[source] = target
+        for source, target in self.links:
+            os.link(source, target)
         for path, text in self.texts:
             validate.write_text(path, text)
 
@@ -121,7 +124,7 @@ _FILE = {"type": "string", "format": "binary"}
 _FILES = {"type": "array", "items": _FILE}
 _TEXT = {"type": "string"}
 _DUB_FILES = {"audio", "background"}
-_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url", "at", "until", "person"}
+_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url", "at", "until", "person", "background_of"}
 _DUB_OPTIONS = {
     "alpha": {"type": "number", "minimum": 0, "maximum": 1,
               "description": "weight of phoneme context against lip-shape continuity in clip selection"},
@@ -134,6 +137,8 @@ _DUB_OPTIONS = {
     "until": {"type": "number", "description": "with at: replace up to this time (s) instead of the line's length"},
     "person": {"type": "string", "description": "whose face to follow: auto, largest, center, a face index from the "
                                                 "left, or a point x,y@t (pixels of the frame at t s)"},
+    "background_of": {"type": "string", "description": "the id of an earlier job of yours whose background video to "
+                                                       "reuse (instead of uploading it again)"},
 }
 
 
@@ -307,10 +312,21 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
     creation.texts.append((folder / "transcript.txt", transcript))
     inputs: dict[str, Any] = {"audio": described, "transcript": transcript is not None}
     if background is not None:
-        upload, background_info, background_described = background
-        creation.moves.append((upload.path, folder / validate.stored_name("background", background_info)))
-        inputs["background"] = background_described
+        inputs["background"] = _place_background(creation, background, folder)
     return inputs
+
+
+def _place_background(creation: Creation, background: tuple[UploadedFile | Path, Any, dict[str, Any]],
+                      folder: Path) -> dict[str, Any]:
+    """Plan the background into the job's inputs: an upload is moved there, an earlier job's
+    background (``background_of``) hard-linked; returns its description."""
+    source, info, described = background
+    target = folder / validate.stored_name("background", info)
+    if isinstance(source, Path):
+        creation.links.append((source, target))
+    else:
+        creation.moves.append((source.path, target))
+    return described
 
 
 def _dub_form(service: Service, owner: str, form: Form, *, single: bool
@@ -366,9 +382,7 @@ def _lines_inputs(service: Service, job_id: str, audios: list[UploadedFile], tra
         creation.moves.append((audio.path, folder / validate.stored_name(f"line-{n}", info)))
         creation.texts.append((folder / f"transcript-{n}.txt", transcript))
         lines.append({"audio": described, "transcript": transcript is not None})
-    upload, info, described = background
-    creation.moves.append((upload.path, folder / validate.stored_name("background", info)))
-    return {"lines": lines, "background": described}
+    return {"lines": lines, "background": _place_background(creation, background, folder)}
 
 
 def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[str, Any]] | None:
@@ -381,6 +395,27 @@ def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[s
         return None
     info, described = validate.check_media(uploads[0], validate.BACKGROUND, service.limits)
     return uploads[0], info, described
+
+
+def _any_background(service: Service, owner: str, form: Form) -> tuple[UploadedFile | Path, Any, dict[str, Any]] | None:
+    """The dub's background: an upload, or (``background_of``: a job id) that earlier job's, so a
+    long edit is uploaded once and reused by every later job."""
+    uploaded = _background(service, form)
+    earlier = form.value("background_of")
+    if earlier is None or not earlier.strip():
+        return uploaded
+    if uploaded is not None:
+        raise ApiError(422, "bad_option", "send a background video or background_of, not both")
+    row = _job(service, owner, earlier.strip())
+    stored = sorted(files.input_dir(service.settings.data_dir, row["id"]).glob("background.*"))
+    if not (row["inputs"] or {}).get("background"):
+        raise ApiError(422, "bad_option", f"job {row['id']!r} has no background video to reuse; upload it")
+    if not stored:
+        raise ApiError(409, "background_gone", f"the background of job {row['id']!r} is no longer stored; "
+                                               "upload it again")
+    from rewrite.media import probe
+
+    return stored[0], probe(stored[0]), row["inputs"]["background"]
 
 
 async def _create(request: Request, service: Service, owner: str, key: str | None, *, file_fields: set[str],
@@ -552,7 +587,7 @@ def _router() -> APIRouter:
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=True)
-            background = _background(service, form)
+            background = _any_background(service, owner, form)
             times = _insert_options(form, options, audios, service, background)
             if times is not None:
                 options.update(times[0])
@@ -577,7 +612,7 @@ def _router() -> APIRouter:
         def plan(form: Form) -> Creation:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=False)
             transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
-            background = _background(service, form)
+            background = _any_background(service, owner, form)
             now = time.time()
             batch_id = new_id("bat")
             creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],

@@ -435,7 +435,8 @@ class Jobs(_Resource):
         """Dub ``audio`` with a subject. Options: ``alpha`` (0..1), ``background`` (a video
         path), ``debug`` (names of debug outputs), ``webhook_url``; ``at`` and ``until`` (seconds:
         insert mode, the line put into the ``background`` edit), ``person`` (whose face: auto,
-        largest, center, a face index, or ``"x,y@t"``)."""
+        largest, center, a face index, or ``"x,y@t"``), ``background_of`` (the id of an earlier
+        job whose background to reuse, instead of uploading it again)."""
         fields, upload = _option_fields(options)
         data = {"subject_id": subject_id, "transcript": _transcript_text(transcript), **fields}
         response = self._client.request("POST", "/v1/jobs", data=data, upload=[("audio", audio), *upload],

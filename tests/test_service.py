@@ -512,3 +512,13 @@ def test_insert_batch_puts_every_line_into_one_edit(env: Env, subject: str, tmp_
     assert [w["start"] for w in windows] == [0.1, 3.1] and windows[1]["fit"] == "trimmed"
     assert report["insert"]["person"] == "0" and len(report["lines"]) == 2
     assert str(env.service.data_dir) not in json.dumps(report)
+    # the edit is uploaded once: a later job reuses the batch job's stored background
+    with pytest.raises(ApiError) as unknown:
+        env.a.jobs.create(subject, lines[0], texts[0], background_of="job_nope", at=1.0)
+    assert unknown.value.status == 404
+    again = env.a.jobs.create(subject, lines[0], texts[0], background_of=job.id, at=1.0, person="auto")
+    assert again.inputs["background"] == job.inputs["background"] and again.options["at"] == 1.0
+    again = env.a.jobs.wait(again.id, timeout=180)
+    assert again.state == "succeeded", again.error
+    reused = env.a.jobs.download(again.id, tmp_path / "again.mp4")
+    assert probe(reused).video.frame_count == probe(edit).video.frame_count

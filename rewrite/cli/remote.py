@@ -108,6 +108,8 @@ def _dub_options(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--alpha", type=alpha, metavar="A",
                         help="selection weight of phoneme context vs lip shape in [0, 1] (default: measured)")
     parser.add_argument("--background", type=existing_file, metavar="VIDEO", help="background video to paste into")
+    parser.add_argument("--background-of", metavar="JOB_ID",
+                        help="reuse the background video of an earlier job (a long edit is uploaded once)")
     parser.add_argument("--debug-output", action="append", choices=DEBUG_KINDS, metavar="KIND",
                         help=f"also make a debug view (an artifact of the job): {', '.join(DEBUG_KINDS)} (repeatable)")
     parser.add_argument("--person", metavar="WHO", help=PERSON_HELP)
@@ -147,12 +149,13 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
         from rewrite.face.track import parse_person
 
         parse_person(args.person)  # a typo is an error here, not after the upload
-    if (args.at or args.until) and args.background is None:
+    if (args.at or args.until) and args.background is None and args.background_of is None:
         raise UserError("--at/--until put the line into an edit: give the edit as --background EDIT.mp4")
     if args.until and not args.at:
         raise UserError("--until needs --at (where the line starts)")
     return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
-            "webhook_url": args.webhook_url, "person": args.person, "at": args.at, "until": args.until}
+            "webhook_url": args.webhook_url, "person": args.person, "at": args.at, "until": args.until,
+            "background_of": args.background_of}
 
 
 def _transcripts(paths: list[Path] | None, files: list[Path], what: str) -> list[str] | None:
@@ -237,7 +240,8 @@ def _batch(args: argparse.Namespace, ctx: CliContext) -> int:
             batch = client.batches.wait(batch.id, progress=not ctx.quiet)
             if args.output_dir is not None:
                 args.output_dir.mkdir(parents=True, exist_ok=True)
-                stems = [args.background.stem] if args.at else [audio.stem for audio in args.audios]
+                edit = args.background.stem if args.background is not None else args.background_of
+                stems = [edit] if args.at else [audio.stem for audio in args.audios]
                 for stem, job in zip(stems, batch.jobs):
                     if job.state == "succeeded":
                         client.jobs.download(job.id, args.output_dir / f"{stem}.mp4")
