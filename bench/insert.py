@@ -11,11 +11,11 @@ cases. The subject is built from training clips (cached by ``rewrite.pipeline.ca
   its inner-lip height correlated with that of the clip's real footage (``r`` of
   bench/reconstruct.py). Twice: the edit's AAC written by FFmpeg's encoder with its defaults
   (noise substitution on) and with ``-aac_pns 0`` (as most encoders at 128 kb/s and above).
-- ``scale``: 1- and 10-minute 1280x720 edits, 5 lines each, insert run in a child process (peak
+- ``scale``: 1- and 10-minute edits (``--size``, default 1280x720), 5 lines each, insert run in a child process (peak
   RSS from ``getrusage``), side by side with a plain ffmpeg re-encode of the same edit at the same
   x264 settings and the sound copied (``-c:a copy``), alternating, in the same run.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/insert.py [--parts fidelity,scale] [--minutes 1,10]
+    OMP_NUM_THREADS=1 .venv/bin/python bench/insert.py [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720]
 """
 
 from __future__ import annotations
@@ -184,17 +184,17 @@ def plain_reencode(edit: Path, out: Path) -> float:
     return time.perf_counter() - started
 
 
-def scale(subject: Path, work: Path, minutes: list[float]) -> list[dict]:
+def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int]) -> list[dict]:
     held = held_out_ids()
     rows = []
     for length in minutes:
         seconds = 60.0 * length
-        edit = make_edit(held[10:40], seconds, work / f"edit{length:g}m.mp4", size=(1280, 720))
+        edit = make_edit(held[10:40], seconds, work / f"edit{length:g}m.mp4", size=size)
         times = [seconds * (k + 0.5) / 5 for k in range(5)]
         lines = [(held[k], round(t, 2)) for k, t in enumerate(times)]
         ours, rss = child_insert(subject, edit, lines, work / f"out{length:g}m.mp4")
         ffmpeg = plain_reencode(edit, work / f"ffmpeg{length:g}m.mp4")
-        rows.append({"minutes": length, "insert_s": round(ours, 1), "ffmpeg_s": round(ffmpeg, 1),
+        rows.append({"minutes": length, "size": f"{size[0]}x{size[1]}", "insert_s": round(ours, 1), "ffmpeg_s": round(ffmpeg, 1),
                      "ratio": round(ours / ffmpeg, 2), "peak_rss_mb": round(rss, 1)})
         print(json.dumps(rows[-1]), flush=True)
     return rows
@@ -204,6 +204,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--parts", default="fidelity,scale")
     parser.add_argument("--minutes", default="1,10")
+    parser.add_argument("--size", default="1280x720", help="edit size for the scale part (GRID is 360x288)")
     parser.add_argument("--subject-clips", type=int, default=40)
     parser.add_argument("--work", type=Path)
     args = parser.parse_args()
@@ -215,7 +216,8 @@ def main() -> int:
         if "fidelity" in args.parts:
             results["fidelity"] = fidelity(subject, work)
         if "scale" in args.parts:
-            results["scale"] = scale(subject, work, [float(m) for m in args.minutes.split(",")])
+            size = tuple(int(v) for v in args.size.split("x"))
+            results["scale"] = scale(subject, work, [float(m) for m in args.minutes.split(",")], size)
     print(json.dumps(results, indent=1))
     return 0
 
