@@ -74,3 +74,13 @@ def test_client_retries_until_the_service_is_up(tmp_path: Path) -> None:
         server.terminate()
         server.wait(30)
     assert result.get("ready", {}).get("status") == "ready", result
+
+
+def test_insert_options_become_one_form_field_per_line() -> None:
+    from rewrite.client import _option_fields
+
+    fields, upload = _option_fields({"at": [1, 2.5], "until": [None, 4.0], "person": "0", "background": "reel.mp4",
+                                     "background_of": None, "alpha": None})
+    assert fields == {"at": ["1", "2.5"], "until": ["", "4.0"], "person": "0"} and upload == [("background", "reel.mp4")]
+    assert _option_fields({"at": 72.3, "until": None, "background_of": "job_1"})[0] == {"at": "72.3",
+                                                                                    "background_of": "job_1"}

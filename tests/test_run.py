@@ -2,16 +2,18 @@
 
 from __future__ import annotations
 
+import json
 import shutil
 
 import pytest
 
 from rewrite.cli import main
-from rewrite.cli.dub import DEBUG_KINDS
+from rewrite.cli.dub import DEBUG_KINDS, insert_summary
 from rewrite.cli.run import sample_inputs
 from rewrite.composite import DEBUG_KINDS as COMPOSITE_DEBUG_KINDS
 from rewrite.media import probe
 from rewrite.errors import UserError
+from rewrite.face.track import PersonAt
 from rewrite.pipeline import cached_subject, subject_cache_key
 from rewrite.resources import sample_dir
 from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
@@ -75,9 +77,32 @@ def test_cache_key_follows_content_not_names(tmp_path):
     assert subject_cache_key([copy], texts) == key                       # same bytes, another name
     assert subject_cache_key([copy], ["another transcript"]) != key
     assert subject_cache_key([copy], None) != key
+    assert subject_cache_key([copy], texts, person="auto") == key
+    assert len({key, subject_cache_key([copy], texts, person=1), subject_cache_key([copy], texts, person="largest"),
+                subject_cache_key([copy], texts, person=PersonAt(10, 20))}) == 4   # another person: another subject
     with copy.open("ab") as handle:
         handle.write(b"\0")
     assert subject_cache_key([copy], texts) != key
+
+
+def test_run_inserts_a_line_into_an_edit(sample_subject_dir, sample_edit, tmp_path, capsys):
+    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
+    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
+    cache = tmp_path / "cache"
+    shutil.copytree(sample_subject_dir, cache / subject_cache_key(videos, texts, person="center"))
+    transcripts = []
+    for i, text in enumerate(texts):
+        transcripts += ["--video-transcript", str(tmp_path / f"t{i}.txt")]
+        (tmp_path / f"t{i}.txt").write_text(text, encoding="utf-8")
+    args = [arg for v in videos for arg in ("--video", str(v))] + transcripts
+    args += ["--audio", str(video("bbaf2n")), "--cache-dir", str(cache), "--background", str(sample_edit),
+             "--at", "1.5", "--until", "3", "--person", "center"]
+    out = tmp_path / "fixed.mp4"
+    assert main(["-q", "run", *args, "-o", str(out)]) == 0
+    assert capsys.readouterr().out.strip() == str(out)
+    insert = json.loads((tmp_path / "fixed.selection.json").read_text())["insert"]
+    assert insert_summary(insert) == "line 1 at 1.5-3 s (38 frames, trimmed); person center; sound outside copied"
+    assert len(list(cache.iterdir())) == 1 and probe(out).video.frame_count == probe(sample_edit).video.frame_count
 
 
 def test_bundled_sample_inputs(tmp_path):
