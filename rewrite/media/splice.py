@@ -192,11 +192,7 @@ def _window_packets(track: av.audio.stream.AudioStream, kept: dict[int, av.Packe
             begin = first_sample + index * AAC_FRAME
     original = np.concatenate(blocks, axis=1)
     mixed = _mix(original, begin, item, rate, channels)
-    encoder = av.CodecContext.create("aac", "w")
-    encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
-    encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
-    encoder.time_base = Fraction(1, rate)
-    encoder.options = {"aac_pns": "0"}  # noise substitution would advance the decoder's noise generator
+    encoder = _aac_encoder(rate, layout, channels)
     packets = {}
     for packet in _encode(encoder, [(begin, mixed)], layout):
         index = (int(packet.pts) - first_sample) // AAC_FRAME
@@ -267,6 +263,17 @@ def _encode(encoder: av.CodecContext, blocks: Iterable[tuple[int, np.ndarray]], 
     yield from encoder.encode(None)
 
 
+def _aac_encoder(rate: int, layout: str, channels: int) -> av.CodecContext:
+    """FFmpeg's AAC-LC encoder at 128 kb/s per channel, without noise substitution (it would
+    advance the decoder's noise generator differently from the packets it replaces)."""
+    encoder = av.CodecContext.create("aac", "w")
+    encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
+    encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
+    encoder.time_base = Fraction(1, rate)
+    encoder.options = {"aac_pns": "0"}
+    return encoder
+
+
 def _frame(block: np.ndarray, start: int, encoder: av.CodecContext, layout: str) -> av.AudioFrame:
     frame = av.AudioFrame.from_ndarray(np.ascontiguousarray(block, np.float32), format="fltp", layout=layout)
     frame.sample_rate, frame.pts, frame.time_base = encoder.sample_rate, start, encoder.time_base
@@ -287,10 +294,7 @@ def _reencoded_packets(edit: Path, replacements: Sequence[Replacement], rate: in
     from rewrite.media.audio import decoded_audio
 
     channels = 1 if layout == "mono" else 2
-    encoder = av.CodecContext.create("aac", "w")
-    encoder.sample_rate, encoder.layout, encoder.format = rate, layout, "fltp"
-    encoder.bit_rate = _BITRATE_PER_CHANNEL * channels
-    encoder.time_base = Fraction(1, rate)
+    encoder = _aac_encoder(rate, layout, channels)
 
     def mixed_blocks() -> Iterator[tuple[int, np.ndarray]]:
         position = 0
