@@ -54,7 +54,8 @@ def insert_times(form: Form, lines: int, has_edit: bool) -> list[dict[str, float
     if not has_edit:
         raise ApiError(422, "bad_option", "at puts the line into an edit: send the edit as the 'background' video")
     if len(ats) != lines:
-        raise ApiError(422, "bad_option", f"{len(ats)} 'at' values for {lines} audio files; give one per audio, in order")
+        raise ApiError(422, "bad_option", f"{len(ats)} 'at' values for {lines} audio files; "
+                                          "give one per audio, in order")
     if untils and len(untils) != lines:
         raise ApiError(422, "bad_option", f"{len(untils)} 'until' values for {lines} audio files; give one per audio "
                                           "(empty for the line's own length) or none")

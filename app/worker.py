@@ -237,7 +237,8 @@ class Worker:
         person = parse_person(options.get("person", "auto"))
         subject_dir = self.settings.data_dir / subject["path"]
         if "lines" in options:  # a batch of lines into one edit
-            lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"], _text(folder / f"transcript-{n}.txt"))
+            lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"],
+                                          _text(folder / f"transcript-{n}.txt"))
                      for n, t in enumerate(options["lines"])]
             result = pipeline.dub_lines(subject_dir, background, lines, out_path, alpha=options.get("alpha"),
                                         person=person, progress=run.progress)

@@ -194,7 +194,8 @@ def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int]
         lines = [(held[k], round(t, 2)) for k, t in enumerate(times)]
         ours, rss = child_insert(subject, edit, lines, work / f"out{length:g}m.mp4")
         ffmpeg = plain_reencode(edit, work / f"ffmpeg{length:g}m.mp4")
-        rows.append({"minutes": length, "size": f"{size[0]}x{size[1]}", "insert_s": round(ours, 1), "ffmpeg_s": round(ffmpeg, 1),
+        rows.append({"minutes": length, "size": f"{size[0]}x{size[1]}", "insert_s": round(ours, 1),
+                     "ffmpeg_s": round(ffmpeg, 1),
                      "ratio": round(ours / ffmpeg, 2), "peak_rss_mb": round(rss, 1)})
         print(json.dumps(rows[-1]), flush=True)
     return rows

@@ -200,7 +200,8 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps,
                 video_start)  # before the long work
     stem = out_path.with_suffix("")
-    names = ["alignment.TextGrid"] if len(lines) == 1 else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)]
+    names = (["alignment.TextGrid"] if len(lines) == 1
+             else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)])
     artifacts = {name: Path(f"{stem}.{name}") for name in names}
     artifacts["selection.json"] = Path(f"{stem}.selection.json")
     placed, reports, selections = [], [], []

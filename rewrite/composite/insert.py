@@ -91,7 +91,8 @@ def place_lines(lines: Sequence[tuple[float, float | None, float]], edit_seconds
         stop = at + seconds if until is None else until
         name = f"line {number}" if len(lines) > 1 else "the line"
         if at < 0 or at >= edit_seconds:
-            raise UserError(f"{name}: --at {at:g} s is outside the edit (0 to {edit_seconds:.3f} s); give a time inside it")
+            raise UserError(f"{name}: --at {at:g} s is outside the edit (0 to {edit_seconds:.3f} s); "
+                            "give a time inside it")
         if stop <= at:
             raise UserError(f"{name}: --until {stop:g} s is not after --at {at:g} s; give a later --until")
         if stop > edit_seconds + 0.5 / fps:

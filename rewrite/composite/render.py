@@ -337,7 +337,8 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     if background is None:
         chosen = choose_background(subject_footage(subject, tracks), n_out, fps)
     else:
-        footage = background if isinstance(background, Footage) else track_background(Path(background), progress, person)
+        footage = (background if isinstance(background, Footage)
+                   else track_background(Path(background), progress, person))
         chosen = user_background(footage, n_out, fps)
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
