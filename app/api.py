@@ -519,7 +519,8 @@ def _router() -> APIRouter:
     @router.post("/subjects", status_code=202, response_model=schemas.Subject, tags=["subjects"],
                  summary="upload footage of a person and analyse it",
                  openapi_extra=_multipart({"video": _FILES, "transcript": {"type": "array", "items": _TEXT},
-                                           "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"]}, ["video"]))
+                                           "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"],
+                                           "person": _DUB_OPTIONS["person"]}, ["video"]))
     async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
                              idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
@@ -529,7 +530,8 @@ def _router() -> APIRouter:
             transcripts = validate.transcripts_for(videos, form.values("transcript"), "video")
             now = time.time()
             subject_id = new_id("sub")
-            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={},
+            person = insert.person_option(form)
+            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, options={"person": person} if person else None,
                            webhook_url=validate.parse_webhook_url(form.value("webhook_url")))
             creation = Creation(service.settings.data_dir, subject_id, [job])
             folder = files.input_dir(service.settings.data_dir, job["id"])
@@ -546,7 +548,7 @@ def _router() -> APIRouter:
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields={"video"},
-                             text_fields={"transcript", "name", "webhook_url"}, plan=plan,
+                             text_fields={"transcript", "name", "webhook_url", "person"}, plan=plan,
                              render=lambda ident: _subject_json(service, owner, ident))
 
     @router.get("/subjects", response_model=schemas.SubjectPage, tags=["subjects"], summary="your subjects")

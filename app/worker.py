@@ -213,7 +213,8 @@ class Worker:
         count = len(run.row["inputs"]["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
-        pipeline.build_subject(videos, work / "subject", transcripts=transcripts, progress=run.progress)
+        person = parse_person((run.row["options"] or {}).get("person", "auto"))
+        pipeline.build_subject(videos, work / "subject", transcripts=transcripts, person=person, progress=run.progress)
         report_file = work / "subject" / "report.json"
         if not report_file.exists():
             return {}, "subject", None
@@ -225,6 +226,7 @@ class Worker:
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
         """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
         from rewrite import pipeline
+        from rewrite.face.track import parse_person
 
         subject = self.store.get_subject(None, run.row["subject_id"])
         if subject is None or subject["path"] is None:

@@ -395,11 +395,12 @@ class Subjects(_Resource):
     """``client.subjects``: footage of a person, analysed once, used by many dubs."""
 
     def create(self, videos: Sequence[PathLike], transcripts: Sequence[Transcript] | None = None, *,
-               name: str | None = None, webhook_url: str | None = None,
+               name: str | None = None, webhook_url: str | None = None, person: str | None = None,
                idempotency_key: str | None = None) -> Subject:
         """Upload footage of one person (one or more videos, each optionally with its transcript)
-        and start its analysis."""
-        data: dict[str, Any] = {"name": name or "", "webhook_url": webhook_url or ""}
+        and start its analysis; ``person`` says whose face to follow where several are visible
+        (``auto``, ``largest``, ``center``, a face index, or ``"x,y@t"``)."""
+        data: dict[str, Any] = {"name": name or "", "webhook_url": webhook_url or "", "person": person or ""}
         if transcripts is not None:
             data["transcript"] = _transcript_texts(transcripts, videos, "videos")
         response = self._client.request("POST", "/v1/subjects", data=data, upload=[("video", v) for v in videos],

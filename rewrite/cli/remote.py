@@ -39,6 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     create.add_argument("--transcript", action="append", type=existing_file, metavar="FILE",
                         help="transcript of each video, in order (give it once per video, or not at all)")
     create.add_argument("--name", help="a name to recognise the subject by")
+    create.add_argument("--person", metavar="WHO", help=PERSON_HELP)
     create.add_argument("--no-wait", action="store_true", help="return at once instead of waiting for the analysis")
     create.set_defaults(func=_asking_for_a_key(_subject_create))
     for name, func, help_text in (("show", _subject_show, "a subject with its coverage report"),
@@ -180,7 +181,7 @@ def _subject_create(args: argparse.Namespace, ctx: CliContext) -> int:
     """``remote subject create``: upload footage, wait for its analysis unless ``--no-wait``."""
     transcripts = _transcripts(args.transcript, args.videos, "videos")
     with _client(args) as client:
-        subject = client.subjects.create(args.videos, transcripts=transcripts, name=args.name)
+        subject = client.subjects.create(args.videos, transcripts=transcripts, name=args.name, person=args.person)
         if not args.no_wait:
             subject = client.subjects.wait(subject.id, progress=not ctx.quiet)
             _check(subject.job)
