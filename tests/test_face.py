@@ -407,3 +407,20 @@ def test_progress_is_reported_and_cancel_stops_tracking(tmp_path):
 
     with pytest.raises(Canceled):
         track_video(VIDEO / "bbaf2n.mp4", progress=cancel)
+
+
+def test_person_options_read_as_rules_indices_and_points():
+    from rewrite.errors import UserError
+    from rewrite.face.detect import Detection
+    from rewrite.face.track import PersonAt, choose_person, parse_person, person_text
+
+    assert [parse_person(v) for v in ("auto", "Centre", "2")] == ["auto", "center", 2]
+    assert parse_person("540,150@1.5") == PersonAt(540.0, 150.0, 1.5) and parse_person("10,20") == PersonAt(10, 20, 0)
+    assert person_text(parse_person("540,150@1.5")) == "540,150@1.5"
+    for bad in ("left", "1,2,3", "1,2@x", "-1,5"):
+        with pytest.raises(UserError, match="a point X,Y"):
+            parse_person(bad)
+    faces = [Detection(box=np.array([x, 100, x + 80, 180.0]), score=0.9, keypoints=np.zeros((6, 2)))
+             for x in (40, 400)]
+    assert choose_person(faces, PersonAt(450, 120), 720, 288) is faces[1]
+    assert choose_person(faces, PersonAt(10, 10), 720, 288) is faces[0]
