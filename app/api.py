@@ -28,7 +28,7 @@ from starlette.concurrency import run_in_threadpool
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.requests import ClientDisconnect
 
-from app import files, quotas, schemas, validate
+from app import files, insert, quotas, schemas, validate
 from app.auth import KeyRing, key_id, webhook_secret
 from app.errors import ApiError, not_found
 from app.metrics import DiskCollector, HttpMetrics, JobCollector
@@ -73,6 +73,7 @@ class Creation:
     batch: Row | None = None
     moves: list[tuple[Path, Path]] = field(default_factory=list)  # staged upload -> input file
     texts: list[tuple[Path, str | None]] = field(default_factory=list)  # transcript files
+    links: list[tuple[Path, Path]] = field(default_factory=list)  # an earlier job's input -> input file
 
     def install(self) -> None:
         """Move the uploads into the jobs' input dirs (an upload used by several jobs, such as a
@@ -86,6 +87,8 @@ class Creation:
             else:
                 os.replace(source, target)
                 moved[source] = target
+        for source, target in self.links:
+            os.link(source, target)
         for path, text in self.texts:
             validate.write_text(path, text)
 
@@ -128,13 +131,21 @@ _FILE = {"type": "string", "format": "binary"}
 _FILES = {"type": "array", "items": _FILE}
 _TEXT = {"type": "string"}
 _DUB_FILES = {"audio", "background", "alignment"}
-_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url"}
+_DUB_FIELDS = {"subject_id", "transcript", "alpha", "debug", "webhook_url", "at", "until", "person", "background_of"}
 _DUB_OPTIONS = {
     "alpha": {"type": "number", "minimum": 0, "maximum": 1,
               "description": "weight of phoneme context against lip-shape continuity in clip selection"},
     "debug": {"type": "string", "description": "comma-separated debug outputs to add to the artifacts"},
     "background": dict(_FILE, description="background video to paste the mouth into (default: the footage)"),
     "webhook_url": {"type": "string", "description": "POSTed (signed) when each job ends"},
+    "at": {"type": "number", "description": "insert mode: the line replaces the background edit's dialogue from this "
+                                            "time (s); the result is the whole edit. In a batch, one per audio: all "
+                                            "lines go into one edit, one job"},
+    "until": {"type": "number", "description": "with at: replace up to this time (s) instead of the line's length"},
+    "person": {"type": "string", "description": "whose face to follow: auto, largest, center, a face index from the "
+                                                "left, or a point x,y@t (pixels of the frame at t s)"},
+    "background_of": {"type": "string", "description": "the id of an earlier job of yours whose background video to "
+                                                       "reuse (instead of uploading it again)"},
 }
 _ALIGNMENT = dict(_FILE, description="phone alignment of the audio made elsewhere (.TextGrid or .json, ARPAbet, TIMIT, "
                                      "SAMPA or IPA), used instead of aligning; not with a transcript")
@@ -330,10 +341,21 @@ def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, 
         suffix, inputs["alignment"] = validate.check_alignment(alignment, info.duration, audio.filename)
         creation.moves.append((alignment.path, folder / f"alignment{suffix}"))
     if background is not None:
-        upload, background_info, background_described = background
-        creation.moves.append((upload.path, folder / validate.stored_name("background", background_info)))
-        inputs["background"] = background_described
+        inputs["background"] = _place_background(creation, background, folder)
     return inputs
+
+
+def _place_background(creation: Creation, background: tuple[UploadedFile | Path, Any, dict[str, Any]],
+                      folder: Path) -> dict[str, Any]:
+    """Plan the background into the job's inputs: an upload is moved there, an earlier job's
+    background (``background_of``) hard-linked; returns its description."""
+    source, info, described = background
+    target = folder / validate.stored_name("background", info)
+    if isinstance(source, Path):
+        creation.links.append((source, target))
+    else:
+        creation.moves.append((source.path, target))
+    return described
 
 
 def _dub_form(service: Service, owner: str, form: Form, *, single: bool
@@ -361,7 +383,36 @@ def _dub_options(service: Service, form: Form) -> dict[str, Any]:
     debug = form.values("debug")
     if any(value.strip() for value in debug):
         options["debug"] = validate.parse_debug(debug, service.debug_outputs)
+    person = insert.person_option(form)
+    if person is not None:
+        options["person"] = person
     return options
+
+
+def _insert_options(form: Form, options: dict[str, Any], audios: list[UploadedFile], service: Service,
+                    background: tuple[UploadedFile, Any, dict[str, Any]] | None) -> list[dict[str, Any]] | None:
+    """The lines' ``at``/``until`` of a dub form, checked against the edit (422), or None (no insert)."""
+    times = insert.insert_times(form, len(audios), background is not None)
+    if times is None:
+        return None
+    seconds = [validate.check_media(audio, validate.AUDIO, service.limits)[0].duration for audio in audios]
+    insert.check_windows(times, seconds, background[1])
+    if options.get("debug"):
+        raise ApiError(422, "bad_option", "debug outputs are not available in insert mode (at)")
+    return times
+
+
+def _lines_inputs(service: Service, job_id: str, audios: list[UploadedFile], transcripts: list[str | None],
+                  background: tuple[UploadedFile, Any, dict[str, Any]], creation: Creation) -> dict[str, Any]:
+    """Inputs of a job putting several lines into one edit: ``line-N.*``, ``transcript-N.txt``, the background."""
+    folder = files.input_dir(service.settings.data_dir, job_id)
+    lines = []
+    for n, (audio, transcript) in enumerate(zip(audios, transcripts)):
+        info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+        creation.moves.append((audio.path, folder / validate.stored_name(f"line-{n}", info)))
+        creation.texts.append((folder / f"transcript-{n}.txt", transcript))
+        lines.append({"audio": described, "transcript": transcript is not None})
+    return {"lines": lines, "background": _place_background(creation, background, folder)}
 
 
 def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[str, Any]] | None:
@@ -374,6 +425,27 @@ def _background(service: Service, form: Form) -> tuple[UploadedFile, Any, dict[s
         return None
     info, described = validate.check_media(uploads[0], validate.BACKGROUND, service.limits)
     return uploads[0], info, described
+
+
+def _any_background(service: Service, owner: str, form: Form) -> tuple[UploadedFile | Path, Any, dict[str, Any]] | None:
+    """The dub's background: an upload, or (``background_of``: a job id) that earlier job's, so a
+    long edit is uploaded once and reused by every later job."""
+    uploaded = _background(service, form)
+    earlier = form.value("background_of")
+    if earlier is None or not earlier.strip():
+        return uploaded
+    if uploaded is not None:
+        raise ApiError(422, "bad_option", "send a background video or background_of, not both")
+    row = _job(service, owner, earlier.strip())
+    stored = sorted(files.input_dir(service.settings.data_dir, row["id"]).glob("background.*"))
+    if not (row["inputs"] or {}).get("background"):
+        raise ApiError(422, "bad_option", f"job {row['id']!r} has no background video to reuse; upload it")
+    if not stored:
+        raise ApiError(409, "background_gone", f"the background of job {row['id']!r} is no longer stored; "
+                                               "upload it again")
+    from rewrite.media import probe
+
+    return stored[0], probe(stored[0]), row["inputs"]["background"]
 
 
 async def _create(request: Request, service: Service, owner: str, key: str | None, *, file_fields: set[str],
@@ -501,7 +573,8 @@ def _router() -> APIRouter:
                  openapi_extra=_multipart({"video": _FILES, "transcript": {"type": "array", "items": _TEXT},
                                            "alignment": dict(_FILES, description="one phone alignment (.TextGrid/.json) "
                                                              "per video, in order, used instead of aligning it"),
-                                           "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"]}, ["video"]))
+                                           "name": _TEXT, "webhook_url": _DUB_OPTIONS["webhook_url"],
+                                           "person": _DUB_OPTIONS["person"]}, ["video"]))
     async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
                              idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
@@ -513,7 +586,9 @@ def _router() -> APIRouter:
             now = time.time()
             subject_id = new_id("sub")
             webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
-            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, webhook_url=webhook_url)
+            person = insert.person_option(form)
+            job = _new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, options={"person": person} if person else None,
+                           webhook_url=webhook_url)
             creation = Creation(service.settings.data_dir, subject_id, [job])
             folder = files.input_dir(service.settings.data_dir, job["id"])
             described_videos = []
@@ -533,7 +608,7 @@ def _router() -> APIRouter:
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields={"video", "alignment"},
-                             text_fields={"transcript", "name", "webhook_url"}, plan=plan,
+                             text_fields={"transcript", "name", "webhook_url", "person"}, plan=plan,
                              render=lambda ident: _subject_json(service, owner, ident))
 
     @router.get("/subjects", response_model=schemas.SubjectPage, tags=["subjects"], summary="your subjects")
@@ -575,12 +650,16 @@ def _router() -> APIRouter:
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
         def plan(form: Form) -> Creation:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=True)
+            background = _any_background(service, owner, form)
+            times = _insert_options(form, options, audios, service, background)
+            if times is not None:
+                options.update(times[0])
             job = _new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
                            webhook_url=webhook_url, runnable=ready)
             creation = Creation(service.settings.data_dir, job["id"], [job])
             alignment = validate.alignments_for(audios, form.files_named("alignment"), "audio")[0]
             job["inputs"] = _dub_inputs(service, form, job["id"], audios[0], form.value("transcript"),
-                                        _background(service, form), creation, alignment)
+                                        background, creation, alignment)
             return creation
 
         return await _create(request, service, owner, idempotency_key, file_fields=_DUB_FILES,
@@ -588,7 +667,7 @@ def _router() -> APIRouter:
                              render=lambda ident: _job_json(service, owner, ident))
 
     @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
-                 summary="dub many audio files with one subject (one job each)",
+                 summary="dub many audio files with one subject (one job each; with at, one job placing them all in the edit)",
                  openapi_extra=_multipart({"subject_id": _TEXT, "audio": _FILES,
                                            "transcript": {"type": "array", "items": _TEXT},
                                            "alignment": dict(_FILES, description="one phone alignment per audio file, "
@@ -600,11 +679,21 @@ def _router() -> APIRouter:
             subject, ready, audios, options, webhook_url = _dub_form(service, owner, form, single=False)
             transcripts = validate.transcripts_for(audios, form.values("transcript"), "audio")
             alignments = validate.alignments_for(audios, form.files_named("alignment"), "audio")
-            background = _background(service, form)
+            background = _any_background(service, owner, form)
             now = time.time()
             batch_id = new_id("bat")
             creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],
                                                          created_at=now))
+            times = _insert_options(form, options, audios, service, background)
+            if times is not None:  # every line into the one edit: one job, one output
+                if any(alignment is not None for alignment in alignments):
+                    raise ApiError(422, "bad_option", "alignment files are not taken with 'at' (lines put into one "
+                                                      "edit) yet: send transcripts, or send each line as its own job")
+                job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options={**options, "lines": times},
+                               batch_id=batch_id, webhook_url=webhook_url, runnable=ready)
+                creation.jobs.append(job)
+                job["inputs"] = _lines_inputs(service, job["id"], audios, transcripts, background, creation)
+                return creation
             for audio, transcript, alignment in zip(audios, transcripts, alignments):
                 job = _new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options=options, batch_id=batch_id,
                                webhook_url=webhook_url, runnable=ready)

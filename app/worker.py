@@ -251,14 +251,16 @@ class Worker:
     def _build_subject(self, run: Run, work: Path) -> tuple[dict[str, str], str, Any]:
         """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report)."""
         from rewrite import pipeline
+        from rewrite.face.track import parse_person
 
         folder = files.input_dir(self.settings.data_dir, run.job_id)
         count = len(run.row["inputs"]["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
         alignments = [next(folder.glob(f"alignment-{i}.*"), None) for i in range(count)]
+        person = parse_person((run.row["options"] or {}).get("person", "auto"))
         pipeline.build_subject(videos, work / "subject", transcripts=transcripts, alignments=alignments,
-                               progress=run.progress)
+                               person=person, progress=run.progress)
         report_file = work / "subject" / "report.json"
         if not report_file.exists():
             return {}, "subject", None
@@ -270,6 +272,7 @@ class Worker:
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
         """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
         from rewrite import pipeline
+        from rewrite.face.track import parse_person
 
         subject = retrying(lambda: self.store.get_subject(None, run.row["subject_id"]), f"job {run.job_id}: subject",
                            log, stop=self.stopping)
@@ -278,13 +281,23 @@ class Worker:
                               "create the subject again")
         folder = files.input_dir(self.settings.data_dir, run.job_id)
         options = run.row["options"] or {}
-        background = folder.glob("background.*")
+        background = next(folder.glob("background.*"), None)
         out_path = work / "result.mp4"
-        result = pipeline.dub(self.settings.data_dir / subject["path"], _one(folder, "audio"), out_path,
-                              transcript=_text(folder / "transcript.txt"), alignment=next(folder.glob("alignment.*"), None),
-                              alpha=options.get("alpha"),
-                              background=next(background, None), debug=tuple(options.get("debug", ())),
-                              progress=run.progress)
+        person = parse_person(options.get("person", "auto"))
+        subject_dir = self.settings.data_dir / subject["path"]
+        if "lines" in options:  # a batch of lines into one edit
+            lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"],
+                                          _text(folder / f"transcript-{n}.txt"))
+                     for n, t in enumerate(options["lines"])]
+            result = pipeline.dub_lines(subject_dir, background, lines, out_path, alpha=options.get("alpha"),
+                                        person=person, progress=run.progress)
+        else:
+            result = pipeline.dub(subject_dir, _one(folder, "audio"), out_path,
+                                  transcript=_text(folder / "transcript.txt"),
+                                  alignment=next(folder.glob("alignment.*"), None), alpha=options.get("alpha"),
+                                  background=background, debug=tuple(options.get("debug", ())),
+                                  at=options.get("at"), until=options.get("until"), person=person,
+                                  progress=run.progress)
         if Path(result.video) != out_path:
             os.replace(result.video, out_path)
         artifacts = {}
@@ -305,6 +318,7 @@ class Worker:
         data = str(self.settings.data_dir)
         inputs = run.row["inputs"] or {}
         named = {f"video-{i}": video["filename"] for i, video in enumerate(inputs.get("videos", []))}
+        named.update({f"line-{i}": line["audio"]["filename"] for i, line in enumerate(inputs.get("lines", []))})
         for key in ("audio", "background"):
             if isinstance(inputs.get(key), dict):
                 named[key] = inputs[key]["filename"]

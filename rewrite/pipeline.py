@@ -8,6 +8,7 @@ progress callback raising :class:`rewrite.errors.Canceled` stops the work at the
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -23,6 +24,7 @@ import numpy as np
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
 from rewrite.errors import SubjectError, UserError
+from rewrite.face.track import Person
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
@@ -32,23 +34,39 @@ from rewrite.timing import MouthPlan, plan
 
 @dataclass(frozen=True)
 class DubResult:
-    """What :func:`dub` made: the video, and the side files (``artifacts``, by name)."""
+    """What :func:`dub` made: the video, and the side files (``artifacts``, by name); in insert
+    mode ``insert`` is the report's ``insert`` part (windows, person, sound)."""
 
     video: Path
     artifacts: dict[str, Path] = field(default_factory=dict)
     selection: Selection | None = None
     plan: MouthPlan | None = None
+    insert: dict | None = None
+
+
+@dataclass(frozen=True)
+class LineRequest:
+    """One line for :func:`dub_lines`: its audio, its transcript or alignment file, and where it goes
+    in the edit (seconds)."""
+
+    audio: str | Path
+    at: float
+    until: float | None = None
+    transcript: str | None = None
+    alignment: str | Path | None = None
 
 
 def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
                   alignments: Sequence[str | Path | None] | None = None, append: bool = False,
-                  progress: ProgressFn | None = None) -> Subject:
+                  person: Person = "auto", progress: ProgressFn | None = None) -> Subject:
     """Build (or with ``append`` extend) the subject directory ``out_dir`` from footage.
 
     See :func:`rewrite.subject.build`; ``transcripts`` holds one plain-text transcript or None
-    per video, ``alignments`` one alignment file or None per video (used instead of aligning).
+    per video, ``alignments`` one alignment file or None per video (used instead of aligning);
+    ``person`` says whose face to follow (:data:`rewrite.face.track.Person`).
     """
-    return build(videos, out_dir, transcripts=transcripts, alignments=alignments, append=append, progress=progress)
+    return build(videos, out_dir, transcripts=transcripts, alignments=alignments, append=append, progress=progress,
+                 person=person)
 
 
 def output_fps(subject: Subject) -> float:
@@ -89,7 +107,8 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
 
 
 def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, transcript: str | None = None,
-        alignment: str | Path | None = None, alpha: float | None = None, background: str | Path | None = None, debug: Sequence[str] = (),
+        alignment: str | Path | None = None, alpha: float | None = None, background: str | Path | None = None,
+        debug: Sequence[str] = (), at: float | None = None, until: float | None = None, person: Person = "auto",
         progress: ProgressFn | None = None) -> DubResult:
     """Make the subject in ``subject_dir`` mouth ``audio``; writes ``out_path`` (mp4) and side files.
 
@@ -114,6 +133,12 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         Selection weight of D_p against D_s; None uses :data:`rewrite.select.DEFAULT_ALPHA`.
     background, debug
         Passed to the renderer (a background video to stitch into; debug outputs wanted).
+    at, until
+        Insert mode: the line replaces ``background`` (the edit) from ``at`` seconds for its
+        duration, or until ``until`` (padded with the closed mouth and silence, or cut); the
+        output is the whole edit (:func:`dub_lines` with one line).
+    person
+        Whose face to follow in ``background`` (:data:`rewrite.face.track.Person`).
 
     Raises
     ------
@@ -131,6 +156,15 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
 
     _check_one_timing(transcript, alignment)
 
+    if at is not None or until is not None:
+        if at is None or background is None:
+            raise UserError("--until and --at need --at and --background EDIT: insert mode puts the line into "
+                            "an edit at a time")
+        if debug:
+            raise UserError("--debug-output is not available in insert mode (--at); dub the line without --at "
+                            "to look at its debug views")
+        return dub_lines(subject_dir, background, [LineRequest(audio, at, until, transcript, alignment)], out_path,
+                         alpha=alpha, person=person, progress=progress)
     subject = load_or_upgrade(subject_dir)  # a subject stored by an older release keeps working
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(audio, background))
@@ -155,8 +189,69 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         selection.write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
                              encoding="utf-8")
         artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
-                                progress=progress))
+                                person=person, progress=progress))
     return DubResult(out_path, artifacts, chosen, mouth_plan)
+
+
+def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineRequest], out_path: str | Path, *,
+              alpha: float | None = None, person: Person = "auto", progress: ProgressFn | None = None) -> DubResult:
+    """Insert mode: every line of ``lines`` put into ``edit`` at its time; one output, the edit's length.
+
+    Outside the lines' windows, video and sound are the edit's (:mod:`rewrite.composite.insert`).
+    Side files: ``<stem>.selection.json`` (the ``insert`` part: windows, lines placed, person
+    followed; and per line its :func:`selection_report`) and the alignment of each line,
+    ``<stem>.alignment.TextGrid`` for one line, ``<stem>.lineN.alignment.TextGrid`` for several.
+
+    Raises
+    ------
+    rewrite.errors.UserError
+        A line outside the edit, or two lines overlapping (checked before any alignment).
+    """
+    from rewrite.audio import read_alignment, segment
+    from rewrite.composite.insert import Line, edit_seconds, line_seconds, place_lines, render_insert
+
+    if not lines:
+        raise UserError("no lines to insert; give at least one")
+    for line in lines:
+        _check_one_timing(line.transcript, line.alignment)
+    subject = load_or_upgrade(subject_dir)
+    out_path = Path(out_path)
+    check_output(out_path, what="the output video", inputs=(edit, *(line.audio for line in lines)))
+    duration, fps, video_start = edit_seconds(Path(edit))
+    place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps,
+                video_start)  # before the long work
+    stem = out_path.with_suffix("")
+    names = (["alignment.TextGrid"] if len(lines) == 1
+             else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)])
+    artifacts = {name: Path(f"{stem}.{name}") for name in names}
+    artifacts["selection.json"] = Path(f"{stem}.selection.json")
+    placed, reports, selections = [], [], []
+    for n, line in enumerate(lines):
+        def line_progress(stage: str, fraction: float, n: int = n) -> None:
+            report(progress, stage, (n + fraction) / len(lines))
+
+        if line.alignment is not None:
+            segmentation = read_alignment(line.alignment, line.audio)
+        else:
+            segmentation = segment(line.audio, line.transcript, progress=line_progress if progress else None)
+        chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
+        placed.append(Line(plan(subject, chosen, segmentation, fps), line.audio, line.at, line.until))
+        reports.append((segmentation, selection_report(subject, chosen, segmentation)))
+        selections.append(chosen)
+    report(progress, "select", 1.0)
+    with contextlib.ExitStack() as outputs:
+        for name, (segmentation, _) in zip(names, reports):
+            segmentation.write(outputs.enter_context(atomic_output(artifacts[name])))
+        result = render_insert(subject, edit, placed, out_path, person=person, progress=progress)
+        insert = {"edit": str(edit), **result.as_dict()}
+        for window, line in zip(insert["windows"], lines):
+            window["audio"] = str(line.audio)
+        document = {"insert": insert, "lines": [r for _, r in reports]}
+        if len(lines) == 1:
+            document = {**reports[0][1], "insert": insert}
+        outputs.enter_context(atomic_output(artifacts["selection.json"])).write_text(
+            json.dumps(document, indent=1) + "\n", encoding="utf-8")
+    return DubResult(out_path, artifacts, selections[0], placed[0].plan, insert)
 
 
 # ---------------------------------------------------------------------------- process warm-up
@@ -242,10 +337,13 @@ def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *
     progress
         Stages ``segment``, ``track``, ``index`` (only when building), then those of :func:`dub`.
     **dub_options
-        ``alpha``, ``background``, ``debug``: see :func:`dub`.
+        ``alpha``, ``background``, ``debug``, ``at``, ``until``, ``person``: see :func:`dub`; the
+        ``person`` is also the one the subject is built of.
     """
     _check_one_timing(audio_transcript, audio_alignment)   # before a long build
-    subject_dir = cached_subject(videos, video_transcripts, alignments=video_alignments, cache_dir=cache_dir, progress=progress)
+    person = dub_options.get("person", "auto")
+    subject_dir = cached_subject(videos, video_transcripts, alignments=video_alignments, cache_dir=cache_dir,
+                                 progress=progress, person=person)
     return dub(subject_dir, audio, out_path, transcript=audio_transcript, alignment=audio_alignment, progress=progress,
                **dub_options)
 
@@ -265,12 +363,13 @@ def default_cache_dir() -> Path:
 
 
 def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None,
-                      alignments: Sequence[str | Path | None] | None = None) -> str:
+                      alignments: Sequence[str | Path | None] | None = None, person: Person = "auto") -> str:
     """Hex digest naming the subject that ``videos`` with ``transcripts`` (or ``alignments``) build
     with this code and models.
 
-    Covers each video's bytes and transcript (or alignment file's bytes) in order, the package version, the subject format
-    version, every shipped model file and the source of the stages that build a subject.
+    Covers each video's bytes and transcript (or alignment file's bytes) in order, the package version, the subject
+    format version, every shipped model file and the source of the stages that build a subject, and
+    the person followed (other than ``auto``).
     """
     from rewrite import __version__
     from rewrite.media._container import check_file
@@ -279,7 +378,11 @@ def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | 
 
     if transcripts is not None and len(transcripts) != len(videos):
         raise UserError(f"{len(transcripts)} transcripts for {len(videos)} videos; give one per video (or none)")
+    from rewrite.face.track import person_text
+
     digest = hashlib.sha256(f"{__version__}\0{FORMAT}\0{VERSION}\0".encode())
+    if person != "auto":
+        digest.update(f"person\0{person_text(person)}\0".encode())
     for i, video in enumerate(videos):
         _hash_file(digest, check_file(video))
         text = transcripts[i] if transcripts is not None else None
@@ -302,7 +405,8 @@ def _hash_file(digest, path: Path) -> None:
 
 
 def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | None] | None = None, *,
-                   alignments: Sequence[str | Path | None] | None = None, cache_dir: str | Path | None = None, progress: ProgressFn | None = None) -> Path:
+                   alignments: Sequence[str | Path | None] | None = None, cache_dir: str | Path | None = None,
+                   progress: ProgressFn | None = None, person: Person = "auto") -> Path:
     """The cached subject directory of ``videos``, built first if it is not in the cache yet.
 
     Built in a private temporary directory beside the cache entry and renamed into place, so a
@@ -310,7 +414,7 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     (the second to finish keeps the first's result).
     """
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-    target = root / subject_cache_key(videos, transcripts, alignments)
+    target = root / subject_cache_key(videos, transcripts, alignments, person)
     try:
         Subject.load(target)
         return target
@@ -320,7 +424,8 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     root.mkdir(parents=True, exist_ok=True)
     partial = Path(tempfile.mkdtemp(prefix=f".{target.name}.", dir=root))
     try:
-        build_subject(videos, partial / "subject", transcripts=transcripts, alignments=alignments, progress=progress)
+        build_subject(videos, partial / "subject", transcripts=transcripts, alignments=alignments, person=person,
+                      progress=progress)
         try:
             os.rename(partial / "subject", target)
         except OSError:

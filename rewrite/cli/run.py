@@ -15,7 +15,8 @@ import tempfile
 from pathlib import Path
 
 from rewrite.cli.common import CliContext, existing_file, progress_bar, read_text
-from rewrite.cli.dub import add_alignment_option, add_render_options, check_render_outputs, print_warnings
+from rewrite.cli.dub import (add_alignment_option, add_render_options, check_render_outputs, insert_options,
+                             insert_summary, print_warnings)
 from rewrite.errors import UserError
 from rewrite.outputs import writable_dir
 
@@ -109,12 +110,15 @@ def _dub_footage(args: argparse.Namespace, ctx: CliContext, cache_dir: Path, vid
 
     with progress_bar(ctx) as progress:
         result = run(videos, audio, args.output, video_transcripts=transcripts, audio_transcript=audio_text,
-                     video_alignments=args.video_alignment or None, audio_alignment=args.alignment, cache_dir=cache_dir, progress=progress, alpha=args.alpha, background=args.background,
-                     debug=tuple(args.debug_output))
+                     video_alignments=args.video_alignment or None, audio_alignment=args.alignment,
+                     cache_dir=cache_dir, progress=progress, alpha=args.alpha, background=args.background,
+                     debug=tuple(args.debug_output), **insert_options(args))
     print_warnings("run", result)
     if not ctx.quiet:
         for name, path in result.artifacts.items():
             print(f"  {name}: {path}", file=sys.stderr)
+        if result.insert is not None:
+            print(insert_summary(result.insert), file=sys.stderr)
         print(f"rewrite run: wrote {result.video}", file=sys.stderr)
     print(result.video)
     return 0
