@@ -29,6 +29,14 @@ straight into our writer) and ``render`` (decode + composite + encode). Goals: r
 360x288 and >= 25 fps at 1280x720.
 
     .venv/bin/python bench/composite.py [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
+
+Identity test (``--parts identity``) on the in-the-wild-like corpus of ``bench/wild.py`` (head
+motion, 224 and 512 crops, 22-30 fps, turning heads): a subject is built from each clip alone, the
+clip's own audio and transcript are dubbed onto the clip itself (the clip as ``--background``),
+and every frame's mouth region (the background's own jaw region) is compared with the real frame
+before encoding: PSNR per frame (mean, worst), the fraction of positions that chose the clip's
+own rendition, and the plausibility check (frames passed through, the worst ratio among the
+frames pasted: must stay <= 1).
 """
 
 from __future__ import annotations
@@ -57,8 +65,8 @@ from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.composite import mask  # noqa: E402
 from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image  # noqa: E402
-from rewrite.composite.render import (Background, Footage, library_from_tracks, render_frames,  # noqa: E402
-                                      subject_library)
+from rewrite.composite.render import (Background, Footage, library_from_tracks, prepare,  # noqa: E402
+                                      render_frames, subject_library, user_background)
 from rewrite.face import MOUTH_SIZE, track_video  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter  # noqa: E402
 from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET  # noqa: E402
@@ -293,6 +301,71 @@ def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work:
     return rows
 
 
+# --- identity test on the wild corpus --------------------------------------------------------------
+
+def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[str] | None = None) -> list[dict]:
+    """The identity test of every clip (or those named in ``only``) of the ``bench/wild.py`` corpus
+    (made in ``corpus_dir``)."""
+    import wild  # noqa: PLC0415  (the corpus generator needs the GRID corpus; only this part does)
+    from rewrite.composite.debug import DebugOutputs  # noqa: PLC0415
+
+    rows = []
+    for spec, video in wild.build_corpus(corpus_dir):
+        if only and spec.name not in only:
+            continue
+        text = (corpus_dir / f"{spec.name}.txt").read_text(encoding="utf-8").strip()
+        subject = Subject.load(cached_subject([video], [text], cache_dir=cache_dir))
+        segmentation = segment(video, text)
+        stored = subject.segmentation(0)
+        same = [(p.label, round(p.start, 3), round(p.end, 3)) for p in segmentation.phones] == \
+               [(p.label, round(p.start, 3), round(p.end, 3)) for p in stored.phones]
+        selection = select(subject, segmentation)
+        track = subject.track(0)
+        mouth_plan = plan(subject, selection, segmentation, track.fps)
+        n = len(track.present)
+        rows_of = np.minimum(np.arange(n), len(mouth_plan.sources) - 1)
+        sources = np.asarray(mouth_plan.sources)[rows_of]
+        weights = np.asarray(mouth_plan.weights, np.float32)[rows_of]
+        library = subject_library(subject, [track], sources)
+        background = user_background(Footage(video, track), n, track.fps)
+        prepared = prepare(background, library, sources, weights)
+        psnr = []
+        paths = {"contact_sheet": sheets / f"{spec.name}.contact_sheet.png"} if sheets else {}
+        with DebugOutputs(paths, track.fps, track.width, track.height, n, None) as outputs:
+            for i, (original, result, composite) in enumerate(render_frames(background, library, sources, weights,
+                                                                              prepared=prepared)):
+                outputs.add(i, original, result, composite)
+                if composite.roi is None:
+                    continue
+                region = region_mask(track.to_reference[i], track.landmarks[i], original.shape[:2])
+                diff = original[region].astype(np.float64) - result[region]
+                psnr.append(10 * np.log10(255.0 ** 2 / max(float(np.mean(diff * diff)), 1e-9)))
+        check = prepared.report()["plausibility"]
+        psnr_array = np.array(psnr) if psnr else np.array([np.nan])
+        rows.append({"clip": spec.name, "size": spec.size, "fps": spec.fps, "frames": n,
+                     "same_segmentation": same,
+                     "own_rendition": round(float(np.mean(selection.clips == np.arange(len(selection)))), 3),
+                     "psnr_mean": round(float(np.mean(psnr_array)), 2), "psnr_min": round(float(np.min(psnr_array)), 2),
+                     "frames_below_24": int(np.count_nonzero(psnr_array < 24)),
+                     "pasted": len(psnr), "passed_through": check["passed_through"],
+                     "max_worst_shown": check["max_worst_shown"]})
+        print(f"  {spec.name}: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def print_identity(rows: list[dict]) -> None:
+    print("\nIdentity test: each wild-corpus clip dubbed with its own audio onto itself (subject = the clip)\n")
+    print("| clip | size | fps | frames | own rendition | PSNR mouth mean (dB) | worst (dB) | frames < 24 dB | "
+          "passed through | worst plausibility shown |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        print(f"| {r['clip']} | {r['size']} | {r['fps']:g} | {r['frames']} | {r['own_rendition']:.2f} | "
+              f"{r['psnr_mean']:.2f} | {r['psnr_min']:.2f} | {r['frames_below_24']} | {r['passed_through']} | "
+              f"{r['max_worst_shown']} |")
+    means = [r["psnr_mean"] for r in rows]
+    print(f"\nmean over clips {np.mean(means):.2f} dB, worst frame {min(r['psnr_min'] for r in rows):.2f} dB")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subject-clips", type=int, default=40)
@@ -300,9 +373,21 @@ def main() -> int:
     parser.add_argument("--speed-seconds", type=float, default=8.0)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cache-dir", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-bench-subjects")
-    parser.add_argument("--parts", default="quality,speed", help="comma-separated: quality, speed")
+    parser.add_argument("--parts", default="quality,speed", help="comma-separated: quality, speed, identity")
+    parser.add_argument("--corpus", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-wild-corpus",
+                        help="where bench/wild.py's corpus is made (identity)")
+    parser.add_argument("--sheets", type=Path, help="write a contact sheet per identity dub here")
+    parser.add_argument("--clips", help="comma-separated corpus clip names (identity; default: all)")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
+    if args.parts == "identity":
+        if args.sheets:
+            args.sheets.mkdir(parents=True, exist_ok=True)
+        rows = identity(args.corpus, args.cache_dir, args.sheets, set(args.clips.split(",")) if args.clips else None)
+        print_identity(rows)
+        if args.json:
+            args.json.write_text(json.dumps({"identity": rows}, indent=1) + "\n")
+        return 0
 
     train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]
     held = held_out_ids()[: args.held_out]

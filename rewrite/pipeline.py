@@ -58,10 +58,21 @@ def output_fps(subject: Subject) -> float:
     return frames.most_common(1)[0][0]
 
 
-def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation) -> dict:
+def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation,
+                     rendered: dict | None = None) -> dict:
     """The ``--report`` document: every target triphone with its clip, its distances (D_p, D_s,
-    D_t, D_c) and fallback flag, and their means."""
+    D_t, D_c) and fallback flag, and their means; with ``rendered`` (the renderer's report) also
+    the per-frame plausibility of the paste and the frames passed through unchanged, counted in
+    the warnings."""
     rows = selection.rows(subject)
+    warnings = list(segmentation.warnings)
+    if rendered:
+        check = rendered["plausibility"]
+        if check["passed_through"]:
+            reasons = ", ".join(f"{name} {count}" for name, count in check["passed_through_by_reason"].items() if count)
+            warnings.append(f"{check['passed_through']} of {rendered['frames']} frames were passed through unchanged "
+                            f"because a pasted mouth would not look right there ({reasons}); see 'render' "
+                            "in this report")
     fallbacks = [r for r in rows if r["fallback"]]
     return {
         "subject": str(subject.root),
@@ -79,8 +90,9 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "mean_d_c": round(float(np.mean(selection.d_c)), 4),
         "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
         "guessed_words": segmentation.guessed_words,
-        "warnings": segmentation.warnings,
+        "warnings": warnings,
         "selection": rows,
+        **({"render": rendered} if rendered else {}),
     }
 
 
@@ -137,10 +149,11 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     with (atomic_output(artifacts["alignment.TextGrid"]) as alignment,
           atomic_output(artifacts["selection.json"]) as selection):
         segmentation.write(alignment)
-        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
-                             encoding="utf-8")
+        rendered: dict = {}
         artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
-                                progress=progress))
+                                progress=progress, report_to=rendered))
+        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered), indent=1) + "\n",
+                             encoding="utf-8")
     return DubResult(out_path, artifacts, chosen, mouth_plan)
 
 

@@ -57,7 +57,7 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
                     mouth_image: np.ndarray, mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
-                    feathered: bool = True) -> Composite:
+                    feathered: bool = True, coverage: np.ndarray | None = None) -> Composite:
     """Stitch ``mouth_image`` into ``frame`` in place.
 
     Parameters
@@ -77,6 +77,9 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     match_light, feathered : bool
         Switch off illumination matching / the soft edge and jaw warp (the naive paste the
         benchmark compares against).
+    coverage : float32[h, w], optional
+        Where the mouth image and the background both hold picture
+        (:func:`rewrite.composite.warp.frame_coverage`); the mask is 0 elsewhere.
 
     Returns
     -------
@@ -104,6 +107,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     else:
         soft = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
         alpha = (soft > 0.5).astype(np.float32)
+    if coverage is not None:
+        alpha = alpha * coverage
 
     pasted = image
     if match_light:

@@ -3,7 +3,9 @@
 :func:`render` picks the background (a stretch of the subject's footage, or the user's background
 video), then for every output frame blends the planned mouth images, stitches them into the
 background frame (:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the
-new audio. Frames whose background has no usable face pass through unchanged.
+new audio. Frames whose background has no usable face, or where the paste would not be plausible
+(:mod:`rewrite.composite.plausible`: a turned head, a pose far from the mouth image's, a distorting
+warp, an unsure mesh), pass through unchanged; :func:`render` reports them.
 
 Memory stays bounded: background frames stream from the decoder when they are shown in order;
 only a ping-pong background (audio longer than the stretch) is decoded once into a temporary
@@ -21,10 +23,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rewrite.composite import background as bg
+from rewrite.composite import plausible
 from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
-from rewrite.composite.warp import smooth_runs, smooth_transforms
+from rewrite.composite.warp import frame_coverage, smooth_runs, smooth_transforms
 from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
@@ -75,12 +79,23 @@ class MouthLibrary:
         Landmarks of those frames in mouth-image pixels.
     present : bool[M]
         Whether the frame had a usable face (its mouth image is meaningful).
+    to_reference : float32[M, 3, 3]
+        Their transforms M (image -> reference).
+    yaw, pitch : float64[M]
+        Their head pose (:func:`rewrite.composite.plausible.yaw`, ``pitch_index``), to compare with
+        the background's.
+    frame_size : int[M, 2]
+        Width and height of their frames (what part of the mouth image holds picture).
     """
 
     images: Callable[[np.ndarray], np.ndarray]
     frames: np.ndarray
     landmarks: np.ndarray
     present: np.ndarray
+    to_reference: np.ndarray
+    yaw: np.ndarray
+    pitch: np.ndarray
+    frame_size: np.ndarray
 
     def rows(self, frames: np.ndarray) -> np.ndarray:
         """Rows of global ``frames`` (each must be in :attr:`frames`)."""
@@ -109,13 +124,21 @@ def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequ
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)
     present = np.zeros(len(frames), bool)
+    to_reference = np.tile(np.eye(3, dtype=np.float32), (len(frames), 1, 1))
+    yaw, pitch = np.zeros(len(frames)), np.zeros(len(frames))
+    frame_size = np.zeros((len(frames), 2), np.int64)
     for v in np.unique(video):
         rows = np.flatnonzero(video == v)
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
+        frame_size[rows] = (track.width, track.height)
         landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
-    return MouthLibrary(images, frames, landmarks, present)
+        shown = rows[present[rows]]
+        image_landmarks = track.landmarks[frames[shown] - offsets[v]]
+        to_reference[shown] = track.to_reference[frames[shown] - offsets[v]]
+        yaw[shown], pitch[shown] = plausible.yaw(image_landmarks), plausible.pitch_index(image_landmarks)
+    return MouthLibrary(images, frames, landmarks, present, to_reference, yaw, pitch, frame_size)
 
 
 def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -154,7 +177,9 @@ def choose_background(footage: Sequence[Footage], n_out: int, out_fps: float) ->
         track = item.track
         centre, size = bg.face_centre_and_size(track.to_reference, _REFERENCE_CENTRE)
         cuts = bg.detect_cuts(track.present, centre, size, _REFERENCE_WIDTH)
-        runs = bg.usable_runs(track.present, cuts)
+        # frames the warp cannot serve (turned or nodded head, unsure mesh) break the stretches too
+        servable = plausible.servable(track.landmarks, track.score, track.present)
+        runs = bg.usable_runs(servable, cuts)
         step = track.fps / out_fps
         n_needed = int(np.ceil(n_out * step))
         cap = _pingpong_cap(track)
@@ -223,9 +248,22 @@ class _Prepared:
     background_landmarks: np.ndarray  # float32[N, 468, 2] in mouth-image pixels
     usable: np.ndarray             # bool[N]: background has a face and the plan has a mouth
     mouth_landmarks: np.ndarray    # float32[N, 468, 2] blended planned landmarks
+    plausibility: plausible.Plausibility  # per output frame
+
+    @property
+    def pasted(self) -> np.ndarray:
+        """``bool[N]``: the frames that get a new mouth (usable and plausible)."""
+        return self.usable & self.plausibility.ok
+
+    def report(self) -> dict:
+        """The render's part of the dub's report: per-frame plausibility and what passed through."""
+        return {"frames": int(len(self.usable)), "without_face": int(np.count_nonzero(~self.usable)),
+                "plausibility": self.plausibility.report(self.usable)}
 
 
-def _prepare(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> _Prepared:
+def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> _Prepared:
+    """Everything :func:`render_frames` needs per output frame before decoding: smoothed
+    transforms and landmarks, the blended planned landmarks, and the plausibility of each paste."""
     track = background.footage.track
     frames = background.frames
     lo, hi = int(frames.min()), int(frames.max()) + 1
@@ -241,7 +279,20 @@ def _prepare(background: Background, library: MouthLibrary, sources: np.ndarray,
     weights = weights / np.maximum(total, 1e-9)[:, None]
     mouth_landmarks = np.einsum("nk,nkpd->npd", weights, library.landmarks[rows]).astype(np.float32)
     mouth_landmarks = smooth_runs(mouth_landmarks, usable, MOUTH_SMOOTHING_FRAMES).astype(np.float32)
-    return _Prepared(transforms[frames - lo], in_mouth[frames - lo], usable, mouth_landmarks)
+    shown = frames - lo
+    main = library.rows(sources[np.arange(len(sources)), np.argmax(weights, axis=1)])
+    jaw = list(JAW_LINE)
+    follow = jaw_follow_weights(len(jaw))[None, :, None]
+    shift = np.linalg.norm(follow * (in_mouth[shown][:, jaw] - mouth_landmarks[:, jaw]), axis=-1).max(axis=1)
+    widths = np.array([jaw_width(m) for m in mouth_landmarks])
+    background_landmarks = landmarks[shown]
+    safe = np.where(usable[:, None, None], background_landmarks, 1.0)  # no face: any finite values
+    check = plausible.measure(plausible.yaw(safe), plausible.pitch_index(safe), track.score[frames],
+                              np.where(usable[:, None, None], transforms[shown], np.eye(3)),
+                              library.yaw[main], library.pitch[main],
+                              np.where(usable[:, None, None], library.to_reference[main], np.eye(3)),
+                              shift / np.maximum(widths, 1e-6))
+    return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
 
 
 def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -254,26 +305,41 @@ def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarra
     return np.einsum("k,khwc->hwc", weights.astype(np.float32), images.astype(np.float32))
 
 
+def coverage(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray, to_reference: np.ndarray,
+             frame_size: tuple[int, int]) -> np.ndarray:
+    """Where the output frame's mouth image holds picture: inside the frame of every source shown
+    and inside the background frame (:func:`rewrite.composite.warp.frame_coverage`)."""
+    out = frame_coverage(to_reference, frame_size, MOUTH_SIZE)
+    for row in np.unique(library.rows(sources[weights > 0])):
+        out *= frame_coverage(library.to_reference[row], tuple(library.frame_size[row]), MOUTH_SIZE)
+    return out
+
+
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
                   *, match_light: bool = True, feathered: bool = True, keep_original: bool = True,
+                  prepared: _Prepared | None = None,
                   progress: ProgressFn | None = None) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """Yield ``(original, result, composite)`` per output frame (the compositing loop without I/O).
 
     ``match_light`` and ``feathered`` switch off illumination matching / the soft mask (the naive
     paste :mod:`bench.composite` compares against). ``original`` is a copy of the background frame,
     or None with ``keep_original=False`` (saves a full-frame copy when nobody looks at it).
+    ``prepared`` is :func:`prepare` of the same arguments, when the caller wants its report too.
+    Frames that are not :attr:`_Prepared.pasted` pass through unchanged.
     """
-    prepared = _prepare(background, library, sources, weights)
+    prepared = prepared if prepared is not None else prepare(background, library, sources, weights)
     smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
     path, fps = background.footage.path, background.footage.track.fps
     for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
         original = frame.copy() if keep_original else None
-        if prepared.usable[n]:
+        if prepared.pasted[n]:
             mouth = planned_mouth(library, sources[n], weights[n])
+            covered = coverage(library, sources[n], weights[n], prepared.to_reference[n],
+                               (frame.shape[1], frame.shape[0]))
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
                                         prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered)
+                                        match_light=match_light, feathered=feathered, coverage=covered)
         else:
             smoother.reset()
             composite = Composite(None, None)
@@ -294,7 +360,7 @@ def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
 
 def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarray, int], out_path: str | Path, *,
            background: str | Path | Footage | None = None, debug: Collection[str] = (),
-           progress: ProgressFn | None = None) -> dict[str, Path]:
+           progress: ProgressFn | None = None, report_to: dict | None = None) -> dict[str, Path]:
     """Stitch the planned mouths into background footage and write ``out_path`` (H.264 + AAC mp4).
 
     Parameters
@@ -313,6 +379,9 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
         Any of :data:`rewrite.composite.debug.KINDS`, written beside ``out_path``.
     progress : ProgressFn, optional
         Reports stage ``"render"``.
+    report_to : dict, optional
+        Filled with the render's report (:meth:`_Prepared.report`: frames passed through and the
+        per-frame plausibility), for the dub's ``selection.json``.
 
     Returns
     -------
@@ -337,7 +406,11 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     report(progress, "render", 0.0)
     with (VideoWriter(out_path, fps, width, height, audio=audio_input) as writer,
           DebugOutputs(paths, fps, width, height, n_out, audio_input) as outputs):
-        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), progress=progress)
+        prepared = prepare(chosen, library, sources, weights)
+        if report_to is not None:
+            report_to.update(prepared.report())
+        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), prepared=prepared,
+                               progress=progress)
         for n, (original, result, composite) in enumerate(frames):
             writer.write(result)
             outputs.add(n, original, result, composite)

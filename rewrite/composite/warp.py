@@ -13,7 +13,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from rewrite.face.reference import apply
+from rewrite.face.reference import apply, to_mouth
 
 # The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
 # narrow enough to leave the lips alone.
@@ -100,6 +100,24 @@ def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int,
     """Resample the frame's region of interest into mouth-image pixels (the inverse of :func:`warp_into`)."""
     return cv2.warpPerspective(frame_roi, to_roi_matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                borderMode=cv2.BORDER_REPLICATE)
+
+
+def frame_coverage(to_reference: np.ndarray, frame_size: tuple[int, int], size: tuple[int, int],
+                   margin: float = 1.5) -> np.ndarray:
+    """``float32[h, w]``: 1 where a mouth-image pixel lies inside its frame (``margin`` px in), else 0.
+
+    A face near the edge of its frame has a mouth box that reaches beyond it; those mouth-image
+    pixels hold no picture (the extraction fills them with black), so they must neither be pasted
+    nor be compared in the illumination match (black against skin reads as a strong gain: a
+    bright chin and light lips).
+    """
+    width, height = size
+    to_image = np.linalg.inv(to_mouth(np.asarray(to_reference, np.float64)))
+    xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
+    mapped = apply(to_image, np.stack([xs, ys], axis=-1))
+    inside = ((mapped[..., 0] >= margin - 0.5) & (mapped[..., 0] <= frame_size[0] - 0.5 - margin)
+              & (mapped[..., 1] >= margin - 0.5) & (mapped[..., 1] <= frame_size[1] - 0.5 - margin))
+    return inside.astype(np.float32)
 
 
 def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.ndarray, sigma: float) -> np.ndarray:
