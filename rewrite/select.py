@@ -73,6 +73,9 @@ the best D_p make the consensus, so that it is the mean of renditions of the tar
 of whatever else a small subject has (measured on subjects of 32, 100 and 770 clips:
 docs/selection.md)."""
 
+EXACT_CONTEXT = 1e-6
+"""D_p up to which a clip has the target's own five phones (the distance is 0 then)."""
+
 
 @dataclass(frozen=True)
 class Selection:
@@ -287,8 +290,17 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
     -------
     int[<= count]
         Never empty: the clip of least D_p among them is always kept.
+
+    Notes
+    -----
+    When the subject has the target's exact five-phone context (D_p = 0), only those renditions
+    make the consensus. Clips that differ two phones away are other coarticulations; averaged in,
+    they made the one exact rendition of a context look atypical, so that dubbing footage with its
+    own audio replaced its own mouth by another context's (bench/composite.py ``--parts identity``).
     """
     first, first_d_p = best[:count], d_p[:count]
+    if first_d_p.min() <= EXACT_CONTEXT:
+        return first[first_d_p <= EXACT_CONTEXT]
     return first[first_d_p <= first_d_p.min() + margin]
 
 

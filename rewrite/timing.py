@@ -8,6 +8,12 @@ and ``IY-P-AA`` both hold ``IY`` and ``P``), so near a boundary two clips can sh
 phone; they are cross-faded there: at the boundary itself half and half, fading linearly to the
 centre clip alone at the middle of the phone (over ``crossfade`` of each phone's half). Each
 output frame thus blends at most four subject frames: two consecutive frames of each of two clips.
+
+A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
+two chins), not an in-between one. So a frame is only blended with another whose lips lie within
+:data:`REGISTERED_PX` of the main one's, point by point in reference space
+(:func:`registered_weights`); otherwise the main frame alone is shown, and where two clips
+disagree the cross-fade becomes a cut at the weight's crossing.
 """
 
 from __future__ import annotations
@@ -17,11 +23,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.select import Selection
 from rewrite.subject.clips import frames_around, phone_timeline
 from rewrite.subject.database import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
+
+REGISTERED_PX = 2.0
+"""Largest distance (reference pixels; 64 between the eyes) of any lip landmark of a blended mouth
+image from the same landmark of the main one: beyond it the two would show as a double mouth."""
 
 
 @dataclass(frozen=True)
@@ -108,9 +119,34 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
     centre, near = 1.0 - neighbour_weight, neighbour_weight
     weights = np.stack([centre * (1 - centre_step), centre * centre_step, near * (1 - near_step), near * near_step], axis=1)
+    weights = registered_weights(subject, sources, weights)
     sources = np.where(weights > 0, sources, sources[:, :1])  # unused slots repeat a shown frame
     lip = np.einsum("nk,nkd->nd", weights, subject.frames.lip[sources]).astype(np.float32)
     return MouthPlan(float(fps), sources, weights.astype(np.float32), lip)
+
+
+def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarray,
+                       limit: float = REGISTERED_PX) -> np.ndarray:
+    """``weights`` with every source dropped whose lips are not registered to the row's main one.
+
+    The main source is the row's heaviest; a source whose lip landmarks (in reference space, where
+    mouth images line up) lie more than ``limit`` from the main one's at any point gets weight 0,
+    and the row is renormalised. Frames without a face keep their weight (the renderer drops them).
+    """
+    weights = np.asarray(weights, np.float64)
+    frames, inverse = np.unique(sources, return_inverse=True)
+    inverse = inverse.reshape(sources.shape)
+    present = subject.frames.present[frames]
+    points = np.zeros((len(frames), len(MOUTH_POINTS), 2))
+    image = np.asarray(subject.landmarks[frames[present]][:, MOUTH_POINTS], np.float64)
+    matrices = subject.frames.to_reference[frames[present]].astype(np.float64)  # affine: no division
+    points[present] = np.einsum("nij,npj->npi", matrices[:, :2, :2], image) + matrices[:, None, :2, 2]
+    rows = np.arange(len(sources))
+    main = inverse[rows, np.argmax(weights, axis=1)]
+    gap = np.linalg.norm(points[inverse] - points[main][:, None], axis=-1).max(axis=-1)
+    both = present[inverse] & present[main][:, None]
+    kept = np.where(both & (gap > limit), 0.0, weights)
+    return kept / kept.sum(axis=1, keepdims=True)
 
 
 def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray,

@@ -9,7 +9,7 @@ from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError
-from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, DEFAULT_BETA, _CandidateFinder, centre_seconds,
+from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, EXACT_CONTEXT, DEFAULT_BETA, _CandidateFinder, centre_seconds,
                             consensus_distance, consensus_members, evaluate, lip_shape_distance, overlap_vectors, select,
                             stretch)
 from rewrite.subject import Subject
@@ -108,7 +108,8 @@ def test_candidates_are_the_usable_clips_of_least_per_clip_cost(subject, held_ou
 @pytest.mark.parametrize(("clips", "margin"), [(CONSENSUS_CLIPS, CONSENSUS_MARGIN), (8, CONSENSUS_MARGIN), (CONSENSUS_CLIPS, 1.0)])
 def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fit_class(subject, held_out, clips, margin):
     """The consensus is the mean of those of the ``clips`` best-ranked clips whose D_p is within
-    ``margin`` of the best D_p (``margin=1``: all of them)."""
+    ``margin`` of the best D_p (``margin=1``: all of them), or of the exact-context ones (D_p = 0)
+    when there are any."""
     chosen = select(subject, held_out, consensus=clips, margin=margin)
     timeline = phone_timeline(held_out)
     durations = np.diff(timeline.bounds)
@@ -116,7 +117,8 @@ def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fit_class(subjec
     for t in range(len(chosen)):
         ranked = per_clip_ranking(subject, chosen.contexts[t], durations[t])[:clips]
         d_p = context_distance(subject.clips.phones[ranked], chosen.contexts[t])
-        consensus = centre[ranked[d_p <= d_p.min() + margin + 1e-6]].mean(axis=0)
+        members = d_p <= 1e-6 if d_p.min() <= 1e-6 else d_p <= d_p.min() + margin + 1e-6
+        consensus = centre[ranked[members]].mean(axis=0)
         expected = np.sqrt(np.mean(np.sum((centre[chosen.clips[t]] - consensus) ** 2, axis=1)))
         assert chosen.d_c[t] == pytest.approx(expected, rel=1e-4, abs=1e-6), t
     assert chosen.d_c.max() > 0.1  # the chosen renditions are not all the typical one
@@ -137,7 +139,9 @@ def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_
         members = consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN)
         member_d_p = context_distance(subject.clips.phones[members], targets[t])
         assert ranked[np.argmin(d_p)] in members and member_d_p.max() <= d_p.min() + CONSENSUS_MARGIN + 1e-6, t
-        assert np.array_equal(members, ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]), t
+        exact = d_p <= EXACT_CONTEXT  # the target's own context, when the subject has it, alone
+        expected = ranked[exact] if exact.any() else ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]
+        assert np.array_equal(members, expected), t
         mixed += len(members) < len(ranked)
     assert mixed > len(targets) // 2
     # and the selection's D_c is measured against that consensus, not against all 32

@@ -23,6 +23,10 @@ JAW_LINE = (93, 132, 58, 172, 136, 150, 149, 176, 148, 152, 377, 400, 378, 379, 
 CHIN = 152
 SUBNASALE = 2  # where the nose meets the upper lip
 UPPER_LIP_TOP = 0
+# The upper lip's outer contour (corner to corner over the Cupid's bow): the mask must be fully
+# opaque from above all of it, for both mouths.
+UPPER_LIP = (61, 185, 40, 39, 37, 0, 267, 269, 270, 409, 291)
+LIP_CLEARANCE = 1.5  # mouth-image pixels above the highest upper-lip point where the mask is full
 # Mouth landmarks that the jaw warp must leave where they are (lip centres and corners).
 MOUTH_ANCHORS = (0, 13, 14, 17, 61, 291)
 
@@ -79,12 +83,16 @@ def smoothstep(x: np.ndarray) -> np.ndarray:
     return x * x * (3.0 - 2.0 * x)
 
 
-def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: float, feather: float) -> np.ndarray:
+def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: float, feather: float,
+                   full_from: float) -> np.ndarray:
     """Soft mask ``float32[H, W]`` in [0, 1]: the union of ``polygons`` below row ``top``.
 
     The edge ramps from 0 on the boundary to 1 at ``feather`` pixels inside (a smoothstep of the
     distance to the boundary), so the seam has no visible edge. The mouth image's own border counts
-    as boundary too: outside the image there is nothing to paste.
+    as boundary too: outside the image there is nothing to paste. The upper edge has its own,
+    vertical ramp, from 0 at row ``top`` to 1 at row ``full_from`` (the upper lips): between the
+    nose and the lips there is less room than the feather, and a feather reaching into the lips
+    let the background's own upper lip show through beside the pasted one (a double upper lip).
 
     Parameters
     ----------
@@ -101,12 +109,13 @@ def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: floa
     hard = np.zeros((height + 2, width + 2), np.uint8)  # one-pixel frame = boundary at the image border
     for polygon in polygons:
         cv2.fillPoly(hard[1:-1, 1:-1], [np.round(polygon).astype(np.int32)], 1)
-    first_row = int(np.clip(np.ceil(top), 0, height)) + 1
-    hard[:first_row] = 0
     hard[:, 0] = hard[:, -1] = 0
     hard[-1] = 0
+    hard[0] = 1  # the top is not a boundary of the distance ramp: it has its own (below)
     distance = cv2.distanceTransform(hard, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    return smoothstep(distance / max(feather, 1.0)).astype(np.float32)
+    rows = np.arange(height, dtype=np.float32)[:, None]
+    vertical = smoothstep((rows - top) / max(full_from - top, 1.0))
+    return (smoothstep(distance / max(feather, 1.0)) * vertical).astype(np.float32)
 
 
 def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray,
@@ -125,7 +134,10 @@ def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray,
     """
     polygons = [jaw_region(mouth_landmarks)]
     reference = mouth_landmarks
+    lips_top = float(mouth_landmarks[list(UPPER_LIP), 1].min())
     if background_landmarks is not None:
         polygons.append(jaw_region(background_landmarks))
         reference = (mouth_landmarks + background_landmarks) / 2.0
-    return feathered_mask(shape, polygons, upper_edge(reference), FEATHER * jaw_width(reference))
+        lips_top = min(lips_top, float(background_landmarks[list(UPPER_LIP), 1].min()))
+    top = upper_edge(reference)
+    return feathered_mask(shape, polygons, top, FEATHER * jaw_width(reference), max(lips_top - LIP_CLEARANCE, top + 1.0))
