@@ -75,7 +75,7 @@ def blend_weights(u: np.ndarray, crossfade: float = 1.0) -> np.ndarray:
 
 
 def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps: float, *,
-         crossfade: float = 1.0) -> MouthPlan:
+         crossfade: float = 1.0, registered: float | None = REGISTERED_PX) -> MouthPlan:
     """Time-align the selected clips to the new audio at ``fps``.
 
     Parameters
@@ -91,6 +91,9 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     crossfade
         Fraction of each phone half over which neighbouring clips are blended (see
         :func:`blend_weights`).
+    registered
+        Largest lip-landmark distance (reference pixels) of a blended frame from the main one
+        (:func:`registered_weights`); None blends whatever the weights say.
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, not {fps}")
@@ -119,7 +122,8 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
     centre, near = 1.0 - neighbour_weight, neighbour_weight
     weights = np.stack([centre * (1 - centre_step), centre * centre_step, near * (1 - near_step), near * near_step], axis=1)
-    weights = registered_weights(subject, sources, weights)
+    if registered is not None:
+        weights = registered_weights(subject, sources, weights, registered)
     sources = np.where(weights > 0, sources, sources[:, :1])  # unused slots repeat a shown frame
     lip = np.einsum("nk,nkd->nd", weights, subject.frames.lip[sources]).astype(np.float32)
     return MouthPlan(float(fps), sources, weights.astype(np.float32), lip)

@@ -10,7 +10,8 @@ from rewrite.audio import segment
 from rewrite.select import select
 from rewrite.subject import Subject
 from rewrite.subject.clips import frames_around
-from rewrite.timing import blend_weights, plan
+from rewrite.face.lips import MOUTH_POINTS
+from rewrite.timing import REGISTERED_PX, blend_weights, plan
 
 HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
 
@@ -54,7 +55,7 @@ def test_phone_boundaries_land_within_one_frame(subject, target, chosen, fps):
 
 def test_each_clip_is_resampled_linearly_inside_its_phone(subject, target, chosen):
     fps = 25.0
-    mouth = plan(subject, chosen, target, fps)
+    mouth = plan(subject, chosen, target, fps, registered=None)
     clips = subject.clips
     times = (np.arange(len(mouth)) + 0.5) / fps
     bounds = chosen.timeline.bounds
@@ -113,3 +114,20 @@ def test_plan_refuses_a_selection_of_another_segmentation(subject, target, chose
     other = subject.segmentation(0)
     with pytest.raises(ValueError, match="same segmentation"):
         plan(subject, chosen, other, 25.0)
+
+
+def test_only_registered_mouths_are_blended(subject, target, chosen):
+    """A blend of two mouths whose lips lie apart is a double mouth: such sources get weight 0."""
+    loose = plan(subject, chosen, target, 30.0, registered=None)
+    mouth = plan(subject, chosen, target, 30.0)
+    assert np.allclose(mouth.weights.sum(axis=1), 1.0)
+    frames = subject.frames
+    lips = np.einsum("nkij,nkpj->nkpi", frames.to_reference[mouth.sources][..., :2, :2],
+                     np.asarray(subject.landmarks[mouth.sources][:, :, MOUTH_POINTS], np.float64))
+    lips += frames.to_reference[mouth.sources][:, :, None, :2, 2]
+    main = np.argmax(mouth.weights, axis=1)
+    gap = np.linalg.norm(lips - lips[np.arange(len(main)), main][:, None], axis=-1).max(axis=-1)
+    shown = (mouth.weights > 0) & frames.present[mouth.sources]
+    assert np.all(gap[shown] <= REGISTERED_PX + 1e-6)
+    dropped = (loose.weights > 0).sum() - (mouth.weights > 0).sum()
+    assert dropped > 0  # at 30 fps on GRID, some neighbours and frame pairs do disagree
