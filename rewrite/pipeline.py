@@ -22,11 +22,13 @@ import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
+from rewrite.composite.render import audio_duration, frames_needed, pick_background, selection_pose
 from rewrite.errors import SubjectError, UserError
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
 from rewrite.subject import Subject, build, load_or_upgrade
+from rewrite.subject.clips import phone_timeline
 from rewrite.timing import MouthPlan, plan
 
 
@@ -138,7 +140,11 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     # before the long work: a background that is not a video fails here, not after the alignment
     fps = footage_fps(background) if background is not None else output_fps(subject)
     segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
-    chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
+    # the background first: selection prefers mouths seen as the background's face is
+    shown = pick_background(subject, background, frames_needed(audio_duration(audio), fps), fps, progress,
+                            stage="select")
+    pose = selection_pose(subject, shown, phone_timeline(segmentation).bounds, fps)
+    chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha, pose=pose)
     mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
 
@@ -150,7 +156,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
           atomic_output(artifacts["selection.json"]) as selection):
         segmentation.write(alignment)
         rendered: dict = {}
-        artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
+        artifacts.update(render(subject, mouth_plan, audio, out_path, background=shown, debug=debug,
                                 progress=progress, report_to=rendered))
         selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered), indent=1) + "\n",
                              encoding="utf-8")

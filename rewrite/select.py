@@ -73,6 +73,16 @@ the best D_p make the consensus, so that it is the mean of renditions of the tar
 of whatever else a small subject has (measured on subjects of 32, 100 and 770 clips:
 docs/selection.md)."""
 
+DEFAULT_DELTA = 0.5
+"""Weight of the pose term D_v next to D_p when the background's head pose is known (``pose=``)."""
+
+POSE_TOLERANCE = 4.0
+"""Yaw difference (degrees) between a clip and the background that costs nothing in D_v."""
+
+POSE_UNIT = 12.0
+"""Yaw difference (degrees) beyond the tolerance that costs as much as a wrong viseme class
+(D_v = 1): the compositor's limit (``rewrite.composite.plausible.MAX_YAW_GAP``)."""
+
 EXACT_CONTEXT = 1e-6
 """D_p up to which a clip has the target's own five phones (the distance is 0 then)."""
 
@@ -104,6 +114,10 @@ class Selection:
         this is False was forced; one where it is True was the lip-shape trade-off).
     alpha, beta, gamma
         The weights used.
+    d_v
+        ``float32[T]`` pose distance of each chosen clip to the background (zeros without ``pose``).
+    delta
+        Its weight (0 without ``pose``).
     """
 
     timeline: PhoneTimeline
@@ -118,14 +132,18 @@ class Selection:
     alpha: float
     beta: float
     gamma: float
+    d_v: np.ndarray | None = None
+    delta: float = 0.0
 
     def __len__(self) -> int:
         return len(self.clips)
 
     @property
     def cost(self) -> float:
-        """The minimised total ``sum(alpha * (d_p + beta * d_t + gamma * d_c) + (1 - alpha) * d_s)``."""
+        """The minimised total ``sum(alpha * (d_p + beta * d_t + gamma * d_c + delta * d_v) + (1 - alpha) * d_s)``."""
         per_clip = self.d_p + self.beta * self.d_t + self.gamma * self.d_c
+        if self.d_v is not None:
+            per_clip = per_clip + self.delta * self.d_v
         return float(np.sum(self.alpha * per_clip + (1 - self.alpha) * self.d_s))
 
     def rows(self, subject: Subject) -> list[dict]:
@@ -144,6 +162,7 @@ class Selection:
                 "video": video.id,
                 "frames": [int(f) - video.offset for f in subject.clips.frames[clip]],
                 **{name: round(float(getattr(self, name)[t]), 4) for name in ("d_p", "d_s", "d_t", "d_c")},
+                **({"d_v": round(float(self.d_v[t]), 4)} if self.d_v is not None else {}),
                 "fallback": bool(self.fallback[t]),
                 "available": bool(self.available[t]),
             })
@@ -230,6 +249,19 @@ def stretch(source_seconds: np.ndarray, target_seconds: np.ndarray) -> np.ndarra
     return np.abs(np.log((source_seconds + STRETCH_FLOOR) / (target_seconds + STRETCH_FLOOR))).astype(np.float32)
 
 
+def pose_distance(clip_yaw: np.ndarray, target_yaw: float) -> np.ndarray:
+    """D_v: how far clips' head turn lies from the background's at a position, beyond
+    :data:`POSE_TOLERANCE`, in units of :data:`POSE_UNIT` (0 where the target's is unknown: NaN).
+
+    A mouth seen from another angle than the face it is pasted into is warped flat onto it; the
+    further the turn differs, the more it looks pasted (and beyond the compositor's limit the frame
+    is passed through unchanged).
+    """
+    if not np.isfinite(target_yaw):
+        return np.zeros(len(clip_yaw), np.float32)
+    return (np.maximum(np.abs(clip_yaw - target_yaw) - POSE_TOLERANCE, 0.0) / POSE_UNIT).astype(np.float32)
+
+
 def centre_seconds(subject: Subject) -> np.ndarray:
     """``float64[C]``: the duration of every clip's centre phone in seconds."""
     table = subject.clips
@@ -254,6 +286,19 @@ def _triphone_codes(phones: np.ndarray) -> np.ndarray:
     n = len(PHONES)
     p = phones.astype(np.int64)
     return (p[..., 1] * n + p[..., 2]) * n + p[..., 3]
+
+
+@dataclass(frozen=True)
+class Pose:
+    """Head turn (yaw, degrees) of the background at every target position and of every clip.
+
+    ``target_yaw`` is ``float[T]`` (NaN where the background shows no face), ``clip_yaw``
+    ``float[C]`` (a clip's frame at the middle of its centre phone); the compositor measures both
+    from the face tracks (``rewrite.composite.render.selection_pose``).
+    """
+
+    target_yaw: np.ndarray
+    clip_yaw: np.ndarray
 
 
 # ------------------------------------------------------------------------------------ targets
@@ -402,7 +447,7 @@ def _check_settings(alpha: float, beta: float, gamma: float, candidates: int, co
 
 
 def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float, beta: float,
-            gamma: float) -> Selection:
+            gamma: float, pose: Pose | None = None, delta: float = 0.0) -> Selection:
     clips = np.asarray(clips, dtype=np.int64)
     if len(clips) != len(targets.contexts):
         raise ValueError(f"{len(clips)} clips for {len(targets.contexts)} target positions")
@@ -419,12 +464,16 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
         d_t=stretch(centre_seconds(subject)[clips], targets.durations), d_c=consensus_distance(lips[clips, 1], targets.consensus),
         fallback=_triphone_codes(table.phones[clips]) != target_codes,
         available=np.isin(target_codes, _triphone_codes(table.phones[table.usable])),
-        alpha=float(alpha), beta=float(beta), gamma=float(gamma))
+        alpha=float(alpha), beta=float(beta), gamma=float(gamma),
+        d_v=None if pose is None else np.array([pose_distance(pose.clip_yaw[[c]], pose.target_yaw[t])[0]
+                                                 for t, c in enumerate(clips)], np.float32),
+        delta=float(delta) if pose is not None else 0.0)
 
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
            beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN) -> Selection:
+           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, pose: Pose | None = None,
+           delta: float = DEFAULT_DELTA) -> Selection:
     """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
     Parameters
@@ -445,6 +494,9 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         The best-fitting candidates considered for a position's consensus (at most ``candidates``
         count) and how far above the best of them in D_p a clip may lie to count
         (:func:`consensus_members`; ``margin=1`` counts them all, as D_p lies in [0, 1]).
+    pose, delta
+        The background's head turn per position and the clips' (:class:`Pose`), and the weight
+        of their distance D_v (:func:`pose_distance`) in the per-clip cost; None: no pose term.
 
     Raises
     ------
@@ -477,6 +529,8 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
             best, d_p = np.concatenate([best, follow[keep]]), np.concatenate([d_p, follow_d_p[keep]])
         per_clip = (d_p + beta * stretch(seconds[best], targets.durations[t])
                     + gamma * consensus_distance(lips[best, 1], targets.consensus[t]))
+        if pose is not None:
+            per_clip = per_clip + delta * pose_distance(pose.clip_yaw[best], pose.target_yaw[t])
         if t == 0:
             cost = alpha * per_clip
             back.append(np.full(len(best), -1))
@@ -494,4 +548,4 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     for t in range(len(sets) - 1, 0, -1):
         path[t - 1] = back[t][path[t]]
     chosen = np.array([sets[t][path[t]] for t in range(len(sets))], dtype=np.int64)
-    return _scored(subject, targets, chosen, alpha, beta, gamma)
+    return _scored(subject, targets, chosen, alpha, beta, gamma, pose, delta)

@@ -10,10 +10,11 @@ centre clip alone at the middle of the phone (over ``crossfade`` of each phone's
 output frame thus blends at most four subject frames: two consecutive frames of each of two clips.
 
 A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
-two chins), not an in-between one. So a frame is only blended with another whose lips lie within
-:data:`REGISTERED_PX` of the main one's, point by point in reference space
-(:func:`registered_weights`); otherwise the main frame alone is shown, and where two clips
-disagree the cross-fade becomes a cut at the weight's crossing.
+two chins), not an in-between one. The compositor registers the blended mouth images to each other
+(it morphs each onto their mean landmarks: ``rewrite.composite.render.planned_mouth``), which
+works for mouths of similar shape; two clips whose lips lie more than :data:`REGISTERED_PX` apart
+somewhere (open against closed) are not cross-faded at all (:func:`registered_weights`): the
+cross-fade becomes a cut at the weights' crossing.
 """
 
 from __future__ import annotations
@@ -30,9 +31,11 @@ from rewrite.subject.database import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
 
-REGISTERED_PX = 2.0
-"""Largest distance (reference pixels; 64 between the eyes) of any lip landmark of a blended mouth
-image from the same landmark of the main one: beyond it the two would show as a double mouth."""
+REGISTERED_PX = 8.0
+"""Largest distance (reference pixels; 64 between the eyes) between the same lip landmark of two
+cross-faded clips' mouths: beyond it even the morphed blend shows two mouths (teeth over lips).
+Smaller limits cut more often, and cuts cost lip-sync correlation on the reconstruction benchmark
+(r -0.011 at 2 px, -0.007 at 4, -0.001 at 8; docs/compositing.md)."""
 
 
 @dataclass(frozen=True)
@@ -131,11 +134,13 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
 
 def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarray,
                        limit: float = REGISTERED_PX) -> np.ndarray:
-    """``weights`` with every source dropped whose lips are not registered to the row's main one.
+    """``weights`` without the cross-fade where the two clips' mouths are too far apart to morph.
 
-    The main source is the row's heaviest; a source whose lip landmarks (in reference space, where
-    mouth images line up) lie more than ``limit`` from the main one's at any point gets weight 0,
-    and the row is renormalised. Frames without a face keep their weight (the renderer drops them).
+    Each clip's mouth in a row is its two frames' lip landmarks (reference space, where mouth
+    images line up) interpolated by their weights; where the two clips' mouths lie more than
+    ``limit`` apart at any point, the lighter clip gets weight 0 and the row is renormalised: a
+    cut at the weights' crossing instead of a double mouth. The two consecutive frames of one clip
+    are always blended (one mouth moving). Rows with a frame without a face keep their weights.
     """
     weights = np.asarray(weights, np.float64)
     frames, inverse = np.unique(sources, return_inverse=True)
@@ -145,11 +150,17 @@ def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarra
     image = np.asarray(subject.landmarks[frames[present]][:, MOUTH_POINTS], np.float64)
     matrices = subject.frames.to_reference[frames[present]].astype(np.float64)  # affine: no division
     points[present] = np.einsum("nij,npj->npi", matrices[:, :2, :2], image) + matrices[:, None, :2, 2]
-    rows = np.arange(len(sources))
-    main = inverse[rows, np.argmax(weights, axis=1)]
-    gap = np.linalg.norm(points[inverse] - points[main][:, None], axis=-1).max(axis=-1)
-    both = present[inverse] & present[main][:, None]
-    kept = np.where(both & (gap > limit), 0.0, weights)
+
+    def clip_mouth(k: slice) -> np.ndarray:
+        w = weights[:, k] / np.maximum(weights[:, k].sum(axis=1, keepdims=True), 1e-12)
+        return np.einsum("nk,nkpd->npd", w, points[inverse[:, k]])
+
+    gap = np.linalg.norm(clip_mouth(slice(0, 2)) - clip_mouth(slice(2, 4)), axis=-1).max(axis=-1)
+    cut = present[inverse].all(axis=1) & (weights[:, 2:].sum(axis=1) > 0) & (gap > limit)
+    centre_heavier = weights[:, :2].sum(axis=1) >= weights[:, 2:].sum(axis=1)
+    kept = weights.copy()
+    kept[cut & centre_heavier, 2:] = 0.0
+    kept[cut & ~centre_heavier, :2] = 0.0
     return kept / kept.sum(axis=1, keepdims=True)
 
 

@@ -11,7 +11,7 @@ from rewrite.select import select
 from rewrite.subject import Subject
 from rewrite.subject.clips import frames_around
 from rewrite.face.lips import MOUTH_POINTS
-from rewrite.timing import REGISTERED_PX, blend_weights, plan
+from rewrite.timing import blend_weights, plan
 
 HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
 
@@ -117,17 +117,20 @@ def test_plan_refuses_a_selection_of_another_segmentation(subject, target, chose
 
 
 def test_only_registered_mouths_are_blended(subject, target, chosen):
-    """A blend of two mouths whose lips lie apart is a double mouth: such sources get weight 0."""
+    """Two clips whose lips lie far apart are cut, not cross-faded; a clip's own two frames blend."""
+    limit = 1.0  # far stricter than the default, so that this short sample has clips to cut
     loose = plan(subject, chosen, target, 30.0, registered=None)
-    mouth = plan(subject, chosen, target, 30.0)
+    mouth = plan(subject, chosen, target, 30.0, registered=limit)
     assert np.allclose(mouth.weights.sum(axis=1), 1.0)
     frames = subject.frames
     lips = np.einsum("nkij,nkpj->nkpi", frames.to_reference[mouth.sources][..., :2, :2],
                      np.asarray(subject.landmarks[mouth.sources][:, :, MOUTH_POINTS], np.float64))
     lips += frames.to_reference[mouth.sources][:, :, None, :2, 2]
-    main = np.argmax(mouth.weights, axis=1)
-    gap = np.linalg.norm(lips - lips[np.arange(len(main)), main][:, None], axis=-1).max(axis=-1)
-    shown = (mouth.weights > 0) & frames.present[mouth.sources]
-    assert np.all(gap[shown] <= REGISTERED_PX + 1e-6)
-    dropped = (loose.weights > 0).sum() - (mouth.weights > 0).sum()
-    assert dropped > 0  # at 30 fps on GRID, some neighbours and frame pairs do disagree
+    w = mouth.weights[..., None, None]
+    centre = (w[:, :2] * lips[:, :2]).sum(axis=1) / np.maximum(w[:, :2].sum(axis=1), 1e-12)
+    near = (w[:, 2:] * lips[:, 2:]).sum(axis=1) / np.maximum(w[:, 2:].sum(axis=1), 1e-12)
+    both = (mouth.weights[:, :2].sum(axis=1) > 0) & (mouth.weights[:, 2:].sum(axis=1) > 0)
+    assert np.all(np.linalg.norm(centre - near, axis=-1).max(axis=-1)[both] <= limit + 1e-6)
+    cut = (loose.weights[:, 2:].sum(axis=1) > 0) & ~both
+    assert cut.any()  # some cross-fades did disagree, and became cuts
+    assert np.array_equal(mouth.weights[~cut], loose.weights[~cut])

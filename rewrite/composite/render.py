@@ -28,15 +28,17 @@ from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mou
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
-from rewrite.composite.warp import frame_coverage, smooth_runs, smooth_transforms
+from rewrite.composite.warp import frame_coverage, morph, smooth_runs, smooth_transforms
 from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 
 if TYPE_CHECKING:  # annotations only: the subject and timing stages need not load with compositing
+    from rewrite.select import Pose
     from rewrite.subject import Subject
     from rewrite.timing import MouthPlan
 
@@ -48,6 +50,10 @@ TRANSFORM_SMOOTHING_S = 0.04
 
 MOUTH_SMOOTHING_FRAMES = 0.8
 """Width (output frames) of the Gaussian that smooths the planned mouth landmarks (mask, jaw warp)."""
+
+MORPH_POINTS = tuple(MOUTH_POINTS) + tuple(JAW_LINE)
+"""Landmarks a cross-faded mouth image is morphed by: the lips and the jaw line (the chin moves
+with the mouth)."""
 
 GAIN_RATE = 0.5
 """Weight of the newest frame in the temporally smoothed illumination gain."""
@@ -296,13 +302,23 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
 
 
 def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """The mouth image of one output frame: the plan's sources cross-faded by their weights."""
+    """The mouth image of one output frame: the plan's sources cross-faded by their weights.
+
+    The sources are registered first: each is morphed (:func:`rewrite.composite.warp.morph`) so
+    its lips and jaw line land on the blend's mean landmarks, so the cross-fade shows one mouth
+    in between, not two overlaid (the plan only cross-fades mouths close enough for that:
+    :func:`rewrite.timing.registered_weights`).
+    """
     keep = library.present[library.rows(sources)] & (weights > 0)
     sources, weights = sources[keep], weights[keep] / weights[keep].sum()
     images = library.images(sources)
-    if len(sources) == 1:
+    if len(np.unique(sources)) == 1:
         return images[0]
-    return np.einsum("k,khwc->hwc", weights.astype(np.float32), images.astype(np.float32))
+    landmarks = library.landmarks[library.rows(sources)]
+    target = np.einsum("k,kpd->pd", weights, landmarks)
+    width = jaw_width(target)
+    images = [morph(image, own, target, MORPH_POINTS, width) for image, own in zip(images, landmarks)]
+    return np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray(images, np.float32))
 
 
 def coverage(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray, to_reference: np.ndarray,
@@ -348,7 +364,7 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
             report(progress, "render", (n + 1) / n_out)
 
 
-def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
+def audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
     if isinstance(audio, tuple):
         samples, rate = audio
         return len(samples) / float(rate)
@@ -359,7 +375,7 @@ def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
 
 
 def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarray, int], out_path: str | Path, *,
-           background: str | Path | Footage | None = None, debug: Collection[str] = (),
+           background: str | Path | Footage | Background | None = None, debug: Collection[str] = (),
            progress: ProgressFn | None = None, report_to: dict | None = None) -> dict[str, Path]:
     """Stitch the planned mouths into background footage and write ``out_path`` (H.264 + AAC mp4).
 
@@ -373,8 +389,9 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
         The new audio, muxed into the output; the output lasts as long (within one frame).
     out_path : path
         The ``.mp4`` to write (atomically: a failed render leaves no partial file).
-    background : path or Footage, optional
-        Use this video as background (tracked here) instead of choosing from the subject's footage.
+    background : path, Footage or Background, optional
+        Use this video as background (tracked here) instead of choosing from the subject's footage;
+        a :class:`Background` (:func:`pick_background`) is used as it is.
     debug : collection of str
         Any of :data:`rewrite.composite.debug.KINDS`, written beside ``out_path``.
     progress : ProgressFn, optional
@@ -392,15 +409,12 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     out_path = Path(out_path)
     paths = debug_paths(out_path, debug)
     fps = float(plan.fps)
-    n_out = frames_needed(_audio_duration(audio), fps)
+    n_out = frames_needed(audio_duration(audio), fps)
     sources, weights = _fit_plan(plan, n_out)
     tracks = [subject.track(v) for v in range(len(subject.videos))]
     library = subject_library(subject, tracks, sources)
-    if background is None:
-        chosen = choose_background(subject_footage(subject, tracks), n_out, fps)
-    else:
-        footage = background if isinstance(background, Footage) else track_background(Path(background), progress)
-        chosen = user_background(footage, n_out, fps)
+    chosen = background if isinstance(background, Background) else pick_background(subject, background, n_out, fps,
+                                                                                   progress)
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
     report(progress, "render", 0.0)
@@ -418,16 +432,56 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     return {f"{kind}{path.suffix}": path for kind, path in paths.items()}
 
 
+def pick_background(subject: Subject, background: str | Path | Footage | None, n_out: int, fps: float,
+                    progress: ProgressFn | None = None, stage: str = "render") -> Background:
+    """The background frames of ``n_out`` output frames at ``fps``: the user's video (tracked,
+    reported under ``stage``), or the best stretch of the subject's footage."""
+    if background is None:
+        return choose_background(subject_footage(subject, [subject.track(v) for v in range(len(subject.videos))]),
+                                 n_out, fps)
+    footage = background if isinstance(background, Footage) else track_background(Path(background), progress, stage)
+    return user_background(footage, n_out, fps)
+
+
+def selection_pose(subject: Subject, background: Background, bounds: np.ndarray, fps: float) -> Pose:
+    """What :func:`rewrite.select.select` needs to prefer clips seen as the background is.
+
+    ``bounds`` are the target phone timeline's boundaries (seconds); a position's target yaw is
+    the median over the background frames shown during it (NaN if none has a face); a clip's yaw
+    is that of its frame at the middle of its centre phone.
+    """
+    from rewrite.select import Pose  # noqa: PLC0415  (selection need not load with compositing)
+
+    track = background.footage.track
+    shown = background.frames
+    present = track.present[shown]
+    yaw = np.full(len(shown), np.nan)
+    yaw[present] = plausible.yaw(track.landmarks[shown[present]])
+    times = (np.arange(len(shown)) + 0.5) / fps
+    position = np.searchsorted(bounds, times, side="right") - 1
+    target = np.full(len(bounds) - 1, np.nan)
+    for t in range(len(target)):
+        values = yaw[(position == t) & present]
+        if len(values):
+            target[t] = float(np.median(values))
+    table = subject.clips
+    middle = np.floor((table.bounds[:, 1] + table.bounds[:, 2]) / 2).astype(np.int64)
+    middle = np.clip(middle, 0, subject.video_frames[table.video] - 1) + subject.video_offsets[table.video]
+    frames, inverse = np.unique(middle, return_inverse=True)
+    frame_yaw = np.where(subject.frames.present[frames], plausible.yaw(np.asarray(subject.landmarks[frames])), 0.0)
+    return Pose(target, frame_yaw[inverse.ravel()])
+
+
 def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
     """The plan's sources and weights for exactly ``n_out`` frames (its last row repeats if short)."""
     rows = np.minimum(np.arange(n_out), len(plan.sources) - 1)
     return np.asarray(plan.sources)[rows], np.asarray(plan.weights, np.float32)[rows]
 
 
-def track_background(path: Path, progress: ProgressFn | None = None) -> Footage:
-    """Track the user's background video (reported as part of stage ``"render"``)."""
-    def tracking(stage: str, fraction: float) -> None:
-        report(progress, "render", 0.5 * fraction)
+def track_background(path: Path, progress: ProgressFn | None = None, stage: str = "render") -> Footage:
+    """Track the user's background video (reported as the first half of ``stage``)."""
+    def tracking(_: str, fraction: float) -> None:
+        report(progress, stage, 0.5 * fraction)
 
     return Footage(path, track_video(path, progress=tracking if progress else None))
 

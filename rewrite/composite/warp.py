@@ -172,3 +172,25 @@ def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, j
     field = displacement_field(image.shape[:2], points, shifts, _JAW_WARP_SIGMA * jaw_width)
     gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
     return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+_MORPH_SIGMA = 0.08
+"""Radial basis width of the cross-fade morph, in jaw widths: about a lip's height, so each lip
+follows its own landmarks."""
+
+
+def morph(image: np.ndarray, landmarks: np.ndarray, target: np.ndarray, points: tuple[int, ...],
+          jaw_width: float) -> np.ndarray:
+    """Warp ``image`` so its landmarks ``points`` land on ``target`` (same indices), smoothly.
+
+    Used before a cross-fade: every blended mouth image is first warped onto the blend's mean
+    landmarks, so the lips of both line up and the blend is one mouth in between, not two.
+    Backward mapping as :func:`jaw_warp`.
+    """
+    index = list(points)
+    shifts = (target[index] - landmarks[index]).astype(np.float32)
+    if float(np.abs(shifts).max(initial=0.0)) < 0.25:
+        return image
+    field = displacement_field(image.shape[:2], target[index].astype(np.float32), shifts, _MORPH_SIGMA * jaw_width)
+    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
+    return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
