@@ -353,6 +353,50 @@ def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[s
     return rows
 
 
+def turned_dubs(corpus_dir: Path, cache_dir: Path, sheets: Path | None, donor: str = "closeup512_motion") -> list[dict]:
+    """Every corpus clip with a head turn as ``--background``, its own audio, mouths from the subject
+    of another clip (``donor``, no turn): a frontal mouth offered to a turning head, through
+    ``rewrite.pipeline.dub``; the plausibility part of its ``selection.json``."""
+    import wild  # noqa: PLC0415
+
+    from rewrite.pipeline import dub  # noqa: PLC0415
+
+    specs = dict((spec.name, (spec, path)) for spec, path in wild.build_corpus(corpus_dir))
+    donor_text = (corpus_dir / f"{donor}.txt").read_text(encoding="utf-8").strip()
+    subject_dir = cached_subject([specs[donor][1]], [donor_text], cache_dir=cache_dir)
+    rows = []
+    for name, (spec, video) in specs.items():
+        if not spec.turns:
+            continue
+        out = (sheets or Path(tempfile.mkdtemp(prefix="rewrite-turned-"))) / f"{name}.turned.mp4"
+        text = (corpus_dir / f"{name}.txt").read_text(encoding="utf-8").strip()
+        result = dub(subject_dir, video, out, transcript=text, background=video,
+                     debug=("contact_sheet",) if sheets else ())
+        report = json.loads(result.artifacts["selection.json"].read_text())
+        check = report["render"]["plausibility"]
+        frames = check["frames"]
+        rows.append({"clip": name, "frames": report["render"]["frames"], "passed_through": check["passed_through"],
+                     "by_reason": {k: v for k, v in check["passed_through_by_reason"].items() if v},
+                     "max_worst_shown": check["max_worst_shown"],
+                     "shown_beyond_limit": sum(1 for f in frames if f["worst"] > 1.0) - check["passed_through"],
+                     "max_yaw": max((f["yaw"] for f in frames), default=None),
+                     "mean_d_v": round(float(np.mean([r.get("d_v", 0.0) for r in report["selection"]])), 3),
+                     "warnings": [w for w in report["warnings"] if "passed through" in w]})
+        print(f"  turned {name}: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def print_turned(rows: list[dict]) -> None:
+    print("\nTurning heads as background, mouths from a subject of another (frontal) clip\n")
+    print("| background | frames | max yaw (deg) | passed through (reasons) | shown beyond the limit | "
+          "worst plausibility shown |")
+    print("| --- | ---: | ---: | --- | ---: | ---: |")
+    for r in rows:
+        reasons = ", ".join(f"{k} {v}" for k, v in r["by_reason"].items()) or "-"
+        print(f"| {r['clip']} | {r['frames']} | {r['max_yaw']} | {r['passed_through']} ({reasons}) | "
+              f"{r['shown_beyond_limit']} | {r['max_worst_shown']} |")
+
+
 def print_identity(rows: list[dict]) -> None:
     print("\nIdentity test: each wild-corpus clip dubbed with its own audio onto itself (subject = the clip)\n")
     print("| clip | size | fps | frames | own rendition | PSNR mouth mean (dB) | worst (dB) | frames < 24 dB | "
@@ -384,9 +428,11 @@ def main() -> int:
         if args.sheets:
             args.sheets.mkdir(parents=True, exist_ok=True)
         rows = identity(args.corpus, args.cache_dir, args.sheets, set(args.clips.split(",")) if args.clips else None)
+        turned = turned_dubs(args.corpus, args.cache_dir, args.sheets)
         print_identity(rows)
+        print_turned(turned)
         if args.json:
-            args.json.write_text(json.dumps({"identity": rows}, indent=1) + "\n")
+            args.json.write_text(json.dumps({"identity": rows, "turned": turned}, indent=1) + "\n")
         return 0
 
     train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]

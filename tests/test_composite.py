@@ -12,8 +12,11 @@ import pytest
 
 from rewrite.composite import background as bg
 from rewrite.composite import color, mask, warp
+from rewrite.composite import plausible
 from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.debug import crop_box, tile, zoom_factor
 from rewrite.face import track_video
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.face.reference import MOUTH_SIZE, mouth_image
 from rewrite.media import VideoReader
 from rewrite.resources import sample_dir
@@ -266,3 +269,64 @@ def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     lx, ly = np.round(track.landmarks[target][13]).astype(int)
     lips = (slice(ly - 2, ly + 3), slice(lx - 4, lx + 5))
     assert np.abs(ours[0][lips].astype(int) - frames[target][lips]).mean() > 5
+
+
+def test_debug_crops_are_full_resolution_pixel_blocks():
+    """Debug crops are never resampled: a small crop is enlarged by a whole factor, pixel by pixel."""
+    image = np.random.default_rng(0).integers(0, 256, (90, 120, 3), dtype=np.uint8)
+    box = crop_box((40, 30, 80, 70), image.shape[:2], 44)
+    zoom = zoom_factor(44)
+    shown = tile(image, box, 44)
+    assert zoom == 4 and shown.shape == (176, 176, 3)
+    x0, y0, x1, y1 = box
+    assert np.array_equal(shown[::zoom, ::zoom][:y1 - y0, :x1 - x0], image[y0:y1, x0:x1])
+    assert np.array_equal(shown[1::zoom, 3::zoom][:y1 - y0, :x1 - x0], image[y0:y1, x0:x1])
+    big = tile(np.zeros((600, 600, 3), np.uint8), (0, 0, 300, 300), 300)
+    assert big.shape == (300, 300, 3)  # a large crop is shown 1:1, never shrunk
+
+
+def test_plausibility_flags_turned_heads_pose_gaps_and_distorting_warps():
+    """Each term is a ratio to its limit; a frame is passed through when any exceeds 1."""
+    n = 4
+    eye = np.tile(np.eye(3), (n, 1, 1))
+    squeezed = eye.copy()
+    squeezed[3, 0, 0] = 0.8  # the background face compressed horizontally against the source's
+    check = plausible.measure(background_yaw=np.array([5.0, 30.0, 5.0, 5.0]), background_pitch=np.zeros(n),
+                              background_score=np.ones(n), background_to_reference=squeezed,
+                              source_yaw=np.array([3.0, 28.0, 20.0, 5.0]), source_pitch=np.zeros(n),
+                              source_to_reference=eye, jaw_shift=np.zeros(n))
+    assert check.ok.tolist() == [True, False, False, False]
+    assert check.ratios["yaw"][1] > 1 and check.ratios["yaw_gap"][2] > 1 and check.ratios["distortion"][3] > 1
+    report = check.report(np.array([True, True, True, False]))
+    assert report["passed_through"] == 2 and report["max_worst_shown"] <= 1.0
+
+
+def test_yaw_reads_a_nose_moved_towards_one_eye_as_a_turn():
+    landmarks = np.zeros((2, 468, 2))
+    landmarks[:, 33], landmarks[:, 263] = (0.0, 0.0), (100.0, 0.0)
+    landmarks[0, 1], landmarks[1, 1] = (50.0, 40.0), (80.0, 40.0)
+    yaw = plausible.yaw(landmarks)
+    assert abs(yaw[0]) < 1e-6 and 25 < yaw[1] < 40
+
+
+def test_mask_is_opaque_over_both_upper_lips(clip):
+    """The background's own upper lip must never show through beside the pasted one (it did at
+    alpha 0.8-0.9: a double upper lip)."""
+    frames, track = clip["bbaf2n"]
+    _, mouth = _mouth(frames, track, 10)
+    background = mouth.copy()
+    background[list(MOUTH_POINTS), 1] -= 3.0  # the background's lips sit higher
+    alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), mouth, background)
+    for points in (mouth, background):
+        p = np.round(points[list(mask.UPPER_LIP)]).astype(int)
+        assert alpha[p[:, 1], p[:, 0]].min() > 0.999
+
+
+def test_pixels_outside_the_source_frame_are_not_covered():
+    """A face at the frame's bottom edge: the mouth image's rows below the frame hold no picture."""
+    to_reference = np.eye(3)
+    to_reference[1, 2] = 150.0  # image row y is reference row y + 150: the frame ends inside the box
+    covered = warp.frame_coverage(to_reference, (256, 40), MOUTH_SIZE)
+    rows = np.flatnonzero(covered.any(axis=1))
+    assert covered.any() and not covered.all()
+    assert rows.max() < 40 + 150 - 136  # the box starts at reference row 136

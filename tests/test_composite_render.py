@@ -90,9 +90,10 @@ def test_output_has_footage_size_rate_and_audio_duration_in_sync(subject, select
     lags = range(-400, 401, 8)
     best = max(lags, key=lambda lag: float(np.dot(new[max(0, lag):n + min(0, lag)], got[max(0, -lag):n - max(0, lag)])))
     assert abs(best) <= 80
-    # the side-by-side is original | result; the contact sheet is a real picture
+    # the side-by-side is original | result over their mouth crops at full resolution (whole-factor
+    # zoom); the contact sheet is a real picture
     side = probe(written["side_by_side.mp4"]).video
-    assert (side.width, side.height) == (720, 288)
+    assert side.width == 720 and 288 < side.height <= 288 + 360
     sheet = cv2.imread(str(written["contact_sheet.png"]))
     assert sheet is not None and sheet.shape[0] > 400 and sheet.std() > 20
 

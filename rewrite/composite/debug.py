@@ -158,7 +158,7 @@ class DebugOutputs:
             self._writers["mask_overlay"].write(overlay)
         if index in self._sheet_frames:
             overlay = overlay if overlay is not None else mask_overlay(result, composite)
-            label = f"frame {index}\n{index / self.fps:.2f} s" + ("" if composite.roi is not None else "\nno face")
+            label = f"frame {index}\n{index / self.fps:.2f} s" + ("" if composite.roi is not None else "\nunchanged")
             self._rows.append((label, [tile(original, box, side), tile(result, box, side), tile(overlay, box, side)]))
 
     def _side_by_side(self, original: np.ndarray, result: np.ndarray, box: tuple[int, int, int, int],
