@@ -79,7 +79,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         benchmark compares against).
     coverage : float32[h, w], optional
         Where the mouth image and the background both hold picture
-        (:func:`rewrite.composite.warp.frame_coverage`); the mask is 0 elsewhere.
+        (:func:`rewrite.composite.warp.frame_coverage`); it is bent by the jaw warp with the
+        mouth image, and the mask is 0 outside it.
 
     Returns
     -------
@@ -100,7 +101,10 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         jaw = list(mask.JAW_LINE)
         follow = mask.jaw_follow_weights(len(jaw))[:, None]
         target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
-        image = warp.jaw_warp(mouth_image, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
+        layers = mouth_image if coverage is None else np.dstack([mouth_image.astype(np.float32), coverage])
+        layers = warp.jaw_warp(layers, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
+        image = layers if coverage is None else layers[..., :3]
+        coverage = coverage if coverage is None else (layers[..., 3] > 0.99).astype(np.float32)
         landmarks = mouth_landmarks.copy()
         landmarks[jaw] = target
         alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)

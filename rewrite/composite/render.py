@@ -301,34 +301,31 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
     return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
 
 
-def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """The mouth image of one output frame: the plan's sources cross-faded by their weights.
+def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The mouth image of one output frame and where it holds picture (``float32[h, w]``).
 
-    The sources are registered first: each is morphed (:func:`rewrite.composite.warp.morph`) so
-    its lips and jaw line land on the blend's mean landmarks, so the cross-fade shows one mouth
-    in between, not two overlaid (the plan only cross-fades mouths close enough for that:
-    :func:`rewrite.timing.registered_weights`).
+    The plan's sources are cross-faded by their weights after being registered: each is morphed
+    (:func:`rewrite.composite.warp.morph`) so its lips and jaw line land on the blend's mean
+    landmarks, so the cross-fade shows one mouth in between, not two overlaid (the plan only
+    cross-fades mouths close enough for that: :func:`rewrite.timing.registered_weights`). The
+    coverage (inside every source's frame, :func:`rewrite.composite.warp.frame_coverage`) goes
+    through the same morph, so no black border of a source is moved into view.
     """
-    keep = library.present[library.rows(sources)] & (weights > 0)
-    sources, weights = sources[keep], weights[keep] / weights[keep].sum()
+    rows = library.rows(sources)
+    keep = library.present[rows] & (weights > 0)
+    sources, weights, rows = sources[keep], weights[keep] / weights[keep].sum(), rows[keep]
     images = library.images(sources)
+    covers = [frame_coverage(library.to_reference[r], tuple(library.frame_size[r]), MOUTH_SIZE) for r in rows]
     if len(np.unique(sources)) == 1:
-        return images[0]
-    landmarks = library.landmarks[library.rows(sources)]
+        return images[0], covers[0]
+    landmarks = library.landmarks[rows]
     target = np.einsum("k,kpd->pd", weights, landmarks)
     width = jaw_width(target)
-    images = [morph(image, own, target, MORPH_POINTS, width) for image, own in zip(images, landmarks)]
-    return np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray(images, np.float32))
-
-
-def coverage(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray, to_reference: np.ndarray,
-             frame_size: tuple[int, int]) -> np.ndarray:
-    """Where the output frame's mouth image holds picture: inside the frame of every source shown
-    and inside the background frame (:func:`rewrite.composite.warp.frame_coverage`)."""
-    out = frame_coverage(to_reference, frame_size, MOUTH_SIZE)
-    for row in np.unique(library.rows(sources[weights > 0])):
-        out *= frame_coverage(library.to_reference[row], tuple(library.frame_size[row]), MOUTH_SIZE)
-    return out
+    layers = [morph(np.dstack([image.astype(np.float32), cover]), own, target, MORPH_POINTS, width)
+              for image, cover, own in zip(images, covers, landmarks)]
+    blended = np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray([layer[..., :3] for layer in layers]))
+    # only pixels whose whole bilinear footprint held picture: a half-black one is a dark line
+    return blended, np.prod([layer[..., 3] > 0.99 for layer in layers], axis=0).astype(np.float32)
 
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
@@ -350,9 +347,8 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
         original = frame.copy() if keep_original else None
         if prepared.pasted[n]:
-            mouth = planned_mouth(library, sources[n], weights[n])
-            covered = coverage(library, sources[n], weights[n], prepared.to_reference[n],
-                               (frame.shape[1], frame.shape[0]))
+            mouth, covered = planned_mouth(library, sources[n], weights[n])
+            covered = covered * frame_coverage(prepared.to_reference[n], (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
                                         prepared.mouth_landmarks[n], smoother,
                                         match_light=match_light, feathered=feathered, coverage=covered)
