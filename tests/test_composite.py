@@ -330,3 +330,5 @@ def test_pixels_outside_the_source_frame_are_not_covered():
     rows = np.flatnonzero(covered.any(axis=1))
     assert covered.any() and not covered.all()
     assert rows.max() < 40 + 150 - 136  # the box starts at reference row 136
+    to_reference[1, 2] = 100.0  # the whole box (reference rows 136-248) inside a 400-row frame
+    assert warp.frame_coverage(to_reference, (256, 400), MOUTH_SIZE) is None  # nothing to mask

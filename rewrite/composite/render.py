@@ -301,8 +301,10 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
     return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
 
 
-def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The mouth image of one output frame and where it holds picture (``float32[h, w]``).
+def planned_mouth(library: MouthLibrary, sources: np.ndarray,
+                  weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """The mouth image of one output frame and where it holds picture (``float32[h, w]``, None:
+    everywhere).
 
     The plan's sources are cross-faded by their weights after being registered: each is morphed
     (:func:`rewrite.composite.warp.morph`) so its lips and jaw line land on the blend's mean
@@ -321,8 +323,12 @@ def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarra
     landmarks = library.landmarks[rows]
     target = np.einsum("k,kpd->pd", weights, landmarks)
     width = jaw_width(target)
-    layers = [morph(np.dstack([image.astype(np.float32), cover]), own, target, MORPH_POINTS, width)
-              for image, cover, own in zip(images, covers, landmarks)]
+    if all(cover is None for cover in covers):
+        layers = [morph(image, own, target, MORPH_POINTS, width) for image, own in zip(images, landmarks)]
+        return np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray(layers, np.float32)), None
+    ones = np.ones(images[0].shape[:2], np.float32)
+    layers = [morph(np.dstack([image.astype(np.float32), ones if cover is None else cover]), own, target,
+                    MORPH_POINTS, width) for image, cover, own in zip(images, covers, landmarks)]
     blended = np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray([layer[..., :3] for layer in layers]))
     # only pixels whose whole bilinear footprint held picture: a half-black one is a dark line
     return blended, np.prod([layer[..., 3] > 0.99 for layer in layers], axis=0).astype(np.float32)
@@ -348,7 +354,8 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
         original = frame.copy() if keep_original else None
         if prepared.pasted[n]:
             mouth, covered = planned_mouth(library, sources[n], weights[n])
-            covered = covered * frame_coverage(prepared.to_reference[n], (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
+            inside = frame_coverage(prepared.to_reference[n], (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
+            covered = inside if covered is None else covered if inside is None else covered * inside
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
                                         prepared.mouth_landmarks[n], smoother,
                                         match_light=match_light, feathered=feathered, coverage=covered)

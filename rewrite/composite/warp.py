@@ -9,6 +9,8 @@ per-frame cost nearly independent of the frame size.
 
 from __future__ import annotations
 
+import functools
+
 import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
@@ -20,6 +22,14 @@ from rewrite.face.reference import apply, to_mouth
 _JAW_WARP_SIGMA = 0.18
 # The displacement field is computed on a grid this many times coarser than the image (it is smooth).
 _FIELD_STEP = 4
+
+
+@functools.lru_cache(maxsize=4)
+def _pixel_grid(shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Row and column coordinates ``float32[h, w]`` of an image (cached: every frame needs them)."""
+    gy, gx = np.mgrid[0:shape[0], 0:shape[1]].astype(np.float32)
+    gy.flags.writeable = gx.flags.writeable = False
+    return gy, gx
 
 
 def smooth_transforms(to_reference: np.ndarray, present: np.ndarray, sigma: float) -> np.ndarray:
@@ -103,8 +113,9 @@ def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int,
 
 
 def frame_coverage(to_reference: np.ndarray, frame_size: tuple[int, int], size: tuple[int, int],
-                   margin: float = 1.5) -> np.ndarray:
-    """``float32[h, w]``: 1 where a mouth-image pixel lies inside its frame (``margin`` px in), else 0.
+                   margin: float = 1.5) -> np.ndarray | None:
+    """``float32[h, w]``: 1 where a mouth-image pixel lies inside its frame (``margin`` px in), else 0;
+    None when every pixel does (the usual case, checked on the four corners: the map is affine).
 
     A face near the edge of its frame has a mouth box that reaches beyond it; those mouth-image
     pixels hold no picture (the extraction fills them with black), so they must neither be pasted
@@ -112,12 +123,18 @@ def frame_coverage(to_reference: np.ndarray, frame_size: tuple[int, int], size: 
     bright chin and light lips).
     """
     width, height = size
-    to_image = np.linalg.inv(to_mouth(np.asarray(to_reference, np.float64)))
-    xs, ys = np.meshgrid(np.arange(width, dtype=np.float64), np.arange(height, dtype=np.float64))
-    mapped = apply(to_image, np.stack([xs, ys], axis=-1))
-    inside = ((mapped[..., 0] >= margin - 0.5) & (mapped[..., 0] <= frame_size[0] - 0.5 - margin)
-              & (mapped[..., 1] >= margin - 0.5) & (mapped[..., 1] <= frame_size[1] - 0.5 - margin))
-    return inside.astype(np.float32)
+    to_image = np.linalg.inv(to_mouth(np.asarray(to_reference, np.float64)))  # affine, as M is
+    u, v = np.arange(width, dtype=np.float32)[None, :], np.arange(height, dtype=np.float32)[:, None]
+    ok = None
+    for axis, limit in ((0, frame_size[0]), (1, frame_size[1])):
+        a, b, c = to_image[axis]
+        ends = np.array([c, a * (width - 1) + c, b * (height - 1) + c, a * (width - 1) + b * (height - 1) + c])
+        if ends.min() >= margin - 0.5 and ends.max() <= limit - 0.5 - margin:
+            continue  # every pixel inside along this axis (checked on the corners: the map is affine)
+        coordinate = np.float32(a) * u + np.float32(b) * v + np.float32(c)
+        inside = (coordinate >= margin - 0.5) & (coordinate <= limit - 0.5 - margin)
+        ok = inside if ok is None else ok & inside
+    return None if ok is None else ok.astype(np.float32)
 
 
 def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.ndarray, sigma: float) -> np.ndarray:
@@ -170,7 +187,7 @@ def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, j
     if float(np.abs(shifts).max(initial=0.0)) < 0.05:
         return image
     field = displacement_field(image.shape[:2], points, shifts, _JAW_WARP_SIGMA * jaw_width)
-    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
+    gy, gx = _pixel_grid(image.shape[:2])
     return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
@@ -192,5 +209,5 @@ def morph(image: np.ndarray, landmarks: np.ndarray, target: np.ndarray, points: 
     if float(np.abs(shifts).max(initial=0.0)) < 0.25:
         return image
     field = displacement_field(image.shape[:2], target[index].astype(np.float32), shifts, _MORPH_SIGMA * jaw_width)
-    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
+    gy, gx = _pixel_grid(image.shape[:2])
     return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
