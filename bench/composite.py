@@ -60,7 +60,7 @@ import numpy as np  # noqa: E402
 from skimage.metrics import structural_similarity  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
+from grid_split import GRID_DIR, held_out_ids, manifest_transcripts, train_ids  # noqa: E402
 
 from rewrite.audio import segment  # noqa: E402
 from rewrite.composite import mask  # noqa: E402
@@ -82,13 +82,8 @@ FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 
 def transcripts(ids: list[str]) -> dict[str, str]:
     """GRID transcripts from the corpus manifest."""
-    out = {}
-    with (GRID_DIR / "manifest.tsv").open(encoding="utf-8") as handle:
-        next(handle)
-        for line in handle:
-            fields = line.rstrip("\n").split("\t")
-            out[fields[0]] = fields[3]
-    return {i: out[i] for i in ids}
+    text = manifest_transcripts()
+    return {i: text[i] for i in ids}
 
 
 # --- metrics -----------------------------------------------------------------------------------------

@@ -23,3 +23,14 @@ def held_out_ids(grid_dir: Path = GRID_DIR) -> list[str]:
 def train_ids(grid_dir: Path = GRID_DIR) -> list[str]:
     held = set(held_out_ids(grid_dir))
     return [i for i in all_ids(grid_dir) if i not in held]
+
+
+def manifest_transcripts(grid_dir: Path = GRID_DIR) -> dict[str, str]:
+    """Every clip's transcript from the corpus manifest, by id."""
+    out = {}
+    with (grid_dir / "manifest.tsv").open(encoding="utf-8") as handle:
+        next(handle)
+        for line in handle:
+            fields = line.rstrip("\n").split("\t")
+            out[fields[0]] = fields[3]
+    return out

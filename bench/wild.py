@@ -42,7 +42,7 @@ import cv2
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids  # noqa: E402
+from grid_split import GRID_DIR, held_out_ids, manifest_transcripts  # noqa: E402
 
 from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
 
@@ -97,12 +97,7 @@ def corpus(seed: int = 0, sentences: int = 4) -> list[Spec]:
 
 def transcript(clips: tuple[str, ...]) -> str:
     """The joined GRID transcripts of ``clips`` (from the corpus manifest)."""
-    text = {}
-    with (GRID_DIR / "manifest.tsv").open(encoding="utf-8") as handle:
-        next(handle)
-        for line in handle:
-            fields = line.rstrip("\n").split("\t")
-            text[fields[0]] = fields[3]
+    text = manifest_transcripts(GRID_DIR)
     return " ".join(text[c] for c in clips)
 
 
