@@ -40,6 +40,8 @@ class DubResult:
     artifacts: dict[str, Path] = field(default_factory=dict)
     selection: Selection | None = None
     plan: MouthPlan | None = None
+    passed_through: int = 0
+    """Output frames shown unchanged because a pasted mouth would not look right there."""
 
 
 def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Sequence[str | None] | None = None,
@@ -160,7 +162,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
                                 progress=progress, report_to=rendered))
         selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered), indent=1) + "\n",
                              encoding="utf-8")
-    return DubResult(out_path, artifacts, chosen, mouth_plan)
+    return DubResult(out_path, artifacts, chosen, mouth_plan, rendered["plausibility"]["passed_through"])
 
 
 # ---------------------------------------------------------------------------- process warm-up

@@ -42,6 +42,11 @@ def test_selection_report_lists_every_target_triphone(dubbed):
         assert set(row) >= {"triphone", "clip", "clip_triphone", "video", "d_p", "d_s", "fallback", "start", "end"}
         assert row["fallback"] == (row["triphone"] != row["clip_triphone"])
     assert rows[0]["start"] == 0 and rows[-1]["end"] == pytest.approx(report["duration"], abs=1e-3)
+    # the render's per-frame plausibility: every output frame measured, none pasted beyond the limit
+    check = report["render"]["plausibility"]
+    assert len(check["frames"]) == report["render"]["frames"] - report["render"]["without_face"] > 0
+    assert check["passed_through"] == dubbed.passed_through == sum(f["worst"] > 1 for f in check["frames"])
+    assert check["max_worst_shown"] <= 1.0 and all("d_v" in row for row in rows)
 
 
 def test_cli_build_report_and_dub(tmp_path, capsys):

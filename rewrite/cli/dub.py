@@ -74,5 +74,8 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
     if not ctx.quiet and result.selection is not None:
         fallbacks = int(result.selection.fallback.sum())
         print(f"{len(result.selection)} triphones, {fallbacks} approximated by other clips", file=sys.stderr)
+        if result.passed_through:
+            print(f"{result.passed_through} frames keep the footage's own mouth (the head is turned too far, or "
+                  "no mouth of the subject fits its pose there; see selection.json, 'render')", file=sys.stderr)
     print(result.video)
     return 0
