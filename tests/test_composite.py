@@ -12,7 +12,7 @@ import pytest
 
 from rewrite.composite import background as bg
 from rewrite.composite import color, mask, warp
-from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
 from rewrite.face import track_video
 from rewrite.face.reference import MOUTH_SIZE, mouth_image
 from rewrite.media import VideoReader
@@ -142,12 +142,12 @@ def test_jaw_follows_background_at_the_ears_and_mouth_at_the_chin():
 
 def test_jaw_warp_moves_jaw_points_to_target_and_keeps_lips(clip):
     frames, track = clip["bbaf2n"]
-    image, landmarks = _mouth(frames, track, 10)
+    _, landmarks = _mouth(frames, track, 10)
     gy, gx = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(np.float32)
-    coords = np.dstack([gx, gy, np.zeros_like(gx)])     # an image of its own coordinates
     jaw = list(mask.JAW_LINE)
     target = landmarks[jaw] + np.array([3.0, 2.0], np.float32) * mask.jaw_follow_weights()[:, None]
-    warped = warp.jaw_warp(coords, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
+    field = warp.jaw_field(SHAPE, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
+    warped = np.dstack(warp.displaced(gx, gy, field))  # where each output pixel samples the mouth
     for source, goal in zip(landmarks[jaw], target):
         x, y = np.round(goal).astype(int)
         if 0 <= x < SHAPE[1] and 0 <= y < SHAPE[0]:
@@ -243,8 +243,9 @@ def _seam_energy(result: np.ndarray, composite: Composite) -> float:
 def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     frames, track = clip["bbaf2n"]
     other_frames, other = clip["lgaz8p"]
-    mouth, mouth_landmarks = _mouth(other_frames, other, 40)           # another sentence, mouth open
-    mouth = np.clip(mouth * 0.85, 0, 255).astype(np.uint8)             # and other light
+    _, mouth_landmarks = _mouth(other_frames, other, 40)               # another sentence, mouth open
+    darker = np.clip(other_frames[40] * 0.85, 0, 255).astype(np.uint8)  # and other light
+    mouth = [MouthPixels(darker, mouth_to_image(other.to_reference[40]), 1.0)]  # the whole frame as its crop
     target = 5
     bg_landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
     results = {}
@@ -266,3 +267,25 @@ def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     lx, ly = np.round(track.landmarks[target][13]).astype(int)
     lips = (slice(ly - 2, ly + 3), slice(lx - 4, lx + 5))
     assert np.abs(ours[0][lips].astype(int) - frames[target][lips]).mean() > 5
+
+
+def test_a_mouth_is_resampled_once_from_its_source_frame(clip):
+    """The frame's own mouth pasted into itself comes back unchanged: source crop -> reference ->
+    frame is one composed map (here the identity), not two warps (which blur)."""
+    frames, track = clip["bbaf2n"]
+    target = 30
+    landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
+    x, y = 40, 60  # a crop of the frame, as the mouth store keeps it
+    crop = np.ascontiguousarray(frames[target][y:, x:])
+    to_crop = np.array([[1.0, 0, -x], [0, 1.0, -y], [0, 0, 1]])
+    mouth = [MouthPixels(crop, to_crop @ mouth_to_image(track.to_reference[target]), 1.0)]
+    frame = frames[target].copy()
+    composite = composite_frame(frame, track.to_reference[target], landmarks, mouth, landmarks, None)
+    x0, y0, x1, y1 = composite.roi
+    error = frame[y0:y1, x0:x1].astype(float) - frames[target][y0:y1, x0:x1]
+    assert np.mean(error ** 2) < 255 ** 2 / 10 ** 4.5  # PSNR > 45 dB
+    # cross-fading two renditions of the same pixels changes nothing either
+    frame = frames[target].copy()
+    halves = [MouthPixels(m.pixels, m.from_mouth, 0.5) for m in mouth * 2]
+    composite_frame(frame, track.to_reference[target], landmarks, halves, landmarks, None, match_light=False)
+    assert np.abs(frame.astype(int) - frames[target]).max() <= 1

@@ -11,7 +11,8 @@ import pytest
 from conftest import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 
 from rewrite.errors import SubjectError, UserError
-from rewrite.face import MOUTH_SIZE, FaceTrack
+from rewrite.face import MOUTH_BOX, MOUTH_SIZE, FaceTrack
+from rewrite.media import VideoReader
 from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
 from rewrite.subject.report import coverage, summary
@@ -23,17 +24,32 @@ def subject(sample_subject_dir) -> Subject:
     return Subject.load(sample_subject_dir)
 
 
-def test_loads_fast_and_memory_maps_the_mouths(sample_subject_dir, subject):
+def test_loads_fast_and_stores_the_footages_own_mouth_pixels(sample_subject_dir, subject):
     start = time.perf_counter()
     Subject.load(sample_subject_dir)
     assert time.perf_counter() - start < 0.5
-    mouths = subject.mouths(0)
-    assert isinstance(mouths, np.memmap)
-    assert mouths.shape == (subject.videos[0].frames, MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
-    assert subject.mouth_shape == mouths.shape[1:]
-    # global frame numbers address the right video's images
-    last = subject.videos[-1]
-    assert np.array_equal(subject.mouth_images(np.array([last.offset + 3])), subject.mouths(len(subject.videos) - 1)[3:4])
+    # global frame numbers address the right video's crops, out of order, across GOPs
+    second = subject.videos[1]
+    frames = np.array([second.offset + 40, 3, second.offset + 3, 30, 2])
+    crops, to_crop = subject.mouth_crops(frames)
+    with VideoReader(subject.footage(1)) as reader:
+        decoded = [f for _, f in zip(range(41), reader)]
+    for crop, matrix, local in zip(crops[::2], to_crop[::2], (40, 3)):
+        x, y = -matrix[:2, 2].astype(int)  # step 1 at 360x288: a plain crop
+        assert matrix[0, 0] == 1.0 and crop.shape[0] > 100 and crop.shape[1] > 130
+        footage = decoded[local][y:y + crop.shape[0], x:x + crop.shape[1]].astype(float)
+        assert 10 * np.log10(255 ** 2 / np.mean((footage - crop) ** 2)) > 38  # no resampling, light coding
+        # the crop holds the whole mouth box
+        corners = np.linalg.inv(subject.track(1).to_reference[local]) @ np.array(
+            [[MOUTH_BOX[0], MOUTH_BOX[2]], [MOUTH_BOX[1], MOUTH_BOX[3]], [1, 1]])
+        assert np.all(corners[0] >= x) and np.all(corners[0] < x + crop.shape[1])
+        assert np.all(corners[1] >= y) and np.all(corners[1] < y + crop.shape[0])
+    images = subject.mouth_images(frames)
+    assert images.shape == (len(frames), MOUTH_SIZE[1], MOUTH_SIZE[0], 3) and images[0].mean() > 40
+    # the store is small: a fraction of the footage it comes from
+    mouths = sum((sample_subject_dir / v.mouths).stat().st_size for v in subject.videos)
+    footage = sum((sample_subject_dir / v.footage).stat().st_size for v in subject.videos)
+    assert mouths < 0.6 * footage
 
 
 def test_manifest_and_tables_are_consistent(sample_subject_dir, subject):

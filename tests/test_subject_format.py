@@ -1,6 +1,6 @@
-"""Subject format version 2 on real footage: the frame table serves every face track, and subjects
-of format version 1 (face tracks only per video) are refused with a clear error and upgraded by a
-re-index, by ``rewrite subject reindex``, by the subject cache of ``rewrite run`` and, in place,
+"""Subject format version 3 on real footage: the frame table serves every face track, and subjects
+of format versions 1 (face tracks only per video) and 2 (mouths as 176x112 images, no mouth store)
+are refused with a clear error and upgraded by a re-index, by ``rewrite subject reindex``, by the subject cache of ``rewrite run`` and, in place,
 by ``dub`` (``load_or_upgrade``), which the service's stored subjects need."""
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 
 from rewrite.cli import main
 from rewrite.errors import SubjectError, UserError
-from rewrite.face import FaceTrack
+from rewrite.face import MOUTH_SIZE, FaceTrack
 from rewrite.pipeline import cached_subject, dub, subject_cache_key
 from rewrite.subject import VERSION, Subject, build, load_or_upgrade, reindex
 
@@ -40,6 +40,25 @@ def as_version_1(directory: Path) -> Path:
     with open(index, "wb") as f:
         np.savez(f, **arrays)
     manifest["version"] = 1
+    manifest_path.write_text(json.dumps(manifest))
+    return directory
+
+
+def as_version_2(directory: Path) -> Path:
+    """Turn a subject directory into the layout format version 2 had: mouths as 176x112 ``.npy``
+    images in reference space, no mouth store."""
+    subject = Subject.load(directory)
+    manifest_path = directory / "subject.json"
+    manifest = json.loads(manifest_path.read_text())
+    for record in manifest["videos"]:
+        store = directory / record["mouths"]
+        np.save(directory / "mouths" / f"{record['id']}.npy",
+                subject.mouth_images(record["offset"] + np.arange(record["frames"])))
+        store.unlink()
+        store.with_suffix(".npz").unlink()
+        record["mouths"] = f"mouths/{record['id']}.npy"
+    manifest.pop("mouth_store")
+    manifest.update(version=2, mouth_shape=[MOUTH_SIZE[1], MOUTH_SIZE[0], 3])
     manifest_path.write_text(json.dumps(manifest))
     return directory
 
@@ -137,6 +156,27 @@ def test_dub_upgrades_a_version_1_subject_in_place(sample_subject_dir, tmp_path)
     result = dub(old, sample_video("bgan4n"), tmp_path / "out.mp4", transcript=sample_text("bgan4n"))
     assert result.video.is_file()
     assert json.loads((old / "subject.json").read_text())["version"] == VERSION
+
+
+def test_a_version_2_subject_gets_its_mouth_store_from_the_footage(sample_subject_dir, subject, tmp_path):
+    old = as_version_2(shutil.copytree(sample_subject_dir, tmp_path / "old"))
+    with pytest.raises(SubjectError, match=f"version 2 .*'rewrite subject reindex {old}'"):
+        Subject.load(old)
+    upgraded = load_or_upgrade(old)
+    assert_same_tables(upgraded, subject)
+    assert not list((old / "mouths").glob("*.npy"))  # the old images are gone, the store replaces them
+    frames = np.array([5, subject.videos[-1].offset + 20])
+    (a, b), (c, d) = upgraded.mouth_crops(frames)[0], subject.mouth_crops(frames)[0]
+    assert np.array_equal(a, c) and np.array_equal(b, d)
+
+
+def test_a_version_2_subject_without_footage_says_to_rebuild(sample_subject_dir, tmp_path):
+    old = as_version_2(shutil.copytree(sample_subject_dir, tmp_path / "old"))
+    shutil.rmtree(old / "footage")
+    with pytest.raises(SubjectError, match="version 2 to 3: .*footage copy is missing.*rewrite subject build"):
+        load_or_upgrade(old)
+    assert json.loads((old / "subject.json").read_text())["version"] == 2  # left as it was
+    assert not list((old / "mouths").glob("*.mp4"))
 
 
 def test_a_newer_subject_version_is_refused_not_upgraded(sample_subject_dir, tmp_path):

@@ -1,17 +1,20 @@
-"""One output frame: the mouth image stitched into one background frame.
+"""One output frame: the planned mouths stitched into one background frame.
 
 :func:`composite_frame` is the whole per-frame recipe, over plain arrays, in this order:
 
-1. ``inv(M) @ S`` carries mouth-image pixels into the frame; only the frame's region of interest
-   (the mouth box's footprint) is read or written.
-2. The background's region of interest is resampled into mouth-image pixels, so mask, colour and
-   jaw are all worked out in the pose-normalised space where consecutive frames line up.
-3. Jaw line: the mouth image is bent so its jaw follows the background's near the ears and its own
-   near the chin (:func:`rewrite.composite.warp.jaw_warp`).
+1. ``inv(M) @ S`` carries mouth-image pixels (the reference ``MOUTH_BOX``) into the frame; only
+   the frame's region of interest (the mouth box's footprint) is read or written.
+2. Mask, colour and jaw are worked out in mouth-image pixels, the pose-normalised space where
+   consecutive frames line up; the background's region of interest is resampled there.
+3. Jaw line: a displacement field bends the mouth so its jaw follows the background's near the
+   ears and its own near the chin (:func:`rewrite.composite.warp.jaw_field`).
 4. Mask: feathered, mouth + chin + jaw, covering both chins (:func:`rewrite.composite.mask.mouth_mask`).
 5. Illumination: a smooth gain field measured on the mask's soft edge and smoothed over time
    (:mod:`rewrite.composite.color`).
-6. The corrected mouth and the mask go back into the frame and are alpha-blended there.
+6. Each planned mouth's pixels are sampled once, from the stored crop of its source frame, through
+   the composed map output pixel -> mouth image -> jaw warp -> source frame -> crop, at the output's
+   resolution; cross-faded mouths are blended there, the gain applied, and the result alpha-blended
+   into the frame.
 """
 
 from __future__ import annotations
@@ -24,6 +27,8 @@ import numpy as np
 from rewrite.composite import color, mask, warp
 from rewrite.face.reference import MOUTH_SIZE, to_mouth
 
+_MOUTH_SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
+
 
 @dataclass(frozen=True)
 class Composite:
@@ -31,6 +36,25 @@ class Composite:
 
     roi: tuple[int, int, int, int] | None
     alpha: np.ndarray | None  # float32 [roi h, roi w]
+
+
+@dataclass(frozen=True)
+class MouthPixels:
+    """One planned mouth of an output frame: its source frame's stored pixels and its weight.
+
+    Attributes
+    ----------
+    pixels : uint8[h, w, 3]
+        The stored mouth crop of the source frame (BGR, the footage's own resolution).
+    from_mouth : float[3, 3]
+        Affine map from mouth-image pixels into ``pixels`` (``crop <- source frame <- reference``).
+    weight : float
+        Its share in a cross-fade (the weights of one frame sum to 1).
+    """
+
+    pixels: np.ndarray
+    from_mouth: np.ndarray
+    weight: float
 
 
 def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
@@ -55,10 +79,10 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
 
 
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
-                    mouth_image: np.ndarray, mouth_landmarks: np.ndarray,
+                    mouths: list[MouthPixels], mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
                     feathered: bool = True) -> Composite:
-    """Stitch ``mouth_image`` into ``frame`` in place.
+    """Stitch the planned ``mouths`` into ``frame`` in place.
 
     Parameters
     ----------
@@ -68,10 +92,10 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         The frame's (smoothed) transform ``M``, image -> reference.
     background_landmarks : float[468, 2]
         The frame's landmarks in mouth-image pixels (:func:`landmarks_in_mouth`).
-    mouth_image : uint8 or float32 [h, w, 3]
-        The planned mouth image (mouth-image pixels, BGR).
+    mouths : list of MouthPixels
+        The planned mouths (one, or several cross-faded).
     mouth_landmarks : float[468, 2]
-        Its landmarks in mouth-image pixels.
+        Their (blended) landmarks in mouth-image pixels.
     smoother : GainSmoother, optional
         Temporal smoothing of the illumination gain (one per output sequence).
     match_light, feathered : bool
@@ -90,31 +114,43 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     to_roi = warp.to_roi(to_image, roi)
     region = frame[roi[1]:roi[3], roi[0]:roi[2]]
 
-    width = mask.jaw_width(mouth_landmarks)
-    landmarks = mouth_landmarks
-    image = mouth_image
+    field = None
     if feathered:
         jaw = list(mask.JAW_LINE)
         follow = mask.jaw_follow_weights(len(jaw))[:, None]
         target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
-        image = warp.jaw_warp(mouth_image, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
+        field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
+                               mask.jaw_width(mouth_landmarks))
         landmarks = mouth_landmarks.copy()
         landmarks[jaw] = target
-        alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
+        alpha = mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks)
     else:
-        soft = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
-        alpha = (soft > 0.5).astype(np.float32)
+        alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
 
-    pasted = image
+    roi_x, roi_y = warp.mouth_coordinates(to_roi, roi)
+    pasted = _blend(mouths, *warp.displaced(roi_x, roi_y, field))
     if match_light:
-        background = warp.warp_from(region, to_roi, MOUTH_SIZE)
-        gain = color.gain_field(image, background, alpha)
+        grid_x, grid_y = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])
+        mouth_image = _blend(mouths, *warp.displaced(grid_x, grid_y, field))
+        gain = color.gain_field(mouth_image, warp.warp_from(region, to_roi, MOUTH_SIZE), alpha)
         if smoother is not None:
             gain = smoother(gain)
-        pasted = color.apply_gain(image, gain)
+        gain_roi = cv2.remap(gain, roi_x, roi_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        pasted = np.clip(pasted * gain_roi + 0.5, 0, 255).astype(np.uint8)
+    elif pasted.dtype != np.uint8:
+        pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 
-    # 8-bit from here: the mouth image is small, the region of interest may be large (HD footage)
-    paste_roi = warp.warp_into(np.clip(pasted + 0.5, 0, 255).astype(np.uint8), to_roi, roi, sharp=True)
     alpha_roi = warp.warp_into(alpha, to_roi, roi)
-    region[:] = cv2.blendLinear(paste_roi, region, alpha_roi, 1.0 - alpha_roi)
+    region[:] = cv2.blendLinear(pasted, region, alpha_roi, 1.0 - alpha_roi)
     return Composite(roi, alpha_roi)
+
+
+def _blend(mouths: list[MouthPixels], x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The planned mouths sampled at mouth-image points ``(x, y)`` and cross-faded by their weights
+    (uint8 for a single mouth, float32 for a blend)."""
+    if len(mouths) == 1:
+        return warp.sample(mouths[0].pixels, mouths[0].from_mouth, x, y)
+    out = np.zeros((*x.shape, 3), np.float32)
+    for mouth in mouths:
+        out += np.float32(mouth.weight) * warp.sample(mouth.pixels, mouth.from_mouth, x, y)
+    return out

@@ -1,8 +1,8 @@
 """The compositing stage: a :class:`~rewrite.timing.MouthPlan` and the new audio in, an mp4 out.
 
 :func:`render` picks the background (a stretch of the subject's footage, or the user's background
-video), then for every output frame blends the planned mouth images, stitches them into the
-background frame (:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the
+video), then for every output frame stitches the planned mouths (read from the subject's mouth
+store, the footage's own pixels, and warped once into the output) into the background frame (:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the
 new audio. Frames whose background has no usable face pass through unchanged.
 
 Memory stays bounded: background frames stream from the decoder when they are shown in order;
@@ -21,14 +21,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rewrite.composite import background as bg
-from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import smooth_runs, smooth_transforms
-from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
+from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
-from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
+from rewrite.face.reference import MOUTH_BOX
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 
@@ -62,25 +62,29 @@ class Footage:
 
 @dataclass(frozen=True)
 class MouthLibrary:
-    """The subject's mouth images that a plan shows, with their landmarks.
+    """The subject's mouths that a plan shows, with their landmarks and poses.
 
     Attributes
     ----------
-    images : callable
-        Global subject frames ``int[k]`` -> mouth images ``uint8[k, h, w, 3]`` (read on demand from
-        the subject's memory maps, so a long plan costs no memory).
+    crops : callable
+        Global subject frames ``int[k]`` -> (the frames' stored mouth pixels, ``list`` of
+        ``uint8[h, w, 3]``; ``float[k, 3, 3]`` maps from each source frame's pixels into its crop's),
+        read on demand (:meth:`rewrite.subject.Subject.mouth_crops`), so a long plan costs no memory.
     frames : int64[M]
-        The global frames the plan uses, sorted; rows of ``landmarks`` and ``present``.
+        The global frames the plan uses, sorted; rows of ``landmarks``, ``present`` and ``to_image``.
     landmarks : float32[M, 468, 2]
         Landmarks of those frames in mouth-image pixels.
     present : bool[M]
-        Whether the frame had a usable face (its mouth image is meaningful).
+        Whether the frame had a usable face (its mouth is meaningful).
+    to_image : float64[M, 3, 3]
+        Mouth-image pixels -> the source frame's pixels (identity where there is no face).
     """
 
-    images: Callable[[np.ndarray], np.ndarray]
+    crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]]
     frames: np.ndarray
     landmarks: np.ndarray
     present: np.ndarray
+    to_image: np.ndarray
 
     def rows(self, frames: np.ndarray) -> np.ndarray:
         """Rows of global ``frames`` (each must be in :attr:`frames`)."""
@@ -102,20 +106,24 @@ class Background:
     frames: np.ndarray
 
 
-def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequence[FaceTrack],
-                        offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
+def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]],
+                        tracks: Sequence[FaceTrack], offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
     """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)
     present = np.zeros(len(frames), bool)
+    to_image = np.tile(np.eye(3), (len(frames), 1, 1))
     for v in np.unique(video):
         rows = np.flatnonzero(video == v)
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
         landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
-    return MouthLibrary(images, frames, landmarks, present)
+        faces = rows[present[rows]]
+        if len(faces):
+            to_image[faces] = mouth_to_image(track.to_reference[frames[faces] - offsets[v]])
+    return MouthLibrary(crops, frames, landmarks, present, to_image)
 
 
 def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -244,14 +252,14 @@ def _prepare(background: Background, library: MouthLibrary, sources: np.ndarray,
     return _Prepared(transforms[frames - lo], in_mouth[frames - lo], usable, mouth_landmarks)
 
 
-def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """The mouth image of one output frame: the plan's sources cross-faded by their weights."""
-    keep = library.present[library.rows(sources)] & (weights > 0)
-    sources, weights = sources[keep], weights[keep] / weights[keep].sum()
-    images = library.images(sources)
-    if len(sources) == 1:
-        return images[0]
-    return np.einsum("k,khwc->hwc", weights.astype(np.float32), images.astype(np.float32))
+def planned_mouths(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> list[MouthPixels]:
+    """The mouths of one output frame: the plan's sources with a face, their weights renormalised."""
+    rows = library.rows(sources)
+    keep = library.present[rows] & (weights > 0)
+    rows, weights = rows[keep], weights[keep] / weights[keep].sum()
+    crops, to_crop = library.crops(library.frames[rows])
+    return [MouthPixels(pixels, to_crop[i] @ library.to_image[row], float(weight))
+            for i, (pixels, row, weight) in enumerate(zip(crops, rows, weights))]
 
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
@@ -270,8 +278,8 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
         original = frame.copy() if keep_original else None
         if prepared.usable[n]:
-            mouth = planned_mouth(library, sources[n], weights[n])
-            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
+            mouths = planned_mouths(library, sources[n], weights[n])
+            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
                                         prepared.mouth_landmarks[n], smoother,
                                         match_light=match_light, feathered=feathered)
         else:
@@ -365,17 +373,5 @@ def subject_footage(subject: Subject, tracks: Sequence[FaceTrack]) -> list[Foota
 
 
 def subject_library(subject: Subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
-    """The subject's mouth images and landmarks of the global ``frames`` a plan shows.
-
-    Raises
-    ------
-    SubjectError
-        When the subject's mouth images have another size than this version's reference box
-        (a subject built by an older version).
-    """
-    expected = (MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
-    if tuple(subject.mouth_shape) != expected:
-        raise SubjectError(f"{subject.root}: its mouth images are {subject.mouth_shape[1]}x{subject.mouth_shape[0]} "
-                           f"pixels but this version uses {expected[1]}x{expected[0]}; rebuild the subject with "
-                           "'rewrite subject build' (or 'rewrite run', which rebuilds automatically)")
-    return library_from_tracks(subject.mouth_images, tracks, subject.video_offsets, frames)
+    """The subject's mouths, landmarks and poses of the global ``frames`` a plan shows."""
+    return library_from_tracks(subject.mouth_crops, tracks, subject.video_offsets, frames)

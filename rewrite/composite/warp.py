@@ -1,10 +1,13 @@
 """Geometry of the paste: mouth-image pixels <-> background-frame pixels, over time and along the jaw.
 
-A background frame's face track gives ``M`` (image -> reference). The mouth image covers the
-reference ``MOUTH_BOX`` at a fixed size, so ``S`` (mouth-image pixels -> reference) is fixed
-(:func:`rewrite.face.reference.to_mouth`), and ``inv(M) @ S`` carries mouth-image pixels into the
-frame. Only the frame's region of interest around the mouth is ever touched, which keeps the
-per-frame cost nearly independent of the frame size.
+A background frame's face track gives ``M`` (image -> reference). Mouth-image pixels are the
+reference ``MOUTH_BOX`` at one reference pixel each, so ``S`` (mouth-image pixels -> reference) is
+fixed (:func:`rewrite.face.reference.to_mouth`), and ``inv(M) @ S`` carries mouth-image pixels into
+the frame. Masks, jaw warp and illumination are worked out in mouth-image pixels; the mouth's own
+pixels are sampled once, from the stored crop of the source frame, through the composed map
+output pixel -> mouth-image pixel -> jaw warp -> source crop (:func:`sample`). Only the frame's
+region of interest around the mouth is ever touched, which keeps the per-frame cost nearly
+independent of the frame size.
 """
 
 from __future__ import annotations
@@ -82,18 +85,42 @@ def to_roi(to_image: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
     return shift @ to_image
 
 
-def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int], *,
-              sharp: bool = False) -> np.ndarray:
-    """Resample a mouth-image-space array into the region of interest (zero outside).
-
-    ``sharp`` uses bicubic interpolation: for the pasted pixels, which have been resampled once
-    already (into the mouth image), it keeps 2 dB more detail than bilinear. Masks stay bilinear
-    (bicubic would overshoot outside [0, 1]).
-    """
+def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """Resample a mouth-image-space array (the mask) into the region of interest (zero outside), bilinearly."""
     width, height = roi[2] - roi[0], roi[3] - roi[1]
-    flags = cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR
-    return cv2.warpPerspective(image, to_roi_matrix, (width, height), flags=flags,
+    return cv2.warpPerspective(image, to_roi_matrix, (width, height), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def mouth_coordinates(to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Mouth-image coordinates ``float32[h, w]`` (x and y) of every pixel of the region of interest."""
+    width, height = roi[2] - roi[0], roi[3] - roi[1]
+    inverse = np.linalg.inv(to_roi_matrix)
+    return grid_coordinates(inverse, width, height)
+
+
+def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``matrix`` (affine) carries each pixel of a ``width`` x ``height`` grid: float32 x and y maps."""
+    xs = np.arange(width, dtype=np.float32)
+    ys = np.arange(height, dtype=np.float32)[:, None]
+    a = matrix.astype(np.float32)
+    return a[0, 0] * xs + (a[0, 1] * ys + a[0, 2]), a[1, 0] * xs + (a[1, 1] * ys + a[1, 2])
+
+
+def displaced(x: np.ndarray, y: np.ndarray, field: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The jaw warp's backward map at mouth-image points ``(x, y)``: ``p - d(p)`` (``field`` None: no warp)."""
+    if field is None:
+        return x, y
+    d = cv2.remap(field, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    return x - d[..., 0], y - d[..., 1]
+
+
+def sample(pixels: np.ndarray, from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """``pixels`` (a stored mouth crop) at mouth-image points ``(x, y)``, bicubic: the one resampling
+    between the source footage and the output. ``from_mouth`` (affine) maps mouth-image pixels into ``pixels``."""
+    a = from_mouth.astype(np.float32)
+    return cv2.remap(pixels, a[0, 0] * x + a[0, 1] * y + a[0, 2], a[1, 0] * x + a[1, 1] * y + a[1, 2],
+                     cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
 
 
 def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int, int]) -> np.ndarray:
@@ -125,16 +152,17 @@ def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.nd
     return full[:height, :width]
 
 
-def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, jaw: tuple[int, ...],
-             anchors: tuple[int, ...], jaw_width: float) -> np.ndarray:
-    """Bend ``image`` so its jaw line lands on ``target_jaw`` while the lips stay where they are.
+def jaw_field(shape: tuple[int, int], landmarks: np.ndarray, target_jaw: np.ndarray, jaw: tuple[int, ...],
+              anchors: tuple[int, ...], jaw_width: float) -> np.ndarray | None:
+    """The displacement ``float32[H, W, 2]`` (mouth-image pixels) that bends a mouth so its jaw line
+    lands on ``target_jaw`` while the lips stay where they are; None when it would move nothing.
 
     Parameters
     ----------
-    image : array[H, W, ...]
-        Mouth image (mouth-image pixels).
+    shape : (H, W)
+        Mouth-image size.
     landmarks : float[468, 2]
-        Its landmarks in mouth-image pixels.
+        The mouth's landmarks in mouth-image pixels.
     target_jaw : float[len(jaw), 2]
         Where its jaw-line points should end up.
     jaw, anchors : tuple of int
@@ -144,13 +172,12 @@ def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, j
 
     Notes
     -----
-    Backward mapping: the output at ``p`` samples the input at ``p - d(p)``, with ``d`` interpolated
-    from the target positions; exact for the small displacements a jaw correction needs.
+    Backward mapping (:func:`displaced`): the output at ``p`` samples the mouth at ``p - d(p)``,
+    with ``d`` interpolated from the target positions; exact for the small displacements a jaw
+    correction needs. It is composed with the other maps, so the jaw warp adds no resampling.
     """
     points = np.concatenate([target_jaw, landmarks[list(anchors)]]).astype(np.float32)
     shifts = np.concatenate([target_jaw - landmarks[list(jaw)], np.zeros((len(anchors), 2))]).astype(np.float32)
     if float(np.abs(shifts).max(initial=0.0)) < 0.05:
-        return image
-    field = displacement_field(image.shape[:2], points, shifts, _JAW_WARP_SIGMA * jaw_width)
-    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
-    return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return None
+    return displacement_field(shape, points, shifts, _JAW_WARP_SIGMA * jaw_width)

@@ -69,6 +69,9 @@ class VideoWriter:
         Frames are RGB instead of BGR.
     faststart : bool
         Put the MP4 index first so the file plays while it downloads.
+    keyframe_interval : int, optional
+        Largest number of frames between keyframes (x264's default, 250, when not given); short
+        intervals make random access cheap (the subject's mouth store).
 
     Raises
     ------
@@ -80,7 +83,7 @@ class VideoWriter:
 
     def __init__(self, path: PathLike, fps: float | Fraction, width: int, height: int, *,
                  audio: AudioInput | None = None, crf: int = DEFAULT_CRF, preset: str = DEFAULT_PRESET,
-                 rgb: bool = False, faststart: bool = True) -> None:
+                 rgb: bool = False, faststart: bool = True, keyframe_interval: int | None = None) -> None:
         self.path = Path(path)
         container_format = _CONTAINERS.get(self.path.suffix.lower())
         if container_format is None:
@@ -108,7 +111,7 @@ class VideoWriter:
             raise UserError(f"{self.path}: cannot write here ({getattr(error, 'strerror', None) or error}); "
                             "choose another output path") from error
         try:
-            self._video = self._add_video_stream(crf, preset)
+            self._video = self._add_video_stream(crf, preset, keyframe_interval)
             self._audio_stream = self._add_audio_stream() if self._audio_pending is not None else None
         except BaseException:
             self._abort()
@@ -116,7 +119,7 @@ class VideoWriter:
         self._audio_written = 0  # samples encoded so far
         self._closed = False
 
-    def _add_video_stream(self, crf: int, preset: str) -> av.video.stream.VideoStream:
+    def _add_video_stream(self, crf: int, preset: str, keyframe_interval: int | None) -> av.video.stream.VideoStream:
         """libx264 at the given CRF/preset, with colour tags saying how :meth:`write` converted.
 
         Tagging matters: untagged video is shown with the BT.601 matrix by some players and
@@ -130,6 +133,8 @@ class VideoWriter:
         context.color_primaries = context.color_trc = _BT709
         context.color_range = _VIDEO_RANGE
         context.options = {"crf": str(crf), "preset": preset}
+        if keyframe_interval is not None:
+            context.gop_size = int(keyframe_interval)
         # PyAV's default is slice threading, which x264 runs ~1.8x slower than the frame
         # threading the ffmpeg CLI uses (bench/media.py); AUTO lets x264 thread by frames
         context.thread_type = "AUTO"

@@ -1,8 +1,9 @@
 """The subject database: a person's footage cut into triphone clips, on disk (docs/subject-format.md).
 
 A subject directory holds copies of the source footage (the compositing stage needs their frames
-as backgrounds), per video the segmentation and the face track, the pose-normalised mouth images
-as ``.npy`` files that are memory-mapped rather than read, and one *index* file with the two tables
+as backgrounds), per video the segmentation and the face track, the mouth store
+(the footage's own pixels around the mouth as short-GOP H.264, :mod:`rewrite.subject.mouths`),
+and one *index* file with the two tables
 selection, time alignment and compositing work on:
 
 * the frame table: per global frame (all videos' frames numbered one after another) its video,
@@ -31,6 +32,7 @@ from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING, Self
 
+import cv2
 import numpy as np
 
 from rewrite import __version__
@@ -38,6 +40,7 @@ from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoVideoStreamError, SubjectError, UserError
 from rewrite.outputs import atomic_output
 from rewrite.progress import ProgressFn, report
+from rewrite.subject.mouths import CRF, KEYFRAME_INTERVAL, MAX_CROP_WIDTH, CropGeometry, MouthStore, write_store
 from rewrite.subject.clips import SAMPLES_PER_PHONE, clip_bounds, clip_sample_lips, contexts, phone_timeline
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
@@ -45,9 +48,10 @@ if TYPE_CHECKING:  # the face stage (mediapipe, cv2) loads only when a track is 
     from rewrite.face import FaceTrack
 
 FORMAT = "video-rewrite-subject"
-VERSION = 2
+VERSION = 3
 """Format version; :meth:`Subject.load` refuses any other (reindex or rebuild the subject).
-Version 2 added the frames' transforms, scores and landmarks (version 1 kept them per video only)."""
+Version 2 added the frames' transforms, scores and landmarks (version 1 kept them per video only);
+version 3 stores the mouths as crops of the footage in H.264 instead of 176x112 ``.npy`` images."""
 
 MANIFEST = "subject.json"
 
@@ -215,13 +219,13 @@ class Subject:
     videos: list[SubjectVideo]
     frames: FrameTable
     clips: ClipTable
-    mouth_shape: tuple[int, int, int]
     lip_scale: np.ndarray
     generation: int
     created_with: str
     landmarks_file: str
     warnings: list[str] = field(default_factory=list)
     _maps: dict[str, np.ndarray] = field(default_factory=dict, repr=False)
+    _store: MouthStore | None = field(default=None, repr=False)
 
     # ------------------------------------------------------------------ reading
 
@@ -246,7 +250,6 @@ class Subject:
             raise SubjectError(f"{root}: the subject's index {manifest['index']} is damaged ({exc}); "
                                f"rebuild it with 'rewrite subject reindex {root}'") from None
         subject = cls(root=root, videos=videos, frames=frames, clips=clips,
-                      mouth_shape=tuple(manifest["mouth_shape"]),
                       lip_scale=np.asarray(manifest["lip_scale"], dtype=np.float32),
                       generation=int(manifest["generation"]), created_with=manifest.get("created_with", "?"),
                       landmarks_file=manifest["landmarks"], warnings=list(manifest.get("warnings", [])))
@@ -288,20 +291,45 @@ class Subject:
         (memory-mapped, zeros without a face)."""
         return self._map(self.landmarks_file, f"rebuild it from the face tracks with 'rewrite subject reindex {self.root}'")
 
-    def mouths(self, video: int) -> np.ndarray:
-        """The mouth images of one video, ``uint8[N, H, W, 3]`` memory-mapped (read on access)."""
-        return self._map(self.videos[video].mouths, "rebuild the subject from its footage with 'rewrite subject build'")
+    def mouth_crops(self, frames: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        """The stored mouth pixels of global ``frames`` (the footage's own, cropped), and
+        ``float64[k, 3, 3]`` maps from each frame's image pixels into its crop's pixels.
 
-    def mouth_images(self, frames: np.ndarray) -> np.ndarray:
-        """Mouth images of global frames ``int[...]``, as ``uint8[..., H, W, 3]`` (a copy)."""
-        frames = np.asarray(frames, dtype=np.int64)
-        flat = frames.ravel()
-        out = np.empty((len(flat), *self.mouth_shape), dtype=np.uint8)
-        videos = self.frames.video[flat]
+        Crops of different videos differ in size. Decoded from the mouth store on demand, a few
+        GOPs at a time (:class:`rewrite.subject.mouths.MouthStore`): a long plan costs no memory.
+        """
+        if self._store is None:
+            self._store = MouthStore(self.root)
+        frames = np.asarray(frames, dtype=np.int64).ravel()
+        crops: list[np.ndarray] = [None] * len(frames)  # type: ignore[list-item]
+        to_crop = np.zeros((len(frames), 3, 3))
+        videos = self.frames.video[frames]
         for v in np.unique(videos):
             rows = np.flatnonzero(videos == v)
-            out[rows] = self.mouths(int(v))[flat[rows] - self.videos[v].offset]
-        return out.reshape(*frames.shape, *self.mouth_shape)
+            record = self.videos[v]
+            local = frames[rows] - record.offset
+            to_crop[rows] = self._store.geometry(record.mouths).to_crop(local)
+            for row, crop in zip(rows, self._store.crops(record.mouths, record.fps, local)):
+                crops[row] = crop
+        return crops, to_crop
+
+    def mouth_images(self, frames: np.ndarray) -> np.ndarray:
+        """Pose-normalised mouth images (``MOUTH_SIZE``, reference pixels) of global frames
+        ``int[...]``, as ``uint8[..., H, W, 3]``, warped from the store (for analysis; the
+        compositor warps the crops into the output directly). Zeros where there is no face."""
+        from rewrite.face.reference import MOUTH_SIZE, to_mouth
+
+        frames = np.asarray(frames, dtype=np.int64)
+        flat = frames.ravel()
+        width, height = MOUTH_SIZE
+        out = np.zeros((len(flat), height, width, 3), dtype=np.uint8)
+        crops, to_crop = self.mouth_crops(flat)
+        for i, frame in enumerate(flat):
+            if self.frames.present[frame]:
+                mouth_to_crop = to_crop[i] @ np.linalg.inv(to_mouth(self.frames.to_reference[frame].astype(np.float64)))
+                out[i] = cv2.warpAffine(crops[i], mouth_to_crop[:2], (width, height),
+                                        flags=cv2.INTER_CUBIC | cv2.WARP_INVERSE_MAP, borderMode=cv2.BORDER_REPLICATE)
+        return out.reshape(*frames.shape, height, width, 3)
 
     def track(self, video: int) -> FaceTrack:
         """The :class:`rewrite.face.FaceTrack` of one video, a view of the frame table (its
@@ -350,7 +378,7 @@ def _read_manifest(root: Path, *, check_version: bool = True) -> dict:
         raise SubjectError(f"{root}: subject format version {version} is not supported by this video-rewrite "
                            f"(it reads version {VERSION}); bring it up to date with 'rewrite subject reindex {root}' "
                            "(no tracking again), or rebuild it from its footage with 'rewrite subject build'")
-    needed = ("index", "landmarks", "videos", "mouth_shape", "lip_scale", "generation") if check_version else ("videos", "generation")
+    needed = ("index", "landmarks", "videos", "lip_scale", "generation") if check_version else ("videos", "generation")
     for key in needed:
         if key not in manifest:
             raise SubjectError(f"{path}: the manifest lacks {key!r}; rebuild the subject")
@@ -388,7 +416,8 @@ class _Pending:
 
     def files(self, root: Path) -> dict[str, Path]:
         return {"segmentation": root / "segmentation" / f"{self.id}.json",
-                "mouths": root / "mouths" / f"{self.id}.npy",
+                "mouths": root / "mouths" / f"{self.id}.mp4",
+                "mouth_crops": root / "mouths" / f"{self.id}.npz",
                 "track": root / "tracks" / f"{self.id}.npz",
                 "footage": root / "footage" / f"{self.id}{self.source.suffix.lower()}"}
 
@@ -403,14 +432,20 @@ def _segment_video(source: Path, transcript: str | None, out: Path) -> Segmentat
 
 
 def _track_video(source: Path, files: dict[str, Path]) -> FaceTrack:
-    """Stage ``track`` for one video (a process-pool job): face track and mouth images, saved,
+    """Stage ``track`` for one video (a process-pool job): face track and mouth store, saved,
     and the footage copied."""
     from rewrite.face import track_video
 
-    track = track_video(source, mouth_images=files["mouths"])
-    track.save(files["track"])
+    track_video(source).save(files["track"])
     shutil.copyfile(source, files["footage"])
-    return _stored_track(files["track"])
+    track = _stored_track(files["track"])
+    _store_mouths(files["footage"], track, files)
+    return track
+
+
+def _store_mouths(footage: Path, track: FaceTrack, files: dict[str, Path]) -> None:
+    """The video's mouth store, from its footage copy and its face track as stored (the index's)."""
+    write_store(footage, track.to_reference, track.present, track.fps, files["mouths"], files["mouth_crops"])
 
 
 def _stored_track(path: Path) -> FaceTrack:
@@ -660,10 +695,38 @@ def _reindex(root: Path, *, resegment: bool, workers: int | None, progress: Prog
         item.segmentation = segmentation or read(stored)
         item.track = _stored_track(root / video.track)
     report(progress, "index", 0.0)
-    subject = _write_index(root, None, items, warnings, replaces=int(manifest["generation"]))
+    made = _missing_mouth_stores(root, videos, items, progress)
+    try:
+        subject = _write_index(root, None, items, warnings, replaces=int(manifest["generation"]))
+    except BaseException:
+        _remove(made)
+        raise
+    _remove(root / "mouths" / f"{v.id}.npy" for v in videos)  # version 2's mouth images, now in the store
     write_report(subject)
     report(progress, "index", 1.0)
     return subject
+
+
+def _missing_mouth_stores(root: Path, videos: list[SubjectVideo], items: list[_Pending],
+                          progress: ProgressFn | None) -> list[Path]:
+    """Write the mouth store of every video that lacks one (a subject of format version 2 or
+    older) from its footage copy and face track; returns the files written."""
+    made: list[Path] = []
+    lacking = [(v, item) for v, item in zip(videos, items) if not item.files(root)["mouth_crops"].is_file()]
+    try:
+        for done, (video, item) in enumerate(lacking, 1):
+            files = item.files(root)
+            made += [files["mouths"], files["mouth_crops"]]
+            footage = root / video.footage
+            if not footage.is_file():
+                raise SubjectError(f"{footage}: the subject's footage copy is missing, so its mouth store cannot be "
+                                   "made; rebuild the subject from its footage with 'rewrite subject build'")
+            _store_mouths(footage, item.track, files)
+            report(progress, "index", 0.9 * done / len(lacking))
+    except BaseException:
+        _remove(made)
+        raise
+    return made
 
 
 def load_or_upgrade(directory: str | Path) -> Subject:
@@ -724,20 +787,13 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     clip_tables = [old.clips] if old else []
     landmark_parts = [old.landmarks] if old else []
     offset = len(old.frames) if old else 0
-    mouth_shape = tuple(old.mouth_shape) if old else None
     for item in pending:
         track = item.track
-        try:
-            mouths = np.load(root / "mouths" / f"{item.id}.npy", mmap_mode="r")
-        except (OSError, ValueError) as exc:
-            raise SubjectError(f"{root / 'mouths' / f'{item.id}.npy'}: the subject's mouth images are missing or "
-                               f"damaged ({exc}); rebuild the subject from its footage") from None
-        if mouth_shape is None:
-            mouth_shape = tuple(mouths.shape[1:])
-        elif tuple(mouths.shape[1:]) != mouth_shape:
-            raise SubjectError(f"{item.source}: its mouth images are {mouths.shape[1:]}, the subject's {mouth_shape}; "
-                               "the subject was built by another version: rebuild it from all its footage")
         n = len(track.present)
+        files = item.files(root)
+        if not files["mouths"].is_file() or len(CropGeometry.load(files["mouth_crops"]).origin) != n:
+            raise SubjectError(f"{files['mouths']}: the subject's mouth store is missing or does not match its face "
+                               "track; rebuild the subject from its footage with 'rewrite subject build'")
         index = len(videos)
         present = np.asarray(track.present, dtype=bool)
         lip = np.asarray(track.lip, dtype=np.float32)
@@ -746,7 +802,7 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
             width=int(track.width), height=int(track.height), frames=n, offset=offset,
             duration=float(item.segmentation.duration), transcript=item.transcript,
             footage=f"footage/{item.id}{item.source.suffix.lower()}", segmentation=f"segmentation/{item.id}.json",
-            track=f"tracks/{item.id}.npz", mouths=f"mouths/{item.id}.npy"))
+            track=f"tracks/{item.id}.npz", mouths=f"mouths/{item.id}.mp4"))
         frame_tables.append(FrameTable(video=np.full(n, index, dtype=np.int32), present=present,
                                        status=np.asarray(track.status, dtype=np.uint8), lip=lip,
                                        to_reference=np.asarray(track.to_reference, dtype=np.float32),
@@ -774,7 +830,9 @@ def _write_index(root: Path, old: Subject | None, pending: list[_Pending], warni
     manifest = {
         "format": FORMAT, "version": VERSION, "generation": generation, "index": index_name,
         "landmarks": landmarks_name, "created_with": f"video-rewrite {__version__}",
-        "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES), "mouth_shape": list(mouth_shape),
+        "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES),
+        "mouth_store": {"codec": "h264", "crf": CRF, "keyframe_interval": KEYFRAME_INTERVAL,
+                        "max_crop_width": MAX_CROP_WIDTH},
         "lip_scale": [float(x) for x in lip_scale], "videos": [asdict(v) for v in videos], "warnings": warnings,
     }
     with atomic_output(root / MANIFEST) as tmp:

@@ -1,0 +1,200 @@
+"""Mouth sharpness, subject size and build/dub speed on HD footage: a baseline tree against this one.
+
+GRID has no HD footage and none is bundled, so the HD material is made here, and what it can show
+is limited (docs/BENCHMARKS.md says how): ``--clips`` held-out GRID clips of speaker s1 joined
+(their audio too) and upscaled with Lanczos to 1280x720 and 1920x1080 (full frame height,
+pillarboxed: the face is 2.5x / 3.75x GRID's, inter-ocular ~120 / ~175 px), plus fine grain
+(Gaussian noise of ``--grain`` grey levels, blurred with a 0.6 px Gaussian, fresh every frame,
+luminance only): natural-looking pixel-scale detail that every resampling softens, which the
+upscaled GRID frames alone would not have. The 360x288 row uses the clips as they are.
+
+Per size and per code tree (``--baseline DIR``, e.g. a checkout of the main branch, then this
+tree), in one run, each a separate process as a user runs it:
+
+1. ``rewrite subject build FOOTAGE --transcripts`` (timed: frames / wall s), subject size against
+   the footage's (the footage copy, mouths, tracks, segmentations; index and landmark tables apart);
+2. ``rewrite dub SUBJECT FOOTAGE --transcript --background FOOTAGE`` (the identity setting: its own
+   audio dubbed back onto itself; timed, whole process);
+3. sharpness: per output frame with a face, the variance of the Laplacian of the grey image in
+   the lips box (reference x 92-164, y 152-200, mapped into the frame by the footage's own pose)
+   of the dub, divided by the same of the footage's same frame;
+4. the bundled ffmpeg re-encoding the footage with VideoWriter's x264 settings, timed between the
+   two trees' runs: absolute speeds on this shared machine vary, the ratios less.
+
+    .venv/bin/python bench/hd.py --baseline /path/to/main [--clips 8] [--sizes 360x288,1280x720,1920x1080]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import cv2  # noqa: E402
+import numpy as np  # noqa: E402
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from composite import run_ffmpeg, transcripts  # noqa: E402
+from grid_split import GRID_DIR, held_out_ids  # noqa: E402
+
+from rewrite.face import track_video  # noqa: E402
+from rewrite.face.reference import apply  # noqa: E402
+from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
+
+HERE = Path(__file__).resolve().parent.parent
+LIPS_BOX = (92, 152, 164, 200)
+"""Reference-space box of the lips (the canonical mouth corners are at x 103/153, y 172)."""
+
+
+def make_footage(clips: list[str], size: tuple[int, int] | None, grain: float, out: Path) -> int:
+    """The clips joined into one video (with their audio), upscaled and grained to ``size``; returns frames."""
+    rng = np.random.default_rng(0)
+    audio = [load_audio(GRID_DIR / "video" / f"{c}.mp4", sr=48000) for c in clips]
+    samples = np.concatenate(audio).astype(np.float32)
+    first = GRID_DIR / "video" / f"{clips[0]}.mp4"
+    with VideoReader(first) as reader:
+        width, height = size or (reader.width, reader.height)
+    written = 0
+    with VideoWriter(out, 25, width, height, audio=(samples, 48000), crf=12) as writer:
+        for clip, sound in zip(clips, audio):
+            with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
+                n = int(round(len(sound) / 48000 * 25))  # as many frames as the clip's audio lasts: in sync
+                for _, frame in zip(range(n), reader):
+                    writer.write(frame if size is None else hd_frame(frame, size, grain, rng))
+                    written += 1
+    return written
+
+
+def hd_frame(frame: np.ndarray, size: tuple[int, int], grain: float, rng: np.random.Generator) -> np.ndarray:
+    width, height = size
+    scale = height / frame.shape[0]
+    w = int(round(frame.shape[1] * scale))
+    big = cv2.resize(frame, (w, height), interpolation=cv2.INTER_LANCZOS4).astype(np.float32)
+    noise = cv2.GaussianBlur(rng.normal(0, 1, (height, w)).astype(np.float32), (0, 0), 0.6)
+    noise *= grain / noise.std()
+    big += noise[..., None]
+    left = (width - w) // 2
+    out = np.zeros((height, width, 3), np.uint8)
+    out[:, left:left + w] = np.clip(big + 0.5, 0, 255).astype(np.uint8)
+    return out
+
+
+def cli(tree: Path, *args: str) -> float:
+    """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time."""
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
+    code = "import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); sys.exit(main(sys.argv[2:]))"
+    start = time.perf_counter()
+    subprocess.run([sys.executable, "-c", code, str(tree), "-q", *args], env=env, check=True, cwd=tree)
+    return time.perf_counter() - start
+
+
+def directory_bytes(path: Path, *, tables: bool) -> int:
+    files = [p for p in path.rglob("*") if p.is_file()]
+    if not tables:
+        files = [p for p in files if not (p.name.startswith(("index-", "landmarks-")) and p.parent == path)]
+    return sum(p.stat().st_size for p in files)
+
+
+def sharpness(footage: Path, dub: Path, track) -> np.ndarray:
+    """Per frame with a face: Laplacian variance of the dub's lips box over the footage's."""
+    corners = np.array([[LIPS_BOX[0], LIPS_BOX[1]], [LIPS_BOX[2], LIPS_BOX[3]],
+                        [LIPS_BOX[0], LIPS_BOX[3]], [LIPS_BOX[2], LIPS_BOX[1]]], np.float64)
+    ratios = []
+    with VideoReader(footage) as a, VideoReader(dub) as b:
+        for n, (original, result) in enumerate(zip(a, b)):
+            if not track.present[n]:
+                continue
+            box = apply(np.linalg.inv(track.to_reference[n].astype(np.float64)), corners)
+            x0, y0 = np.floor(box.min(axis=0)).astype(int)
+            x1, y1 = np.ceil(box.max(axis=0)).astype(int)
+
+            def energy(image: np.ndarray) -> float:
+                grey = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+                return float(cv2.Laplacian(grey, cv2.CV_64F).var())
+
+            ratios.append(energy(result) / max(energy(original), 1e-9))
+    return np.array(ratios)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--baseline", type=Path, required=True, help="another source tree (e.g. main) to compare")
+    parser.add_argument("--clips", type=int, default=8)
+    parser.add_argument("--grain", type=float, default=4.0)
+    parser.add_argument("--sizes", default="360x288,1280x720,1920x1080")
+    parser.add_argument("--json", type=Path)
+    parser.add_argument("--keep", type=Path, help="keep footage and dubs here (to look at them)")
+    args = parser.parse_args()
+    clips = held_out_ids()[: args.clips]
+    text = transcripts(clips)
+    trees = {"baseline": args.baseline.resolve(), "this": HERE}
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="rewrite-bench-hd-") as tmp:
+        work = args.keep or Path(tmp)
+        work.mkdir(parents=True, exist_ok=True)
+        for label in args.sizes.split(","):
+            width, height = (int(v) for v in label.split("x"))
+            footage = work / f"footage_{label}.mp4"
+            grid = (width, height) == (360, 288)
+            n = make_footage(clips, None if grid else (width, height), args.grain, footage)
+            transcript = work / f"footage_{label}.txt"
+            transcript.write_text(" ".join(text[c] for c in clips) + "\n")
+            (work / "transcripts").mkdir(exist_ok=True)
+            (work / "transcripts" / f"footage_{label}.txt").write_text(transcript.read_text())
+            track = track_video(footage)
+            row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size}
+            row["ffmpeg_s"] = []
+            for name, tree in trees.items():
+                subject = work / f"subject_{label}_{name}"
+                dub = work / f"dub_{label}_{name}.mp4"
+                row["ffmpeg_s"].append(_timed_ffmpeg(footage, work / "ffmpeg.mp4"))
+                build_s = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
+                              "-o", str(subject))
+                dub_s = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
+                            "--background", str(footage), "-o", str(dub))
+                ratio = sharpness(footage, dub, track)
+                row[name] = {"build_s": round(build_s, 1), "build_fps": round(n / build_s, 1),
+                             "dub_s": round(dub_s, 1), "dub_fps": round(n / dub_s, 1),
+                             "subject_bytes": directory_bytes(subject, tables=False),
+                             "tables_bytes": directory_bytes(subject, tables=True) - directory_bytes(subject, tables=False),
+                             "sharpness_median": round(float(np.median(ratio)), 3),
+                             "sharpness_mean": round(float(ratio.mean()), 3),
+                             "sharpness_p10": round(float(np.percentile(ratio, 10)), 3)}
+                row[name]["size_ratio"] = round(row[name]["subject_bytes"] / row["footage_bytes"], 2)
+                print(f"  {label} {name}: {row[name]}", file=sys.stderr)
+            row["ffmpeg_fps"] = round(n / min(row["ffmpeg_s"]), 1)
+            rows.append(row)
+    print_table(rows)
+    if args.json:
+        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    return 0
+
+
+def _timed_ffmpeg(footage: Path, out: Path) -> float:
+    start = time.perf_counter()
+    run_ffmpeg(footage, out)
+    return time.perf_counter() - start
+
+
+def print_table(rows: list[dict]) -> None:
+    print("\n| size | tree | sharpness median (p10) | subject / footage | build frames/s | dub frames/s "
+          "(whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for row in rows:
+        for name in ("baseline", "this"):
+            r = row[name]
+            print(f"| {row['size']} | {name} | {r['sharpness_median']:.3f} ({r['sharpness_p10']:.3f}) | "
+                  f"{r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | {row['ffmpeg_fps']} | "
+                  f"{r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

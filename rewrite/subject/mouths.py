@@ -1,0 +1,237 @@
+"""The subject's mouth store: the footage's own pixels around the mouth, as short-GOP H.264.
+
+Per video, every frame's mouth region is cut out of the decoded footage as an integer-pixel crop
+(no resampling: the crop follows the head by whole pixels) and encoded as a small H.264 video
+``mouths/<id>.mp4`` with a keyframe every :data:`KEYFRAME_INTERVAL` frames; ``mouths/<id>.npz``
+holds where each crop sits in its frame. The compositor warps these pixels straight into the
+output frame with one composed transform (source crop -> source frame -> reference -> background
+frame), so a mouth is resampled once between the source footage and the output.
+
+The crop covers the footprint of the reference ``MOUTH_BOX`` in the frame, so its size follows
+the face size in the footage: a 1080p close-up keeps its mouth at full resolution. Only a face
+whose box is wider than :data:`MAX_CROP_WIDTH` pixels (4K close-ups) is stored decimated by a
+whole factor (area averaging), which bounds the store and the render cost.
+
+Reading is random access by frame and memory-bounded: a reader keeps at most two GOPs of decoded
+crops per video and a few videos open (:class:`MouthStore`).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass
+from pathlib import Path
+
+import av
+import cv2
+import numpy as np
+
+from rewrite.errors import SubjectError
+from rewrite.face.reference import MOUTH_BOX, apply
+
+KEYFRAME_INTERVAL = 12
+"""Frames per GOP: a random access decodes at most this many crops (0.5 s at 24-25 fps)."""
+
+CRF = 14
+"""x264 quality of the store (visually lossless on the crops; see docs/subject-format.md)."""
+
+PRESET = "veryfast"
+
+MAX_CROP_WIDTH = 800
+"""Widest mouth crop stored at full resolution, in pixels (a 1080p close-up's mouth box is ~700)."""
+
+MARGIN = 8
+"""Pixels of the frame kept around the mouth box's footprint: room for the interpolation kernel,
+the half-pixel changes of the smoothed pose and the jaw warp's small shifts."""
+
+OPEN_VIDEOS = 4
+"""Mouth videos a :class:`MouthStore` keeps open at once (each with up to two decoded GOPs)."""
+
+
+@dataclass(frozen=True)
+class CropGeometry:
+    """Where the stored mouth crops of one video sit in its frames.
+
+    Attributes
+    ----------
+    origin : int32[N, 2]
+        Top-left frame pixel (x, y) of each frame's crop.
+    size : (int, int)
+        Width and height of the crop in frame pixels (multiples of ``2 * step``).
+    step : int
+        Decimation: stored pixel ``(u, v)`` averages frame pixels ``origin + step * (u, v)`` and the
+        ``step - 1`` after each (1: the footage's own pixels).
+    """
+
+    origin: np.ndarray
+    size: tuple[int, int]
+    step: int
+
+    @property
+    def stored_size(self) -> tuple[int, int]:
+        """Width and height of the encoded crops."""
+        return self.size[0] // self.step, self.size[1] // self.step
+
+    def to_crop(self, frames: np.ndarray) -> np.ndarray:
+        """``float64[k, 3, 3]``: frame pixels -> stored-crop pixels, for video frames ``frames``."""
+        k = float(self.step)
+        out = np.zeros((len(frames), 3, 3))
+        out[:, 0, 0] = out[:, 1, 1] = 1.0 / k
+        out[:, :2, 2] = -(self.origin[frames] + (k - 1) / 2) / k
+        out[:, 2, 2] = 1.0
+        return out
+
+    def save(self, path: Path) -> None:
+        np.savez(path, origin=self.origin, size=np.array(self.size), step=np.array(self.step))
+
+    @classmethod
+    def load(cls, path: Path) -> CropGeometry:
+        try:
+            with np.load(path) as data:
+                return cls(data["origin"].astype(np.int32), (int(data["size"][0]), int(data["size"][1])),
+                           int(data["step"]))
+        except (OSError, KeyError, ValueError) as exc:
+            raise SubjectError(f"{path}: the subject's mouth crop table is missing or damaged ({exc}); rebuild the "
+                               "subject from its footage with 'rewrite subject build'") from None
+
+
+def crop_geometry(to_reference: np.ndarray, present: np.ndarray, width: int, height: int) -> CropGeometry:
+    """The crops of one video from its face track: the mouth box's footprint plus :data:`MARGIN`.
+
+    The size is the largest footprint over the video (so no frame's mouth is cut), the position
+    follows each frame's footprint centre by whole pixels (even, so 4:2:0 chroma stays aligned).
+    Frames without a face take the position of the nearest frame with one.
+    """
+    n = len(present)
+    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1]], [MOUTH_BOX[2], MOUTH_BOX[1]],
+                        [MOUTH_BOX[2], MOUTH_BOX[3]], [MOUTH_BOX[0], MOUTH_BOX[3]]], np.float64)
+    centres = np.zeros((n, 2))
+    extent = np.array([64.0, 64.0])
+    faces = np.flatnonzero(present)
+    if len(faces):
+        to_image = np.linalg.inv(to_reference[faces].astype(np.float64))
+        mapped = np.stack([apply(m, corners) for m in to_image])  # (F, 4, 2)
+        low, high = mapped.min(axis=1), mapped.max(axis=1)
+        centres[faces] = (low + high) / 2
+        extent = (high - low).max(axis=0) + 2 * MARGIN
+        nearest = faces[np.clip(np.searchsorted(faces, np.arange(n)), 0, len(faces) - 1)]
+        before = faces[np.clip(np.searchsorted(faces, np.arange(n), side="right") - 1, 0, len(faces) - 1)]
+        closer = np.where(np.abs(before - np.arange(n)) <= np.abs(nearest - np.arange(n)), before, nearest)
+        centres = centres[closer]
+    step = max(1, int(np.ceil(extent[0] / MAX_CROP_WIDTH)))
+    unit = 2 * step
+    limit = np.array([width - width % unit, height - height % unit])
+    size = np.minimum(np.ceil(extent / unit) * unit, limit).astype(int)
+    origin = np.round((centres - size / 2) / 2) * 2
+    origin = np.clip(origin, 0, np.array([width, height]) - size).astype(np.int32)
+    return CropGeometry(origin, (int(size[0]), int(size[1])), step)
+
+
+def cut(frame: np.ndarray, geometry: CropGeometry, index: int) -> np.ndarray:
+    """The stored crop of one decoded frame."""
+    x, y = geometry.origin[index]
+    w, h = geometry.size
+    crop = frame[y:y + h, x:x + w]
+    if geometry.step == 1:
+        return np.ascontiguousarray(crop)
+    return cv2.resize(crop, geometry.stored_size, interpolation=cv2.INTER_AREA)
+
+
+def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fps: float,
+                video_path: Path, geometry_path: Path) -> CropGeometry:
+    """Decode ``footage`` once and write its mouth crops (``video_path``) and their geometry.
+
+    ``to_reference``/``present`` are the video's face track as the subject stores it; frame ``i``
+    of the footage (read at its own rate, as tracking read it) is row ``i``.
+    """
+    from rewrite.media import VideoReader, VideoWriter
+
+    with VideoReader(footage) as reader:
+        geometry = crop_geometry(to_reference, present, reader.width, reader.height)
+        width, height = geometry.stored_size
+        with VideoWriter(video_path, fps, width, height, crf=CRF, preset=PRESET,
+                         keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
+            for index, frame in zip(range(len(present)), reader):
+                writer.write(cut(frame, geometry, index))
+            for _ in range(writer.frames_written, len(present)):  # a stream shorter than its track: pad
+                writer.write(np.zeros((height, width, 3), np.uint8))
+    geometry.save(geometry_path)
+    return geometry
+
+
+class _MouthVideo:
+    """Random access to one mouth video: seek to the keyframe before, decode forward, keep two GOPs."""
+
+    def __init__(self, path: Path, fps: float) -> None:
+        try:
+            self._container = av.open(str(path))
+        except (OSError, av.error.FFmpegError) as exc:
+            raise SubjectError(f"{path}: the subject's mouth images are missing or damaged ({exc}); rebuild the "
+                               "subject from its footage with 'rewrite subject build'") from None
+        self.path = path
+        self._stream = self._container.streams.video[0]
+        self._stream.thread_type = "AUTO"
+        self._fps = fps
+        self._decoded: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._frames = None
+        self._next = -1  # index the running decoder yields next
+
+    def close(self) -> None:
+        self._container.close()
+
+    def frame(self, index: int) -> np.ndarray:
+        if index in self._decoded:
+            return self._decoded[index]
+        if self._frames is None or not self._next <= index < self._next + KEYFRAME_INTERVAL:
+            self._seek(index)
+        for frame in self._frames:
+            got = int(round(float(frame.time) * self._fps))
+            image = frame.to_ndarray(format="bgr24")
+            self._decoded[got] = image
+            while len(self._decoded) > 2 * KEYFRAME_INTERVAL:
+                self._decoded.popitem(last=False)
+            self._next = got + 1
+            if got >= index:
+                break
+        if index not in self._decoded:
+            raise SubjectError(f"{self.path}: frame {index} is missing from the subject's mouth images; rebuild "
+                               "the subject from its footage with 'rewrite subject build'")
+        return self._decoded[index]
+
+    def _seek(self, index: int) -> None:
+        stream = self._stream
+        target = int(round(index / self._fps / stream.time_base)) + (stream.start_time or 0)
+        self._container.seek(target, stream=stream, backward=True, any_frame=False)
+        self._frames = self._container.decode(stream)
+        self._next = index - KEYFRAME_INTERVAL  # unknown until decoded; forces no further seek before it
+
+
+class MouthStore:
+    """Reads stored mouth crops by (video, frame), a few videos open at a time (memory-bounded)."""
+
+    def __init__(self, root: Path) -> None:
+        self._root = root
+        self._open: OrderedDict[str, _MouthVideo] = OrderedDict()
+        self._geometry: dict[str, CropGeometry] = {}
+
+    def geometry(self, relative: str) -> CropGeometry:
+        """The crop geometry of the mouth video at ``relative`` (its ``.npz`` beside it), cached."""
+        if relative not in self._geometry:
+            self._geometry[relative] = CropGeometry.load(self._root / Path(relative).with_suffix(".npz"))
+        return self._geometry[relative]
+
+    def crops(self, relative: str, fps: float, frames: np.ndarray) -> list[np.ndarray]:
+        """Stored crops of video frames ``frames`` (in any order; read in frame order)."""
+        video = self._open.pop(relative, None) or _MouthVideo(self._root / relative, fps)
+        self._open[relative] = video
+        while len(self._open) > OPEN_VIDEOS:
+            self._open.popitem(last=False)[1].close()
+        out: list[np.ndarray] = [None] * len(frames)  # type: ignore[list-item]
+        for i in np.argsort(frames, kind="stable"):
+            out[i] = video.frame(int(frames[i]))
+        return out
+
+    def close(self) -> None:
+        for video in self._open.values():
+            video.close()
+        self._open.clear()
