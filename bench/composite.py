@@ -6,8 +6,8 @@ truth) from two sources of mouths:
 
 - ``selected``: what a dub shows: its own audio and transcript segmented, clips selected from the
   subject, time-aligned (the whole pipeline);
-- ``own``: the clip's own mouth images at the same frames (an oracle selection: what is left is
-  the compositing's own loss: two resamplings, colour matching, the mask).
+- ``own``: the clip's own frames as mouths at the same frames (an oracle selection: what is left
+  is the compositing's own loss: one resampling, colour matching, the mask).
 
 Each with two compositors: ``ours`` (feathered jaw mask, jaw warp, illumination matching, smoothed
 transforms) and ``naive`` (the same geometry, a hard mask, no jaw warp, no illumination matching).
@@ -21,12 +21,12 @@ Per variant, over all frames with a face:
 - ``flicker``: RMS frame-to-frame change of the mean luminance of the mouth region, and the
   background's own value on the same pixels.
 
-Speed: backgrounds of ``--speed-seconds`` at 360x288 and 1280x720 (held-out clips joined, scaled,
+Speed: backgrounds of ``--speed-seconds`` at 360x288, 1280x720 and 1920x1080 (held-out clips joined, scaled,
 letterboxed, tracked beforehand), mouths from the subject. In one run, alternating contenders so
 load hits them alike: ``ffmpeg`` (the bundled ffmpeg CLI decoding and re-encoding the background
 with the same x264 settings as :class:`rewrite.media.VideoWriter`), ``passthrough`` (our reader
-straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 100 fps at
-360x288 and >= 25 fps at 1280x720.
+straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 150 fps at
+360x288, >= 34 fps at 1280x720 and >= 20 fps at 1920x1080.
 
     .venv/bin/python bench/composite.py [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
 """
@@ -68,7 +68,7 @@ from rewrite.subject import Subject  # noqa: E402
 from rewrite.timing import plan  # noqa: E402
 
 COMPOSITORS = {"ours": {}, "naive": {"match_light": False, "feathered": False}}
-SPEED_SIZES = ((360, 288), (1280, 720))
+SPEED_SIZES = ((360, 288), (1280, 720), (1920, 1080))
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 
 
@@ -187,8 +187,7 @@ def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path)
     totals = {f"{source}/{name}": Scores() for source in ("selected", "own") for name in COMPOSITORS}
     for clip in held:
         video = GRID_DIR / "video" / f"{clip}.mp4"
-        mouths_path = work / f"{clip}.mouths.npy"
-        track = track_video(video, mouth_images=mouths_path)
+        track = track_video(video)
         footage = Footage(video, track)
         n = len(track.present)
         segmentation = segment(video, text[clip])
@@ -197,8 +196,10 @@ def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path)
         sources = np.asarray(mouth_plan.sources)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
         weights = np.asarray(mouth_plan.weights, np.float32)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
         selected = subject_library(subject, tracks, sources)
-        own_images = np.load(mouths_path, mmap_mode="r")
-        own = library_from_tracks(lambda f, m=own_images: m[np.asarray(f)], [track], [0], np.arange(n))
+        with VideoReader(video) as reader:
+            own_frames = [frame for _, frame in zip(range(n), reader)]
+        own = library_from_tracks(lambda f, m=own_frames: ([m[i] for i in f], np.tile(np.eye(3), (len(f), 1, 1))),
+                                  [track], [0], np.arange(n))
         own_sources = np.stack([np.arange(n)] * 2, axis=1)
         own_weights = np.tile(np.array([[1.0, 0.0]], np.float32), (n, 1))
         for name, options in COMPOSITORS.items():

@@ -19,7 +19,10 @@ tree), in one run, each a separate process as a user runs it:
    the lips box (reference x 92-164, y 152-200, mapped into the frame by the footage's own pose)
    of the dub, divided by the same of the footage's same frame;
 4. the bundled ffmpeg re-encoding the footage with VideoWriter's x264 settings, timed between the
-   two trees' runs: absolute speeds on this shared machine vary, the ratios less.
+   two trees' runs: absolute speeds on this shared machine vary, the ratios less;
+5. controls: the footage passed through our reader and writer (the dub's output encoder alone,
+   which softens every frame of a dub, pasted or not): its sharpness ratio, and the dub's over
+   it (what the mouth path itself keeps); this tree's tracking and mouth store in-process, timed.
 
     .venv/bin/python bench/hd.py --baseline /path/to/main [--clips 8] [--sizes 360x288,1280x720,1920x1080]
 """
@@ -42,14 +45,17 @@ import cv2  # noqa: E402
 import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from composite import run_ffmpeg, transcripts  # noqa: E402
+from composite import run_ffmpeg, run_passthrough, transcripts  # noqa: E402
 from grid_split import GRID_DIR, held_out_ids  # noqa: E402
 
 from rewrite.face import track_video  # noqa: E402
 from rewrite.face.reference import apply  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
+from rewrite.subject.mouths import write_store  # noqa: E402
 
 HERE = Path(__file__).resolve().parent.parent
+GRAIN_BLUR = 0.6
+"""Width (pixels) of the Gaussian that shapes the grain: detail at the scale of one or two pixels."""
 LIPS_BOX = (92, 152, 164, 200)
 """Reference-space box of the lips (the canonical mouth corners are at x 103/153, y 172)."""
 
@@ -78,7 +84,7 @@ def hd_frame(frame: np.ndarray, size: tuple[int, int], grain: float, rng: np.ran
     scale = height / frame.shape[0]
     w = int(round(frame.shape[1] * scale))
     big = cv2.resize(frame, (w, height), interpolation=cv2.INTER_LANCZOS4).astype(np.float32)
-    noise = cv2.GaussianBlur(rng.normal(0, 1, (height, w)).astype(np.float32), (0, 0), 0.6)
+    noise = cv2.GaussianBlur(rng.normal(0, 1, (height, w)).astype(np.float32), (0, 0), GRAIN_BLUR)
     noise *= grain / noise.std()
     big += noise[..., None]
     left = (width - w) // 2
@@ -149,8 +155,19 @@ def main() -> int:
             transcript.write_text(" ".join(text[c] for c in clips) + "\n")
             (work / "transcripts").mkdir(exist_ok=True)
             (work / "transcripts" / f"footage_{label}.txt").write_text(transcript.read_text())
+            started = time.perf_counter()
             track = track_video(footage)
-            row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size}
+            track_s = time.perf_counter() - started
+            started = time.perf_counter()
+            write_store(footage, track.to_reference, track.present, track.fps, work / "store.mp4", work / "store.npz")
+            store_s = time.perf_counter() - started
+            passthrough = work / f"passthrough_{label}.mp4"
+            run_passthrough(footage, passthrough)  # the output encoder alone: its loss is in every dub
+            encoded = sharpness(footage, passthrough, track)
+            row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size,
+                         "track_fps": round(n / track_s, 1), "store_fps": round(n / store_s, 1),
+                         "track_store_fps": round(n / (track_s + store_s), 1),
+                         "passthrough_sharpness_median": round(float(np.median(encoded)), 3)}
             row["ffmpeg_s"] = []
             for name, tree in trees.items():
                 subject = work / f"subject_{label}_{name}"
@@ -167,8 +184,11 @@ def main() -> int:
                              "tables_bytes": directory_bytes(subject, tables=True) - directory_bytes(subject, tables=False),
                              "sharpness_median": round(float(np.median(ratio)), 3),
                              "sharpness_mean": round(float(ratio.mean()), 3),
-                             "sharpness_p10": round(float(np.percentile(ratio, 10)), 3)}
+                             "sharpness_p10": round(float(np.percentile(ratio, 10)), 3),
+                             "sharpness_vs_passthrough": round(float(np.median(ratio / encoded)), 3)}
+                tracks = sum(p.stat().st_size for p in (subject / "tracks").iterdir())
                 row[name]["size_ratio"] = round(row[name]["subject_bytes"] / row["footage_bytes"], 2)
+                row[name]["size_ratio_without_tracks"] = round((row[name]["subject_bytes"] - tracks) / row["footage_bytes"], 2)
                 print(f"  {label} {name}: {row[name]}", file=sys.stderr)
             row["ffmpeg_fps"] = round(n / min(row["ffmpeg_s"]), 1)
             rows.append(row)
@@ -185,15 +205,20 @@ def _timed_ffmpeg(footage: Path, out: Path) -> float:
 
 
 def print_table(rows: list[dict]) -> None:
-    print("\n| size | tree | sharpness median (p10) | subject / footage | build frames/s | dub frames/s "
-          "(whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
-    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
+    print("\n| size | tree | sharpness median (p10) | over passthrough | subject / footage | build frames/s | "
+          "dub frames/s (whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
+    print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for row in rows:
+        print(f"| {row['size']} | passthrough | {row['passthrough_sharpness_median']:.3f} | 1 | | | | | |")
         for name in ("baseline", "this"):
             r = row[name]
             print(f"| {row['size']} | {name} | {r['sharpness_median']:.3f} ({r['sharpness_p10']:.3f}) | "
-                  f"{r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | {row['ffmpeg_fps']} | "
-                  f"{r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
+                  f"{r['sharpness_vs_passthrough']:.3f} | {r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
+                  f"{row['ffmpeg_fps']} | {r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
+    print("\n| size | track frames/s | mouth store frames/s | track + store frames/s |")
+    print("| --- | ---: | ---: | ---: |")
+    for row in rows:
+        print(f"| {row['size']} | {row['track_fps']} | {row['store_fps']} | {row['track_store_fps']} |")
 
 
 if __name__ == "__main__":

@@ -128,15 +128,15 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
 
     roi_x, roi_y = warp.mouth_coordinates(to_roi, roi)
-    pasted = _blend(mouths, *warp.displaced(roi_x, roi_y, field))
+    shift = None if field is None else warp.smooth_into(field, to_roi, roi)
+    pasted = _blend(mouths, *warp.displaced(roi_x, roi_y, shift))
     if match_light:
         grid_x, grid_y = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])
         mouth_image = _blend(mouths, *warp.displaced(grid_x, grid_y, field))
         gain = color.gain_field(mouth_image, warp.warp_from(region, to_roi, MOUTH_SIZE), alpha)
         if smoother is not None:
             gain = smoother(gain)
-        gain_roi = cv2.remap(gain, roi_x, roi_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        pasted = np.clip(pasted * gain_roi + 0.5, 0, 255).astype(np.uint8)
+        pasted = np.clip(pasted * warp.smooth_into(gain, to_roi, roi) + 0.5, 0, 255).astype(np.uint8)
     elif pasted.dtype != np.uint8:
         pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 

@@ -107,12 +107,26 @@ def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> tuple[np.nd
     return a[0, 0] * xs + (a[0, 1] * ys + a[0, 2]), a[1, 0] * xs + (a[1, 1] * ys + a[1, 2])
 
 
-def displaced(x: np.ndarray, y: np.ndarray, field: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The jaw warp's backward map at mouth-image points ``(x, y)``: ``p - d(p)`` (``field`` None: no warp)."""
-    if field is None:
+def displaced(x: np.ndarray, y: np.ndarray, shift: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The jaw warp's backward map: mouth-image points ``(x, y)`` minus the displacement ``shift[..., 2]``
+    there (:func:`smooth_into` of the field; None: no warp)."""
+    if shift is None:
         return x, y
-    d = cv2.remap(field, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-    return x - d[..., 0], y - d[..., 1]
+    return x - shift[..., 0], y - shift[..., 1]
+
+
+def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """A smooth mouth-image-space array (jaw displacement, illumination gain) at every pixel of the
+    region of interest: sampled on a grid :data:`_FIELD_STEP` times coarser and interpolated, which
+    is exact enough for fields that vary over many pixels and costs a fraction of a full remap."""
+    width, height = roi[2] - roi[0], roi[3] - roi[1]
+    columns, rows = -(-width // _FIELD_STEP), -(-height // _FIELD_STEP)
+    # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
+    coarse_to_roi = np.array([[_FIELD_STEP, 0, (_FIELD_STEP - 1) / 2], [0, _FIELD_STEP, (_FIELD_STEP - 1) / 2], [0, 0, 1]])
+    x, y = grid_coordinates(np.linalg.inv(to_roi_matrix) @ coarse_to_roi, columns, rows)
+    coarse = cv2.remap(field, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    full = cv2.resize(coarse, (columns * _FIELD_STEP, rows * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
+    return full[:height, :width]
 
 
 def sample(pixels: np.ndarray, from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

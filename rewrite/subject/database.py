@@ -640,7 +640,8 @@ def reindex(directory: str | Path, *, resegment: bool = False, workers: int | No
     For a subject made by an older version, of any format version (its index and landmark file
     are rebuilt from the stored segmentations and face tracks: this is how a version-1 subject
     becomes the current version) or, with ``resegment``, to segment the footage copies again
-    with the current acoustic models (their stored transcripts are used). Stages ``segment``
+    with the current acoustic models (their stored transcripts are used). A video without a mouth
+    store (format version 2 or older) gets one from its footage copy. Stages ``segment``
     (only with ``resegment``) and ``index``.
 
     Raises
@@ -734,7 +735,8 @@ def load_or_upgrade(directory: str | Path) -> Subject:
 
     For callers whose users cannot run ``rewrite subject reindex`` themselves (the service's
     stored subjects) or should not have to (``rewrite dub``): the upgrade keeps every file the
-    subject holds and takes seconds (no tracking again). Several processes dubbing the same old
+    subject holds (a version-2 subject's 176x112 mouth images give way to the mouth store, made
+    from its footage copies in one decoding pass) and never tracks again. Several processes dubbing the same old
     subject at once upgrade it once, one after the other under an exclusive lock on the
     directory; a subject of a *newer* version is left alone (``Subject.load`` says why).
 

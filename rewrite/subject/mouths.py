@@ -32,7 +32,7 @@ from rewrite.face.reference import MOUTH_BOX, apply
 KEYFRAME_INTERVAL = 12
 """Frames per GOP: a random access decodes at most this many crops (0.5 s at 24-25 fps)."""
 
-CRF = 14
+CRF = 12
 """x264 quality of the store (visually lossless on the crops; see docs/subject-format.md)."""
 
 PRESET = "veryfast"
