@@ -15,6 +15,7 @@ from rewrite.face import MOUTH_BOX, MOUTH_SIZE, FaceTrack
 from rewrite.media import VideoReader
 from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
+from rewrite.subject.mouths import MAX_CROP_WIDTH, crop_geometry, cut
 from rewrite.subject.report import coverage, summary
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
@@ -170,3 +171,30 @@ def test_append_extends_the_subject(tmp_path):
     assert again.generation == 3 and not (out / "index-0002.npz").exists()
     for name in ("phones", "bounds", "frames", "usable"):
         assert np.array_equal(getattr(again.clips, name), getattr(extended.clips, name)), name
+
+
+def test_mouth_crops_follow_the_face_at_its_own_resolution_and_decimate_only_huge_faces():
+    def faces(scale: float, shifts: list[float]) -> np.ndarray:
+        """M of a face ``scale`` times the reference size, moving right by ``shifts`` pixels."""
+        out = np.zeros((len(shifts), 3, 3), np.float32)
+        for i, shift in enumerate(shifts):
+            to_image = np.array([[scale, 0, 300 + shift], [0, scale, 100], [0, 0, 1]])
+            out[i] = np.linalg.inv(to_image)
+        return out
+
+    present = np.array([True, False, True])
+    close_up = crop_geometry(faces(3.0, [0, 0, 41]), present, 1920, 1080)  # a 1080p close-up: 528 px box
+    assert close_up.step == 1 and close_up.size[0] >= 3 * MOUTH_SIZE[0] and close_up.size[1] >= 3 * MOUTH_SIZE[1]
+    assert close_up.origin[2, 0] - close_up.origin[0, 0] in (40, 42)  # follows the face by whole, even pixels
+    assert np.array_equal(close_up.origin[1], close_up.origin[0])  # no face: the nearest frame's place
+    huge = crop_geometry(faces(6.0, [0, 0, 0]), present, 3840, 2160)  # 4K: a 1056 px box
+    assert huge.step == 2 and huge.stored_size[0] <= MAX_CROP_WIDTH
+    frame = np.random.default_rng(0).integers(0, 256, (2160, 3840, 3), dtype=np.uint8)
+    crop = cut(frame, huge, 0)
+    assert crop.shape == (huge.stored_size[1], huge.stored_size[0], 3)
+    # stored pixel (u, v) is the mean of its 2x2 block; to_crop maps the block's centre onto it
+    (x, y), (u, v) = huge.origin[0], (10, 7)
+    block = frame[y + 2 * v:y + 2 * v + 2, x + 2 * u:x + 2 * u + 2].reshape(-1, 3).mean(axis=0)
+    assert np.allclose(crop[v, u], block, atol=1)
+    centre = huge.to_crop(np.array([0]))[0] @ np.array([x + 2 * u + 0.5, y + 2 * v + 0.5, 1])
+    assert np.allclose(centre[:2], (u, v))
