@@ -93,13 +93,17 @@ def hd_frame(frame: np.ndarray, size: tuple[int, int], grain: float, rng: np.ran
     return out
 
 
-def cli(tree: Path, *args: str) -> float:
-    """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time."""
+def cli(tree: Path, *args: str) -> tuple[float, float]:
+    """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time and peak resident MB."""
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
     code = "import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); sys.exit(main(sys.argv[2:]))"
     start = time.perf_counter()
-    subprocess.run([sys.executable, "-c", code, str(tree), "-q", *args], env=env, check=True, cwd=tree)
-    return time.perf_counter() - start
+    child = subprocess.Popen([sys.executable, "-c", code, str(tree), "-q", *args], env=env, cwd=tree)
+    _, status, usage = os.wait4(child.pid, 0)
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode:
+        raise subprocess.CalledProcessError(child.returncode, args)
+    return time.perf_counter() - start, usage.ru_maxrss / 1024
 
 
 def directory_bytes(path: Path, *, tables: bool) -> int:
@@ -173,13 +177,13 @@ def main() -> int:
                 subject = work / f"subject_{label}_{name}"
                 dub = work / f"dub_{label}_{name}.mp4"
                 row["ffmpeg_s"].append(_timed_ffmpeg(footage, work / "ffmpeg.mp4"))
-                build_s = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
+                build_s, _ = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
                               "-o", str(subject))
-                dub_s = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
+                dub_s, dub_mb = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
                             "--background", str(footage), "-o", str(dub))
                 ratio = sharpness(footage, dub, track)
                 row[name] = {"build_s": round(build_s, 1), "build_fps": round(n / build_s, 1),
-                             "dub_s": round(dub_s, 1), "dub_fps": round(n / dub_s, 1),
+                             "dub_s": round(dub_s, 1), "dub_fps": round(n / dub_s, 1), "dub_peak_mb": round(dub_mb),
                              "subject_bytes": directory_bytes(subject, tables=False),
                              "tables_bytes": directory_bytes(subject, tables=True) - directory_bytes(subject, tables=False),
                              "sharpness_median": round(float(np.median(ratio)), 3),

@@ -127,30 +127,40 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     else:
         alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
 
+    background = warp.warp_from(region, to_roi, MOUTH_SIZE) if match_light else None
+    alpha_roi = warp.warp_into(alpha, to_roi, roi)
+    # only where the mask is non-zero is anything sampled: the mouth box's corners lie outside it
+    x, y, w, h = cv2.boundingRect((alpha_roi > 0).astype(np.uint8))
+    if w == 0:
+        return Composite(None, None)
+    roi = (roi[0] + x, roi[1] + y, roi[0] + x + w, roi[1] + y + h)
+    to_roi = warp.to_roi(to_image, roi)
+    alpha_roi = np.ascontiguousarray(alpha_roi[y:y + h, x:x + w])
+    region = frame[roi[1]:roi[3], roi[0]:roi[2]]
+
     roi_x, roi_y = warp.mouth_coordinates(to_roi, roi)
     shift = None if field is None else warp.smooth_into(field, to_roi, roi)
     pasted = _blend(mouths, *warp.displaced(roi_x, roi_y, shift))
-    if match_light:
+    if background is not None:
         grid_x, grid_y = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])
-        mouth_image = _blend(mouths, *warp.displaced(grid_x, grid_y, field))
-        gain = color.gain_field(mouth_image, warp.warp_from(region, to_roi, MOUTH_SIZE), alpha)
+        mouth_image = _blend(mouths, *warp.displaced(grid_x, grid_y, field), sharp=False)
+        gain = color.gain_field(mouth_image, background, alpha)
         if smoother is not None:
             gain = smoother(gain)
         pasted = np.clip(pasted * warp.smooth_into(gain, to_roi, roi) + 0.5, 0, 255).astype(np.uint8)
     elif pasted.dtype != np.uint8:
         pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 
-    alpha_roi = warp.warp_into(alpha, to_roi, roi)
     region[:] = cv2.blendLinear(pasted, region, alpha_roi, 1.0 - alpha_roi)
     return Composite(roi, alpha_roi)
 
 
-def _blend(mouths: list[MouthPixels], x: np.ndarray, y: np.ndarray) -> np.ndarray:
+def _blend(mouths: list[MouthPixels], x: np.ndarray, y: np.ndarray, *, sharp: bool = True) -> np.ndarray:
     """The planned mouths sampled at mouth-image points ``(x, y)`` and cross-faded by their weights
     (uint8 for a single mouth, float32 for a blend)."""
     if len(mouths) == 1:
-        return warp.sample(mouths[0].pixels, mouths[0].from_mouth, x, y)
+        return warp.sample(mouths[0].pixels, mouths[0].from_mouth, x, y, sharp=sharp)
     out = np.zeros((*x.shape, 3), np.float32)
     for mouth in mouths:
-        out += np.float32(mouth.weight) * warp.sample(mouth.pixels, mouth.from_mouth, x, y)
+        out += np.float32(mouth.weight) * warp.sample(mouth.pixels, mouth.from_mouth, x, y, sharp=sharp)
     return out

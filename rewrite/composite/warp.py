@@ -129,12 +129,14 @@ def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, in
     return full[:height, :width]
 
 
-def sample(pixels: np.ndarray, from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:
-    """``pixels`` (a stored mouth crop) at mouth-image points ``(x, y)``, bicubic: the one resampling
-    between the source footage and the output. ``from_mouth`` (affine) maps mouth-image pixels into ``pixels``."""
+def sample(pixels: np.ndarray, from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray, *,
+           sharp: bool = True) -> np.ndarray:
+    """``pixels`` (a stored mouth crop) at mouth-image points ``(x, y)``: bicubic for the output (the
+    one resampling between the source footage and the output), bilinear with ``sharp=False`` (for
+    estimates such as the illumination gain). ``from_mouth`` (affine) maps mouth-image pixels into ``pixels``."""
     a = from_mouth.astype(np.float32)
     return cv2.remap(pixels, a[0, 0] * x + a[0, 1] * y + a[0, 2], a[1, 0] * x + a[1, 1] * y + a[1, 2],
-                     cv2.INTER_CUBIC, borderMode=cv2.BORDER_REPLICATE)
+                     cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
 
 
 def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int, int]) -> np.ndarray:
