@@ -115,34 +115,65 @@ def directory_bytes(path: Path, *, tables: bool) -> int:
 
 def sharpness(footage: Path, dub: Path, track) -> np.ndarray:
     """Per frame with a face: Laplacian variance of the dub's lips box over the footage's."""
-    corners = np.array([[LIPS_BOX[0], LIPS_BOX[1]], [LIPS_BOX[2], LIPS_BOX[3]],
-                        [LIPS_BOX[0], LIPS_BOX[3]], [LIPS_BOX[2], LIPS_BOX[1]]], np.float64)
     ratios = []
     with VideoReader(footage) as a, VideoReader(dub) as b:
         for n, (original, result) in enumerate(zip(a, b)):
-            if not track.present[n]:
-                continue
-            box = apply(np.linalg.inv(track.to_reference[n].astype(np.float64)), corners)
-            x0, y0 = np.floor(box.min(axis=0)).astype(int)
-            x1, y1 = np.ceil(box.max(axis=0)).astype(int)
-
-            def energy(image: np.ndarray) -> float:
-                grey = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
-                return float(cv2.Laplacian(grey, cv2.CV_64F).var())
-
-            ratios.append(energy(result) / max(energy(original), 1e-9))
+            if track.present[n]:
+                ratios.append(_lips_energy(result, track, n) / max(_lips_energy(original, track, n), 1e-9))
     return np.array(ratios)
+
+
+def factors(subject_dir: Path, footage: Path) -> dict[str, float]:
+    """Where sharpness goes, in-process on a subject built from ``footage`` alone (no selection,
+    no output encoding): the footage re-rendered into itself, output frame ``n`` showing subject
+    frame ``n`` (the store's coding and the one resampling, which is the identity here but for the
+    compositor's smoothing of the background pose), then a 50/50 cross-fade of frames ``n`` and
+    ``n + 1`` (what a plan's sub-frame timing does), scored before any encoding."""
+    from rewrite.composite.render import Background, Footage, render_frames, subject_library
+    from rewrite.subject import Subject
+
+    subject = Subject.load(subject_dir)
+    track = subject.track(0)
+    n = len(track.present) - 1
+    own = np.stack([np.arange(n)] * 2, axis=1)
+    variants = {"own frame": (own, np.tile(np.array([[1.0, 0.0]], np.float32), (n, 1))),
+                "cross-fade n, n+1": (own + np.array([0, 1]), np.full((n, 2), 0.5, np.float32))}
+    out = {}
+    for name, (sources, weights) in variants.items():
+        library = subject_library(subject, [track], sources)
+        background = Background(Footage(footage, track), np.arange(n))
+        ratios = []
+        for k, (original, result, composite) in enumerate(render_frames(background, library, sources, weights)):
+            if composite.roi is not None:
+                ratios.append(_lips_energy(result, track, k) / _lips_energy(original, track, k))
+        out[name] = round(float(np.median(ratios)), 3)
+    return out
+
+
+def _lips_energy(image: np.ndarray, track, n: int) -> float:
+    corners = np.array([[LIPS_BOX[0], LIPS_BOX[1]], [LIPS_BOX[2], LIPS_BOX[3]],
+                        [LIPS_BOX[0], LIPS_BOX[3]], [LIPS_BOX[2], LIPS_BOX[1]]], np.float64)
+    box = apply(np.linalg.inv(track.to_reference[n].astype(np.float64)), corners)
+    x0, y0 = np.floor(box.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(box.max(axis=0)).astype(int)
+    grey = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    return float(cv2.Laplacian(grey, cv2.CV_64F).var())
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--baseline", type=Path, required=True, help="another source tree (e.g. main) to compare")
+    parser.add_argument("--baseline", type=Path, help="another source tree (e.g. main) to compare")
     parser.add_argument("--clips", type=int, default=8)
     parser.add_argument("--grain", type=float, default=4.0)
     parser.add_argument("--sizes", default="360x288,1280x720,1920x1080")
     parser.add_argument("--json", type=Path)
     parser.add_argument("--keep", type=Path, help="keep footage and dubs here (to look at them)")
+    parser.add_argument("--factors", nargs=2, type=Path, metavar=("SUBJECT_DIR", "FOOTAGE"),
+                        help="only: where sharpness goes, on a subject (of this tree) built from FOOTAGE")
     args = parser.parse_args()
+    if args.factors:
+        print(json.dumps(factors(*args.factors)))
+        return 0
     clips = held_out_ids()[: args.clips]
     text = transcripts(clips)
     trees = {"baseline": args.baseline.resolve(), "this": HERE}
