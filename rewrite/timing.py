@@ -11,7 +11,7 @@ output frame thus blends at most four subject frames: two consecutive frames of 
 
 A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
 two chins), not an in-between one. The compositor registers the blended mouth images to each other
-(it morphs each onto their mean landmarks: ``rewrite.composite.render.planned_mouth``), which
+(it morphs each onto their mean landmarks: ``rewrite.composite.render.planned_mouths``), which
 works for mouths of similar shape; two clips whose lips lie more than :data:`REGISTERED_PX` apart
 somewhere (open against closed) are not cross-faded at all (:func:`registered_weights`): the
 cross-fade becomes a cut at the weights' crossing.

@@ -13,7 +13,7 @@ import pytest
 from rewrite.composite import background as bg
 from rewrite.composite import color, mask, warp
 from rewrite.composite import plausible
-from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
 from rewrite.composite.debug import crop_box, tile, zoom_factor
 from rewrite.face import track_video
 from rewrite.face.lips import MOUTH_POINTS
@@ -145,12 +145,12 @@ def test_jaw_follows_background_at_the_ears_and_mouth_at_the_chin():
 
 def test_jaw_warp_moves_jaw_points_to_target_and_keeps_lips(clip):
     frames, track = clip["bbaf2n"]
-    image, landmarks = _mouth(frames, track, 10)
+    _, landmarks = _mouth(frames, track, 10)
     gy, gx = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(np.float32)
-    coords = np.dstack([gx, gy, np.zeros_like(gx)])     # an image of its own coordinates
     jaw = list(mask.JAW_LINE)
     target = landmarks[jaw] + np.array([3.0, 2.0], np.float32) * mask.jaw_follow_weights()[:, None]
-    warped = warp.jaw_warp(coords, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
+    field = warp.jaw_field(SHAPE, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
+    warped = np.dstack(warp.displaced(gx, gy, field))  # where each output pixel samples the mouth
     for source, goal in zip(landmarks[jaw], target):
         x, y = np.round(goal).astype(int)
         if 0 <= x < SHAPE[1] and 0 <= y < SHAPE[0]:
@@ -246,8 +246,9 @@ def _seam_energy(result: np.ndarray, composite: Composite) -> float:
 def test_composite_hides_the_seam_where_a_naive_paste_shows_it(clip):
     frames, track = clip["bbaf2n"]
     other_frames, other = clip["lgaz8p"]
-    mouth, mouth_landmarks = _mouth(other_frames, other, 40)           # another sentence, mouth open
-    mouth = np.clip(mouth * 0.85, 0, 255).astype(np.uint8)             # and other light
+    _, mouth_landmarks = _mouth(other_frames, other, 40)               # another sentence, mouth open
+    darker = np.clip(other_frames[40] * 0.85, 0, 255).astype(np.uint8)  # and other light
+    mouth = [MouthPixels(darker, mouth_to_image(other.to_reference[40]), 1.0)]  # the whole frame as its crop
     target = 5
     bg_landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
     results = {}
@@ -332,3 +333,53 @@ def test_pixels_outside_the_source_frame_are_not_covered():
     assert rows.max() < 40 + 150 - 136  # the box starts at reference row 136
     to_reference[1, 2] = 100.0  # the whole box (reference rows 136-248) inside a 400-row frame
     assert warp.frame_coverage(to_reference, (256, 400), MOUTH_SIZE) is None  # nothing to mask
+
+
+def test_a_mouth_is_resampled_once_from_its_source_frame(clip):
+    """The frame's own mouth pasted into itself comes back unchanged: source crop -> reference ->
+    frame is one composed map (here the identity), not two warps (which blur)."""
+    frames, track = clip["bbaf2n"]
+    target = 30
+    landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
+    x, y = 40, 60  # a crop of the frame, as the mouth store keeps it
+    crop = np.ascontiguousarray(frames[target][y:, x:])
+    to_crop = np.array([[1.0, 0, -x], [0, 1.0, -y], [0, 0, 1]])
+    mouth = [MouthPixels(crop, to_crop @ mouth_to_image(track.to_reference[target]), 1.0)]
+    frame = frames[target].copy()
+    composite = composite_frame(frame, track.to_reference[target], landmarks, mouth, landmarks, None)
+    x0, y0, x1, y1 = composite.roi
+    error = frame[y0:y1, x0:x1].astype(float) - frames[target][y0:y1, x0:x1]
+    assert np.mean(error ** 2) < 255 ** 2 / 10 ** 4.5  # PSNR > 45 dB
+    # cross-fading two renditions of the same pixels changes nothing either
+    frame = frames[target].copy()
+    halves = [MouthPixels(m.pixels, m.from_mouth, 0.5) for m in mouth * 2]
+    composite_frame(frame, track.to_reference[target], landmarks, halves, landmarks, None, match_light=False)
+    assert np.abs(frame.astype(int) - frames[target]).max() <= 1
+
+
+def test_pixels_read_outside_a_source_crop_are_not_pasted(clip):
+    """A crop that stops at its frame's edge (here through the mouth): output pixels whose composed
+    map reads beyond it keep the background, the others get the crop's pixels."""
+    frames, track = clip["bbaf2n"]
+    target = 30
+    landmarks = landmarks_in_mouth(track.to_reference[target], track.landmarks[target])
+    cut = int(track.landmarks[target][13, 1])  # the crop ends at the inner upper lip's row
+    crop = np.ascontiguousarray(255 - frames[target][:cut])  # another picture, to see what is pasted
+    mouth = [MouthPixels(crop, mouth_to_image(track.to_reference[target]), 1.0)]
+    frame = frames[target].copy()
+    composite_frame(frame, track.to_reference[target], landmarks, mouth, landmarks, None, match_light=False)
+    assert np.array_equal(frame[cut - 1:], frames[target][cut - 1:])
+    assert np.abs(frame[:cut].astype(int) - frames[target][:cut]).max() > 100
+
+
+def test_the_cross_fade_morph_is_composed_into_the_sampling_map(clip):
+    """Sampling through the morph at the blend's landmarks reads the source at its own landmarks."""
+    frames, track = clip["bbaf2n"]
+    own = landmarks_in_mouth(track.to_reference[10], track.landmarks[10])
+    points = tuple(MOUTH_POINTS)
+    target = own.copy()
+    target[list(points), 1] += 2.0  # the blend's lips sit 2 px lower
+    field = warp.morph_field(SHAPE, own, target, points, mask.jaw_width(own))
+    x, y = (np.ascontiguousarray(target[list(points), d][None].astype(np.float32)) for d in (0, 1))
+    read_x, read_y = warp.crop_points(np.eye(3), x, y, field)
+    assert np.abs(read_y - own[list(points), 1]).max() < 0.3 and np.abs(read_x - own[list(points), 0]).max() < 0.3

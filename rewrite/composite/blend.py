@@ -1,17 +1,21 @@
-"""One output frame: the mouth image stitched into one background frame.
+"""One output frame: the planned mouths stitched into one background frame.
 
 :func:`composite_frame` is the whole per-frame recipe, over plain arrays, in this order:
 
-1. ``inv(M) @ S`` carries mouth-image pixels into the frame; only the frame's region of interest
-   (the mouth box's footprint) is read or written.
-2. The background's region of interest is resampled into mouth-image pixels, so mask, colour and
-   jaw are all worked out in the pose-normalised space where consecutive frames line up.
-3. Jaw line: the mouth image is bent so its jaw follows the background's near the ears and its own
-   near the chin (:func:`rewrite.composite.warp.jaw_warp`).
+1. ``inv(M) @ S`` carries mouth-image pixels (the reference ``MOUTH_BOX``) into the frame; only
+   the frame's region of interest (the mouth box's footprint) is read or written.
+2. Mask, colour and jaw are worked out in mouth-image pixels, the pose-normalised space where
+   consecutive frames line up; the background's region of interest is resampled there.
+3. Jaw line: a displacement field bends the mouth so its jaw follows the background's near the
+   ears and its own near the chin (:func:`rewrite.composite.warp.jaw_field`).
 4. Mask: feathered, mouth + chin + jaw, covering both chins (:func:`rewrite.composite.mask.mouth_mask`).
 5. Illumination: a smooth gain field measured on the mask's soft edge and smoothed over time
    (:mod:`rewrite.composite.color`).
-6. The corrected mouth and the mask go back into the frame and are alpha-blended there.
+6. Each planned mouth's pixels are sampled once, from the stored crop of its source frame, through
+   the composed map output pixel -> mouth image -> jaw warp -> cross-fade morph -> source frame ->
+   crop, at the output's resolution; cross-faded mouths are blended there, the gain applied, and
+   the result alpha-blended into the frame. Pixels without picture (beyond the background frame,
+   or read from outside a source crop) are masked out of the paste and of the gain.
 """
 
 from __future__ import annotations
@@ -24,6 +28,8 @@ import numpy as np
 from rewrite.composite import color, mask, warp
 from rewrite.face.reference import MOUTH_SIZE, to_mouth
 
+_MOUTH_SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
+
 
 @dataclass(frozen=True)
 class Composite:
@@ -31,6 +37,29 @@ class Composite:
 
     roi: tuple[int, int, int, int] | None
     alpha: np.ndarray | None  # float32 [roi h, roi w]
+
+
+@dataclass(frozen=True)
+class MouthPixels:
+    """One planned mouth of an output frame: its source frame's stored pixels and its weight.
+
+    Attributes
+    ----------
+    pixels : uint8[h, w, 3]
+        The stored mouth crop of the source frame (BGR, the footage's own resolution).
+    from_mouth : float[3, 3]
+        Affine map from mouth-image pixels into ``pixels`` (``crop <- source frame <- reference``).
+    weight : float
+        Its share in a cross-fade (the weights of one frame sum to 1).
+    morph : float32[h, w, 2] or None
+        The cross-fade morph onto the blend's mean landmarks (mouth-image pixels,
+        :func:`rewrite.composite.warp.morph_field`), composed into the sampling map; None: none.
+    """
+
+    pixels: np.ndarray
+    from_mouth: np.ndarray
+    weight: float
+    morph: np.ndarray | None = None
 
 
 def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
@@ -55,10 +84,10 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
 
 
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
-                    mouth_image: np.ndarray, mouth_landmarks: np.ndarray,
+                    mouths: list[MouthPixels], mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
-                    feathered: bool = True, coverage: np.ndarray | None = None) -> Composite:
-    """Stitch ``mouth_image`` into ``frame`` in place.
+                    feathered: bool = True) -> Composite:
+    """Stitch the planned ``mouths`` into ``frame`` in place.
 
     Parameters
     ----------
@@ -68,24 +97,27 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         The frame's (smoothed) transform ``M``, image -> reference.
     background_landmarks : float[468, 2]
         The frame's landmarks in mouth-image pixels (:func:`landmarks_in_mouth`).
-    mouth_image : uint8 or float32 [h, w, 3]
-        The planned mouth image (mouth-image pixels, BGR).
+    mouths : list of MouthPixels
+        The planned mouths (one, or several cross-faded).
     mouth_landmarks : float[468, 2]
-        Its landmarks in mouth-image pixels.
+        Their (blended) landmarks in mouth-image pixels.
     smoother : GainSmoother, optional
         Temporal smoothing of the illumination gain (one per output sequence).
     match_light, feathered : bool
         Switch off illumination matching / the soft edge and jaw warp (the naive paste the
         benchmark compares against).
-    coverage : float32[h, w], optional
-        Where the mouth image and the background both hold picture
-        (:func:`rewrite.composite.warp.frame_coverage`); it is bent by the jaw warp with the
-        mouth image, and the mask is 0 outside it.
 
     Returns
     -------
     Composite
         The region of interest written (``None`` if the mouth box lies outside the frame).
+
+    Notes
+    -----
+    The mask is 0 wherever there is no picture: mouth-image pixels beyond the background frame
+    (:func:`rewrite.composite.warp.frame_coverage`), and output pixels whose composed map (jaw warp
+    and morph included) reads a source crop outside itself (:func:`rewrite.composite.warp.inside`),
+    for the paste as for the illumination match.
     """
     to_image = mouth_to_image(to_reference)
     roi = warp.region_of_interest(to_image, MOUTH_SIZE, frame.shape[:2])
@@ -94,36 +126,68 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     to_roi = warp.to_roi(to_image, roi)
     region = frame[roi[1]:roi[3], roi[0]:roi[2]]
 
-    width = mask.jaw_width(mouth_landmarks)
-    landmarks = mouth_landmarks
-    image = mouth_image
+    field = None
     if feathered:
         jaw = list(mask.JAW_LINE)
         follow = mask.jaw_follow_weights(len(jaw))[:, None]
         target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
-        layers = mouth_image if coverage is None else np.dstack([mouth_image.astype(np.float32), coverage])
-        layers = warp.jaw_warp(layers, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, width)
-        image = layers if coverage is None else layers[..., :3]
-        coverage = coverage if coverage is None else (layers[..., 3] > 0.99).astype(np.float32)
+        field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
+                               mask.jaw_width(mouth_landmarks))
         landmarks = mouth_landmarks.copy()
         landmarks[jaw] = target
-        alpha = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
+        alpha = mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks)
     else:
-        soft = mask.mouth_mask((MOUTH_SIZE[1], MOUTH_SIZE[0]), landmarks, background_landmarks)
-        alpha = (soft > 0.5).astype(np.float32)
-    if coverage is not None:
-        alpha = alpha * coverage
+        alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
+    # mouth-image pixels beyond the background frame: nothing to paste onto, nothing to match light on
+    in_frame = warp.frame_coverage(to_reference, (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
+    if in_frame is not None:
+        alpha = alpha * in_frame
 
-    pasted = image
-    if match_light:
-        background = warp.warp_from(region, to_roi, MOUTH_SIZE)
-        gain = color.gain_field(image, background, alpha)
+    background = warp.warp_from(region, to_roi, MOUTH_SIZE) if match_light else None
+    alpha_roi = warp.warp_into(alpha, to_roi, roi)
+    # only where the mask is non-zero is anything sampled: the mouth box's corners lie outside it
+    x, y, w, h = cv2.boundingRect((alpha_roi > 0).astype(np.uint8))
+    if w == 0:
+        return Composite(None, None)
+    roi = (roi[0] + x, roi[1] + y, roi[0] + x + w, roi[1] + y + h)
+    to_roi = warp.to_roi(to_image, roi)
+    alpha_roi = np.ascontiguousarray(alpha_roi[y:y + h, x:x + w])
+    region = frame[roi[1]:roi[3], roi[0]:roi[2]]
+
+    roi_x, roi_y = warp.mouth_coordinates(to_roi, roi)
+    shift = None if field is None else warp.smooth_into(field, to_roi, roi)
+    pasted, covered = _blend(mouths, *warp.displaced(roi_x, roi_y, shift))
+    if covered is not None:
+        alpha_roi = alpha_roi * covered
+    if background is not None:
+        grid_x, grid_y = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])
+        mouth_image, covered = _blend(mouths, *warp.displaced(grid_x, grid_y, field), sharp=False)
+        gain = color.gain_field(mouth_image, background, alpha if covered is None else alpha * covered)
         if smoother is not None:
             gain = smoother(gain)
-        pasted = color.apply_gain(image, gain)
+        pasted = np.clip(pasted * warp.smooth_into(gain, to_roi, roi) + 0.5, 0, 255).astype(np.uint8)
+    elif pasted.dtype != np.uint8:
+        pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 
-    # 8-bit from here: the mouth image is small, the region of interest may be large (HD footage)
-    paste_roi = warp.warp_into(np.clip(pasted + 0.5, 0, 255).astype(np.uint8), to_roi, roi, sharp=True)
-    alpha_roi = warp.warp_into(alpha, to_roi, roi)
-    region[:] = cv2.blendLinear(paste_roi, region, alpha_roi, 1.0 - alpha_roi)
+    region[:] = cv2.blendLinear(pasted, region, alpha_roi, 1.0 - alpha_roi)
     return Composite(roi, alpha_roi)
+
+
+def _blend(mouths: list[MouthPixels], x: np.ndarray, y: np.ndarray, *,
+           sharp: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """The planned mouths sampled at mouth-image points ``(x, y)`` and cross-faded by their weights
+    (uint8 for a single mouth, float32 for a blend), and where every one of them read picture
+    (``float32``, None: everywhere)."""
+    out: np.ndarray | None = None
+    covered = None
+    for mouth in mouths:
+        crop_x, crop_y = warp.crop_points(mouth.from_mouth, x, y, mouth.morph)
+        sampled = warp.sample(mouth.pixels, crop_x, crop_y, sharp=sharp)
+        if len(mouths) == 1:
+            out = sampled
+        else:
+            out = np.float32(mouth.weight) * sampled if out is None else out + np.float32(mouth.weight) * sampled
+        ok = warp.inside(crop_x, crop_y, mouth.pixels.shape)
+        if ok is not None:
+            covered = ok if covered is None else covered & ok
+    return out, None if covered is None else covered.astype(np.float32)

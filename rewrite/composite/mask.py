@@ -6,7 +6,7 @@ size, so one set of proportions fits every frame and every video.
 
 The mask is the lower face below the nose, bounded by the jaw line. Along the jaw it follows the
 Video Rewrite rule: near the ears the jaw line is the background's (the mask fades out there and the
-mouth image is warped onto the background's jaw, see :func:`rewrite.composite.warp.jaw_warp`); near the
+mouth image is warped onto the background's jaw, see :func:`rewrite.composite.warp.jaw_field`); near the
 chin it is the mouth image's own (the chin moves with the mouth), so there the mask reaches a margin
 beyond the chin, and it is the union of the mouth image's and the background's jaw regions so that a
 lower background chin is covered too.

@@ -1,10 +1,11 @@
 """The compositing stage: a :class:`~rewrite.timing.MouthPlan` and the new audio in, an mp4 out.
 
 :func:`render` picks the background (a stretch of the subject's footage, or the user's background
-video), then for every output frame blends the planned mouth images, stitches them into the
-background frame (:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the
-new audio. Frames whose background has no usable face, or where the paste would not be plausible
-(:mod:`rewrite.composite.plausible`: a turned head, a pose far from the mouth image's, a distorting
+video), then for every output frame stitches the planned mouths (read from the subject's mouth
+store, the footage's own pixels, and warped once into the output) into the background frame
+(:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the new audio.
+Frames whose background has no usable face, or where the paste would not be plausible
+(:mod:`rewrite.composite.plausible`: a turned head, a pose far from the mouth's, a distorting
 warp, an unsure mesh), pass through unchanged; :func:`render` reports them.
 
 Memory stays bounded: background frames stream from the decoder when they are shown in order;
@@ -24,12 +25,12 @@ import numpy as np
 
 from rewrite.composite import background as bg
 from rewrite.composite import plausible
-from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
-from rewrite.composite.warp import frame_coverage, morph, smooth_runs, smooth_transforms
-from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
+from rewrite.composite.warp import morph_field, smooth_runs, smooth_transforms
+from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import prefetch
 from rewrite.face.lips import MOUTH_POINTS
@@ -72,36 +73,34 @@ class Footage:
 
 @dataclass(frozen=True)
 class MouthLibrary:
-    """The subject's mouth images that a plan shows, with their landmarks.
+    """The subject's mouths that a plan shows, with their landmarks and poses.
 
     Attributes
     ----------
-    images : callable
-        Global subject frames ``int[k]`` -> mouth images ``uint8[k, h, w, 3]`` (read on demand from
-        the subject's memory maps, so a long plan costs no memory).
+    crops : callable
+        Global subject frames ``int[k]`` -> (the frames' stored mouth pixels, ``list`` of
+        ``uint8[h, w, 3]``; ``float[k, 3, 3]`` maps from each source frame's pixels into its crop's),
+        read on demand (:meth:`rewrite.subject.Subject.mouth_crops`), so a long plan costs no memory.
     frames : int64[M]
-        The global frames the plan uses, sorted; rows of ``landmarks`` and ``present``.
+        The global frames the plan uses, sorted; rows of the other arrays.
     landmarks : float32[M, 468, 2]
         Landmarks of those frames in mouth-image pixels.
     present : bool[M]
-        Whether the frame had a usable face (its mouth image is meaningful).
+        Whether the frame had a usable face (its mouth is meaningful).
     to_reference : float32[M, 3, 3]
-        Their transforms M (image -> reference).
+        Their transforms M (image -> reference; identity where there is no face).
     yaw, pitch : float64[M]
         Their head pose (:func:`rewrite.composite.plausible.yaw`, ``pitch_index``), to compare with
         the background's.
-    frame_size : int[M, 2]
-        Width and height of their frames (what part of the mouth image holds picture).
     """
 
-    images: Callable[[np.ndarray], np.ndarray]
+    crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]]
     frames: np.ndarray
     landmarks: np.ndarray
     present: np.ndarray
     to_reference: np.ndarray
     yaw: np.ndarray
     pitch: np.ndarray
-    frame_size: np.ndarray
 
     def rows(self, frames: np.ndarray) -> np.ndarray:
         """Rows of global ``frames`` (each must be in :attr:`frames`)."""
@@ -123,8 +122,8 @@ class Background:
     frames: np.ndarray
 
 
-def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequence[FaceTrack],
-                        offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
+def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]],
+                        tracks: Sequence[FaceTrack], offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
     """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
@@ -132,19 +131,17 @@ def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequ
     present = np.zeros(len(frames), bool)
     to_reference = np.tile(np.eye(3, dtype=np.float32), (len(frames), 1, 1))
     yaw, pitch = np.zeros(len(frames)), np.zeros(len(frames))
-    frame_size = np.zeros((len(frames), 2), np.int64)
     for v in np.unique(video):
         rows = np.flatnonzero(video == v)
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
-        frame_size[rows] = (track.width, track.height)
         landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
         shown = rows[present[rows]]
         image_landmarks = track.landmarks[frames[shown] - offsets[v]]
         to_reference[shown] = track.to_reference[frames[shown] - offsets[v]]
         yaw[shown], pitch[shown] = plausible.yaw(image_landmarks), plausible.pitch_index(image_landmarks)
-    return MouthLibrary(images, frames, landmarks, present, to_reference, yaw, pitch, frame_size)
+    return MouthLibrary(crops, frames, landmarks, present, to_reference, yaw, pitch)
 
 
 def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -301,37 +298,30 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
     return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
 
 
-def planned_mouth(library: MouthLibrary, sources: np.ndarray,
-                  weights: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
-    """The mouth image of one output frame and where it holds picture (``float32[h, w]``, None:
-    everywhere).
+def planned_mouths(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> list[MouthPixels]:
+    """The mouths of one output frame: the plan's sources with a face, their weights renormalised.
 
-    The plan's sources are cross-faded by their weights after being registered: each is morphed
-    (:func:`rewrite.composite.warp.morph`) so its lips and jaw line land on the blend's mean
-    landmarks, so the cross-fade shows one mouth in between, not two overlaid (the plan only
-    cross-fades mouths close enough for that: :func:`rewrite.timing.registered_weights`). The
-    coverage (inside every source's frame, :func:`rewrite.composite.warp.frame_coverage`) goes
-    through the same morph, so no black border of a source is moved into view.
+    Cross-faded sources are registered first: each gets the morph
+    (:func:`rewrite.composite.warp.morph_field`) that lands its lips and jaw line on the blend's
+    mean landmarks, so the cross-fade shows one mouth in between, not two overlaid (the plan only
+    cross-fades mouths close enough for that: :func:`rewrite.timing.registered_weights`). The morph
+    is composed into each mouth's sampling map, so it costs no resampling of the pixels, and the
+    coverage test (:func:`rewrite.composite.warp.inside`) follows it.
     """
     rows = library.rows(sources)
     keep = library.present[rows] & (weights > 0)
-    sources, weights, rows = sources[keep], weights[keep] / weights[keep].sum(), rows[keep]
-    images = library.images(sources)
-    covers = [frame_coverage(library.to_reference[r], tuple(library.frame_size[r]), MOUTH_SIZE) for r in rows]
-    if len(np.unique(sources)) == 1:
-        return images[0], covers[0]
-    landmarks = library.landmarks[rows]
-    target = np.einsum("k,kpd->pd", weights, landmarks)
-    width = jaw_width(target)
-    if all(cover is None for cover in covers):
-        layers = [morph(image, own, target, MORPH_POINTS, width) for image, own in zip(images, landmarks)]
-        return np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray(layers, np.float32)), None
-    ones = np.ones(images[0].shape[:2], np.float32)
-    layers = [morph(np.dstack([image.astype(np.float32), ones if cover is None else cover]), own, target,
-                    MORPH_POINTS, width) for image, cover, own in zip(images, covers, landmarks)]
-    blended = np.einsum("k,khwc->hwc", weights.astype(np.float32), np.asarray([layer[..., :3] for layer in layers]))
-    # only pixels whose whole bilinear footprint held picture: a half-black one is a dark line
-    return blended, np.prod([layer[..., 3] > 0.99 for layer in layers], axis=0).astype(np.float32)
+    rows, weights = rows[keep], weights[keep] / weights[keep].sum()
+    if len(np.unique(rows)) == 1:
+        rows, weights = rows[:1], np.ones(1)
+    crops, to_crop = library.crops(library.frames[rows])
+    morphs: list[np.ndarray | None] = [None] * len(rows)
+    if len(rows) > 1:
+        landmarks = library.landmarks[rows]
+        target = np.einsum("k,kpd->pd", weights, landmarks)
+        width = jaw_width(target)
+        morphs = [morph_field((MOUTH_SIZE[1], MOUTH_SIZE[0]), own, target, MORPH_POINTS, width) for own in landmarks]
+    return [MouthPixels(pixels, to_crop[i] @ mouth_to_image(library.to_reference[row]), float(weight), morphs[i])
+            for i, (pixels, row, weight) in enumerate(zip(crops, rows, weights))]
 
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
@@ -353,12 +343,10 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     for n, frame in enumerate(prefetch(background_frames(path, fps, background.frames))):
         original = frame.copy() if keep_original else None
         if prepared.pasted[n]:
-            mouth, covered = planned_mouth(library, sources[n], weights[n])
-            inside = frame_coverage(prepared.to_reference[n], (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
-            covered = inside if covered is None else covered if inside is None else covered * inside
-            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
+            mouths = planned_mouths(library, sources[n], weights[n])
+            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
                                         prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered, coverage=covered)
+                                        match_light=match_light, feathered=feathered)
         else:
             smoother.reset()
             composite = Composite(None, None)
@@ -385,9 +373,9 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     Parameters
     ----------
     subject : rewrite.subject.Subject
-        Provides the mouth images, their face tracks and the footage to choose a background from.
+        Provides the mouths (its mouth store), their face tracks and the footage to choose a background from.
     plan : rewrite.timing.MouthPlan
-        Mouth images per output frame; its ``fps`` is the output frame rate.
+        Mouths per output frame; its ``fps`` is the output frame rate.
     audio : path or (float32 array, rate)
         The new audio, muxed into the output; the output lasts as long (within one frame).
     out_path : path
@@ -495,17 +483,5 @@ def subject_footage(subject: Subject, tracks: Sequence[FaceTrack]) -> list[Foota
 
 
 def subject_library(subject: Subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
-    """The subject's mouth images and landmarks of the global ``frames`` a plan shows.
-
-    Raises
-    ------
-    SubjectError
-        When the subject's mouth images have another size than this version's reference box
-        (a subject built by an older version).
-    """
-    expected = (MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
-    if tuple(subject.mouth_shape) != expected:
-        raise SubjectError(f"{subject.root}: its mouth images are {subject.mouth_shape[1]}x{subject.mouth_shape[0]} "
-                           f"pixels but this version uses {expected[1]}x{expected[0]}; rebuild the subject with "
-                           "'rewrite subject build' (or 'rewrite run', which rebuilds automatically)")
-    return library_from_tracks(subject.mouth_images, tracks, subject.video_offsets, frames)
+    """The subject's mouths, landmarks and poses of the global ``frames`` a plan shows."""
+    return library_from_tracks(subject.mouth_crops, tracks, subject.video_offsets, frames)
