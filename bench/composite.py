@@ -6,8 +6,8 @@ truth) from two sources of mouths:
 
 - ``selected``: what a dub shows: its own audio and transcript segmented, clips selected from the
   subject, time-aligned (the whole pipeline);
-- ``own``: the clip's own mouth images at the same frames (an oracle selection: what is left is
-  the compositing's own loss: two resamplings, colour matching, the mask).
+- ``own``: the clip's own frames as mouths at the same frames (an oracle selection: what is left
+  is the compositing's own loss: one resampling, colour matching, the mask).
 
 Each with two compositors: ``ours`` (feathered jaw mask, jaw warp, illumination matching, smoothed
 transforms) and ``naive`` (the same geometry, a hard mask, no jaw warp, no illumination matching).
@@ -21,14 +21,22 @@ Per variant, over all frames with a face:
 - ``flicker``: RMS frame-to-frame change of the mean luminance of the mouth region, and the
   background's own value on the same pixels.
 
-Speed: backgrounds of ``--speed-seconds`` at 360x288 and 1280x720 (held-out clips joined, scaled,
+Speed: backgrounds of ``--speed-seconds`` at 360x288, 1280x720 and 1920x1080 (held-out clips joined, scaled,
 letterboxed, tracked beforehand), mouths from the subject. In one run, alternating contenders so
 load hits them alike: ``ffmpeg`` (the bundled ffmpeg CLI decoding and re-encoding the background
 with the same x264 settings as :class:`rewrite.media.VideoWriter`), ``passthrough`` (our reader
-straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 100 fps at
-360x288 and >= 25 fps at 1280x720.
+straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 150 fps at
+360x288, >= 34 fps at 1280x720 and >= 20 fps at 1920x1080.
 
     .venv/bin/python bench/composite.py [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
+
+Identity test (``--parts identity``) on the in-the-wild-like corpus of ``bench/wild.py`` (head
+motion, 224 and 512 crops, 22-30 fps, turning heads): a subject is built from each clip alone, the
+clip's own audio and transcript are dubbed onto the clip itself (the clip as ``--background``),
+and every frame's mouth region (the background's own jaw region) is compared with the real frame
+before encoding: PSNR per frame (mean, worst), the fraction of positions that chose the clip's
+own rendition, and the plausibility check (frames passed through, the worst ratio among the
+frames pasted: must stay <= 1).
 """
 
 from __future__ import annotations
@@ -52,13 +60,13 @@ import numpy as np  # noqa: E402
 from skimage.metrics import structural_similarity  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
+from grid_split import GRID_DIR, held_out_ids, manifest_transcripts, train_ids  # noqa: E402
 
 from rewrite.audio import segment  # noqa: E402
 from rewrite.composite import mask  # noqa: E402
 from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image  # noqa: E402
-from rewrite.composite.render import (Background, Footage, library_from_tracks, render_frames,  # noqa: E402
-                                      subject_library)
+from rewrite.composite.render import (Background, Footage, library_from_tracks, prepare,  # noqa: E402
+                                      render_frames, subject_library, user_background)
 from rewrite.face import MOUTH_SIZE, track_video  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter  # noqa: E402
 from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET  # noqa: E402
@@ -68,19 +76,14 @@ from rewrite.subject import Subject  # noqa: E402
 from rewrite.timing import plan  # noqa: E402
 
 COMPOSITORS = {"ours": {}, "naive": {"match_light": False, "feathered": False}}
-SPEED_SIZES = ((360, 288), (1280, 720))
+SPEED_SIZES = ((360, 288), (1280, 720), (1920, 1080))
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 
 
 def transcripts(ids: list[str]) -> dict[str, str]:
     """GRID transcripts from the corpus manifest."""
-    out = {}
-    with (GRID_DIR / "manifest.tsv").open(encoding="utf-8") as handle:
-        next(handle)
-        for line in handle:
-            fields = line.rstrip("\n").split("\t")
-            out[fields[0]] = fields[3]
-    return {i: out[i] for i in ids}
+    text = manifest_transcripts()
+    return {i: text[i] for i in ids}
 
 
 # --- metrics -----------------------------------------------------------------------------------------
@@ -187,8 +190,7 @@ def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path)
     totals = {f"{source}/{name}": Scores() for source in ("selected", "own") for name in COMPOSITORS}
     for clip in held:
         video = GRID_DIR / "video" / f"{clip}.mp4"
-        mouths_path = work / f"{clip}.mouths.npy"
-        track = track_video(video, mouth_images=mouths_path)
+        track = track_video(video)
         footage = Footage(video, track)
         n = len(track.present)
         segmentation = segment(video, text[clip])
@@ -197,8 +199,10 @@ def quality(subject: Subject, held: list[str], text: dict[str, str], work: Path)
         sources = np.asarray(mouth_plan.sources)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
         weights = np.asarray(mouth_plan.weights, np.float32)[np.minimum(np.arange(n), len(mouth_plan.sources) - 1)]
         selected = subject_library(subject, tracks, sources)
-        own_images = np.load(mouths_path, mmap_mode="r")
-        own = library_from_tracks(lambda f, m=own_images: m[np.asarray(f)], [track], [0], np.arange(n))
+        with VideoReader(video) as reader:
+            own_frames = [frame for _, frame in zip(range(n), reader)]
+        own = library_from_tracks(lambda f, m=own_frames: ([m[i] for i in f], np.tile(np.eye(3), (len(f), 1, 1))),
+                                  [track], [0], np.arange(n))
         own_sources = np.stack([np.arange(n)] * 2, axis=1)
         own_weights = np.tile(np.array([[1.0, 0.0]], np.float32), (n, 1))
         for name, options in COMPOSITORS.items():
@@ -293,6 +297,115 @@ def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work:
     return rows
 
 
+# --- identity test on the wild corpus --------------------------------------------------------------
+
+def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[str] | None = None) -> list[dict]:
+    """The identity test of every clip (or those named in ``only``) of the ``bench/wild.py`` corpus
+    (made in ``corpus_dir``)."""
+    import wild  # noqa: PLC0415  (the corpus generator needs the GRID corpus; only this part does)
+    from rewrite.composite.debug import DebugOutputs  # noqa: PLC0415
+
+    rows = []
+    for spec, video in wild.build_corpus(corpus_dir):
+        if only and spec.name not in only:
+            continue
+        text = (corpus_dir / f"{spec.name}.txt").read_text(encoding="utf-8").strip()
+        subject = Subject.load(cached_subject([video], [text], cache_dir=cache_dir))
+        segmentation = segment(video, text)
+        stored = subject.segmentation(0)
+        same = [(p.label, round(p.start, 3), round(p.end, 3)) for p in segmentation.phones] == \
+               [(p.label, round(p.start, 3), round(p.end, 3)) for p in stored.phones]
+        selection = select(subject, segmentation)
+        track = subject.track(0)
+        mouth_plan = plan(subject, selection, segmentation, track.fps)
+        n = len(track.present)
+        rows_of = np.minimum(np.arange(n), len(mouth_plan.sources) - 1)
+        sources = np.asarray(mouth_plan.sources)[rows_of]
+        weights = np.asarray(mouth_plan.weights, np.float32)[rows_of]
+        library = subject_library(subject, [track], sources)
+        background = user_background(Footage(video, track), n, track.fps)
+        prepared = prepare(background, library, sources, weights)
+        psnr = []
+        paths = {"contact_sheet": sheets / f"{spec.name}.contact_sheet.png"} if sheets else {}
+        with DebugOutputs(paths, track.fps, track.width, track.height, n, None) as outputs:
+            for i, (original, result, composite) in enumerate(render_frames(background, library, sources, weights,
+                                                                              prepared=prepared)):
+                outputs.add(i, original, result, composite)
+                if composite.roi is None:
+                    continue
+                region = region_mask(track.to_reference[i], track.landmarks[i], original.shape[:2])
+                diff = original[region].astype(np.float64) - result[region]
+                psnr.append(10 * np.log10(255.0 ** 2 / max(float(np.mean(diff * diff)), 1e-9)))
+        check = prepared.report()["plausibility"]
+        psnr_array = np.array(psnr) if psnr else np.array([np.nan])
+        rows.append({"clip": spec.name, "size": spec.size, "fps": spec.fps, "frames": n,
+                     "same_segmentation": same,
+                     "own_rendition": round(float(np.mean(selection.clips == np.arange(len(selection)))), 3),
+                     "psnr_mean": round(float(np.mean(psnr_array)), 2), "psnr_min": round(float(np.min(psnr_array)), 2),
+                     "frames_below_24": int(np.count_nonzero(psnr_array < 24)),
+                     "pasted": len(psnr), "passed_through": check["passed_through"],
+                     "max_worst_shown": check["max_worst_shown"]})
+        print(f"  {spec.name}: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def turned_dubs(corpus_dir: Path, cache_dir: Path, sheets: Path | None, donor: str = "closeup512_motion") -> list[dict]:
+    """Every corpus clip with a head turn as ``--background``, its own audio, mouths from the subject
+    of another clip (``donor``, no turn): a frontal mouth offered to a turning head, through
+    ``rewrite.pipeline.dub``; the plausibility part of its ``selection.json``."""
+    import wild  # noqa: PLC0415
+
+    from rewrite.pipeline import dub  # noqa: PLC0415
+
+    specs = dict((spec.name, (spec, path)) for spec, path in wild.build_corpus(corpus_dir))
+    donor_text = (corpus_dir / f"{donor}.txt").read_text(encoding="utf-8").strip()
+    subject_dir = cached_subject([specs[donor][1]], [donor_text], cache_dir=cache_dir)
+    rows = []
+    for name, (spec, video) in specs.items():
+        if not spec.turns:
+            continue
+        out = (sheets or Path(tempfile.mkdtemp(prefix="rewrite-turned-"))) / f"{name}.turned.mp4"
+        text = (corpus_dir / f"{name}.txt").read_text(encoding="utf-8").strip()
+        result = dub(subject_dir, video, out, transcript=text, background=video,
+                     debug=("contact_sheet",) if sheets else ())
+        report = json.loads(result.artifacts["selection.json"].read_text())
+        check = report["render"]["plausibility"]
+        frames = check["frames"]
+        rows.append({"clip": name, "frames": report["render"]["frames"], "passed_through": check["passed_through"],
+                     "by_reason": {k: v for k, v in check["passed_through_by_reason"].items() if v},
+                     "max_worst_shown": check["max_worst_shown"],
+                     "shown_beyond_limit": sum(1 for f in frames if f["worst"] > 1.0) - check["passed_through"],
+                     "max_yaw": max((f["yaw"] for f in frames), default=None),
+                     "mean_d_v": round(float(np.mean([r.get("d_v", 0.0) for r in report["selection"]])), 3),
+                     "warnings": [w for w in report["warnings"] if "passed through" in w]})
+        print(f"  turned {name}: {rows[-1]}", file=sys.stderr)
+    return rows
+
+
+def print_turned(rows: list[dict]) -> None:
+    print("\nTurning heads as background, mouths from a subject of another (frontal) clip\n")
+    print("| background | frames | max yaw (deg) | passed through (reasons) | shown beyond the limit | "
+          "worst plausibility shown |")
+    print("| --- | ---: | ---: | --- | ---: | ---: |")
+    for r in rows:
+        reasons = ", ".join(f"{k} {v}" for k, v in r["by_reason"].items()) or "-"
+        print(f"| {r['clip']} | {r['frames']} | {r['max_yaw']} | {r['passed_through']} ({reasons}) | "
+              f"{r['shown_beyond_limit']} | {r['max_worst_shown']} |")
+
+
+def print_identity(rows: list[dict]) -> None:
+    print("\nIdentity test: each wild-corpus clip dubbed with its own audio onto itself (subject = the clip)\n")
+    print("| clip | size | fps | frames | own rendition | PSNR mouth mean (dB) | worst (dB) | frames < 24 dB | "
+          "passed through | worst plausibility shown |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+    for r in rows:
+        print(f"| {r['clip']} | {r['size']} | {r['fps']:g} | {r['frames']} | {r['own_rendition']:.2f} | "
+              f"{r['psnr_mean']:.2f} | {r['psnr_min']:.2f} | {r['frames_below_24']} | {r['passed_through']} | "
+              f"{r['max_worst_shown']} |")
+    means = [r["psnr_mean"] for r in rows]
+    print(f"\nmean over clips {np.mean(means):.2f} dB, worst frame {min(r['psnr_min'] for r in rows):.2f} dB")
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--subject-clips", type=int, default=40)
@@ -300,9 +413,23 @@ def main() -> int:
     parser.add_argument("--speed-seconds", type=float, default=8.0)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--cache-dir", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-bench-subjects")
-    parser.add_argument("--parts", default="quality,speed", help="comma-separated: quality, speed")
+    parser.add_argument("--parts", default="quality,speed", help="comma-separated: quality, speed, identity")
+    parser.add_argument("--corpus", type=Path, default=Path(tempfile.gettempdir()) / "rewrite-wild-corpus",
+                        help="where bench/wild.py's corpus is made (identity)")
+    parser.add_argument("--sheets", type=Path, help="write a contact sheet per identity dub here")
+    parser.add_argument("--clips", help="comma-separated corpus clip names (identity; default: all)")
     parser.add_argument("--json", type=Path, help="also write the figures here")
     args = parser.parse_args()
+    if args.parts == "identity":
+        if args.sheets:
+            args.sheets.mkdir(parents=True, exist_ok=True)
+        rows = identity(args.corpus, args.cache_dir, args.sheets, set(args.clips.split(",")) if args.clips else None)
+        turned = turned_dubs(args.corpus, args.cache_dir, args.sheets)
+        print_identity(rows)
+        print_turned(turned)
+        if args.json:
+            args.json.write_text(json.dumps({"identity": rows, "turned": turned}, indent=1) + "\n")
+        return 0
 
     train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]
     held = held_out_ids()[: args.held_out]

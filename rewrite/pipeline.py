@@ -23,12 +23,14 @@ import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
+from rewrite.composite.render import audio_duration, frames_needed, pick_background, selection_pose
 from rewrite.errors import SubjectError, UserError
 from rewrite.face.track import Person
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
 from rewrite.subject import Subject, build, load_or_upgrade
+from rewrite.subject.clips import phone_timeline
 from rewrite.timing import MouthPlan, plan
 
 
@@ -42,6 +44,9 @@ class DubResult:
     selection: Selection | None = None
     plan: MouthPlan | None = None
     insert: dict | None = None
+    """Insert mode: the report's ``insert`` part (windows, person, sound)."""
+    passed_through: int = 0
+    """Output frames shown unchanged because a pasted mouth would not look right there."""
 
 
 @dataclass(frozen=True)
@@ -77,11 +82,22 @@ def output_fps(subject: Subject) -> float:
     return frames.most_common(1)[0][0]
 
 
-def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation) -> dict:
+def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation,
+                     rendered: dict | None = None) -> dict:
     """The ``--report`` document: every target triphone with its clip, its distances (D_p, D_s,
     D_t, D_c) and fallback flag, and their means; the audio's words with their confidence, and
-    the alignment's warnings (``doubtful_alignment`` when there are any)."""
+    the alignment's warnings (``doubtful_alignment`` when there are any); with ``rendered`` (the
+    renderer's report) also the per-frame plausibility of the paste and the frames passed through
+    unchanged, counted in the warnings."""
     rows = selection.rows(subject)
+    warnings = list(segmentation.warnings)
+    if rendered:
+        check = rendered["plausibility"]
+        if check["passed_through"]:
+            reasons = ", ".join(f"{name} {count}" for name, count in check["passed_through_by_reason"].items() if count)
+            warnings.append(f"{check['passed_through']} of {rendered['frames']} frames were passed through unchanged "
+                            f"because a pasted mouth would not look right there ({reasons}); see 'render' "
+                            "in this report")
     fallbacks = [r for r in rows if r["fallback"]]
     return {
         "subject": str(subject.root),
@@ -99,10 +115,11 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "mean_d_c": round(float(np.mean(selection.d_c)), 4),
         "fallback_triphones": sorted({r["triphone"] for r in fallbacks}),
         "guessed_words": segmentation.guessed_words,
-        "warnings": segmentation.warnings,
+        "warnings": warnings,
         "doubtful_alignment": bool(segmentation.warnings),
         "words": [{"word": w.label, "start": w.start, "end": w.end, "confidence": w.score} for w in segmentation.words],
         "selection": rows,
+        **({"render": rendered} if rendered else {}),
     }
 
 
@@ -175,7 +192,11 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         report(progress, "segment", 1.0)
     else:
         segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
-    chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
+    # the background first: selection prefers mouths seen as the background's face is
+    shown = pick_background(subject, background, frames_needed(audio_duration(audio), fps), fps, progress,
+                            stage="select", person=person)
+    pose = selection_pose(subject, shown, phone_timeline(segmentation).bounds, fps)
+    chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha, pose=pose)
     mouth_plan = plan(subject, chosen, segmentation, fps)
     report(progress, "select", 1.0)
 
@@ -186,11 +207,13 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     with (atomic_output(artifacts["alignment.TextGrid"]) as alignment,
           atomic_output(artifacts["selection.json"]) as selection):
         segmentation.write(alignment)
-        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation), indent=1) + "\n",
+        rendered: dict = {}
+        artifacts.update(render(subject, mouth_plan, audio, out_path, background=shown, debug=debug,
+                                progress=progress, report_to=rendered))
+        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered), indent=1) + "\n",
                              encoding="utf-8")
-        artifacts.update(render(subject, mouth_plan, audio, out_path, background=background, debug=debug,
-                                person=person, progress=progress))
-    return DubResult(out_path, artifacts, chosen, mouth_plan)
+    return DubResult(out_path, artifacts, chosen, mouth_plan,
+                     passed_through=rendered["plausibility"]["passed_through"])
 
 
 def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineRequest], out_path: str | Path, *,

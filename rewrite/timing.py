@@ -8,6 +8,13 @@ and ``IY-P-AA`` both hold ``IY`` and ``P``), so near a boundary two clips can sh
 phone; they are cross-faded there: at the boundary itself half and half, fading linearly to the
 centre clip alone at the middle of the phone (over ``crossfade`` of each phone's half). Each
 output frame thus blends at most four subject frames: two consecutive frames of each of two clips.
+
+A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
+two chins), not an in-between one. The compositor registers the blended mouth images to each other
+(it morphs each onto their mean landmarks: ``rewrite.composite.render.planned_mouths``), which
+works for mouths of similar shape; two clips whose lips lie more than :data:`REGISTERED_PX` apart
+somewhere (open against closed) are not cross-faded at all (:func:`registered_weights`): the
+cross-fade becomes a cut at the weights' crossing.
 """
 
 from __future__ import annotations
@@ -17,11 +24,18 @@ from dataclasses import dataclass
 import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.select import Selection
 from rewrite.subject.clips import frames_around, phone_timeline
 from rewrite.subject.database import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
+
+REGISTERED_PX = 8.0
+"""Largest distance (reference pixels; 64 between the eyes) between the same lip landmark of two
+cross-faded clips' mouths: beyond it even the morphed blend shows two mouths (teeth over lips).
+Smaller limits cut more often, and cuts cost lip-sync correlation on the reconstruction benchmark
+(r -0.011 at 2 px, -0.007 at 4, -0.001 at 8; docs/compositing.md)."""
 
 
 @dataclass(frozen=True)
@@ -64,7 +78,7 @@ def blend_weights(u: np.ndarray, crossfade: float = 1.0) -> np.ndarray:
 
 
 def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps: float, *,
-         crossfade: float = 1.0) -> MouthPlan:
+         crossfade: float = 1.0, registered: float | None = REGISTERED_PX) -> MouthPlan:
     """Time-align the selected clips to the new audio at ``fps``.
 
     Parameters
@@ -80,6 +94,9 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     crossfade
         Fraction of each phone half over which neighbouring clips are blended (see
         :func:`blend_weights`).
+    registered
+        Largest lip-landmark distance (reference pixels) of a blended frame from the main one
+        (:func:`registered_weights`); None blends whatever the weights say.
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, not {fps}")
@@ -108,9 +125,43 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
     centre, near = 1.0 - neighbour_weight, neighbour_weight
     weights = np.stack([centre * (1 - centre_step), centre * centre_step, near * (1 - near_step), near * near_step], axis=1)
+    if registered is not None:
+        weights = registered_weights(subject, sources, weights, registered)
     sources = np.where(weights > 0, sources, sources[:, :1])  # unused slots repeat a shown frame
     lip = np.einsum("nk,nkd->nd", weights, subject.frames.lip[sources]).astype(np.float32)
     return MouthPlan(float(fps), sources, weights.astype(np.float32), lip)
+
+
+def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarray,
+                       limit: float = REGISTERED_PX) -> np.ndarray:
+    """``weights`` without the cross-fade where the two clips' mouths are too far apart to morph.
+
+    Each clip's mouth in a row is its two frames' lip landmarks (reference space, where mouth
+    images line up) interpolated by their weights; where the two clips' mouths lie more than
+    ``limit`` apart at any point, the lighter clip gets weight 0 and the row is renormalised: a
+    cut at the weights' crossing instead of a double mouth. The two consecutive frames of one clip
+    are always blended (one mouth moving). Rows with a frame without a face keep their weights.
+    """
+    weights = np.asarray(weights, np.float64)
+    frames, inverse = np.unique(sources, return_inverse=True)
+    inverse = inverse.reshape(sources.shape)
+    present = subject.frames.present[frames]
+    points = np.zeros((len(frames), len(MOUTH_POINTS), 2))
+    image = np.asarray(subject.landmarks[frames[present]][:, MOUTH_POINTS], np.float64)
+    matrices = subject.frames.to_reference[frames[present]].astype(np.float64)  # affine: no division
+    points[present] = np.einsum("nij,npj->npi", matrices[:, :2, :2], image) + matrices[:, None, :2, 2]
+
+    def clip_mouth(k: slice) -> np.ndarray:
+        w = weights[:, k] / np.maximum(weights[:, k].sum(axis=1, keepdims=True), 1e-12)
+        return np.einsum("nk,nkpd->npd", w, points[inverse[:, k]])
+
+    gap = np.linalg.norm(clip_mouth(slice(0, 2)) - clip_mouth(slice(2, 4)), axis=-1).max(axis=-1)
+    cut = present[inverse].all(axis=1) & (weights[:, 2:].sum(axis=1) > 0) & (gap > limit)
+    centre_heavier = weights[:, :2].sum(axis=1) >= weights[:, 2:].sum(axis=1)
+    kept = weights.copy()
+    kept[cut & centre_heavier, 2:] = 0.0
+    kept[cut & ~centre_heavier, :2] = 0.0
+    return kept / kept.sum(axis=1, keepdims=True)
 
 
 def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray,

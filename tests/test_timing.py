@@ -10,6 +10,7 @@ from rewrite.audio import segment
 from rewrite.select import select
 from rewrite.subject import Subject
 from rewrite.subject.clips import frames_around
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.timing import blend_weights, plan
 
 HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
@@ -54,7 +55,7 @@ def test_phone_boundaries_land_within_one_frame(subject, target, chosen, fps):
 
 def test_each_clip_is_resampled_linearly_inside_its_phone(subject, target, chosen):
     fps = 25.0
-    mouth = plan(subject, chosen, target, fps)
+    mouth = plan(subject, chosen, target, fps, registered=None)
     clips = subject.clips
     times = (np.arange(len(mouth)) + 0.5) / fps
     bounds = chosen.timeline.bounds
@@ -113,3 +114,23 @@ def test_plan_refuses_a_selection_of_another_segmentation(subject, target, chose
     other = subject.segmentation(0)
     with pytest.raises(ValueError, match="same segmentation"):
         plan(subject, chosen, other, 25.0)
+
+
+def test_only_registered_mouths_are_blended(subject, target, chosen):
+    """Two clips whose lips lie far apart are cut, not cross-faded; a clip's own two frames blend."""
+    limit = 1.0  # far stricter than the default, so that this short sample has clips to cut
+    loose = plan(subject, chosen, target, 30.0, registered=None)
+    mouth = plan(subject, chosen, target, 30.0, registered=limit)
+    assert np.allclose(mouth.weights.sum(axis=1), 1.0)
+    frames = subject.frames
+    lips = np.einsum("nkij,nkpj->nkpi", frames.to_reference[mouth.sources][..., :2, :2],
+                     np.asarray(subject.landmarks[mouth.sources][:, :, MOUTH_POINTS], np.float64))
+    lips += frames.to_reference[mouth.sources][:, :, None, :2, 2]
+    w = mouth.weights[..., None, None]
+    centre = (w[:, :2] * lips[:, :2]).sum(axis=1) / np.maximum(w[:, :2].sum(axis=1), 1e-12)
+    near = (w[:, 2:] * lips[:, 2:]).sum(axis=1) / np.maximum(w[:, 2:].sum(axis=1), 1e-12)
+    both = (mouth.weights[:, :2].sum(axis=1) > 0) & (mouth.weights[:, 2:].sum(axis=1) > 0)
+    assert np.all(np.linalg.norm(centre - near, axis=-1).max(axis=-1)[both] <= limit + 1e-6)
+    cut = (loose.weights[:, 2:].sum(axis=1) > 0) & ~both
+    assert cut.any()  # some cross-fades did disagree, and became cuts
+    assert np.array_equal(mouth.weights[~cut], loose.weights[~cut])

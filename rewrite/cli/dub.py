@@ -123,6 +123,9 @@ def _dub(args: argparse.Namespace, ctx: CliContext) -> int:
         print(f"{len(result.selection)} triphones, {fallbacks} approximated by other clips", file=sys.stderr)
         if result.insert is not None:
             print(insert_summary(result.insert), file=sys.stderr)
+        if result.passed_through:
+            print(f"{result.passed_through} frames keep the footage's own mouth (the head is turned too far, or "
+                  "no mouth of the subject fits its pose there; see selection.json, 'render')", file=sys.stderr)
     print(result.video)
     return 0
 

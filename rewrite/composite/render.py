@@ -1,9 +1,12 @@
 """The compositing stage: a :class:`~rewrite.timing.MouthPlan` and the new audio in, an mp4 out.
 
 :func:`render` picks the background (a stretch of the subject's footage, or the user's background
-video), then for every output frame blends the planned mouth images, stitches them into the
-background frame (:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the
-new audio. Frames whose background has no usable face pass through unchanged.
+video), then for every output frame stitches the planned mouths (read from the subject's mouth
+store, the footage's own pixels, and warped once into the output) into the background frame
+(:func:`rewrite.composite.blend.composite_frame`) and encodes the result with the new audio.
+Frames whose background has no usable face, or where the paste would not be plausible
+(:mod:`rewrite.composite.plausible`: a turned head, a pose far from the mouth's, a distorting
+warp, an unsure mesh), pass through unchanged; :func:`render` reports them.
 
 Memory stays bounded: background frames stream from the decoder when they are shown in order;
 only a ping-pong background (audio longer than the stretch) is decoded once into a temporary
@@ -21,18 +24,22 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rewrite.composite import background as bg
-from rewrite.composite.blend import Composite, composite_frame, landmarks_in_mouth
+from rewrite.composite import plausible
+from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
+from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
-from rewrite.composite.warp import smooth_runs, smooth_transforms
-from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError, SubjectError
+from rewrite.composite.warp import morph_field, smooth_runs, smooth_transforms
+from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import Person, prefetch
+from rewrite.face.lips import MOUTH_POINTS
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 
 if TYPE_CHECKING:  # annotations only: the subject and timing stages need not load with compositing
+    from rewrite.select import Pose
     from rewrite.subject import Subject
     from rewrite.timing import MouthPlan
 
@@ -44,6 +51,10 @@ TRANSFORM_SMOOTHING_S = 0.04
 
 MOUTH_SMOOTHING_FRAMES = 0.8
 """Width (output frames) of the Gaussian that smooths the planned mouth landmarks (mask, jaw warp)."""
+
+MORPH_POINTS = tuple(MOUTH_POINTS) + tuple(JAW_LINE)
+"""Landmarks a cross-faded mouth image is morphed by: the lips and the jaw line (the chin moves
+with the mouth)."""
 
 GAIN_RATE = 0.5
 """Weight of the newest frame in the temporally smoothed illumination gain."""
@@ -62,25 +73,34 @@ class Footage:
 
 @dataclass(frozen=True)
 class MouthLibrary:
-    """The subject's mouth images that a plan shows, with their landmarks.
+    """The subject's mouths that a plan shows, with their landmarks and poses.
 
     Attributes
     ----------
-    images : callable
-        Global subject frames ``int[k]`` -> mouth images ``uint8[k, h, w, 3]`` (read on demand from
-        the subject's memory maps, so a long plan costs no memory).
+    crops : callable
+        Global subject frames ``int[k]`` -> (the frames' stored mouth pixels, ``list`` of
+        ``uint8[h, w, 3]``; ``float[k, 3, 3]`` maps from each source frame's pixels into its crop's),
+        read on demand (:meth:`rewrite.subject.Subject.mouth_crops`), so a long plan costs no memory.
     frames : int64[M]
-        The global frames the plan uses, sorted; rows of ``landmarks`` and ``present``.
+        The global frames the plan uses, sorted; rows of the other arrays.
     landmarks : float32[M, 468, 2]
         Landmarks of those frames in mouth-image pixels.
     present : bool[M]
-        Whether the frame had a usable face (its mouth image is meaningful).
+        Whether the frame had a usable face (its mouth is meaningful).
+    to_reference : float32[M, 3, 3]
+        Their transforms M (image -> reference; identity where there is no face).
+    yaw, pitch : float64[M]
+        Their head pose (:func:`rewrite.composite.plausible.yaw`, ``pitch_index``), to compare with
+        the background's.
     """
 
-    images: Callable[[np.ndarray], np.ndarray]
+    crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]]
     frames: np.ndarray
     landmarks: np.ndarray
     present: np.ndarray
+    to_reference: np.ndarray
+    yaw: np.ndarray
+    pitch: np.ndarray
 
     def rows(self, frames: np.ndarray) -> np.ndarray:
         """Rows of global ``frames`` (each must be in :attr:`frames`)."""
@@ -102,20 +122,26 @@ class Background:
     frames: np.ndarray
 
 
-def library_from_tracks(images: Callable[[np.ndarray], np.ndarray], tracks: Sequence[FaceTrack],
-                        offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
+def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]],
+                        tracks: Sequence[FaceTrack], offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
     """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)
     present = np.zeros(len(frames), bool)
+    to_reference = np.tile(np.eye(3, dtype=np.float32), (len(frames), 1, 1))
+    yaw, pitch = np.zeros(len(frames)), np.zeros(len(frames))
     for v in np.unique(video):
         rows = np.flatnonzero(video == v)
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
         landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
-    return MouthLibrary(images, frames, landmarks, present)
+        shown = rows[present[rows]]
+        image_landmarks = track.landmarks[frames[shown] - offsets[v]]
+        to_reference[shown] = track.to_reference[frames[shown] - offsets[v]]
+        yaw[shown], pitch[shown] = plausible.yaw(image_landmarks), plausible.pitch_index(image_landmarks)
+    return MouthLibrary(crops, frames, landmarks, present, to_reference, yaw, pitch)
 
 
 def _landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray, present: np.ndarray) -> np.ndarray:
@@ -154,7 +180,9 @@ def choose_background(footage: Sequence[Footage], n_out: int, out_fps: float) ->
         track = item.track
         centre, size = bg.face_centre_and_size(track.to_reference, _REFERENCE_CENTRE)
         cuts = bg.detect_cuts(track.present, centre, size, _REFERENCE_WIDTH)
-        runs = bg.usable_runs(track.present, cuts)
+        # frames the warp cannot serve (turned or nodded head, unsure mesh) break the stretches too
+        servable = plausible.servable(track.landmarks, track.score, track.present)
+        runs = bg.usable_runs(servable, cuts)
         step = track.fps / out_fps
         n_needed = int(np.ceil(n_out * step))
         cap = _pingpong_cap(track)
@@ -223,9 +251,22 @@ class _Prepared:
     background_landmarks: np.ndarray  # float32[N, 468, 2] in mouth-image pixels
     usable: np.ndarray             # bool[N]: background has a face and the plan has a mouth
     mouth_landmarks: np.ndarray    # float32[N, 468, 2] blended planned landmarks
+    plausibility: plausible.Plausibility  # per output frame
+
+    @property
+    def pasted(self) -> np.ndarray:
+        """``bool[N]``: the frames that get a new mouth (usable and plausible)."""
+        return self.usable & self.plausibility.ok
+
+    def report(self) -> dict:
+        """The render's part of the dub's report: per-frame plausibility and what passed through."""
+        return {"frames": int(len(self.usable)), "without_face": int(np.count_nonzero(~self.usable)),
+                "plausibility": self.plausibility.report(self.usable)}
 
 
-def _prepare(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> _Prepared:
+def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> _Prepared:
+    """Everything :func:`render_frames` needs per output frame before decoding: smoothed
+    transforms and landmarks, the blended planned landmarks, and the plausibility of each paste."""
     track = background.footage.track
     frames = background.frames
     lo, hi = int(frames.min()), int(frames.max()) + 1
@@ -241,23 +282,52 @@ def _prepare(background: Background, library: MouthLibrary, sources: np.ndarray,
     weights = weights / np.maximum(total, 1e-9)[:, None]
     mouth_landmarks = np.einsum("nk,nkpd->npd", weights, library.landmarks[rows]).astype(np.float32)
     mouth_landmarks = smooth_runs(mouth_landmarks, usable, MOUTH_SMOOTHING_FRAMES).astype(np.float32)
-    return _Prepared(transforms[frames - lo], in_mouth[frames - lo], usable, mouth_landmarks)
+    shown = frames - lo
+    main = library.rows(sources[np.arange(len(sources)), np.argmax(weights, axis=1)])
+    jaw = list(JAW_LINE)
+    follow = jaw_follow_weights(len(jaw))[None, :, None]
+    shift = np.linalg.norm(follow * (in_mouth[shown][:, jaw] - mouth_landmarks[:, jaw]), axis=-1).max(axis=1)
+    widths = np.array([jaw_width(m) for m in mouth_landmarks])
+    background_landmarks = landmarks[shown]
+    safe = np.where(usable[:, None, None], background_landmarks, 1.0)  # no face: any finite values
+    check = plausible.measure(plausible.yaw(safe), plausible.pitch_index(safe), track.score[frames],
+                              np.where(usable[:, None, None], transforms[shown], np.eye(3)),
+                              library.yaw[main], library.pitch[main],
+                              np.where(usable[:, None, None], library.to_reference[main], np.eye(3)),
+                              shift / np.maximum(widths, 1e-6))
+    return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
 
 
-def planned_mouth(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """The mouth image of one output frame: the plan's sources cross-faded by their weights."""
-    keep = library.present[library.rows(sources)] & (weights > 0)
-    sources, weights = sources[keep], weights[keep] / weights[keep].sum()
-    images = library.images(sources)
-    if len(sources) == 1:
-        return images[0]
-    return np.einsum("k,khwc->hwc", weights.astype(np.float32), images.astype(np.float32))
+def planned_mouths(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> list[MouthPixels]:
+    """The mouths of one output frame: the plan's sources with a face, their weights renormalised.
+
+    Cross-faded sources are registered first: each gets the morph
+    (:func:`rewrite.composite.warp.morph_field`) that lands its lips and jaw line on the blend's
+    mean landmarks, so the cross-fade shows one mouth in between, not two overlaid (the plan only
+    cross-fades mouths close enough for that: :func:`rewrite.timing.registered_weights`). The morph
+    is composed into each mouth's sampling map, so it costs no resampling of the pixels, and the
+    coverage test (:func:`rewrite.composite.warp.inside`) follows it.
+    """
+    rows = library.rows(sources)
+    keep = library.present[rows] & (weights > 0)
+    rows, weights = rows[keep], weights[keep] / weights[keep].sum()
+    if len(np.unique(rows)) == 1:
+        rows, weights = rows[:1], np.ones(1)
+    crops, to_crop = library.crops(library.frames[rows])
+    morphs: list[np.ndarray | None] = [None] * len(rows)
+    if len(rows) > 1:
+        landmarks = library.landmarks[rows]
+        target = np.einsum("k,kpd->pd", weights, landmarks)
+        width = jaw_width(target)
+        morphs = [morph_field((MOUTH_SIZE[1], MOUTH_SIZE[0]), own, target, MORPH_POINTS, width) for own in landmarks]
+    return [MouthPixels(pixels, to_crop[i] @ mouth_to_image(library.to_reference[row]), float(weight), morphs[i])
+            for i, (pixels, row, weight) in enumerate(zip(crops, rows, weights))]
 
 
 def render_frames(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
                   *, match_light: bool = True, feathered: bool = True, keep_original: bool = True,
-                  frames: Iterable[np.ndarray] | None = None, progress: ProgressFn | None = None
-                  ) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
+                  frames: Iterable[np.ndarray] | None = None, prepared: _Prepared | None = None,
+                  progress: ProgressFn | None = None) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """Yield ``(original, result, composite)`` per output frame (the compositing loop without I/O).
 
     ``frames`` are the background frames when the caller decodes them (insert mode streams the
@@ -266,17 +336,19 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     ``match_light`` and ``feathered`` switch off illumination matching / the soft mask (the naive
     paste :mod:`bench.composite` compares against). ``original`` is a copy of the background frame,
     or None with ``keep_original=False`` (saves a full-frame copy when nobody looks at it).
+    ``prepared`` is :func:`prepare` of the same arguments, when the caller wants its report too.
+    Frames that are not :attr:`_Prepared.pasted` pass through unchanged.
     """
-    prepared = _prepare(background, library, sources, weights)
+    prepared = prepared if prepared is not None else prepare(background, library, sources, weights)
     smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
     path, fps = background.footage.path, background.footage.track.fps
     decoded = background_frames(path, fps, background.frames) if frames is None else frames
     for n, frame in enumerate(prefetch(decoded)):
         original = frame.copy() if keep_original else None
-        if prepared.usable[n]:
-            mouth = planned_mouth(library, sources[n], weights[n])
-            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouth,
+        if prepared.pasted[n]:
+            mouths = planned_mouths(library, sources[n], weights[n])
+            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
                                         prepared.mouth_landmarks[n], smoother,
                                         match_light=match_light, feathered=feathered)
         else:
@@ -287,7 +359,7 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
             report(progress, "render", (n + 1) / n_out)
 
 
-def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
+def audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
     if isinstance(audio, tuple):
         samples, rate = audio
         return len(samples) / float(rate)
@@ -298,28 +370,33 @@ def _audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
 
 
 def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarray, int], out_path: str | Path, *,
-           background: str | Path | Footage | None = None, debug: Collection[str] = (),
-           person: Person = "auto", progress: ProgressFn | None = None) -> dict[str, Path]:
+           background: str | Path | Footage | Background | None = None, debug: Collection[str] = (),
+           person: Person = "auto", progress: ProgressFn | None = None, report_to: dict | None = None
+           ) -> dict[str, Path]:
     """Stitch the planned mouths into background footage and write ``out_path`` (H.264 + AAC mp4).
 
     Parameters
     ----------
     subject : rewrite.subject.Subject
-        Provides the mouth images, their face tracks and the footage to choose a background from.
+        Provides the mouths (its mouth store), their face tracks and the footage to choose a background from.
     plan : rewrite.timing.MouthPlan
-        Mouth images per output frame; its ``fps`` is the output frame rate.
+        Mouths per output frame; its ``fps`` is the output frame rate.
     audio : path or (float32 array, rate)
         The new audio, muxed into the output; the output lasts as long (within one frame).
     out_path : path
         The ``.mp4`` to write (atomically: a failed render leaves no partial file).
-    background : path or Footage, optional
-        Use this video as background (tracked here) instead of choosing from the subject's footage.
+    background : path, Footage or Background, optional
+        Use this video as background (tracked here) instead of choosing from the subject's footage;
+        a :class:`Background` (:func:`pick_background`) is used as it is.
     debug : collection of str
         Any of :data:`rewrite.composite.debug.KINDS`, written beside ``out_path``.
     person : Person
         Whose face to follow in a ``background`` path (:data:`rewrite.face.track.Person`).
     progress : ProgressFn, optional
         Reports stage ``"render"``.
+    report_to : dict, optional
+        Filled with the render's report (:meth:`_Prepared.report`: frames passed through and the
+        per-frame plausibility), for the dub's ``selection.json``.
 
     Returns
     -------
@@ -330,27 +407,68 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     out_path = Path(out_path)
     paths = debug_paths(out_path, debug)
     fps = float(plan.fps)
-    n_out = frames_needed(_audio_duration(audio), fps)
+    n_out = frames_needed(audio_duration(audio), fps)
     sources, weights = _fit_plan(plan, n_out)
     tracks = [subject.track(v) for v in range(len(subject.videos))]
     library = subject_library(subject, tracks, sources)
-    if background is None:
-        chosen = choose_background(subject_footage(subject, tracks), n_out, fps)
-    else:
-        footage = (background if isinstance(background, Footage)
-                   else track_background(Path(background), progress, person))
-        chosen = user_background(footage, n_out, fps)
+    chosen = background if isinstance(background, Background) else pick_background(subject, background, n_out, fps,
+                                                                                   progress, person=person)
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
     report(progress, "render", 0.0)
     with (VideoWriter(out_path, fps, width, height, audio=audio_input) as writer,
           DebugOutputs(paths, fps, width, height, n_out, audio_input) as outputs):
-        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), progress=progress)
+        prepared = prepare(chosen, library, sources, weights)
+        if report_to is not None:
+            report_to.update(prepared.report())
+        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), prepared=prepared,
+                               progress=progress)
         for n, (original, result, composite) in enumerate(frames):
             writer.write(result)
             outputs.add(n, original, result, composite)
     report(progress, "render", 1.0)
     return {f"{kind}{path.suffix}": path for kind, path in paths.items()}
+
+
+def pick_background(subject: Subject, background: str | Path | Footage | None, n_out: int, fps: float,
+                    progress: ProgressFn | None = None, stage: str = "render", person: Person = "auto") -> Background:
+    """The background frames of ``n_out`` output frames at ``fps``: the user's video (tracked,
+    following ``person``, reported under ``stage``), or the best stretch of the subject's footage."""
+    if background is None:
+        return choose_background(subject_footage(subject, [subject.track(v) for v in range(len(subject.videos))]),
+                                 n_out, fps)
+    footage = (background if isinstance(background, Footage)
+               else track_background(Path(background), progress, stage, person))
+    return user_background(footage, n_out, fps)
+
+
+def selection_pose(subject: Subject, background: Background, bounds: np.ndarray, fps: float) -> Pose:
+    """What :func:`rewrite.select.select` needs to prefer clips seen as the background is.
+
+    ``bounds`` are the target phone timeline's boundaries (seconds); a position's target yaw is
+    the median over the background frames shown during it (NaN if none has a face); a clip's yaw
+    is that of its frame at the middle of its centre phone.
+    """
+    from rewrite.select import Pose  # noqa: PLC0415  (selection need not load with compositing)
+
+    track = background.footage.track
+    shown = background.frames
+    present = track.present[shown]
+    yaw = np.full(len(shown), np.nan)
+    yaw[present] = plausible.yaw(track.landmarks[shown[present]])
+    times = (np.arange(len(shown)) + 0.5) / fps
+    position = np.searchsorted(bounds, times, side="right") - 1
+    target = np.full(len(bounds) - 1, np.nan)
+    for t in range(len(target)):
+        values = yaw[(position == t) & present]
+        if len(values):
+            target[t] = float(np.median(values))
+    table = subject.clips
+    middle = np.floor((table.bounds[:, 1] + table.bounds[:, 2]) / 2).astype(np.int64)
+    middle = np.clip(middle, 0, subject.video_frames[table.video] - 1) + subject.video_offsets[table.video]
+    frames, inverse = np.unique(middle, return_inverse=True)
+    frame_yaw = np.where(subject.frames.present[frames], plausible.yaw(np.asarray(subject.landmarks[frames])), 0.0)
+    return Pose(target, frame_yaw[inverse.ravel()])
 
 
 def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
@@ -359,10 +477,11 @@ def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
     return np.asarray(plan.sources)[rows], np.asarray(plan.weights, np.float32)[rows]
 
 
-def track_background(path: Path, progress: ProgressFn | None = None, person: Person = "auto") -> Footage:
-    """Track the user's background video, following ``person`` (reported as part of stage ``"render"``)."""
-    def tracking(stage: str, fraction: float) -> None:
-        report(progress, "render", 0.5 * fraction)
+def track_background(path: Path, progress: ProgressFn | None = None, stage: str = "render",
+                     person: Person = "auto") -> Footage:
+    """Track the user's background video, following ``person`` (reported as the first half of ``stage``)."""
+    def tracking(_: str, fraction: float) -> None:
+        report(progress, stage, 0.5 * fraction)
 
     return Footage(path, track_video(path, person=person, progress=tracking if progress else None))
 
@@ -373,17 +492,5 @@ def subject_footage(subject: Subject, tracks: Sequence[FaceTrack]) -> list[Foota
 
 
 def subject_library(subject: Subject, tracks: Sequence[FaceTrack], frames: np.ndarray) -> MouthLibrary:
-    """The subject's mouth images and landmarks of the global ``frames`` a plan shows.
-
-    Raises
-    ------
-    SubjectError
-        When the subject's mouth images have another size than this version's reference box
-        (a subject built by an older version).
-    """
-    expected = (MOUTH_SIZE[1], MOUTH_SIZE[0], 3)
-    if tuple(subject.mouth_shape) != expected:
-        raise SubjectError(f"{subject.root}: its mouth images are {subject.mouth_shape[1]}x{subject.mouth_shape[0]} "
-                           f"pixels but this version uses {expected[1]}x{expected[0]}; rebuild the subject with "
-                           "'rewrite subject build' (or 'rewrite run', which rebuilds automatically)")
-    return library_from_tracks(subject.mouth_images, tracks, subject.video_offsets, frames)
+    """The subject's mouths, landmarks and poses of the global ``frames`` a plan shows."""
+    return library_from_tracks(subject.mouth_crops, tracks, subject.video_offsets, frames)

@@ -1,10 +1,14 @@
 """Geometry of the paste: mouth-image pixels <-> background-frame pixels, over time and along the jaw.
 
-A background frame's face track gives ``M`` (image -> reference). The mouth image covers the
-reference ``MOUTH_BOX`` at a fixed size, so ``S`` (mouth-image pixels -> reference) is fixed
-(:func:`rewrite.face.reference.to_mouth`), and ``inv(M) @ S`` carries mouth-image pixels into the
-frame. Only the frame's region of interest around the mouth is ever touched, which keeps the
-per-frame cost nearly independent of the frame size.
+A background frame's face track gives ``M`` (image -> reference). Mouth-image pixels are the
+reference ``MOUTH_BOX`` at one reference pixel each, so ``S`` (mouth-image pixels -> reference) is
+fixed (:func:`rewrite.face.reference.to_mouth`), and ``inv(M) @ S`` carries mouth-image pixels into
+the frame. Masks, jaw warp and illumination are worked out in mouth-image pixels; the mouth's own
+pixels are sampled once, from the stored crop of the source frame, through the composed map
+output pixel -> mouth-image pixel -> jaw warp -> cross-fade morph -> source crop
+(:func:`crop_points`, :func:`sample`). Only the frame's
+region of interest around the mouth is ever touched, which keeps the per-frame cost nearly
+independent of the frame size.
 """
 
 from __future__ import annotations
@@ -13,7 +17,7 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from rewrite.face.reference import apply
+from rewrite.face.reference import apply, to_mouth
 
 # The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
 # narrow enough to leave the lips alone.
@@ -82,24 +86,109 @@ def to_roi(to_image: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
     return shift @ to_image
 
 
-def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int], *,
-              sharp: bool = False) -> np.ndarray:
-    """Resample a mouth-image-space array into the region of interest (zero outside).
-
-    ``sharp`` uses bicubic interpolation: for the pasted pixels, which have been resampled once
-    already (into the mouth image), it keeps 2 dB more detail than bilinear. Masks stay bilinear
-    (bicubic would overshoot outside [0, 1]).
-    """
+def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """Resample a mouth-image-space array (the mask) into the region of interest (zero outside), bilinearly."""
     width, height = roi[2] - roi[0], roi[3] - roi[1]
-    flags = cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR
-    return cv2.warpPerspective(image, to_roi_matrix, (width, height), flags=flags,
+    return cv2.warpPerspective(image, to_roi_matrix, (width, height), flags=cv2.INTER_LINEAR,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
+
+def mouth_coordinates(to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """Mouth-image coordinates ``float32[h, w]`` (x and y) of every pixel of the region of interest."""
+    width, height = roi[2] - roi[0], roi[3] - roi[1]
+    inverse = np.linalg.inv(to_roi_matrix)
+    return grid_coordinates(inverse, width, height)
+
+
+def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Where ``matrix`` (affine) carries each pixel of a ``width`` x ``height`` grid: float32 x and y maps."""
+    xs = np.arange(width, dtype=np.float32)
+    ys = np.arange(height, dtype=np.float32)[:, None]
+    a = matrix.astype(np.float32)
+    return a[0, 0] * xs + (a[0, 1] * ys + a[0, 2]), a[1, 0] * xs + (a[1, 1] * ys + a[1, 2])
+
+
+def displaced(x: np.ndarray, y: np.ndarray, shift: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The jaw warp's backward map: mouth-image points ``(x, y)`` minus the displacement ``shift[..., 2]``
+    there (:func:`smooth_into` of the field; None: no warp)."""
+    if shift is None:
+        return x, y
+    return x - shift[..., 0], y - shift[..., 1]
+
+
+def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """A smooth mouth-image-space array (jaw displacement, illumination gain) at every pixel of the
+    region of interest: sampled on a grid :data:`_FIELD_STEP` times coarser and interpolated, which
+    is exact enough for fields that vary over many pixels and costs a fraction of a full remap."""
+    width, height = roi[2] - roi[0], roi[3] - roi[1]
+    columns, rows = -(-width // _FIELD_STEP), -(-height // _FIELD_STEP)
+    # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
+    coarse_to_roi = np.array([[_FIELD_STEP, 0, (_FIELD_STEP - 1) / 2], [0, _FIELD_STEP, (_FIELD_STEP - 1) / 2], [0, 0, 1]])
+    x, y = grid_coordinates(np.linalg.inv(to_roi_matrix) @ coarse_to_roi, columns, rows)
+    coarse = cv2.remap(field, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    full = cv2.resize(coarse, (columns * _FIELD_STEP, rows * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
+    return full[:height, :width]
+
+
+def crop_points(from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray,
+                morph: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Where mouth-image points ``(x, y)`` (jaw warp already applied: :func:`displaced`) sample a
+    stored crop: through the cross-fade morph (:func:`morph_field`, None: none), then the affine
+    ``from_mouth`` (mouth-image pixels -> crop pixels). Coordinates only: nothing is resampled."""
+    if morph is not None:
+        shift = cv2.remap(morph, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        x, y = x - shift[..., 0], y - shift[..., 1]
+    a = from_mouth.astype(np.float32)
+    return a[0, 0] * x + a[0, 1] * y + a[0, 2], a[1, 0] * x + a[1, 1] * y + a[1, 2]
+
+
+def sample(pixels: np.ndarray, x: np.ndarray, y: np.ndarray, *, sharp: bool = True) -> np.ndarray:
+    """``pixels`` (a stored mouth crop) at crop points ``(x, y)`` (:func:`crop_points`): bicubic for
+    the output (the one resampling between the source footage and the output), bilinear with
+    ``sharp=False`` (for estimates such as the illumination gain)."""
+    return cv2.remap(pixels, x, y, cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def inside(x: np.ndarray, y: np.ndarray, shape: tuple[int, ...], margin: float = 1.5) -> np.ndarray | None:
+    """``bool`` mask of the crop points ``(x, y)`` at least ``margin`` pixels inside a crop of
+    ``shape`` (whose pixels all come from the source frame: a crop never reaches beyond it), so the
+    interpolation kernel reads picture only; None when every point is."""
+    low_x, high_x = margin - 0.5, shape[1] - 0.5 - margin
+    low_y, high_y = margin - 0.5, shape[0] - 0.5 - margin
+    if x.min() >= low_x and x.max() <= high_x and y.min() >= low_y and y.max() <= high_y:
+        return None
+    return (x >= low_x) & (x <= high_x) & (y >= low_y) & (y <= high_y)
 
 
 def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     """Resample the frame's region of interest into mouth-image pixels (the inverse of :func:`warp_into`)."""
     return cv2.warpPerspective(frame_roi, to_roi_matrix, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
                                borderMode=cv2.BORDER_REPLICATE)
+
+
+def frame_coverage(to_reference: np.ndarray, frame_size: tuple[int, int], size: tuple[int, int],
+                   margin: float = 1.5) -> np.ndarray | None:
+    """``float32[h, w]``: 1 where a mouth-image pixel lies inside its frame (``margin`` px in), else 0;
+    None when every pixel does (the usual case, checked on the four corners: the map is affine).
+
+    A face near the edge of its frame has a mouth box that reaches beyond it; those mouth-image
+    pixels hold no picture (the extraction fills them with black), so they must neither be pasted
+    nor be compared in the illumination match (black against skin reads as a strong gain: a
+    bright chin and light lips).
+    """
+    width, height = size
+    to_image = np.linalg.inv(to_mouth(np.asarray(to_reference, np.float64)))  # affine, as M is
+    u, v = np.arange(width, dtype=np.float32)[None, :], np.arange(height, dtype=np.float32)[:, None]
+    ok = None
+    for axis, limit in ((0, frame_size[0]), (1, frame_size[1])):
+        a, b, c = to_image[axis]
+        ends = np.array([c, a * (width - 1) + c, b * (height - 1) + c, a * (width - 1) + b * (height - 1) + c])
+        if ends.min() >= margin - 0.5 and ends.max() <= limit - 0.5 - margin:
+            continue  # every pixel inside along this axis (checked on the corners: the map is affine)
+        coordinate = np.float32(a) * u + np.float32(b) * v + np.float32(c)
+        inside = (coordinate >= margin - 0.5) & (coordinate <= limit - 0.5 - margin)
+        ok = inside if ok is None else ok & inside
+    return None if ok is None else ok.astype(np.float32)
 
 
 def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.ndarray, sigma: float) -> np.ndarray:
@@ -125,16 +214,17 @@ def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.nd
     return full[:height, :width]
 
 
-def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, jaw: tuple[int, ...],
-             anchors: tuple[int, ...], jaw_width: float) -> np.ndarray:
-    """Bend ``image`` so its jaw line lands on ``target_jaw`` while the lips stay where they are.
+def jaw_field(shape: tuple[int, int], landmarks: np.ndarray, target_jaw: np.ndarray, jaw: tuple[int, ...],
+              anchors: tuple[int, ...], jaw_width: float) -> np.ndarray | None:
+    """The displacement ``float32[H, W, 2]`` (mouth-image pixels) that bends a mouth so its jaw line
+    lands on ``target_jaw`` while the lips stay where they are; None when it would move nothing.
 
     Parameters
     ----------
-    image : array[H, W, ...]
-        Mouth image (mouth-image pixels).
+    shape : (H, W)
+        Mouth-image size.
     landmarks : float[468, 2]
-        Its landmarks in mouth-image pixels.
+        The mouth's landmarks in mouth-image pixels.
     target_jaw : float[len(jaw), 2]
         Where its jaw-line points should end up.
     jaw, anchors : tuple of int
@@ -144,13 +234,34 @@ def jaw_warp(image: np.ndarray, landmarks: np.ndarray, target_jaw: np.ndarray, j
 
     Notes
     -----
-    Backward mapping: the output at ``p`` samples the input at ``p - d(p)``, with ``d`` interpolated
-    from the target positions; exact for the small displacements a jaw correction needs.
+    Backward mapping (:func:`displaced`): the output at ``p`` samples the mouth at ``p - d(p)``,
+    with ``d`` interpolated from the target positions; exact for the small displacements a jaw
+    correction needs. It is composed with the other maps, so the jaw warp adds no resampling.
     """
     points = np.concatenate([target_jaw, landmarks[list(anchors)]]).astype(np.float32)
     shifts = np.concatenate([target_jaw - landmarks[list(jaw)], np.zeros((len(anchors), 2))]).astype(np.float32)
     if float(np.abs(shifts).max(initial=0.0)) < 0.05:
-        return image
-    field = displacement_field(image.shape[:2], points, shifts, _JAW_WARP_SIGMA * jaw_width)
-    gy, gx = np.mgrid[0:image.shape[0], 0:image.shape[1]].astype(np.float32)
-    return cv2.remap(image, gx - field[..., 0], gy - field[..., 1], cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return None
+    return displacement_field(shape, points, shifts, _JAW_WARP_SIGMA * jaw_width)
+
+
+_MORPH_SIGMA = 0.08
+"""Radial basis width of the cross-fade morph, in jaw widths: about a lip's height, so each lip
+follows its own landmarks."""
+
+
+def morph_field(shape: tuple[int, int], landmarks: np.ndarray, target: np.ndarray, points: tuple[int, ...],
+                jaw_width: float) -> np.ndarray | None:
+    """The displacement ``float32[H, W, 2]`` (mouth-image pixels) that carries a mouth's landmarks
+    ``points`` onto ``target`` (same indices), smoothly; None when it would move nothing.
+
+    Used before a cross-fade: every blended mouth is first warped onto the blend's mean landmarks,
+    so the lips of both line up and the blend is one mouth in between, not two. Backward mapping
+    as :func:`jaw_field`; it is composed into the mouth's sampling map (:func:`crop_points`), so
+    the morph adds no resampling either.
+    """
+    index = list(points)
+    shifts = (target[index] - landmarks[index]).astype(np.float32)
+    if float(np.abs(shifts).max(initial=0.0)) < 0.25:
+        return None
+    return displacement_field(shape, target[index].astype(np.float32), shifts, _MORPH_SIGMA * jaw_width)
