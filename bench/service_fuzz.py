@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import random
 import sys
 import tempfile
 import time
@@ -26,32 +25,13 @@ import httpx
 import sqlalchemy as sa
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from service_fuzz import Tally, mutate, send, uploads  # noqa: E402
-from test_service_fuzz import decode_everything  # noqa: E402
+from service_fuzz import Tally, media_fuzz, send, uploads  # noqa: E402
 from test_service_harness import (KEY_A, SUBJECT_CLIPS, running_service, transcript, video,  # noqa: E402
                                   write_wav)
 
 from app.store import jobs  # noqa: E402
 from rewrite.client import Client  # noqa: E402
-from rewrite.errors import UserError  # noqa: E402
 
-
-def media_fuzz(seed: int, count: int, samples: tuple[bytes, bytes], root: Path) -> tuple[int, list[str]]:
-    """Damaged files through probe, audio loading and full video decoding: (cases, escaped errors)."""
-    rng = random.Random(seed)
-    escaped = []
-    for index in range(count):
-        what, data = mutate(rng.choice(samples), rng)
-        path = root / f"case-{index}.bin"
-        path.write_bytes(data)
-        try:
-            decode_everything(path)
-        except UserError:
-            pass
-        except Exception as error:  # noqa: BLE001 - what the bench counts
-            escaped.append(f"{index}:{what}: {type(error).__name__}: {error}")
-        path.unlink()
-    return count, escaped
 
 
 def main() -> None:
@@ -67,7 +47,7 @@ def main() -> None:
     samples = (write_wav(root / "line.wav", ("bbaf2n",)).read_bytes(), video("bbaf2n").read_bytes())
 
     start = time.perf_counter()
-    cases, escaped = media_fuzz(args.seed, args.media, samples, root)
+    cases, escaped = args.media, media_fuzz(args.seed, args.media, samples, root)
     print(f"media fuzz: {cases} damaged files, {len(escaped)} non-UserError exceptions "
           f"({time.perf_counter() - start:.0f} s)")
     for line in escaped[:20]:

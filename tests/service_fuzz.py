@@ -12,6 +12,7 @@ import random
 import struct
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
@@ -212,3 +213,37 @@ def _trickle(body: bytes, piece: int = 16384, pause: float = 0.05) -> Iterator[b
     for start in range(0, len(body), piece):
         time.sleep(pause)
         yield body[start:start + piece]
+
+
+def decode_everything(path: Path) -> None:
+    """What a worker does with an input: probe, load the audio, read every video frame."""
+    from rewrite.media import VideoReader, load_audio, probe
+
+    info = probe(path)
+    if info.audio:
+        load_audio(path)
+    if info.video is not None:
+        with VideoReader(path) as reader:
+            for _ in reader:
+                pass
+
+
+def media_fuzz(seed: int, count: int, samples: tuple[bytes, bytes], root: Path) -> list[str]:
+    """``count`` damaged files through :func:`decode_everything`: the errors that escaped as
+    something other than a :class:`rewrite.errors.UserError` (each with its case and mutation)."""
+    from rewrite.errors import UserError
+
+    rng = random.Random(seed)
+    escaped = []
+    for index in range(count):
+        what, data = mutate(rng.choice(samples), rng)
+        path = root / f"case-{index}.bin"
+        path.write_bytes(data)
+        try:
+            decode_everything(path)
+        except UserError:
+            pass
+        except Exception as error:  # noqa: BLE001 - what the fuzz looks for
+            escaped.append(f"{index}:{what}: {type(error).__module__}.{type(error).__name__}: {error}")
+        path.unlink()
+    return escaped

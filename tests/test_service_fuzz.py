@@ -6,7 +6,6 @@ and leave nothing on disk when refused."""
 from __future__ import annotations
 
 import os
-import random
 import socket
 import time
 from pathlib import Path
@@ -16,25 +15,12 @@ import pytest
 import sqlalchemy as sa
 
 from app.store import jobs
-from rewrite.errors import UserError
-from rewrite.media import VideoReader, load_audio, probe
-from service_fuzz import Tally, mutate, send, uploads
+from service_fuzz import Tally, media_fuzz, send, uploads
 from test_service_harness import KEY_A, SUBJECT_CLIPS, Service, backend, transcript, video, write_wav
 
 SEED = int(os.environ.get("REWRITE_FUZZ_SEED", "16"))
 MEDIA_CASES = int(os.environ.get("REWRITE_FUZZ_MEDIA", "80"))
 UPLOAD_CASES = int(os.environ.get("REWRITE_FUZZ_UPLOADS", "60"))
-
-
-def decode_everything(path: Path) -> None:
-    """What a worker does with an input: probe, load the audio, read every video frame."""
-    info = probe(path)
-    if info.audio:
-        load_audio(path)
-    if info.video is not None:
-        with VideoReader(path) as reader:
-            for _ in reader:
-                pass
 
 
 @pytest.fixture(scope="module")
@@ -44,19 +30,7 @@ def samples(tmp_path_factory: pytest.TempPathFactory) -> tuple[bytes, bytes]:
 
 
 def test_damaged_media_raises_only_user_errors(samples: tuple[bytes, bytes], tmp_path: Path) -> None:
-    rng = random.Random(SEED)
-    escaped = []
-    for index in range(MEDIA_CASES):
-        what, data = mutate(rng.choice(samples), rng)
-        path = tmp_path / f"case-{index}.bin"
-        path.write_bytes(data)
-        try:
-            decode_everything(path)
-        except UserError:
-            pass
-        except Exception as error:  # noqa: BLE001 - what the test looks for
-            escaped.append(f"{index}:{what}: {type(error).__module__}.{type(error).__name__}: {error}")
-        path.unlink()
+    escaped = media_fuzz(SEED, MEDIA_CASES, samples, tmp_path)
     assert not escaped, "\n".join(escaped)
 
 
