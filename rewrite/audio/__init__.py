@@ -20,18 +20,16 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING
-
 import numpy as np
 
 from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
 
-if TYPE_CHECKING:
-    from rewrite.audio.acoustic import AcousticModel
-
 __all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
+
+ACOUSTIC_DEFAULT = "grid"
+"""The acoustic model :func:`segment` uses unless told (docs/audio.md says which measured best)."""
 
 SILENT_RMS = 1e-3
 """Audio whose RMS level stays below this (-60 dBFS) in every 10 ms is treated as silent."""
@@ -49,7 +47,8 @@ a second and at most 2 phones on white or pink noise, hum and a tone)."""
 
 
 def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,
-            progress: ProgressFn | None = None, adapt_speaker: bool | None = None) -> Segmentation:
+            progress: ProgressFn | None = None, adapt_speaker: bool | None = None,
+            acoustic: str | None = None) -> Segmentation:
     """Phoneme segmentation of speech.
 
     Parameters
@@ -66,6 +65,11 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         Adapt the model's means to this recording after a first pass and decode again,
         :data:`rewrite.audio.adapt.ADAPT_PASSES` times (:mod:`rewrite.audio.adapt`); None uses
         :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT`, the setting that measured better (docs/audio.md).
+    acoustic : str, optional
+        Which acoustic model: ``"grid"`` (the shipped GMMs of :mod:`rewrite.audio.adapt`),
+        ``"sphinx"`` (the speaker-independent model of :mod:`rewrite.audio.sphinx_model`) or
+        ``"auto"`` (both; the better-fitting alignment is kept, :mod:`rewrite.audio.choice`);
+        None: :data:`ACOUSTIC_DEFAULT`.
 
     Returns
     -------
@@ -81,31 +85,35 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     UserError
         Bad input: not a mono waveform, unreadable media, a transcript without words.
     """
-    from rewrite.audio import adapt, align, recognize
-    from rewrite.audio.features import SAMPLE_RATE, features
+    from rewrite.audio import adapt, align, choice, recognize
+    from rewrite.audio.features import SAMPLE_RATE
 
     report(progress, "segment", 0.0)
     wave = _waveform(audio)
     duration = wave.shape[0] / SAMPLE_RATE
     _check_not_silent(wave)
-    feats = features(wave)
-    model, loglik = adapt.choose_model(adapt.shipped_models(), feats)
-    if adapt.WARP_BY_DEFAULT:
-        _, feats, loglik = adapt.choose_warp(model, wave)
-    _check_speech(model, loglik)
+    kind = ACOUSTIC_DEFAULT if acoustic is None else acoustic
+    if kind not in choice.KINDS:
+        raise UserError(f"unknown acoustic model {kind!r}: use one of {', '.join(choice.KINDS)}")
+    grid, decoders = choice.candidates(wave, kind)
+    _check_speech(grid.model.phone_log_likelihoods(grid.loglik), grid.model.phone_index("sil"))
     report(progress, "segment", 0.1)
 
     adapt_on = adapt.ADAPT_BY_DEFAULT if adapt_speaker is None else adapt_speaker
-
-    def step(fraction: float) -> None:
-        report(progress, "segment", 0.1 + 0.85 * fraction)
-
     if transcript is None:
         bigram = recognize.PhoneBigram.load(adapt.shipped_bigram_path())
-        phones, state_path = recognize.recognize_features(model, bigram, feats, loglik=loglik, progress=step)
-        for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):
-            adapted = adapt.adapt_to_alignment(model, feats, state_path)
-            phones, state_path = recognize.recognize_features(adapted, bigram, feats)
+        outcomes = []
+        for k, cand in enumerate(decoders):
+            def step(fraction: float, k: int = k) -> None:
+                report(progress, "segment", 0.1 + 0.85 * (k + fraction) / len(decoders))
+
+            model = cand.model
+            phones, state_path = recognize.recognize_features(model, bigram, cand.feats, loglik=cand.loglik, progress=step)
+            for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):
+                model = adapt.adapt_to_alignment(model, cand.feats, state_path)
+                phones, state_path = recognize.recognize_features(model, bigram, cand.feats)
+            outcomes.append((choice.fit([p.score for p in phones if p.label != "sil"]), phones))
+        phones = max(outcomes, key=lambda o: o[0])[1]
         seg = Segmentation([], _clip(phones, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
@@ -117,10 +125,17 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
             raise UserError("the transcript has no words to align (it is empty or has no spoken form); "
                             "give the text that is spoken, or no transcript for free phone recognition")
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
-        result = align.align_features(model, feats, words, prons, loglik=loglik, progress=step)
-        for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):  # align, adapt, realign
-            adapted = adapt.adapt_to_alignment(model, feats, result.state_path)
-            result = align.align_features(adapted, feats, words, prons)
+        outcomes = []
+        for k, cand in enumerate(decoders):
+            def step(fraction: float, k: int = k) -> None:
+                report(progress, "segment", 0.1 + 0.85 * (k + fraction) / len(decoders))
+
+            result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=step)
+            for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):  # align, adapt, realign
+                adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
+                result = align.align_features(adapted, cand.feats, words, prons)
+            outcomes.append((choice.fit([w.score for w in result.words]), result))
+        result = max(outcomes, key=lambda o: o[0])[1]
         seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)
@@ -153,17 +168,17 @@ def _check_not_silent(wave: np.ndarray) -> None:
         raise NoSpeechError("the audio is silent (no sound above -60 dBFS); check the recording or the chosen audio track")
 
 
-def _check_speech(model: "AcousticModel", loglik: np.ndarray) -> None:
+def _check_speech(phone_ll: np.ndarray, sil: int) -> None:
     """Raise NoSpeechError unless some frames look like speech sounds of several kinds.
 
-    Frame by frame the best-scoring phone is taken; runs of at least 30 ms of one phone are
+    ``phone_ll``: per-frame phone scores (``sil``: the silence column). Frame by frame the
+    best-scoring phone is taken; runs of at least 30 ms of one phone are
     speech-like events. Too little non-silence, or (once there is enough sound to judge) too few
     distinct phones or events per second, means a steady sound (hum, fan, noise, a tone).
     """
     from rewrite.audio.features import HOP_SECONDS
 
-    best = model.phone_log_likelihoods(loglik).argmax(axis=1)
-    sil = model.phone_index("sil")
+    best = phone_ll.argmax(axis=1)
     sound_seconds = float((best != sil).sum()) * HOP_SECONDS
     if sound_seconds < MIN_SPEECH_SECONDS:
         raise NoSpeechError(f"no speech found in the audio ({sound_seconds:.2f} s of speech-like sound); "

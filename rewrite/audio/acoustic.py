@@ -56,8 +56,10 @@ class AcousticModel:
         """Index of ``phone`` in :attr:`phones` (``sp`` maps to ``sil``)."""
         return self.phones.index("sil" if phone == "sp" else phone)
 
-    def states_of(self, phone: str) -> list[int]:
-        """The three state indices of ``phone``, entry to exit."""
+    def states_of(self, phone: str, left: str | None = None, right: str | None = None,
+                  position: str | None = None) -> list[int]:
+        """The three state indices of ``phone``, entry to exit (context-independent: the
+        neighbours and word position a triphone model would use are ignored)."""
         first = STATES_PER_PHONE * self.phone_index(phone)
         return list(range(first, first + STATES_PER_PHONE))
 
@@ -93,6 +95,11 @@ class AcousticModel:
             else:
                 total[:, states] += np.exp(comp[:, a:b] - top[:, states])
         return top + np.log(total)
+
+    def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure."""
+        full = self.log_likelihoods(feats)
+        return full[:, states], self.phone_log_likelihoods(full)
 
     def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
         """Per-frame score of each phone: the best of its states, shape (n_frames, n_phones)."""

@@ -8,7 +8,7 @@ is a one-state garbage model (:func:`with_garbage`) reported as ``sil``. The gra
 band in bounded memory and linear time, whatever the length of the audio.
 
 Confidence: each phone and word gets the mean frame posterior of its aligned phone
-(:func:`rewrite.audio.decode.frame_posteriors`). Audio that does not say the transcript leaves
+(:func:`rewrite.audio.decode.phone_posteriors`). Audio that does not say the transcript leaves
 the aligned phones with little posterior mass, so the scores drop and :func:`align` warns.
 """
 
@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -24,6 +25,9 @@ from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.phones import NOISE, SIL
 from rewrite.audio.segmentation import Interval
+
+if TYPE_CHECKING:
+    from rewrite.audio.sphinx_model import SphinxModel
 
 MISMATCH_SCORE = 0.05
 """Median word score below which the transcript is reported as probably not matching the audio."""
@@ -44,7 +48,7 @@ class Alignment:
     warnings: list[str]
 
 
-def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Sequence[str]]]) -> decode.Graph:
+def transcript_graph(model: "AcousticModel | SphinxModel", pronunciations: Sequence[Sequence[Sequence[str]]]) -> decode.Graph:
     """The composite HMM of a transcript.
 
     Parameters
@@ -59,7 +63,10 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
     exits = exits + [lead]
     for index, prons in enumerate(pronunciations):
-        word_exits = [out for pron in prons for out in _add_pronunciation(builder, model, pron, index, exits)]
+        left = _edge_phone(pronunciations, index - 1, -1)
+        right = _edge_phone(pronunciations, index + 1, 0)
+        word_exits = [out for pron in prons
+                      for out in _add_pronunciation(builder, model, pron, index, exits, left, right)]
         if index < len(pronunciations) - 1:
             pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
                                      label="sp", states=sil_middle)
@@ -73,15 +80,24 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     return builder.build(forward_only=True)
 
 
-def _add_pronunciation(builder: decode.GraphBuilder, model: AcousticModel, pron: Sequence[str], word: int,
-                       entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+def _edge_phone(pronunciations: Sequence[Sequence[Sequence[str]]], index: int, end: int) -> str:
+    """The first (``end`` 0) or last (-1) phone of word ``index``'s first pronunciation: the
+    cross-word context of its neighbours; ``sil`` beyond the transcript or for a noise marker."""
+    if not 0 <= index < len(pronunciations):
+        return SIL
+    phone = pronunciations[index][0][end]
+    return SIL if phone == NOISE else phone
+
+
+def _add_pronunciation(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", pron: Sequence[str],
+                       word: int, entries: list[tuple[int, float]], left: str, right: str) -> list[tuple[int, float]]:
     """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
     if tuple(pron) == (NOISE,):
         return _add_garbage(builder, model, word, entries)
-    return [decode.add_phone_chain(builder, model, pron, word, entries)]
+    return [decode.add_phone_chain(builder, model, pron, word, entries, left, right)]
 
 
-def _add_garbage(builder: decode.GraphBuilder, model: AcousticModel, word: int,
+def _add_garbage(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", word: int,
                  entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
     """A chain of 1 to :data:`GARBAGE_FRAMES` garbage frames (the appended column of
     :func:`with_garbage`), reported as ``sil``; the bound keeps a marker from swallowing speech
@@ -100,7 +116,7 @@ def _add_garbage(builder: decode.GraphBuilder, model: AcousticModel, word: int,
     return exits
 
 
-def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str],
+def align_features(model: "AcousticModel | SphinxModel", feats: np.ndarray, words: Sequence[str],
                    pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
                    progress: Callable[[float], None] | None = None) -> Alignment:
     """Force-align feature frames to a transcript.
@@ -121,13 +137,12 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
         When the audio is too short for the transcript (fewer 10 ms frames than the shortest
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
-    graph = transcript_graph(model, pronunciations)
-    loglik = model.log_likelihoods(feats) if loglik is None else loglik
-    has_garbage = bool((graph.node_state >= model.n_states).any())
+    graph, loglik, phone_ll, columns = decode.scored_graph(model, transcript_graph(model, pronunciations), feats, loglik)
+    has_garbage = bool((graph.node_state >= columns.size).any())
     path = decode.viterbi(with_garbage(loglik) if has_garbage else loglik, graph, progress=progress)
     if path[0] < 0:
         return _even_alignment(words, pronunciations, feats.shape[0])
-    posterior = decode.frame_posteriors(model, loglik)
+    posterior = decode.phone_posteriors(phone_ll)
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
     phones, word_spans = _intervals(path, graph, phone_post)
     word_items = [Interval(words[w], frame_time(a), frame_time(b), float(np.mean(phone_post[a:b])))
@@ -139,7 +154,7 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
             warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                             "check that it is the transcript of this recording")
     states = graph.node_state[path]
-    return Alignment(phones, word_items, np.where(states < model.n_states, states, -1), warnings)
+    return Alignment(phones, word_items, np.r_[columns, -1][states], warnings)   # garbage frames: -1
 
 
 def with_garbage(loglik: np.ndarray) -> np.ndarray:
@@ -156,7 +171,7 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     return np.hstack([loglik, mean.astype(np.float32)])
 
 
-def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:
+def _phone_column(model: "AcousticModel | SphinxModel", graph: decode.Graph) -> np.ndarray:
     """For every graph node, the model phone index its posterior is read from."""
     columns = np.array([model.phone_index(label) for label in graph.phone_labels], dtype=np.int64)
     return columns[graph.node_phone]

@@ -19,12 +19,16 @@ The kernel is compiled with numba. Two things keep long audio cheap:
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
 from rewrite.audio.acoustic import AcousticModel
+
+if TYPE_CHECKING:
+    from rewrite.audio.sphinx_model import SphinxModel
 
 NEG_INF = -np.inf
 
@@ -290,7 +294,7 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(path[a])) for a, b in zip(starts, ends)]
 
 
-def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int,
+def add_phone(builder: GraphBuilder, model: "AcousticModel | SphinxModel", phone: str, word: int,
               entries: list[tuple[int, float]], *, label: str | None = None,
               states: list[int] | None = None, loop_of: int | None = None) -> tuple[int, float]:
     """Append a left-to-right phone HMM whose entry state is reached from ``entries``.
@@ -314,13 +318,13 @@ def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int
         The exit: the last node and the log probability of leaving it.
     """
     states = model.states_of(phone) if states is None else states
-    loop = np.log(model.self_loop.astype(np.float64))
-    leave = np.log1p(-model.self_loop.astype(np.float64))
     timing = states if loop_of is None else [loop_of] * len(states)
+    loop = np.log(model.self_loop[timing].astype(np.float64))
+    leave = np.log1p(-model.self_loop[timing].astype(np.float64))
     node = -1
     for k, state in enumerate(states):
         new = builder.add_node(state, label or phone, word, entry=k == 0)
-        builder.add_edge(new, new, float(loop[timing[k]]))
+        builder.add_edge(new, new, float(loop[k]))
         if k == 0:
             for src, logp in entries:
                 if src < 0:
@@ -328,28 +332,64 @@ def add_phone(builder: GraphBuilder, model: AcousticModel, phone: str, word: int
                 else:
                     builder.add_edge(src, new, logp)
         else:
-            builder.add_edge(node, new, float(leave[timing[k - 1]]))
+            builder.add_edge(node, new, float(leave[k - 1]))
         node = new
-    return node, float(leave[timing[-1]])
+    return node, float(leave[-1])
 
 
-def frame_posteriors(model: AcousticModel, loglik: np.ndarray) -> np.ndarray:
+def phone_posteriors(phone_ll: np.ndarray) -> np.ndarray:
     """Posterior probability of each phone at each frame, shape (n_frames, n_phones).
 
-    A flat-prior softmax over the phones' best state scores: the confidence measure of
-    alignment and recognition (a well-fitting phone owns most of the probability mass).
+    A flat-prior softmax over the phones' best state scores (``phone_ll``, from
+    :func:`scored_graph`): the confidence measure of alignment and recognition (a well-fitting
+    phone owns most of the probability mass).
     """
-    post = model.phone_log_likelihoods(loglik)
-    post -= post.max(axis=1, keepdims=True)
+    post = phone_ll - phone_ll.max(axis=1, keepdims=True)
     np.exp(post, out=post)
     post /= post.sum(axis=1, keepdims=True)
     return post
 
 
-def add_phone_chain(builder: GraphBuilder, model: AcousticModel, phones: Sequence[str], word: int,
-                    entries: list[tuple[int, float]]) -> tuple[int, float]:
-    """Append the phones of one pronunciation in sequence; returns the exit of the last one."""
+def scored_graph(model: "AcousticModel | SphinxModel", graph: Graph, feats: np.ndarray,
+                 loglik: np.ndarray | None = None) -> tuple[Graph, np.ndarray, np.ndarray, np.ndarray]:
+    """Score only the states a graph uses, and renumber its nodes onto those columns.
+
+    A triphone model has thousands of states of which one transcript uses a few hundred, so
+    the per-frame scores are computed for those only. Nodes beyond the model's states (the
+    garbage column of :func:`rewrite.audio.align.with_garbage`) map to the column after them.
+
+    Returns
+    -------
+    (graph, state_ll, phone_ll, columns)
+        The renumbered graph; the log-likelihoods of its states, shape (n_frames, n_columns);
+        the per-phone scores of the confidence measure, shape (n_frames, n_phones); and the
+        model state of each column.
+    """
+    real = graph.node_state < model.n_states
+    columns, inverse = np.unique(graph.node_state[real], return_inverse=True)
+    node_state = np.full(graph.n_nodes, columns.size, dtype=np.int32)
+    node_state[real] = inverse
+    if loglik is None:
+        state_ll, phone_ll = model.frame_scores(feats, columns)
+    else:
+        state_ll, phone_ll = loglik[:, columns], model.phone_log_likelihoods(loglik)
+    return replace(graph, node_state=node_state), np.ascontiguousarray(state_ll), phone_ll, columns
+
+
+def add_phone_chain(builder: GraphBuilder, model: "AcousticModel | SphinxModel", phones: Sequence[str], word: int,
+                    entries: list[tuple[int, float]], left: str | None = None,
+                    right: str | None = None) -> tuple[int, float]:
+    """Append the phones of one pronunciation in sequence; returns the exit of the last one.
+
+    ``left``/``right``: the phones before and after the word (``sil`` at the ends), for a model
+    with context-dependent states (word-internal and cross-word triphones); None for none.
+    """
     exit_ = entries
-    for phone in phones:
-        exit_ = [add_phone(builder, model, phone, word, exit_)]
+    n = len(phones)
+    for k, phone in enumerate(phones):
+        before = phones[k - 1] if k > 0 else left
+        after = phones[k + 1] if k < n - 1 else right
+        position = "s" if n == 1 else "b" if k == 0 else "e" if k == n - 1 else "i"
+        states = model.states_of(phone, before, after, position)
+        exit_ = [add_phone(builder, model, phone, word, exit_, states=states)]
     return exit_[0]

@@ -78,15 +78,15 @@ def recognize_features(model: AcousticModel, bigram: PhoneBigram, feats: np.ndar
                        loglik: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> tuple[list[Interval], np.ndarray]:
     """Decode the phones of feature frames; returns phone intervals (with scores) and the state path."""
     graph = phone_loop_graph(model, bigram, lm_scale=lm_scale, insertion_penalty=insertion_penalty)
-    loglik = model.log_likelihoods(feats) if loglik is None else loglik
+    graph, loglik, phone_ll, columns = decode.scored_graph(model, graph, feats, loglik)
     path = decode.viterbi(loglik, graph, beam=200.0, progress=progress)
-    posterior = decode.frame_posteriors(model, loglik)
+    posterior = decode.phone_posteriors(phone_ll)
     phone_of_node = np.array([model.phone_index(graph.phone_labels[p]) for p in graph.node_phone])
     frame_post = posterior[np.arange(path.size), phone_of_node[path]]
     phones = [Interval(graph.phone_labels[graph.node_phone[node]], frame_time(a), frame_time(b),
                        float(frame_post[a:b].mean()))
               for a, b, node in decode.segments(path, graph)]
-    return phones, graph.node_state[path]
+    return phones, columns[graph.node_state[path]]
 
 
 def phone_errors(ref_words: Sequence[Sequence[Sequence[str]]], hyp: Sequence[str]) -> int:

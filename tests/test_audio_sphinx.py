@@ -1,0 +1,71 @@
+"""The Sphinx model path: our front end against Sphinx's own features, the model files read,
+and forced alignment against PocketSphinx's alignment of the same recording."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from rewrite.audio import align, segment, sphinx_features
+from rewrite.audio.lexicon import default_lexicon
+from rewrite.audio.sphinx_model import shipped_sphinx_model
+
+DATA = Path(__file__).parent / "data" / "sphinx"
+
+# PocketSphinx 5.1.1's two-pass forced alignment of goforward.raw (bench/align.py's Sphinx class,
+# same model files): word (start, end) in seconds.
+POCKETSPHINX_WORDS = [("go", 0.46, 0.64), ("forward", 0.64, 1.17), ("ten", 1.17, 1.53), ("meters", 1.53, 2.12)]
+
+
+@pytest.fixture(scope="module")
+def goforward() -> np.ndarray:
+    return (np.fromfile(DATA / "goforward.raw", dtype="<i2") / 32768.0).astype(np.float32)
+
+
+def test_front_end_matches_sphinx_number_for_number(goforward):
+    reference = np.fromfile(DATA / "goforward.mfc", dtype="<f4", offset=4).reshape(-1, 13)
+    ours = sphinx_features.cepstra(goforward)
+    assert ours.shape[0] >= reference.shape[0]
+    # the reference holds the frames of the whole windows before the recording's last 13
+    np.testing.assert_allclose(ours[:reference.shape[0]], reference, atol=1e-3, rtol=0)
+
+
+def test_deltas_are_sphinx_1s_c_d_dd():
+    cep = np.arange(10.0)[:, None] ** 2 * np.ones((1, 13))
+    feats = sphinx_features.deltas_1s_c_d_dd(cep)
+    t = 5
+    assert feats[t, 13] == cep[t + 2, 0] - cep[t - 2, 0]
+    assert feats[t, 26] == (cep[t + 3, 0] - cep[t - 1, 0]) - (cep[t + 1, 0] - cep[t - 3, 0])
+    assert feats[0, 13] == cep[2, 0] - cep[0, 0]   # the first frame repeated before the start
+
+
+def test_model_files_read():
+    model = shipped_sphinx_model()
+    assert model.n_states == 5126 and model.means.shape == (42, 3, 128, 13)
+    weights = np.exp(model.log_weights.astype(np.float64)).sum(axis=2)
+    assert np.all((weights > 0.85) & (weights < 1.01))   # 8-bit quantised mixtures sum to ~1
+    # a word-internal triphone has its own senones; a missing context falls back to the base phone
+    assert model.states_of("AH", "K", "T", "i") != model.states_of("AH")
+    assert model.states_of("AH", None, "T", "i") == model.states_of("AH")
+    assert model.states_of("sil", "K", "T", "i") == model.states_of("sil")
+    # scoring a subset gives the same numbers as scoring all
+    feats = np.random.default_rng(0).normal(size=(20, 39)).astype(np.float32)
+    subset = np.array([5, 700, 4000])
+    np.testing.assert_allclose(model.log_likelihoods(feats, subset), model.log_likelihoods(feats)[:, subset], rtol=1e-5)
+
+
+def test_alignment_matches_pocketsphinx(goforward):
+    model = shipped_sphinx_model()
+    text = default_lexicon().transcribe("go forward ten meters")
+    result = align.align_features(model, sphinx_features.features(goforward), text.words,
+                                  [e.pronunciations for e in text.entries])
+    assert [w.label for w in result.words] == [w for w, _, _ in POCKETSPHINX_WORDS]
+    for ours, (_, start, end) in zip(result.words, POCKETSPHINX_WORDS):
+        assert abs(ours.start - start) <= 0.011 and abs(ours.end - end) <= 0.011
+
+
+def test_segment_with_each_model_choice(goforward):
+    for kind in ("sphinx", "auto"):
+        seg = segment(goforward, "go forward ten meters", acoustic=kind)
+        assert [w.label for w in seg.words] == ["go", "forward", "ten", "meters"]
+        assert abs(seg.words[0].start - 0.46) < 0.05
