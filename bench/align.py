@@ -39,7 +39,8 @@ import numpy as np  # noqa: E402
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from bench.align_metrics import SILENCES, phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors  # noqa: E402
+from bench.align_metrics import (  # noqa: E402
+    SILENCES, matched_word_errors, phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors)
 from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
 from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
@@ -122,15 +123,21 @@ def _sphinx_words(lexicon, transcript: str) -> list[str]:
     return [w for w in lexicon.transcribe(transcript).words if not is_noise_marker(w)]
 
 
-def _ours(adapt_speaker: bool):
+def _ours(adapt_speaker: bool | None, acoustic: str | None = None):
     def align(wave, transcript):
-        seg = segment(wave, transcript, adapt_speaker=adapt_speaker)
+        seg = segment(wave, transcript, adapt_speaker=adapt_speaker, acoustic=acoustic)
         return ([(w.label, w.start, w.end) for w in seg.words], [(p.label, p.start, p.end) for p in seg.phones])
 
     def recognize(wave):
-        return [p.label for p in segment(wave, adapt_speaker=adapt_speaker).phones if p.label not in ("sil", "sp")]
+        return [p.label for p in segment(wave, adapt_speaker=adapt_speaker, acoustic=acoustic).phones
+                if p.label not in ("sil", "sp")]
 
     return align, recognize
+
+
+# Systems compared: ``ours`` is the default (both models, each with its default adaptation, the
+# better-fitting alignment kept: ``rewrite.audio.choice``); ``ours-grid``/``ours-sphinx``: one
+# acoustic model only, no adaptation; ``+adapt``: MLLR to the recording.
 
 
 def _voice_of(wave) -> str:
@@ -160,6 +167,39 @@ def _long_audio(clips, waves) -> list[dict]:
     return out
 
 
+TESTDATA_DIR = Path("/usr/share/pocketsphinx/test/data")
+"""Debian ``pocketsphinx-testdata``: real recordings of other speakers with transcripts (5 LibriVox
+sentences, 5 "cards" commands, ``goforward``), no reference timings."""
+
+
+def testdata_items() -> list[tuple[str, Path, str]]:
+    """``(id, audio, transcript)`` of the testdata recordings (empty when the package is absent)."""
+    import re
+
+    items = []
+    for folder, listing in (("librivox", "transcription"), ("cards", "cards.transcription")):
+        path = TESTDATA_DIR / folder / listing
+        for line in path.read_text().splitlines() if path.exists() else []:
+            match = re.match(r"<s> (.*?)\s*</s> \((.*)\)", line.strip())
+            if match:
+                items.append((match.group(2), TESTDATA_DIR / folder / f"{match.group(2)}.wav", match.group(1)))
+    return items
+
+
+def testdata_agreement(systems: dict, sphinx: "Sphinx") -> dict:
+    """Per system, its word boundaries against PocketSphinx's on the testdata recordings (no
+    reference timings exist: agreement, not accuracy): % within 20 ms and the largest difference."""
+    lexicon = default_lexicon()
+    out: dict[str, list[float]] = {name: [] for name in systems if name != "pocketsphinx"}
+    for _, audio, transcript in testdata_items():
+        wave = load_audio(audio)
+        sphinx.add_words(lexicon.transcribe(transcript).entries)
+        theirs = sphinx.align(wave, _sphinx_words(lexicon, transcript))[0]
+        for name in out:
+            out[name] += matched_word_errors(theirs, systems[name][0](wave, transcript)[0])
+    return {name: {**summary(errs, (0.020,)), "max_s": max(errs, default=0.0)} for name, errs in out.items()}
+
+
 def run(grid_limit: int | None) -> dict:
     lexicon = default_lexicon()
     sphinx = Sphinx()
@@ -169,7 +209,8 @@ def run(grid_limit: int | None) -> dict:
     texts = {u.id: lexicon.transcribe(u.transcript) for u in clips + speech}
     for text in texts.values():
         sphinx.add_words(text.entries)
-    systems = {"ours": _ours(False), "ours+adapt": _ours(True), "pocketsphinx": (
+    systems = {"ours": _ours(None), "ours-grid": _ours(False, "grid"), "ours-sphinx": _ours(False, "sphinx"),
+               "ours-sphinx+adapt": _ours(True, "sphinx"), "pocketsphinx": (
         lambda wave, transcript: sphinx.align(wave, _sphinx_words(lexicon, transcript)), sphinx.recognize)}
     for align_fn, recognize_fn in systems.values():  # warm-up: numba compilation, model loading
         align_fn(waves[clips[0].id], clips[0].transcript)
@@ -177,12 +218,15 @@ def run(grid_limit: int | None) -> dict:
 
     word_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}   # system -> clip -> errors
     phone_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}
+    speech_word_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}
     failed: set[str] = set()   # utterances some system could not align
     by_recording: dict[str, dict[str, dict]] = {}
     align_time = {s: 0.0 for s in systems}
     failures = {s: 0 for s in systems}
     per_edits = {s: 0 for s in systems}
     per_ref = 0
+    speech_per_edits = {s: 0 for s in systems}
+    speech_per_ref = 0
     audio_seconds = 0.0
     voices: dict[str, int] = {}
     speech_voice: dict[str, str] = {}
@@ -218,14 +262,21 @@ def run(grid_limit: int | None) -> dict:
                 else:
                     errors = phone_boundary_errors(reference, hyp_phones)
                 phone_err[name][u.id] = errors
+                speech_word_err[name][u.id] = matched_word_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
                 by_recording.setdefault(u.id, {})[name] = summary(errors, (0.020, 0.025))
         if u.source == "grid":
             prons = [e.pronunciations for e in texts[u.id].entries]
             per_ref += sum(len(p[0]) for p in prons)
             for name in systems:
                 per_edits[name] += phone_errors(prons, systems[name][1](wave))
+        else:   # the reference phone tier itself is the reference string
+            reference = [[[p.label]] for p in u.reference.phones if p.label not in SILENCES]
+            speech_per_ref += len(reference)
+            for name in systems:
+                speech_per_edits[name] += phone_errors(reference, systems[name][1](wave))
     long_audio = _long_audio(clips, waves)
-    results = {"long_audio": long_audio, "grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
+    results = {"long_audio": long_audio, "testdata_agreement": testdata_agreement(systems, sphinx),
+               "testdata_recordings": len(testdata_items()), "grid_clips": len(clips), "speech_recordings": len(speech), "audio_seconds": audio_seconds,
                "voice_chosen": voices, "systems": {}, "speech_by_recording": by_recording}
     def pooled(errors: dict[str, list[float]], only_common: bool) -> list[float]:
         return [e for uid, errs in errors.items() if not (only_common and uid in failed) for e in errs]
@@ -239,8 +290,11 @@ def run(grid_limit: int | None) -> dict:
             "speech_phone_boundaries": summary(pooled(phone_err[name], False), (0.020, 0.025)),
             "speech_phone_boundaries_common": summary(pooled(phone_err[name], True), (0.020, 0.025)),
             "grid_phone_error_rate_pct": 100.0 * per_edits[name] / max(1, per_ref),
+            "speech_phone_error_rate_pct": 100.0 * speech_per_edits[name] / max(1, speech_per_ref),
             "align_rtf": audio_seconds / max(align_time[name], 1e-9),
             "alignment_failures": failures[name],
+            "max_word_error_s": max([e for errs in word_err[name].values() for e in errs]
+                                    + [e for errs in speech_word_err[name].values() for e in errs], default=0.0),
         }
     return results
 
@@ -260,6 +314,8 @@ def print_table(r: dict) -> None:
         ("... on the recordings every system aligned: within 25 ms (%)", ("speech_phone_boundaries_common", "within_25ms"), "{:.1f}"),
         ("... on the recordings every system aligned: MAE (ms)", ("speech_phone_boundaries_common", "mae_ms"), "{:.1f}"),
         ("GRID free phone recognition: phone error rate (%)", ("grid_phone_error_rate_pct",), "{:.1f}"),
+        ("speech/ free phone recognition: phone error rate (%)", ("speech_phone_error_rate_pct",), "{:.1f}"),
+        ("largest word error anywhere (s)", ("max_word_error_s",), "{:.2f}"),
         ("forced alignment speed (x real time, 1 thread)", ("align_rtf",), "{:.0f}"),
         ("alignments that failed", ("alignment_failures",), "{:d}"),
     ]
@@ -276,6 +332,9 @@ def print_table(r: dict) -> None:
     print(f"\nspeed ratio ours / PocketSphinx (same run): {ours['align_rtf'] / ps['align_rtf']:.2f}; "
           f"{r['audio_seconds']:.0f} s of audio aligned by each; voice model chosen: {r['voice_chosen']}; "
           f"not aligned by some system: {', '.join(r['failed_utterances']) or 'none'}")
+    for name, agree in r["testdata_agreement"].items():
+        print(f"  pocketsphinx-testdata ({r['testdata_recordings']} recordings): {name} word boundaries within 20 ms of "
+              f"PocketSphinx's {agree['within_20ms']:.1f} %, largest difference {agree['max_s']:.2f} s")
     for item in r["long_audio"]:
         print(f"  long audio: {item['minutes']:.1f} min, {item['words']} words aligned in {item['seconds']:.1f} s "
               f"({item['rtf']:.0f}x real time), peak traced memory {item['peak_mb']:.0f} MB (the audio itself {item['audio_mb']:.0f} MB)")

@@ -70,6 +70,16 @@ def phone_boundary_errors(ref: Sequence[tuple[str, float, float]], hyp: Sequence
     return [abs(h - r) for r, h in phone_boundary_pairs(ref, hyp)]
 
 
+def matched_word_errors(ref: Sequence[tuple[str, float, float]], hyp: Sequence[tuple[str, float, float]]) -> list[float]:
+    """|start error| and |end error| of the words both sides agree on (labels compared lower case,
+    paired by edit distance: one side may list noise markers the other leaves out); a failed
+    alignment (no words) counts every reference boundary as an error of 1 s."""
+    if not hyp:
+        return [1.0] * (2 * len(ref))
+    pairs = _edit_pairs([w[0].lower() for w in ref], [w[0].lower() for w in hyp])
+    return [e for i, j in pairs for e in (abs(hyp[j][1] - ref[i][1]), abs(hyp[j][2] - ref[i][2]))]
+
+
 def summary(errors: Sequence[float], tolerances: Sequence[float] = (0.020,)) -> dict[str, float]:
     """Share of errors within each tolerance (percent) and the mean absolute error (ms)."""
     e = np.asarray(errors, dtype=np.float64)

@@ -28,7 +28,7 @@ from rewrite.progress import ProgressFn, report
 
 __all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
 
-ACOUSTIC_DEFAULT = "grid"
+ACOUSTIC_DEFAULT = "auto"
 """The acoustic model :func:`segment` uses unless told (docs/audio.md says which measured best)."""
 
 SILENT_RMS = 1e-3
@@ -64,7 +64,9 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     adapt_speaker : bool, optional
         Adapt the model's means to this recording after a first pass and decode again,
         :data:`rewrite.audio.adapt.ADAPT_PASSES` times (:mod:`rewrite.audio.adapt`); None uses
-        :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT`, the setting that measured better (docs/audio.md).
+        :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT` for the GMMs and
+        :data:`rewrite.audio.adapt.ADAPT_SPHINX_BY_DEFAULT` for the Sphinx model, the settings that
+        measured better (docs/audio.md).
     acoustic : str, optional
         Which acoustic model: ``"grid"`` (the shipped GMMs of :mod:`rewrite.audio.adapt`),
         ``"sphinx"`` (the speaker-independent model of :mod:`rewrite.audio.sphinx_model`) or
@@ -95,25 +97,28 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     kind = ACOUSTIC_DEFAULT if acoustic is None else acoustic
     if kind not in choice.KINDS:
         raise UserError(f"unknown acoustic model {kind!r}: use one of {', '.join(choice.KINDS)}")
-    grid, decoders = choice.candidates(wave, kind)
+    grid, decoders = choice.candidates(wave, kind, transcript=transcript is not None)
     _check_speech(grid.model.phone_log_likelihoods(grid.loglik), grid.model.phone_index("sil"))
     report(progress, "segment", 0.1)
 
-    adapt_on = adapt.ADAPT_BY_DEFAULT if adapt_speaker is None else adapt_speaker
-    if transcript is None:
-        bigram = recognize.PhoneBigram.load(adapt.shipped_bigram_path())
-        outcomes = []
-        for k, cand in enumerate(decoders):
-            def step(fraction: float, k: int = k) -> None:
-                report(progress, "segment", 0.1 + 0.85 * (k + fraction) / len(decoders))
+    def adapt_on(cand: choice.Candidate) -> bool:
+        if adapt_speaker is not None:
+            return adapt_speaker
+        return adapt.ADAPT_SPHINX_BY_DEFAULT if cand.kind == "sphinx" else adapt.ADAPT_BY_DEFAULT
 
-            model = cand.model
-            phones, state_path = recognize.recognize_features(model, bigram, cand.feats, loglik=cand.loglik, progress=step)
-            for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):
-                model = adapt.adapt_to_alignment(model, cand.feats, state_path)
-                phones, state_path = recognize.recognize_features(model, bigram, cand.feats)
-            outcomes.append((choice.fit([p.score for p in phones if p.label != "sil"]), phones))
-        phones = max(outcomes, key=lambda o: o[0])[1]
+    if transcript is None:
+        cand = decoders[0]   # without a transcript one model decodes (choice.candidates)
+        bigram, scale, penalty = choice.recognition_settings(cand)
+
+        def step(fraction: float) -> None:
+            report(progress, "segment", 0.1 + 0.85 * fraction)
+
+        phones, state_path = recognize.recognize_features(cand.model, bigram, cand.feats, loglik=cand.loglik, progress=step,
+                                                          lm_scale=scale, insertion_penalty=penalty)
+        for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):
+            adapted = adapt.adapt_to_alignment(cand.model, cand.feats, state_path)
+            phones, state_path = recognize.recognize_features(adapted, bigram, cand.feats,
+                                                              lm_scale=scale, insertion_penalty=penalty)
         seg = Segmentation([], _clip(phones, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
@@ -127,11 +132,11 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
         outcomes = []
         for k, cand in enumerate(decoders):
-            def step(fraction: float, k: int = k) -> None:
+            def aligned(fraction: float, k: int = k) -> None:
                 report(progress, "segment", 0.1 + 0.85 * (k + fraction) / len(decoders))
 
-            result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=step)
-            for _ in range(adapt.ADAPT_PASSES if adapt_on else 0):  # align, adapt, realign
+            result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
+            for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):  # align, adapt, realign
                 adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
                 result = align.align_features(adapted, cand.feats, words, prons)
             outcomes.append((choice.fit([w.score for w in result.words]), result))

@@ -96,6 +96,10 @@ class AcousticModel:
                 total[:, states] += np.exp(comp[:, a:b] - top[:, states])
         return top + np.log(total)
 
+    def filler_states(self) -> list[list[int]]:
+        """State chains of non-speech fillers a pause may hold: none (``sil`` is the only one)."""
+        return []
+
     def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure."""
         full = self.log_likelihoods(feats)
@@ -251,17 +255,35 @@ def mllr_adapt_means(model: AcousticModel, feats: np.ndarray, state_path: np.nda
     d = mu.shape[2]
     means = mu.copy()
     for states in classes:
-        g = occupancy[states].reshape(-1)                   # (M,)
-        xi = np.concatenate([np.ones((g.size, 1)), mu[states].reshape(-1, d)], axis=1)   # (M, d + 1)
-        iv = ivar[states].reshape(-1, d)                    # (M, d)
-        first = sums[states].reshape(-1, d)                 # (M, d)
-        outer = (xi[:, :, None] * xi[:, None, :]).reshape(g.size, -1)
-        gram = ((g[:, None] * iv).T @ outer).reshape(d, d + 1, d + 1)   # sum_m g_m / var_md xi_m xi_m^T
-        rhs = (first * iv).T @ xi                           # (d, d + 1): sum_m sum_t g_mt x_td / var_md xi_m
-        # the prior: `prior` frames at unit precision that say "identity" (row i maps mu to mu_i)
-        identity = np.concatenate([np.zeros((d, 1)), np.eye(d)], axis=1)
-        gram += prior * np.eye(d + 1)[None]
-        rhs += prior * identity
-        transform = np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]   # (d, d + 1): row i = [b_i, A_i]
-        means[states] = np.einsum("dj,smj->smd", transform, np.concatenate([np.ones(mu[states].shape[:2] + (1,)), mu[states]], axis=2))
+        transform = mllr_transform(occupancy[states].reshape(-1), mu[states].reshape(-1, d),
+                                   ivar[states].reshape(-1, d), sums[states].reshape(-1, d), prior)
+        means[states] = apply_mllr(transform, mu[states])
     return model.with_means(means, name or f"{model.name}+mllr")
+
+
+def mllr_transform(occupancy: np.ndarray, mu: np.ndarray, ivar: np.ndarray, sums: np.ndarray,
+                   prior: float) -> np.ndarray:
+    """The MLLR mean transform ``[b, A]`` (shape (d, d + 1)) shared by M Gaussians.
+
+    Parameters
+    ----------
+    occupancy : (M,) frames each Gaussian explains; mu, ivar, sums : (M, d) its mean, inverse
+        variance and posterior-weighted sum of frames. ``prior`` frames of pseudo-data at unit
+        precision say "identity". Solved row by row (diagonal covariances).
+    """
+    d = mu.shape[1]
+    g = occupancy
+    xi = np.concatenate([np.ones((g.size, 1)), mu], axis=1)    # (M, d + 1)
+    outer = (xi[:, :, None] * xi[:, None, :]).reshape(g.size, -1)
+    gram = ((g[:, None] * ivar).T @ outer).reshape(d, d + 1, d + 1)   # sum_m g_m / var_md xi_m xi_m^T
+    rhs = (sums * ivar).T @ xi                                   # (d, d + 1): sum_m sum_t g_mt x_td / var_md xi_m
+    identity = np.concatenate([np.zeros((d, 1)), np.eye(d)], axis=1)
+    gram += prior * np.eye(d + 1)[None]
+    rhs += prior * identity
+    return np.linalg.solve(gram, rhs[:, :, None])[:, :, 0]      # row i = [b_i, A_i]
+
+
+def apply_mllr(transform: np.ndarray, means: np.ndarray) -> np.ndarray:
+    """``A mu + b`` for every mean of ``means`` (any leading shape, last axis d)."""
+    ones = np.ones(means.shape[:-1] + (1,))
+    return np.einsum("dj,...j->...d", transform, np.concatenate([ones, means], axis=-1))

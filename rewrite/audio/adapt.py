@@ -40,7 +40,11 @@ WARP_BY_DEFAULT = False
 
 
 ADAPT_BY_DEFAULT = False
-"""Whether :func:`rewrite.audio.segment` adapts to each recording unless told (see docs/audio.md)."""
+"""Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
+
+ADAPT_SPHINX_BY_DEFAULT = True
+"""Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) unless told: on
+the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within 20 ms (docs/audio.md)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -115,7 +119,14 @@ def adapt_to_alignment(model: AcousticModel, feats: np.ndarray, state_path: np.n
 
     ``method`` (default :data:`ADAPT_METHOD`): ``"mllr"`` (one transform for silence, one for
     all speech states), ``"map"``, or ``"mllr+map"`` (MAP on top of the MLLR-adapted means).
+    The Sphinx model (:mod:`rewrite.audio.sphinx_adapt`) is always adapted by MLLR.
     """
+    from rewrite.audio.sphinx_model import SphinxModel
+
+    if isinstance(model, SphinxModel):   # its codebooks are adapted by MLLR only
+        from rewrite.audio.sphinx_adapt import mllr_adapt
+
+        return mllr_adapt(model, feats, state_path, prior=prior)
     method = ADAPT_METHOD if method is None else method
     if method not in ("mllr", "map", "mllr+map"):
         raise ValueError(f"unknown adaptation method {method!r}")

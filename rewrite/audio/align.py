@@ -30,12 +30,16 @@ if TYPE_CHECKING:
     from rewrite.audio.sphinx_model import SphinxModel
 
 MISMATCH_SCORE = 0.05
-"""Median word score below which the transcript is reported as probably not matching the audio."""
+"""Median word score below which the transcript is reported as probably not matching the audio
+(the GMMs'; a model may set its own ``mismatch_score``: the Sphinx model's posteriors are flatter)."""
 
 GARBAGE_FRAMES = 150
 """Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
 
-_PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
+_PAUSE_LOGP = float(np.log(0.5))
+
+FILLER_LOGP = float(np.log(1e-8))
+"""Log probability of a filler (noise, breath) in a pause: PocketSphinx's default ``-fillprob``."""   # taking the optional pause between words (skipping it: the same)
 
 
 @dataclass(frozen=True)
@@ -58,7 +62,8 @@ def transcript_graph(model: "AcousticModel | SphinxModel", pronunciations: Seque
         model (the aligner picks the best-fitting one).
     """
     builder = decode.GraphBuilder()
-    sil_middle = model.states_of("sil")[1:2]
+    sil_middle = model.states_of("sil")[1:2]   # the pause between words; a model's filler HMMs
+    # (breath, noise: ``filler_states``) are further alternatives to it, reported as ``sp`` too
     exits: list[tuple[int, float]] = [(-1, 0.0)]
     lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
     exits = exits + [lead]
@@ -68,9 +73,12 @@ def transcript_graph(model: "AcousticModel | SphinxModel", pronunciations: Seque
         word_exits = [out for pron in prons
                       for out in _add_pronunciation(builder, model, pron, index, exits, left, right)]
         if index < len(pronunciations) - 1:
-            pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
-                                     label="sp", states=sil_middle)
-            exits = [(n, w + _PAUSE_LOGP) for n, w in word_exits] + [pause]
+            into_pause = [(n, w + _PAUSE_LOGP) for n, w in word_exits]
+            pause = decode.add_phone(builder, model, "sil", -1, into_pause, label="sp", states=sil_middle)
+            fillers = [decode.add_phone(builder, model, "sil", -1, [(n, w + FILLER_LOGP) for n, w in into_pause],
+                                        label="sp", states=states)
+                       for states in model.filler_states()]
+            exits = into_pause + [pause] + fillers
         else:
             exits = word_exits
     tail = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the utterance may also end with the last word
@@ -150,7 +158,7 @@ def align_features(model: "AcousticModel | SphinxModel", feats: np.ndarray, word
     warnings = []
     if word_items:
         median = float(np.median([w.score for w in word_items]))
-        if median < MISMATCH_SCORE:
+        if median < getattr(model, "mismatch_score", MISMATCH_SCORE):
             warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                             "check that it is the transcript of this recording")
     states = graph.node_state[path]

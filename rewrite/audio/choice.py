@@ -12,13 +12,19 @@ mass, so it is not picked. docs/audio.md gives the measurements.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rewrite.audio import adapt
 from rewrite.audio.acoustic import AcousticModel
 from rewrite.audio.sphinx_model import SphinxModel
+
+if TYPE_CHECKING:
+    from rewrite.audio.recognize import PhoneBigram
 
 KINDS = ("grid", "sphinx", "auto")
 
@@ -52,15 +58,44 @@ def sphinx_candidate(wave: np.ndarray) -> Candidate:
     return Candidate("sphinx", shipped_sphinx_model(), sphinx_features.features(wave), None)
 
 
-def candidates(wave: np.ndarray, kind: str) -> tuple[Candidate, list[Candidate]]:
+SPEAKER_MODELS = ("male_grid_s1",)
+"""Shipped GMMs of one real speaker: when one of them wins the voice comparison
+(:func:`rewrite.audio.adapt.choose_model`), the recording is that speaker's (all 90 held-out
+GRID clips; none of the ``speech/`` recordings)."""
+
+
+def candidates(wave: np.ndarray, kind: str, transcript: bool = True) -> tuple[Candidate, list[Candidate]]:
     """The GRID candidate (cheap: its scores serve the speech check of
     :func:`rewrite.audio.segment` whatever the choice), and the candidates to decode with for
-    ``kind`` (one of :data:`KINDS`)."""
+    ``kind`` (one of :data:`KINDS`).
+
+    Without a transcript there is no fit to compare (a phone loop gives any model confident
+    phones), so ``auto`` decides by voice: the GMMs for the speaker they were trained on
+    (:data:`SPEAKER_MODELS`), the Sphinx model for everyone else.
+    """
     grid = grid_candidate(wave)
-    if kind == "grid":
+    if kind == "grid" or (kind == "auto" and not transcript and grid.model.name in SPEAKER_MODELS):
         return grid, [grid]
     sphinx = sphinx_candidate(wave)
-    return grid, [sphinx] if kind == "sphinx" else [grid, sphinx]
+    return grid, [grid, sphinx] if kind == "auto" and transcript else [sphinx]
+
+
+def recognition_settings(cand: Candidate) -> tuple["PhoneBigram", float, float]:
+    """Phone bigram, language-model scale and insertion penalty of free recognition with ``cand``."""
+    from rewrite.audio import recognize
+    from rewrite.resources import model_path
+
+    if cand.kind == "sphinx":
+        return (_bigram(model_path("sphinx-en-us", "phone_bigram.npz")), recognize.SPHINX_LM_SCALE,
+                recognize.SPHINX_INSERTION_PENALTY)
+    return _bigram(adapt.shipped_bigram_path()), recognize.LM_SCALE, recognize.INSERTION_PENALTY
+
+
+@functools.lru_cache(maxsize=4)
+def _bigram(path: Path) -> "PhoneBigram":
+    from rewrite.audio.recognize import PhoneBigram
+
+    return PhoneBigram.load(path)
 
 
 def fit(scores: list[float]) -> float:

@@ -99,6 +99,10 @@ class Lexicon:
     def __contains__(self, word: str) -> bool:
         return word in self._dictionary
 
+    def words(self) -> list[str]:
+        """Every word of the dictionary."""
+        return list(self._dictionary)
+
     def __len__(self) -> int:
         return len(self._dictionary)
 

@@ -18,6 +18,7 @@ as one more (Sphinx sums only the top 4 Gaussians of a codebook; the exact sum c
 
 from __future__ import annotations
 
+import copy
 import functools
 import struct
 from dataclasses import dataclass
@@ -150,6 +151,9 @@ class SphinxModel:
 
     name = "sphinx-en-us"
     phones: tuple[str, ...] = PHONEMES + (SIL,)
+    mismatch_score = 0.10
+    """Median word score below which a transcript is reported as not matching: right transcripts
+    score 0.14-0.51 (``speech/`` recordings, GRID clips), "the quick brown fox ..." on a GRID clip 0.06."""
 
     def __init__(self, folder: str | Path) -> None:
         folder = Path(folder)
@@ -178,6 +182,14 @@ class SphinxModel:
         our = np.array([self.phones.index(p) if p in self.phones else -1 for p in
                         [("sil" if c == "SIL" else c) for c in self.mdef.ci_phones]])
         self._senone_our_phone = our[self.senone_phone]
+
+    def with_means(self, means: np.ndarray, name: str | None = None) -> "SphinxModel":
+        """A copy with new codebook means (speaker adaptation changes only the means)."""
+        adapted = copy.copy(self)
+        adapted.means = means
+        adapted.name = name or f"{self.name}+mllr"
+        adapted._gauss = _expanded_gaussians(means, self.variances)
+        return adapted
 
     def phone_index(self, phone: str) -> int:
         """Index of ``phone`` in :attr:`phones` (``sp`` maps to ``sil``)."""
@@ -236,6 +248,11 @@ class SphinxModel:
                     total[:, m] += np.log(dens[:, k] @ weights[k][f]) + top[:, k:k + 1]
             out[start:start + n] = total
         return out
+
+    def filler_states(self) -> list[list[int]]:
+        """The senones of the model's noise fillers (``+NSN+`` noise, ``+SPN+`` spoken noise:
+        breaths, hums, lip smacks), which a pause between words may hold."""
+        return [[int(s) for s in self.mdef.senones[self.mdef.ci_phones.index(name)]] for name in ("+NSN+", "+SPN+")]
 
     def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure

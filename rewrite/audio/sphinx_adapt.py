@@ -1,0 +1,57 @@
+"""Speaker adaptation of the Sphinx model to one recording: MLLR of its codebook means.
+
+The Sphinx model's Gaussians sit in 42 codebooks (one per base phone) shared by all senones of
+the phone, so adapting them moves every triphone at once. From a first-pass alignment (a senone
+per frame) each frame is shared among its senone's codebook Gaussians by their posteriors (the
+senone's mixture weights times the densities, per feature stream); one MLLR transform per stream
+and class (silence and noise codebooks; speech codebooks) is then estimated from those statistics
+with :func:`rewrite.audio.acoustic.mllr_transform`, the same solver as our GMMs', and applied to
+every mean of the class (Leggetter & Woodland 1995).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from rewrite.audio.acoustic import apply_mllr, mllr_transform
+from rewrite.audio.sphinx_model import SphinxModel
+
+
+def codebook_statistics(model: SphinxModel, feats: np.ndarray, state_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Occupancy (n_cb, n_streams, n_density) and first-order sums (..., dims) of every Gaussian."""
+    n_cb, n_feat, n_density, d = model.means.shape
+    occupancy = np.zeros((n_cb, n_feat, n_density))
+    sums = np.zeros((n_cb, n_feat, n_density, d))
+    keep = state_path >= 0
+    x_all = np.asarray(feats, dtype=np.float64)[keep]
+    senones = state_path[keep]
+    books = model.senone_phone[senones]
+    for book in np.unique(books):
+        rows = books == book
+        x, sen = x_all[rows], senones[rows]
+        for f in range(n_feat):
+            sub = x[:, f * d:(f + 1) * d]
+            mu, var = model.means[book, f], model.variances[book, f]
+            log_dens = -0.5 * ((((sub[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2) + np.log(var).sum(axis=1))
+            post = log_dens + model.log_weights[sen, f]
+            post -= post.max(axis=1, keepdims=True)
+            np.exp(post, out=post)
+            post /= post.sum(axis=1, keepdims=True)
+            occupancy[book, f] += post.sum(axis=0)
+            sums[book, f] += post.T @ sub
+    return occupancy, sums
+
+
+def mllr_adapt(model: SphinxModel, feats: np.ndarray, state_path: np.ndarray, prior: float) -> SphinxModel:
+    """A copy of ``model`` whose codebook means are MLLR-adapted to the aligned frames."""
+    occupancy, sums = codebook_statistics(model, feats, state_path)
+    n_cb, n_feat, n_density, d = model.means.shape
+    filler = model.mdef.filler
+    means = model.means.copy()
+    for books in (np.flatnonzero(filler), np.flatnonzero(~filler)):
+        for f in range(n_feat):
+            mu = model.means[books, f].reshape(-1, d)
+            transform = mllr_transform(occupancy[books, f].reshape(-1), mu, 1.0 / model.variances[books, f].reshape(-1, d),
+                                       sums[books, f].reshape(-1, d), prior)
+            means[books, f] = apply_mllr(transform, model.means[books, f])
+    return model.with_means(means)
