@@ -104,7 +104,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     def adapt_on(cand: choice.Candidate) -> bool:
         if adapt_speaker is not None:
             return adapt_speaker
-        return adapt.ADAPT_SPHINX_BY_DEFAULT if cand.kind == "sphinx" else adapt.ADAPT_BY_DEFAULT
+        sphinx = cand.kind == "sphinx" and transcript is not None   # recognition: measured better without
+        return adapt.ADAPT_SPHINX_BY_DEFAULT if sphinx else adapt.ADAPT_BY_DEFAULT
 
     if transcript is None:
         cand = decoders[0]   # without a transcript one model decodes (choice.candidates)
@@ -133,14 +134,16 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         outcomes = []
         for k, cand in enumerate(decoders):
             def aligned(fraction: float, k: int = k) -> None:
-                report(progress, "segment", 0.1 + 0.85 * (k + fraction) / len(decoders))
+                report(progress, "segment", 0.1 + 0.6 * (k + fraction) / len(decoders))
 
             result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
-            for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):  # align, adapt, realign
-                adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
-                result = align.align_features(adapted, cand.feats, words, prons)
-            outcomes.append((choice.fit([w.score for w in result.words]), result))
-        result = max(outcomes, key=lambda o: o[0])[1]
+            outcomes.append((choice.fit([w.score for w in result.words]), k, result))
+        # the model is chosen on first-pass fits (adaptation raises a model's own fit), then adapted
+        _, best, result = max(outcomes, key=lambda o: o[0])
+        cand = decoders[best]
+        for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):  # align, adapt, realign
+            adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
+            result = align.align_features(adapted, cand.feats, words, prons)
         seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)

@@ -43,8 +43,9 @@ ADAPT_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
 
 ADAPT_SPHINX_BY_DEFAULT = True
-"""Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) unless told: on
-the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within 20 ms (docs/audio.md)."""
+"""Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) for forced
+alignment unless told: on the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within
+20 ms (docs/BENCHMARKS.md). Free recognition is not adapted unless told (PER 68.7 -> 70.5 % with it)."""
 
 
 @functools.lru_cache(maxsize=1)

@@ -16,6 +16,9 @@ import numpy as np
 from rewrite.audio.acoustic import apply_mllr, mllr_transform
 from rewrite.audio.sphinx_model import SphinxModel
 
+BLOCK_FRAMES = 2000
+"""Frames of one codebook whose Gaussian posteriors are held at once."""
+
 
 def codebook_statistics(model: SphinxModel, feats: np.ndarray, state_path: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Occupancy (n_cb, n_streams, n_density) and first-order sums (..., dims) of every Gaussian."""
@@ -27,19 +30,27 @@ def codebook_statistics(model: SphinxModel, feats: np.ndarray, state_path: np.nd
     senones = state_path[keep]
     books = model.senone_phone[senones]
     for book in np.unique(books):
-        rows = books == book
-        x, sen = x_all[rows], senones[rows]
-        for f in range(n_feat):
-            sub = x[:, f * d:(f + 1) * d]
-            mu, var = model.means[book, f], model.variances[book, f]
-            log_dens = -0.5 * ((((sub[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2) + np.log(var).sum(axis=1))
-            post = log_dens + model.log_weights[sen, f]
-            post -= post.max(axis=1, keepdims=True)
-            np.exp(post, out=post)
-            post /= post.sum(axis=1, keepdims=True)
-            occupancy[book, f] += post.sum(axis=0)
-            sums[book, f] += post.T @ sub
+        rows = np.flatnonzero(books == book)
+        for start in range(0, rows.size, BLOCK_FRAMES):   # bounded temporaries on long audio
+            block = rows[start:start + BLOCK_FRAMES]
+            _accumulate(model, book, x_all[block], senones[block], occupancy, sums)
     return occupancy, sums
+
+
+def _accumulate(model: SphinxModel, book: int, x: np.ndarray, sen: np.ndarray,
+                occupancy: np.ndarray, sums: np.ndarray) -> None:
+    """Add the statistics of frames ``x`` (aligned to senones ``sen`` of codebook ``book``)."""
+    n_feat, d = model.means.shape[1], model.means.shape[3]
+    for f in range(n_feat):
+        sub = x[:, f * d:(f + 1) * d]
+        mu, var = model.means[book, f], model.variances[book, f]
+        log_dens = -0.5 * ((((sub[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2) + np.log(var).sum(axis=1))
+        post = log_dens + model.log_weights[sen, f]
+        post -= post.max(axis=1, keepdims=True)
+        np.exp(post, out=post)
+        post /= post.sum(axis=1, keepdims=True)
+        occupancy[book, f] += post.sum(axis=0)
+        sums[book, f] += post.T @ sub
 
 
 def mllr_adapt(model: SphinxModel, feats: np.ndarray, state_path: np.ndarray, prior: float) -> SphinxModel:

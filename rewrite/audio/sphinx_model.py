@@ -254,15 +254,20 @@ class SphinxModel:
         breaths, hums, lip smacks), which a pause between words may hold."""
         return [[int(s) for s in self.mdef.senones[self.mdef.ci_phones.index(name)]] for name in ("+NSN+", "+SPN+")]
 
-    def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def frame_scores(self, feats: np.ndarray, states: np.ndarray, block: int = 1000) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure
-        (each phone's best base-phone senone: the same 120 senones for every transcript)."""
+        (each phone's best base-phone senone: the same 120 senones for every transcript);
+        scored ``block`` frames at a time, so nothing but the two results grows with the audio."""
         ci = self._ci_senones
         union = np.union1d(states, ci)
-        ll = self.log_likelihoods(feats, states=union)
-        ci_ll = ll[:, np.searchsorted(union, ci)]
-        phone_ll = ci_ll.reshape(ci_ll.shape[0], len(self.phones), 3).max(axis=2)
-        return ll[:, np.searchsorted(union, states)], phone_ll
+        at_states, at_ci = np.searchsorted(union, states), np.searchsorted(union, ci)
+        state_ll = np.empty((feats.shape[0], len(states)), dtype=np.float32)
+        phone_ll = np.empty((feats.shape[0], len(self.phones)), dtype=np.float32)
+        for start in range(0, feats.shape[0], block):
+            ll = self.log_likelihoods(feats[start:start + block], states=union, block=block)
+            state_ll[start:start + block] = ll[:, at_states]
+            phone_ll[start:start + block] = ll[:, at_ci].reshape(ll.shape[0], len(self.phones), 3).max(axis=2)
+        return state_ll, phone_ll
 
     def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
         """Per-frame score of each of :attr:`phones`: the best of its senones."""
