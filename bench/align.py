@@ -1,4 +1,5 @@
-"""Audio analysis benchmark: our HMM aligner/recogniser side by side with PocketSphinx.
+"""Audio analysis benchmark: our aligner/recogniser (each acoustic model, and the automatic
+choice) side by side with PocketSphinx.
 
     OMP_NUM_THREADS=1 python bench/align.py [--grid-limit N] [--json OUT.json]
     OMP_NUM_THREADS=1 python bench/align.py --tuning [--adapt]   # ours on the tuning sets of docs/audio.md
@@ -11,13 +12,16 @@
    system fails to align counts the start and end of every non-silence reference phone as 1 s
    errors, as a failed GRID clip does; the "every system aligned" rows leave such recordings out
    for all systems.
-3. Free phone recognition on the GRID held-out clips: phone error rate against the lexicon
-   pronunciations of the transcript (closest variant per word), silences excluded.
+3. Free phone recognition on the GRID held-out clips (phone error rate against the lexicon
+   pronunciations of the transcript, closest variant per word) and on ``speech/`` (against the
+   reference phone tier), silences excluded.
 4. Speed: real-time factor of forced alignment (audio seconds per second of compute, one
    thread), both systems on the same audio in the same run; and ours on 3 and 12 minutes of
    concatenated held-out clips (time and peak traced memory: linear time, bounded decoder memory).
+5. Agreement with PocketSphinx's word boundaries on Debian ``pocketsphinx-testdata``'s real
+   recordings of other speakers (when installed: ``apt-get install pocketsphinx-testdata``).
 
-Both systems get the same words (our normaliser and lexicon); words PocketSphinx's dictionary
+Every system gets the same words (our normaliser and lexicon); words PocketSphinx's dictionary
 lacks are added to it with our pronunciation. PocketSphinx (PyPI ``pocketsphinx`` 5.x, en-us
 model shipped in the wheel) is a bench-only dependency.
 """
