@@ -69,3 +69,23 @@ def test_segment_with_each_model_choice(goforward):
         seg = segment(goforward, "go forward ten meters", acoustic=kind)
         assert [w.label for w in seg.words] == ["go", "forward", "ten", "meters"]
         assert abs(seg.words[0].start - 0.46) < 0.05
+
+
+def test_mllr_raises_the_likelihood_of_the_aligned_frames(goforward):
+    from rewrite.audio.sphinx_adapt import mllr_adapt
+
+    model = shipped_sphinx_model()
+    text = default_lexicon().transcribe("go forward ten meters")
+    feats = sphinx_features.features(goforward)
+    first = align.align_features(model, feats, text.words, [e.pronunciations for e in text.entries])
+    adapted = mllr_adapt(model, feats, first.state_path, prior=200.0)
+    assert not np.allclose(adapted.means, model.means) and adapted.means.shape == model.means.shape
+    keep = first.state_path >= 0
+    states = first.state_path[keep]
+    before = model.log_likelihoods(feats[keep], np.unique(states))
+    after = adapted.log_likelihoods(feats[keep], np.unique(states))
+    column = np.searchsorted(np.unique(states), states)
+    rows = np.arange(states.size)
+    assert after[rows, column].mean() > before[rows, column].mean()
+    again = align.align_features(adapted, feats, text.words, [e.pronunciations for e in text.entries])
+    assert [w.label for w in again.words] == text.words
