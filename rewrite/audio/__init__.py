@@ -13,7 +13,10 @@ their triphones. Pieces, in data-flow order:
 * :mod:`~rewrite.audio.decode`: Viterbi over composite HMM graphs (bounded memory, linear time);
   :mod:`~rewrite.audio.align` (forced alignment) and :mod:`~rewrite.audio.recognize` (phone loop
   with a phone bigram) build the graphs.
-* :mod:`~rewrite.audio.segmentation`: the result and its TextGrid/JSON files.
+* :mod:`~rewrite.audio.doubt`: the warnings on doubtful parts of an alignment.
+* :mod:`~rewrite.audio.segmentation`: the result and its TextGrid/JSON files;
+  :mod:`~rewrite.audio.given` (:func:`read_alignment`): an alignment made elsewhere, checked
+  against its audio.
 """
 
 from __future__ import annotations
@@ -22,11 +25,12 @@ import os
 from pathlib import Path
 import numpy as np
 
+from rewrite.audio.given import read_alignment
 from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
 
-__all__ = ["segment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
+__all__ = ["segment", "read_alignment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
 
 ACOUSTIC_DEFAULT = "auto"
 """The acoustic model :func:`segment` uses unless told (docs/audio.md says which measured best)."""
@@ -87,7 +91,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     UserError
         Bad input: not a mono waveform, unreadable media, a transcript without words.
     """
-    from rewrite.audio import adapt, align, choice, recognize
+    from rewrite.audio import adapt, align, choice, condition, recognize
     from rewrite.audio.features import SAMPLE_RATE
 
     report(progress, "segment", 0.0)
@@ -97,6 +101,9 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     kind = ACOUSTIC_DEFAULT if acoustic is None else acoustic
     if kind not in choice.KINDS:
         raise UserError(f"unknown acoustic model {kind!r}: use one of {', '.join(choice.KINDS)}")
+    first, end = condition.speech_span(wave)   # long silence at the ends left out, a standard level
+    wave = condition.normalise_level(wave[first:end])
+    offset, span = first / SAMPLE_RATE, wave.shape[0] / SAMPLE_RATE
     grid, decoders = choice.candidates(wave, kind, transcript=transcript is not None)
     _check_speech(grid.model.phone_log_likelihoods(grid.loglik), grid.model.phone_index("sil"))
     report(progress, "segment", 0.1)
@@ -120,7 +127,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, state_path)
             phones, state_path = recognize.recognize_features(adapted, bigram, cand.feats,
                                                               lm_scale=scale, insertion_penalty=penalty)
-        seg = Segmentation([], _clip(phones, duration), duration)
+        seg = Segmentation([], condition.restore_phones(_clip(phones, span), offset, duration), duration)
     else:
         from rewrite.audio.lexicon import default_lexicon
         from rewrite.audio.text import is_noise_marker
@@ -144,7 +151,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
             result = align.align_features(adapted, cand.feats, words, prons)
-        seg = Segmentation(_clip(result.words, duration), _clip(result.phones, duration), duration,
+        seg = Segmentation(condition.shift(_clip(result.words, span), offset),
+                           condition.restore_phones(_clip(result.phones, span), offset, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)
     return seg

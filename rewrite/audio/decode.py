@@ -356,7 +356,7 @@ def scored_graph(model: "AcousticModel | SphinxModel", graph: Graph, feats: np.n
 
     A triphone model has thousands of states of which one transcript uses a few hundred, so
     the per-frame scores are computed for those only. Nodes beyond the model's states (the
-    garbage column of :func:`rewrite.audio.align.with_garbage`) map to the column after them.
+    garbage columns of :func:`rewrite.audio.align.with_garbage`) map to the columns after them.
 
     Returns
     -------
@@ -366,14 +366,23 @@ def scored_graph(model: "AcousticModel | SphinxModel", graph: Graph, feats: np.n
         model state of each column.
     """
     real = graph.node_state < model.n_states
-    columns, inverse = np.unique(graph.node_state[real], return_inverse=True)
-    node_state = np.full(graph.n_nodes, columns.size, dtype=np.int32)
-    node_state[real] = inverse
+    columns = np.unique(graph.node_state[real])
     if loglik is None:
         state_ll, phone_ll = model.frame_scores(feats, columns)
     else:
         state_ll, phone_ll = loglik[:, columns], model.phone_log_likelihoods(loglik)
-    return replace(graph, node_state=node_state), np.ascontiguousarray(state_ll), phone_ll, columns
+    return onto_columns(model, graph, columns), np.ascontiguousarray(state_ll), phone_ll, columns
+
+
+def onto_columns(model: "AcousticModel | SphinxModel", graph: Graph, columns: np.ndarray) -> Graph:
+    """``graph`` renumbered onto ``columns`` (sorted model states holding all of its states), so
+    that another graph over the same states reuses the scores of :func:`scored_graph`; nodes
+    beyond the model's states (garbage columns) map, in order, to the columns after them."""
+    real = graph.node_state < model.n_states
+    node_state = np.empty(graph.n_nodes, dtype=np.int32)
+    node_state[real] = np.searchsorted(columns, graph.node_state[real])
+    node_state[~real] = columns.size + graph.node_state[~real] - model.n_states
+    return replace(graph, node_state=node_state)
 
 
 def add_phone_chain(builder: GraphBuilder, model: "AcousticModel | SphinxModel", phones: Sequence[str], word: int,
