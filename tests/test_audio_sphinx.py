@@ -89,3 +89,22 @@ def test_mllr_raises_the_likelihood_of_the_aligned_frames(goforward):
     assert after[rows, column].mean() > before[rows, column].mean()
     again = align.align_features(adapted, feats, text.words, [e.pronunciations for e in text.entries])
     assert [w.label for w in again.words] == text.words
+
+
+def test_the_sphinx_model_is_tried_only_when_the_gmms_alignment_is_doubtful(goforward):
+    """``auto`` keeps the GMMs' first pass on their own speaker's voice (a GRID clip) without
+    aligning with the Sphinx model; on another voice (goforward) both align."""
+    from rewrite.audio import choice
+    from rewrite.media import load_audio
+    from rewrite.resources import sample_dir
+
+    sample = sample_dir() / "grid_s1"
+    cases = [(load_audio(sample / "video" / "bgan4n.mp4"), (sample / "transcripts" / "bgan4n.txt").read_text(), True),
+             (goforward, "go forward ten meters", False)]
+    for wave, transcript, settles in cases:
+        text = default_lexicon().transcribe(transcript)
+        grid, decoders = choice.candidates(wave, "auto")
+        assert [c.kind for c in decoders] == ["grid", "sphinx"]
+        first = align.align_features(grid.model, grid.feats, text.words, [e.pronunciations for e in text.entries],
+                                     loglik=grid.loglik)
+        assert choice.settled(grid, choice.fit([w.score for w in first.words])) is settles

@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
+
 import numpy as np
 
 from rewrite.audio.given import read_alignment
 from rewrite.audio.segmentation import Interval, Segmentation, SegmentationError, Triphone, read
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
+
+if TYPE_CHECKING:
+    from rewrite.audio import choice
 
 __all__ = ["segment", "read_alignment", "Segmentation", "Interval", "Triphone", "SegmentationError", "read"]
 
@@ -67,7 +72,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         ``progress("segment", fraction)``.
     adapt_speaker : bool, optional
         Adapt the model's means to this recording after a first pass and decode again,
-        :data:`rewrite.audio.adapt.ADAPT_PASSES` times (:mod:`rewrite.audio.adapt`); None uses
+        :data:`rewrite.audio.adapt.ADAPT_PASSES` times (the Sphinx model:
+        :data:`rewrite.audio.adapt.ADAPT_SPHINX_PASSES`; :mod:`rewrite.audio.adapt`); None uses
         :data:`rewrite.audio.adapt.ADAPT_BY_DEFAULT` for the GMMs and
         :data:`rewrite.audio.adapt.ADAPT_SPHINX_BY_DEFAULT` for the Sphinx model, the settings that
         measured better (docs/audio.md).
@@ -123,7 +129,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
 
         phones, state_path = recognize.recognize_features(cand.model, bigram, cand.feats, loglik=cand.loglik, progress=step,
                                                           lm_scale=scale, insertion_penalty=penalty)
-        for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):
+        for _ in range(_passes(cand) if adapt_on(cand) else 0):
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, state_path)
             phones, state_path = recognize.recognize_features(adapted, bigram, cand.feats,
                                                               lm_scale=scale, insertion_penalty=penalty)
@@ -145,10 +151,12 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
 
             result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
             outcomes.append((choice.fit([w.score for w in result.words]), k, result))
+            if choice.settled(cand, outcomes[-1][0]):   # the other model would not win: not aligned
+                break
         # the model is chosen on first-pass fits (adaptation raises a model's own fit), then adapted
         _, best, result = max(outcomes, key=lambda o: o[0])
         cand = decoders[best]
-        for _ in range(adapt.ADAPT_PASSES if adapt_on(cand) else 0):  # align, adapt, realign
+        for _ in range(_passes(cand) if adapt_on(cand) else 0):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
             result = align.align_features(adapted, cand.feats, words, prons)
         seg = Segmentation(condition.shift(_clip(result.words, span), offset),
@@ -156,6 +164,13 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
     report(progress, "segment", 1.0)
     return seg
+
+
+def _passes(cand: "choice.Candidate") -> int:
+    """Adapt-and-realign rounds for a candidate model (:mod:`rewrite.audio.choice`)."""
+    from rewrite.audio import adapt
+
+    return adapt.ADAPT_SPHINX_PASSES if cand.kind == "sphinx" else adapt.ADAPT_PASSES
 
 
 def _waveform(audio: str | os.PathLike | np.ndarray) -> np.ndarray:

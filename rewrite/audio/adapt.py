@@ -33,7 +33,10 @@ ADAPT_METHOD = "mllr"
 """What :func:`adapt_to_alignment` does: ``"mllr"``, ``"map"`` or ``"mllr+map"``."""
 
 ADAPT_PASSES = 2
-"""Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on."""
+"""Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on (the GMMs)."""
+
+ADAPT_SPHINX_PASSES = 2
+"""The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`)."""
 
 WARP_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` picks a vocal-tract-length warp per recording (:func:`choose_warp`)."""

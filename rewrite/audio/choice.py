@@ -3,7 +3,8 @@
 The GMMs of :mod:`rewrite.audio.adapt` were trained on one real speaker (the footage speaker of
 the GRID benchmark) and are the most precise on that voice; the speaker-independent Sphinx model
 (:mod:`rewrite.audio.sphinx_model`) holds on voices never seen. With ``"auto"`` both align the
-recording and the alignment whose words fit their audio better is kept: the median word score,
+recording (the Sphinx model only when the GMMs' alignment is doubtful, :func:`settled`) and the
+alignment whose words fit their audio better is kept: the median word score,
 the mean posterior of the aligned phones under each model (a flat-prior softmax over the phones,
 so a number in [0, 1] that means the same for both models, unlike their raw likelihoods, which
 live on different features). A model that fails on a voice leaves its phones little posterior
@@ -96,6 +97,19 @@ def _bigram(path: Path) -> "PhoneBigram":
     from rewrite.audio.recognize import PhoneBigram
 
     return PhoneBigram.load(path)
+
+
+SPEAKER_FIT = 0.2
+"""First-pass fit (:func:`fit`) at which a GMM alignment of their own speaker's voice
+(:data:`SPEAKER_MODELS`) is kept without aligning with the Sphinx model too: on the 90
+held-out GRID clips the GMMs fit 0.28-0.63 and always beat the Sphinx model (0.14-0.40), so the
+second alignment, 10x the cost of the first, changed nothing (docs/audio.md, "Speed")."""
+
+
+def settled(cand: Candidate, first_fit: float) -> bool:
+    """Whether ``cand``'s alignment, of fit ``first_fit``, is kept without trying the other model:
+    the GMMs on the voice they were trained on, fitting it well (:data:`SPEAKER_FIT`)."""
+    return cand.kind == "grid" and cand.model.name in SPEAKER_MODELS and first_fit >= SPEAKER_FIT
 
 
 def fit(scores: list[float]) -> float:

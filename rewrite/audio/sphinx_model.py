@@ -232,21 +232,25 @@ class SphinxModel:
         book_of = self.senone_phone[senones]
         books = np.unique(book_of)
         members = [np.flatnonzero(book_of == b) for b in books]
-        weights = [[np.ascontiguousarray(self._weights[senones[m], f].T) for f in range(n_feat)] for m in members]
-        columns = [m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1) for m in self._gauss]
+        weights = [[np.ascontiguousarray(self._weights[senones[m], f]) for f in range(n_feat)] for m in members]
+        rows = [np.ascontiguousarray(m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1).T)
+                for m in self._gauss]
         for start in range(0, x.shape[0], block):
             chunk = x[start:start + block]
             n = chunk.shape[0]
-            total = np.zeros((n, senones.size), dtype=np.float32)
-            for f, matrix in enumerate(columns):
+            total = np.zeros((senones.size, n), dtype=np.float32)   # senone-major: rows per codebook
+            for f, matrix in enumerate(rows):
                 sub = chunk[:, f * d:(f + 1) * d]
-                design = np.hstack([sub * sub, sub, np.ones((n, 1), dtype=np.float32)])
-                dens = (design @ matrix).reshape(n, books.size, n_density)
-                top = dens.max(axis=2)
-                np.exp(dens - top[:, :, None], out=dens)
+                design = np.vstack([(sub * sub).T, sub.T, np.ones((1, n), dtype=np.float32)])
+                dens = (matrix @ design).reshape(books.size, n_density, n)   # codebook-major, contiguous
+                top = dens.max(axis=1)
+                np.subtract(dens, top[:, None, :], out=dens)   # in place: the exp is most of the cost
+                np.exp(dens, out=dens)
                 for k, m in enumerate(members):
-                    total[:, m] += np.log(dens[:, k] @ weights[k][f]) + top[:, k:k + 1]
-            out[start:start + n] = total
+                    mixture = weights[k][f] @ dens[k]
+                    np.log(mixture, out=mixture)
+                    total[m] += mixture + top[k]
+            out[start:start + n] = total.T
         return out
 
     def filler_states(self) -> list[list[int]]:
