@@ -35,8 +35,10 @@ ADAPT_METHOD = "mllr"
 ADAPT_PASSES = 2
 """Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on (the GMMs)."""
 
-ADAPT_SPHINX_PASSES = 2
-"""The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`)."""
+ADAPT_SPHINX_PASSES = 1
+"""The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`): one round, as
+accurate as two on ``speech/`` (79.4 % of phone boundaries within 20 ms either way) at 1.6x the
+speed (``bench/align_speed.py``, docs/BENCHMARKS.md)."""
 
 WARP_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` picks a vocal-tract-length warp per recording (:func:`choose_warp`)."""
