@@ -103,8 +103,8 @@ def test_the_sphinx_model_is_tried_only_when_the_gmms_alignment_is_doubtful(gofo
              (goforward, "go forward ten meters", False)]
     for wave, transcript, settles in cases:
         text = default_lexicon().transcribe(transcript)
-        grid, decoders = choice.candidates(wave, "auto")
-        assert [c.kind for c in decoders] == ["grid", "sphinx"]
+        grid, kinds = choice.candidates(wave, "auto")
+        assert kinds == ["grid", "sphinx"] and choice.candidate("grid", wave, grid) is grid
         first = align.align_features(grid.model, grid.feats, text.words, [e.pronunciations for e in text.entries],
                                      loglik=grid.loglik)
         assert choice.settled(grid, choice.fit([w.score for w in first.words])) is settles

@@ -110,7 +110,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     first, end = condition.speech_span(wave)   # long silence at the ends left out, a standard level
     wave = condition.normalise_level(wave[first:end])
     offset, span = first / SAMPLE_RATE, wave.shape[0] / SAMPLE_RATE
-    grid, decoders = choice.candidates(wave, kind, transcript=transcript is not None)
+    grid, kinds = choice.candidates(wave, kind, transcript=transcript is not None)
     _check_speech(grid.model.phone_log_likelihoods(grid.loglik), grid.model.phone_index("sil"))
     report(progress, "segment", 0.1)
 
@@ -121,7 +121,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         return adapt.ADAPT_SPHINX_BY_DEFAULT if sphinx else adapt.ADAPT_BY_DEFAULT
 
     if transcript is None:
-        cand = decoders[0]   # without a transcript one model decodes (choice.candidates)
+        cand = choice.candidate(kinds[0], wave, grid)   # without a transcript one model decodes
         bigram, scale, penalty = choice.recognition_settings(cand)
 
         def step(fraction: float) -> None:
@@ -145,17 +145,17 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
                             "give the text that is spoken, or no transcript for free phone recognition")
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
         outcomes = []
-        for k, cand in enumerate(decoders):
+        for k, name in enumerate(kinds):
             def aligned(fraction: float, k: int = k) -> None:
-                report(progress, "segment", 0.1 + 0.6 * (k + fraction) / len(decoders))
+                report(progress, "segment", 0.1 + 0.6 * (k + fraction) / len(kinds))
 
+            cand = choice.candidate(name, wave, grid)
             result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
-            outcomes.append((choice.fit([w.score for w in result.words]), k, result))
+            outcomes.append((choice.fit([w.score for w in result.words]), cand, result))
             if choice.settled(cand, outcomes[-1][0]):   # the other model would not win: not aligned
                 break
         # the model is chosen on first-pass fits (adaptation raises a model's own fit), then adapted
-        _, best, result = max(outcomes, key=lambda o: o[0])
-        cand = decoders[best]
+        _, cand, result = max(outcomes, key=lambda o: o[0])
         for _ in range(_passes(cand) if adapt_on(cand) else 0):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
             result = align.align_features(adapted, cand.feats, words, prons)

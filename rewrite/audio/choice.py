@@ -65,10 +65,11 @@ SPEAKER_MODELS = ("male_grid_s1",)
 GRID clips; none of the ``speech/`` recordings)."""
 
 
-def candidates(wave: np.ndarray, kind: str, transcript: bool = True) -> tuple[Candidate, list[Candidate]]:
+def candidates(wave: np.ndarray, kind: str, transcript: bool = True) -> tuple[Candidate, list[str]]:
     """The GRID candidate (cheap: its scores serve the speech check of
-    :func:`rewrite.audio.segment` whatever the choice), and the candidates to decode with for
-    ``kind`` (one of :data:`KINDS`).
+    :func:`rewrite.audio.segment` whatever the choice), and the kinds of model to decode with for
+    ``kind`` (one of :data:`KINDS`), in the order to try them (:func:`candidate` builds each
+    when it is needed: the Sphinx front end is skipped when the GMMs settle, :func:`settled`).
 
     Without a transcript there is no fit to compare (a phone loop gives any model confident
     phones), so ``auto`` decides by voice: the GMMs for the speaker they were trained on
@@ -76,9 +77,13 @@ def candidates(wave: np.ndarray, kind: str, transcript: bool = True) -> tuple[Ca
     """
     grid = grid_candidate(wave)
     if kind == "grid" or (kind == "auto" and not transcript and grid.model.name in SPEAKER_MODELS):
-        return grid, [grid]
-    sphinx = sphinx_candidate(wave)
-    return grid, [grid, sphinx] if kind == "auto" and transcript else [sphinx]
+        return grid, ["grid"]
+    return grid, ["grid", "sphinx"] if kind == "auto" and transcript else ["sphinx"]
+
+
+def candidate(kind: str, wave: np.ndarray, grid: Candidate) -> Candidate:
+    """The candidate of ``kind`` (``"grid"``: ``grid`` itself) for ``wave``."""
+    return grid if kind == "grid" else sphinx_candidate(wave)
 
 
 def recognition_settings(cand: Candidate) -> tuple["PhoneBigram", float, float]:
