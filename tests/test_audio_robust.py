@@ -85,13 +85,16 @@ def test_degraded_real_speech_still_aligns(clips, babble, tmp_path, case):
     assert seg.phones[0].start == 0.0 and seg.phones[-1].end == pytest.approx(seg.duration)
 
 
-def test_a_music_bed_that_misleads_the_aligner_is_never_silent(clips):
-    """A music bed 20 dB under the speech moves words by up to 1.3 s (our models know no music):
-    the result must say so."""
+def test_a_music_bed_misleads_the_gmms_loudly_and_the_automatic_choice_not(clips):
+    """A music bed 20 dB under the speech moves the GMMs' words by over a second (they know no
+    music): that result must say so. The automatic choice takes the Sphinx model there, whose
+    words stay close (0.11 s measured)."""
     wave, text, ref = clips["bgan4n"]
-    seg = segment(degrade.add_noise(wave, 20, "music"), text)
-    if _errors(ref, seg).max() > 0.1:
-        assert any("badly" in w for w in seg.warnings) and any("low confidence" in w for w in seg.warnings)
+    music = degrade.add_noise(wave, 20, "music")
+    grid = segment(music, text, acoustic="grid")
+    if _errors(ref, grid).max() > 0.1:
+        assert any("badly" in w for w in grid.warnings) and any("low confidence" in w for w in grid.warnings)
+    assert _errors(ref, segment(music, text)).max() < 0.2
 
 
 def test_a_word_missing_from_the_transcript_is_found_and_the_rest_recovers(clips):

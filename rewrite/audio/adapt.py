@@ -33,14 +33,24 @@ ADAPT_METHOD = "mllr"
 """What :func:`adapt_to_alignment` does: ``"mllr"``, ``"map"`` or ``"mllr+map"``."""
 
 ADAPT_PASSES = 2
-"""Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on."""
+"""Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on (the GMMs)."""
+
+ADAPT_SPHINX_PASSES = 1
+"""The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`): one round, as
+accurate as two on ``speech/`` (79.4 % of phone boundaries within 20 ms either way) at 1.6x the
+speed (``bench/align_speed.py``, docs/BENCHMARKS.md)."""
 
 WARP_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` picks a vocal-tract-length warp per recording (:func:`choose_warp`)."""
 
 
 ADAPT_BY_DEFAULT = False
-"""Whether :func:`rewrite.audio.segment` adapts to each recording unless told (see docs/audio.md)."""
+"""Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
+
+ADAPT_SPHINX_BY_DEFAULT = True
+"""Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) for forced
+alignment unless told: on the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within
+20 ms (docs/BENCHMARKS.md). Free recognition is not adapted unless told (PER 68.7 -> 70.5 % with it)."""
 
 
 @functools.lru_cache(maxsize=1)
@@ -115,7 +125,14 @@ def adapt_to_alignment(model: AcousticModel, feats: np.ndarray, state_path: np.n
 
     ``method`` (default :data:`ADAPT_METHOD`): ``"mllr"`` (one transform for silence, one for
     all speech states), ``"map"``, or ``"mllr+map"`` (MAP on top of the MLLR-adapted means).
+    The Sphinx model (:mod:`rewrite.audio.sphinx_adapt`) is always adapted by MLLR.
     """
+    from rewrite.audio.sphinx_model import SphinxModel
+
+    if isinstance(model, SphinxModel):   # its codebooks are adapted by MLLR only
+        from rewrite.audio.sphinx_adapt import mllr_adapt
+
+        return mllr_adapt(model, feats, state_path, prior=prior)
     method = ADAPT_METHOD if method is None else method
     if method not in ("mllr", "map", "mllr+map"):
         raise ValueError(f"unknown adaptation method {method!r}")

@@ -13,15 +13,18 @@ around every word and an optional garbage model between words (:func:`transcript
 (:data:`RECOVER_MIN_SCORE`).
 
 Confidence: each phone and word gets the mean frame posterior of its aligned phone
-(:func:`rewrite.audio.decode.frame_posteriors`). Audio that does not say the transcript leaves
+Confidence: each phone and word gets the mean frame posterior of its aligned phone
+(:func:`rewrite.audio.decode.phone_posteriors`). Audio that does not say the transcript leaves
 the aligned phones with little posterior mass, so the scores drop and :func:`align_features`
-warns; :mod:`rewrite.audio.doubt` names the doubtful words.
+warns; :mod:`rewrite.audio.doubt` names the doubtful words. All of it reads only the decoder's
+path and the per-frame phone scores, so it holds for either acoustic model (GMMs or Sphinx).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -31,11 +34,18 @@ from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.phones import NOISE, SIL
 from rewrite.audio.segmentation import Interval
 
+if TYPE_CHECKING:
+    from rewrite.audio.sphinx_model import SphinxModel
+
 MISMATCH_SCORE = 0.05
-"""Median word score below which the transcript is reported as probably not matching the audio."""
+"""Median word score below which the transcript is reported as probably not matching the audio
+(the GMMs'; a model may set its own ``mismatch_score``: the Sphinx model's posteriors are flatter)."""
 
 GARBAGE_FRAMES = 150
 """Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
+
+FILLER_LOGP = float(np.log(1e-8))
+"""Log probability of a filler (noise, breath) in a pause: PocketSphinx's default ``-fillprob``."""
 
 RECOVER_MIN_SCORE = 0.2
 """Median word score (a skipped word counting 0) an alignment with the recovery paths of
@@ -69,7 +79,7 @@ class Alignment:
     warnings: list[str]
 
 
-def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
+def transcript_graph(model: "AcousticModel | SphinxModel", pronunciations: Sequence[Sequence[Sequence[str]]], *,
                      recover: Collection[int] = ()) -> decode.Graph:
     """The composite HMM of a transcript.
 
@@ -86,7 +96,8 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
         word :data:`UNTRANSCRIBED_WORD`).
     """
     builder = decode.GraphBuilder()
-    sil_middle = model.states_of("sil")[1:2]
+    sil_middle = model.states_of("sil")[1:2]   # the pause between words; a model's filler HMMs
+    # (breath, noise: ``filler_states``) are further alternatives to it, reported as ``sp`` too
     recover = frozenset(recover)
 
     def untranscribed(entries: list[tuple[int, float]], index: int) -> list[tuple[int, float]]:
@@ -103,12 +114,18 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     into_word = untranscribed(exits + [lead], 0)   # entries of the next word, without a skip
     skips: list[tuple[int, float]] = []            # entries of the next word that skip the one before it
     for index, prons in enumerate(pronunciations):
+        left = _edge_phone(pronunciations, index - 1, -1)
+        right = _edge_phone(pronunciations, index + 1, 0)
         entries = into_word + skips
-        word_exits = [out for pron in prons for out in _add_pronunciation(builder, model, pron, index, entries)]
+        word_exits = [out for pron in prons
+                      for out in _add_pronunciation(builder, model, pron, index, entries, left, right)]
         if index < len(pronunciations) - 1:
-            pause = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in word_exits],
-                                     label="sp", states=sil_middle)
-            exits = [(n, w + _PAUSE_LOGP) for n, w in word_exits] + [pause]
+            into_pause = [(n, w + _PAUSE_LOGP) for n, w in word_exits]
+            pause = decode.add_phone(builder, model, "sil", -1, into_pause, label="sp", states=sil_middle)
+            fillers = [decode.add_phone(builder, model, "sil", -1, [(n, w + FILLER_LOGP) for n, w in into_pause],
+                                        label="sp", states=states)
+                       for states in model.filler_states()]
+            exits = into_pause + [pause] + fillers
         else:
             exits = word_exits
         skips = [(n, w + SKIP_LOGP) for n, w in into_word] if index in recover and len(pronunciations) > 1 else []
@@ -120,15 +137,24 @@ def transcript_graph(model: AcousticModel, pronunciations: Sequence[Sequence[Seq
     return builder.build(forward_only=True)
 
 
-def _add_pronunciation(builder: decode.GraphBuilder, model: AcousticModel, pron: Sequence[str], word: int,
-                       entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+def _edge_phone(pronunciations: Sequence[Sequence[Sequence[str]]], index: int, end: int) -> str:
+    """The first (``end`` 0) or last (-1) phone of word ``index``'s first pronunciation: the
+    cross-word context of its neighbours; ``sil`` beyond the transcript or for a noise marker."""
+    if not 0 <= index < len(pronunciations):
+        return SIL
+    phone = pronunciations[index][0][end]
+    return SIL if phone == NOISE else phone
+
+
+def _add_pronunciation(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", pron: Sequence[str],
+                       word: int, entries: list[tuple[int, float]], left: str, right: str) -> list[tuple[int, float]]:
     """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
     if tuple(pron) == (NOISE,):
         return _add_garbage(builder, model, word, entries)
-    return [decode.add_phone_chain(builder, model, pron, word, entries)]
+    return [decode.add_phone_chain(builder, model, pron, word, entries, left, right)]
 
 
-def _add_garbage(builder: decode.GraphBuilder, model: AcousticModel, word: int,
+def _add_garbage(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", word: int,
                  entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
     """A chain of 1 to :data:`GARBAGE_FRAMES` garbage frames (the appended column of
     :func:`with_garbage`), reported as ``sil``; the bound keeps a marker from swallowing speech
@@ -147,7 +173,7 @@ def _add_garbage(builder: decode.GraphBuilder, model: AcousticModel, word: int,
     return exits
 
 
-def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str],
+def align_features(model: "AcousticModel | SphinxModel", feats: np.ndarray, words: Sequence[str],
                    pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
                    progress: Callable[[float], None] | None = None) -> Alignment:
     """Force-align feature frames to a transcript.
@@ -168,25 +194,27 @@ def align_features(model: AcousticModel, feats: np.ndarray, words: Sequence[str]
         When the audio is too short for the transcript (fewer 10 ms frames than the shortest
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
-    loglik = model.log_likelihoods(feats) if loglik is None else loglik
-    posterior = decode.frame_posteriors(model, loglik)
+    recovering = transcript_graph(model, pronunciations, recover=range(len(words)))
+    graph, state_ll, phone_ll, columns = decode.scored_graph(model, recovering, feats, loglik)
+    scores = with_garbage(state_ll)   # scored once: the pass without recovery reuses the columns
+    posterior = decode.phone_posteriors(phone_ll)
     noise = frozenset(i for i, prons in enumerate(pronunciations) if (NOISE,) in map(tuple, prons))
-    everything = range(len(words))
-    result = _viterbi_pass(model, loglik, posterior, words, pronunciations, everything, progress)
+    result = _viterbi_pass(model, graph, scores, posterior, words, progress)
     if result is None:
         return _even_alignment(words, pronunciations, feats.shape[0])
     median = _median_score(result[3], result[4], len(words))
     if median < RECOVER_MIN_SCORE:   # the model fits too poorly to tell a skip from a word: align every word
-        result = _viterbi_pass(model, loglik, posterior, words, pronunciations, (), None) or result
+        plain = decode.onto_columns(model, transcript_graph(model, pronunciations), columns)
+        result = _viterbi_pass(model, plain, scores, posterior, words, None) or result
         median = _median_score(result[3], result[4], len(words))
     graph, path, phones, word_spans, word_items = result
     warnings = []
-    if word_items and median < MISMATCH_SCORE:
+    if word_items and median < getattr(model, "mismatch_score", MISMATCH_SCORE):
         warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                         "check that it is the transcript of this recording")
     warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise)
     states = graph.node_state[path]
-    return Alignment(phones, word_items, np.where(states < model.n_states, states, -1), warnings)
+    return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings)   # garbage frames: -1
 
 
 def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval], n_words: int) -> float:
@@ -195,13 +223,11 @@ def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequen
     return float(np.median([scores.get(i, 0.0) for i in range(n_words)])) if n_words else 0.0
 
 
-def _viterbi_pass(model: AcousticModel, loglik: np.ndarray, posterior: np.ndarray, words: Sequence[str],
-                  pronunciations: Sequence[Sequence[Sequence[str]]], recover: Collection[int],
-                  progress: Callable[[float], None] | None):
-    """``(graph, path, phones, word spans, words)`` of one Viterbi pass, None if no path fits."""
-    graph = transcript_graph(model, pronunciations, recover=recover)
-    has_garbage = bool((graph.node_state >= model.n_states).any())
-    path = decode.viterbi(with_garbage(loglik) if has_garbage else loglik, graph, progress=progress)
+def _viterbi_pass(model: "AcousticModel | SphinxModel", graph: decode.Graph, scores: np.ndarray,
+                  posterior: np.ndarray, words: Sequence[str], progress: Callable[[float], None] | None):
+    """``(graph, path, phones, word spans, words)`` of one Viterbi pass through ``graph`` (its nodes
+    on the columns of ``scores``), None if no path fits."""
+    path = decode.viterbi(scores, graph, progress=progress)
     if path[0] < 0:
         return None
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
@@ -215,9 +241,10 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     """State log-likelihoods plus two columns: the garbage model of noise markers, and the same
     less :data:`UNTRANSCRIBED_FRAME_LOGP` for speech the transcript lacks.
 
-    The garbage model is the uniform mixture of all states (log of their mean likelihood): any
-    sound, speech or not, fits it about as well as the states of a poorly fitting speaker's
-    transcript (the best state of a frame less ``log n_states`` at worst), so it can take a
+    The garbage model is the uniform mixture of the given states (those the transcript graph
+    uses, :func:`rewrite.audio.decode.scored_graph`; log of their mean likelihood): any sound,
+    speech or not, fits it about as well as the states of a poorly fitting speaker's transcript
+    (the best state of a frame less ``log n_states`` at worst), so it can take a
     cough or a cut-off word without being preferred over words the audio says. No constant
     was tuned: the training and tuning data have no noise markers.
     """
@@ -231,7 +258,7 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     return out
 
 
-def _phone_column(model: AcousticModel, graph: decode.Graph) -> np.ndarray:
+def _phone_column(model: "AcousticModel | SphinxModel", graph: decode.Graph) -> np.ndarray:
     """For every graph node, the model phone index its posterior is read from."""
     columns = np.array([model.phone_index(label) for label in graph.phone_labels], dtype=np.int64)
     return columns[graph.node_phone]

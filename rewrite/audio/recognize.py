@@ -24,6 +24,14 @@ from rewrite.audio.segmentation import Interval
 LM_SCALE = 5.0
 INSERTION_PENALTY = -4.0
 
+SPHINX_LM_SCALE = 2.0
+SPHINX_INSERTION_PENALTY = -4.0
+"""The Sphinx model's settings, with the bigram of the dictionary's pronunciations
+(:func:`lexicon_bigram`, ``models/sphinx-en-us/phone_bigram.npz``); tuned on 10 real recordings
+of other speakers (Debian ``pocketsphinx-testdata``: 5 LibriVox sentences, 5 "cards" commands;
+scale 1-5 by penalty -8..0: PER 44.1-50.0 %, 45.1 % here, every neighbour within 1 point; the
+GRID bigram: 50.0-59.6 %), never on the ``speech/`` recordings it is measured on."""
+
 
 @dataclass(frozen=True)
 class PhoneBigram:
@@ -49,6 +57,13 @@ class PhoneBigram:
     def load(cls, path: str | Path) -> "PhoneBigram":
         with np.load(path, allow_pickle=False) as data:
             return cls(tuple(str(p) for p in data["phones"]), data["logprob"])
+
+
+def lexicon_bigram(lexicon, phones: Sequence[str]) -> PhoneBigram:
+    """Phone bigram of every dictionary word's first pronunciation, ``sil`` at both ends:
+    general English phonotactics (the GRID bigram knows only GRID's 51 words)."""
+    seqs = [("sil",) + tuple(lexicon.pronunciations(word)[0]) + ("sil",) for word in lexicon.words()]
+    return PhoneBigram.estimate(seqs, phones)
 
 
 def phone_loop_graph(model: AcousticModel, bigram: PhoneBigram, *, lm_scale: float = LM_SCALE,
@@ -78,15 +93,15 @@ def recognize_features(model: AcousticModel, bigram: PhoneBigram, feats: np.ndar
                        loglik: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> tuple[list[Interval], np.ndarray]:
     """Decode the phones of feature frames; returns phone intervals (with scores) and the state path."""
     graph = phone_loop_graph(model, bigram, lm_scale=lm_scale, insertion_penalty=insertion_penalty)
-    loglik = model.log_likelihoods(feats) if loglik is None else loglik
+    graph, loglik, phone_ll, columns = decode.scored_graph(model, graph, feats, loglik)
     path = decode.viterbi(loglik, graph, beam=200.0, progress=progress)
-    posterior = decode.frame_posteriors(model, loglik)
+    posterior = decode.phone_posteriors(phone_ll)
     phone_of_node = np.array([model.phone_index(graph.phone_labels[p]) for p in graph.node_phone])
     frame_post = posterior[np.arange(path.size), phone_of_node[path]]
     phones = [Interval(graph.phone_labels[graph.node_phone[node]], frame_time(a), frame_time(b),
                        float(frame_post[a:b].mean()))
               for a, b, node in decode.segments(path, graph)]
-    return phones, graph.node_state[path]
+    return phones, columns[graph.node_state[path]]
 
 
 def phone_errors(ref_words: Sequence[Sequence[Sequence[str]]], hyp: Sequence[str]) -> int:
