@@ -91,6 +91,9 @@ class Creation:
             os.link(source, target)
         for path, text in self.texts:
             validate.write_text(path, text)
+        seen: set[tuple[int, int]] = set()  # an upload hard-linked into several jobs is stored once
+        for job in self.jobs:
+            job["stored_bytes"] = files.stored_bytes([files.input_dir(self.data_dir, job["id"])], seen)
 
     def remove(self) -> None:
         """Undo :meth:`install` when the rows could not be inserted: no input files without a job."""
@@ -454,7 +457,10 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
     """The common path of every upload: receive, dedupe by idempotency key, validate, put the
     files in place, record, enqueue. Any failure leaves nothing behind."""
     settings = service.settings
-    files.check_space(settings.data_dir, int(request.headers.get("content-length") or 0), settings.min_free_mb)
+    incoming = int(request.headers.get("content-length") or 0)
+    files.check_space(settings.data_dir, incoming, settings.min_free_mb)
+    if key is None:  # refuse before receiving a body (a retry with a key may be a replay: checked below)
+        await run_in_threadpool(_check_stored, service, owner, incoming)
     staging = files.uploads_dir(settings.data_dir) / secrets.token_hex(12)
     form = await receive_form(request, staging, file_fields=file_fields, text_fields=text_fields,
                               max_file_bytes=settings.max_upload_bytes, max_files=settings.max_files)
@@ -468,6 +474,7 @@ async def _create(request: Request, service: Service, owner: str, key: str | Non
                                     headers={"Idempotent-Replayed": "true"})
         creation = await run_in_threadpool(plan, form)
         await run_in_threadpool(_check_queued, service, owner, creation)
+        await run_in_threadpool(_check_stored, service, owner, sum(upload.size for upload in form.files))
         await run_in_threadpool(creation.install)
         created = await run_in_threadpool(lambda: service.store.create(
             owner=owner, idempotency_key=key, request_hash=request_hash, resource=creation.resource,
@@ -499,6 +506,13 @@ def _check_queued(service: Service, owner: str, creation: Creation) -> None:
     quota = service.keys.quota(owner)
     if quota.queued is not None:
         quotas.check_queued(owner, quota, service.store.count_jobs(owner, QUEUED), len(creation.jobs))
+
+
+def _check_stored(service: Service, owner: str, adding: int) -> None:
+    """413 if keeping ``adding`` more bytes would put the owner over its quota of stored bytes."""
+    quota = service.keys.quota(owner)
+    if quota.stored_mb is not None:
+        quotas.check_stored(owner, quota, service.store.stored_bytes(owner), adding)
 
 
 def _replay(service: Service, owner: str, key: str, request_hash: str) -> str | None:

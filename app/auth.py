@@ -10,8 +10,8 @@ so keys can be added, revoked or given other quotas without a restart.
 A keys file line: the key (or its hash), then optional quotas overriding the service defaults
 (``REWRITE_QUOTA_*``; 0 = no limit)::
 
-    # team a: at most 2 jobs running, 50 waiting, 120 requests a minute
-    sha256:9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08 running=2 queued=50 rpm=120
+    # team a: at most 2 jobs running, 50 waiting, 120 requests a minute, 20 GB stored
+    sha256:9f86d081884c7d659a2feaa0c55ad015a3bf4f1b2b0b822cd15d6c15b0f00a08 running=2 queued=50 rpm=120 stored_mb=20000
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ from app.settings import ConfigError, Settings
 
 OPEN_OWNER = "local"  # owner of everything under `rewrite serve --open`
 _HASH = re.compile(r"^sha256:([0-9a-fA-F]{64})$")
-_QUOTA_NAMES = {"running": "running", "queued": "queued", "rpm": "requests_per_minute"}
+_QUOTA_NAMES = {"running": "running", "queued": "queued", "rpm": "requests_per_minute", "stored_mb": "stored_mb"}
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,7 @@ class Quota:
     running: int | None = None  # jobs running at once (workers hold the rest back)
     queued: int | None = None  # jobs waiting to run (a new job beyond it: 429)
     requests_per_minute: int | None = None  # authenticated requests (beyond: 429)
+    stored_mb: int | None = None  # uploads and results kept in the data dir (an upload beyond: 413)
 
 
 def _digest(key: str) -> str:
@@ -60,7 +61,8 @@ def webhook_secret(settings: Settings, owner: str) -> str:
 
 def _default_quota(settings: Settings) -> Quota:
     return Quota(running=settings.quota_running or None, queued=settings.quota_queued or None,
-                 requests_per_minute=settings.quota_requests_per_minute or None)
+                 requests_per_minute=settings.quota_requests_per_minute or None,
+                 stored_mb=settings.quota_stored_mb or None)
 
 
 def parse_entry(line: str, default: Quota) -> tuple[str, Quota]:

@@ -83,6 +83,20 @@ def check_space(data_dir: Path, incoming: int, floor_mb: float) -> None:
                        headers={"Retry-After": "300"})
 
 
+def stored_bytes(directories: list[Path], seen: set[tuple[int, int]] | None = None) -> int:
+    """Bytes of the files under ``directories``, each file counted once (hard links share bytes;
+    pass ``seen`` to count across several calls)."""
+    seen = set() if seen is None else seen
+    total = 0
+    for directory in directories:
+        for path in directory.rglob("*"):
+            info = path.lstat()
+            if path.is_file() and (info.st_dev, info.st_ino) not in seen:
+                seen.add((info.st_dev, info.st_ino))
+                total += info.st_size
+    return total
+
+
 def relative(data_dir: Path, path: Path) -> str:
     """How the job store records a path: relative to the data dir, which may be mounted elsewhere
     on another host."""

@@ -1,9 +1,12 @@
-"""Per-key quotas (:class:`app.auth.Quota`): requests a minute, jobs waiting, jobs running.
+"""Per-key quotas (:class:`app.auth.Quota`): requests a minute, jobs waiting, jobs running, bytes stored.
 
 Requests are counted per API process in a sliding minute (with several API processes behind a
 balancer, each allows the rate). Waiting jobs are counted in the job store when a job is
 created; running jobs when a worker claims one (:meth:`app.store.Store.claim`), so a key over
-its running quota keeps its jobs queued, not failed, and other keys' jobs go first.
+its running quota keeps its jobs queued, not failed, and other keys' jobs go first. Stored bytes
+are each job's inputs (recorded at creation) plus its result (added when it succeeds), until
+retention expires the job or its subject is deleted; an upload that would pass the quota is
+refused, while a running job always keeps its result (the next upload is refused instead).
 """
 
 from __future__ import annotations
@@ -52,3 +55,12 @@ def check_queued(owner: str, quota: Quota, waiting: int, adding: int) -> None:
                                             f"(key {key_id(owner)}); this request adds {adding}; retry once some "
                                             "have started, or ask the operator for a larger quota",
                        headers={"Retry-After": str(QUEUED_RETRY_SECONDS)})
+
+
+def check_stored(owner: str, quota: Quota, stored: int, adding: int) -> None:
+    """413 if keeping ``adding`` more bytes would put the owner over its quota of stored bytes."""
+    if quota.stored_mb is not None and stored + adding > quota.stored_mb * 2**20:
+        raise ApiError(413, "quota_storage", f"this key keeps {stored / 2**20:.1f} MB of uploads and results and may "
+                                             f"keep {quota.stored_mb} MB (key {key_id(owner)}); this upload adds "
+                                             f"{adding / 2**20:.1f} MB; delete subjects you no longer need, wait "
+                                             "for old results to expire, or ask the operator for a larger quota")

@@ -78,6 +78,7 @@ class Settings(BaseSettings):
     quota_running: int = Field(0, ge=0, description="default per key: jobs running at once (0: no limit)")
     quota_queued: int = Field(0, ge=0, description="default per key: jobs waiting to run (0: no limit)")
     quota_requests_per_minute: int = Field(0, ge=0, description="default per key: requests a minute (0: no limit)")
+    quota_stored_mb: int = Field(0, ge=0, description="default per key: MB of uploads and results kept (0: no limit)")
     webhook_secret: str = Field("", description="HMAC key material for webhooks; default: generated in DATA_DIR")
     webhook_attempts: int = Field(6, ge=1, description="deliveries tried per webhook")
     webhook_backoff_seconds: float = Field(2.0, gt=0, description="first retry delay, doubled each time")

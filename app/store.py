@@ -76,6 +76,7 @@ jobs = sa.Table(
     sa.Column("webhook_next_at", sa.Float),
     sa.Column("webhook_error", sa.Text),
     sa.Column("expired_at", sa.Float),  # when retention deleted the job's files (dub jobs)
+    sa.Column("stored_bytes", sa.BigInteger),  # its inputs, plus its result once succeeded (quota)
     sa.Index("ix_jobs_owner_created", "owner", "created_at", "id"),
     sa.Index("ix_jobs_state", "state", "lease_until"),
     sa.Index("ix_jobs_subject", "subject_id", "state"),
@@ -335,6 +336,12 @@ class Store:
             return int(conn.execute(sa.select(sa.func.count()).select_from(jobs).where(
                 jobs.c.owner == owner, jobs.c.state == state)).scalar_one())
 
+    def stored_bytes(self, owner: str) -> int:
+        """Bytes the owner's jobs keep in the data dir (inputs and results not yet expired)."""
+        with self.read() as conn:
+            return int(conn.execute(sa.select(sa.func.coalesce(sa.func.sum(jobs.c.stored_bytes), 0)).where(
+                jobs.c.owner == owner, jobs.c.expired_at.is_(None))).scalar_one())
+
     def claim(self, job_id: str, worker: str, lease_seconds: float,
               running_limit: Callable[[str], int | None] | None = None) -> Row | None:
         """Start a run of a queued job: the returned row has the new ``attempt`` number; None if
@@ -379,10 +386,13 @@ class Store:
                 return None
             return bool(conn.execute(sa.select(jobs.c.cancel_requested).where(jobs.c.id == job_id)).scalar_one())
 
-    def finish(self, job_id: str, attempt: int, state: str, *, subject: Row | None = None, **values: Any) -> bool:
-        """End a run (fenced): state and result fields, and for a subject's analysis the built
-        subject (``path``, ``report``) in the same transaction, so a subject is ready exactly
-        when its job has succeeded."""
+    def finish(self, job_id: str, attempt: int, state: str, *, subject: Row | None = None, result_bytes: int = 0,
+               **values: Any) -> bool:
+        """End a run (fenced): state and result fields (``result_bytes`` is added to the job's
+        stored bytes), and for a subject's analysis the built subject (``path``, ``report``) in
+        the same transaction, so a subject is ready exactly when its job has succeeded."""
+        if result_bytes:
+            values["stored_bytes"] = sa.func.coalesce(jobs.c.stored_bytes, 0) + result_bytes
         with self.write() as conn:
             ended = conn.execute(jobs.update().where(self._run(job_id, attempt)).values(
                 state=state, **_ended(time.time()), **values)).rowcount

@@ -210,7 +210,7 @@ class Worker:
         if subject_path is not None:
             subject = {"path": files.relative(data, out / subject_path), "report": report}
         if self._end(run, SUCCEEDED, subject=subject, output_dir=files.relative(data, out), artifacts=artifacts,
-                     stage=None, progress=1.0):
+                     stage=None, progress=1.0, result_bytes=files.stored_bytes([out])):
             files.remove_runs(data, run.job_id, keep=out)
         else:
             shutil.rmtree(out, ignore_errors=True)

@@ -99,11 +99,11 @@ def test_delivery_rechecks_the_target(tmp_path: Path) -> None:
 def test_keys_file_holds_hashes_and_quotas(tmp_path: Path) -> None:
     keys = tmp_path / "keys"
     digest = hashlib.sha256(b"team-a-key").hexdigest()
-    keys.write_text(f"# team a, by hash\nsha256:{digest} running=2 queued=5 rpm=3\nplain-key\n")
+    keys.write_text(f"# team a, by hash\nsha256:{digest} running=2 queued=5 rpm=3 stored_mb=40\nplain-key\n")
     ring = KeyRing(Settings(data_dir=tmp_path, api_keys_file=keys, quota_queued=7))
     owner = ring.owner("Bearer team-a-key")
     assert owner == owner_id("team-a-key") and key_id(owner) == owner[:8]
-    assert ring.quota(owner) == Quota(running=2, queued=5, requests_per_minute=3)
+    assert ring.quota(owner) == Quota(running=2, queued=5, requests_per_minute=3, stored_mb=40)
     assert ring.quota(ring.owner("Bearer plain-key")) == Quota(queued=7)  # the service defaults
     with pytest.raises(ApiError):
         ring.owner(f"Bearer sha256:{digest}")  # the hash is not a key
@@ -249,3 +249,36 @@ def test_transcripts_no_one_could_speak_are_refused() -> None:
         with pytest.raises(ApiError) as refused:
             check_transcript(text, 3.0, "line.wav")
         assert refused.value.status == 422 and refused.value.code == "bad_transcript"
+
+
+def test_stored_bytes_quota_counts_uploads_and_results_and_answers_413(tmp_path: Path) -> None:
+    """The real app in-process, on SQLite: a key with ``stored_mb=1`` keeps four 200 KB takes; two
+    more are refused with 413 and nothing is kept; a result counts too; deleting the subject frees
+    its bytes. Another key (the ``REWRITE_QUOTA_STORED_MB`` default, none) is not affected."""
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+    from test_service_harness import video
+
+    settings = Settings(data_dir=tmp_path, api_keys="k stored_mb=1,other")
+    clip = video("bgwb7a").read_bytes()
+    store, owner = Store(settings.store_url), owner_id("k")
+    with TestClient(create_app(settings)) as client:
+        post = lambda key, n: client.post("/v1/subjects", headers={"Authorization": f"Bearer {key}"},  # noqa: E731
+                                          files=[("video", (f"take{i}.mp4", clip)) for i in range(n)])
+        accepted = post("k", 4)
+        assert accepted.status_code == 202
+        assert store.stored_bytes(owner) == 4 * len(clip)
+        refused = post("k", 2)
+        assert refused.status_code == 413 and refused.json()["error"]["code"] == "quota_storage"
+        assert "1 MB" in refused.json()["error"]["message"]
+        assert post("other", 2).status_code == 202
+        subject = accepted.json()
+        job_id = subject["job"]["id"]
+        assert store.claim(job_id, "w1", 30)["attempt"] == 1
+        assert store.finish(job_id, 1, SUCCEEDED, result_bytes=100_000)
+        assert store.stored_bytes(owner) == 4 * len(clip) + 100_000
+        assert post("k", 1).status_code == 413  # the result now counts: 904 KB + 201 KB > 1 MB
+        assert client.delete(f"/v1/subjects/{subject['id']}", headers={"Authorization": "Bearer k"}).status_code == 204
+        assert store.stored_bytes(owner) == 0 and post("k", 1).status_code == 202
+    assert not any((tmp_path / "uploads").iterdir())
