@@ -8,11 +8,13 @@ not the lease; while the queue or the store is down the API answers 503 with ``R
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import time
 from pathlib import Path
 
 import httpx
+import pytest
 import sqlalchemy as sa
 
 from app.store import jobs
@@ -108,3 +110,47 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
         finally:
             http.close()
             service.stop()
+
+
+def test_full_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_path: Path) -> None:
+    """The data dir on a real 48 MB tmpfs, filled up to just past the upload: the subject job fails
+    with ``disk_full``, keeps no partial output, and the same worker builds the next subject once
+    the space is back. Skipped where mounting is not permitted (not root, or no CAP_SYS_ADMIN)."""
+    import subprocess
+
+    from test_service_harness import backend
+
+    data = tmp_path / "data"
+    data.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=48m", "tmpfs", str(data)], capture_output=True)
+    if mounted.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mounted.stderr.decode().strip()}")
+    http = httpx.Client(timeout=30)
+    try:
+        with backend("redis+postgres") as chosen:  # the store and queue elsewhere: only the data dir fills
+            chosen.env.update({"REWRITE_WARM_UP": "0", "REWRITE_MIN_FREE_MB": "0"})
+            service = Service(chosen, data, workers=1)
+            try:
+                service.start()
+                upload = video(SUBJECT_CLIPS[0]).stat().st_size
+                ballast = data / "ballast"
+                ballast.write_bytes(b"\0" * (shutil.disk_usage(data).free - upload - 300_000))
+                full = _create_subject(http, service.url)
+                assert full.status_code == 202, full.text
+                job_id = full.json()["job"]["id"]
+                ended = _until(lambda: (row := _job(http, service.url, job_id))["state"] in ("failed", "succeeded")
+                               and row, 60, "the job on the full disk ends")
+                assert ended["state"] == "failed" and ended["error"]["code"] == "disk_full", ended
+                assert "disk space" in ended["error"]["message"]
+                assert sorted(p.name for p in (data / "jobs" / job_id).iterdir()) == ["input"]  # no partial output
+                ballast.unlink()
+                again = _create_subject(http, service.url).json()["job"]["id"]
+                done = _until(lambda: (row := _job(http, service.url, again))["state"] in ("failed", "succeeded")
+                              and row, 120, "the next job ends")
+                assert done["state"] == "succeeded", done
+                assert len(service.worker_pids()) == 1
+            finally:
+                service.stop()
+    finally:
+        http.close()
+        subprocess.run(["umount", "-l", str(data)], check=False)
