@@ -8,6 +8,7 @@ calls (``GET /v1/jobs/{id}``) seen by the clients with the workers idle and unde
 ratio; the server-side p99 from ``/metrics``.
 
     .venv/bin/python bench/service.py [--jobs 200] [--threads 20] [--backends embedded,redis+postgres]
+                                      [--subject-clips 3]   (20: a 1-minute subject)
 
 Needs the local Redis and PostgreSQL (``.ci/services``) for the second backend. Uses the
 bundled sample (a 3-clip subject, held-out clips as the new audio), not ``../shared``.
@@ -35,10 +36,21 @@ from rewrite.client import Client  # noqa: E402
 STATUS_ROUTE = 'route="/v1/jobs/{job_id}"'
 
 
-def percentiles(samples: list[float]) -> tuple[float, float]:
-    """(p50, p99) in milliseconds."""
+def percentiles(samples: list[float]) -> tuple[float, float, float]:
+    """(p50, p95, p99) in milliseconds."""
     values = np.asarray(samples) * 1000
-    return float(np.percentile(values, 50)), float(np.percentile(values, 99))
+    return tuple(float(np.percentile(values, q)) for q in (50, 95, 99))
+
+
+def subject_clips(count: int) -> list[str]:
+    """The 3-clip test subject, then more bundled clips (3 s each) up to ``count``, never the
+    held-out ones used as new audio."""
+    others = sorted(p.stem for p in video(SUBJECT_CLIPS[0]).parent.glob("*.mp4")
+                    if p.stem not in SUBJECT_CLIPS and p.stem not in HELD_OUT)
+    chosen = [*SUBJECT_CLIPS, *others][:count]
+    if len(chosen) < count:
+        raise SystemExit(f"--subject-clips: the bundled sample has {len(chosen)} usable clips")
+    return chosen
 
 
 def poll_statuses(url: str, job_ids: list[str], until_done: bool, seconds: float,
@@ -72,11 +84,11 @@ def server_p99(metrics: str) -> float:
     return next(bound for bound, count in buckets if count >= 0.99 * total) * 1000
 
 
-def run_backend(name: str, jobs: int, threads: int, root: Path) -> dict:
+def run_backend(name: str, jobs: int, threads: int, clips: list[str], root: Path) -> dict:
     with running_service(name, root) as service:
         client = Client(service.url, KEY_A)
-        subject = client.subjects.create([video(c) for c in SUBJECT_CLIPS], [transcript(c) for c in SUBJECT_CLIPS])
-        subject = client.subjects.wait(subject.id)
+        subject = client.subjects.create([video(c) for c in clips], [transcript(c) for c in clips])
+        subject = client.subjects.wait(subject.id, timeout=1800)
         assert subject.ready, subject.job.error
         warm = [client.jobs.create(subject.id, video(HELD_OUT[i]), transcript(HELD_OUT[i])) for i in range(2)]
         for job in warm:  # one dub per worker first: the first job of a process loads the libraries
@@ -129,26 +141,29 @@ def main() -> int:
     parser.add_argument("--jobs", type=int, default=200)
     parser.add_argument("--threads", type=int, default=20)
     parser.add_argument("--backends", default="embedded,redis+postgres")
+    parser.add_argument("--subject-clips", type=int, default=3, help="3 s clips of footage (20: a 1-minute subject)")
     args = parser.parse_args()
+    clips = subject_clips(args.subject_clips)
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.backends.split(","):
-            print(f"{name}: {args.jobs} jobs from {args.threads} threads, 2 workers ...", flush=True)
-            results.append(run_backend(name, args.jobs, args.threads, Path(tmp) / name.replace("+", "_")))
+            print(f"{name}: {args.jobs} jobs from {args.threads} threads, 2 workers, {len(clips)}-clip subject ...",
+                  flush=True)
+            results.append(run_backend(name, args.jobs, args.threads, clips, Path(tmp) / name.replace("+", "_")))
     print()
     print("| backend | jobs | all complete, none lost or duplicated | wall s | jobs/min | mean run s "
-          "| status p50 / p99 ms idle | under load | p99 ratio | server p99 ms | submit p99 ms |")
+          "| status p50 / p95 / p99 ms idle | under load | p95 ratio | server p99 ms | submit p99 ms |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         ok = "yes" if all(r["checks"].values()) else "NO: " + ", ".join(k for k, v in r["checks"].items() if not v)
         print(f"| {r['backend']} | {r['jobs']} | {ok} | {r['wall']:.0f} | {60 * r['jobs'] / r['wall']:.1f} "
-              f"| {r['run_mean']:.2f} | {r['idle'][0]:.1f} / {r['idle'][1]:.1f} "
-              f"| {r['loaded'][0]:.1f} / {r['loaded'][1]:.1f} | {r['loaded'][1] / r['idle'][1]:.2f} "
-              f"| <= {r['server_p99']:.0f} | {r['submit'][1]:.0f} |")
+              f"| {r['run_mean']:.2f} | {' / '.join(f'{v:.1f}' for v in r['idle'])} "
+              f"| {' / '.join(f'{v:.1f}' for v in r['loaded'])} | {r['loaded'][1] / r['idle'][1]:.2f} "
+              f"| <= {r['server_p99']:.0f} | {r['submit'][2]:.0f} |")
     if len(results) == 2:
         a, b = results
         print(f"\nthroughput {b['backend']} / {a['backend']}: {a['wall'] / b['wall']:.2f}; "
-              f"status p99 under load {b['backend']} / {a['backend']}: {b['loaded'][1] / a['loaded'][1]:.2f}")
+              f"status p95 under load {b['backend']} / {a['backend']}: {b['loaded'][1] / a['loaded'][1]:.2f}")
     return 0 if all(all(r["checks"].values()) for r in results) else 1
 
 
