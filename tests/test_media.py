@@ -229,6 +229,30 @@ def test_full_range_video_is_not_crushed(tmp_path):
     assert ours.min() == 0 and ours.max() == 255
 
 
+def test_decoded_frames_pass_through_and_edited_ones_keep_the_sources_colours(tmp_path):
+    """Insert mode's path: frames re-encoded as decoded keep their exact pixels, BGR frames written
+    beside them are converted with the source's BT.709 matrix (the stream says so), not BT.601."""
+    from rewrite.media.writer import ColourTags
+
+    source, out = tmp_path / "bt709.mp4", tmp_path / "out.mp4"
+    ffmpeg("-f", "lavfi", "-i", "testsrc=s=96x64:r=10:d=2", "-vf", "scale=out_color_matrix=bt709", "-c:v", "libx264",
+           "-qp", "0", "-pix_fmt", "yuv420p", "-colorspace", "bt709", "-color_primaries", "bt709",
+           "-color_trc", "bt709", source)
+    with VideoReader(source) as reader:
+        import av
+        with av.open(str(source)) as container:
+            colour = ColourTags.of(container.streams.video[0].codec_context)
+        assert reader.stored_geometry and colour.matrix == 1
+        with VideoWriter(out, reader.fps, reader.width, reader.height, crf=0, colour=colour) as writer:
+            for index, frame in enumerate(reader.decoded()):
+                writer.write_decoded(frame) if index < 10 else writer.write(reader.image(frame))
+    with av.open(str(out)) as container:
+        assert ColourTags.of(container.streams.video[0].codec_context) == colour
+    assert np.array_equal(ffmpeg_frames(out, pix_fmt="gray")[:10], ffmpeg_frames(source, pix_fmt="gray")[:10])
+    difference = np.abs(ffmpeg_frames(out).astype(int) - ffmpeg_frames(source))
+    assert difference[10:].mean() < 1.5
+
+
 def test_stopping_early_ends_the_decoding_thread():
     with VideoReader(GRID_CLIP) as reader:
         for index, _ in enumerate(reader):

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import itertools
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -29,6 +29,7 @@ from rewrite.errors import NoFaceError, UserError
 from rewrite.face import track_video
 from rewrite.face.track import Person, person_text
 from rewrite.media import VideoReader, VideoWriter
+from rewrite.media.writer import ColourTags
 from rewrite.media._container import open_input
 from rewrite.media.audio import decoded_audio
 from rewrite.media.splice import Replacement, splice_soundtrack
@@ -184,22 +185,21 @@ def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out
     with (atomic_output(out_path) as partial, tempfile.TemporaryDirectory(prefix="rewrite-insert-") as tmp,
           VideoReader(edit, start=video_start) as reader):
         picture = Path(tmp) / "video.mp4"
-        with VideoWriter(picture, rate, width, height, crf=INSERT_CRF) as writer:
-            frames = iter(reader)
+        passed = _Passthrough(reader, edit)
+        with VideoWriter(picture, rate, width, height, crf=INSERT_CRF, colour=passed.colour) as writer:
             for i in order:
                 window, (sources, weights) = windows[i], plans[i]
-                _copy_frames(frames, writer, window.first - writer.frames_written)
+                passed.copy(writer, window.first - writer.frames_written)
                 background = Background(Footage(edit, tracks[i]), np.arange(window.count))
                 weight = fade(window.count, fps)
-                shown = render_frames(background, library, sources, weights,
-                                      frames=itertools.islice(frames, window.count))
+                shown = render_frames(background, library, sources, weights, frames=passed.images(window.count))
                 for n, (original, result, composite) in enumerate(shown):
                     changed += composite.roi is not None
                     if weight[n] < 1:
                         result = cv2.addWeighted(result, float(weight[n]), original, 1.0 - float(weight[n]), 0.0)
                     writer.write(result)
                 report(progress, "render", 0.2 + 0.75 * writer.frames_written / n_frames)
-            _copy_frames(frames, writer, n_frames - writer.frames_written)
+            passed.copy(writer, n_frames - writer.frames_written)
         replacements = [Replacement(w.start, w.stop, s, r) for w, (s, r) in zip(windows, sounds)]
         spliced = splice_soundtrack(edit, picture, partial, replacements, video_start=video_start)
     report(progress, "render", 1.0)
@@ -221,7 +221,33 @@ def edit_seconds(edit: Path) -> tuple[float, float, float]:
         return start + reader.frame_count / reader.fps, reader.fps, start
 
 
-def _copy_frames(frames, writer: VideoWriter, count: int) -> None:
-    """Re-encode the next ``count`` frames of the edit unchanged."""
-    for frame in itertools.islice(frames, max(0, count)):
-        writer.write(frame)
+class _Passthrough:
+    """The edit's frames in order: those outside the windows go to the encoder as decoded (YUV,
+    with the edit's colour tags: no BGR rounding, no conversion cost), those inside as BGR.
+
+    An edit whose stored pixels are not what is shown (rotated, anamorphic, odd-sized) is
+    converted throughout, as the compositing sees it.
+    """
+
+    def __init__(self, reader: VideoReader, edit: Path) -> None:
+        self._reader = reader
+        video = reader.info.video
+        self.direct = reader.stored_geometry and video.width % 2 == 0 and video.height % 2 == 0
+        self._frames = reader.decoded() if self.direct else iter(reader)
+        self.colour = None
+        if self.direct:
+            with open_input(edit) as container:
+                self.colour = ColourTags.of(container.streams.video[0].codec_context)
+
+    def copy(self, writer: VideoWriter, count: int) -> None:
+        """Re-encode the next ``count`` frames of the edit unchanged."""
+        for frame in itertools.islice(self._frames, max(0, count)):
+            if self.direct:
+                writer.write_decoded(frame)
+            else:
+                writer.write(frame)
+
+    def images(self, count: int) -> Iterator[np.ndarray]:
+        """The next ``count`` frames as BGR arrays (for the compositing)."""
+        frames = itertools.islice(self._frames, count)
+        return (self._reader.image(frame) for frame in frames) if self.direct else frames

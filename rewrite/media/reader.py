@@ -15,10 +15,11 @@ being shown plus at most ``_DECODE_AHEAD`` decoded frames queued by the decoding
 
 from __future__ import annotations
 
+import itertools
 import math
 import queue
 import threading
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from fractions import Fraction
 from pathlib import Path
 
@@ -160,7 +161,28 @@ class VideoReader:
         if self._started:
             raise RuntimeError("a VideoReader iterates once; open a new one to read again")
         self._started = True
-        return self._frames()
+        return self._frames(self._convert)
+
+    def decoded(self) -> Iterator[av.VideoFrame]:
+        """The same frames as iterating, still in the decoder's YUV (repeats are the same object).
+
+        For callers that re-encode most frames unchanged (insert mode): they skip two colour
+        conversions and their rounding, and convert only the frames they edit with :meth:`image`.
+        Valid only when :attr:`stored_geometry` (no rotation or pixel-aspect rescaling to apply).
+        """
+        if self._started:
+            raise RuntimeError("a VideoReader iterates once; open a new one to read again")
+        self._started = True
+        return self._frames(None)
+
+    @property
+    def stored_geometry(self) -> bool:
+        """True when the output frames are the stored pixels (upright, square pixels)."""
+        return self._rotate is None and self._decoded_size == (self.info.video.width, self.info.video.height)
+
+    def image(self, frame: av.VideoFrame) -> np.ndarray:
+        """A frame of :meth:`decoded` as the contiguous BGR/RGB array iterating would give."""
+        return self._convert(frame)
 
     def __len__(self) -> int:
         return self.frame_count
@@ -214,16 +236,17 @@ class VideoReader:
             return cv2.rotate(image, self._rotate)
         return np.ascontiguousarray(image)  # swscale pads rows to its SIMD alignment
 
-    def _frames(self) -> Iterator[np.ndarray]:
+    def _frames(self, convert: Callable[[av.VideoFrame], np.ndarray] | None) -> Iterator:
         # Demuxing and decoding run in a background thread (FFmpeg releases the GIL), so they
         # overlap with the colour conversion here and with whatever the consumer does per frame.
         self._decoder = _Prefetch(self._timed_frames(), _DECODE_AHEAD)
         try:
-            yield from self._constant_rate(self._decoder)
+            yield from self._constant_rate(self._decoder, convert)
         finally:
             self._decoder.stop()
 
-    def _constant_rate(self, decoded: Iterator[tuple[Fraction, av.VideoFrame]]) -> Iterator[np.ndarray]:
+    def _constant_rate(self, decoded: Iterator[tuple[Fraction, av.VideoFrame]],
+                       convert: Callable[[av.VideoFrame], np.ndarray] | None) -> Iterator:
         index = 0
         held: av.VideoFrame | None = None
         held_until = self.start  # when the held frame stops being shown
@@ -231,7 +254,7 @@ class VideoReader:
             if held is not None:
                 # ticks before this frame takes over show the held frame
                 shown = min(self.frame_count, self._ticks_before(time)) - index
-                yield from self._repeat(held, shown)
+                yield from self._repeat(held, shown, convert)
                 index += max(0, shown)
                 if index >= self.frame_count:
                     return
@@ -242,7 +265,7 @@ class VideoReader:
                                     "the file is damaged; re-export it")
         check_complete(self.path, "video", float(held_until), float(self._end))
         # the last frame is shown until the stated end, so exactly ``frame_count`` frames come out
-        yield from self._repeat(held, self.frame_count - index)
+        yield from self._repeat(held, self.frame_count - index, convert)
 
     def _ticks_before(self, time: Fraction) -> int:
         """Number of output ticks a source frame starting at ``time`` comes too late for.
@@ -252,11 +275,16 @@ class VideoReader:
         """
         return max(0, math.floor((time - self.start) * self.rate - Fraction(1, 2)) + 1)
 
-    def _repeat(self, frame: av.VideoFrame, times: int) -> Iterator[np.ndarray]:
-        """Yield the converted frame ``times`` times; repeats are copies, so callers may edit them."""
+    def _repeat(self, frame: av.VideoFrame, times: int,
+                convert: Callable[[av.VideoFrame], np.ndarray] | None) -> Iterator:
+        """Yield the converted frame ``times`` times; repeats are copies, so callers may edit them
+        (without ``convert``, the decoded frame itself)."""
         if times <= 0:
             return
-        image = self._convert(frame)
+        if convert is None:
+            yield from itertools.repeat(frame, times)
+            return
+        image = convert(frame)
         for _ in range(times - 1):
             yield image.copy()
         yield image

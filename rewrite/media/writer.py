@@ -12,6 +12,7 @@ The file is written to a temporary name beside ``path`` and renamed on a success
 from __future__ import annotations
 
 import os
+from dataclasses import dataclass
 from collections.abc import Iterator
 from fractions import Fraction
 from pathlib import Path
@@ -39,6 +40,21 @@ X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium"
 _MATRIX_BT601 = 6  # AVCOL_SPC_SMPTE170M
 _BT709 = 1  # AVCOL_PRI_BT709, AVCOL_TRC_BT709
 _VIDEO_RANGE = 1  # AVCOL_RANGE_MPEG
+_BT601_MATRICES = frozenset({2, 5, 6})  # unspecified (FFmpeg converts it as BT.601), BT470BG, SMPTE170M
+
+
+@dataclass(frozen=True)
+class ColourTags:
+    """FFmpeg's AVCOL_* colour description of a video stream (matrix, primaries, transfer, range)."""
+
+    matrix: int
+    primaries: int
+    transfer: int
+    range: int
+
+    @classmethod
+    def of(cls, context: av.video.codeccontext.VideoCodecContext) -> ColourTags:
+        return cls(context.colorspace, context.color_primaries, context.color_trc, context.color_range)
 
 AudioInput = PathLike | tuple[np.ndarray, int]
 
@@ -72,6 +88,11 @@ class VideoWriter:
     keyframe_interval : int, optional
         Largest number of frames between keyframes (x264's default, 250, when not given); short
         intervals make random access cheap (the subject's mouth store).
+    colour : ColourTags, optional
+        The colour description of a source whose decoded frames are passed on with
+        :meth:`write_decoded` (insert mode): the stream carries the source's tags, and BGR frames
+        given to :meth:`write` are converted with the source's matrix and range, so both kinds of
+        frame look the same. By default: BT.601 matrix, BT.709 primaries, video range.
 
     Raises
     ------
@@ -83,7 +104,8 @@ class VideoWriter:
 
     def __init__(self, path: PathLike, fps: float | Fraction, width: int, height: int, *,
                  audio: AudioInput | None = None, crf: int = DEFAULT_CRF, preset: str = DEFAULT_PRESET,
-                 rgb: bool = False, faststart: bool = True, keyframe_interval: int | None = None) -> None:
+                 rgb: bool = False, faststart: bool = True, keyframe_interval: int | None = None,
+                 colour: ColourTags | None = None) -> None:
         self.path = Path(path)
         container_format = _CONTAINERS.get(self.path.suffix.lower())
         if container_format is None:
@@ -99,6 +121,10 @@ class VideoWriter:
         self.frame_width, self.frame_height = int(width), int(height)
         self.width, self.height = self.frame_width + self.frame_width % 2, self.frame_height + self.frame_height % 2
         self._to_yuv = cv2.COLOR_RGB2YUV_I420 if rgb else cv2.COLOR_BGR2YUV_I420
+        self._rgb = rgb
+        self.colour = colour or ColourTags(_MATRIX_BT601, _BT709, _BT709, _VIDEO_RANGE)
+        # OpenCV converts with BT.601 at video range only; other sources go through swscale
+        self._opencv_yuv = self.colour.matrix in _BT601_MATRICES and self.colour.range != 2
         self.frames_written = 0
         self._audio = _audio_blocks(audio) if audio is not None else None
         self._audio_pending = next(self._audio, None) if self._audio is not None else None
@@ -129,9 +155,8 @@ class VideoWriter:
         stream.width, stream.height = self.width, self.height
         stream.pix_fmt = "yuv420p"
         context = stream.codec_context
-        context.colorspace = _MATRIX_BT601
-        context.color_primaries = context.color_trc = _BT709
-        context.color_range = _VIDEO_RANGE
+        context.colorspace, context.color_range = self.colour.matrix, self.colour.range
+        context.color_primaries, context.color_trc = self.colour.primaries, self.colour.transfer
         context.options = {"crf": str(crf), "preset": preset}
         if keyframe_interval is not None:
             context.gop_size = int(keyframe_interval)
@@ -155,12 +180,31 @@ class VideoWriter:
         if (self.width, self.height) != (self.frame_width, self.frame_height):
             frame = cv2.copyMakeBorder(frame, 0, self.height - self.frame_height, 0,
                                        self.width - self.frame_width, cv2.BORDER_REPLICATE)
-        # OpenCV's BGR->I420 (BT.601, 2x2 chroma averaging) is twice as fast as swscale's and
-        # round-trips with less error (measured on GRID frames: 1.2 vs 2.0 mean abs difference)
-        planar = cv2.cvtColor(frame, self._to_yuv)
-        video_frame = av.VideoFrame.from_ndarray(planar, format="yuv420p")
-        video_frame.colorspace, video_frame.color_range = _MATRIX_BT601, _VIDEO_RANGE
+        if self._opencv_yuv:
+            # OpenCV's BGR->I420 (BT.601, 2x2 chroma averaging) is twice as fast as swscale's and
+            # round-trips with less error (measured on GRID frames: 1.2 vs 2.0 mean abs difference)
+            video_frame = av.VideoFrame.from_ndarray(cv2.cvtColor(frame, self._to_yuv), format="yuv420p")
+        else:
+            video_frame = av.VideoFrame.from_ndarray(frame, format="rgb24" if self._rgb else "bgr24").reformat(
+                format="yuv420p", dst_colorspace=self.colour.matrix, dst_color_range=self.colour.range)
+        self._encode(video_frame)
+
+    def write_decoded(self, frame: av.VideoFrame) -> None:
+        """Encode a decoded frame of the source described by ``colour`` as it is (no trip through BGR).
+
+        It must have the writer's (even) size; another pixel format is converted to yuv420p.
+        """
+        if (frame.width, frame.height) != (self.width, self.height):
+            raise ValueError(f"expected a {self.width}x{self.height} frame, got {frame.width}x{frame.height}")
+        if frame.format.name != "yuv420p":
+            frame = frame.reformat(format="yuv420p")
+        frame.pict_type = 0  # the source's frame types would force x264's (libx264 honours them)
+        self._encode(frame)
+
+    def _encode(self, video_frame: av.VideoFrame) -> None:
+        video_frame.colorspace, video_frame.color_range = self.colour.matrix, self.colour.range
         video_frame.pts = self.frames_written
+        video_frame.time_base = 1 / self.rate  # the encoder's (PyAV rebases pts from a decoded frame's own)
         self._container.mux(self._video.encode(video_frame))
         self.frames_written += 1
         self._write_audio_until(self.frames_written / self.rate)
