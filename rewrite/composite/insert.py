@@ -3,7 +3,8 @@
 An ADR editor replaces one line of a finished edit: the output is the edit (same length, size
 and frame rate), with the mouth changed only inside each line's window and the line's sound in
 place of the dialogue there. Outside the windows the frames are the edit's, decoded and
-re-encoded at :data:`INSERT_CRF` (near-lossless), and the sound is the edit's own AAC packets
+re-encoded at :data:`INSERT_CRF` (near-lossless) straight from the decoder's YUV (only the
+windows' frames are converted to BGR and back), and the sound is the edit's own AAC packets
 (:mod:`rewrite.media.splice`). At each window edge the composite fades in and out over
 :data:`BLEND_SECONDS`, inside the window.
 
