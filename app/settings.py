@@ -101,9 +101,9 @@ class Settings(BaseSettings):
 
     # --- derived -------------------------------------------------------------------------------
 
-    @property
+    @cached_property
     def retention_seconds(self) -> float:
-        """``retention`` in seconds."""
+        """``retention`` in seconds (read per job row and per webhook: parsed once)."""
         return parse_duration(self.retention)
 
     @property

@@ -328,6 +328,13 @@ class Store:
             conn.execute(jobs.delete().where(jobs.c.id == job_id))
         return 0
 
+    def delete_job(self, job_id: str) -> bool:
+        """Delete a job that has ended (its row only; the caller removes its files); False, and
+        nothing deleted, while it is queued or running."""
+        with self.write() as conn:
+            return bool(conn.execute(jobs.delete().where(jobs.c.id == job_id,
+                                                         jobs.c.state.in_(FINAL_STATES))).rowcount)
+
     # --- running work (workers) ----------------------------------------------------------------
 
     def count_jobs(self, owner: str, state: str) -> int:

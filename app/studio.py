@@ -23,7 +23,6 @@ import shutil
 from pathlib import Path
 from typing import Any
 
-import sqlalchemy as sa
 from fastapi import APIRouter, FastAPI
 from fastapi.openapi.docs import get_swagger_ui_html
 from fastapi.responses import FileResponse, HTMLResponse, Response
@@ -33,8 +32,7 @@ from swagger_ui_bundle import swagger_ui_path
 from app import files
 from app.api import _ERRORS, OwnerDep, ServiceDep, _job, _output_file, _subject_rows
 from app.errors import ApiError
-from app.store import DUB_JOB, FINAL_STATES, SUBJECT_JOB, SUCCEEDED
-from app.store import jobs as jobs_table
+from app.store import DUB_JOB, SUBJECT_JOB, SUCCEEDED
 
 STATIC = Path(__file__).resolve().parent / "static"
 _VIDEO_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,120}$")
@@ -100,10 +98,7 @@ def router() -> APIRouter:
         if row["kind"] == SUBJECT_JOB:
             raise ApiError(409, "subject_job", f"job {job_id} is the analysis of subject {row['subject_id']}; "
                                                "delete the subject instead (DELETE /v1/subjects/{id})")
-        with service.store.write() as conn:
-            deleted = conn.execute(jobs_table.delete().where(jobs_table.c.id == job_id,
-                                                             jobs_table.c.state.in_(FINAL_STATES))).rowcount
-        if not deleted:
+        if not service.store.delete_job(job_id):
             raise ApiError(409, "job_active", f"job {job_id} is {row['state']}; cancel it "
                                               "(POST /v1/jobs/{id}/cancel) and delete it once it has ended")
         shutil.rmtree(files.job_dir(service.settings.data_dir, job_id), ignore_errors=True)

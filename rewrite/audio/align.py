@@ -13,7 +13,6 @@ around every word and an optional garbage model between words (:func:`transcript
 (:data:`RECOVER_MIN_SCORE`).
 
 Confidence: each phone and word gets the mean frame posterior of its aligned phone
-Confidence: each phone and word gets the mean frame posterior of its aligned phone
 (:func:`rewrite.audio.decode.phone_posteriors`). Audio that does not say the transcript leaves
 the aligned phones with little posterior mass, so the scores drop and :func:`align_features`
 warns; :mod:`rewrite.audio.doubt` names the doubtful words. All of it reads only the decoder's
