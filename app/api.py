@@ -412,6 +412,7 @@ def _lines_inputs(service: Service, job_id: str, audios: list[UploadedFile], tra
     lines = []
     for n, (audio, transcript) in enumerate(zip(audios, transcripts)):
         info, described = validate.check_media(audio, validate.AUDIO, service.limits)
+        validate.check_transcript(transcript, info.duration, audio.filename)
         creation.moves.append((audio.path, folder / validate.stored_name(f"line-{n}", info)))
         creation.texts.append((folder / f"transcript-{n}.txt", transcript))
         lines.append({"audio": described, "transcript": transcript is not None})

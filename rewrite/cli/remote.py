@@ -155,9 +155,10 @@ def _options(args: argparse.Namespace) -> dict[str, Any]:
         from rewrite.face.track import parse_person
 
         parse_person(args.person)  # a typo is an error here, not after the upload
-    if (args.at or args.until) and args.background is None and args.background_of is None:
+    # `is not None`: --at 0 is a time (dub gives one number, batch a list of them)
+    if (args.at is not None or args.until is not None) and args.background is None and args.background_of is None:
         raise UserError("--at/--until put the line into an edit: give the edit as --background EDIT.mp4")
-    if args.until and not args.at:
+    if args.until is not None and args.at is None:
         raise UserError("--until needs --at (where the line starts)")
     return {"alpha": args.alpha, "background": args.background, "debug": args.debug_output,
             "webhook_url": args.webhook_url, "person": args.person, "at": args.at, "until": args.until,
