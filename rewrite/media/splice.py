@@ -191,7 +191,7 @@ def _window_packets(track: av.audio.stream.AudioStream, kept: dict[int, av.Packe
         if begin is None:
             begin = first_sample + index * AAC_FRAME
     original = np.concatenate(blocks, axis=1)
-    mixed = _mix(original, begin, item, rate, channels)
+    mixed = _mix(original, begin, _Window.of(item, rate, channels))
     encoder = _aac_encoder(rate, layout, channels)
     packets = {}
     for packet in _encode(encoder, [(begin, mixed)], layout):
@@ -231,17 +231,30 @@ def _line_samples(item: Replacement, rate: int, channels: int, n: int) -> np.nda
     return out
 
 
-def _mix(original: np.ndarray, start_sample: int, item: Replacement, rate: int, channels: int) -> np.ndarray:
-    """``original`` (fltp from ``start_sample``) with the window of ``item`` cross-faded to the line."""
-    first, last = round(item.start * rate), round(item.stop * rate)
-    lo, hi = max(first - start_sample, 0), min(last - start_sample, original.shape[1])
+@dataclass(frozen=True)
+class _Window:
+    """A replacement ready to mix: its first sample, the line's samples and their gain (made once,
+    however many decoded blocks the window spans)."""
+
+    first: int
+    line: np.ndarray
+    gain: np.ndarray
+
+    @classmethod
+    def of(cls, item: Replacement, rate: int, channels: int) -> _Window:
+        first, last = round(item.start * rate), round(item.stop * rate)
+        return cls(first, _line_samples(item, rate, channels, last - first), line_gain(last - first, rate))
+
+
+def _mix(original: np.ndarray, start_sample: int, window: _Window) -> np.ndarray:
+    """``original`` (fltp from ``start_sample``) with ``window`` cross-faded to its line."""
+    lo = max(window.first - start_sample, 0)
+    hi = min(window.first + len(window.gain) - start_sample, original.shape[1])
     if hi <= lo:
         return original
-    n = last - first
-    gain = line_gain(n, rate)[lo + start_sample - first:hi + start_sample - first]
-    line = _line_samples(item, rate, channels, n)[:, lo + start_sample - first:hi + start_sample - first]
+    part = slice(lo + start_sample - window.first, hi + start_sample - window.first)
     mixed = original.copy()
-    mixed[:, lo:hi] = original[:, lo:hi] * (1 - gain) + line * gain
+    mixed[:, lo:hi] = original[:, lo:hi] * (1 - window.gain[part]) + window.line[:, part] * window.gain[part]
     return mixed
 
 
@@ -296,11 +309,13 @@ def _reencoded_packets(edit: Path, replacements: Sequence[Replacement], rate: in
     channels = 1 if layout == "mono" else 2
     encoder = _aac_encoder(rate, layout, channels)
 
+    windows = [_Window.of(item, rate, channels) for item in replacements]
+
     def mixed_blocks() -> Iterator[tuple[int, np.ndarray]]:
         position = 0
         for _, block in decoded_audio(edit, rate=rate, layout=layout):
-            for item in replacements:
-                block = _mix(block, position, item, rate, channels)
+            for window in windows:
+                block = _mix(block, position, window)
             yield position, block
             position += block.shape[1]
 
