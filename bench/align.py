@@ -48,7 +48,7 @@ from bench.align_metrics import (  # noqa: E402
     SILENCES, matched_word_errors, phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors)
 from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
 from rewrite.audio import segment  # noqa: E402
-from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
+from tools.corpus import grid_clips, textgrid_speech  # noqa: E402
 from rewrite.audio.lexicon import default_lexicon  # noqa: E402
 from rewrite.audio.recognize import phone_errors  # noqa: E402
 from rewrite.audio.text import is_noise_marker  # noqa: E402
@@ -356,7 +356,7 @@ def _grid_perturbed(clips, waves, group: int = 10) -> list[tuple[np.ndarray, str
     """``(wave, transcript, reference words)`` of the clips concatenated ``group`` at a time
     (~30 s, as long as the MFA recordings, where drifts happen) and perturbed
     (:data:`TUNING_PERTURBATION`, noise seed = group number)."""
-    from rewrite.audio.train import Perturbation, perturb
+    from tools.train import Perturbation, perturb
 
     speed = TUNING_PERTURBATION["speed"]
     out = []

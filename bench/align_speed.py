@@ -30,7 +30,7 @@ def measure(grid_limit: int) -> dict:
     from bench.align_metrics import phone_boundary_errors, summary, word_boundary_errors
     from bench.grid_split import GRID_DIR, held_out_ids
     from rewrite.audio import segment
-    from rewrite.audio.corpus import grid_clips, textgrid_speech
+    from tools.corpus import grid_clips, textgrid_speech
     from rewrite.media import load_audio
 
     speech_dir = GRID_DIR.parent / "speech"

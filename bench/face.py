@@ -40,7 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 from grid_split import GRID_DIR, train_ids  # noqa: E402
 
-from rewrite.audio.corpus import read_grid_align  # noqa: E402
+from tools.corpus import read_grid_align  # noqa: E402
 from rewrite.face import reference, smooth, track_video  # noqa: E402
 from rewrite.face.track import eye_distance, finish, follow  # noqa: E402
 from rewrite.media import VideoReader, VideoWriter  # noqa: E402

@@ -40,7 +40,7 @@ FAR = 0.5
 def run_degraded(grid_limit: int | None, sphinx, lexicon, sphinx_words) -> list[dict]:
     """One row per (degradation, system): the figures described in the module docstring."""
     from rewrite.audio import segment
-    from rewrite.audio.corpus import grid_clips, textgrid_speech
+    from tools.corpus import grid_clips, textgrid_speech
     from rewrite.errors import NoSpeechError
     from rewrite.media import load_audio
 
@@ -112,7 +112,7 @@ def peak_rss(minutes: float) -> dict:
 import resource, time, numpy as np
 from bench.grid_split import GRID_DIR, held_out_ids
 from rewrite.audio import segment
-from rewrite.audio.corpus import grid_clips
+from tools.corpus import grid_clips
 from rewrite.media import load_audio
 clips = grid_clips(GRID_DIR, held_out_ids()[:40])
 waves = [load_audio(u.audio) for u in clips]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from rewrite.audio import Segmentation, read, segment
-from rewrite.audio.corpus import read_grid_align
+from tools.corpus import read_grid_align
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.media import load_audio
 from rewrite.resources import sample_dir

@@ -17,7 +17,7 @@ import soxr
 
 from bench import degrade
 from rewrite.audio import Interval, Segmentation, SegmentationError, read, read_alignment, segment
-from rewrite.audio.corpus import read_grid_align
+from tools.corpus import read_grid_align
 from rewrite.media import load_audio
 from rewrite.resources import sample_dir
 

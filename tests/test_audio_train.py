@@ -7,7 +7,7 @@ import pytest
 
 from rewrite.audio.acoustic import AcousticModel, mllr_adapt_means
 from rewrite.audio.features import features, warped_frequencies
-from rewrite.audio.train import Perturbation, Span, perturb, scale_spans, speech_power
+from tools.train import Perturbation, Span, perturb, scale_spans, speech_power
 from rewrite.media import load_audio
 from rewrite.resources import sample_dir
 

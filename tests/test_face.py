@@ -14,7 +14,7 @@ import cv2
 import numpy as np
 import pytest
 
-from rewrite.audio.corpus import read_grid_align
+from tools.corpus import read_grid_align
 from rewrite.cli import main
 from rewrite.errors import NoFaceError
 from rewrite.face import MOUTH_BOX, MOUTH_SIZE, REFERENCE_IOD, FaceTrack, Status, track_video

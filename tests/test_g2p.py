@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from rewrite.audio import g2p_train
+from tools import g2p_train
 from rewrite.audio.g2p import END, START, G2P, Graphone, default_g2p
 from rewrite.audio.phones import PHONEMES
 from rewrite.resources import model_path

@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
-from rewrite.audio import synth
-from rewrite.audio.corpus import grid_clips, read_grid_align, textgrid_speech
+from tools import synth
+from tools.corpus import grid_clips, read_grid_align, textgrid_speech
 from rewrite.audio.lexicon import default_lexicon
 from rewrite.audio.phones import PHONEMES
 from rewrite.audio.segmentation import SegmentationError

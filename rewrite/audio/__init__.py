@@ -8,7 +8,7 @@ their triphones. Pieces, in data-flow order:
   transcript -> words -> pronunciations (CMUdict variants, letter-to-sound for the rest).
 * :mod:`~rewrite.audio.features`: 13 MFCC + deltas + delta-deltas, 10 ms hop, per-utterance CMVN.
 * :mod:`~rewrite.audio.acoustic`: three-state phone HMMs with GMM emissions (trained by
-  :mod:`~rewrite.audio.train`, shipped in ``models/acoustic``).
+  :mod:`tools.train`, shipped in ``models/acoustic``).
 * :mod:`~rewrite.audio.adapt`: choice of the gender-specific model, MAP adaptation.
 * :mod:`~rewrite.audio.decode`: Viterbi over composite HMM graphs (bounded memory, linear time);
   :mod:`~rewrite.audio.align` (forced alignment) and :mod:`~rewrite.audio.recognize` (phone loop

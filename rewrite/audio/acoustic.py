@@ -4,7 +4,7 @@ Every phone is a left-to-right HMM of three emitting states; each state emits th
 diagonal-covariance Gaussian mixture over the 39-dimensional features of
 :mod:`rewrite.audio.features`. States are numbered ``3 * phone_index + k`` (k = 0, 1, 2) so one
 matrix of per-frame state log-likelihoods serves every decoding graph. The parameters are
-re-estimated with hmmlearn (see :mod:`rewrite.audio.train`); this module only evaluates them,
+re-estimated with hmmlearn (see :mod:`tools.train`); this module only evaluates them,
 which must be fast: alignment has to run far faster than real time.
 """
 

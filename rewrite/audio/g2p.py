@@ -1,7 +1,7 @@
 """Letter-to-sound rules for words the dictionary lacks: a joint-sequence (graphone) n-gram model.
 
 A *graphone* pairs a chunk of 1-2 letters with 0-2 phones (``ph``:``F``, ``x``:``K S``, ``e``:
-nothing). Training (:mod:`rewrite.audio.g2p_train`, run once at development time on CMUdict)
+nothing). Training (:mod:`tools.g2p_train`, run once at development time on CMUdict)
 aligns every dictionary word with its pronunciation into graphones by EM, then fits a
 Kneser-Ney smoothed n-gram model over graphone sequences (Bisani & Ney, "Joint-sequence models
 for grapheme-to-phoneme conversion", Speech Communication 2008). Converting a word is a beam

@@ -1,7 +1,7 @@
 """Free phone recognition: a loop over all phone HMMs weighted by a phone bigram.
 
 Used when no transcript is given. The bigram :class:`PhoneBigram` is estimated from phone
-sequences (the lexicon's pronunciations of training text, see :mod:`rewrite.audio.train`) with
+sequences (the lexicon's pronunciations of training text, see :mod:`tools.train`) with
 add-k smoothing, so any phone may follow any other, just less likely. The language-model scale
 and the phone insertion penalty balance the bigram against the acoustics; they were tuned on 41
 GRID training clips (every 20th training id; scale 1-8 by penalty -8..0, phone error rate

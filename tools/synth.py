@@ -1,6 +1,6 @@
 """Synthetic speech with exact phone timings, for training acoustic models (never shipped).
 
-    python -m rewrite.audio.synth --out /work/cache/synth
+    python -m tools.synth --out /work/cache/synth
 
 Makes phonetically rich English sentences (a small grammar over a hand-picked vocabulary that
 covers all 39 phonemes, then a greedy choice of the sentences adding the most unseen
@@ -8,7 +8,7 @@ triphones) and has several synthetic voices speak each. For every utterance it w
 ``<voice>/<name>.wav`` (16 kHz mono), ``<name>.TextGrid`` (words and phones in our phone set,
 at the times the synthesiser produced them), ``<name>.txt`` (the sentence), and per voice a
 ``manifest.tsv`` (``name speaker gender voice text``) that
-:func:`rewrite.audio.corpus.textgrid_speech` reads.
+:func:`tools.corpus.textgrid_speech` reads.
 
 Voices (:data:`VOICES`): Debian's Festival (``slt`` female HTS, ``kal`` and ``ked`` male
 diphone; phones in its US "radio" set) and eSpeak NG (formant synthesis, variants

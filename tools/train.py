@@ -1,4 +1,4 @@
-"""Train the phone HMMs: ``python -m rewrite.audio.train --out models/acoustic``.
+"""Train the phone HMMs: ``python -m tools.train --out models/acoustic``.
 
 Recipe (HTK-style "Viterbi training" with hmmlearn doing the per-phone re-estimation):
 
@@ -400,7 +400,7 @@ def _frames(seconds: float) -> int:
 
 def grid_utterances(grid_dir: Path, ids: Iterable[str], cache_dir: Path) -> list[Utterance]:
     """GRID clips as word spans (lexicon pronunciations) with ``sil`` spans in the gaps."""
-    from rewrite.audio.corpus import grid_clips
+    from tools.corpus import grid_clips
     from rewrite.audio.lexicon import default_lexicon
 
     lexicon = default_lexicon()
@@ -428,7 +428,7 @@ def synthetic_utterances(synth_dir: Path, cache_dir: Path, gender: str | None = 
 
     ``per_voice`` keeps only the first N utterances (in name order) of each synthetic speaker.
     """
-    from rewrite.audio.corpus import textgrid_speech
+    from tools.corpus import textgrid_speech
 
     out = []
     taken: dict[str | None, int] = defaultdict(int)
@@ -461,12 +461,12 @@ def phone_sequences(utterances: Iterable[Utterance]) -> list[list[str]]:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m rewrite.audio.train", description=__doc__.splitlines()[0])
+    parser = argparse.ArgumentParser(prog="python -m tools.train", description=__doc__.splitlines()[0])
     parser.add_argument("--grid-dir", type=Path, default=None,
                         help="GRID corpus folder with video/*.mp4 and align/*.align (default: $REWRITE_GRID_DIR); its "
                              "held-out clips (bench/grid_split.py rule: every 10th id) are never used")
     parser.add_argument("--synth-dir", type=Path, default=None,
-                        help="synthetic corpus (python -m rewrite.audio.synth) to add, per gender")
+                        help="synthetic corpus (python -m tools.synth) to add, per gender")
     parser.add_argument("--synth-per-voice", type=int, default=None,
                         help="use only the first N utterances of each synthetic speaker")
     parser.add_argument("--voices", default="male", help="comma-separated voices to train: male, female")
@@ -520,7 +520,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "synthetic_utterances": originals - (len(grid) if voice == args.grid_voice else 0),
                 "perturbed_copies": args.perturb, "front_end": FRONT_END,
                 "mix": args.mix, "sil_mix": args.sil_mix or args.mix, "iterations": args.iterations, "seed": args.seed,
-                "command": "python -m rewrite.audio.train " + " ".join(argv if argv is not None else sys.argv[1:]),
+                "command": "python -m tools.train " + " ".join(argv if argv is not None else sys.argv[1:]),
                 "date": datetime.date.today().isoformat()}
         name = args.name or voice
         dataclasses.replace(model, name=name, info=info).save(args.out / f"{name}.npz")

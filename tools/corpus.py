@@ -4,7 +4,7 @@ Every loader returns :class:`Utterance` records: an audio (or video) file, its t
 reference :class:`~rewrite.audio.segmentation.Segmentation` (words only for GRID, words and
 phones for TextGrid corpora). They read wherever they are pointed; the product never calls them
 (its data is in the repository), training scripts and ``bench/`` point them at the developers'
-corpus checkout or at the synthetic corpus made by :mod:`rewrite.audio.synth`.
+corpus checkout or at the synthetic corpus made by :mod:`tools.synth`.
 
 Layouts read
 ------------

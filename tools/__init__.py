@@ -1,0 +1,7 @@
+"""Development-only tools, kept out of the runtime wheel.
+
+Corpus readers (:mod:`tools.corpus`), the synthetic training corpus (:mod:`tools.synth`), the phone
+HMM training recipe (:mod:`tools.train`) and the letter-to-sound training (:mod:`tools.g2p_train`).
+They make the shipped models and feed the tests and benchmarks; the library never imports them.
+Run them from a checkout: ``python -m tools.train --out models/acoustic``.
+"""
