@@ -169,7 +169,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     rewrite.audio.SegmentationError
         The alignment file is unreadable or does not fit the audio.
     """
-    from rewrite.audio import read_alignment, segment
+    from rewrite.audio import segment_or_read
 
     _check_one_timing(transcript, alignment)
 
@@ -187,11 +187,7 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     check_output(out_path, what="the output video", inputs=(audio, background))
     # before the long work: a background that is not a video fails here, not after the alignment
     fps = footage_fps(background) if background is not None else output_fps(subject)
-    if alignment is not None:
-        segmentation = read_alignment(alignment, audio)
-        report(progress, "segment", 1.0)
-    else:
-        segmentation = segment(audio, transcript, progress=progress)  # reports stage "segment" as it goes
+    segmentation = segment_or_read(audio, transcript, alignment, progress=progress)
     # the background first: selection prefers mouths seen as the background's face is
     shown = pick_background(subject, background, frames_needed(audio_duration(audio), fps), fps, progress,
                             stage="select", person=person)
@@ -230,7 +226,7 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     rewrite.errors.UserError
         A line outside the edit, or two lines overlapping (checked before any alignment).
     """
-    from rewrite.audio import read_alignment, segment
+    from rewrite.audio import segment_or_read
     from rewrite.composite.insert import Line, edit_seconds, line_seconds, place_lines, render_insert
 
     if not lines:
@@ -253,10 +249,8 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
         def line_progress(stage: str, fraction: float, n: int = n) -> None:
             report(progress, stage, (n + fraction) / len(lines))
 
-        if line.alignment is not None:
-            segmentation = read_alignment(line.alignment, line.audio)
-        else:
-            segmentation = segment(line.audio, line.transcript, progress=line_progress if progress else None)
+        segmentation = segment_or_read(line.audio, line.transcript, line.alignment,
+                                       progress=line_progress if progress else None)
         chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
         placed.append(Line(plan(subject, chosen, segmentation, fps), line.audio, line.at, line.until))
         reports.append((segmentation, selection_report(subject, chosen, segmentation)))

@@ -43,7 +43,7 @@ import numpy as np
 from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoSpeechError, SubjectError
 from rewrite.subject.clips import PhoneTimeline, contexts, phone_timeline
-from rewrite.subject.database import Subject
+from rewrite.subject.storage import Subject
 from rewrite.subject.visemes import PHONES, context_distance
 
 DEFAULT_ALPHA = 0.95

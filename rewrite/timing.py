@@ -27,7 +27,7 @@ from rewrite.audio.segmentation import Segmentation
 from rewrite.face.lips import MOUTH_POINTS
 from rewrite.select import Selection
 from rewrite.subject.clips import frames_around, phone_timeline
-from rewrite.subject.database import Subject
+from rewrite.subject.storage import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
 

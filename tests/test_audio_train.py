@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from rewrite.audio.acoustic import AcousticModel, mllr_adapt_means
-from rewrite.audio.features import features, warped_frequencies
+from rewrite.audio.features import features
 from tools.train import Perturbation, Span, perturb, scale_spans, speech_power
 from rewrite.media import load_audio
 from rewrite.resources import sample_dir
@@ -38,12 +38,6 @@ def test_spans_follow_the_speed_change():
     fast = scale_spans(spans, 1.1, n_frames=100)
     assert [(s.start, s.end) for s in fast] == [(0, 45), (45, 73), (73, 100)]
     assert fast[1].pronunciations == spans[1].pronunciations
-
-
-def test_warp_moves_the_filterbank_and_keeps_nyquist():
-    freqs = np.array([0.0, 1000.0, 6000.0, 8000.0])
-    assert np.allclose(warped_frequencies(freqs, 1.0), freqs)
-    assert np.allclose(warped_frequencies(freqs, 1.1)[[0, 1, 3]], [0.0, 1100.0, 8000.0])
 
 
 def test_log_likelihoods_skip_unused_components_exactly(wave):

@@ -10,8 +10,10 @@ which must be fast: alignment has to run far faster than real time.
 
 from __future__ import annotations
 
+from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
 from pathlib import Path
+from typing import ClassVar
 
 import numpy as np
 
@@ -19,8 +21,62 @@ STATES_PER_PHONE = 3
 _LOG_2PI = float(np.log(2.0 * np.pi))
 
 
+class PhoneModel(ABC):
+    """An acoustic model the decoder runs (as hmmlearn's ``BaseHMM`` is for its HMMs): our GMMs
+    (:class:`AcousticModel`) or CMU Sphinx's senones (:class:`rewrite.audio.sphinx_model.SphinxModel`).
+
+    Besides scoring frames for the graphs of :mod:`rewrite.audio.decode`, each kind says how it is
+    adapted to a speaker and with which settings it is decoded, so no caller asks which kind it holds.
+    """
+
+    name: str
+    phones: tuple[str, ...]
+    mismatch_score: ClassVar[float]
+    """Median word score below which a transcript is reported as probably not matching the audio."""
+
+    @abstractmethod
+    def phone_index(self, phone: str) -> int:
+        """Index of ``phone`` in :attr:`phones` (``sp`` maps to ``sil``)."""
+
+    @abstractmethod
+    def states_of(self, phone: str, left: str | None = None, right: str | None = None,
+                  position: str | None = None) -> list[int]:
+        """The three states of ``phone`` (in context, for a model with triphones)."""
+
+    @abstractmethod
+    def filler_states(self) -> list[list[int]]:
+        """State chains of non-speech fillers a pause between words may hold."""
+
+    @abstractmethod
+    def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure."""
+
+    @abstractmethod
+    def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
+        """Per-frame score of each of :attr:`phones`: the best of its states."""
+
+    @abstractmethod
+    def adapted(self, feats: np.ndarray, state_path: np.ndarray, *, method: str, tau: float,
+                prior: float) -> PhoneModel:
+        """A copy adapted to the speaker of ``feats``, from their state alignment ``state_path``
+        (arguments of :func:`rewrite.audio.adapt.adapt_to_alignment`)."""
+
+    @abstractmethod
+    def adapt_passes(self) -> int:
+        """Adapt-and-realign rounds of :func:`rewrite.audio.segment` when adaptation is on."""
+
+    @abstractmethod
+    def adapts_by_default(self, aligning: bool) -> bool:
+        """Whether :func:`rewrite.audio.segment` adapts this model unless told (``aligning``:
+        forced alignment, else free recognition)."""
+
+    @abstractmethod
+    def recognition_settings(self) -> tuple[Path, float, float]:
+        """Free recognition with this model: phone bigram file, language-model scale and insertion penalty."""
+
+
 @dataclass(frozen=True)
-class AcousticModel:
+class AcousticModel(PhoneModel):
     """Parameters of all phone HMMs of one voice (e.g. ``male`` or ``female``).
 
     Attributes
@@ -47,6 +103,7 @@ class AcousticModel:
     self_loop: np.ndarray
     name: str = "male"
     info: dict = field(default_factory=dict)
+    mismatch_score: ClassVar[float] = 0.05   # the Sphinx model's is higher: its posteriors are flatter
 
     @property
     def n_states(self) -> int:
@@ -112,6 +169,36 @@ class AcousticModel:
     def with_means(self, means: np.ndarray, name: str) -> "AcousticModel":
         """A copy with new Gaussian means (speaker adaptation changes only the means)."""
         return replace(self, means=means.astype(np.float32), name=name)
+
+    def adapted(self, feats: np.ndarray, state_path: np.ndarray, *, method: str, tau: float,
+                prior: float) -> "AcousticModel":
+        """MLLR and/or MAP as ``method`` says (:func:`rewrite.audio.adapt.adapt_to_alignment`)."""
+        if method not in ("mllr", "map", "mllr+map"):
+            raise ValueError(f"unknown adaptation method {method!r}")
+        adapted = self
+        if method.startswith("mllr"):
+            sil = np.array(self.states_of("sil"))
+            speech = np.setdiff1d(np.arange(self.n_states), sil)
+            adapted = mllr_adapt_means(self, feats, state_path, [sil, speech], prior=prior, name=f"{self.name}+mllr")
+        if method.endswith("map"):
+            adapted = map_adapt_means(adapted, feats, state_path, tau=tau, name=f"{adapted.name}+map")
+        return adapted
+
+    def adapt_passes(self) -> int:
+        from rewrite.audio.adapt import ADAPT_PASSES
+
+        return ADAPT_PASSES
+
+    def adapts_by_default(self, aligning: bool) -> bool:
+        from rewrite.audio.adapt import ADAPT_BY_DEFAULT
+
+        return ADAPT_BY_DEFAULT
+
+    def recognition_settings(self) -> tuple[Path, float, float]:
+        from rewrite.audio.adapt import shipped_bigram_path
+        from rewrite.audio.recognize import INSERTION_PENALTY, LM_SCALE
+
+        return shipped_bigram_path(), LM_SCALE, INSERTION_PENALTY
 
     def save(self, path: str | Path) -> None:
         """Write the parameters as a compressed ``.npz`` (float32, a few MB)."""

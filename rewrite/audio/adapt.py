@@ -15,12 +15,12 @@ docs/audio.md records where each of these measured better and is therefore switc
 from __future__ import annotations
 
 import functools
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 
-from rewrite.audio.acoustic import AcousticModel, map_adapt_means, mllr_adapt_means
+from rewrite.audio.acoustic import AcousticModel, PhoneModel
 from rewrite.resources import model_path, models_dir
 
 MAP_TAU = 20.0
@@ -39,10 +39,6 @@ ADAPT_SPHINX_PASSES = 1
 """The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`): one round, as
 accurate as two on ``speech/`` (79.4 % of phone boundaries within 20 ms either way) at 1.6x the
 speed (``bench/align_speed.py``, docs/BENCHMARKS.md)."""
-
-WARP_BY_DEFAULT = False
-"""Whether :func:`rewrite.audio.segment` picks a vocal-tract-length warp per recording (:func:`choose_warp`)."""
-
 
 ADAPT_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
@@ -94,53 +90,13 @@ def choose_model(models: Mapping[str, AcousticModel], feats: np.ndarray) -> tupl
     return best, best.log_likelihoods(feats)
 
 
-WARPS: tuple[float, ...] = (0.88, 0.94, 1.0, 1.06, 1.12)
-"""Vocal-tract-length warp factors :func:`choose_warp` tries (1.0: none)."""
-
-
-def choose_warp(model: AcousticModel, wave: np.ndarray, warps: Sequence[float] | None = None,
-                ) -> tuple[float, np.ndarray, np.ndarray]:
-    """Vocal tract length normalisation: the filterbank warp under which ``model`` fits best.
-
-    Each warp factor gives the recording's features as a speaker with a vocal tract that much
-    longer or shorter would produce them (:func:`rewrite.audio.features.warped_frequencies`);
-    the one whose speech frames score highest under ``model`` (:func:`voice_score`, every
-    :data:`VOICE_FRAME_STEP`-th frame) is kept, as in Lee & Rose (1998) but at alignment time.
-
-    Returns
-    -------
-    (warp, features, state log-likelihoods of the features under ``model``)
-    """
-    from rewrite.audio.features import features
-
-    warps = WARPS if warps is None else warps
-    candidates = [(w, features(wave, warp=w)) for w in warps]
-    warp, feats = max(candidates, key=lambda c: voice_score(model, model.log_likelihoods(c[1][::VOICE_FRAME_STEP])))
-    return warp, feats, model.log_likelihoods(feats)
-
-
-def adapt_to_alignment(model: AcousticModel, feats: np.ndarray, state_path: np.ndarray,
-                       method: str | None = None, tau: float = MAP_TAU, prior: float = MLLR_PRIOR) -> AcousticModel:
+def adapt_to_alignment(model: PhoneModel, feats: np.ndarray, state_path: np.ndarray,
+                       method: str | None = None, tau: float = MAP_TAU, prior: float = MLLR_PRIOR) -> PhoneModel:
     """Speaker-adapted copy of ``model`` from a state alignment of the same recording.
 
     ``method`` (default :data:`ADAPT_METHOD`): ``"mllr"`` (one transform for silence, one for
     all speech states), ``"map"``, or ``"mllr+map"`` (MAP on top of the MLLR-adapted means).
-    The Sphinx model (:mod:`rewrite.audio.sphinx_adapt`) is always adapted by MLLR.
+    The Sphinx model (:mod:`rewrite.audio.sphinx_adapt`) is always adapted by MLLR
+    (:meth:`rewrite.audio.acoustic.PhoneModel.adapted`).
     """
-    from rewrite.audio.sphinx_model import SphinxModel
-
-    if isinstance(model, SphinxModel):   # its codebooks are adapted by MLLR only
-        from rewrite.audio.sphinx_adapt import mllr_adapt
-
-        return mllr_adapt(model, feats, state_path, prior=prior)
-    method = ADAPT_METHOD if method is None else method
-    if method not in ("mllr", "map", "mllr+map"):
-        raise ValueError(f"unknown adaptation method {method!r}")
-    adapted = model
-    if method.startswith("mllr"):
-        sil = np.array(model.states_of("sil"))
-        speech = np.setdiff1d(np.arange(model.n_states), sil)
-        adapted = mllr_adapt_means(model, feats, state_path, [sil, speech], prior=prior, name=f"{model.name}+mllr")
-    if method.endswith("map"):
-        adapted = map_adapt_means(adapted, feats, state_path, tau=tau, name=f"{adapted.name}+map")
-    return adapted
+    return model.adapted(feats, state_path, method=ADAPT_METHOD if method is None else method, tau=tau, prior=prior)

@@ -23,22 +23,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rewrite.audio import decode, doubt
-from rewrite.audio.acoustic import AcousticModel
+from rewrite.audio.acoustic import PhoneModel
 from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.phones import NOISE, SIL
 from rewrite.audio.segmentation import Interval
-
-if TYPE_CHECKING:
-    from rewrite.audio.sphinx_model import SphinxModel
-
-MISMATCH_SCORE = 0.05
-"""Median word score below which the transcript is reported as probably not matching the audio
-(the GMMs'; a model may set its own ``mismatch_score``: the Sphinx model's posteriors are flatter)."""
 
 GARBAGE_FRAMES = 150
 """Longest stretch (10 ms frames) a noise marker's garbage model may take: a cough, a laugh."""
@@ -78,7 +70,7 @@ class Alignment:
     warnings: list[str]
 
 
-def transcript_graph(model: "AcousticModel | SphinxModel", pronunciations: Sequence[Sequence[Sequence[str]]], *,
+def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
                      recover: Collection[int] = ()) -> decode.Graph:
     """The composite HMM of a transcript.
 
@@ -145,7 +137,7 @@ def _edge_phone(pronunciations: Sequence[Sequence[Sequence[str]]], index: int, e
     return SIL if phone == NOISE else phone
 
 
-def _add_pronunciation(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", pron: Sequence[str],
+def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Sequence[str],
                        word: int, entries: list[tuple[int, float]], left: str, right: str) -> list[tuple[int, float]]:
     """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
     if tuple(pron) == (NOISE,):
@@ -153,7 +145,7 @@ def _add_pronunciation(builder: decode.GraphBuilder, model: "AcousticModel | Sph
     return [decode.add_phone_chain(builder, model, pron, word, entries, left, right)]
 
 
-def _add_garbage(builder: decode.GraphBuilder, model: "AcousticModel | SphinxModel", word: int,
+def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,
                  entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
     """A chain of 1 to :data:`GARBAGE_FRAMES` garbage frames (the appended column of
     :func:`with_garbage`), reported as ``sil``; the bound keeps a marker from swallowing speech
@@ -172,7 +164,7 @@ def _add_garbage(builder: decode.GraphBuilder, model: "AcousticModel | SphinxMod
     return exits
 
 
-def align_features(model: "AcousticModel | SphinxModel", feats: np.ndarray, words: Sequence[str],
+def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
                    pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
                    progress: Callable[[float], None] | None = None) -> Alignment:
     """Force-align feature frames to a transcript.
@@ -208,7 +200,7 @@ def align_features(model: "AcousticModel | SphinxModel", feats: np.ndarray, word
         median = _median_score(result[3], result[4], len(words))
     graph, path, phones, word_spans, word_items = result
     warnings = []
-    if word_items and median < getattr(model, "mismatch_score", MISMATCH_SCORE):
+    if word_items and median < model.mismatch_score:
         warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                         "check that it is the transcript of this recording")
     warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise)
@@ -222,7 +214,7 @@ def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequen
     return float(np.median([scores.get(i, 0.0) for i in range(n_words)])) if n_words else 0.0
 
 
-def _viterbi_pass(model: "AcousticModel | SphinxModel", graph: decode.Graph, scores: np.ndarray,
+def _viterbi_pass(model: PhoneModel, graph: decode.Graph, scores: np.ndarray,
                   posterior: np.ndarray, words: Sequence[str], progress: Callable[[float], None] | None):
     """``(graph, path, phones, word spans, words)`` of one Viterbi pass through ``graph`` (its nodes
     on the columns of ``scores``), None if no path fits."""
@@ -257,7 +249,7 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     return out
 
 
-def _phone_column(model: "AcousticModel | SphinxModel", graph: decode.Graph) -> np.ndarray:
+def _phone_column(model: PhoneModel, graph: decode.Graph) -> np.ndarray:
     """For every graph node, the model phone index its posterior is read from."""
     columns = np.array([model.phone_index(label) for label in graph.phone_labels], dtype=np.int64)
     return columns[graph.node_phone]

@@ -21,8 +21,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from rewrite.audio import adapt
-from rewrite.audio.acoustic import AcousticModel
-from rewrite.audio.sphinx_model import SphinxModel
+from rewrite.audio.acoustic import PhoneModel
 
 if TYPE_CHECKING:
     from rewrite.audio.recognize import PhoneBigram
@@ -34,8 +33,7 @@ KINDS = ("grid", "sphinx", "auto")
 class Candidate:
     """One model ready to decode one recording: its features (and, for the GMMs, all state scores)."""
 
-    kind: str
-    model: AcousticModel | SphinxModel
+    model: PhoneModel
     feats: np.ndarray
     loglik: np.ndarray | None
 
@@ -46,9 +44,7 @@ def grid_candidate(wave: np.ndarray) -> Candidate:
 
     feats = features(wave)
     model, loglik = adapt.choose_model(adapt.shipped_models(), feats)
-    if adapt.WARP_BY_DEFAULT:
-        _, feats, loglik = adapt.choose_warp(model, wave)
-    return Candidate("grid", model, feats, loglik)
+    return Candidate(model, feats, loglik)
 
 
 def sphinx_candidate(wave: np.ndarray) -> Candidate:
@@ -56,7 +52,7 @@ def sphinx_candidate(wave: np.ndarray) -> Candidate:
     from rewrite.audio import sphinx_features
     from rewrite.audio.sphinx_model import shipped_sphinx_model
 
-    return Candidate("sphinx", shipped_sphinx_model(), sphinx_features.features(wave), None)
+    return Candidate(shipped_sphinx_model(), sphinx_features.features(wave), None)
 
 
 SPEAKER_MODELS = ("male_grid_s1",)
@@ -87,14 +83,10 @@ def candidate(kind: str, wave: np.ndarray, grid: Candidate) -> Candidate:
 
 
 def recognition_settings(cand: Candidate) -> tuple["PhoneBigram", float, float]:
-    """Phone bigram, language-model scale and insertion penalty of free recognition with ``cand``."""
-    from rewrite.audio import recognize
-    from rewrite.resources import model_path
-
-    if cand.kind == "sphinx":
-        return (_bigram(model_path("sphinx-en-us", "phone_bigram.npz")), recognize.SPHINX_LM_SCALE,
-                recognize.SPHINX_INSERTION_PENALTY)
-    return _bigram(adapt.shipped_bigram_path()), recognize.LM_SCALE, recognize.INSERTION_PENALTY
+    """Phone bigram, language-model scale and insertion penalty of free recognition with ``cand``
+    (:meth:`rewrite.audio.acoustic.PhoneModel.recognition_settings`; the bigram loaded once)."""
+    path, scale, penalty = cand.model.recognition_settings()
+    return _bigram(path), scale, penalty
 
 
 @functools.lru_cache(maxsize=4)
@@ -114,7 +106,7 @@ second alignment, 10x the cost of the first, changed nothing (docs/audio.md, "Sp
 def settled(cand: Candidate, first_fit: float) -> bool:
     """Whether ``cand``'s alignment, of fit ``first_fit``, is kept without trying the other model:
     the GMMs on the voice they were trained on, fitting it well (:data:`SPEAKER_FIT`)."""
-    return cand.kind == "grid" and cand.model.name in SPEAKER_MODELS and first_fit >= SPEAKER_FIT
+    return cand.model.name in SPEAKER_MODELS and first_fit >= SPEAKER_FIT
 
 
 def fit(scores: list[float]) -> float:

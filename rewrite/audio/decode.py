@@ -20,15 +20,11 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING
 
 import numba
 import numpy as np
 
-from rewrite.audio.acoustic import AcousticModel
-
-if TYPE_CHECKING:
-    from rewrite.audio.sphinx_model import SphinxModel
+from rewrite.audio.acoustic import PhoneModel
 
 NEG_INF = -np.inf
 
@@ -235,7 +231,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
     Parameters
     ----------
     loglik : ndarray, shape (n_frames, n_states)
-        Per-frame state log-likelihoods (:meth:`AcousticModel.log_likelihoods`).
+        Per-frame state log-likelihoods (:meth:`rewrite.audio.acoustic.AcousticModel.log_likelihoods`).
     beam : float
         Hypotheses scoring more than ``beam`` below the frame's best are dropped. Forced
         alignment uses no beam (infinite): with a speaker the model fits poorly, the locally
@@ -294,7 +290,7 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(path[a])) for a, b in zip(starts, ends)]
 
 
-def add_phone(builder: GraphBuilder, model: "AcousticModel | SphinxModel", phone: str, word: int,
+def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
               entries: list[tuple[int, float]], *, label: str | None = None,
               states: list[int] | None = None, loop_of: int | None = None) -> tuple[int, float]:
     """Append a left-to-right phone HMM whose entry state is reached from ``entries``.
@@ -350,7 +346,7 @@ def phone_posteriors(phone_ll: np.ndarray) -> np.ndarray:
     return post
 
 
-def scored_graph(model: "AcousticModel | SphinxModel", graph: Graph, feats: np.ndarray,
+def scored_graph(model: PhoneModel, graph: Graph, feats: np.ndarray,
                  loglik: np.ndarray | None = None) -> tuple[Graph, np.ndarray, np.ndarray, np.ndarray]:
     """Score only the states a graph uses, and renumber its nodes onto those columns.
 
@@ -374,7 +370,7 @@ def scored_graph(model: "AcousticModel | SphinxModel", graph: Graph, feats: np.n
     return onto_columns(model, graph, columns), np.ascontiguousarray(state_ll), phone_ll, columns
 
 
-def onto_columns(model: "AcousticModel | SphinxModel", graph: Graph, columns: np.ndarray) -> Graph:
+def onto_columns(model: PhoneModel, graph: Graph, columns: np.ndarray) -> Graph:
     """``graph`` renumbered onto ``columns`` (sorted model states holding all of its states), so
     that another graph over the same states reuses the scores of :func:`scored_graph`; nodes
     beyond the model's states (garbage columns) map, in order, to the columns after them."""
@@ -385,7 +381,7 @@ def onto_columns(model: "AcousticModel | SphinxModel", graph: Graph, columns: np
     return replace(graph, node_state=node_state)
 
 
-def add_phone_chain(builder: GraphBuilder, model: "AcousticModel | SphinxModel", phones: Sequence[str], word: int,
+def add_phone_chain(builder: GraphBuilder, model: PhoneModel, phones: Sequence[str], word: int,
                     entries: list[tuple[int, float]], left: str | None = None,
                     right: str | None = None) -> tuple[int, float]:
     """Append the phones of one pronunciation in sequence; returns the exit of the last one.

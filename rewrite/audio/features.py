@@ -29,7 +29,7 @@ FRONT_END = f"mfcc{N_MFCC}-fmin{FMIN:.0f}"
 """Names this front end's settings (feature caches and model files record it)."""
 
 
-def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE, warp: float = 1.0) -> np.ndarray:
+def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
     """Static MFCCs of mono audio, one row per 10 ms frame.
 
     Parameters
@@ -38,8 +38,6 @@ def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE, warp: float = 1.0) -> np.ndar
         Mono waveform at ``sr`` Hz (16 kHz expected; other rates are resampled).
     sr : int
         Sample rate of ``audio``.
-    warp : float
-        Vocal-tract-length warp factor of the filterbank (:func:`warped_frequencies`); 1 for none.
 
     Returns
     -------
@@ -65,11 +63,11 @@ def mfcc(audio: np.ndarray, sr: int = SAMPLE_RATE, warp: float = 1.0) -> np.ndar
     out = np.empty((n_frames, N_MFCC), dtype=np.float32)
     for f0 in range(0, n_frames, BLOCK_FRAMES):
         f1 = min(n_frames, f0 + BLOCK_FRAMES)
-        out[f0:f1] = _static_block(padded[f0 * HOP:(f1 - 1) * HOP + N_FFT], warp)
+        out[f0:f1] = _static_block(padded[f0 * HOP:(f1 - 1) * HOP + N_FFT])
     return out
 
 
-def _static_block(samples: np.ndarray, warp: float = 1.0) -> np.ndarray:
+def _static_block(samples: np.ndarray) -> np.ndarray:
     """MFCCs of consecutive uncentred frames of ``samples`` (already padded)."""
     import librosa
     import scipy.fft
@@ -77,33 +75,17 @@ def _static_block(samples: np.ndarray, warp: float = 1.0) -> np.ndarray:
     spec = librosa.stft(samples, n_fft=N_FFT, hop_length=HOP, win_length=WINDOW, center=False)
     power = spec.real ** 2 + spec.imag ** 2
     # The floor (-80 dB re full scale) keeps digital silence finite and equal everywhere.
-    log_mel = np.log(_mel_basis(warp) @ power + POWER_FLOOR)
+    log_mel = np.log(_mel_basis() @ power + POWER_FLOOR)
     return scipy.fft.dct(log_mel, type=2, n=N_MFCC, axis=0, norm="ortho").T
 
 
-WARP_CUTOFF = 6000.0
-"""Above this frequency (Hz) the vocal-tract-length warp bends back so Nyquist stays in place."""
-
-
-def warped_frequencies(freqs: np.ndarray, warp: float) -> np.ndarray:
-    """Piecewise-linear VTLN frequency warp (HTK's): ``f -> warp * f`` up to
-    :data:`WARP_CUTOFF`, then a straight line that keeps the Nyquist frequency where it is.
-
-    A filterbank laid on warped frequencies with ``warp`` > 1 sees the spectrum of a longer
-    vocal tract (formants lower) as a shorter one would produce it, and the other way round.
-    """
-    nyquist = SAMPLE_RATE / 2.0
-    cut = WARP_CUTOFF
-    return np.where(freqs <= cut, warp * freqs, warp * cut + (nyquist - warp * cut) * (freqs - cut) / (nyquist - cut))
-
-
-@functools.lru_cache(maxsize=16)
-def _mel_basis(warp: float = 1.0) -> np.ndarray:
-    """Slaney-normalised triangular mel filters (librosa's ``filters.mel``) over warped FFT bins."""
+@functools.lru_cache(maxsize=1)
+def _mel_basis() -> np.ndarray:
+    """Slaney-normalised triangular mel filters (librosa's ``filters.mel``) over the FFT bins."""
     import librosa
 
     edges = librosa.mel_frequencies(N_MELS + 2, fmin=FMIN, fmax=7600.0)
-    bins = warped_frequencies(np.fft.rfftfreq(N_FFT, 1.0 / SAMPLE_RATE), warp)
+    bins = np.fft.rfftfreq(N_FFT, 1.0 / SAMPLE_RATE)
     width = np.diff(edges)
     ramps = edges[:, None] - bins[None, :]
     rising = -ramps[:-2] / width[:-1, None]
@@ -139,13 +121,9 @@ def cmvn(features: np.ndarray) -> np.ndarray:
     return ((features - mean) / np.maximum(std, 1e-3)).astype(np.float32)
 
 
-def features(audio: np.ndarray, sr: int = SAMPLE_RATE, warp: float = 1.0) -> np.ndarray:
-    """The model's input: CMVN-normalised 13 MFCC + deltas + delta-deltas, shape (n_frames, 39).
-
-    ``warp`` is the speaker's vocal-tract-length warp factor (1: none; see
-    :func:`warped_frequencies` and :func:`rewrite.audio.adapt.choose_warp`).
-    """
-    return cmvn(add_deltas(mfcc(audio, sr, warp)))
+def features(audio: np.ndarray, sr: int = SAMPLE_RATE) -> np.ndarray:
+    """The model's input: CMVN-normalised 13 MFCC + deltas + delta-deltas, shape (n_frames, 39)."""
+    return cmvn(add_deltas(mfcc(audio, sr)))
 
 
 def frame_time(index: int) -> float:

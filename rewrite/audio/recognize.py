@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from rewrite.audio import decode
-from rewrite.audio.acoustic import AcousticModel
+from rewrite.audio.acoustic import PhoneModel
 from rewrite.audio.features import frame_time
 from rewrite.audio.segmentation import Interval
 
@@ -66,7 +66,7 @@ def lexicon_bigram(lexicon, phones: Sequence[str]) -> PhoneBigram:
     return PhoneBigram.estimate(seqs, phones)
 
 
-def phone_loop_graph(model: AcousticModel, bigram: PhoneBigram, *, lm_scale: float = LM_SCALE,
+def phone_loop_graph(model: PhoneModel, bigram: PhoneBigram, *, lm_scale: float = LM_SCALE,
                      insertion_penalty: float = INSERTION_PENALTY) -> decode.Graph:
     """Every phone HMM once; the exit of phone i enters phone j with ``lm_scale * log P(j|i) + penalty``."""
     builder = decode.GraphBuilder()
@@ -88,7 +88,7 @@ def phone_loop_graph(model: AcousticModel, bigram: PhoneBigram, *, lm_scale: flo
     return builder.build(forward_only=False)
 
 
-def recognize_features(model: AcousticModel, bigram: PhoneBigram, feats: np.ndarray, *,
+def recognize_features(model: PhoneModel, bigram: PhoneBigram, feats: np.ndarray, *,
                        lm_scale: float = LM_SCALE, insertion_penalty: float = INSERTION_PENALTY,
                        loglik: np.ndarray | None = None, progress: Callable[[float], None] | None = None) -> tuple[list[Interval], np.ndarray]:
     """Decode the phones of feature frames; returns phone intervals (with scores) and the state path."""

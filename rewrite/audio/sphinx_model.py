@@ -26,6 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rewrite.audio.acoustic import PhoneModel
 from rewrite.audio.phones import PHONEMES, SIL
 
 VARIANCE_FLOOR = 1e-4
@@ -146,7 +147,7 @@ class ModelDefinition:
                    base, contexts, info[:n_ci, 0].astype(bool), n_sen)
 
 
-class SphinxModel:
+class SphinxModel(PhoneModel):
     """The Sphinx model in the role of an acoustic model of our decoder (see module docstring)."""
 
     name = "sphinx-en-us"
@@ -191,6 +192,32 @@ class SphinxModel:
         adapted._gauss = _expanded_gaussians(means, self.variances)
         return adapted
 
+    def adapted(self, feats: np.ndarray, state_path: np.ndarray, *, method: str, tau: float,
+                prior: float) -> "SphinxModel":
+        """Its codebooks are adapted by MLLR only (:mod:`rewrite.audio.sphinx_adapt`): ``method``
+        and ``tau`` do not apply."""
+        from rewrite.audio.sphinx_adapt import mllr_adapt
+
+        return mllr_adapt(self, feats, state_path, prior=prior)
+
+    def adapt_passes(self) -> int:
+        from rewrite.audio.adapt import ADAPT_SPHINX_PASSES
+
+        return ADAPT_SPHINX_PASSES
+
+    def adapts_by_default(self, aligning: bool) -> bool:
+        """Forced alignment: :data:`rewrite.audio.adapt.ADAPT_SPHINX_BY_DEFAULT`; free recognition
+        is not adapted unless told (it measured better without)."""
+        from rewrite.audio.adapt import ADAPT_SPHINX_BY_DEFAULT
+
+        return aligning and ADAPT_SPHINX_BY_DEFAULT
+
+    def recognition_settings(self) -> tuple[Path, float, float]:
+        from rewrite.audio.recognize import SPHINX_INSERTION_PENALTY, SPHINX_LM_SCALE
+        from rewrite.resources import model_path
+
+        return model_path("sphinx-en-us", "phone_bigram.npz"), SPHINX_LM_SCALE, SPHINX_INSERTION_PENALTY
+
     def phone_index(self, phone: str) -> int:
         """Index of ``phone`` in :attr:`phones` (``sp`` maps to ``sil``)."""
         return self.phones.index(SIL if phone == "sp" else phone)
@@ -225,9 +252,12 @@ class SphinxModel:
         evaluated. Each senone's mixture is summed exactly, as matrix products: per codebook
         and stream, ``log(exp(density - max) @ weights.T) + max``.
         """
-        x = np.asarray(feats, dtype=np.float32)
         senones = np.arange(self.n_states) if states is None else np.asarray(states, dtype=np.int64)
-        out = np.empty((x.shape[0], senones.size), dtype=np.float32)
+        return self._score(np.asarray(feats, dtype=np.float32), self._scoring(senones), block)
+
+    def _scoring(self, senones: np.ndarray) -> _Scoring:
+        """What scoring ``senones`` takes whatever the frames: the codebooks they use, the
+        senones of each, their mixture weights and those codebooks' Gaussians as matrices."""
         n_cb, n_feat, n_density, d = self.means.shape
         book_of = self.senone_phone[senones]
         books = np.unique(book_of)
@@ -235,19 +265,25 @@ class SphinxModel:
         weights = [[np.ascontiguousarray(self._weights[senones[m], f]) for f in range(n_feat)] for m in members]
         rows = [np.ascontiguousarray(m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1).T)
                 for m in self._gauss]
+        return _Scoring(senones.size, books.size, members, weights, rows)
+
+    def _score(self, x: np.ndarray, scoring: _Scoring, block: int) -> np.ndarray:
+        """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, ``block`` at a time."""
+        n_density, d = self.means.shape[2:]
+        out = np.empty((x.shape[0], scoring.n_senones), dtype=np.float32)
         for start in range(0, x.shape[0], block):
             chunk = x[start:start + block]
             n = chunk.shape[0]
-            total = np.zeros((senones.size, n), dtype=np.float32)   # senone-major: rows per codebook
-            for f, matrix in enumerate(rows):
+            total = np.zeros((scoring.n_senones, n), dtype=np.float32)   # senone-major: rows per codebook
+            for f, matrix in enumerate(scoring.rows):
                 sub = chunk[:, f * d:(f + 1) * d]
                 design = np.vstack([(sub * sub).T, sub.T, np.ones((1, n), dtype=np.float32)])
-                dens = (matrix @ design).reshape(books.size, n_density, n)   # codebook-major, contiguous
+                dens = (matrix @ design).reshape(scoring.n_books, n_density, n)   # codebook-major, contiguous
                 top = dens.max(axis=1)
                 np.subtract(dens, top[:, None, :], out=dens)   # in place: the exp is most of the cost
                 np.exp(dens, out=dens)
-                for k, m in enumerate(members):
-                    mixture = weights[k][f] @ dens[k]
+                for k, m in enumerate(scoring.members):
+                    mixture = scoring.weights[k][f] @ dens[k]
                     np.log(mixture, out=mixture)
                     total[m] += mixture + top[k]
             out[start:start + n] = total.T
@@ -267,8 +303,9 @@ class SphinxModel:
         at_states, at_ci = np.searchsorted(union, states), np.searchsorted(union, ci)
         state_ll = np.empty((feats.shape[0], len(states)), dtype=np.float32)
         phone_ll = np.empty((feats.shape[0], len(self.phones)), dtype=np.float32)
+        scoring = self._scoring(np.asarray(union, dtype=np.int64))   # once, not per block
         for start in range(0, feats.shape[0], block):
-            ll = self.log_likelihoods(feats[start:start + block], states=union, block=block)
+            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring, block)
             state_ll[start:start + block] = ll[:, at_states]
             phone_ll[start:start + block] = ll[:, at_ci].reshape(ll.shape[0], len(self.phones), 3).max(axis=2)
         return state_ll, phone_ll
@@ -280,6 +317,17 @@ class SphinxModel:
         out = np.full((state_ll.shape[0], len(self.phones)), -1e30, dtype=np.float32)
         out[:, owners] = grouped
         return out
+
+
+@dataclass(frozen=True)
+class _Scoring:
+    """The frame-independent part of scoring a set of senones (:meth:`SphinxModel._scoring`)."""
+
+    n_senones: int
+    n_books: int
+    members: list[np.ndarray]          # per codebook used, the positions of its senones
+    weights: list[list[np.ndarray]]    # per codebook used and stream, the senones' mixture weights
+    rows: list[np.ndarray]             # per stream, the used codebooks' Gaussians (:func:`_expanded_gaussians`)
 
 
 def _phone_groups(model: SphinxModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from rewrite.audio.phones import PHONEMES, SIL
-from rewrite.subject.database import Subject
+from rewrite.subject.storage import Subject
 from rewrite.subject.visemes import PHONES, VISEME_CLASSES
 
 SENTENCE_POOL = Path(__file__).resolve().parent / "data" / "sentences.txt"
