@@ -21,7 +21,6 @@ N_MELS = 40
 N_FFT = 512
 POWER_FLOOR = 1e-8
 BLOCK_FRAMES = 6000   # one minute of frames per STFT block
-N_FEATURES = 3 * N_MFCC
 FMIN = 20.0
 """Lowest mel band edge (Hz). 100 Hz (with a -90 dBFS dither), to keep sub-100 Hz rumble and
 microphone bumps out of the spectrum, measured worse on the tuning sets (docs/audio.md)."""

@@ -5,7 +5,8 @@ rebuilds a subject's index (and report) from the files it keeps, and :func:`load
 re-indexes a subject of an older format version before opening it. Videos are segmented and
 tracked in worker processes (:func:`_run_stage`); a video that fails is left out with a warning.
 The tables come from :mod:`rewrite.subject.tables`, the files are written by
-:mod:`rewrite.subject.storage`.
+:mod:`rewrite.subject.storage`. One module of a little over 500 lines on purpose: the build, the
+re-index and the upgrade share the stages and the index writer below, which nothing else uses.
 """
 
 from __future__ import annotations
@@ -63,6 +64,12 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     person
         Whose face to follow where several are visible (:data:`rewrite.face.track.Person`).
 
+    Returns
+    -------
+    Subject
+        The subject as written (:meth:`Subject.load` of ``out_dir``); ``warnings`` lists the
+        videos skipped or left out.
+
     Raises
     ------
     SubjectError
@@ -72,6 +79,22 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     rewrite.errors.UserError
         The first error of a video when every video failed (otherwise failed videos are left out
         and listed in the subject's warnings).
+
+    Examples
+    --------
+    A subject from one bundled GRID clip and its transcript:
+
+    >>> import tempfile
+    >>> from pathlib import Path
+    >>> from rewrite.resources import sample_dir
+    >>> from rewrite.subject import build
+    >>> clip = sample_dir() / "grid_s1" / "video" / "bgwb7a.mp4"
+    >>> out = Path(tempfile.mkdtemp()) / "subject"
+    >>> subject = build([clip], out, transcripts=["bin green with b seven again"], workers=1)
+    >>> len(subject.videos), len(subject.frames)
+    (1, 75)
+    >>> subject.clips.name(1)
+    'B-IH-N'
     """
     videos = [Path(v) for v in videos]
     if not videos:
