@@ -27,7 +27,7 @@ INSERTION_PENALTY = -4.0
 SPHINX_LM_SCALE = 2.0
 SPHINX_INSERTION_PENALTY = -4.0
 """The Sphinx model's settings, with the bigram of the dictionary's pronunciations
-(:func:`lexicon_bigram`, ``models/sphinx-en-us/phone_bigram.npz``); tuned on 10 real recordings
+(``models/sphinx-en-us/phone_bigram.npz``, made by :mod:`tools.sphinx_bigram`); tuned on 10 real recordings
 of other speakers (Debian ``pocketsphinx-testdata``: 5 LibriVox sentences, 5 "cards" commands;
 scale 1-5 by penalty -8..0: PER 44.1-50.0 %, 45.1 % here, every neighbour within 1 point; the
 GRID bigram: 50.0-59.6 %), never on the ``speech/`` recordings it is measured on."""
@@ -57,13 +57,6 @@ class PhoneBigram:
     def load(cls, path: str | Path) -> "PhoneBigram":
         with np.load(path, allow_pickle=False) as data:
             return cls(tuple(str(p) for p in data["phones"]), data["logprob"])
-
-
-def lexicon_bigram(lexicon, phones: Sequence[str]) -> PhoneBigram:
-    """Phone bigram of every dictionary word's first pronunciation, ``sil`` at both ends:
-    general English phonotactics (the GRID bigram knows only GRID's 51 words)."""
-    seqs = [("sil",) + tuple(lexicon.pronunciations(word)[0]) + ("sil",) for word in lexicon.words()]
-    return PhoneBigram.estimate(seqs, phones)
 
 
 def phone_loop_graph(model: PhoneModel, bigram: PhoneBigram, *, lm_scale: float = LM_SCALE,

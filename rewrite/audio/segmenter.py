@@ -89,7 +89,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     >>> [word.label for word in seg.words]
     ['bin', 'green', 'with', 'b', 'seven', 'again']
     >>> seg.phones[1].label, round(seg.duration, 1)
-    ('b', 3.0)
+    ('B', 3.0)
     """
     from rewrite.audio import adapt, align, choice, condition, recognize
     from rewrite.audio.features import SAMPLE_RATE

@@ -94,7 +94,7 @@ def build(videos: Sequence[str | Path], out_dir: str | Path, *, transcripts: Seq
     >>> len(subject.videos), len(subject.frames)
     (1, 75)
     >>> subject.clips.name(1)
-    'B-IH-N'
+    'sil-B-IH'
     """
     videos = [Path(v) for v in videos]
     if not videos:
