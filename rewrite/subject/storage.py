@@ -67,7 +67,7 @@ class Subject:
 
     @classmethod
     def load(cls, directory: str | Path) -> Subject:
-        """Open a subject directory written by :func:`build`.
+        """Open a subject directory written by :func:`rewrite.subject.build`.
 
         Raises
         ------
