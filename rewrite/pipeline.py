@@ -66,16 +66,73 @@ def build_subject(videos: Sequence[str | Path], out_dir: str | Path, *, transcri
                   person: Person = "auto", progress: ProgressFn | None = None) -> Subject:
     """Build (or with ``append`` extend) the subject directory ``out_dir`` from footage.
 
-    See :func:`rewrite.subject.build`; ``transcripts`` holds one plain-text transcript or None
-    per video, ``alignments`` one alignment file or None per video (used instead of aligning);
-    ``person`` says whose face to follow (:data:`rewrite.face.track.Person`).
+    The stages are those of :func:`rewrite.subject.build`: segment each video's speech, track its
+    face, index the triphone clips.
+
+    Parameters
+    ----------
+    videos
+        The subject's footage (any video with sound).
+    out_dir
+        The subject directory to write (or extend).
+    transcripts
+        One plain-text transcript or None (recognise the phones) per video.
+    alignments
+        One alignment file (TextGrid/JSON) or None per video, used instead of aligning.
+    append
+        Add ``videos`` to the subject already in ``out_dir`` instead of building afresh.
+    person
+        Whose face to follow (:data:`rewrite.face.track.Person`).
+    progress
+        Stages ``segment``, ``track``, ``index``.
+
+    Returns
+    -------
+    rewrite.subject.Subject
+        The subject as stored in ``out_dir``.
+
+    Raises
+    ------
+    rewrite.errors.MediaError
+        A video is missing or unreadable.
+    rewrite.errors.NoFaceError, rewrite.errors.NoSpeechError
+        A video shows no usable face, or holds no speech.
+    rewrite.errors.SubjectError
+        ``out_dir`` holds something else, or (with ``append``) no subject.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import build_subject
+    >>> from rewrite.resources import sample_dir
+    >>> videos = sorted((sample_dir() / "grid_s1" / "video").glob("*.mp4"))
+    >>> subject = build_subject(videos, "subject/")  # doctest: +SKIP
+    >>> len(subject.videos) == len(videos)  # doctest: +SKIP
+    True
     """
     return build(videos, out_dir, transcripts=transcripts, alignments=alignments, append=append, progress=progress,
                  person=person)
 
 
 def output_fps(subject: Subject) -> float:
-    """The frame rate a dub is rendered at: that of most of the subject's footage (in frames)."""
+    """The frame rate a dub is rendered at: that of most of the subject's footage (in frames).
+
+    Parameters
+    ----------
+    subject
+        A loaded subject.
+
+    Returns
+    -------
+    float
+        Frames per second.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import output_fps
+    >>> from rewrite.subject import Subject
+    >>> output_fps(Subject.load("subject/"))  # doctest: +SKIP
+    25.0
+    """
     frames = Counter()
     for video in subject.videos:
         frames[video.fps] += video.frames
@@ -88,7 +145,31 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
     D_t, D_c) and fallback flag, and their means; the audio's words with their confidence, and
     the alignment's warnings (``doubtful_alignment`` when there are any); with ``rendered`` (the
     renderer's report) also the per-frame plausibility of the paste and the frames passed through
-    unchanged, counted in the warnings."""
+    unchanged, counted in the warnings.
+
+    Parameters
+    ----------
+    subject
+        The subject the selection was made from.
+    selection
+        :func:`rewrite.select.select` of ``segmentation``.
+    segmentation
+        The new audio's phones and words.
+    rendered
+        The ``report_to`` of :func:`rewrite.composite.render`, or None (no render part).
+
+    Returns
+    -------
+    dict
+        A JSON-serialisable document (what ``<stem>.selection.json`` holds).
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import selection_report
+    >>> report = selection_report(subject, chosen, segmentation)  # doctest: +SKIP
+    >>> report["triphones"] == len(chosen), sorted(report)[:3]  # doctest: +SKIP
+    (True, ['alpha', 'beta', 'cost'])
+    """
     rows = selection.rows(subject)
     warnings = list(segmentation.warnings)
     if rendered:
@@ -168,6 +249,21 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         The audio is missing, unreadable, empty, or holds no speech.
     rewrite.audio.SegmentationError
         The alignment file is unreadable or does not fit the audio.
+    rewrite.errors.UserError
+        Both ``transcript`` and ``alignment``; ``until`` without ``at``; insert mode without a
+        ``background`` or with ``debug``.
+
+    Returns
+    -------
+    DubResult
+        The video written, its side files, the selection and the mouth plan.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import dub
+    >>> result = dub("subject/", "new.wav", "dub.mp4", transcript="bin blue at f two now")  # doctest: +SKIP
+    >>> sorted(result.artifacts)  # doctest: +SKIP
+    ['alignment.TextGrid', 'selection.json']
     """
     from rewrite.audio import read_alignment, segment
 
@@ -225,10 +321,43 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     followed; and per line its :func:`selection_report`) and the alignment of each line,
     ``<stem>.alignment.TextGrid`` for one line, ``<stem>.lineN.alignment.TextGrid`` for several.
 
+    Parameters
+    ----------
+    subject_dir
+        A directory made by :func:`build_subject`.
+    edit
+        The edit (a video with sound) the lines go into.
+    lines
+        The lines: audio, time in the edit (``at``, optional ``until``), transcript or alignment.
+    out_path
+        The mp4 to write.
+    alpha
+        Selection weight of D_p against D_s; None uses :data:`rewrite.select.DEFAULT_ALPHA`.
+    person
+        Whose face to follow in ``edit`` (:data:`rewrite.face.track.Person`).
+    progress
+        Stages ``segment`` and ``select`` (over all lines), then ``render``.
+
+    Returns
+    -------
+    DubResult
+        The edit with the lines in; ``selection`` and ``plan`` are the first line's, ``insert``
+        the windows, the lines placed and the person followed.
+
     Raises
     ------
     rewrite.errors.UserError
-        A line outside the edit, or two lines overlapping (checked before any alignment).
+        No lines, a line outside the edit, or two lines overlapping (checked before any alignment).
+    rewrite.errors.SubjectError, rewrite.errors.MediaError, rewrite.outputs.OutputError
+        As for :func:`dub`.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import LineRequest, dub_lines
+    >>> lines = [LineRequest("line1.wav", at=2.0), LineRequest("line2.wav", at=6.5, until=8.0)]
+    >>> result = dub_lines("subject/", "edit.mp4", lines, "edited.mp4")  # doctest: +SKIP
+    >>> sorted(result.artifacts)  # doctest: +SKIP
+    ['line1.alignment.TextGrid', 'line2.alignment.TextGrid', 'selection.json']
     """
     from rewrite.audio import read_alignment, segment
     from rewrite.composite.insert import Line, edit_seconds, line_seconds, place_lines, render_insert
@@ -299,6 +428,12 @@ def warm_up() -> dict[str, float]:
     -------
     dict of str to float
         Seconds per part (``align``, ``recognise``, ``track``), for the caller's log.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import warm_up
+    >>> sorted(warm_up())  # doctest: +SKIP
+    ['align', 'recognise', 'track']
     """
     import time
 
@@ -362,6 +497,25 @@ def run(videos: Sequence[str | Path], audio: str | Path, out_path: str | Path, *
     **dub_options
         ``alpha``, ``background``, ``debug``, ``at``, ``until``, ``person``: see :func:`dub`; the
         ``person`` is also the one the subject is built of.
+
+    Returns
+    -------
+    DubResult
+        As :func:`dub`.
+
+    Raises
+    ------
+    rewrite.errors.UserError
+        Both an alignment and a transcript of the audio, or a count of transcripts that does not
+        match the videos; and whatever :func:`build_subject` and :func:`dub` raise.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import run
+    >>> from rewrite.resources import sample_dir
+    >>> videos = sorted((sample_dir() / "grid_s1" / "video").glob("*.mp4"))
+    >>> run(videos, "new.wav", "dub.mp4").video  # doctest: +SKIP
+    PosixPath('dub.mp4')
     """
     _check_one_timing(audio_transcript, audio_alignment)   # before a long build
     person = dub_options.get("person", "auto")
@@ -378,7 +532,24 @@ def _check_one_timing(transcript: str | None, alignment: str | Path | None) -> N
 
 
 def default_cache_dir() -> Path:
-    """``$REWRITE_CACHE_DIR``, else ``$XDG_CACHE_HOME/video-rewrite/subjects`` (``~/.cache`` by default)."""
+    """``$REWRITE_CACHE_DIR``, else ``$XDG_CACHE_HOME/video-rewrite/subjects`` (``~/.cache`` by default).
+
+    Returns
+    -------
+    pathlib.Path
+        The directory :func:`cached_subject` keeps subjects in (not created here).
+
+    Examples
+    --------
+    >>> import os
+    >>> from rewrite.pipeline import SUBJECT_CACHE_ENV, default_cache_dir
+    >>> saved = os.environ.pop(SUBJECT_CACHE_ENV, None)
+    >>> os.environ["XDG_CACHE_HOME"], xdg = "/var/cache/me", os.environ.get("XDG_CACHE_HOME")
+    >>> default_cache_dir().as_posix()
+    '/var/cache/me/video-rewrite/subjects'
+    >>> _ = os.environ.pop("XDG_CACHE_HOME") if xdg is None else os.environ.update(XDG_CACHE_HOME=xdg)
+    >>> _ = saved is None or os.environ.update({SUBJECT_CACHE_ENV: saved})
+    """
     if os.environ.get(SUBJECT_CACHE_ENV):
         return Path(os.environ[SUBJECT_CACHE_ENV])
     base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
@@ -393,6 +564,38 @@ def subject_cache_key(videos: Sequence[str | Path], transcripts: Sequence[str | 
     Covers each video's bytes and transcript (or alignment file's bytes) in order, the package version, the subject
     format version, every shipped model file and the source of the stages that build a subject, and
     the person followed (other than ``auto``).
+
+    Parameters
+    ----------
+    videos
+        The footage, in order.
+    transcripts
+        One transcript or None per video, or None.
+    alignments
+        One alignment file or None per video, or None.
+    person
+        Whose face the subject is built of.
+
+    Returns
+    -------
+    str
+        32 hex digits.
+
+    Raises
+    ------
+    rewrite.errors.UserError
+        A count of transcripts that does not match the videos.
+    rewrite.errors.MediaError
+        A video or alignment file that does not exist.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import subject_cache_key
+    >>> from rewrite.resources import sample_dir
+    >>> video = sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4"
+    >>> key = subject_cache_key([video], ["bin blue at f two now"])
+    >>> len(key), key == subject_cache_key([video], [None])
+    (32, False)
     """
     from rewrite import __version__
     from rewrite.media._container import check_file
@@ -435,6 +638,34 @@ def cached_subject(videos: Sequence[str | Path], transcripts: Sequence[str | Non
     Built in a private temporary directory beside the cache entry and renamed into place, so a
     failed build leaves nothing behind and two concurrent runs cannot see a half-built subject
     (the second to finish keeps the first's result).
+
+    Parameters
+    ----------
+    videos, transcripts, alignments, person
+        As for :func:`build_subject` (and the cache key, :func:`subject_cache_key`).
+    cache_dir
+        Where subjects are cached; None: :func:`default_cache_dir`.
+    progress
+        Stages of :func:`build_subject`, only when building.
+
+    Returns
+    -------
+    pathlib.Path
+        The subject directory, ``cache_dir / subject_cache_key(...)``.
+
+    Raises
+    ------
+    rewrite.errors.UserError
+        As for :func:`build_subject`.
+
+    Examples
+    --------
+    >>> from rewrite.pipeline import cached_subject
+    >>> from rewrite.resources import sample_dir
+    >>> videos = sorted((sample_dir() / "grid_s1" / "video").glob("*.mp4"))
+    >>> first = cached_subject(videos, cache_dir="/tmp/subjects")  # doctest: +SKIP
+    >>> cached_subject(videos, cache_dir="/tmp/subjects") == first  # second time: no build  # doctest: +SKIP
+    True
     """
     root = Path(cache_dir) if cache_dir is not None else default_cache_dir()
     target = root / subject_cache_key(videos, transcripts, alignments, person)

@@ -498,12 +498,31 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         The background's head turn per position and the clips' (:class:`Pose`), and the weight
         of their distance D_v (:func:`pose_distance`) in the per-clip cost; None: no pose term.
 
+    Returns
+    -------
+    Selection
+        One chosen clip per target triphone, with its distances and fallback flags.
+
     Raises
     ------
     NoSpeechError
         When the segmentation has no phones at all (empty audio).
     SubjectError
         When the subject has no usable clip.
+    ValueError
+        A weight or count outside its range (``alpha`` not in [0, 1], ``candidates < 1``, ...).
+
+    Examples
+    --------
+    A subject built by :func:`rewrite.pipeline.build_subject` and new speech (footage needed):
+
+    >>> from rewrite.audio import segment
+    >>> from rewrite.select import select
+    >>> from rewrite.subject import Subject
+    >>> subject = Subject.load("subject/")  # doctest: +SKIP
+    >>> chosen = select(subject, segment("new.wav", "bin blue at f two now"))  # doctest: +SKIP
+    >>> len(chosen) > 0, chosen.clips.dtype  # doctest: +SKIP
+    (True, dtype('int64'))
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
     targets = _targets(subject, segmentation, beta, candidates, consensus, margin)

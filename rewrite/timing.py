@@ -97,6 +97,20 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     registered
         Largest lip-landmark distance (reference pixels) of a blended frame from the main one
         (:func:`registered_weights`); None blends whatever the weights say.
+
+    Returns
+    -------
+    MouthPlan
+        Per output frame the subject frames shown and their blend weights.
+
+    Examples
+    --------
+    After :func:`rewrite.select.select` (``subject``, ``chosen``, ``segmentation`` as there):
+
+    >>> from rewrite.timing import plan
+    >>> mouths = plan(subject, chosen, segmentation, fps=25.0)  # doctest: +SKIP
+    >>> len(mouths) == max(1, round(segmentation.duration * 25.0))  # doctest: +SKIP
+    True
     """
     if not fps > 0:
         raise ValueError(f"fps must be positive, not {fps}")

@@ -109,7 +109,7 @@ def test_alignment_files_are_uploaded_and_checked_against_the_media(tmp_path: Pa
 
 
 def test_insert_options_become_one_form_field_per_line() -> None:
-    from rewrite.client import _option_fields
+    from rewrite.client.resources import _option_fields
 
     fields, upload = _option_fields({"at": [1, 2.5], "until": [None, 4.0], "person": "0", "background": "reel.mp4",
                                      "background_of": None, "alpha": None})

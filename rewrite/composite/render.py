@@ -403,6 +403,25 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     dict
         The debug outputs written, by name (``side_by_side.mp4``, ``mask_overlay.mp4``,
         ``contact_sheet.png``) -> path.
+
+    Raises
+    ------
+    rewrite.errors.MediaError
+        The audio or the background cannot be read, or has no audio (video) stream.
+    rewrite.errors.NoFaceError
+        No usable face in the background footage.
+    rewrite.errors.UserError
+        An unknown ``debug`` kind.
+
+    Examples
+    --------
+    After :func:`rewrite.timing.plan` (``subject``, ``mouths`` as there):
+
+    >>> from rewrite.composite import render
+    >>> render(subject, mouths, "new.wav", "dub.mp4")  # doctest: +SKIP
+    {}
+    >>> render(subject, mouths, "new.wav", "dub.mp4", debug=["side_by_side"])  # doctest: +SKIP
+    {'side_by_side.mp4': PosixPath('dub.side_by_side.mp4')}
     """
     out_path = Path(out_path)
     paths = debug_paths(out_path, debug)

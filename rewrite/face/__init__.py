@@ -5,6 +5,7 @@ mouth images and M refer to is defined in :mod:`rewrite.face.reference`. See ``d
 """
 
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE, REFERENCE_IOD, REFERENCE_SIZE
-from rewrite.face.track import FaceTrack, Status, track_video
+from rewrite.face.facetrack import FaceTrack, Status
+from rewrite.face.track import track_video
 
 __all__ = ["MOUTH_BOX", "MOUTH_SIZE", "REFERENCE_IOD", "REFERENCE_SIZE", "FaceTrack", "Status", "track_video"]

@@ -17,7 +17,7 @@ import numpy as np
 
 from rewrite.face import reference
 from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS
-from rewrite.face.track import FaceTrack, Status
+from rewrite.face.facetrack import FaceTrack, Status
 from rewrite.media import VideoReader, VideoWriter, probe
 from rewrite.progress import ProgressFn, report
 

@@ -9,12 +9,14 @@ during the pass with the raw M and moved onto the final M afterwards (:func:`wri
 
 Frames are never guessed: a frame without a usable face of the followed person gets a
 :class:`Status` saying why, ``present`` False, zero landmarks and M, and no mouth image.
+
+The result, :class:`~rewrite.face.facetrack.FaceTrack`, and its files are in
+:mod:`rewrite.face.facetrack`; the rule of whose face to follow in :mod:`rewrite.face.person`.
 """
 
 from __future__ import annotations
 
 import itertools
-import json
 import math
 import queue
 import tempfile
@@ -23,18 +25,19 @@ from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
-from enum import IntEnum
 from pathlib import Path
 from typing import BinaryIO
 
 import cv2
 import numpy as np
 
-from rewrite.errors import NoFaceError, UserError
+from rewrite.errors import NoFaceError
 from rewrite.face import reference, smooth
 from rewrite.face.detect import Detection, FaceDetector
-from rewrite.face.lips import LIP_NAMES, MOUTH_POINTS, lip_geometry, mouth_appearance
+from rewrite.face.facetrack import FaceTrack, Status
+from rewrite.face.lips import MOUTH_POINTS, lip_geometry, mouth_appearance
 from rewrite.face.mesh import FaceMesh, Roi, roi_from_detection, roi_from_landmarks
+from rewrite.face.person import Person, PersonAt, choose_person, parse_person, person_text
 from rewrite.face.smooth import smooth_runs
 from rewrite.media import VideoReader
 from rewrite.progress import ProgressFn, report
@@ -47,186 +50,6 @@ OCCLUDED_CONTRAST = 0.4
 """A frame whose lip/skin contrast is below this fraction of the video's median is OCCLUDED."""
 CUT_THRESHOLD = 0.06
 """Mean absolute difference of consecutive frames' thumbnails that marks a shot cut."""
-
-@dataclass(frozen=True)
-class PersonAt:
-    """The person whose face is nearest the pixel ``(x, y)``; ``t`` (seconds) is the frame the
-    point was read on, where the followed face must cover it (checked after tracking)."""
-
-    x: float
-    y: float
-    t: float = 0.0
-
-
-Person = str | int | PersonAt
-"""Which face to follow: ``"auto"`` (largest and most central), ``"largest"``, ``"center"``, the
-index of the face counted from the left of the frame at the start of a shot, or the face nearest
-a point (:class:`PersonAt`)."""
-
-
-class Status(IntEnum):
-    """Why a frame is (un)usable. ``OK`` frames have ``present`` True."""
-
-    OK = 0
-    NO_FACE = 1          #: no face found in the frame
-    OTHER_PERSON = 2     #: faces found, but not the person being followed
-    PROFILE = 3          #: the head is turned too far from frontal
-    UNCERTAIN = 4        #: the mesh does not see a face in the crop (covered, blurred, damaged)
-    SHOT_CUT = 5         #: first frame of a new shot (tracking restarts there)
-    OCCLUDED = 6         #: the face is there but the mouth is hidden (hand, microphone, ...)
-
-
-@dataclass
-class FaceTrack:
-    """The face analysis of one video (see ``docs/ARCHITECTURE.md``, ``rewrite.face``).
-
-    Attributes
-    ----------
-    fps : float
-    width, height : int
-        Frame size of the (upright) video.
-    present : ndarray, bool (N,)
-        The frame has a usable face of the followed person.
-    status : ndarray, uint8 (N,)
-        A :class:`Status` per frame.
-    landmarks : ndarray, float32 (N, 468, 2)
-        Smoothed face mesh landmarks in image pixels (zeros where not present).
-    to_reference : ndarray, float32 (N, 3, 3)
-        M, the homogeneous map from image pixels to reference pixels (zeros where not present).
-    lip : ndarray, float32 (N, 4)
-        ``width, height, inner_height, teeth`` in inter-ocular distances (zeros where not present).
-    score : ndarray, float32 (N,)
-        The face mesh's face-presence probability (0 where no crop was tried).
-    """
-
-    fps: float
-    width: int
-    height: int
-    present: np.ndarray
-    status: np.ndarray
-    landmarks: np.ndarray
-    to_reference: np.ndarray
-    lip: np.ndarray
-    score: np.ndarray
-
-    def __post_init__(self) -> None:
-        n = len(self.present)
-        for name, shape in (("status", (n,)), ("landmarks", (n, 468, 2)), ("to_reference", (n, 3, 3)),
-                            ("lip", (n, 4)), ("score", (n,))):
-            if getattr(self, name).shape != shape:
-                raise ValueError(f"FaceTrack.{name} has shape {getattr(self, name).shape}, expected {shape}")
-
-    def __len__(self) -> int:
-        return len(self.present)
-
-    @property
-    def times(self) -> np.ndarray:
-        """Time of each frame in seconds."""
-        return np.arange(len(self)) / self.fps
-
-    def summary(self) -> dict[str, int]:
-        """Number of frames per :class:`Status` name (only those that occur), e.g. ``{"OK": 74, ...}``."""
-        counts = np.bincount(self.status, minlength=len(Status))
-        return {Status(code).name: int(count) for code, count in enumerate(counts) if count}
-
-    def unusable_ranges(self) -> list[tuple[int, int, Status]]:
-        """``(first, last, status)`` of each run of unusable frames with the same status."""
-        ranges = []
-        for i in np.flatnonzero(~self.present):
-            status = Status(int(self.status[i]))
-            if ranges and ranges[-1][1] == i - 1 and ranges[-1][2] == status:
-                ranges[-1] = (ranges[-1][0], int(i), status)
-            else:
-                ranges.append((int(i), int(i), status))
-        return ranges
-
-    # -- storage -----------------------------------------------------------------------------
-
-    def save(self, path: str | Path) -> Path:
-        """Write to ``.npz`` (compact) or ``.json`` (by the suffix)."""
-        path = Path(path)
-        suffix = path.suffix.lower()
-        if suffix == ".npz":
-            _save_npz(self, path)
-        elif suffix == ".json":
-            path.write_text(json.dumps(self.to_json()))
-        else:
-            raise UserError(f"{path}: a face track is saved as .npz or .json; choose one of these suffixes")
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> FaceTrack:
-        """Read a track written by :meth:`save`."""
-        path = Path(path)
-        if not path.is_file():
-            raise UserError(f"{path}: no such face track file; run 'rewrite track' to make one")
-        try:
-            if path.suffix.lower() == ".npz":
-                return _load_npz(path)
-            if path.suffix.lower() == ".json":
-                return cls.from_json(json.loads(path.read_text()))
-        except (ValueError, KeyError, TypeError, OSError) as error:
-            raise UserError(f"{path}: not a readable face track ({error}); re-run 'rewrite track'") from error
-        raise UserError(f"{path}: a face track is a .npz or .json file")
-
-    def to_json(self) -> dict:
-        """The JSON document: ``{"fps", "width", "height", "summary", "frames": [...]}``.
-
-        Each frame has ``t``, ``present``, ``status`` (name), ``score`` and ``lip`` (the four named values);
-        usable frames also carry ``landmarks`` (468 ``[x, y]``, 0.01 px) and ``to_reference`` (3x3).
-        """
-        frames = []
-        for i in range(len(self)):
-            frame = {"t": round(i / self.fps, 6), "present": bool(self.present[i]),
-                     "status": Status(int(self.status[i])).name, "score": round(float(self.score[i]), 4),
-                     "lip": {name: round(float(v), 5) for name, v in zip(LIP_NAMES, self.lip[i])}}
-            if self.present[i]:
-                frame["landmarks"] = np.round(self.landmarks[i].astype(np.float64), 2).tolist()
-                frame["to_reference"] = self.to_reference[i].astype(np.float64).tolist()
-            frames.append(frame)
-        return {"fps": self.fps, "width": self.width, "height": self.height, "summary": self.summary(),
-                "frames": frames}
-
-    @classmethod
-    def from_json(cls, doc: dict) -> FaceTrack:
-        frames = doc["frames"]
-        n = len(frames)
-        landmarks = np.zeros((n, 468, 2), np.float32)
-        matrices = np.zeros((n, 3, 3), np.float32)
-        for i, frame in enumerate(frames):
-            if frame["present"]:
-                landmarks[i] = frame["landmarks"]
-                matrices[i] = frame["to_reference"]
-        return cls(fps=float(doc["fps"]), width=int(doc["width"]), height=int(doc["height"]),
-                   present=np.array([f["present"] for f in frames], bool),
-                   status=np.array([Status[f["status"]] for f in frames], np.uint8),
-                   landmarks=landmarks, to_reference=matrices,
-                   lip=np.array([[f["lip"][k] for k in LIP_NAMES] for f in frames], np.float32).reshape(n, 4),
-                   score=np.array([f["score"] for f in frames], np.float32))
-
-
-_LANDMARK_STEP = 1 / 8
-"""Landmarks are stored in the npz as int16 multiples of 1/8 pixel (exact enough, half the size)."""
-
-
-def _save_npz(track: FaceTrack, path: Path) -> None:
-    fixed = np.round(track.landmarks / _LANDMARK_STEP)
-    landmarks = fixed.astype(np.int16) if np.abs(fixed).max(initial=0) < 32767 else track.landmarks
-    np.savez_compressed(path, fps=np.float64(track.fps), size=np.array([track.width, track.height]),
-                        present=track.present, status=track.status, landmarks=landmarks,
-                        to_reference=track.to_reference.astype(np.float32),
-                        lip=track.lip.astype(np.float16), score=track.score.astype(np.float16))
-
-
-def _load_npz(path: Path) -> FaceTrack:
-    with np.load(path) as data:
-        landmarks = data["landmarks"]
-        if landmarks.dtype == np.int16:
-            landmarks = landmarks.astype(np.float32) * _LANDMARK_STEP
-        return FaceTrack(fps=float(data["fps"]), width=int(data["size"][0]), height=int(data["size"][1]),
-                         present=data["present"].astype(bool), status=data["status"].astype(np.uint8),
-                         landmarks=landmarks.astype(np.float32), to_reference=data["to_reference"].astype(np.float32),
-                         lip=data["lip"].astype(np.float32), score=data["score"].astype(np.float32))
 
 
 # -- per-frame geometry --------------------------------------------------------------------------
@@ -274,57 +97,6 @@ class ShotCutDetector:
         return previous is not None and float(np.abs(thumb - previous).mean()) > self.threshold
 
 
-def choose_person(faces: list[Detection], person: Person, width: int, height: int) -> Detection | None:
-    """The face to follow at the start of a shot, by the ``person`` rule (see :data:`Person`)."""
-    if not faces:
-        return None
-    centre = np.array([width / 2, height / 2])
-    half_diagonal = math.hypot(width, height) / 2
-
-    def centrality(face: Detection) -> float:
-        return 1.0 - float(np.linalg.norm(face.centre - centre)) / half_diagonal
-
-    if person == "largest":
-        return max(faces, key=lambda f: f.area)
-    if person == "center":
-        return max(faces, key=centrality)
-    if person == "auto":
-        return max(faces, key=lambda f: math.sqrt(f.area) * centrality(f))
-    if isinstance(person, PersonAt):
-        return min(faces, key=lambda f: float(np.linalg.norm(f.centre - np.array([person.x, person.y]))))
-    if isinstance(person, int) and not isinstance(person, bool):
-        ordered = sorted(faces, key=lambda f: f.centre[0])
-        return ordered[person] if 0 <= person < len(ordered) else None
-    raise UserError(f"person must be 'auto', 'largest', 'center' or a face index from the left, got {person!r}")
-
-
-PERSON_CHOICES = "auto, largest, center, a face index counted from the left (0, 1, ...) or a point X,Y[@T]"
-
-
-def parse_person(value: str) -> Person:
-    """A ``person`` option from text (command line, API): a rule name, an integer index, or
-    ``X,Y`` / ``X,Y@T`` (pixels of the frame at T seconds, default 0)."""
-    value = value.strip().lower()
-    if value.lstrip("-").isdigit():
-        return int(value)
-    if value in ("auto", "largest", "center", "centre"):
-        return "center" if value == "centre" else value
-    point, _, time = value.partition("@")
-    try:
-        x, y = (float(part) for part in point.split(","))
-        at = PersonAt(x, y, float(time) if time else 0.0)
-    except ValueError:
-        at = None
-    if at is not None and min(at.x, at.y, at.t) >= 0:
-        return at
-    raise UserError(f"--person {value!r}: use {PERSON_CHOICES}")
-
-
-def person_text(person: Person) -> str:
-    """``person`` as :func:`parse_person` reads it (for reports)."""
-    if isinstance(person, PersonAt):
-        return f"{person.x:g},{person.y:g}@{person.t:g}"
-    return str(person)
 
 
 def check_person_at(track: FaceTrack, person: Person, start: float, path: str | Path) -> None:
@@ -651,12 +423,26 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
     progress : ProgressFn, optional
         Called with ``("track", fraction)``.
 
+    Returns
+    -------
+    FaceTrack
+        One entry per frame: landmarks, the head-pose fit M (``to_reference``), lip measures and a
+        :class:`Status`; ``present`` marks the frames with a usable face.
+
     Raises
     ------
     NoFaceError
         No frame has a usable face (the message names the frames and why).
     rewrite.errors.MediaError
         The file cannot be read as video.
+
+    Examples
+    --------
+    >>> from rewrite.face import track_video
+    >>> from rewrite.resources import sample_dir
+    >>> track = track_video(sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4", frames=5)
+    >>> len(track), track.summary(), track.to_reference.shape
+    (5, {'OK': 5}, (5, 3, 3))
     """
     if isinstance(person, str):
         person = parse_person(person)
