@@ -32,6 +32,11 @@ by their timing, not by their order in the table), plus the natural successors (
 the same footage) of the previous position's candidates when they fit as well as the worst kept
 candidate: their D_s is exactly 0, so a stretch of real footage can run on as a whole. The work
 per position is bounded, so the cost grows linearly with the length of the audio.
+
+Why one module of ~570 lines: it is one algorithm, about 245 lines of code; the rest is the
+definition of its cost terms, which the search alone uses and which read best beside it (the
+distance functions, the candidate finder and the Viterbi pass share the scaled lip tracks and the
+target table). Split apart, every part would need the others' conventions to be read.
 """
 
 from __future__ import annotations

@@ -25,6 +25,7 @@ import numpy as np
 
 from rewrite.composite.blend import Composite
 from rewrite.errors import UserError
+from rewrite.face.preview import grid
 from rewrite.media import VideoWriter
 
 KINDS = ("side_by_side", "mask_overlay", "contact_sheet")
@@ -105,10 +106,8 @@ def contact_sheet(rows: list[tuple[str, list[np.ndarray]]], columns: tuple[str, 
         for i, name in enumerate(columns):
             cv2.putText(header, name, (g * group_width + label_width + i * size + 8, 20), cv2.FONT_HERSHEY_SIMPLEX,
                         0.55, (0, 0, 0), 1, cv2.LINE_AA)
-    groups = [group(label, tiles) for label, tiles in rows]
-    groups += [np.full_like(groups[0], 255)] * (-len(groups) % _PER_LINE)
-    lines = [np.hstack(groups[i:i + _PER_LINE]) for i in range(0, len(groups), _PER_LINE)]
-    return np.vstack([header] + lines)
+    groups = np.stack([group(label, tiles) for label, tiles in rows])
+    return np.vstack([header, grid(groups, _PER_LINE, 255)])
 
 
 class DebugOutputs:

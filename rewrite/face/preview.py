@@ -104,6 +104,15 @@ def render_preview(video: str | Path, track: FaceTrack, out_path: str | Path, *,
     return Path(out_path)
 
 
+def grid(images: np.ndarray, per_line: int, fill: int) -> np.ndarray:
+    """``uint8[K, H, W, 3]`` images laid out ``per_line`` to a line, row by row; the last line's
+    empty places are ``fill`` (``skimage.util.montage``, imported only when a sheet is made)."""
+    from skimage.util import montage
+
+    lines = -(-len(images) // per_line)
+    return montage(images, fill=(fill,) * images.shape[-1], grid_shape=(lines, per_line), channel_axis=-1)
+
+
 def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *,
                   frames: Sequence[int] | None = None, count: int = 6, scale: float = 1.0) -> Path:
     """A PNG of panels (two per row) of ``track`` over ``video``: the given ``frames``, or
@@ -123,9 +132,7 @@ def contact_sheet(video: str | Path, track: FaceTrack, out_png: str | Path, *,
                 panels.append(image)
             if index >= wanted[-1]:
                 break
-    if len(panels) % 2:
-        panels.append(np.zeros_like(panels[0]))
-    sheet = np.vstack([np.hstack(panels[i:i + 2]) for i in range(0, len(panels), 2)])
+    sheet = grid(np.stack(panels), 2, 0)
     if scale != 1.0:
         sheet = cv2.resize(sheet, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
     cv2.imwrite(str(out_png), sheet, [cv2.IMWRITE_PNG_COMPRESSION, 9])
