@@ -149,10 +149,8 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
 
     Parameters
     ----------
-    subject
-        The subject the selection was made from.
-    selection
-        :func:`rewrite.select.select` of ``segmentation``.
+    subject, selection
+        A subject and what :func:`rewrite.select.select` chose from it for ``segmentation``.
     segmentation
         The new audio's phones and words.
     rendered

@@ -51,7 +51,7 @@ class Client:
     --------
     Making a client does not connect yet:
 
-    >>> from rewrite.client import Client, ClientError
+    >>> from rewrite.client import Client
     >>> with Client("http://127.0.0.1:8000/", api_key="KEY", retries=2) as client:
     ...     client.url
     'http://127.0.0.1:8000'
