@@ -424,3 +424,14 @@ def test_person_options_read_as_rules_indices_and_points():
              for x in (40, 400)]
     assert choose_person(faces, PersonAt(450, 120), 720, 288) is faces[1]
     assert choose_person(faces, PersonAt(10, 10), 720, 288) is faces[0]
+
+
+def test_preview_grid_lays_images_out_row_by_row_and_fills_the_rest():
+    from rewrite.face.preview import grid
+
+    images = np.stack([np.full((4, 6, 3), value, np.uint8) for value in (10, 20, 30)])
+    sheet = grid(images, 2, 255)
+    assert sheet.shape == (8, 12, 3) and sheet.dtype == np.uint8
+    assert (sheet[:4, :6] == 10).all() and (sheet[:4, 6:] == 20).all() and (sheet[4:, :6] == 30).all()
+    assert (sheet[4:, 6:] == 255).all()
+    assert grid(images, 3, 0).shape == (4, 18, 3)

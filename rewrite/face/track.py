@@ -336,8 +336,7 @@ def write_mouth_images(raw_mouths: str | Path, raw: RawTrack, track: FaceTrack, 
 
     with ThreadPoolExecutor(max_workers=2) as pool:  # OpenCV's bicubic warp is slow; use both cores
         list(pool.map(move, np.array_split(np.flatnonzero(track.present), 8)))
-    out.flush()
-    del out, source
+    out.flush()  # both maps close when this frame ends (nothing else holds them)
     return Path(path)
 
 
