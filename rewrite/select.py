@@ -32,6 +32,11 @@ by their timing, not by their order in the table), plus the natural successors (
 the same footage) of the previous position's candidates when they fit as well as the worst kept
 candidate: their D_s is exactly 0, so a stretch of real footage can run on as a whole. The work
 per position is bounded, so the cost grows linearly with the length of the audio.
+
+Why one module of ~570 lines: it is one algorithm, about 245 lines of code; the rest is the
+definition of its cost terms, which the search alone uses and which read best beside it (the
+distance functions, the candidate finder and the Viterbi pass share the scaled lip tracks and the
+target table). Split apart, every part would need the others' conventions to be read.
 """
 
 from __future__ import annotations
@@ -498,12 +503,31 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         The background's head turn per position and the clips' (:class:`Pose`), and the weight
         of their distance D_v (:func:`pose_distance`) in the per-clip cost; None: no pose term.
 
+    Returns
+    -------
+    Selection
+        One chosen clip per target triphone, with its distances and fallback flags.
+
     Raises
     ------
     NoSpeechError
         When the segmentation has no phones at all (empty audio).
     SubjectError
         When the subject has no usable clip.
+    ValueError
+        A weight or count outside its range (``alpha`` not in [0, 1], ``candidates < 1``, ...).
+
+    Examples
+    --------
+    A subject built by :func:`rewrite.pipeline.build_subject` and new speech (footage needed):
+
+    >>> from rewrite.audio import segment
+    >>> from rewrite.select import select
+    >>> from rewrite.subject import Subject
+    >>> subject = Subject.load("subject/")  # doctest: +SKIP
+    >>> chosen = select(subject, segment("new.wav", "bin blue at f two now"))  # doctest: +SKIP
+    >>> len(chosen) > 0, chosen.clips.dtype  # doctest: +SKIP
+    (True, dtype('int64'))
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
     targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
