@@ -34,9 +34,13 @@ def job_dir(data_dir: Path, job_id: str) -> Path:
     return data_dir / "jobs" / job_id
 
 
+INPUT = "input"
+"""The name of a job's input directory inside its job directory."""
+
+
 def input_dir(data_dir: Path, job_id: str) -> Path:
     """The job's validated inputs, written once by the API and read by each run."""
-    return job_dir(data_dir, job_id) / "input"
+    return job_dir(data_dir, job_id) / INPUT
 
 
 def work_dir(data_dir: Path, job_id: str, attempt: int) -> Path:

@@ -14,6 +14,10 @@ A run writes into ``jobs/<id>/work-<n>`` and publishes by renaming it to ``out-<
 records it with a write fenced to run ``n``; leftovers of dead runs are removed when the next
 run starts, so each job ends with exactly one output directory.
 
+The pipeline runs in the job's directory on paths relative to it (``input/audio.wav``,
+``work-1/result.mp4``, ``../<subject's job>/out-1/subject``): the library cites the paths it is
+given, so its error messages and reports never name the data dir.
+
 While the job store or the queue is unreachable (:mod:`app.outages`) a worker takes no new job
 (its claim waits for the store), skips progress writes, and retries recording a job's end until
 the store is back, so an outage delays jobs but fails none.
@@ -21,6 +25,7 @@ the store is back, so an outage delays jobs but fails none.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import json
 import logging
@@ -171,10 +176,9 @@ class Worker:
         try:
             files.remove_runs(data, run.job_id)
             work.mkdir(parents=True)
-            if kind == SUBJECT_JOB:
-                outcome = self._build_subject(run, work)
-            else:
-                outcome = self._dub(run, work)
+            with contextlib.chdir(files.job_dir(data, run.job_id)):
+                relative_work = Path(work.name)
+                outcome = (self._build_subject if kind == SUBJECT_JOB else self._dub)(run, relative_work)
         except LeaseLost:
             log.warning("job %s: run %d lost its lease; dropping its work", run.job_id, run.attempt)
             shutil.rmtree(work, ignore_errors=True)
@@ -188,7 +192,7 @@ class Worker:
             if _disk_full(error):
                 self._disk_full_end(run)
             else:
-                self._end(run, FAILED, error_code=error.code, error_message=self._public(run, str(error)))
+                self._end(run, FAILED, error_code=error.code, error_message=str(error))
             return
         except Unavailable:  # stopping during an outage: the sweep re-runs the job
             shutil.rmtree(work, ignore_errors=True)
@@ -249,11 +253,12 @@ class Worker:
             self.store.fail_waiting(subject_id, "subject_failed", f"{why}; create a new subject")
 
     def _build_subject(self, run: Run, work: Path) -> tuple[dict[str, str], str, Any]:
-        """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report)."""
+        """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report).
+        Runs in the job's directory (see the module docstring)."""
         from rewrite import pipeline
         from rewrite.face.track import parse_person
 
-        folder = files.input_dir(self.settings.data_dir, run.job_id)
+        folder = Path(files.INPUT)
         count = len(run.row["inputs"]["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
@@ -264,13 +269,12 @@ class Worker:
         report_file = work / "subject" / "report.json"
         if not report_file.exists():
             return {}, "subject", None
-        # The client's copy names the client's files, not ours (warnings cite the footage).
-        report = self._public_json(run, json.loads(report_file.read_text(encoding="utf-8")))
-        (work / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
-        return {"report.json": "report.json"}, "subject", report
+        shutil.copyfile(report_file, work / "report.json")
+        return {"report.json": "report.json"}, "subject", json.loads(report_file.read_text(encoding="utf-8"))
 
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
-        """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
+        """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``).
+        Runs in the job's directory (see the module docstring)."""
         from rewrite import pipeline
         from rewrite.face.track import parse_person
 
@@ -279,12 +283,13 @@ class Worker:
         if subject is None or subject["path"] is None:
             raise SubjectGone(f"subject {run.row['subject_id']!r} was deleted before this job ran; "
                               "create the subject again")
-        folder = files.input_dir(self.settings.data_dir, run.job_id)
+        folder = Path(files.INPUT)
         options = run.row["options"] or {}
         background = next(folder.glob("background.*"), None)
         out_path = work / "result.mp4"
         person = parse_person(options.get("person", "auto"))
-        subject_dir = self.settings.data_dir / subject["path"]
+        subject_dir = Path(os.path.relpath(self.settings.data_dir / subject["path"],
+                                           files.job_dir(self.settings.data_dir, run.job_id)))
         if "lines" in options:  # a batch of lines into one edit
             lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"],
                                           _text(folder / f"transcript-{n}.txt"))
@@ -307,39 +312,8 @@ class Worker:
             if not path.resolve().is_relative_to(work.resolve()):
                 (work / "artifacts").mkdir(exist_ok=True)
                 path = Path(shutil.move(path, work / "artifacts" / name))
-            if path.suffix == ".json":  # reports may cite our paths (e.g. the subject directory)
-                report = self._public_json(run, json.loads(path.read_text(encoding="utf-8")))
-                path.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
             artifacts[name] = os.path.relpath(path, work)
         return artifacts, None, None
-
-    def _public(self, run: Run, message: str) -> str:
-        """An error message fit for the client: our file paths replaced by the client's names."""
-        data = str(self.settings.data_dir)
-        inputs = run.row["inputs"] or {}
-        named = {f"video-{i}": video["filename"] for i, video in enumerate(inputs.get("videos", []))}
-        named.update({f"line-{i}": line["audio"]["filename"] for i, line in enumerate(inputs.get("lines", []))})
-        for key in ("audio", "background"):
-            if isinstance(inputs.get(key), dict):
-                named[key] = inputs[key]["filename"]
-
-        def rename(match: re.Match[str]) -> str:
-            stem = Path(match.group(0)).stem
-            return repr(named[stem]) if stem in named else Path(match.group(0)).name
-
-        return re.sub(re.escape(data) + r"/[^\s:'\"]*", rename, message)
-
-    def _public_json(self, run: Run, value: Any) -> Any:
-        """:meth:`_public` applied to every string of a JSON document."""
-        if isinstance(value, str):
-            return self._public(run, value)
-        if isinstance(value, list):
-            return [self._public_json(run, item) for item in value]
-        if isinstance(value, dict):
-            return {key: self._public_json(run, item) for key, item in value.items()}
-        return value
-
-    # --- background threads --------------------------------------------------------------------
 
     def _heartbeat_loop(self) -> None:
         """Record that this process is alive and renew the running job's lease, four times per

@@ -70,7 +70,7 @@ def test_commands_exist_in_the_package(compose: dict) -> None:
     for argv in commands:
         assert argv[0] == "rewrite"
         args = parser.parse_args(argv[1:])  # exits (failing the test) on an unknown command or flag
-        assert args.func.__module__ in ("rewrite.cli.serve", "rewrite.cli.worker")
+        assert args.func.__module__ == "app.cli"
     pyproject = (ROOT / "pyproject.toml").read_text()
     assert 'rewrite = "rewrite.cli:main"' in pyproject
 

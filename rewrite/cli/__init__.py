@@ -3,6 +3,10 @@
 Convention: a :class:`rewrite.errors.UserError` (bad file, bad option) prints one line
 ``rewrite: error: <what is wrong and what to do>`` and exits 2; ``--debug`` shows the traceback.
 Long work shows a progress bar on a terminal unless ``--quiet``.
+
+Other installed packages add subcommands through the entry point group ``rewrite.commands``: each
+entry is a ``register(subparsers)`` function. The HTTP service's ``serve`` and ``worker`` come
+that way (from :mod:`app.cli`), so the library never imports the service.
 """
 
 from __future__ import annotations
@@ -10,14 +14,16 @@ from __future__ import annotations
 import argparse
 import sys
 from collections.abc import Sequence
+from importlib.metadata import entry_points
 
 from rewrite import __version__
-from rewrite.cli import align, dub, remote, run, serve, subject, track, worker
+from rewrite.cli import align, dub, remote, run, subject, track
 from rewrite.cli.common import EXIT_USER_ERROR, CliContext
 from rewrite.errors import UserError
 from rewrite.outputs import os_error_message
 
-COMMANDS = (align, track, subject, dub, run, serve, worker, remote)
+COMMANDS = (align, track, subject, dub, run, remote)
+PLUGIN_GROUP = "rewrite.commands"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -40,6 +46,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(title="commands", metavar="COMMAND", parser_class=_Parser)
     for command in COMMANDS:
         command.register(sub)
+    for plugin in sorted(entry_points(group=PLUGIN_GROUP), key=lambda entry: entry.name):
+        plugin.load()(sub)
     return parser
 
 

@@ -1,7 +1,15 @@
-"""``rewrite serve [--host H] [--port P] [--data-dir DIR] [--workers N] [--open]``: the HTTP job
+"""The service's subcommands of ``rewrite``, registered through the ``rewrite.commands`` entry
+point group (pyproject.toml), so that the library's command line never imports the service.
+
+``rewrite serve [--host H] [--port P] [--data-dir DIR] [--workers N] [--open]``: the HTTP job
 service (uvicorn) plus N embedded worker processes. With no other configuration everything is
 local (SQLite job store and SqliteHuey queue in the data dir); the ``REWRITE_*`` environment
-variables of docs/service.md change that."""
+variables of docs/service.md change that.
+
+``rewrite worker [--data-dir DIR] [--processes N]``: job workers for the HTTP service, on any
+host that shares the data dir, the queue (``REWRITE_QUEUE_URL``) and the job store
+(``REWRITE_DATABASE_URL``) with the API.
+"""
 
 from __future__ import annotations
 
@@ -11,6 +19,7 @@ import os
 import signal
 import socket
 import sys
+import threading
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -22,8 +31,8 @@ if TYPE_CHECKING:
     from app.settings import Settings
 
 
-def register(sub: argparse._SubParsersAction) -> None:
-    """Add ``rewrite serve`` to the subcommands."""
+def register_serve(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite serve`` to the subcommands (entry point ``rewrite.commands:serve``)."""
     parser = sub.add_parser(
         "serve", help="the HTTP job service with embedded workers",
         description="The HTTP job service (OpenAPI docs at /docs) with N embedded worker processes. By default "
@@ -40,7 +49,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                         help="no authentication, for local use only (refused unless --host is a loopback address)")
     parser.add_argument("--keys-file", type=Path, metavar="FILE",
                         help="API keys, one per line (same as REWRITE_API_KEYS_FILE)")
-    parser.set_defaults(func=run)
+    parser.set_defaults(func=serve)
 
 
 port_number = number_in(1, 65535, "port", kind=int)
@@ -77,7 +86,7 @@ def _loopback(host: str) -> bool:
         return False
 
 
-def run(args: argparse.Namespace, ctx: CliContext) -> int:
+def serve(args: argparse.Namespace, ctx: CliContext) -> int:
     """Serve the API (uvicorn) with the embedded workers until SIGINT/SIGTERM."""
     import uvicorn
 
@@ -133,5 +142,42 @@ def _listen(host: str, port: int) -> socket.socket:
 
 
 def _exit_quietly(signum: int, _frame: object) -> None:
-    """SIGINT/SIGTERM handler: unwind to ``run``'s ``finally`` (stop the workers), no traceback."""
+    """SIGINT/SIGTERM handler: unwind to ``serve``'s ``finally`` (stop the workers), no traceback."""
     raise SystemExit(0)
+
+
+def register_worker(sub: argparse._SubParsersAction) -> None:
+    """Add ``rewrite worker`` to the subcommands (entry point ``rewrite.commands:worker``)."""
+    parser = sub.add_parser(
+        "worker", help="a job worker for the HTTP service, on any host",
+        description="Run jobs of the HTTP service. On another host than `rewrite serve`, point "
+                    "REWRITE_QUEUE_URL at the shared Redis, REWRITE_DATABASE_URL at the shared PostgreSQL and "
+                    "--data-dir at the shared volume. SIGTERM hands a running job back to the queue.")
+    add_data_dir(parser)
+    parser.add_argument("--processes", type=int, default=1, metavar="N",
+                        help="worker processes, each running one job at a time (default 1)")
+    parser.set_defaults(func=work)
+
+
+def work(args: argparse.Namespace, ctx: CliContext) -> int:
+    """Run worker processes until SIGINT/SIGTERM (a running job goes back to the queue)."""
+    if args.processes < 1:
+        raise UserError(f"--processes {args.processes}: give 1 or more")
+    service_settings(args)
+    if args.processes == 1:
+        from app.worker import main
+
+        main()
+        return 0
+    from app.supervisor import Supervisor
+
+    supervisor = Supervisor(args.processes)
+    stop = threading.Event()
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, lambda *_: stop.set())
+    supervisor.start()
+    try:
+        stop.wait()
+    finally:
+        supervisor.stop()
+    return 0
