@@ -9,7 +9,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Annotated, Any
+from typing import Annotated, Any, TypeVar
 
 from fastapi import Depends, Header, Query, Request
 from starlette.concurrency import run_in_threadpool
@@ -20,12 +20,14 @@ from app.errors import ApiError, not_found
 from app.queue import JobQueue
 from app.quotas import RequestRate
 from app.settings import Settings
-from app.store import DUB_JOB, FINAL_STATES, SUCCEEDED, Row, Store, decode_cursor
+from app.records import Batch, Job, Subject
+from app.store import DUB_JOB, FINAL_STATES, SUCCEEDED, Store, decode_cursor
 
 LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
 ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 410, 413, 415, 422, 429, 503, 507)}
 """The error answers every ``/v1`` route may give, for OpenAPI."""
+R = TypeVar("R", Job, Subject, Batch)
 
 
 @dataclass
@@ -58,41 +60,41 @@ def get_owner(request: Request, authorization: Annotated[str | None, Header()] =
 ServiceDep = Annotated[Service, Depends(get_service)]
 OwnerDep = Annotated[str, Depends(get_owner)]
 IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", max_length=200,
-                                             description="retries with the same key and body return the "
+                                              description="retries with the same key and body return the "
                                                          "same resource; another body gets 409")]
 WaitSeconds = Annotated[float, Query(ge=0, description="long-poll: wait up to this many seconds (at most 30) "
                                                        "for the job to change or end")]
 
 
-def job_of(service: Service, owner: str, job_id: str) -> Row:
+def job_of(service: Service, owner: str, job_id: str) -> Job:
     """The owner's job ``job_id``; 404 if it does not exist or belongs to someone else."""
     return found(service.store.get_job(owner, job_id), "job", job_id)
 
 
-def found(row: Row | None, what: str, ident: str) -> Row:
+def found(row: R | None, what: str, ident: str) -> R:
     """``row`` if the store found it; else 404, also for another owner's (see :func:`app.errors.not_found`)."""
     if row is None:
         raise not_found(what, ident)
     return row
 
 
-def subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Row, Row]:
+def subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Subject, Job]:
     """The owner's subject and its analysis job; 404 if the subject is not the owner's."""
     row = found(service.store.get_subject(owner, subject_id), "subject", subject_id)
-    job = service.store.get_job(owner, row["job_id"])
+    job = service.store.get_job(owner, row.job_id)
     assert job is not None, "a subject's analysis job is deleted only with the subject"
     return row, job
 
 
-async def long_poll(request: Request, load: Callable[[], Row], row: Row, wait: float) -> Row:
+async def long_poll(request: Request, load: Callable[[], Job], row: Job, wait: float) -> Job:
     """Return ``row`` reloaded as soon as it changes or is final, or after ``wait`` seconds."""
     deadline = time.monotonic() + min(wait, LONG_POLL_MAX_SECONDS)
-    while row["state"] not in FINAL_STATES and time.monotonic() < deadline:
+    while row.state not in FINAL_STATES and time.monotonic() < deadline:
         await asyncio.sleep(min(_POLL_SECONDS, max(0.0, deadline - time.monotonic())))
         if await request.is_disconnected():
             break
         new = await run_in_threadpool(load)
-        if (new["updated_at"], new["state"]) != (row["updated_at"], row["state"]):
+        if (new.updated_at, new.state) != (row.updated_at, row.state):
             return new
     return row
 
@@ -102,7 +104,7 @@ def job_json(service: Service, owner: str, job_id: str) -> dict[str, Any]:
     return job_view(service, job_of(service, owner, job_id)).model_dump(mode="json")
 
 
-def job_view(service: Service, row: Row, now: float | None = None) -> schemas.Job:
+def job_view(service: Service, row: Job, now: float | None = None) -> schemas.Job:
     """:func:`app.schemas.job_view` with this service's retention (for ``expires_at``)."""
     return schemas.job_view(row, time.time() if now is None else now, retention=service.settings.retention_seconds)
 
@@ -133,27 +135,27 @@ def page_args(limit: int, cursor: str | None) -> dict[str, Any]:
 # --- routes --------------------------------------------------------------------------------------
 
 
-def output_file(service: Service, row: Row, name: str) -> Path:
+def output_file(service: Service, row: Job, name: str) -> Path:
     """A file of a job's winning run: ``result`` (the mp4) or an artifact by name; 404/409/410 else."""
-    if row["expired_at"] is not None:
+    if row.expired_at is not None:
         raise expired(service, row)
-    if row["state"] != SUCCEEDED:
-        raise ApiError(409, "not_ready", f"job {row['id']} is {row['state']}; the output exists once it has "
+    if row.state != SUCCEEDED:
+        raise ApiError(409, "not_ready", f"job {row.id} is {row.state}; the output exists once it has "
                                          "succeeded (GET /v1/jobs/{id}?wait=30 to wait)")
-    names = dict(row["artifacts"] or {})
-    if row["kind"] == DUB_JOB:
+    names = dict(row.artifacts or {})
+    if row.kind == DUB_JOB:
         names["result"] = "result.mp4"
     if name not in names:
-        raise ApiError(404, "not_found", f"job {row['id']} has no output {name!r}; it has {sorted(names)}")
-    path = service.settings.data_dir / row["output_dir"] / names[name]
+        raise ApiError(404, "not_found", f"job {row.id} has no output {name!r}; it has {sorted(names)}")
+    path = service.settings.data_dir / row.output_dir / names[name]
     if not path.exists():  # retention deleted it between reading the row and here
         raise expired(service, row)
     return path
 
 
-def expired(service: Service, row: Row) -> ApiError:
+def expired(service: Service, row: Job) -> ApiError:
     """410: the job's outputs were deleted by retention."""
-    return ApiError(410, "expired", f"job {row['id']}'s outputs were deleted: results are kept "
+    return ApiError(410, "expired", f"job {row.id}'s outputs were deleted: results are kept "
                                     f"{service.settings.retention} after a job ends (REWRITE_RETENTION); "
                                     "submit the job again")
 

@@ -17,7 +17,8 @@ from typing import Any
 from app import files, insert, quotas, validate
 from app.dependencies import Service, job_of, subject_rows
 from app.errors import ApiError
-from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Row, new_id
+from app.records import Batch, Job, Subject
+from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, new_id
 from app.uploads import Form, UploadedFile
 
 
@@ -27,9 +28,9 @@ class Creation:
 
     data_dir: Path
     resource: str
-    jobs: list[Row]
-    subject: Row | None = None
-    batch: Row | None = None
+    jobs: list[Job]
+    subject: Subject | None = None
+    batch: Batch | None = None
     moves: list[tuple[Path, Path]] = field(default_factory=list)  # staged upload -> input file
     texts: list[tuple[Path, str | None]] = field(default_factory=list)  # transcript files
     links: list[tuple[Path, Path]] = field(default_factory=list)  # an earlier job's input -> input file
@@ -38,7 +39,7 @@ class Creation:
         """Move the uploads into the jobs' input dirs (an upload used by several jobs, such as a
         batch's background, is hard-linked)."""
         for job in self.jobs:
-            files.input_dir(self.data_dir, job["id"]).mkdir(parents=True)
+            files.input_dir(self.data_dir, job.id).mkdir(parents=True)
         moved: dict[Path, Path] = {}
         for source, target in self.moves:
             if source in moved:
@@ -52,24 +53,22 @@ class Creation:
             validate.write_text(path, text)
         seen: set[tuple[int, int]] = set()  # an upload hard-linked into several jobs is stored once
         for job in self.jobs:
-            job["stored_bytes"] = files.stored_bytes([files.input_dir(self.data_dir, job["id"])], seen)
+            job.stored_bytes = files.stored_bytes([files.input_dir(self.data_dir, job.id)], seen)
 
     def remove(self) -> None:
         """Undo :meth:`install` when the rows could not be inserted: no input files without a job."""
         for job in self.jobs:
-            shutil.rmtree(files.job_dir(self.data_dir, job["id"]), ignore_errors=True)
-
+            shutil.rmtree(files.job_dir(self.data_dir, job.id), ignore_errors=True)
 
 
 def new_job(owner: str, kind: str, subject_id: str, now: float, *, inputs: dict[str, Any],
-             options: dict[str, Any] | None = None, batch_id: str | None = None,
-             webhook_url: str | None = None, runnable: bool = True) -> Row:
-    """A new queued job row; not ``runnable`` means it waits for its subject's analysis (not enqueued)."""
-    return dict(id=new_id("job"), owner=owner, kind=kind, subject_id=subject_id, batch_id=batch_id, state=QUEUED,
-                stage=None if runnable else "waiting_for_subject", progress=0.0, created_at=now,
-                enqueued_at=now if runnable else None, updated_at=now, stages={}, attempt=0,
-                cancel_requested=False, options=options or {}, inputs=inputs, artifacts={},
-                webhook_url=webhook_url, webhook_attempts=0)
+            options: dict[str, Any] | None = None, batch_id: str | None = None,
+             webhook_url: str | None = None, runnable: bool = True) -> Job:
+    """A new queued job; not ``runnable`` means it waits for its subject's analysis (not enqueued)."""
+    return Job(id=new_id("job"), owner=owner, kind=kind, subject_id=subject_id, batch_id=batch_id, state=QUEUED,
+               stage=None if runnable else "waiting_for_subject", created_at=now,
+               enqueued_at=now if runnable else None, updated_at=now, options=options or {}, inputs=inputs,
+               webhook_url=webhook_url)
 
 
 def plan_subject(service: Service, owner: str, form: Form) -> Creation:
@@ -85,9 +84,9 @@ def plan_subject(service: Service, owner: str, form: Form) -> Creation:
     webhook_url = validate.parse_webhook_url(form.value("webhook_url"), service.settings.webhook_allow_private)
     person = insert.person_option(form)
     job = new_job(owner, SUBJECT_JOB, subject_id, now, inputs={}, options={"person": person} if person else None,
-                   webhook_url=webhook_url)
+                  webhook_url=webhook_url)
     creation = Creation(service.settings.data_dir, subject_id, [job])
-    folder = files.input_dir(service.settings.data_dir, job["id"])
+    folder = files.input_dir(service.settings.data_dir, job.id)
     described_videos = []
     for index, (upload, transcript, alignment) in enumerate(zip(videos, transcripts, alignments)):
         info, described = validate.check_media(upload, validate.FOOTAGE, service.limits)
@@ -98,10 +97,10 @@ def plan_subject(service: Service, owner: str, form: Form) -> Creation:
         if alignment is not None:
             suffix, described_videos[-1]["alignment"] = validate.check_alignment(alignment, info.duration, upload.filename)
             creation.moves.append((alignment.path, folder / f"alignment-{index}{suffix}"))
-    job["inputs"] = {"videos": described_videos}
-    creation.subject = dict(id=subject_id, owner=owner, job_id=job["id"], created_at=now,
-                            name=validate.parse_name(form.value("name"), videos[0].filename),
-                            videos=described_videos)
+    job.inputs = {"videos": described_videos}
+    creation.subject = Subject(id=subject_id, owner=owner, job_id=job.id, created_at=now,
+                               name=validate.parse_name(form.value("name"), videos[0].filename),
+                               videos=described_videos)
     return creation
 
 
@@ -112,11 +111,11 @@ def plan_job(service: Service, owner: str, form: Form) -> Creation:
     times = _insert_options(form, options, audios, service, background)
     if times is not None:
         options.update(times[0])
-    job = new_job(owner, DUB_JOB, subject["id"], time.time(), inputs={}, options=options,
-                   webhook_url=webhook_url, runnable=ready)
-    creation = Creation(service.settings.data_dir, job["id"], [job])
+    job = new_job(owner, DUB_JOB, subject.id, time.time(), inputs={}, options=options,
+                  webhook_url=webhook_url, runnable=ready)
+    creation = Creation(service.settings.data_dir, job.id, [job])
     alignment = validate.alignments_for(audios, form.files_named("alignment"), "audio")[0]
-    job["inputs"] = _dub_inputs(service, form, job["id"], audios[0], form.value("transcript"),
+    job.inputs = _dub_inputs(service, form, job.id, audios[0], form.value("transcript"),
                                 background, creation, alignment)
     return creation
 
@@ -130,37 +129,37 @@ def plan_batch(service: Service, owner: str, form: Form) -> Creation:
     background = _any_background(service, owner, form)
     now = time.time()
     batch_id = new_id("bat")
-    creation = Creation(service.settings.data_dir, batch_id, [], batch=dict(id=batch_id, owner=owner, subject_id=subject["id"],
-                                                 created_at=now))
+    creation = Creation(service.settings.data_dir, batch_id, [],
+                        batch=Batch(id=batch_id, owner=owner, subject_id=subject.id, created_at=now))
     times = _insert_options(form, options, audios, service, background)
     if times is not None:  # every line into the one edit: one job, one output
         if any(alignment is not None for alignment in alignments):
             raise ApiError(422, "bad_option", "alignment files are not taken with 'at' (lines put into one "
                                               "edit) yet: send transcripts, or send each line as its own job")
-        job = new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options={**options, "lines": times},
-                       batch_id=batch_id, webhook_url=webhook_url, runnable=ready)
+        job = new_job(owner, DUB_JOB, subject.id, now, inputs={}, options={**options, "lines": times},
+                      batch_id=batch_id, webhook_url=webhook_url, runnable=ready)
         creation.jobs.append(job)
-        job["inputs"] = _lines_inputs(service, job["id"], audios, transcripts, background, creation)
+        job.inputs = _lines_inputs(service, job.id, audios, transcripts, background, creation)
         return creation
     for audio, transcript, alignment in zip(audios, transcripts, alignments):
-        job = new_job(owner, DUB_JOB, subject["id"], now, inputs={}, options=options, batch_id=batch_id,
-                       webhook_url=webhook_url, runnable=ready)
+        job = new_job(owner, DUB_JOB, subject.id, now, inputs={}, options=options, batch_id=batch_id,
+                      webhook_url=webhook_url, runnable=ready)
         creation.jobs.append(job)
-        job["inputs"] = _dub_inputs(service, form, job["id"], audio, transcript, background, creation, alignment)
+        job.inputs = _dub_inputs(service, form, job.id, audio, transcript, background, creation, alignment)
     return creation
 
 
-def _ready_subject(service: Service, owner: str, subject_id: str | None) -> tuple[Row, bool]:
+def _ready_subject(service: Service, owner: str, subject_id: str | None) -> tuple[Subject, bool]:
     """The subject a dub is for, and whether it is built; 404 unknown, 409 if it never will be."""
     if subject_id is None:
         raise ApiError(422, "bad_option", "subject_id is required: create a subject with POST /v1/subjects first")
     row, job = subject_rows(service, owner, subject_id)
-    if job["state"] in (FAILED, CANCELED):
-        reason = f": {job['error_message']}" if job["error_message"] else ""
-        what = "failed" if job["state"] == FAILED else "was canceled"
+    if job.state in (FAILED, CANCELED):
+        reason = f": {job.error_message}" if job.error_message else ""
+        what = "failed" if job.state == FAILED else "was canceled"
         raise ApiError(409, "subject_failed", f"the analysis of subject {subject_id!r} {what}{reason}; "
                                               "create a new subject")
-    return row, job["state"] == SUCCEEDED
+    return row, job.state == SUCCEEDED
 
 
 def _dub_inputs(service: Service, form: Form, job_id: str, audio: UploadedFile, transcript: str | None,
@@ -198,7 +197,7 @@ def _place_background(creation: Creation, background: tuple[UploadedFile | Path,
 
 
 def _dub_form(service: Service, owner: str, form: Form, *, single: bool
-              ) -> tuple[Row, bool, list[UploadedFile], dict[str, Any], str | None]:
+              ) -> tuple[Subject, bool, list[UploadedFile], dict[str, Any], str | None]:
     """What ``POST /v1/jobs`` (``single``: exactly one audio) and ``POST /v1/batches`` (one or
     more) share, checked in this order: the subject and whether it is built, the audio files,
     the options and the webhook URL."""
@@ -277,15 +276,15 @@ def _any_background(service: Service, owner: str, form: Form) -> tuple[UploadedF
     if uploaded is not None:
         raise ApiError(422, "bad_option", "send a background video or background_of, not both")
     row = job_of(service, owner, earlier.strip())
-    stored = sorted(files.input_dir(service.settings.data_dir, row["id"]).glob("background.*"))
-    if not (row["inputs"] or {}).get("background"):
-        raise ApiError(422, "bad_option", f"job {row['id']!r} has no background video to reuse; upload it")
+    stored = sorted(files.input_dir(service.settings.data_dir, row.id).glob("background.*"))
+    if not (row.inputs or {}).get("background"):
+        raise ApiError(422, "bad_option", f"job {row.id!r} has no background video to reuse; upload it")
     if not stored:
-        raise ApiError(409, "background_gone", f"the background of job {row['id']!r} is no longer stored; "
+        raise ApiError(409, "background_gone", f"the background of job {row.id!r} is no longer stored; "
                                                "upload it again")
     from rewrite.media import probe
 
-    return stored[0], probe(stored[0]), row["inputs"]["background"]
+    return stored[0], probe(stored[0]), row.inputs["background"]
 
 
 def check_queued(service: Service, owner: str, creation: Creation) -> None:
@@ -314,16 +313,16 @@ def replay(service: Service, owner: str, key: str, request_hash: str) -> str | N
     return found["resource"]
 
 
-def enqueue_runnable(service: Service, new_jobs: list[Row]) -> None:
+def enqueue_runnable(service: Service, new_jobs: list[Job]) -> None:
     """Queue the jobs that can run now. Dub jobs wait for their subject; the worker that finishes
     the subject queues them, and re-checking here closes the race with that worker."""
-    runnable = [job["id"] for job in new_jobs if job["enqueued_at"] is not None]
-    waiting = [job for job in new_jobs if job["enqueued_at"] is None]
+    runnable = [job.id for job in new_jobs if job.enqueued_at is not None]
+    waiting = [job for job in new_jobs if job.enqueued_at is None]
     if waiting:
-        subject = service.store.get_subject(None, waiting[0]["subject_id"])
-        if subject is not None and subject["path"] is not None:
-            runnable += [job["id"] for job in waiting]
-            service.store.mark_enqueued([job["id"] for job in waiting])
+        subject = service.store.get_subject(None, waiting[0].subject_id)
+        if subject is not None and subject.path is not None:
+            runnable += [job.id for job in waiting]
+            service.store.mark_enqueued([job.id for job in waiting])
     for job_id in runnable:
         service.queue.enqueue(job_id)
 

@@ -8,7 +8,8 @@ from typing import Any, Literal
 
 from pydantic import BaseModel, Field
 
-from app.store import CANCELED, FAILED, FINAL_STATES, QUEUED, RUNNING, SUCCEEDED, Row
+from app import records
+from app.store import CANCELED, FAILED, FINAL_STATES, QUEUED, RUNNING, SUCCEEDED
 
 JobState = Literal["queued", "running", "succeeded", "failed", "canceled"]
 SubjectState = Literal["queued", "analyzing", "ready", "failed", "canceled"]
@@ -122,41 +123,41 @@ def _time(value: float | None) -> datetime | None:
     return None if value is None else datetime.fromtimestamp(value, tz=timezone.utc)
 
 
-def job_view(row: Row, now: float, *, retention: float | None = None) -> Job:
+def job_view(row: records.Job, now: float, *, retention: float | None = None) -> Job:
     """The API's view of a job row; ``now`` ends the running time of a job still running.
 
     URLs of the result and artifacts are given only once the job succeeded (they 409 before) and
     until it expired; ``expires_at`` is shown for ended dub jobs when ``retention`` (seconds) is given.
     """
-    started, finished = row["started_at"], row["finished_at"]
-    expired = row.get("expired_at") is not None
-    succeeded = row["state"] == SUCCEEDED and not expired
-    keeps = retention is not None and finished is not None and row["kind"] == "dub"
+    started, finished = row.started_at, row.finished_at
+    expired = row.expired_at is not None
+    succeeded = row.state == SUCCEEDED and not expired
+    keeps = retention is not None and finished is not None and row.kind == "dub"
     return Job(
-        id=row["id"], kind=row["kind"], state=row["state"], stage=row["stage"], progress=row["progress"] or 0.0,
-        subject_id=row["subject_id"], batch_id=row["batch_id"], attempts=row["attempt"],
-        cancel_requested=bool(row["cancel_requested"]),
+        id=row.id, kind=row.kind, state=row.state, stage=row.stage, progress=row.progress or 0.0,
+        subject_id=row.subject_id, batch_id=row.batch_id, attempts=row.attempt,
+        cancel_requested=bool(row.cancel_requested),
         timings=Timings(
-            created_at=_time(row["created_at"]), started_at=_time(started), finished_at=_time(finished),
-            queued_seconds=None if started is None else round(started - row["created_at"], 3),
+            created_at=_time(row.created_at), started_at=_time(started), finished_at=_time(finished),
+            queued_seconds=None if started is None else round(started - row.created_at, 3),
             running_seconds=None if started is None else round((finished or now) - started, 3),
-            stages=row["stages"] or {}),
-        error=ErrorInfo(code=row["error_code"], message=row["error_message"] or "") if row["error_code"] else None,
-        options=row["options"] or {}, inputs=row["inputs"] or {},
-        result_url=f"/v1/jobs/{row['id']}/result" if succeeded and row["kind"] == "dub" else None,
-        artifacts={name: f"/v1/jobs/{row['id']}/artifacts/{name}" for name in (row["artifacts"] or {})}
+            stages=row.stages or {}),
+        error=ErrorInfo(code=row.error_code, message=row.error_message or "") if row.error_code else None,
+        options=row.options or {}, inputs=row.inputs or {},
+        result_url=f"/v1/jobs/{row.id}/result" if succeeded and row.kind == "dub" else None,
+        artifacts={name: f"/v1/jobs/{row.id}/artifacts/{name}" for name in (row.artifacts or {})}
         if succeeded else {},
-        webhook=Webhook(url=row["webhook_url"], state=row["webhook_state"], attempts=row["webhook_attempts"],
-                        last_error=row["webhook_error"]) if row["webhook_url"] else None,
+        webhook=Webhook(url=row.webhook_url, state=row.webhook_state, attempts=row.webhook_attempts,
+                        last_error=row.webhook_error) if row.webhook_url else None,
         expires_at=_time(finished + retention) if keeps else None, expired=expired,
     )
 
 
-def subject_view(row: Row, job: Row, now: float, *, with_coverage: bool = True) -> Subject:
+def subject_view(row: records.Subject, job: records.Job, now: float, *, with_coverage: bool = True) -> Subject:
     """The API's view of a subject row and its analysis job; lists leave the (large) coverage out."""
-    return Subject(id=row["id"], name=row["name"], state=_SUBJECT_STATE.get(job["state"], job["state"]),
-                   created_at=_time(row["created_at"]), videos=row["videos"], job=job_view(job, now),
-                   coverage=row["report"] if with_coverage else None)
+    return Subject(id=row.id, name=row.name, state=_SUBJECT_STATE.get(job.state, job.state),
+                   created_at=_time(row.created_at), videos=row.videos, job=job_view(job, now),
+                   coverage=row.report if with_coverage else None)
 
 
 def batch_state(states: list[str]) -> str:
@@ -170,9 +171,10 @@ def batch_state(states: list[str]) -> str:
     return FAILED if FAILED in states else CANCELED
 
 
-def batch_view(row: Row, job_rows: list[Row], now: float, *, retention: float | None = None) -> Batch:
+def batch_view(row: records.Batch, job_rows: list[records.Job], now: float, *,
+               retention: float | None = None) -> Batch:
     """The API's view of a batch row and its jobs."""
-    states = [job["state"] for job in job_rows]
-    return Batch(id=row["id"], subject_id=row["subject_id"], created_at=_time(row["created_at"]),
+    states = [job.state for job in job_rows]
+    return Batch(id=row.id, subject_id=row.subject_id, created_at=_time(row.created_at),
                  state=batch_state(states), counts={s: states.count(s) for s in sorted(set(states))},
                  jobs=[job_view(job, now, retention=retention) for job in job_rows])

@@ -26,7 +26,8 @@ import httpx
 from app.auth import webhook_secret
 from app.schemas import job_view
 from app.settings import Settings
-from app.store import Row, Store
+from app.records import Job
+from app.store import Store
 from rewrite import __version__
 from rewrite.client import sign_webhook
 
@@ -88,30 +89,30 @@ def _pinned(url: str, address: str) -> tuple[str, dict[str, str], dict[str, str]
     return urlunsplit(parts._replace(netloc=netloc)), {"Host": host_header}, extensions
 
 
-def payload(row: Row, retention: float | None = None) -> bytes:
+def payload(row: Job, retention: float | None = None) -> bytes:
     """The body POSTed for a job that ended: the event name and the job as ``GET /v1/jobs/{id}`` shows it."""
     job = job_view(row, time.time(), retention=retention).model_dump(mode="json")
-    return json.dumps({"event": f"job.{row['state']}", "job": job},
+    return json.dumps({"event": f"job.{row.state}", "job": job},
                       separators=(",", ":")).encode()
 
 
-def deliver(settings: Settings, store: Store, row: Row, client: httpx.Client) -> None:
+def deliver(settings: Settings, store: Store, row: Job, client: httpx.Client) -> None:
     """Try the next delivery of one due webhook (skipped if another worker took it)."""
-    attempts = row["webhook_attempts"]
-    if not store.claim_webhook(row["id"], attempts, hold_seconds=settings.webhook_timeout_seconds + 30):
+    attempts = row.webhook_attempts
+    if not store.claim_webhook(row.id, attempts, hold_seconds=settings.webhook_timeout_seconds + 30):
         return
     body = payload(row, settings.retention_seconds)
     headers = {
         "Content-Type": "application/json",
         "User-Agent": f"video-rewrite/{__version__}",
-        "Rewrite-Event": f"job.{row['state']}",
-        "Rewrite-Delivery": f"{row['id']}.{row['state']}",
-        "Rewrite-Signature": sign_webhook(webhook_secret(settings, row["owner"]), body, int(time.time())),
+        "Rewrite-Event": f"job.{row.state}",
+        "Rewrite-Delivery": f"{row.id}.{row.state}",
+        "Rewrite-Signature": sign_webhook(webhook_secret(settings, row.owner), body, int(time.time())),
     }
     error: str | None = None
     try:
-        address = checked_addresses(row["webhook_url"], settings.webhook_allow_private)[0]
-        url, host, extensions = _pinned(row["webhook_url"], address)
+        address = checked_addresses(row.webhook_url, settings.webhook_allow_private)[0]
+        url, host, extensions = _pinned(row.webhook_url, address)
         response = client.post(url, content=body, headers={**headers, **host}, extensions=extensions,
                                timeout=settings.webhook_timeout_seconds)
         if not 200 <= response.status_code < 300:
@@ -122,10 +123,10 @@ def deliver(settings: Settings, store: Store, row: Row, client: httpx.Client) ->
         error = f"{type(failure).__name__}: {failure}"
     number = attempts + 1
     if error is None:
-        store.webhook_outcome(row["id"], state="delivered", error=None, next_at=None)
+        store.webhook_outcome(row.id, state="delivered", error=None, next_at=None)
     elif number >= settings.webhook_attempts:
-        log.warning("webhook of %s failed %d times, giving up: %s", row["id"], number, error)
-        store.webhook_outcome(row["id"], state="failed", error=error, next_at=None)
+        log.warning("webhook of %s failed %d times, giving up: %s", row.id, number, error)
+        store.webhook_outcome(row.id, state="failed", error=error, next_at=None)
     else:
         delay = settings.webhook_backoff_seconds * 2 ** (number - 1)
-        store.webhook_outcome(row["id"], state="pending", error=error, next_at=time.time() + delay)
+        store.webhook_outcome(row.id, state="pending", error=error, next_at=time.time() + delay)

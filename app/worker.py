@@ -48,7 +48,8 @@ from app.outages import Unavailable, down_dependency, retrying
 from app.queue import JobQueue
 from app.settings import ConfigError, Settings
 from app.supervisor import PARENT_ENV
-from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Row, Store
+from app.records import Job
+from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Store
 from rewrite.errors import Canceled, UserError
 
 log = logging.getLogger("rewrite.worker")
@@ -69,13 +70,13 @@ class Run:
     """One run of one job in this process: the progress callback the pipeline calls, and the
     lease/cancel state the heartbeat thread keeps up to date."""
 
-    def __init__(self, store: Store, settings: Settings, row: Row) -> None:
+    def __init__(self, store: Store, settings: Settings, row: Job) -> None:
         self.store = store
         self.settings = settings
         self.row = row
-        self.job_id: str = row["id"]
-        self.attempt: int = row["attempt"]
-        self.weights = STAGE_WEIGHTS[row["kind"]]
+        self.job_id: str = row.id
+        self.attempt: int = row.attempt
+        self.weights = STAGE_WEIGHTS[row.kind]
         self.canceled = threading.Event()
         self.lost = threading.Event()
         self.stages: dict[str, float] = {}
@@ -112,7 +113,7 @@ class Run:
             if name == stage:
                 return round(min(1.0, done + weight * fraction), 4)
             done += weight
-        return round(self.row["progress"] or 0.0, 4)
+        return round(self.row.progress or 0.0, 4)
 
     def note_lease(self, cancel_requested: bool | None) -> None:
         """Act on the store's answer to a lease renewal: None = the lease is lost."""
@@ -171,7 +172,7 @@ class Worker:
         """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""
         data = self.settings.data_dir
         work = files.work_dir(data, run.job_id, run.attempt)
-        kind = run.row["kind"]
+        kind = run.row.kind
         log.info("job %s: run %d (%s) started", run.job_id, run.attempt, kind)
         try:
             files.remove_runs(data, run.job_id)
@@ -235,8 +236,8 @@ class Worker:
             log.warning("job %s: run %d ended (%s) after losing its lease; discarded", run.job_id, run.attempt, state)
             return False
         log.info("job %s: run %d %s", run.job_id, run.attempt, state)
-        if run.row["kind"] == SUBJECT_JOB:
-            retrying(lambda: self._subject_ended(run.row["subject_id"], state, values.get("error_message")),
+        if run.row.kind == SUBJECT_JOB:
+            retrying(lambda: self._subject_ended(run.row.subject_id, state, values.get("error_message")),
                      f"job {run.job_id}: releasing the subject's waiting jobs", log, stop=self.stopping)
         return True
 
@@ -259,11 +260,11 @@ class Worker:
         from rewrite.face.track import parse_person
 
         folder = Path(files.INPUT)
-        count = len(run.row["inputs"]["videos"])
+        count = len(run.row.inputs["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
         alignments = [next(folder.glob(f"alignment-{i}.*"), None) for i in range(count)]
-        person = parse_person((run.row["options"] or {}).get("person", "auto"))
+        person = parse_person((run.row.options or {}).get("person", "auto"))
         pipeline.build_subject(videos, work / "subject", transcripts=transcripts, alignments=alignments,
                                person=person, progress=run.progress)
         report_file = work / "subject" / "report.json"
@@ -278,17 +279,17 @@ class Worker:
         from rewrite import pipeline
         from rewrite.face.track import parse_person
 
-        subject = retrying(lambda: self.store.get_subject(None, run.row["subject_id"]), f"job {run.job_id}: subject",
+        subject = retrying(lambda: self.store.get_subject(None, run.row.subject_id), f"job {run.job_id}: subject",
                            log, stop=self.stopping)
-        if subject is None or subject["path"] is None:
-            raise SubjectGone(f"subject {run.row['subject_id']!r} was deleted before this job ran; "
+        if subject is None or subject.path is None:
+            raise SubjectGone(f"subject {run.row.subject_id!r} was deleted before this job ran; "
                               "create the subject again")
         folder = Path(files.INPUT)
-        options = run.row["options"] or {}
+        options = run.row.options or {}
         background = next(folder.glob("background.*"), None)
         out_path = work / "result.mp4"
         person = parse_person(options.get("person", "auto"))
-        subject_dir = Path(os.path.relpath(self.settings.data_dir / subject["path"],
+        subject_dir = Path(os.path.relpath(self.settings.data_dir / subject.path,
                                            files.job_dir(self.settings.data_dir, run.job_id)))
         if "lines" in options:  # a batch of lines into one edit
             lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"],

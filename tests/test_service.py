@@ -386,7 +386,7 @@ def test_worker_killed_mid_job_completes_once(env: Env, subject: str) -> None:
     job = env.a.jobs.create(subject, audio, " ".join(transcript(c).read_text().strip() for c in HELD_OUT[:3]))
     store = env.service.store()
     deadline = time.monotonic() + 60
-    while (row := store.get_job(None, job.id))["state"] != "running" or row["stage"] is None:
+    while (row := store.get_job(None, job.id)).state != "running" or row.stage is None:
         assert time.monotonic() < deadline, "the job never started"
         time.sleep(0.02)
     victim = int(row["worker"].split(":")[1])
@@ -408,7 +408,7 @@ def test_sigterm_hands_the_running_job_back(env: Env, subject: str) -> None:
     job = env.a.jobs.create(subject, video(clip), transcript(clip))
     store = env.service.store()
     deadline = time.monotonic() + 60
-    while (row := store.get_job(None, job.id))["state"] != "running":
+    while (row := store.get_job(None, job.id)).state != "running":
         assert time.monotonic() < deadline, "the job never started"
         time.sleep(0.02)
     worker = int(row["worker"].split(":")[1])

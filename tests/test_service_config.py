@@ -15,6 +15,7 @@ import pytest
 from app.auth import KeyRing, owner_id
 from app.errors import ApiError
 from app.settings import ConfigError, Settings
+from app.records import Job
 from app.store import FAILED, QUEUED, SUCCEEDED, Store, new_id
 from test_service_harness import REWRITE
 
@@ -71,10 +72,9 @@ def _store_with_queued_job(tmp_path: Path) -> tuple[Store, str]:
     store.create_schema()
     now = time.time()
     job_id = new_id("job")
-    store.create(owner="o", idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
-        id=job_id, owner="o", kind="dub", subject_id="sub_x", state=QUEUED, progress=0.0, created_at=now,
-        enqueued_at=now, updated_at=now, stages={}, attempt=0, cancel_requested=False, options={}, inputs={},
-        artifacts={}, webhook_attempts=0)])
+    store.create(owner="o", idempotency_key=None, request_hash="", resource=job_id, new_jobs=[Job(
+        id=job_id, owner="o", kind="dub", subject_id="sub_x", state=QUEUED, created_at=now, enqueued_at=now,
+        updated_at=now)])
     return store, job_id
 
 
@@ -82,30 +82,30 @@ def test_runs_are_fenced(tmp_path: Path) -> None:
     """Only the current run of a job can record its end; an expired run is taken back once."""
     store, job_id = _store_with_queued_job(tmp_path)
     first = store.claim(job_id, "w1", lease_seconds=0.05)
-    assert first["attempt"] == 1 and store.claim(job_id, "w2", lease_seconds=10) is None
+    assert first.attempt == 1 and store.claim(job_id, "w2", lease_seconds=10) is None
     time.sleep(0.1)
     assert [r["id"] for r in store.expired_runs()] == [job_id]
     assert store.recover(job_id, 1, max_attempts=3) == QUEUED
     assert store.recover(job_id, 1, max_attempts=3) is None  # a second sweep finds nothing
     second = store.claim(job_id, "w2", lease_seconds=10)
-    assert second["attempt"] == 2
+    assert second.attempt == 2
     assert store.report_progress(job_id, 1, lease_seconds=10, stage="render", progress=0.5, stages={}) is None
     assert not store.finish(job_id, 1, SUCCEEDED, output_dir="jobs/x/out-1")  # the lost run
     assert store.report_progress(job_id, 2, lease_seconds=10) is False
     assert store.finish(job_id, 2, SUCCEEDED, output_dir="jobs/x/out-2")
     row = store.get_job("o", job_id)
-    assert (row["state"], row["output_dir"], row["attempt"]) == (SUCCEEDED, "jobs/x/out-2", 2)
+    assert (row.state, row.output_dir, row.attempt) == (SUCCEEDED, "jobs/x/out-2", 2)
     assert store.get_job("someone else", job_id) is None
 
 
 def test_a_job_that_keeps_killing_workers_fails(tmp_path: Path) -> None:
     store, job_id = _store_with_queued_job(tmp_path)
     for attempt in (1, 2):
-        assert store.claim(job_id, "w", lease_seconds=0.01)["attempt"] == attempt
+        assert store.claim(job_id, "w", lease_seconds=0.01).attempt == attempt
         time.sleep(0.05)
         assert store.recover(job_id, attempt, max_attempts=2) == (QUEUED if attempt == 1 else FAILED)
     row = store.get_job(None, job_id)
-    assert row["state"] == FAILED and row["error_code"] == "worker_lost"
+    assert row.state == FAILED and row.error_code == "worker_lost"
 
 
 _FIRST_ALIGNMENT = """

@@ -20,6 +20,7 @@ from app.auth import KeyRing, Quota, key_id, owner_id
 from app.errors import ApiError
 from app.quotas import RequestRate
 from app.settings import ConfigError, Settings
+from app.records import Job
 from app.store import QUEUED, SUCCEEDED, Store, idempotency, new_id
 from app.validate import parse_webhook_url
 
@@ -65,10 +66,9 @@ class _Receiver(BaseHTTPRequestHandler):
 def _finished_job_with_webhook(store: Store, url: str) -> str:
     now = time.time()
     job_id = new_id("job")
-    store.create(owner="o", idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
+    store.create(owner="o", idempotency_key=None, request_hash="", resource=job_id, new_jobs=[Job(
         id=job_id, owner="o", kind="dub", subject_id="sub_x", state=SUCCEEDED, progress=1.0, created_at=now,
-        updated_at=now, stages={}, attempt=1, cancel_requested=False, options={}, inputs={}, artifacts={},
-        webhook_url=url, webhook_state="pending", webhook_next_at=0.0, webhook_attempts=0)])
+        updated_at=now, attempt=1, webhook_url=url, webhook_state="pending", webhook_next_at=0.0)])
     return job_id
 
 
@@ -88,9 +88,9 @@ def test_delivery_rechecks_the_target(tmp_path: Path) -> None:
             with httpx.Client() as client:
                 webhooks.deliver(settings, store, store.get_job(None, job_id), client)
             row = store.get_job(None, job_id)
-            assert row["webhook_state"] == expected, row["webhook_error"]
+            assert row.webhook_state == expected, row.webhook_error
             if not allow:
-                assert "loopback" in row["webhook_error"] and not _Receiver.hits
+                assert "loopback" in row.webhook_error and not _Receiver.hits
         assert _Receiver.hits == [f"localhost:{server.server_port}"]
     finally:
         server.shutdown()
@@ -133,21 +133,20 @@ def test_running_quota_holds_jobs_back_until_one_ends(tmp_path: Path) -> None:
     first, second = (_queued_job(store, "o") for _ in range(2))
     other = _queued_job(store, "p")
     one_each = lambda owner: 1  # noqa: E731
-    assert store.claim(first, "w1", 30, running_limit=one_each)["attempt"] == 1
+    assert store.claim(first, "w1", 30, running_limit=one_each).attempt == 1
     assert store.claim(second, "w2", 30, running_limit=one_each) is None  # held back, still queued
-    assert store.get_job(None, second)["state"] == QUEUED
+    assert store.get_job(None, second).state == QUEUED
     assert store.claim(other, "w2", 30, running_limit=one_each) is not None  # another key is not held back
     assert store.finish(first, 1, SUCCEEDED)
-    assert store.claim(second, "w2", 30, running_limit=one_each)["attempt"] == 1
+    assert store.claim(second, "w2", 30, running_limit=one_each).attempt == 1
 
 
 def _queued_job(store: Store, owner: str) -> str:
     now = time.time()
     job_id = new_id("job")
-    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
-        id=job_id, owner=owner, kind="dub", subject_id="sub_x", state=QUEUED, progress=0.0, created_at=now,
-        enqueued_at=now, updated_at=now, stages={}, attempt=0, cancel_requested=False, options={}, inputs={},
-        artifacts={}, webhook_attempts=0)])
+    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[Job(
+        id=job_id, owner=owner, kind="dub", subject_id="sub_x", state=QUEUED, created_at=now, enqueued_at=now,
+        updated_at=now)])
     return job_id
 
 
@@ -177,11 +176,10 @@ def _ended_dub(store: Store, owner: str, finished_at: float, data_dir: Path, kin
     output.mkdir(parents=True)
     (output / "result.mp4").write_bytes(b"mp4")
     (data_dir / "jobs" / job_id / "input").mkdir()
-    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[dict(
+    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job_id, new_jobs=[Job(
         id=job_id, owner=owner, kind=kind, subject_id="sub_x", state=SUCCEEDED, progress=1.0, created_at=finished_at,
-        started_at=finished_at, finished_at=finished_at, updated_at=finished_at, stages={}, attempt=1,
-        cancel_requested=False, options={}, inputs={}, artifacts={}, output_dir=f"jobs/{job_id}/out-1",
-        webhook_attempts=0)])
+        started_at=finished_at, finished_at=finished_at, updated_at=finished_at, attempt=1,
+        output_dir=f"jobs/{job_id}/out-1")])
     return job_id
 
 
@@ -275,7 +273,7 @@ def test_stored_bytes_quota_counts_uploads_and_results_and_answers_413(tmp_path:
         assert post("other", 2).status_code == 202
         subject = accepted.json()
         job_id = subject["job"]["id"]
-        assert store.claim(job_id, "w1", 30)["attempt"] == 1
+        assert store.claim(job_id, "w1", 30).attempt == 1
         assert store.finish(job_id, 1, SUCCEEDED, result_bytes=100_000)
         assert store.stored_bytes(owner) == 4 * len(clip) + 100_000
         assert post("k", 1).status_code == 413  # the result now counts: 904 KB + 201 KB > 1 MB

@@ -18,14 +18,14 @@ router = APIRouter(prefix="/v1", responses=ERRORS)
 @router.post("/batches", status_code=202, response_model=schemas.Batch, tags=["batches"],
              summary="dub many audio files with one subject (one job each; with at, one job placing them all in the edit)",
              openapi_extra=multipart({"subject_id": TEXT, "audio": FILES,
-                                       "transcript": {"type": "array", "items": TEXT},
+                                      "transcript": {"type": "array", "items": TEXT},
                                        "alignment": dict(FILES, description="one phone alignment per audio file, "
                                                          "in order, used instead of aligning it"), **DUB_OPTIONS},
                                       ["subject_id", "audio"]))
 async def create_batch(request: Request, service: ServiceDep, owner: OwnerDep,
                        idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields=DUB_FILES,
-                         text_fields=DUB_FIELDS, plan=lambda form: intake.plan_batch(service, owner, form),
+                        text_fields=DUB_FIELDS, plan=lambda form: intake.plan_batch(service, owner, form),
                          render=lambda ident: batch_json(service, owner, ident))
 
 

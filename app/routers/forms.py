@@ -55,7 +55,7 @@ ALIGNMENT = dict(FILE, description="phone alignment of the audio made elsewhere 
 
 
 async def create(request: Request, service: Service, owner: str, key: str | None, *, file_fields: set[str],
-                  text_fields: set[str], plan: Callable[[Form], Creation],
+                 text_fields: set[str], plan: Callable[[Form], Creation],
                   render: Callable[[str], Awaitable[Any] | Any]) -> JSONResponse:
     """The common path of every upload: receive, dedupe by idempotency key, validate, put the
     files in place, record, enqueue. Any failure leaves nothing behind."""

@@ -26,12 +26,12 @@ router = APIRouter(prefix="/v1", responses=ERRORS)
 @router.post("/jobs", status_code=202, response_model=schemas.Job, tags=["jobs"],
              summary="dub new audio with a subject",
              openapi_extra=multipart({"subject_id": TEXT, "audio": FILE, "transcript": TEXT, "alignment": ALIGNMENT,
-                                       **DUB_OPTIONS},
+                                      **DUB_OPTIONS},
                                       ["subject_id", "audio"]))
 async def create_job(request: Request, service: ServiceDep, owner: OwnerDep,
                      idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields=DUB_FILES,
-                         text_fields=DUB_FIELDS, plan=lambda form: intake.plan_job(service, owner, form),
+                        text_fields=DUB_FIELDS, plan=lambda form: intake.plan_job(service, owner, form),
                          render=lambda ident: job_json(service, owner, ident))
 
 
@@ -64,10 +64,10 @@ async def get_job(request: Request, job_id: str, service: ServiceDep, owner: Own
              summary="cancel: a queued job ends now, a running one at its next stage")
 def cancel_job(job_id: str, service: ServiceDep, owner: OwnerDep) -> dict[str, Any]:
     row = job_of(service, owner, job_id)
-    if row["state"] not in FINAL_STATES:
+    if row.state not in FINAL_STATES:
         row = service.store.cancel(job_id) or row
-        if row["kind"] == SUBJECT_JOB and row["state"] == CANCELED:
-            service.store.fail_waiting(row["subject_id"], "subject_failed",
+        if row.kind == SUBJECT_JOB and row.state == CANCELED:
+            service.store.fail_waiting(row.subject_id, "subject_failed",
                                        "the subject's analysis was canceled; create a new subject")
     return job_view(service, row).model_dump(mode="json")
 

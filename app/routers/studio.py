@@ -76,7 +76,7 @@ router = APIRouter(prefix="/v1", responses=ERRORS)
             summary="a finished dub's words, phones, viseme classes, source clips and selection costs")
 def get_timeline(job_id: str, service: ServiceDep, owner: OwnerDep) -> dict[str, Any]:
     row = job_of(service, owner, job_id)
-    if row["kind"] != DUB_JOB:
+    if row.kind != DUB_JOB:
         raise ApiError(404, "not_found", f"job {job_id} analyses a subject; only dub jobs have a timeline")
     return timeline(output_file(service, row, "alignment.TextGrid"), output_file(service, row, "selection.json"))
 
@@ -86,10 +86,10 @@ def get_timeline(job_id: str, service: ServiceDep, owner: OwnerDep) -> dict[str,
             response_class=FileResponse, responses={200: {"content": {"video/mp4": {}}}})
 def get_footage(subject_id: str, video_id: str, service: ServiceDep, owner: OwnerDep) -> FileResponse:
     row, job = subject_rows(service, owner, subject_id)
-    if job["state"] != SUCCEEDED or row["path"] is None:
+    if job.state != SUCCEEDED or row.path is None:
         raise ApiError(409, "not_ready", f"subject {subject_id} is not ready; its footage is served once the "
                                          "analysis has succeeded")
-    folder = service.settings.data_dir / row["path"] / "footage"
+    folder = service.settings.data_dir / row.path / "footage"
     found = sorted(folder.glob(f"{video_id}.*")) if _VIDEO_ID.match(video_id) else []
     if not found:
         known = sorted(path.stem for path in folder.glob("*"))
@@ -102,11 +102,11 @@ def get_footage(subject_id: str, video_id: str, service: ServiceDep, owner: Owne
                        "DELETE /v1/subjects/{id})")
 def delete_job(job_id: str, service: ServiceDep, owner: OwnerDep) -> Response:
     row = job_of(service, owner, job_id)
-    if row["kind"] == SUBJECT_JOB:
-        raise ApiError(409, "subject_job", f"job {job_id} is the analysis of subject {row['subject_id']}; "
+    if row.kind == SUBJECT_JOB:
+        raise ApiError(409, "subject_job", f"job {job_id} is the analysis of subject {row.subject_id}; "
                                            "delete the subject instead (DELETE /v1/subjects/{id})")
     if not service.store.delete_job(job_id):
-        raise ApiError(409, "job_active", f"job {job_id} is {row['state']}; cancel it "
+        raise ApiError(409, "job_active", f"job {job_id} is {row.state}; cancel it "
                                           "(POST /v1/jobs/{id}/cancel) and delete it once it has ended")
     shutil.rmtree(files.job_dir(service.settings.data_dir, job_id), ignore_errors=True)
     return Response(status_code=204)

@@ -25,14 +25,14 @@ on purpose: FastAPI would publish them as the operation descriptions); so for ev
 @router.post("/subjects", status_code=202, response_model=schemas.Subject, tags=["subjects"],
              summary="upload footage of a person and analyse it",
              openapi_extra=multipart({"video": FILES, "transcript": {"type": "array", "items": TEXT},
-                                       "alignment": dict(FILES, description="one phone alignment (.TextGrid/.json) "
-                                                         "per video, in order, used instead of aligning it"),
+                                      "alignment": dict(FILES, description="one phone alignment (.TextGrid/.json) "
+                                                        "per video, in order, used instead of aligning it"),
                                        "name": TEXT, "webhook_url": DUB_OPTIONS["webhook_url"],
                                        "person": DUB_OPTIONS["person"]}, ["video"]))
 async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields={"video", "alignment"},
-                         text_fields={"transcript", "name", "webhook_url", "person"}, plan=lambda form: intake.plan_subject(service, owner, form),
+                        text_fields={"transcript", "name", "webhook_url", "person"}, plan=lambda form: intake.plan_subject(service, owner, form),
                          render=lambda ident: subject_json(service, owner, ident))
 
 
@@ -40,9 +40,9 @@ async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
 def list_subjects(service: ServiceDep, owner: OwnerDep, limit: Annotated[int, Query(ge=1, le=100)] = 20,
                   cursor: str | None = None) -> schemas.SubjectPage:
     rows, next_cursor = service.store.page(subjects_table, owner, **page_args(limit, cursor))
-    job_rows = service.store.jobs_by_id([row["job_id"] for row in rows])
+    job_rows = service.store.jobs_by_id([row.job_id for row in rows])
     now = time.time()
-    return schemas.SubjectPage(items=[schemas.subject_view(row, job_rows[row["job_id"]], now, with_coverage=False)
+    return schemas.SubjectPage(items=[schemas.subject_view(row, job_rows[row.job_id], now, with_coverage=False)
                                       for row in rows], next_cursor=next_cursor)
 
 
@@ -52,7 +52,7 @@ async def get_subject(request: Request, subject_id: str, service: ServiceDep, ow
                       wait: WaitSeconds = 0) -> dict[str, Any]:
     row, job = await run_in_threadpool(subject_rows, service, owner, subject_id)
     if wait > 0:
-        job = await long_poll(request, lambda: job_of(service, owner, row["job_id"]), job, wait)
+        job = await long_poll(request, lambda: job_of(service, owner, row.job_id), job, wait)
         row = await run_in_threadpool(service.store.get_subject, owner, subject_id) or row
     return schemas.subject_view(row, job, time.time()).model_dump(mode="json")
 
@@ -65,5 +65,5 @@ def delete_subject(subject_id: str, service: ServiceDep, owner: OwnerDep) -> Res
     if active:
         raise ApiError(409, "subject_busy", f"{active} job(s) of this subject are queued or running; cancel them "
                                             "(POST /v1/jobs/{id}/cancel) or let them end, then delete")
-    shutil.rmtree(files.job_dir(service.settings.data_dir, row["job_id"]), ignore_errors=True)
+    shutil.rmtree(files.job_dir(service.settings.data_dir, row.job_id), ignore_errors=True)
     return Response(status_code=204)
