@@ -19,14 +19,13 @@ router = APIRouter(prefix="/v1", responses=ERRORS)
              summary="dub many audio files with one subject (one job each; with at, one job placing them all in the edit)",
              openapi_extra=multipart({"subject_id": TEXT, "audio": FILES,
                                       "transcript": {"type": "array", "items": TEXT},
-                                       "alignment": dict(FILES, description="one phone alignment per audio file, "
-                                                         "in order, used instead of aligning it"), **DUB_OPTIONS},
-                                      ["subject_id", "audio"]))
+                                      "alignment": dict(FILES, description="one phone alignment per audio file, "
+                                                        "in order, used instead of aligning it"), **DUB_OPTIONS},
+                                     ["subject_id", "audio"]))
 async def create_batch(request: Request, service: ServiceDep, owner: OwnerDep,
                        idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields=DUB_FILES,
-                        text_fields=DUB_FIELDS, plan=lambda form: intake.plan_batch(service, owner, form),
-                         render=lambda ident: batch_json(service, owner, ident))
+                        text_fields=DUB_FIELDS, plan=intake.plan_batch, render=batch_json)
 
 
 @router.get("/batches/{batch_id}", response_model=schemas.Batch, tags=["batches"], summary="a batch and its jobs")

@@ -7,7 +7,7 @@ from __future__ import annotations
 import hashlib
 import logging
 import secrets
-from collections.abc import Awaitable, Callable
+from collections.abc import Callable
 from typing import Any
 
 from fastapi import Request
@@ -55,10 +55,11 @@ ALIGNMENT = dict(FILE, description="phone alignment of the audio made elsewhere 
 
 
 async def create(request: Request, service: Service, owner: str, key: str | None, *, file_fields: set[str],
-                 text_fields: set[str], plan: Callable[[Form], Creation],
-                  render: Callable[[str], Awaitable[Any] | Any]) -> JSONResponse:
-    """The common path of every upload: receive, dedupe by idempotency key, validate, put the
-    files in place, record, enqueue. Any failure leaves nothing behind."""
+                 text_fields: set[str], plan: Callable[[Service, str, Form], Creation],
+                 render: Callable[[Service, str, str], Any]) -> JSONResponse:
+    """The common path of every upload: receive, dedupe by idempotency key, validate
+    (``plan(service, owner, form)``), put the files in place, record, enqueue, and answer with
+    ``render(service, owner, id)`` of what was made. Any failure leaves nothing behind."""
     settings = service.settings
     incoming = int(request.headers.get("content-length") or 0)
     files.check_space(settings.data_dir, incoming, settings.min_free_mb)
@@ -73,9 +74,9 @@ async def create(request: Request, service: Service, owner: str, key: str | None
         if key is not None:
             earlier = await run_in_threadpool(replay, service, owner, key, request_hash)
             if earlier is not None:
-                return JSONResponse(await run_in_threadpool(render, earlier), status_code=202,
+                return JSONResponse(await run_in_threadpool(render, service, owner, earlier), status_code=202,
                                     headers={"Idempotent-Replayed": "true"})
-        creation = await run_in_threadpool(plan, form)
+        creation = await run_in_threadpool(plan, service, owner, form)
         await run_in_threadpool(check_queued, service, owner, creation)
         await run_in_threadpool(check_stored, service, owner, sum(upload.size for upload in form.files))
         await run_in_threadpool(creation.install)
@@ -85,7 +86,7 @@ async def create(request: Request, service: Service, owner: str, key: str | None
         if not created:  # a concurrent request with the same key won
             creation.remove()
             earlier = await run_in_threadpool(replay, service, owner, key, request_hash)
-            return JSONResponse(await run_in_threadpool(render, earlier), status_code=202,
+            return JSONResponse(await run_in_threadpool(render, service, owner, earlier), status_code=202,
                                 headers={"Idempotent-Replayed": "true"})
     except BaseException:
         if creation is not None:
@@ -101,4 +102,4 @@ async def create(request: Request, service: Service, owner: str, key: str | None
             raise
         log.warning("created %s but could not queue it (the %s is unreachable); the sweep will",
                     creation.resource, down_dependency(error))
-    return JSONResponse(await run_in_threadpool(render, creation.resource), status_code=202)
+    return JSONResponse(await run_in_threadpool(render, service, owner, creation.resource), status_code=202)

@@ -26,13 +26,11 @@ router = APIRouter(prefix="/v1", responses=ERRORS)
 @router.post("/jobs", status_code=202, response_model=schemas.Job, tags=["jobs"],
              summary="dub new audio with a subject",
              openapi_extra=multipart({"subject_id": TEXT, "audio": FILE, "transcript": TEXT, "alignment": ALIGNMENT,
-                                      **DUB_OPTIONS},
-                                      ["subject_id", "audio"]))
+                                      **DUB_OPTIONS}, ["subject_id", "audio"]))
 async def create_job(request: Request, service: ServiceDep, owner: OwnerDep,
                      idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields=DUB_FILES,
-                        text_fields=DUB_FIELDS, plan=lambda form: intake.plan_job(service, owner, form),
-                         render=lambda ident: job_json(service, owner, ident))
+                        text_fields=DUB_FIELDS, plan=intake.plan_job, render=job_json)
 
 
 @router.get("/jobs", response_model=schemas.JobPage, tags=["jobs"], summary="your jobs, newest first")

@@ -27,13 +27,13 @@ on purpose: FastAPI would publish them as the operation descriptions); so for ev
              openapi_extra=multipart({"video": FILES, "transcript": {"type": "array", "items": TEXT},
                                       "alignment": dict(FILES, description="one phone alignment (.TextGrid/.json) "
                                                         "per video, in order, used instead of aligning it"),
-                                       "name": TEXT, "webhook_url": DUB_OPTIONS["webhook_url"],
-                                       "person": DUB_OPTIONS["person"]}, ["video"]))
+                                      "name": TEXT, "webhook_url": DUB_OPTIONS["webhook_url"],
+                                      "person": DUB_OPTIONS["person"]}, ["video"]))
 async def create_subject(request: Request, service: ServiceDep, owner: OwnerDep,
                          idempotency_key: IdempotencyKey = None) -> JSONResponse:
     return await create(request, service, owner, idempotency_key, file_fields={"video", "alignment"},
-                        text_fields={"transcript", "name", "webhook_url", "person"}, plan=lambda form: intake.plan_subject(service, owner, form),
-                         render=lambda ident: subject_json(service, owner, ident))
+                        text_fields={"transcript", "name", "webhook_url", "person"}, plan=intake.plan_subject,
+                        render=subject_json)
 
 
 @router.get("/subjects", response_model=schemas.SubjectPage, tags=["subjects"], summary="your subjects")
