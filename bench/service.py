@@ -123,11 +123,11 @@ def run_backend(name: str, jobs: int, threads: int, clips: list[str], root: Path
                                   if p.name != "input") for job_id in ids}
         checks = {
             "distinct": len(set(ids)) == len(ids) == len(rows),
-            "all succeeded": {row["state"] for row in rows.values()} == {"succeeded"},
-            "each ran once": {row["attempt"] for row in rows.values()} == {1},
+            "all succeeded": {row.state for row in rows.values()} == {"succeeded"},
+            "each ran once": {row.attempt for row in rows.values()} == {1},
             "one output each": all(out == ["out-1"] for out in outputs.values()),
         }
-        run_seconds = [row["finished_at"] - row["started_at"] for row in rows.values()]
+        run_seconds = [row.finished_at - row.started_at for row in rows.values()]
         metrics = client.request("GET", "/metrics").text
         client.close()
         return {"backend": name, "jobs": len(ids), "wall": wall, "checks": checks,

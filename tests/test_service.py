@@ -389,7 +389,7 @@ def test_worker_killed_mid_job_completes_once(env: Env, subject: str) -> None:
     while (row := store.get_job(None, job.id)).state != "running" or row.stage is None:
         assert time.monotonic() < deadline, "the job never started"
         time.sleep(0.02)
-    victim = int(row["worker"].split(":")[1])
+    victim = int(row.worker.split(":")[1])
     assert victim in env.service.worker_pids()
     env.service.signal_worker(victim, signal.SIGKILL)
     if env.service.backend.split:
@@ -411,7 +411,7 @@ def test_sigterm_hands_the_running_job_back(env: Env, subject: str) -> None:
     while (row := store.get_job(None, job.id)).state != "running":
         assert time.monotonic() < deadline, "the job never started"
         time.sleep(0.02)
-    worker = int(row["worker"].split(":")[1])
+    worker = int(row.worker.split(":")[1])
     env.service.signal_worker(worker, signal.SIGTERM)
     assert f"job {job.id} handed back to the queue" in env.service.log_tail(200)
     if env.service.backend.split:
@@ -450,8 +450,8 @@ def test_many_jobs_from_many_threads(env: Env, subject: str) -> None:
     assert len(set(ids)) == LOAD_JOBS
     rows = env.service.store().jobs_by_id(ids)
     assert len(rows) == LOAD_JOBS
-    assert {row["state"] for row in rows.values()} == {"succeeded"}
-    assert {row["attempt"] for row in rows.values()} == {1}
+    assert {row.state for row in rows.values()} == {"succeeded"}
+    assert {row.attempt for row in rows.values()} == {1}
     assert all(_only_output(env.service, job_id) == ["out-1"] for job_id in ids)
     latencies.sort()
     p50, p99 = latencies[len(latencies) // 2], latencies[int(len(latencies) * 0.99)]

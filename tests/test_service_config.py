@@ -14,8 +14,8 @@ import pytest
 
 from app.auth import KeyRing, owner_id
 from app.errors import ApiError
-from app.settings import ConfigError, Settings
 from app.records import Job
+from app.settings import ConfigError, Settings
 from app.store import FAILED, QUEUED, SUCCEEDED, Store, new_id
 from test_service_harness import REWRITE
 

@@ -19,8 +19,8 @@ from app import webhooks
 from app.auth import KeyRing, Quota, key_id, owner_id
 from app.errors import ApiError
 from app.quotas import RequestRate
+from app.records import Job, Subject
 from app.settings import ConfigError, Settings
-from app.records import Job
 from app.store import QUEUED, SUCCEEDED, Store, idempotency, new_id
 from app.validate import parse_webhook_url
 
@@ -280,3 +280,35 @@ def test_stored_bytes_quota_counts_uploads_and_results_and_answers_413(tmp_path:
         assert client.delete(f"/v1/subjects/{subject['id']}", headers={"Authorization": "Bearer k"}).status_code == 204
         assert store.stored_bytes(owner) == 0 and post("k", 1).status_code == 202
     assert not any((tmp_path / "uploads").iterdir())
+
+
+def test_a_failed_run_names_no_data_dir_path(tmp_path: Path) -> None:
+    """The worker runs the pipeline in the job's directory on relative paths, so an error the
+    library raises about an input (here: a subject directory without a manifest) names it
+    relative to the job, never by the data dir's absolute path."""
+    import wave
+
+    from app.worker import Worker
+
+    settings = Settings(data_dir=tmp_path / "data", api_keys="k")
+    settings.data_dir.mkdir()
+    store, owner, now = Store(settings.store_url), owner_id("k"), time.time()
+    store.create_schema()
+    (settings.data_dir / "jobs" / "job_s" / "out-1" / "subject").mkdir(parents=True)
+    subject = Subject(id="sub_s", owner=owner, name="s", job_id="job_s", created_at=now, videos=[],
+                      path="jobs/job_s/out-1/subject")
+    job = Job(id=new_id("job"), owner=owner, kind="dub", subject_id="sub_s", state=QUEUED, created_at=now,
+              enqueued_at=now, updated_at=now)
+    inputs = settings.data_dir / "jobs" / job.id / "input"
+    inputs.mkdir(parents=True)
+    with wave.open(str(inputs / "audio.wav"), "wb") as audio:
+        audio.setnchannels(1), audio.setsampwidth(2), audio.setframerate(16000)
+        audio.writeframes(os.urandom(32000))
+    store.create(owner=owner, idempotency_key=None, request_hash="", resource=job.id, subject=subject, new_jobs=[job])
+    cwd = os.getcwd()
+    Worker(settings).run_job(job.id)
+    assert os.getcwd() == cwd
+    ended = store.get_job(owner, job.id)
+    assert (ended.state, ended.error_code) == ("failed", "bad_subject"), ended.error_message
+    assert ended.error_message.startswith("../job_s/out-1/subject: not a subject directory")
+    assert str(tmp_path) not in ended.error_message
