@@ -27,7 +27,7 @@ LONG_POLL_MAX_SECONDS = 30.0
 _POLL_SECONDS = 0.25
 ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 410, 413, 415, 422, 429, 503, 507)}
 """The error answers every ``/v1`` route may give, for OpenAPI."""
-R = TypeVar("R", Job, Subject, Batch)
+R = TypeVar("R", Job, Subject, Batch)  # a record the store may not find
 
 
 @dataclass
@@ -61,7 +61,7 @@ ServiceDep = Annotated[Service, Depends(get_service)]
 OwnerDep = Annotated[str, Depends(get_owner)]
 IdempotencyKey = Annotated[str | None, Header(alias="Idempotency-Key", max_length=200,
                                               description="retries with the same key and body return the "
-                                                         "same resource; another body gets 409")]
+                                                          "same resource; another body gets 409")]
 WaitSeconds = Annotated[float, Query(ge=0, description="long-poll: wait up to this many seconds (at most 30) "
                                                        "for the job to change or end")]
 
@@ -130,9 +130,6 @@ def page_args(limit: int, cursor: str | None) -> dict[str, Any]:
         except ValueError:
             raise ApiError(422, "bad_cursor", "cursor is not one this API returned; start again without it") from None
     return {"limit": limit, "cursor": cursor}
-
-
-# --- routes --------------------------------------------------------------------------------------
 
 
 def output_file(service: Service, row: Job, name: str) -> Path:

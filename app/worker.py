@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import contextlib
 import errno
+import importlib
 import json
 import logging
 import os
@@ -360,8 +361,7 @@ class Worker:
         the worker first checks in, so ``/readyz`` counts only workers whose next job runs at full
         speed; a SIGTERM meanwhile just ends the process, which holds no job yet.
         """
-        from rewrite import pipeline  # noqa: F401
-
+        importlib.import_module("rewrite.pipeline")
         self.store.create_schema()
         self.sweep()
         if self.settings.warm_up:

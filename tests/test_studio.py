@@ -1,4 +1,4 @@
-"""The web studio (``app.studio``) in a real headless Chromium against a real ``rewrite serve``
+"""The web studio (``app.routers.studio``) in a real headless Chromium against a real ``rewrite serve``
 (embedded SQLite + SqliteHuey, one worker, the real pipeline on the bundled sample): the key
 prompt, a bad upload showing the API's message at its field, a subject built from the sample
 with its coverage report, a line dubbed with progress, the result with its timeline and the
