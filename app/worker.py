@@ -14,6 +14,10 @@ A run writes into ``jobs/<id>/work-<n>`` and publishes by renaming it to ``out-<
 records it with a write fenced to run ``n``; leftovers of dead runs are removed when the next
 run starts, so each job ends with exactly one output directory.
 
+The pipeline runs in the job's directory on paths relative to it (``input/audio.wav``,
+``work-1/result.mp4``, ``../<subject's job>/out-1/subject``): the library cites the paths it is
+given, so its error messages and reports never name the data dir.
+
 While the job store or the queue is unreachable (:mod:`app.outages`) a worker takes no new job
 (its claim waits for the store), skips progress writes, and retries recording a job's end until
 the store is back, so an outage delays jobs but fails none.
@@ -21,7 +25,9 @@ the store is back, so an outage delays jobs but fails none.
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import importlib
 import json
 import logging
 import os
@@ -41,80 +47,16 @@ from app import files, webhooks
 from app.auth import KeyRing
 from app.outages import Unavailable, down_dependency, retrying
 from app.queue import JobQueue
+from app.runs import LeaseLost, Run
 from app.settings import ConfigError, Settings
 from app.supervisor import PARENT_ENV
-from app.store import CANCELED, DUB_JOB, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Row, Store
+from app.store import CANCELED, FAILED, QUEUED, SUBJECT_JOB, SUCCEEDED, Store
 from rewrite.errors import Canceled, UserError
 
 log = logging.getLogger("rewrite.worker")
 
-# Share of a job's total work per pipeline stage, for the overall progress figure.
-STAGE_WEIGHTS = {SUBJECT_JOB: {"segment": 0.15, "track": 0.75, "index": 0.10},
-                 DUB_JOB: {"segment": 0.2, "select": 0.1, "render": 0.7}}
-_PROGRESS_WRITE_SECONDS = 0.5  # at most this often per job (stage changes are written at once)
 _STALE_UPLOAD_SECONDS = 3600.0
 _EXPIRE_BATCH = 200  # jobs and idempotency records per sweep
-
-
-class LeaseLost(Exception):
-    """This run no longer owns its job (its lease expired and the job was re-queued or ended)."""
-
-
-class Run:
-    """One run of one job in this process: the progress callback the pipeline calls, and the
-    lease/cancel state the heartbeat thread keeps up to date."""
-
-    def __init__(self, store: Store, settings: Settings, row: Row) -> None:
-        self.store = store
-        self.settings = settings
-        self.row = row
-        self.job_id: str = row["id"]
-        self.attempt: int = row["attempt"]
-        self.weights = STAGE_WEIGHTS[row["kind"]]
-        self.canceled = threading.Event()
-        self.lost = threading.Event()
-        self.stages: dict[str, float] = {}
-        self._stage: str | None = None
-        self._stage_start = 0.0
-        self._last_write = 0.0
-
-    def progress(self, stage: str, fraction: float) -> None:
-        """The :class:`rewrite.progress.ProgressFn` given to the pipeline."""
-        now = time.monotonic()
-        changed = stage != self._stage
-        if changed:
-            self._stage, self._stage_start = stage, now
-        self.stages[stage] = round(now - self._stage_start, 3)
-        if changed or now - self._last_write >= _PROGRESS_WRITE_SECONDS:
-            self._last_write = now
-            try:
-                self.note_lease(self.store.report_progress(
-                    self.job_id, self.attempt, lease_seconds=self.settings.lease_seconds, stage=stage,
-                    progress=self.overall(stage, fraction), stages=self.stages))
-            except Exception as error:  # the store is down: progress can wait, the job goes on
-                if down_dependency(error) is None:
-                    raise
-                log.warning("job %s: progress not recorded (%s unreachable)", self.job_id, down_dependency(error))
-        if self.lost.is_set():
-            raise LeaseLost(self.job_id)
-        if self.canceled.is_set():
-            raise Canceled(f"job {self.job_id} was canceled")
-
-    def overall(self, stage: str, fraction: float) -> float:
-        """Progress over the whole job: the stages before ``stage`` by their weights, plus ``fraction`` of it."""
-        done = 0.0
-        for name, weight in self.weights.items():
-            if name == stage:
-                return round(min(1.0, done + weight * fraction), 4)
-            done += weight
-        return round(self.row["progress"] or 0.0, 4)
-
-    def note_lease(self, cancel_requested: bool | None) -> None:
-        """Act on the store's answer to a lease renewal: None = the lease is lost."""
-        if cancel_requested is None:
-            self.lost.set()
-        elif cancel_requested:
-            self.canceled.set()
 
 
 class Worker:
@@ -166,15 +108,14 @@ class Worker:
         """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""
         data = self.settings.data_dir
         work = files.work_dir(data, run.job_id, run.attempt)
-        kind = run.row["kind"]
+        kind = run.row.kind
         log.info("job %s: run %d (%s) started", run.job_id, run.attempt, kind)
         try:
             files.remove_runs(data, run.job_id)
             work.mkdir(parents=True)
-            if kind == SUBJECT_JOB:
-                outcome = self._build_subject(run, work)
-            else:
-                outcome = self._dub(run, work)
+            with contextlib.chdir(files.job_dir(data, run.job_id)):
+                relative_work = Path(work.name)
+                outcome = (self._build_subject if kind == SUBJECT_JOB else self._dub)(run, relative_work)
         except LeaseLost:
             log.warning("job %s: run %d lost its lease; dropping its work", run.job_id, run.attempt)
             shutil.rmtree(work, ignore_errors=True)
@@ -188,7 +129,7 @@ class Worker:
             if _disk_full(error):
                 self._disk_full_end(run)
             else:
-                self._end(run, FAILED, error_code=error.code, error_message=self._public(run, str(error)))
+                self._end(run, FAILED, error_code=error.code, error_message=str(error))
             return
         except Unavailable:  # stopping during an outage: the sweep re-runs the job
             shutil.rmtree(work, ignore_errors=True)
@@ -231,8 +172,8 @@ class Worker:
             log.warning("job %s: run %d ended (%s) after losing its lease; discarded", run.job_id, run.attempt, state)
             return False
         log.info("job %s: run %d %s", run.job_id, run.attempt, state)
-        if run.row["kind"] == SUBJECT_JOB:
-            retrying(lambda: self._subject_ended(run.row["subject_id"], state, values.get("error_message")),
+        if run.row.kind == SUBJECT_JOB:
+            retrying(lambda: self._subject_ended(run.row.subject_id, state, values.get("error_message")),
                      f"job {run.job_id}: releasing the subject's waiting jobs", log, stop=self.stopping)
         return True
 
@@ -249,42 +190,43 @@ class Worker:
             self.store.fail_waiting(subject_id, "subject_failed", f"{why}; create a new subject")
 
     def _build_subject(self, run: Run, work: Path) -> tuple[dict[str, str], str, Any]:
-        """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report)."""
+        """A subject job: build the subject in ``work``; returns (artifacts, subject dir, its report).
+        Runs in the job's directory (see the module docstring)."""
         from rewrite import pipeline
         from rewrite.face.track import parse_person
 
-        folder = files.input_dir(self.settings.data_dir, run.job_id)
-        count = len(run.row["inputs"]["videos"])
+        folder = Path(files.INPUT)
+        count = len(run.row.inputs["videos"])
         videos = [_one(folder, f"video-{i}") for i in range(count)]
         transcripts = [_text(folder / f"transcript-{i}.txt") for i in range(count)]
         alignments = [next(folder.glob(f"alignment-{i}.*"), None) for i in range(count)]
-        person = parse_person((run.row["options"] or {}).get("person", "auto"))
+        person = parse_person((run.row.options or {}).get("person", "auto"))
         pipeline.build_subject(videos, work / "subject", transcripts=transcripts, alignments=alignments,
                                person=person, progress=run.progress)
         report_file = work / "subject" / "report.json"
         if not report_file.exists():
             return {}, "subject", None
-        # The client's copy names the client's files, not ours (warnings cite the footage).
-        report = self._public_json(run, json.loads(report_file.read_text(encoding="utf-8")))
-        (work / "report.json").write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
-        return {"report.json": "report.json"}, "subject", report
+        shutil.copyfile(report_file, work / "report.json")
+        return {"report.json": "report.json"}, "subject", json.loads(report_file.read_text(encoding="utf-8"))
 
     def _dub(self, run: Run, work: Path) -> tuple[dict[str, str], None, None]:
-        """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``)."""
+        """A dub job: dub into ``work/result.mp4`` and gather the side files as artifacts (in ``work``).
+        Runs in the job's directory (see the module docstring)."""
         from rewrite import pipeline
         from rewrite.face.track import parse_person
 
-        subject = retrying(lambda: self.store.get_subject(None, run.row["subject_id"]), f"job {run.job_id}: subject",
+        subject = retrying(lambda: self.store.get_subject(None, run.row.subject_id), f"job {run.job_id}: subject",
                            log, stop=self.stopping)
-        if subject is None or subject["path"] is None:
-            raise SubjectGone(f"subject {run.row['subject_id']!r} was deleted before this job ran; "
+        if subject is None or subject.path is None:
+            raise SubjectGone(f"subject {run.row.subject_id!r} was deleted before this job ran; "
                               "create the subject again")
-        folder = files.input_dir(self.settings.data_dir, run.job_id)
-        options = run.row["options"] or {}
+        folder = Path(files.INPUT)
+        options = run.row.options or {}
         background = next(folder.glob("background.*"), None)
         out_path = work / "result.mp4"
         person = parse_person(options.get("person", "auto"))
-        subject_dir = self.settings.data_dir / subject["path"]
+        subject_dir = Path(os.path.relpath(self.settings.data_dir / subject.path,
+                                           files.job_dir(self.settings.data_dir, run.job_id)))
         if "lines" in options:  # a batch of lines into one edit
             lines = [pipeline.LineRequest(_one(folder, f"line-{n}"), t["at"], t["until"],
                                           _text(folder / f"transcript-{n}.txt"))
@@ -307,39 +249,8 @@ class Worker:
             if not path.resolve().is_relative_to(work.resolve()):
                 (work / "artifacts").mkdir(exist_ok=True)
                 path = Path(shutil.move(path, work / "artifacts" / name))
-            if path.suffix == ".json":  # reports may cite our paths (e.g. the subject directory)
-                report = self._public_json(run, json.loads(path.read_text(encoding="utf-8")))
-                path.write_text(json.dumps(report, indent=1) + "\n", encoding="utf-8")
             artifacts[name] = os.path.relpath(path, work)
         return artifacts, None, None
-
-    def _public(self, run: Run, message: str) -> str:
-        """An error message fit for the client: our file paths replaced by the client's names."""
-        data = str(self.settings.data_dir)
-        inputs = run.row["inputs"] or {}
-        named = {f"video-{i}": video["filename"] for i, video in enumerate(inputs.get("videos", []))}
-        named.update({f"line-{i}": line["audio"]["filename"] for i, line in enumerate(inputs.get("lines", []))})
-        for key in ("audio", "background"):
-            if isinstance(inputs.get(key), dict):
-                named[key] = inputs[key]["filename"]
-
-        def rename(match: re.Match[str]) -> str:
-            stem = Path(match.group(0)).stem
-            return repr(named[stem]) if stem in named else Path(match.group(0)).name
-
-        return re.sub(re.escape(data) + r"/[^\s:'\"]*", rename, message)
-
-    def _public_json(self, run: Run, value: Any) -> Any:
-        """:meth:`_public` applied to every string of a JSON document."""
-        if isinstance(value, str):
-            return self._public(run, value)
-        if isinstance(value, list):
-            return [self._public_json(run, item) for item in value]
-        if isinstance(value, dict):
-            return {key: self._public_json(run, item) for key, item in value.items()}
-        return value
-
-    # --- background threads --------------------------------------------------------------------
 
     def _heartbeat_loop(self) -> None:
         """Record that this process is alive and renew the running job's lease, four times per
@@ -450,8 +361,7 @@ class Worker:
         the worker first checks in, so ``/readyz`` counts only workers whose next job runs at full
         speed; a SIGTERM meanwhile just ends the process, which holds no job yet.
         """
-        from rewrite import pipeline  # noqa: F401
-
+        importlib.import_module("rewrite.pipeline")
         self.store.create_schema()
         self.sweep()
         if self.settings.warm_up:
