@@ -1,9 +1,9 @@
 """Audio analysis benchmark: our aligner/recogniser (each acoustic model, and the automatic
 choice) side by side with PocketSphinx.
 
-    OMP_NUM_THREADS=1 python bench/align.py [--grid-limit N] [--json OUT.json]
-    OMP_NUM_THREADS=1 python bench/align.py --tuning [--adapt]   # ours on the tuning sets of docs/audio.md
-    OMP_NUM_THREADS=1 python bench/align.py --degraded [--grid-limit N]   # degraded copies (bench/robust.py)
+    python -m bench.align [--grid-limit N] [--json PATH]        # bench/results/align.json
+    python -m bench.align --tuning [--adapt]                    # ours on the tuning sets of docs/audio.md
+    python -m bench.align --degraded [--grid-limit N]           # degraded copies (bench/robust.py): align-degraded.json
 
 1. GRID held-out clips (``bench/grid_split.py``): word-boundary error against the corpus' word
    alignments (% of word starts/ends within 20 ms, mean absolute error).
@@ -29,30 +29,22 @@ model shipped in the wheel) is a bench-only dependency.
 
 from __future__ import annotations
 
-import os
+import argparse
+import time
+from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import argparse  # noqa: E402
-import json  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.align_metrics import (  # noqa: E402
+from bench.align_metrics import (
     SILENCES, matched_word_errors, phone_boundary_errors, phone_boundary_pairs, summary, word_boundary_errors)
-from bench.grid_split import GRID_DIR, held_out_ids  # noqa: E402
-from rewrite.audio import segment  # noqa: E402
-from rewrite.audio.corpus import grid_clips, textgrid_speech  # noqa: E402
-from rewrite.audio.lexicon import default_lexicon  # noqa: E402
-from rewrite.audio.recognize import phone_errors  # noqa: E402
-from rewrite.audio.text import is_noise_marker  # noqa: E402
-from rewrite.media import load_audio  # noqa: E402
+from bench.common import add_json_option, save
+from bench.grid_split import GRID_DIR, held_out_ids
+from rewrite.audio import segment
+from rewrite.audio.corpus import grid_clips, textgrid_speech
+from rewrite.audio.lexicon import default_lexicon
+from rewrite.audio.recognize import phone_errors
+from rewrite.audio.text import is_noise_marker
+from rewrite.media import load_audio
 
 SPEECH_DIR = GRID_DIR.parent / "speech"
 SILENCE_WORDS = frozenset({"<s>", "</s>", "<sil>", "[noise]", "sil"})
@@ -480,7 +472,7 @@ def plot_drift(out: Path, sphinx: Sphinx) -> None:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--grid-limit", type=int, default=None, help="only the first N held-out GRID clips")
-    parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+    add_json_option(parser)
     parser.add_argument("--plot", type=Path, help="also draw the alignments of two recordings into this PNG")
     parser.add_argument("--drift", type=Path, help="also draw the phone boundary errors over time of every speech/ recording")
     parser.add_argument("--skip-run", action="store_true", help="only draw (--plot, --drift), no measurement")
@@ -495,8 +487,7 @@ def main() -> None:
 
         print(TABLE_HEAD)
         rows = run_degraded(args.grid_limit, Sphinx(), default_lexicon(), _sphinx_words)
-        if args.json:
-            args.json.write_text(json.dumps(rows, indent=2))
+        save("align-degraded", rows, args.json)
         return
     if args.tuning:
         print(tuning(args.adapt))
@@ -509,8 +500,7 @@ def main() -> None:
         return
     results = run(args.grid_limit)
     print_table(results)
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=2))
+    save("align", results, args.json)
 
 
 if __name__ == "__main__":

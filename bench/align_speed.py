@@ -1,13 +1,17 @@
 """Speed and accuracy of the default alignment (``segment(wave, transcript)``) beside another
 checkout of the code, in one run (the machine is shared: only ratios of one run mean anything).
 
-    nice env OMP_NUM_THREADS=1 .venv/bin/python bench/align_speed.py --against /tmp/before --grid 30
+    nice env OMP_NUM_THREADS=1 .venv/bin/python -m bench.align_speed --against /tmp/before --grid 30 [--json PATH]
 
 ``--against`` is a source tree (e.g. ``git archive <commit> | tar -x -C /tmp/before``). Each
 tree runs in its own process, alternating ``--repeats`` times; each process aligns the first
 ``--grid`` held-out GRID clips and the ``speech/`` recordings, after one warm-up alignment, and
 reports the CPU seconds of the ``segment`` calls as a real-time factor, and the GRID word
-boundaries and ``speech/`` phone boundaries within 20 ms.
+boundaries and ``speech/`` phone boundaries within 20 ms. Figures go to ``bench/results/align_speed.json``.
+
+The measuring processes run this file as a script in the other tree's directory, so that they
+import that tree's ``rewrite`` and ``bench`` (which need not be a package there); this module
+therefore imports nothing of ``bench`` at its top.
 """
 
 from __future__ import annotations
@@ -64,10 +68,13 @@ def main() -> None:
     parser.add_argument("--grid", type=int, default=30, help="held-out GRID clips")
     parser.add_argument("--repeats", type=int, default=1)
     parser.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
+    parser.add_argument("--json", type=Path, metavar="PATH",
+                        help="where to write the figures (default: bench/results/align_speed.json)")
     args = parser.parse_args()
     if args.worker:
         print(json.dumps(measure(args.grid)))
         return
+    from bench.common import save
     trees = {"before": args.against.resolve(), "after": HERE}
     runs: dict[str, list[dict]] = {name: [] for name in trees}
     for _ in range(args.repeats):
@@ -81,6 +88,7 @@ def main() -> None:
             print(f"{name} ({r['code']}): " + "; ".join(
                 f"{s} {r[s]['x_real_time']:.1f}x real time ({r[s]['audio_s']:.0f} s audio), {r[s]['within_20ms']:.1f} % within 20 ms"
                 for s in ("grid", "speech")))
+    save("align_speed", {"trees": {name: str(tree) for name, tree in trees.items()}, "runs": runs}, args.json)
 
 
 if __name__ == "__main__":

@@ -28,7 +28,9 @@ with the same x264 settings as :class:`rewrite.media.VideoWriter`), ``passthroug
 straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 150 fps at
 360x288, >= 34 fps at 1280x720 and >= 20 fps at 1920x1080.
 
-    .venv/bin/python bench/composite.py [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
+    python -m bench.composite [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2] [--json PATH]
+
+Figures go to ``bench/results/composite.json`` (other ``--parts``: ``composite-<parts>.json``).
 
 Identity test (``--parts identity``) on the in-the-wild-like corpus of ``bench/wild.py`` (head
 motion, 224 and 512 crops, 22-30 fps, turning heads): a subject is built from each clip alone, the
@@ -43,41 +45,32 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import resource
-import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import cv2
+import numpy as np
+from skimage.metrics import structural_similarity
 
-import cv2  # noqa: E402
-import imageio_ffmpeg  # noqa: E402
-import numpy as np  # noqa: E402
-from skimage.metrics import structural_similarity  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, manifest_transcripts, train_ids  # noqa: E402
-
-from rewrite.audio import segment  # noqa: E402
-from rewrite.composite import mask  # noqa: E402
-from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image  # noqa: E402
-from rewrite.composite.render import (Background, Footage, library_from_tracks, prepare,  # noqa: E402
+from bench.common import add_json_option, cpu_seconds, ffmpeg, save
+from bench.grid_split import GRID_DIR, held_out_ids, manifest_transcripts, train_ids
+from rewrite.audio import segment
+from rewrite.composite import mask
+from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image
+from rewrite.composite.render import (Background, Footage, library_from_tracks, prepare,
                                       render_frames, subject_library, user_background)
-from rewrite.face import MOUTH_SIZE, track_video  # noqa: E402
-from rewrite.media import VideoReader, VideoWriter  # noqa: E402
-from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET  # noqa: E402
-from rewrite.pipeline import cached_subject  # noqa: E402
-from rewrite.select import select  # noqa: E402
-from rewrite.subject import Subject  # noqa: E402
-from rewrite.timing import plan  # noqa: E402
+from rewrite.face import MOUTH_SIZE, track_video
+from rewrite.media import VideoReader, VideoWriter
+from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET
+from rewrite.pipeline import cached_subject
+from rewrite.select import select
+from rewrite.subject import Subject
+from rewrite.timing import plan
 
 COMPOSITORS = {"ours": {}, "naive": {"match_light": False, "feathered": False}}
 SPEED_SIZES = ((360, 288), (1280, 720), (1920, 1080))
-FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 
 
 def transcripts(ids: list[str]) -> dict[str, str]:
@@ -238,18 +231,13 @@ def make_background(ids: list[str], size: tuple[int, int], seconds: float, out: 
 
 def timed(run) -> tuple[float, float]:
     """``(wall seconds, CPU seconds)`` of ``run()``: this process's threads plus waited-for children."""
-    def cpu() -> float:
-        own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-        return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
-
-    wall, used = time.perf_counter(), cpu()
+    wall, used = time.perf_counter(), cpu_seconds()
     run()
-    return time.perf_counter() - wall, cpu() - used
+    return time.perf_counter() - wall, cpu_seconds() - used
 
 
 def run_ffmpeg(path: Path, out: Path) -> None:
-    subprocess.run([FFMPEG, "-loglevel", "error", "-y", "-i", str(path), "-an", "-c:v", "libx264", "-preset",
-                    DEFAULT_PRESET, "-crf", str(DEFAULT_CRF), "-pix_fmt", "yuv420p", str(out)], check=True)
+    ffmpeg("-i", path, "-an", "-c:v", "libx264", "-preset", DEFAULT_PRESET, "-crf", DEFAULT_CRF, "-pix_fmt", "yuv420p", out)
 
 
 def run_passthrough(path: Path, out: Path) -> None:
@@ -302,7 +290,7 @@ def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work:
 def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[str] | None = None) -> list[dict]:
     """The identity test of every clip (or those named in ``only``) of the ``bench/wild.py`` corpus
     (made in ``corpus_dir``)."""
-    import wild  # noqa: PLC0415  (the corpus generator needs the GRID corpus; only this part does)
+    from bench import wild  # noqa: PLC0415  (the corpus generator needs the GRID corpus; only this part does)
     from rewrite.composite.debug import DebugOutputs  # noqa: PLC0415
 
     rows = []
@@ -353,7 +341,7 @@ def turned_dubs(corpus_dir: Path, cache_dir: Path, sheets: Path | None, donor: s
     """Every corpus clip with a head turn as ``--background``, its own audio, mouths from the subject
     of another clip (``donor``, no turn): a frontal mouth offered to a turning head, through
     ``rewrite.pipeline.dub``; the plausibility part of its ``selection.json``."""
-    import wild  # noqa: PLC0415
+    from bench import wild  # noqa: PLC0415
 
     from rewrite.pipeline import dub  # noqa: PLC0415
 
@@ -418,7 +406,7 @@ def main() -> int:
                         help="where bench/wild.py's corpus is made (identity)")
     parser.add_argument("--sheets", type=Path, help="write a contact sheet per identity dub here")
     parser.add_argument("--clips", help="comma-separated corpus clip names (identity; default: all)")
-    parser.add_argument("--json", type=Path, help="also write the figures here")
+    add_json_option(parser)
     args = parser.parse_args()
     if args.parts == "identity":
         if args.sheets:
@@ -427,8 +415,7 @@ def main() -> int:
         turned = turned_dubs(args.corpus, args.cache_dir, args.sheets)
         print_identity(rows)
         print_turned(turned)
-        if args.json:
-            args.json.write_text(json.dumps({"identity": rows, "turned": turned}, indent=1) + "\n")
+        save("composite-identity", {"identity": rows, "turned": turned}, args.json)
         return 0
 
     train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]
@@ -450,8 +437,7 @@ def main() -> int:
         print_quality(figures["quality"], len(held), len(train))
     if figures["speed"]:
         print_speed(figures["speed"])
-    if args.json:
-        args.json.write_text(json.dumps(figures, indent=1) + "\n")
+    save("composite" if parts == {"quality", "speed"} else "composite-" + "-".join(sorted(parts)), figures, args.json)
     return 0
 
 

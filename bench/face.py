@@ -19,31 +19,26 @@ still head (the leading silence), the lag of the inner lip height behind the uns
 of words starting with a closure, from the corpus alignments) and how open wide vowels stay
 (maximum inner height within words such as "again", "now").
 
-    .venv/bin/python bench/face.py throughput [--clips 8] [--repeats 3]
-    .venv/bin/python bench/face.py smoothing [--clips 60]
+    python -m bench.face throughput [--clips 8] [--repeats 3] [--json PATH]   # bench/results/face-throughput.json
+    python -m bench.face smoothing [--clips 60] [--json PATH]                 # bench/results/face-smoothing.json
 """
 
 from __future__ import annotations
 
 import argparse
-import resource
-import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 import cv2
-import imageio_ffmpeg
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, train_ids  # noqa: E402
-
-from rewrite.audio.corpus import read_grid_align  # noqa: E402
-from rewrite.face import reference, smooth, track_video  # noqa: E402
-from rewrite.face.track import eye_distance, finish, follow  # noqa: E402
-from rewrite.media import VideoReader, VideoWriter  # noqa: E402
+from bench.common import add_json_option, cpu_seconds, ffmpeg, save
+from bench.grid_split import GRID_DIR, train_ids
+from rewrite.audio.corpus import read_grid_align
+from rewrite.face import reference, smooth, track_video
+from rewrite.face.track import eye_distance, finish, follow
+from rewrite.media import VideoReader, VideoWriter
 
 SIZES = ((360, 288), (1280, 720))
 
@@ -68,11 +63,11 @@ def make_video(ids: list[str], size: tuple[int, int], out: Path) -> int:
 
 
 def ffmpeg_decode(path: Path) -> None:
-    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-v", "error", "-i", str(path), "-f", "rawvideo",
-                    "-pix_fmt", "bgr24", "-y", "/dev/null"], check=True)
+    ffmpeg("-i", path, "-f", "rawvideo", "-pix_fmt", "bgr24", "/dev/null")
 
 
-def throughput(clips: int, repeats: int) -> None:
+def throughput(clips: int, repeats: int) -> list[dict]:
+    """Print and return frames/s (wall and per CPU second) of each contender and size."""
     ids = train_ids()[:clips]
     with tempfile.TemporaryDirectory() as tmp:
         tmp_dir = Path(tmp)
@@ -102,6 +97,7 @@ def throughput(clips: int, repeats: int) -> None:
         print("frames/s: wall clock; per CPU s: frames per second of CPU time used (all threads, less "
               "sensitive to other load)")
         print(f"{'size':>10} {'contender':>14} {'frames/s':>10} {'x ffmpeg':>9} {'per CPU s':>10} {'x ffmpeg':>9}")
+        rows = []
         for size, (path, frames) in videos.items():
             decode_fps = frames / best[(size, "ffmpeg")]
             decode_cpu = frames / cpu[(size, "ffmpeg")]
@@ -109,12 +105,11 @@ def throughput(clips: int, repeats: int) -> None:
                 fps, per_cpu = frames / best[(size, name)], frames / cpu[(size, name)]
                 print(f"{size[0]:>5}x{size[1]:<4} {name:>14} {fps:>10.1f} {fps / decode_fps:>9.3f} "
                       f"{per_cpu:>10.1f} {per_cpu / decode_cpu:>9.3f}")
-
-
-def cpu_seconds() -> float:
-    """CPU time (user + system) of this process and its finished children."""
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+                rows.append({"size": f"{size[0]}x{size[1]}", "contender": name, "frames": frames,
+                             "fps": round(fps, 1), "fps_over_ffmpeg": round(fps / decode_fps, 3),
+                             "frames_per_cpu_s": round(per_cpu, 1),
+                             "per_cpu_over_ffmpeg": round(per_cpu / decode_cpu, 3)})
+    return rows
 
 
 CLOSURE_WORDS = {"bin", "blue", "by", "place", "please", "b", "p"}
@@ -139,7 +134,8 @@ def lag_ms(signal: np.ndarray, reference_signal: np.ndarray, fps: float) -> floa
     return 1000 / fps * 0.5 * (c[0] - c[2]) / (c[0] - 2 * c[1] + c[2])
 
 
-def smoothing(clips: int) -> None:
+def smoothing(clips: int) -> list[dict]:
+    """Print and return jitter, lag, closure and vowel-peak figures of each smoothing variant."""
     variants = {
         "none": dict(head=None, lips=None),
         "causal one-euro": dict(zero_phase=False),
@@ -177,9 +173,12 @@ def smoothing(clips: int) -> None:
     print(f"{clips} GRID training clips; medians (lag: mean) over clips / closures")
     columns = ["head jitter %IOD", "lip jitter %IOD", "lip lag ms", "closure inner %IOD", "vowel peak %IOD"]
     print(f"{'smoothing':>26} " + " ".join(f"{c:>19}" for c in columns))
+    table = []
     for name, row in rows.items():
-        values = [np.mean(row[c]) if c == "lip lag ms" else np.median(row[c]) for c in columns]
+        values = [float(np.mean(row[c]) if c == "lip lag ms" else np.median(row[c])) for c in columns]
         print(f"{name:>26} " + " ".join(f"{v:>19.3f}" for v in values))
+        table.append({"smoothing": name, **{c: round(v, 4) for c, v in zip(columns, values)}})
+    return table
 
 
 def main() -> None:
@@ -190,11 +189,13 @@ def main() -> None:
     speed.add_argument("--repeats", type=int, default=3, help="timed rounds; the best of each is reported")
     smoothness = sub.add_parser("smoothing", help="jitter and lag of the landmark smoothing")
     smoothness.add_argument("--clips", type=int, default=60, help="GRID training clips to measure on")
+    for command in (speed, smoothness):
+        add_json_option(command)
     args = parser.parse_args()
     if args.what == "throughput":
-        throughput(args.clips, args.repeats)
+        save("face-throughput", throughput(args.clips, args.repeats), args.json)
     else:
-        smoothing(args.clips)
+        save("face-smoothing", smoothing(args.clips), args.json)
 
 
 if __name__ == "__main__":

@@ -24,7 +24,9 @@ tree), in one run, each a separate process as a user runs it:
    which softens every frame of a dub, pasted or not): its sharpness ratio, and the dub's over
    it (what the mouth path itself keeps); this tree's tracking and mouth store in-process, timed.
 
-    .venv/bin/python bench/hd.py --baseline /path/to/main [--clips 8] [--sizes 360x288,1280x720,1920x1080]
+    python -m bench.hd --baseline /path/to/main [--clips 8] [--sizes 360x288,1280x720,1920x1080] [--json PATH]
+
+Figures go to ``bench/results/hd.json``.
 """
 
 from __future__ import annotations
@@ -38,20 +40,16 @@ import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from composite import run_ffmpeg, run_passthrough, transcripts  # noqa: E402
-from grid_split import GRID_DIR, held_out_ids  # noqa: E402
-
-from rewrite.face import track_video  # noqa: E402
-from rewrite.face.reference import apply  # noqa: E402
-from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
-from rewrite.subject.mouths import write_store  # noqa: E402
+from bench.common import add_json_option, save
+from bench.composite import run_ffmpeg, run_passthrough, transcripts
+from bench.grid_split import GRID_DIR, held_out_ids
+from rewrite.face import track_video
+from rewrite.face.reference import apply
+from rewrite.media import VideoReader, VideoWriter, load_audio
+from rewrite.subject.mouths import write_store
 
 HERE = Path(__file__).resolve().parent.parent
 GRAIN_BLUR = 0.6
@@ -166,7 +164,7 @@ def main() -> int:
     parser.add_argument("--clips", type=int, default=8)
     parser.add_argument("--grain", type=float, default=4.0)
     parser.add_argument("--sizes", default="360x288,1280x720,1920x1080")
-    parser.add_argument("--json", type=Path)
+    add_json_option(parser)
     parser.add_argument("--keep", type=Path, help="keep footage and dubs here (to look at them)")
     parser.add_argument("--factors", nargs=2, type=Path, metavar=("SUBJECT_DIR", "FOOTAGE"),
                         help="only: where sharpness goes, on a subject (of this tree) built from FOOTAGE")
@@ -228,8 +226,7 @@ def main() -> int:
             row["ffmpeg_fps"] = round(n / min(row["ffmpeg_s"]), 1)
             rows.append(row)
     print_table(rows)
-    if args.json:
-        args.json.write_text(json.dumps(rows, indent=1) + "\n")
+    save("hd", rows, args.json)
     return 0
 
 

@@ -15,36 +15,31 @@ cases. The subject is built from training clips (cached by ``rewrite.pipeline.ca
   RSS from ``getrusage``), side by side with a plain ffmpeg re-encode of the same edit at the same
   x264 settings and the sound copied (``-c:a copy``), alternating, in the same run.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/insert.py [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720]
+    python -m bench.insert [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720] [--json PATH]
+
+Figures go to ``bench/results/insert.json`` (one part alone: ``insert-<part>.json``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import os
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import numpy as np
 
-import imageio_ffmpeg  # noqa: E402
-import numpy as np  # noqa: E402
+from bench.common import FFMPEG, add_json_option, save
+from bench.grid_split import GRID_DIR, held_out_ids, train_ids
+from rewrite.composite.insert import INSERT_CRF
+from rewrite.face import track_video
+from rewrite.media import VideoReader, probe
+from rewrite.media.audio import decoded_audio
+from rewrite.media.writer import DEFAULT_PRESET
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
-
-from rewrite.composite.insert import INSERT_CRF  # noqa: E402
-from rewrite.face import track_video  # noqa: E402
-from rewrite.media import VideoReader, probe  # noqa: E402
-from rewrite.media.audio import decoded_audio  # noqa: E402
-from rewrite.media.writer import DEFAULT_PRESET  # noqa: E402
-
-FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 INNER = 2  # inner lip height in a track's lip vector (bench/reconstruct.py)
 
 
@@ -169,7 +164,7 @@ def plain_dub_sync(subject: Path, clip: str, work: Path) -> float:
 def child_insert(subject: Path, edit: Path, lines: list[tuple[str, float]], out: Path) -> tuple[float, float]:
     """(wall seconds, peak RSS MB) of :func:`insert` in a fresh process."""
     started = time.perf_counter()
-    code = ("import sys, json, resource; sys.path.insert(0, 'bench'); import insert as b; "
+    code = ("import sys, json, resource; from bench import insert as b; "
             f"b.insert({str(subject)!r}, {str(edit)!r}, {lines!r}, {str(out)!r}); "
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
@@ -208,6 +203,7 @@ def main() -> int:
     parser.add_argument("--size", default="1280x720", help="edit size for the scale part (GRID is 360x288)")
     parser.add_argument("--subject-clips", type=int, default=40)
     parser.add_argument("--work", type=Path)
+    add_json_option(parser)
     args = parser.parse_args()
     subject = subject_dir(args.subject_clips)
     with tempfile.TemporaryDirectory(prefix="bench-insert-") as tmp:
@@ -220,6 +216,7 @@ def main() -> int:
             size = tuple(int(v) for v in args.size.split("x"))
             results["scale"] = scale(subject, work, [float(m) for m in args.minutes.split(",")], size)
     print(json.dumps(results, indent=1))
+    save("insert" if set(results) == {"fidelity", "scale"} else "insert-" + "-".join(sorted(results)), results, args.json)
     return 0
 
 

@@ -14,13 +14,12 @@ process and its children, less sensitive to a busy machine than wall time).
 Also prints, for the writer's default settings, how x264 presets trade speed for size and quality
 (PSNR of the decoded output against the frames written).
 
-Usage: ``.venv/bin/python bench/media.py [--repeats 3] [--preset veryfast] [--crf 18]``
+Usage: ``python -m bench.media [--repeats 3] [--preset veryfast] [--crf 18] [--json PATH]``
 """
 
 from __future__ import annotations
 
 import argparse
-import resource
 import statistics
 import subprocess
 import sys
@@ -29,22 +28,15 @@ import time
 from collections.abc import Callable
 from pathlib import Path
 
-import imageio_ffmpeg
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, all_ids  # noqa: E402
+from bench.common import FFMPEG, add_json_option, cpu_seconds, ffmpeg, save
+from bench.grid_split import GRID_DIR, all_ids
+from rewrite.media import VideoReader, VideoWriter, probe
 
-from rewrite.media import VideoReader, VideoWriter, probe  # noqa: E402
-
-FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 CLIPS = 40
 SECONDS_720P = 20
 DISTINCT_ENCODE_FRAMES = 100  # frames held in memory and cycled through for the encode runs
-
-
-def ffmpeg(*args: str | Path, **kwargs) -> subprocess.CompletedProcess:
-    return subprocess.run([FFMPEG, "-hide_banner", "-loglevel", "error", "-y", *map(str, args)], check=True, **kwargs)
 
 
 def make_inputs(work: Path) -> dict[str, Path]:
@@ -59,11 +51,6 @@ def make_inputs(work: Path) -> dict[str, Path]:
     ffmpeg("-i", small, "-t", str(SECONDS_720P), "-vf", "scale=1280:720:flags=bicubic,setsar=1",
            "-c:v", "libx264", "-preset", "veryfast", "-crf", "18", large)
     return {"360x288": small, "1280x720": large}
-
-
-def cpu_seconds() -> float:
-    own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
 
 
 def timed(work: Callable[[], int]) -> tuple[float, float]:
@@ -146,18 +133,23 @@ def encode_ffmpeg_file(raw: Path, shape: tuple[int, int], count: int, out: Path,
 
 # --- reporting ------------------------------------------------------------------------------------
 
-def compare(label: str, contenders: dict[str, Callable[[], int]], repeats: int) -> None:
-    """Run the contenders interleaved ``repeats`` times; print markdown table rows (the first is ours)."""
+def compare(label: str, contenders: dict[str, Callable[[], int]], repeats: int) -> list[dict]:
+    """Run the contenders interleaved ``repeats`` times; print markdown table rows (the first is ours)
+    and return them."""
     runs: dict[str, list[tuple[float, float]]] = {name: [] for name in contenders}
     for _ in range(repeats):
         for name, work in contenders.items():
             runs[name].append(timed(work))
     ours = next(iter(contenders))
+    rows = []
     for name, results in runs.items():
-        fps = statistics.median(r[0] for r in results)
-        cpu = statistics.median(r[1] for r in results)
-        ratio = statistics.median(o[0] / r[0] for o, r in zip(runs[ours], results))
-        print(f"| {label} | {name} | {fps:.0f} | {ratio:.2f} | {cpu:.2f} |", flush=True)
+        row = {"size": label, "contender": name, "fps": round(statistics.median(r[0] for r in results), 1),
+               "ours_over_it": round(statistics.median(o[0] / r[0] for o, r in zip(runs[ours], results)), 3),
+               "cpu_ms_per_frame": round(statistics.median(r[1] for r in results), 3)}
+        print(f"| {label} | {name} | {row['fps']:.0f} | {row['ours_over_it']:.2f} | {row['cpu_ms_per_frame']:.2f} |",
+              flush=True)
+        rows.append(row)
+    return rows
 
 
 def psnr(a: np.ndarray, b: np.ndarray) -> float:
@@ -165,7 +157,9 @@ def psnr(a: np.ndarray, b: np.ndarray) -> float:
     return float(10 * np.log10(255.0**2 / max(mse, 1e-10)))
 
 
-def preset_table(frames: list[np.ndarray], out: Path, crf: int) -> None:
+def preset_table(frames: list[np.ndarray], out: Path, crf: int) -> list[dict]:
+    """Encode ``frames`` with each x264 preset; print and return speed, bit rate and PSNR."""
+    rows = []
     for preset in ("ultrafast", "superfast", "veryfast", "faster", "medium"):
         fps, cpu = timed(lambda: encode_ours(frames, len(frames), out, preset, crf))
         with VideoReader(out) as reader:
@@ -173,6 +167,9 @@ def preset_table(frames: list[np.ndarray], out: Path, crf: int) -> None:
         kbps = out.stat().st_size * 8 / (len(frames) / 25) / 1000
         height, width = frames[0].shape[:2]
         print(f"| {width}x{height} | {preset} | {crf} | {fps:.0f} | {cpu:.2f} | {kbps:.0f} | {quality:.1f} |", flush=True)
+        rows.append({"size": f"{width}x{height}", "preset": preset, "crf": crf, "fps": round(fps, 1),
+                     "cpu_ms_per_frame": round(cpu, 3), "kbit_s": round(kbps), "psnr_db": round(quality, 2)})
+    return rows
 
 
 def main() -> None:
@@ -180,14 +177,16 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--preset", default="veryfast", help="x264 preset for the encode comparison")
     parser.add_argument("--crf", type=int, default=18)
+    add_json_option(parser)
     args = parser.parse_args()
+    figures: dict[str, list[dict]] = {"decode": [], "encode": [], "presets": []}
     with tempfile.TemporaryDirectory(prefix="bench_media_") as tmp:
         work = Path(tmp)
         inputs = make_inputs(work)
         header = "| size | contender | frames/s | ours / it | CPU ms/frame |\n|---|---|---|---|---|"
         print("## decode\n" + header)
         for size, path in inputs.items():
-            compare(size, {
+            figures["decode"] += compare(size, {
                 "VideoReader (BGR ndarray)": lambda p=path: decode_ours(p),
                 "ffmpeg -> bgr24 pipe -> ndarray": lambda p=path: decode_ffmpeg_pipe(p),
                 "ffmpeg -f null (decode only)": lambda p=path: decode_ffmpeg_null(p),
@@ -199,7 +198,7 @@ def main() -> None:
             raw = work / f"frames_{size}.bgr"
             raw.write_bytes(b"".join(frame.tobytes() for frame in frames))
             out = work / f"out_{size}.mp4"
-            compare(size, {
+            figures["encode"] += compare(size, {
                 "VideoWriter (BGR ndarray)": lambda f=frames, n=count: encode_ours(f, n, out, args.preset, args.crf),
                 "ffmpeg <- bgr24 pipe <- ndarray": lambda f=frames, n=count: encode_ffmpeg_pipe(
                     f, n, out, args.preset, args.crf),
@@ -210,7 +209,8 @@ def main() -> None:
         print("## x264 presets (VideoWriter, 100 distinct frames)\n"
               "| size | preset | crf | frames/s | CPU ms/frame | kbit/s | PSNR dB |\n|---|---|---|---|---|---|---|")
         for size, path in inputs.items():
-            preset_table(distinct_frames(path), work / "preset.mp4", args.crf)
+            figures["presets"] += preset_table(distinct_frames(path), work / "preset.mp4", args.crf)
+    save("media", figures, args.json)
 
 
 if __name__ == "__main__":

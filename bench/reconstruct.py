@@ -53,9 +53,12 @@ and 120 s, and dub start-up (everything before the first frame is composited: th
 tracks for the mouths and the background choice) from the subject's frame table against reading
 every video's track file as before format version 2, side by side.
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/reconstruct.py [--test-clips N] [--loo-clips 200]
+    python -m bench.reconstruct [--test-clips N] [--loo-clips 200]
         [--render-clips 6] [--alphas ...] [--gammas ...] [--consensus ...] [--workers 2] [--rebuild]
-        [--work out/bench/reconstruct] [--plots docs/img]
+        [--work out/bench/reconstruct] [--plots docs/img] [--json PATH]
+
+Figures go to ``bench/results/reconstruct.json`` (``reconstruct-build.json`` with ``--time-build``,
+``reconstruct-small-subjects.json`` with ``--small-subjects``).
 """
 
 from __future__ import annotations
@@ -64,27 +67,25 @@ import argparse
 import dataclasses
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
-
-from rewrite.audio import segment  # noqa: E402
-from rewrite.audio.segmentation import Interval, Segmentation, read  # noqa: E402
-from rewrite.composite import render  # noqa: E402
-from rewrite.composite.render import choose_background, subject_footage, subject_library  # noqa: E402
-from rewrite.errors import Canceled, SubjectError, UserError  # noqa: E402
-from rewrite.face import FaceTrack, track_video  # noqa: E402
-from rewrite.face.lips import MOUTH_POINTS  # noqa: E402
-from rewrite.face.reference import REFERENCE_IOD  # noqa: E402
-from rewrite.select import CONSENSUS_CLIPS, DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA, evaluate, select  # noqa: E402
-from rewrite.subject import Subject, build, reindex  # noqa: E402
-from rewrite.subject.clips import phone_timeline  # noqa: E402
-from rewrite.timing import MouthPlan, plan  # noqa: E402
+from bench.common import add_json_option, save
+from bench.grid_split import GRID_DIR, held_out_ids, train_ids
+from rewrite.audio import segment
+from rewrite.audio.segmentation import Interval, Segmentation, read
+from rewrite.composite import render
+from rewrite.composite.render import choose_background, subject_footage, subject_library
+from rewrite.errors import Canceled, SubjectError, UserError
+from rewrite.face import FaceTrack, track_video
+from rewrite.face.lips import MOUTH_POINTS
+from rewrite.face.reference import REFERENCE_IOD
+from rewrite.select import CONSENSUS_CLIPS, DEFAULT_ALPHA, DEFAULT_BETA, DEFAULT_GAMMA, evaluate, select
+from rewrite.subject import Subject, build, reindex
+from rewrite.subject.clips import phone_timeline
+from rewrite.timing import MouthPlan, plan
 
 ROOT = Path(__file__).resolve().parents[1]
 INNER = 2  # index of the inner lip height in the lip vector
@@ -162,7 +163,7 @@ def timed_build(minutes: float, workers: int) -> dict:
     import shutil
     import tempfile
 
-    from grid_split import all_ids
+    from bench.grid_split import all_ids
 
     text = transcripts()
     clips = all_ids()[: int(round(minutes * 60 / 3.0))]
@@ -627,6 +628,7 @@ def main() -> None:
     parser.add_argument("--seeds", type=int, default=3, help="random small subjects per size (--small-subjects)")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
+    add_json_option(parser)
     args = parser.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     args.plots.mkdir(parents=True, exist_ok=True)
@@ -635,7 +637,7 @@ def main() -> None:
         print(f"build of {stats['footage_s'] / 60:.1f} min of footage ({stats['clips']} clips): {stats['wall_s'] / 60:.1f} min wall "
               f"(goal < 15), {stats['workers']} workers, load average "
               f"{stats['load_average'][0]:.1f} -> {stats['load_average'][1]:.1f} on 2 cores")
-        (args.work / "build-timing.json").write_text(json.dumps(stats, indent=1))
+        save("reconstruct-build", stats, args.json)
         return
 
     subject_clips, validation_clips, test_clips = split(args.subject_clips, args.validation_clips, args.test_clips)
@@ -649,7 +651,7 @@ def main() -> None:
         results = small_subject_comparison(subject, [held[c] for c in validation_clips if held[c]],
                                            [int(k) for k in args.small_subjects.split(",")], args.seeds, args.loo_clips)
         print_small_subjects(results)
-        (args.work / "small-subjects.json").write_text(json.dumps({str(k): v for k, v in results.items()}, indent=1))
+        save("reconstruct-small-subjects", {str(k): v for k, v in results.items()}, args.json)
         return
     validation = [held[c] for c in validation_clips if held[c]] + leave_one_out_targets(subject, args.loo_clips)
     test = [held[c] for c in test_clips if held[c]]
@@ -732,7 +734,7 @@ def main() -> None:
     print(f"\nrendered through rewrite.composite and re-tracked ({args.render_clips} clips):")
     print(table(rendered))
     print(paired_table(rendered))
-    (args.work / "results.json").write_text(json.dumps({
+    save("reconstruct", {
         "alpha": DEFAULT_ALPHA, "beta": DEFAULT_BETA, "gamma": DEFAULT_GAMMA, "best_alpha_validation": best_alpha,
         "one_se_alpha_validation": chosen_alpha, "best_gamma_validation": best_gamma,
         "one_se_gamma_validation": chosen_gamma, "paper_alpha": paper_alpha, "left_out": left_out, "alphas": alphas,
@@ -741,7 +743,7 @@ def main() -> None:
         "chosen_consensus_validation": chosen_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
         "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up, "details": details,
         "rendered": rendered,
-    }, indent=1))
+    }, args.json)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,7 @@
 """Robustness benchmark: degraded real speech, ours and PocketSphinx side by side, and memory.
 
-    OMP_NUM_THREADS=1 python bench/align.py --degraded [--grid-limit N] [--json OUT.json]
-    OMP_NUM_THREADS=1 python bench/robust.py --rss          # peak RSS aligning 1 and 10 minutes
+    python -m bench.align --degraded [--grid-limit N] [--json PATH]   # bench/results/align-degraded.json
+    python -m bench.robust --rss [--json PATH]    # peak RSS aligning 1 and 10 minutes: robust-rss.json
 
 1. Every degradation of :func:`bench.degrade.degraded_set` applied to the held-out GRID clips
    (word boundaries against the corpus alignment) and to the three short ``speech/praatio``
@@ -15,27 +15,18 @@
 
 from __future__ import annotations
 
-import os
+import argparse
+import subprocess
+import sys
+from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS", "NUMBA_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
-
-import argparse  # noqa: E402
-import json  # noqa: E402
-import subprocess  # noqa: E402
-import sys  # noqa: E402
-from pathlib import Path  # noqa: E402
-
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from bench.align_metrics import SILENCES, phone_boundary_errors, summary, word_boundary_errors  # noqa: E402
-from bench.degrade import degraded_set  # noqa: E402
-from bench.grid_split import GRID_DIR, held_out_ids, train_ids  # noqa: E402
+from bench.align_metrics import SILENCES, phone_boundary_errors, summary, word_boundary_errors
+from bench.common import add_json_option, save
+from bench.degrade import degraded_set
+from bench.grid_split import GRID_DIR, held_out_ids, train_ids
 
 FAR = 0.5
 """A word boundary further than this from the reference is a misplacement (issue 12's bound)."""
-
 
 def run_degraded(grid_limit: int | None, sphinx, lexicon, sphinx_words) -> list[dict]:
     """One row per (degradation, system): the figures described in the module docstring."""
@@ -94,17 +85,14 @@ def run_degraded(grid_limit: int | None, sphinx, lexicon, sphinx_words) -> list[
             print(_row(rows[-1]), flush=True)
     return rows
 
-
 def _row(r: dict) -> str:
     warned = f"{r['far_warned']}/{r['far']}" if r["system"] == "ours" else "-"
     return (f"| {r['degradation']} | {r['system']} | {r['grid_within_20ms']:.1f} | {r['grid_mae_ms']:.0f} | "
             f"{r['speech_within_20ms']:.1f} | {r['far']} | {warned} | {r['failed']} |")
 
-
 TABLE_HEAD = ("| degradation | system | GRID word boundaries <= 20 ms (%) | GRID MAE (ms) | speech/ phone boundaries "
               "<= 20 ms (%, praatIO) | recordings with a word > 0.5 s off | ... of them warned | alignments failed |\n"
               "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |")
-
 
 def peak_rss(minutes: float) -> dict:
     """Peak RSS (MB) and time of a fresh process that aligns ``minutes`` of held-out clips."""
@@ -135,7 +123,7 @@ print(wave.size / 16000 / 60, len(seg.words), time.perf_counter() - t0, base,
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rss", action="store_true", help="peak RSS aligning 1 and 10 minutes (fresh processes)")
-    parser.add_argument("--json", type=Path, help="also write the figures as JSON")
+    add_json_option(parser)
     args = parser.parse_args()
     if not args.rss:
         parser.error("the degraded set runs from bench/align.py --degraded (it needs its PocketSphinx); give --rss here")
@@ -143,8 +131,7 @@ def main() -> None:
     for r in results:
         print(f"{r['minutes']:.1f} min, {r['words']} words: {r['seconds']:.1f} s, peak RSS {r['peak_rss_mb']:.0f} MB "
               f"(after loading: {r['rss_before_mb']:.0f} MB; the audio itself {r['audio_mb']:.0f} MB)")
-    if args.json:
-        args.json.write_text(json.dumps(results, indent=2))
+    save("robust-rss", results, args.json)
 
 
 if __name__ == "__main__":

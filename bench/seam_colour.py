@@ -16,32 +16,29 @@ colour of the result and of the untouched background on the inner soft edge of t
 ``flicker`` is the RMS frame-to-frame change of the mean colour of the mask region (alpha > 0.5),
 beside the untouched background's own on the same pixels. Needs only the bundled sample.
 
-    .venv/bin/python bench/seam_colour.py [--cache-dir DIR]
+    python -m bench.seam_colour [--cache-dir DIR] [--json PATH]   # bench/results/seam_colour.json
 """
 
 from __future__ import annotations
 
 import argparse
 import importlib
-import os
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-for _var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
-    os.environ.setdefault(_var, "1")
+import cv2
+import numpy as np
 
-import cv2  # noqa: E402
-import numpy as np  # noqa: E402
-
-from rewrite.audio import segment  # noqa: E402
-from rewrite.cli.run import sample_inputs  # noqa: E402
-from rewrite.composite import color  # noqa: E402
-from rewrite.pipeline import cached_subject, default_cache_dir, output_fps  # noqa: E402
-from rewrite.select import DEFAULT_ALPHA, select  # noqa: E402
-from rewrite.subject import Subject  # noqa: E402
-from rewrite.timing import plan  # noqa: E402
+from bench.common import add_json_option, save
+from rewrite.audio import segment
+from rewrite.cli.run import sample_inputs
+from rewrite.composite import color
+from rewrite.pipeline import cached_subject, default_cache_dir, output_fps
+from rewrite.select import DEFAULT_ALPHA, select
+from rewrite.subject import Subject
+from rewrite.timing import plan
 
 render = importlib.import_module("rewrite.composite.render")  # the module (the package exports the function)
 
@@ -86,6 +83,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--cache-dir", type=Path, default=default_cache_dir(),
                         help="subject cache (the demo's subject is built there once, as by `make demo`)")
+    add_json_option(parser)
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as work:
         videos, transcripts, audio, text = sample_inputs(Path(work))
@@ -104,6 +102,7 @@ def main() -> int:
         print(f"{'variant':10s} {'seam dE mean':>12s} {'p95':>6s} {'max':>6s} {'>5':>4s} {'flicker':>8s} "
               f"{'(background)':>12s} {'s':>5s}")
         original = render.GainSmoother
+        rows = []
         try:
             for name, options, smoother in variants:
                 render.GainSmoother = smoother  # render_frames builds its smoother from this name
@@ -112,8 +111,10 @@ def main() -> int:
                 print(f"{name:10s} {row['seam_mean']:12.2f} {row['seam_p95']:6.2f} {row['seam_max']:6.2f} "
                       f"{row['frames_over_5']:4d} {row['flicker']:8.2f} {row['flicker_background']:12.2f} "
                       f"{time.perf_counter() - start:5.1f}")
+                rows.append({"variant": name, **row})
         finally:
             render.GainSmoother = original
+    save("seam_colour", {"frames": n_out, "fps": fps, "subject_clips": len(subject.videos), "variants": rows}, args.json)
     return 0
 
 

@@ -7,7 +7,9 @@ ran exactly once and has exactly one output); wall time and throughput; the late
 calls (``GET /v1/jobs/{id}``) seen by the clients with the workers idle and under load, and their
 ratio; the server-side p99 from ``/metrics``.
 
-    .venv/bin/python bench/service.py [--jobs 200] [--threads 20] [--backends embedded,redis+postgres]
+    python -m bench.service [--jobs 200] [--threads 20] [--backends embedded,redis+postgres] [--json PATH]
+
+Figures go to ``bench/results/service.json``.
                                       [--subject-clips 3]   (20: a 1-minute subject)
 
 Needs the local Redis and PostgreSQL (``.ci/services``) for the second backend. Uses the
@@ -27,11 +29,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_service_harness import (HELD_OUT, KEY_A, SUBJECT_CLIPS, running_service,  # noqa: E402
+from test_service_harness import (HELD_OUT, KEY_A, SUBJECT_CLIPS, running_service,
                                   transcript, video)
 
-from rewrite.client import Client  # noqa: E402
+from bench.common import add_json_option, save
+from rewrite.client import Client
 
 STATUS_ROUTE = 'route="/v1/jobs/{job_id}"'
 
@@ -142,6 +144,7 @@ def main() -> int:
     parser.add_argument("--threads", type=int, default=20)
     parser.add_argument("--backends", default="embedded,redis+postgres")
     parser.add_argument("--subject-clips", type=int, default=3, help="3 s clips of footage (20: a 1-minute subject)")
+    add_json_option(parser)
     args = parser.parse_args()
     clips = subject_clips(args.subject_clips)
     results = []
@@ -164,6 +167,7 @@ def main() -> int:
         a, b = results
         print(f"\nthroughput {b['backend']} / {a['backend']}: {a['wall'] / b['wall']:.2f}; "
               f"status p95 under load {b['backend']} / {a['backend']}: {b['loaded'][1] / a['loaded'][1]:.2f}")
+    save("service", results, args.json)
     return 0 if all(all(r["checks"].values()) for r in results) else 1
 
 

@@ -9,14 +9,15 @@ Counts: requests, answers by class, 5xx (must be 0), 4xx without a message (0), 
 that failed with ``internal`` (0: every failure must be a clear UserError), worker processes that
 died (0), files left behind (0: no staged upload, no job directory without its job).
 
-    .venv/bin/python bench/service_fuzz.py [--uploads 2000] [--media 2000] [--run 30] [--seed 16]
+    python -m bench.service_fuzz [--uploads 2000] [--media 2000] [--run 30] [--seed 16] [--json PATH]
+
+Figures go to ``bench/results/service_fuzz.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,13 +25,13 @@ from pathlib import Path
 import httpx
 import sqlalchemy as sa
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from service_fuzz import Tally, media_fuzz, send, uploads  # noqa: E402
-from test_service_harness import (KEY_A, SUBJECT_CLIPS, running_service, transcript, video,  # noqa: E402
+from service_fuzz import Tally, media_fuzz, send, uploads
+from test_service_harness import (KEY_A, SUBJECT_CLIPS, running_service, transcript, video,
                                   write_wav)
 
-from app.store import jobs  # noqa: E402
-from rewrite.client import Client  # noqa: E402
+from app.store import jobs
+from bench.common import add_json_option, save
+from rewrite.client import Client
 
 
 
@@ -41,6 +42,7 @@ def main() -> None:
     parser.add_argument("--run", type=int, default=30, help="accepted dub jobs run through the pipeline")
     parser.add_argument("--run-subjects", type=int, default=2, help="accepted subjects built")
     parser.add_argument("--seed", type=int, default=16)
+    add_json_option(parser)
     args = parser.parse_args()
     os.environ["REWRITE_WARM_UP"] = "0"  # first-job speed is not measured here; start in seconds
     root = Path(tempfile.mkdtemp(prefix="fuzz-bench-"))
@@ -104,6 +106,16 @@ def main() -> None:
             print("  ", line)
         for r in internal[:10]:
             print("   internal:", r["id"], r["error_message"])
+    save("service_fuzz", {
+        "media": {"files": cases, "non_user_errors": len(escaped), "escaped": escaped[:20]},
+        "uploads": row | {"by_status": {str(k): v for k, v in sorted(tally.by_status.items())},
+                          "dropped_connections": len(tally.server_errors), "4xx_without_message": len(tally.unclear),
+                          "seconds": round(sent_seconds, 1)},
+        "run": {"dubs": min(ran["job"], args.run), "subjects": min(ran["sub"], args.run_subjects),
+                "succeeded": len(succeeded) - 1, "failed_clear": len(failed),
+                "failed_codes": sorted({r["error_code"] for r in failed}), "internal": len(internal),
+                "worker_crashes": crashed, "files_left_behind": len(left) + len(orphans)},
+    }, args.json)
 
 
 if __name__ == "__main__":

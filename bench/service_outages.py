@@ -12,7 +12,9 @@ in the store than submitted), answers 500/reset (must be 0; 503 with Retry-After
 during an outage, counted apart), recovery time (dependency back -> ``/readyz`` 200 and the next
 job finished), and the batch's wall time.
 
-    .venv/bin/python bench/service_outages.py [--jobs 50] [--faults redis_restart,redis_stop,...]
+    python -m bench.service_outages [--jobs 50] [--faults redis_restart,redis_stop,...] [--json PATH]
+
+Figures go to ``bench/results/service_outages.json``.
 """
 
 from __future__ import annotations
@@ -29,12 +31,12 @@ from pathlib import Path
 import httpx
 import sqlalchemy as sa
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from service_outages import PrivateServers, private_servers  # noqa: E402
-from test_service_harness import HELD_OUT, KEY_A, SUBJECT_CLIPS, Service, transcript, video  # noqa: E402
+from service_outages import PrivateServers, private_servers
+from test_service_harness import HELD_OUT, KEY_A, SUBJECT_CLIPS, Service, transcript, video
 
-from app.store import jobs  # noqa: E402
-from rewrite.client import Client  # noqa: E402
+from app.store import jobs
+from bench.common import add_json_option, save
+from rewrite.client import Client
 
 AUTH = {"Authorization": f"Bearer {KEY_A}"}
 FAULTS = ("redis_restart", "redis_stop", "postgres_restart", "postgres_stop", "postgres_terminate", "worker_kill")
@@ -174,6 +176,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--jobs", type=int, default=50)
     parser.add_argument("--faults", default=",".join(FAULTS))
+    add_json_option(parser)
     args = parser.parse_args()
     os.environ["REWRITE_WARM_UP"] = "0"  # first-job speed is not measured here; start in seconds
     results = []
@@ -204,6 +207,7 @@ def main() -> int:
               f"| {r['answers'].get('503', 0)} | {r['ready_after']:.1f} | "
               f"{r['next_done'] if r['next_done'] is None else round(r['next_done'], 1)} | {r['wall']:.0f} "
               f"| {r['attempts']} |")
+    save("service_outages", results, args.json)
     return 0 if all(r["lost"] == r["duplicated"] == r["bad"] == 0 for r in results) else 1
 
 

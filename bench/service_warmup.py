@@ -8,7 +8,7 @@ job and the second job of the new worker. Reported per job: its run time in the 
 (``timings.running_seconds``) and the client's latency from submission to the end; and the
 start-up time of the service (until ``/readyz`` counts the worker), where the warm-up now goes.
 
-    .venv/bin/python bench/service_warmup.py [--rounds 3]
+    python -m bench.service_warmup [--rounds 3] [--json PATH]   # bench/results/service_warmup.json
 
 Uses the bundled sample (a 3-clip subject, held-out clips as the new audio), not ``../shared``.
 """
@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
-from test_service_harness import (HELD_OUT, KEY_A, SUBJECT_CLIPS, Backend, Service, transcript,  # noqa: E402
+from test_service_harness import (HELD_OUT, KEY_A, SUBJECT_CLIPS, Backend, Service, transcript,
                                   video)
 
-from rewrite.client import Client  # noqa: E402
+from bench.common import add_json_option, save
+from rewrite.client import Client
 
 DUB_CLIP = HELD_OUT[1]  # not rewrite.pipeline.WARM_UP_CLIP: the warm-up must not have seen the job's audio
 MEASURES = ("start", "subject run", "subject latency", "dub 1 run", "dub 1 latency", "dub 2 run", "dub 2 latency")
@@ -86,6 +86,7 @@ def one_round(warm_up: bool, root: Path) -> dict[str, float]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--rounds", type=int, default=3)
+    add_json_option(parser)
     args = parser.parse_args()
     results: dict[bool, list[dict[str, float]]] = {False: [], True: []}
     with tempfile.TemporaryDirectory() as tmp:
@@ -99,9 +100,12 @@ def main() -> int:
           f"{os.getloadavg()[0]:.1f} on {os.cpu_count()} cores)")
     print("| measure | warm-up off | warm-up on | on / off |")
     print("|---|---|---|---|")
+    medians = []
     for name in MEASURES:
         off, on = (float(np.median([r[name] for r in results[w]])) for w in (False, True))
         print(f"| {name} | {off:.2f} | {on:.2f} | {on / off:.2f} |")
+        medians.append({"measure": name, "off_s": off, "on_s": on, "on_over_off": on / off})
+    save("service_warmup", {"medians": medians, "rounds": {"off": results[False], "on": results[True]}}, args.json)
     return 0
 
 

@@ -10,16 +10,14 @@ the job list and /docs, at 1280x800 and at a phone's width (390 px)::
 
 from __future__ import annotations
 
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-from studio_browser import (PHONE, chromium, create_subject, dub_line, enter_key,  # noqa: E402
+from studio_browser import (PHONE, chromium, create_subject, dub_line, enter_key,
                             wait_for, wait_subject_ready)
-from test_service_harness import HELD_OUT, KEY_A, Backend, Service, transcript, video, write_wav  # noqa: E402
+from test_service_harness import HELD_OUT, KEY_A, Backend, Service, transcript, video, write_wav
 
 OUT = ROOT / "docs" / "img"
 FOOTAGE = ("bgwb7a", "praxzp", "lbaq5s", "swih6n", "bbbm1s", "pgbrzn")

@@ -15,22 +15,22 @@ Uses the subject of ``bench/reconstruct.py`` (built there first if it is not cac
 table as Python for ``rewrite.subject.visemes.INTRA_CLASS_DISTANCE`` and, for comparison, the
 distances of every measured pair.
 
-    .venv/bin/python bench/viseme_similarity.py [--work out/bench/reconstruct] [--min-clips 5]
+    python -m bench.viseme_similarity [--work out/bench/reconstruct] [--min-clips 5] [--json PATH]
+
+Figures go to ``bench/results/viseme_similarity.json``.
 """
 
 from __future__ import annotations
 
 import argparse
 import itertools
-import sys
 from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import reconstruct  # noqa: E402
-
-from rewrite.subject.visemes import PHONES, VISEME_CLASSES, VISEME_OF  # noqa: E402
+from bench import reconstruct
+from bench.common import add_json_option, save
+from rewrite.subject.visemes import PHONES, VISEME_CLASSES, VISEME_OF
 
 
 def context_means(subject) -> dict[tuple[int, int], dict[int, tuple[np.ndarray, int]]]:
@@ -64,6 +64,7 @@ def main() -> None:
     parser.add_argument("--work", type=Path, default=reconstruct.ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--min-clips", type=int, default=5, help="clips in shared contexts a pair needs")
     parser.add_argument("--workers", type=int, default=2)
+    add_json_option(parser)
     args = parser.parse_args()
     clips, _, _ = reconstruct.split(None, 40, None)
     subject, _ = reconstruct.subject_of(args.work, clips, args.workers, False)
@@ -84,6 +85,10 @@ def main() -> None:
     across = sorted((d / between, tuple(sorted(pair))) for pair, d in distance.items() if len({VISEME_OF[p] for p in pair}) == 2)
     for value, pair in across[:12]:
         print(f"  {pair[0]}-{pair[1]} {value:.2f}")
+    save("viseme_similarity", {"mean_between_classes": float(between), "pairs": [
+        {"pair": sorted(pair), "raw": float(d), "relative": float(d / between),
+         "same_class": len({VISEME_OF[p] for p in pair}) == 1} for pair, d in sorted(distance.items(), key=lambda x: sorted(x[0]))]},
+        args.json)
 
 
 if __name__ == "__main__":

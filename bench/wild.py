@@ -41,10 +41,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, manifest_transcripts  # noqa: E402
-
-from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
+from bench.grid_split import GRID_DIR, held_out_ids, manifest_transcripts
+from rewrite.media import VideoReader, VideoWriter, load_audio
 
 SOURCE_FPS = 25.0
 AUDIO_RATE = 16000
