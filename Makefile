@@ -20,8 +20,33 @@ test: install            ## the whole test suite (what CI runs); starts the loca
 	bash .ci/services
 	$(BIN)/python -m pytest -q
 
-BENCHMARKS := media align face reconstruct composite service
+# The documented flags of every benchmark (docs/BENCHMARKS.md); each writes bench/results/<name>.json and
+# the summary table is made from those files at the end. BASELINE: the commit bench.align_speed and bench.hd
+# compare this tree with (unpacked into out/bench/baseline).
+BASELINE ?= HEAD
+BENCH    := OMP_NUM_THREADS=1 nice -n 10 $(BIN)/python -m
 
-bench: install           ## every benchmark (needs ../shared, the GRID corpus); figures in docs/BENCHMARKS.md
+bench: install           ## every benchmark (hours; needs ../shared, the GRID corpus, or REWRITE_GRID_DIR)
 	$(BIN)/pip install --quiet -e '.[bench]'
-	for b in $(BENCHMARKS); do OMP_NUM_THREADS=1 $(BIN)/python bench/$$b.py || exit 1; done
+	rm -rf out/bench/baseline && mkdir -p out/bench/baseline && git archive $(BASELINE) | tar -x -C out/bench/baseline
+	$(BENCH) bench.media --repeats 3
+	$(BENCH) bench.face throughput --clips 8 --repeats 3
+	$(BENCH) bench.face smoothing --clips 40
+	$(BENCH) bench.align
+	$(BENCH) bench.align --degraded --grid-limit 10
+	$(BENCH) bench.align_speed --against out/bench/baseline --grid 30 --repeats 3
+	$(BENCH) bench.robust --rss
+	$(BENCH) bench.reconstruct --workers 2
+	$(BENCH) bench.viseme_similarity
+	$(BENCH) bench.hd --baseline out/bench/baseline --clips 4
+	$(BENCH) bench.composite --repeats 3
+	$(BENCH) bench.composite --parts identity --corpus out/bench/wild-corpus
+	$(BENCH) bench.seam_colour
+	$(BENCH) bench.insert --parts fidelity
+	$(BENCH) bench.insert --parts scale --minutes 3 --size 1280x720
+	$(BENCH) bench.service
+	$(BENCH) bench.service --jobs 20 --threads 10 --backends embedded --subject-clips 20 --json bench/results/service-1min.json
+	$(BENCH) bench.service_fuzz --uploads 2000 --media 2000 --run 20
+	$(BENCH) bench.service_outages --jobs 10
+	$(BENCH) bench.service_warmup --rounds 3
+	$(BIN)/python -m bench.tables

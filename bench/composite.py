@@ -415,7 +415,9 @@ def main() -> int:
         turned = turned_dubs(args.corpus, args.cache_dir, args.sheets)
         print_identity(rows)
         print_turned(turned)
-        save("composite-identity", {"identity": rows, "turned": turned}, args.json)
+        save("composite-identity", {"identity": rows, "turned": turned,
+                                    "mean_psnr": float(np.mean([r["psnr_mean"] for r in rows])),
+                                    "worst_psnr": min(r["psnr_min"] for r in rows)}, args.json)
         return 0
 
     train = train_ids()[:: max(1, len(train_ids()) // args.subject_clips)][: args.subject_clips]

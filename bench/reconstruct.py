@@ -743,6 +743,8 @@ def main() -> None:
         "chosen_consensus_validation": chosen_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
         "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up, "details": details,
         "rendered": rendered,
+        "test_internal": {method: {k: list(bootstrap_mean([m[k] for m in items])) for k in METRICS}
+                          for method, items in internal.items() if items},
     }, args.json)
 
 

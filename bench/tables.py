@@ -1,0 +1,256 @@
+"""The summary table of docs/BENCHMARKS.md, made from the JSON results in ``bench/results/``.
+
+A figure whose result file is present shows that file's value, with the date, the machine's load
+and the command of its run. A figure without one shows the value documented before results were
+kept as files (its run and command are in docs/decisions/bench-*.md), marked as not re-measured in
+this layout. Nothing here computes a figure: each value is read from a result as the benchmark
+wrote it, or copied from the documentation.
+
+    python -m bench.tables            # write the table into docs/BENCHMARKS.md
+    python -m bench.tables --check    # exit 1 if the table there is not what the results give
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from bench.common import RESULTS_DIR, ROOT
+
+DOC = ROOT / "docs" / "BENCHMARKS.md"
+BEGIN = "<!-- summary table: made by `python -m bench.tables` from bench/results/*.json; do not edit by hand -->"
+END = "<!-- end of summary table -->"
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One row: what is measured, the goal, and where its value comes from."""
+
+    name: str
+    goal: str
+    result: str
+    """The result file, ``bench/results/<result>.json``."""
+    measured: Callable[[Any], str | None]
+    """The value as text from that result's ``figures``; ``None`` when that run did not measure it."""
+    documented: str
+    """The last value documented before this layout, with its date."""
+    command: str
+    """The command that documented value came from."""
+
+
+def row(rows: list[dict], **match: Any) -> dict | None:
+    """The first of ``rows`` whose fields equal ``match``."""
+    return next((r for r in rows if all(r.get(k) == v for k, v in match.items())), None)
+
+
+def _field(rows: list[dict], key: str, fmt: str, **match: Any) -> str | None:
+    found = row(rows, **match)
+    return None if found is None else fmt.format(found[key])
+
+
+def _media(part: str, size: str) -> Callable[[Any], str | None]:
+    contender = {"decode": "ffmpeg -> bgr24 pipe -> ndarray", "encode": "ffmpeg <- bgr24 pipe <- ndarray"}[part]
+    return lambda f: _field(f[part], "ours_over_it", "{:.2f}", size=size, contender=contender)
+
+
+def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
+    def pick(f: dict) -> str:
+        ours, sphinx = f["systems"]["ours"], f["systems"]["pocketsphinx"]
+        for key in keys:
+            ours, sphinx = ours[key], sphinx[key]
+        return f"{fmt.format(ours)} (PocketSphinx {fmt.format(sphinx)})"
+    return pick
+
+
+def _align_speed(corpus: str) -> Callable[[Any], str]:
+    def pick(f: dict) -> str:
+        runs = [r[corpus]["x_real_time"] for r in f["runs"]["after"]]
+        before = [r[corpus]["x_real_time"] for r in f["runs"]["before"]]
+        return f"{', '.join(f'{x:.0f}x' for x in runs)} (the tree before: {', '.join(f'{x:.0f}x' for x in before)})"
+    return pick
+
+
+def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
+    return lambda f: None if (r := row(f, size=size)) is None else fmt.format(r["this"][key])
+
+
+def _per_row(key: str, label: str, fmt: str) -> Callable[[Any], str]:
+    return lambda f: ", ".join(f"{r[label]}: {fmt.format(r[key])}" for r in f)
+
+
+FIGURES = [
+    Figure("Decode 360x288: `VideoReader` / ffmpeg CLI to a bgr24 pipe (frames/s)", ">= 0.8", "media",
+           _media("decode", "360x288"), "1.24 (2026-12-12)", "python -m bench.media --repeats 3"),
+    Figure("Decode 1280x720: `VideoReader` / ffmpeg CLI to a bgr24 pipe", ">= 0.8", "media",
+           _media("decode", "1280x720"), "1.08 (2026-12-12)", "python -m bench.media --repeats 3"),
+    Figure("Encode 360x288: `VideoWriter` / ffmpeg CLI from a bgr24 pipe", ">= 0.8", "media",
+           _media("encode", "360x288"), "1.00 (2026-12-12)", "python -m bench.media --repeats 3"),
+    Figure("Encode 1280x720: `VideoWriter` / ffmpeg CLI from a bgr24 pipe", ">= 0.8", "media",
+           _media("encode", "1280x720"), "0.96 (2026-12-12)", "python -m bench.media --repeats 3"),
+    Figure("Face tracking 360x288, decode + track (frames/s)", ">= 150", "face-throughput",
+           lambda f: _field(f, "fps", "{:.0f}", size="360x288", contender="track"),
+           "188 (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
+    Figure("Face tracking 1280x720, decode + track (frames/s)", ">= 60", "face-throughput",
+           lambda f: _field(f, "fps", "{:.0f}", size="1280x720", contender="track"),
+           "176 (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
+    Figure("Landmark smoothing (default): head jitter on a still head (% IOD)", "none set (unsmoothed 0.308)",
+           "face-smoothing", lambda f: _field(f, "head jitter %IOD", "{:.3f}", smoothing="zero-phase (default)"),
+           "0.081 (2026-12-12)", "python -m bench.face smoothing --clips 40"),
+    Figure("Landmark smoothing (default): lip lag behind the unsmoothed track (ms)", "none set (causal filter 3.98)",
+           "face-smoothing", lambda f: _field(f, "lip lag ms", "{:.2f}", smoothing="zero-phase (default)"),
+           "0.24 (2026-12-12)", "python -m bench.face smoothing --clips 40"),
+    Figure("GRID word boundaries within 20 ms, default aligner (90 held-out clips)", ">= 84 %", "align",
+           _ours_and_sphinx("grid_word_boundaries", "within_20ms", fmt="{:.1f} %"),
+           "84.3 % (PocketSphinx 67.0 %; 2026-12-17: the default chose the GRID model on all 90 clips, its ours-grid column)",
+           "python -m bench.align"),
+    Figure("`speech/` phone boundaries within 20 ms, default (6 recordings of other speakers)",
+           ">= 80 %, above PocketSphinx", "align", _ours_and_sphinx("speech_phone_boundaries", "within_20ms", fmt="{:.1f} %"),
+           "79.8 % (PocketSphinx 51.8 %; 2026-12-17): not met", "python -m bench.align"),
+    Figure("`speech/` free phone recognition, phone error rate", "below PocketSphinx", "align",
+           _ours_and_sphinx("speech_phone_error_rate_pct", fmt="{:.1f} %"),
+           "68.7 % (PocketSphinx 70.7 %; 2026-12-17)", "python -m bench.align"),
+    Figure("Largest word boundary error anywhere (s)", "<= 0.5", "align",
+           _ours_and_sphinx("max_word_error_s", fmt="{:.2f}"), "1.37 (PocketSphinx 1.86; 2026-12-17): not met",
+           "python -m bench.align"),
+    Figure("Alignment speed, the GRID speaker's voice (x real time, one core)", ">= 100x", "align_speed",
+           _align_speed("grid"), "132x, 146x, 129x (2026-12-17, load 7-12)",
+           "python -m bench.align_speed --against /tmp/before --grid 30 --repeats 3"),
+    Figure("Alignment speed, other voices (`speech/`, x real time, one core)", ">= 100x", "align_speed",
+           _align_speed("speech"), "9x, 11x, 11x (2026-12-17, load 7-12): not met",
+           "python -m bench.align_speed --against /tmp/before --grid 30 --repeats 3"),
+    Figure("Peak memory aligning ~10 minutes of speech", "none set", "robust-rss",
+           lambda f: f"{f[-1]['peak_rss_mb']:.0f} MB for {f[-1]['minutes']:.1f} min "
+                     f"({f[-1]['rss_before_mb']:.0f} MB after loading)",
+           "541 MB for 9.9 min (387 MB after loading; 2026-12-17)", "python -m bench.robust --rss"),
+    Figure("Lip sync: inner-lip r of the full method, held-out GRID clips", ">= 0.85", "reconstruct",
+           lambda f: "{:.3f} [{:.3f}, {:.3f}]".format(*f["test_internal"]["full"]["r"]),
+           "0.893 [0.880, 0.906] (90 clips, 2026-12-12)", "python -m bench.reconstruct --workers 2"),
+    Figure("Selection + time alignment of ~60 s of audio", "< 1 s", "reconstruct",
+           lambda f: None if "60.0" not in f["speed"] else f"{1000 * f['speed']['60.0']['seconds']:.0f} ms",
+           "149 ms for 63 s (2026-12-12)", "python -m bench.reconstruct --workers 2"),
+    Figure("Subject build of 45 min of footage (extrapolated from the benchmark subject)", "< 15 min", "reconstruct",
+           lambda f: f"{f['build']['extrapolated_45min_s'] / 60:.1f} min",
+           "4.7 min (2026-12-12)", "python -m bench.reconstruct --workers 2"),
+    Figure("Mouth sharpness on grained 1280x720 footage, over passthrough", ">= 0.9", "hd",
+           _hd("sharpness_vs_passthrough", "1280x720", "{:.3f}"), "0.789 (2026-12-17): not met",
+           "python -m bench.hd --baseline /tmp/base --clips 4"),
+    Figure("Subject size / footage size, 360x288", "<= 2", "hd", _hd("size_ratio", "360x288", "{:.2f}"),
+           "1.61 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --clips 4"),
+    Figure("Render 360x288, decode + composite + encode (frames/s)", ">= 150", "composite",
+           lambda f: _field(f["speed"], "render_fps", "{:.0f}", size="360x288"),
+           "202 with subject format 2 (2026-12-12); format 3 not shown met (~145 per core from CPU, load 30-40)",
+           "python -m bench.composite --repeats 3"),
+    Figure("Render 1280x720, decode + composite + encode (frames/s)", ">= 34", "composite",
+           lambda f: _field(f["speed"], "render_fps", "{:.1f}", size="1280x720"),
+           "34.0 with subject format 2 (2026-12-12); format 3 ~35 per core from CPU (load 30-40)",
+           "python -m bench.composite --repeats 3"),
+    Figure("Compositing selected mouths: PSNR of the jaw region, ours (naive paste)", "above the naive paste",
+           "composite", lambda f: None if not f["quality"] else
+           f"{f['quality']['selected/ours']['psnr']:.2f} dB ({f['quality']['selected/naive']['psnr']:.2f} dB)",
+           "28.39 dB (25.72 dB; 2026-12-12)", "python -m bench.composite --parts quality"),
+    Figure("Identity test on the in-the-wild corpus: PSNR mouth, mean over clips", ">= 36 dB", "composite-identity",
+           lambda f: f"{f['mean_psnr']:.1f} dB", "44.6 dB (5 clips, 2026-12-17)",
+           "python -m bench.composite --parts identity --corpus /tmp/rewrite-wild-corpus"),
+    Figure("Identity test: worst frame", ">= 24 dB", "composite-identity", lambda f: f"{f['worst_psnr']:.2f} dB",
+           "20.75 dB (2026-12-17): not met", "python -m bench.composite --parts identity --corpus /tmp/rewrite-wild-corpus"),
+    Figure("Turning heads: frames shown beyond the plausibility limit", "0", "composite-identity",
+           _per_row("shown_beyond_limit", "clip", "{}"), "0 on 3 clips (2026-12-17)",
+           "python -m bench.composite --parts identity --corpus /tmp/rewrite-wild-corpus"),
+    Figure("Seam colour across recording sessions: frames with a seam over 5 ΔE", "none set (naive paste 251)",
+           "seam_colour", lambda f: _field(f["variants"], "frames_over_5", "{}", variant="ours"),
+           "0 of 298 (2026-12-12)", "python -m bench.seam_colour"),
+    Figure("Insert mode: min PSNR of the frames outside the windows", ">= 40 dB", "insert-fidelity",
+           lambda f: ", ".join(f"{r['psnr_outside_min']:.2f} dB" for r in f["fidelity"] if "psnr_outside_min" in r),
+           "44.20 dB (2026-12-17)", "python -m bench.insert --parts fidelity"),
+    Figure("Insert mode: time / ffmpeg re-encoding the same edit", "<= 1.5", "insert-scale",
+           lambda f: ", ".join(f"{r['ratio']:.2f} ({r['minutes']:g} min {r['size']})" for r in f["scale"]),
+           "1.68 (3 min 1280x720), 1.55 (10 min 360x288) (2026-12-17): not met",
+           "python -m bench.insert --parts scale --minutes 3 --size 1280x720"),
+    Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service",
+           lambda f: ", ".join(f"{r['backend']} {r['jobs']} jobs: {'yes' if all(r['checks'].values()) else 'NO'}"
+                               for r in f),
+           "yes for 200 jobs on each backend (2026-12-12)", "python -m bench.service"),
+    Figure("Service: status p95 with every worker busy (1-minute subject)", "< 50 ms", "service-1min",
+           lambda f: ", ".join(f"{r['backend']} {r['loaded'][1]:.0f} ms (idle {r['idle'][1]:.0f} ms)" for r in f),
+           "110 ms embedded, 74 ms Redis + PostgreSQL (idle 115, 84; 2026-12-17): not met",
+           "python -m bench.service --jobs 20 --threads 10 --backends embedded --subject-clips 20 "
+           "--json bench/results/service-1min.json"),
+    Figure("Hostile uploads: 5xx answers, jobs failed `internal`", "0, 0", "service_fuzz",
+           lambda f: f"{f['uploads']['5xx']}, {f['run']['internal']} ({f['uploads']['requests']} requests)",
+           "0, 0 (2000 requests, 2026-12-17)", "python -m bench.service_fuzz --uploads 2000 --run 20"),
+    Figure("Damaged media: exceptions other than `UserError`", "0", "service_fuzz",
+           lambda f: f"{f['media']['non_user_errors']} of {f['media']['files']} files",
+           "0 of 2000 files (2026-12-17)", "python -m bench.service_fuzz --media 2000"),
+    Figure("Outages (Redis, PostgreSQL, a worker): jobs lost, duplicated", "0, 0", "service_outages",
+           lambda f: f"{sum(r['lost'] for r in f)}, {sum(r['duplicated'] for r in f)} ({len(f)} faults)",
+           "0, 0 (six faults, 2026-12-17)", "python -m bench.service_outages --jobs 10"),
+    Figure("Worker warm-up: first dub job's latency, warm-up on / off", "none set", "service_warmup",
+           lambda f: _field(f["medians"], "on_over_off", "{:.2f}", measure="dub 1 latency"),
+           "0.30 (2026-12-12)", "python -m bench.service_warmup --rounds 3"),
+]
+
+
+def load(result: str, results_dir: Path) -> dict | None:
+    path = results_dir / f"{result}.json"
+    return json.loads(path.read_text()) if path.exists() else None
+
+
+def _cell(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def table(results_dir: Path = RESULTS_DIR) -> str:
+    """The summary table, as markdown."""
+    lines = ["| figure | goal | measured | command |", "| --- | --- | --- | --- |"]
+    for figure in FIGURES:
+        result = load(figure.result, results_dir)
+        value = None if result is None else figure.measured(result["figures"])
+        if value is None:
+            measured = f"{figure.documented}; *documented, not re-measured in this layout*"
+            command = figure.command
+        else:
+            load_avg = result["machine"]["load_at_end"][1]
+            measured = (f"**{value}** ({result['finished'][:10]}, commit {result['commit'][:7]}, "
+                        f"load {load_avg:.1f} on {result['machine']['nproc']} cores)")
+            command = result["command"]
+        lines.append(f"| {_cell(figure.name)} | {_cell(figure.goal)} | {_cell(measured)} | `{_cell(command)}` |")
+    return "\n".join(lines)
+
+
+def replaced(document: str, new_table: str) -> str:
+    """``document`` with the text between the markers replaced by ``new_table``."""
+    if BEGIN not in document or END not in document:
+        sys.exit(f"{DOC}: the markers of the summary table are missing ({BEGIN!r} ... {END!r})")
+    head, rest = document.split(BEGIN, 1)
+    _, tail = rest.split(END, 1)
+    return f"{head}{BEGIN}\n{new_table}\n{END}{tail}"
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only check that docs/BENCHMARKS.md is up to date")
+    parser.add_argument("--results", type=Path, default=RESULTS_DIR, help="the directory of JSON results")
+    parser.add_argument("--print", action="store_true", help="print the table instead of writing it")
+    args = parser.parse_args()
+    new_table = table(args.results)
+    if args.print:
+        print(new_table)
+        return 0
+    document = DOC.read_text()
+    updated = replaced(document, new_table)
+    if args.check:
+        if updated != document:
+            print(f"{DOC} is not what bench/results gives: run python -m bench.tables", file=sys.stderr)
+            return 1
+        return 0
+    DOC.write_text(updated)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
