@@ -28,6 +28,16 @@ _STARTED = datetime.now(timezone.utc)
 _LOAD_AT_START = os.getloadavg()
 
 
+def _git(*args: str) -> str:
+    done = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
+    return done.stdout.strip() if done.returncode == 0 else ""
+
+
+# The code that runs is the code at the start: a commit made during a long run does not count.
+_COMMIT = _git("rev-parse", "HEAD")
+_UNCOMMITTED = bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!bench/results"))
+
+
 def ffmpeg(*args: str | Path, **kwargs: Any) -> subprocess.CompletedProcess:
     """The bundled ffmpeg CLI, quiet, overwriting its output; raises if it fails."""
     return subprocess.run([FFMPEG, "-hide_banner", "-loglevel", "error", "-y", *map(str, args)], check=True, **kwargs)
@@ -44,11 +54,6 @@ def add_json_option(parser: argparse.ArgumentParser) -> None:
     """``--json PATH``; without it the result goes to ``bench/results/<name>.json`` (see :func:`save`)."""
     parser.add_argument("--json", type=Path, metavar="PATH",
                         help="where to write the figures (default: bench/results/<name>.json)")
-
-
-def _git(*args: str) -> str:
-    done = subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True)
-    return done.stdout.strip() if done.returncode == 0 else ""
 
 
 def _plain(value: Any) -> Any:
@@ -71,8 +76,8 @@ def save(name: str, figures: Any, path: Path | None = None) -> Path:
         "finished": datetime.now(timezone.utc).isoformat(timespec="seconds"),
         "machine": {"nproc": os.cpu_count(), "load_at_start": [round(x, 2) for x in _LOAD_AT_START],
                     "load_at_end": [round(x, 2) for x in os.getloadavg()]},
-        "commit": _git("rev-parse", "HEAD"),
-        "uncommitted_changes": bool(_git("status", "--porcelain", "--untracked-files=no", "--", ".", ":!bench/results")),
+        "commit": _COMMIT,
+        "uncommitted_changes": _UNCOMMITTED,
         "figures": figures,
     }
     path.parent.mkdir(parents=True, exist_ok=True)
