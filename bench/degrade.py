@@ -1,6 +1,6 @@
 """Degraded copies of real recordings, their reference timings carried over.
 
-    python bench/degrade.py IN.wav OUT_DIR [--snr 10 ...]   # write every degradation of one file
+    python -m bench.degrade IN.wav OUT_DIR [--snr 10 ...]   # write every degradation of one file
 
 Every transform keeps time zero where it was (zero-phase filters, a resampler that compensates
 its delay, a room impulse response whose direct path is its first sample), so the reference

@@ -126,7 +126,7 @@ def main() -> None:
     add_json_option(parser)
     args = parser.parse_args()
     if not args.rss:
-        parser.error("the degraded set runs from bench/align.py --degraded (it needs its PocketSphinx); give --rss here")
+        parser.error("the degraded set runs from python -m bench.align --degraded (it needs its PocketSphinx); give --rss here")
     results = [peak_rss(m) for m in (1, 10)]
     for r in results:
         print(f"{r['minutes']:.1f} min, {r['words']} words: {r['seconds']:.1f} s, peak RSS {r['peak_rss_mb']:.0f} MB "

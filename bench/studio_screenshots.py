@@ -5,7 +5,7 @@ the studio in headless Chromium (tests/studio_browser.py) through the key prompt
 a subject and its coverage report, a line in progress and its result with the timeline, a batch,
 the job list and /docs, at 1280x800 and at a phone's width (390 px)::
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/studio_screenshots.py   # about a minute
+    OMP_NUM_THREADS=1 .venv/bin/python -m bench.studio_screenshots   # about a minute
 """
 
 from __future__ import annotations

@@ -26,7 +26,7 @@ parallax of the nose against the cheek, no change of the jaw silhouette; a real 
 view hides part of the mouth), other speakers, lighting changes, real HD detail (the 512 crops
 carry no more detail than the 360x288 source), compression artefacts of web video.
 
-    .venv/bin/python bench/wild.py OUT_DIR      # writes the corpus: <name>.mp4 + <name>.txt
+    .venv/bin/python -m bench.wild OUT_DIR      # writes the corpus: <name>.mp4 + <name>.txt
 """
 
 from __future__ import annotations
