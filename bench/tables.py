@@ -49,16 +49,19 @@ def row(rows: list[dict], **match: Any) -> dict | None:
 
 
 def _field(rows: list[dict], key: str, fmt: str, **match: Any) -> str | None:
+    """``key`` of the row matching ``match``, formatted; ``None`` when the run has no such row."""
     found = row(rows, **match)
     return None if found is None else fmt.format(found[key])
 
 
 def _media(part: str, size: str) -> Callable[[Any], str | None]:
+    """Ours / the ffmpeg CLI doing the same work, of one size."""
     contender = {"decode": "ffmpeg -> bgr24 pipe -> ndarray", "encode": "ffmpeg <- bgr24 pipe <- ndarray"}[part]
     return lambda f: _field(f[part], "ours_over_it", "{:.2f}", size=size, contender=contender)
 
 
 def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
+    """The default aligner's figure at ``keys``, with PocketSphinx's of the same run beside it."""
     def pick(f: dict) -> str:
         ours, sphinx = f["systems"]["ours"], f["systems"]["pocketsphinx"]
         for key in keys:
@@ -68,6 +71,7 @@ def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
 
 
 def _align_speed(corpus: str) -> Callable[[Any], str]:
+    """Real-time factors of this tree's runs, the other tree's beside them."""
     def pick(f: dict) -> str:
         runs = [r[corpus]["x_real_time"] for r in f["runs"]["after"]]
         before = [r[corpus]["x_real_time"] for r in f["runs"]["before"]]
@@ -76,10 +80,12 @@ def _align_speed(corpus: str) -> Callable[[Any], str]:
 
 
 def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
+    """This tree's figure at one frame size."""
     return lambda f: None if (r := row(f, size=size)) is None else fmt.format(r["this"][key])
 
 
 def _per_row(key: str, label: str, fmt: str) -> Callable[[Any], str]:
+    """``key`` of every row, each labelled."""
     return lambda f: ", ".join(f"{r[label]}: {fmt.format(r[key])}" for r in f)
 
 
@@ -196,11 +202,13 @@ FIGURES = [
 
 
 def load(result: str, results_dir: Path) -> dict | None:
+    """The result file ``<result>.json``, or ``None`` when that benchmark has not written one."""
     path = results_dir / f"{result}.json"
     return json.loads(path.read_text()) if path.exists() else None
 
 
 def _cell(text: str) -> str:
+    """``text`` safe inside a markdown table cell."""
     return text.replace("|", "\\|")
 
 
