@@ -1,7 +1,8 @@
 """The summary table of docs/BENCHMARKS.md, made from the JSON results in ``bench/results/``.
 
 A figure whose result file is present shows that file's value, with the date, the machine's load
-and the command of its run. A figure without one shows the value documented before results were
+(1-minute averages at the start and the end) and the command of its run, and the value documented
+before it. A figure without one shows the value documented before results were
 kept as files (its run and command are in docs/decisions/bench-*.md), marked as not re-measured in
 this layout. Nothing here computes a figure: each value is read from a result as the benchmark
 wrote it, or copied from the documentation.
@@ -222,9 +223,10 @@ def table(results_dir: Path = RESULTS_DIR) -> str:
             measured = f"{figure.documented}; *documented, not re-measured in this layout*"
             command = figure.command
         else:
-            load_avg = result["machine"]["load_at_end"][1]
-            measured = (f"**{value}** ({result['finished'][:10]}, commit {result['commit'][:7]}, "
-                        f"load {load_avg:.1f} on {result['machine']['nproc']} cores)")
+            machine = result["machine"]
+            measured = (f"**{value}** ({result['finished'][:10]}, commit {result['commit'][:7]}, load "
+                        f"{machine['load_at_start'][0]:.1f} -> {machine['load_at_end'][0]:.1f} on {machine['nproc']} "
+                        f"cores); before: {figure.documented}")
             command = result["command"]
         lines.append(f"| {_cell(figure.name)} | {_cell(figure.goal)} | {_cell(measured)} | `{_cell(command)}` |")
     return "\n".join(lines)
