@@ -61,6 +61,12 @@ def _media(part: str, size: str) -> Callable[[Any], str | None]:
     return lambda f: _field(f[part], "ours_over_it", "{:.2f}", size=size, contender=contender)
 
 
+def _tracking(size: str) -> Callable[[Any], str | None]:
+    """Frames/s of decode + track on the wall clock and per CPU second (less sensitive to load)."""
+    return lambda f: None if (r := row(f, size=size, contender="track")) is None else \
+        f"{r['fps']:.0f}, {r['frames_per_cpu_s']:.0f} per CPU s"
+
+
 def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
     """The default aligner's figure at ``keys``, with PocketSphinx's of the same run beside it."""
     def pick(f: dict) -> str:
@@ -99,12 +105,10 @@ FIGURES = [
            _media("encode", "360x288"), "1.00 (2026-12-12)", "python -m bench.media --repeats 3"),
     Figure("Encode 1280x720: `VideoWriter` / ffmpeg CLI from a bgr24 pipe", ">= 0.8", "media",
            _media("encode", "1280x720"), "0.96 (2026-12-12)", "python -m bench.media --repeats 3"),
-    Figure("Face tracking 360x288, decode + track (frames/s)", ">= 150", "face-throughput",
-           lambda f: _field(f, "fps", "{:.0f}", size="360x288", contender="track"),
-           "188 (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
-    Figure("Face tracking 1280x720, decode + track (frames/s)", ">= 60", "face-throughput",
-           lambda f: _field(f, "fps", "{:.0f}", size="1280x720", contender="track"),
-           "176 (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
+    Figure("Face tracking 360x288, decode + track (frames/s; per CPU second)", ">= 150", "face-throughput",
+           _tracking("360x288"), "188, 187 per CPU s (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
+    Figure("Face tracking 1280x720, decode + track (frames/s; per CPU second)", ">= 60", "face-throughput",
+           _tracking("1280x720"), "176, 116 per CPU s (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
     Figure("Landmark smoothing (default): head jitter on a still head (% IOD)", "none set (unsmoothed 0.308)",
            "face-smoothing", lambda f: _field(f, "head jitter %IOD", "{:.3f}", smoothing="zero-phase (default)"),
            "0.081 (2026-12-12)", "python -m bench.face smoothing --clips 40"),
