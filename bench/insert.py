@@ -164,7 +164,7 @@ def plain_dub_sync(subject: Path, clip: str, work: Path) -> float:
 def child_insert(subject: Path, edit: Path, lines: list[tuple[str, float]], out: Path) -> tuple[float, float]:
     """(wall seconds, peak RSS MB) of :func:`insert` in a fresh process."""
     started = time.perf_counter()
-    code = ("import sys, json, resource; from bench import insert as b; "
+    code = ("import resource; from bench import insert as b; "
             f"b.insert({str(subject)!r}, {str(edit)!r}, {lines!r}, {str(out)!r}); "
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
     done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
