@@ -67,6 +67,21 @@ def _tracking(size: str) -> Callable[[Any], str | None]:
         f"{r['fps']:.0f}, {r['frames_per_cpu_s']:.0f} per CPU s"
 
 
+def _smoothing(key: str, other: str, fmt: str) -> Callable[[Any], str | None]:
+    """The default smoothing's figure, with another variant's of the same run beside it."""
+    def pick(f: list[dict]) -> str | None:
+        default, beside = row(f, smoothing="zero-phase (default)"), row(f, smoothing=other)
+        return None if default is None or beside is None else f"{fmt.format(default[key])} ({fmt.format(beside[key])})"
+    return pick
+
+
+def _seam(f: dict) -> str | None:
+    """Frames with a seam over 5 ΔE, ours and the naive paste's."""
+    ours, naive = row(f["variants"], variant="ours"), row(f["variants"], variant="naive")
+    return None if ours is None or naive is None else \
+        f"{ours['frames_over_5']} of {f['frames']} ({naive['frames_over_5']})"
+
+
 def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
     """The default aligner's figure at ``keys``, with PocketSphinx's of the same run beside it."""
     def pick(f: dict) -> str:
@@ -109,12 +124,12 @@ FIGURES = [
            _tracking("360x288"), "188, 187 per CPU s (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
     Figure("Face tracking 1280x720, decode + track (frames/s; per CPU second)", ">= 60", "face-throughput",
            _tracking("1280x720"), "176, 116 per CPU s (2026-12-12, load ~7)", "python -m bench.face throughput --clips 8 --repeats 3"),
-    Figure("Landmark smoothing (default): head jitter on a still head (% IOD)", "none set (unsmoothed 0.308)",
-           "face-smoothing", lambda f: _field(f, "head jitter %IOD", "{:.3f}", smoothing="zero-phase (default)"),
-           "0.081 (2026-12-12)", "python -m bench.face smoothing --clips 40"),
-    Figure("Landmark smoothing (default): lip lag behind the unsmoothed track (ms)", "none set (causal filter 3.98)",
-           "face-smoothing", lambda f: _field(f, "lip lag ms", "{:.2f}", smoothing="zero-phase (default)"),
-           "0.24 (2026-12-12)", "python -m bench.face smoothing --clips 40"),
+    Figure("Landmark smoothing (default): head jitter on a still head (% IOD; unsmoothed)", "none set",
+           "face-smoothing", _smoothing("head jitter %IOD", "none", "{:.3f}"),
+           "0.081 (unsmoothed 0.308; 2026-12-12)", "python -m bench.face smoothing --clips 40"),
+    Figure("Landmark smoothing (default): lip lag behind the unsmoothed track (ms; causal filter)", "none set",
+           "face-smoothing", _smoothing("lip lag ms", "causal one-euro", "{:.2f}"),
+           "0.24 (causal filter 3.98; 2026-12-12)", "python -m bench.face smoothing --clips 40"),
     Figure("GRID word boundaries within 20 ms, default aligner (90 held-out clips)", ">= 84 %", "align",
            _ours_and_sphinx("grid_word_boundaries", "within_20ms", fmt="{:.1f} %"),
            "84.3 % (PocketSphinx 67.0 %; 2026-12-17: the default chose the GRID model on all 90 clips, its ours-grid column)",
@@ -172,9 +187,9 @@ FIGURES = [
     Figure("Turning heads: frames shown beyond the plausibility limit", "0", "composite-identity",
            _per_row("shown_beyond_limit", "clip", "{}"), "0 on 3 clips (2026-12-17)",
            "python -m bench.composite --parts identity --corpus /tmp/rewrite-wild-corpus"),
-    Figure("Seam colour across recording sessions: frames with a seam over 5 ΔE", "none set (naive paste 251)",
-           "seam_colour", lambda f: _field(f["variants"], "frames_over_5", "{}", variant="ours"),
-           "0 of 298 (2026-12-12)", "python -m bench.seam_colour"),
+    Figure("Seam colour across recording sessions: frames with a seam over 5 ΔE (naive paste)", "none set",
+           "seam_colour", _seam,
+           "0 of 298 (naive paste 251; 2026-12-12)", "python -m bench.seam_colour"),
     Figure("Insert mode: min PSNR of the frames outside the windows", ">= 40 dB", "insert-fidelity",
            lambda f: ", ".join(f"{r['psnr_outside_min']:.2f} dB" for r in f["fidelity"] if "psnr_outside_min" in r),
            "44.20 dB (2026-12-17)", "python -m bench.insert --parts fidelity"),
