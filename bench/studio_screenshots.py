@@ -5,21 +5,19 @@ the studio in headless Chromium (tests/studio_browser.py) through the key prompt
 a subject and its coverage report, a line in progress and its result with the timeline, a batch,
 the job list and /docs, at 1280x800 and at a phone's width (390 px)::
 
-    OMP_NUM_THREADS=1 .venv/bin/python bench/studio_screenshots.py   # about a minute
+    OMP_NUM_THREADS=1 .venv/bin/python -m bench.studio_screenshots   # about a minute
 """
 
 from __future__ import annotations
 
-import sys
 import tempfile
 import time
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "tests"))
-from studio_browser import (PHONE, chromium, create_subject, dub_line, enter_key,  # noqa: E402
+from studio_browser import (PHONE, chromium, create_subject, dub_line, enter_key,
                             wait_for, wait_subject_ready)
-from test_service_harness import HELD_OUT, KEY_A, Backend, Service, transcript, video, write_wav  # noqa: E402
+from test_service_harness import HELD_OUT, KEY_A, Backend, Service, transcript, video, write_wav
 
 OUT = ROOT / "docs" / "img"
 FOOTAGE = ("bgwb7a", "praxzp", "lbaq5s", "swih6n", "bbbm1s", "pgbrzn")

@@ -26,7 +26,7 @@ parallax of the nose against the cheek, no change of the jaw silhouette; a real 
 view hides part of the mouth), other speakers, lighting changes, real HD detail (the 512 crops
 carry no more detail than the 360x288 source), compression artefacts of web video.
 
-    .venv/bin/python bench/wild.py OUT_DIR      # writes the corpus: <name>.mp4 + <name>.txt
+    .venv/bin/python -m bench.wild OUT_DIR      # writes the corpus: <name>.mp4 + <name>.txt
 """
 
 from __future__ import annotations
@@ -41,10 +41,8 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from grid_split import GRID_DIR, held_out_ids, manifest_transcripts  # noqa: E402
-
-from rewrite.media import VideoReader, VideoWriter, load_audio  # noqa: E402
+from bench.grid_split import GRID_DIR, held_out_ids, manifest_transcripts
+from rewrite.media import VideoReader, VideoWriter, load_audio
 
 SOURCE_FPS = 25.0
 AUDIO_RATE = 16000
