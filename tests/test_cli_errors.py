@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import sample_text, sample_video
+from support import sample_text, sample_video
 from rewrite.cli import main
 from rewrite.client import Client, ClientError
 from rewrite.media import VideoWriter, load_audio

@@ -17,19 +17,13 @@ from rewrite.composite import render
 from rewrite.composite.render import background_frames, choose_background, subject_footage
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
-from rewrite.subject import Subject
 from rewrite.timing import plan
-from conftest import SAMPLE_SUBJECT_CLIPS, blanked_copy
-from conftest import sample_text as text
-from conftest import sample_video as video
+from support import SAMPLE_SUBJECT_CLIPS, blanked_copy, joined_edit
+from support import sample_text as text
+from support import sample_video as video
 
 SUBJECT_CLIPS = SAMPLE_SUBJECT_CLIPS
 AUDIO_CLIP = "bbaf2n"  # held out: never part of the subject
-
-
-@pytest.fixture(scope="module")
-def subject(sample_subject_dir) -> Subject:
-    return Subject.load(sample_subject_dir)
 
 
 @pytest.fixture(scope="module")
@@ -176,8 +170,6 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
 
 def test_person_picks_each_of_two_people_and_leaves_the_other_unchanged(sample_subject_dir, tmp_path):
     """Two talking clips side by side; insert mode with --person 0 then 1 changes that mouth only."""
-    from conftest import joined_edit
-
     from rewrite.pipeline import dub
 
     two = joined_edit([video("bbbm1s")], tmp_path / "two.mp4", side_by_side=video("pgbrzn"))

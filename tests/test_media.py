@@ -10,7 +10,6 @@ from __future__ import annotations
 import math
 import subprocess
 import threading
-import wave
 from fractions import Fraction
 from pathlib import Path
 
@@ -30,6 +29,7 @@ from rewrite.errors import (
 )
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.resources import sample_dir
+from support import empty_wav
 
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 GRID_CLIP = sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4"
@@ -493,9 +493,7 @@ def test_still_image_is_not_media(tmp_path):
 
 
 def test_zero_length_wav(tmp_path):
-    path = tmp_path / "nothing.wav"
-    with wave.open(str(path), "wb") as handle:
-        handle.setnchannels(1), handle.setsampwidth(2), handle.setframerate(16000)
+    path = empty_wav(tmp_path / "nothing.wav")
     with pytest.raises(EmptyMediaError):
         load_audio(path)
 

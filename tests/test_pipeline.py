@@ -4,11 +4,10 @@ from __future__ import annotations
 
 import json
 import shutil
-import wave
 
 import numpy as np
 import pytest
-from conftest import sample_text, sample_video
+from support import empty_wav, sample_text, sample_video, with_version
 
 from rewrite.cli import main
 from rewrite.errors import UserError
@@ -118,13 +117,9 @@ def test_bad_inputs_are_one_line_errors(sample_subject_dir, tmp_path, capsys):
     assert "no such subject directory" in one_line_error(capsys, ["dub", str(tmp_path / "missing"), audio, "-o", out])
     old = tmp_path / "old"
     shutil.copytree(sample_subject_dir, old, ignore=shutil.ignore_patterns("mouths", "footage"))
-    manifest = json.loads((old / "subject.json").read_text())
-    manifest["version"] = 0
-    (old / "subject.json").write_text(json.dumps(manifest))
+    with_version(old, 0)
     assert "version 0" in one_line_error(capsys, ["dub", str(old), audio, "-o", out])
-    empty = tmp_path / "empty.wav"
-    with wave.open(str(empty), "wb") as w:
-        w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
+    empty = empty_wav(tmp_path / "empty.wav")
     assert "empty" in one_line_error(capsys, ["dub", str(sample_subject_dir), str(empty), "-o", out]).lower()
     assert "alpha" in one_line_error(capsys, ["dub", str(sample_subject_dir), audio, "-o", out, "--alpha", "2"])
     assert "no such file" in one_line_error(capsys, ["subject", "build", str(tmp_path / "none.mp4"), "-o", str(tmp_path / "s")])
@@ -132,9 +127,7 @@ def test_bad_inputs_are_one_line_errors(sample_subject_dir, tmp_path, capsys):
 
 
 def test_empty_audio_is_a_user_error_in_the_library(sample_subject_dir, tmp_path):
-    empty = tmp_path / "empty.wav"
-    with wave.open(str(empty), "wb") as w:
-        w.setnchannels(1), w.setsampwidth(2), w.setframerate(16000)
+    empty = empty_wav(tmp_path / "empty.wav")
     with pytest.raises(UserError):
         dub(sample_subject_dir, empty, tmp_path / "o.mp4")
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import shutil
+from pathlib import Path
 
 import pytest
 
@@ -15,36 +16,31 @@ from rewrite.media import probe
 from rewrite.errors import UserError
 from rewrite.face.track import PersonAt
 from rewrite.pipeline import cached_subject, subject_cache_key
-from rewrite.resources import sample_dir
-from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+from support import sample_transcript as transcript
+from support import sample_video as video
 
-SAMPLE = sample_dir() / "grid_s1"
 CLIPS = ("bgwb7a", "praxzp", "lbaq5s")
 
 
-def video(clip):
-    return SAMPLE / "video" / f"{clip}.mp4"
+def _footage_args(videos: list[Path], texts: list[str], tmp_path: Path) -> list[str]:
+    """``rewrite run`` options naming ``videos`` and their transcripts (written to files)."""
+    args = [arg for v in videos for arg in ("--video", str(v))]
+    for i, text in enumerate(texts):
+        (tmp_path / f"t{i}.txt").write_text(text, encoding="utf-8")
+        args += ["--video-transcript", str(tmp_path / f"t{i}.txt")]
+    return args
 
 
-def transcript(clip):
-    return SAMPLE / "transcripts" / f"{clip}.txt"
-
-
-def test_run_reuses_the_cached_subject_and_says_where_the_result_is(sample_subject_dir, tmp_path, capsys):
+def test_run_reuses_the_cached_subject_and_says_where_the_result_is(sample_subject_dir, sample_subject_sources,
+                                                                      tmp_path, capsys):
     # The session's sample subject, filed in a cache under the key of the footage it was built from:
     # run must find it there and only dub (a rebuild would rewrite its files).
-    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
-    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
+    videos, texts = sample_subject_sources
     cache = tmp_path / "cache"
     entry = cache / subject_cache_key(videos, texts)
     shutil.copytree(sample_subject_dir, entry)
     before = {p: p.stat().st_mtime_ns for p in entry.rglob("*")}
-    transcript_files = []
-    for i, text in enumerate(texts):
-        transcript_files.append(tmp_path / f"t{i}.txt")
-        transcript_files[-1].write_text(text, encoding="utf-8")
-    args = [arg for v in videos for arg in ("--video", str(v))]
-    args += [arg for t in transcript_files for arg in ("--video-transcript", str(t))]
+    args = _footage_args(videos, texts, tmp_path)
     args += ["--audio", str(video("bbaf2n")), "--audio-transcript", str(transcript("bbaf2n"))]
     args += ["--cache-dir", str(cache)]
     out = tmp_path / "out" / "a.mp4"
@@ -85,16 +81,11 @@ def test_cache_key_follows_content_not_names(tmp_path):
     assert subject_cache_key([copy], texts) != key
 
 
-def test_run_inserts_a_line_into_an_edit(sample_subject_dir, sample_edit, tmp_path, capsys):
-    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
-    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
+def test_run_inserts_a_line_into_an_edit(sample_subject_dir, sample_subject_sources, sample_edit, tmp_path, capsys):
+    videos, texts = sample_subject_sources
     cache = tmp_path / "cache"
     shutil.copytree(sample_subject_dir, cache / subject_cache_key(videos, texts, person="center"))
-    transcripts = []
-    for i, text in enumerate(texts):
-        transcripts += ["--video-transcript", str(tmp_path / f"t{i}.txt")]
-        (tmp_path / f"t{i}.txt").write_text(text, encoding="utf-8")
-    args = [arg for v in videos for arg in ("--video", str(v))] + transcripts
+    args = _footage_args(videos, texts, tmp_path)
     args += ["--audio", str(video("bbaf2n")), "--cache-dir", str(cache), "--background", str(sample_edit),
              "--at", "1.5", "--until", "3", "--person", "center"]
     out = tmp_path / "fixed.mp4"

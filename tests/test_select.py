@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+from support import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
@@ -12,16 +12,10 @@ from rewrite.errors import NoSpeechError
 from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, EXACT_CONTEXT, DEFAULT_BETA, _CandidateFinder, centre_seconds,
                             consensus_distance, consensus_members, evaluate, lip_shape_distance, overlap_vectors, select,
                             stretch)
-from rewrite.subject import Subject
 from rewrite.subject.clips import contexts, phone_timeline
 from rewrite.subject.visemes import VISEME_OF, context_distance
 
 HELD_OUT = "bbaf2n"  # "bin blue at f two now": never in the subject
-
-
-@pytest.fixture(scope="module")
-def subject(sample_subject_dir) -> Subject:
-    return Subject.load(sample_subject_dir)
 
 
 @pytest.fixture(scope="module")

@@ -486,7 +486,7 @@ def test_api_restart_keeps_every_record_and_result(env: Env, subject: str) -> No
 def test_insert_batch_puts_every_line_into_one_edit(env: Env, subject: str, tmp_path: Path) -> None:
     """A batch with ``at``: one job, one output of the edit's length with each line in place;
     overlapping lines and a bad person are 422 before anything is stored."""
-    from conftest import joined_edit
+    from support import joined_edit
 
     edit = joined_edit([video("bbbm1s"), video("pgbrzn")], tmp_path / "edit.mp4")  # 6 s
     lines = [write_wav(tmp_path / f"{c}.wav", (c,)) for c in HELD_OUT[:2]]

@@ -8,7 +8,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+from support import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_video, with_version
 
 from rewrite.errors import SubjectError, UserError
 from rewrite.face import MOUTH_BOX, MOUTH_SIZE, FaceTrack
@@ -18,11 +18,6 @@ from rewrite.subject.clips import phone_timeline
 from rewrite.subject.mouths import MAX_CROP_WIDTH, crop_geometry, cut
 from rewrite.subject.report import coverage, summary
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
-
-
-@pytest.fixture(scope="module")
-def subject(sample_subject_dir) -> Subject:
-    return Subject.load(sample_subject_dir)
 
 
 def test_loads_fast_and_stores_the_footages_own_mouth_pixels(sample_subject_dir, subject):
@@ -128,9 +123,7 @@ def test_wrong_version_and_missing_directory_are_clear_errors(sample_subject_dir
         Subject.load(tmp_path)
     copy = tmp_path / "old"
     shutil.copytree(sample_subject_dir, copy, ignore=shutil.ignore_patterns("mouths", "footage"))
-    manifest = json.loads((copy / "subject.json").read_text())
-    manifest["version"] = VERSION + 1
-    (copy / "subject.json").write_text(json.dumps(manifest))
+    with_version(copy, VERSION + 1)
     with pytest.raises(SubjectError, match=f"version {VERSION + 1} .*'rewrite subject reindex {copy}'.*rebuild"):
         Subject.load(copy)
 

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from conftest import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
+from support import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video, with_version
 
 from rewrite.cli import main
 from rewrite.errors import SubjectError, UserError
@@ -21,11 +21,6 @@ from rewrite.pipeline import cached_subject, dub, subject_cache_key
 from rewrite.subject import VERSION, Subject, build, load_or_upgrade, reindex
 
 TRACK_FIELDS = ("present", "status", "landmarks", "to_reference", "lip", "score")
-
-
-@pytest.fixture(scope="module")
-def subject(sample_subject_dir) -> Subject:
-    return Subject.load(sample_subject_dir)
 
 
 def as_version_1(directory: Path) -> Path:
@@ -126,11 +121,11 @@ def test_a_file_is_not_a_subject_directory(tmp_path):
         reindex(path)
 
 
-def test_the_run_cache_rebuilds_an_entry_that_does_not_load(sample_subject_dir, subject, tmp_path):
+def test_the_run_cache_rebuilds_an_entry_that_does_not_load(sample_subject_dir, sample_subject_sources, subject,
+                                                            tmp_path):
     # the key holds the format version, so an old release's entry is never found under a new key;
     # what can be found is an entry that no longer loads (here: one in the old layout)
-    videos = [sample_video(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_subject_dir.parent / "swih6n_blanked.mp4"]
-    texts = [sample_text(c) for c in SAMPLE_SUBJECT_CLIPS] + [sample_text("swih6n")]
+    videos, texts = sample_subject_sources
     cache = tmp_path / "cache"
     entry = cache / subject_cache_key(videos, texts)
     as_version_1(shutil.copytree(sample_subject_dir, entry))
@@ -181,9 +176,7 @@ def test_a_version_2_subject_without_footage_says_to_rebuild(sample_subject_dir,
 
 def test_a_newer_subject_version_is_refused_not_upgraded(sample_subject_dir, tmp_path):
     newer = shutil.copytree(sample_subject_dir, tmp_path / "newer", ignore=shutil.ignore_patterns("footage"))
-    manifest = json.loads((newer / "subject.json").read_text())
-    manifest["version"] = VERSION + 1
-    (newer / "subject.json").write_text(json.dumps(manifest))
+    manifest = with_version(newer, VERSION + 1)
     with pytest.raises(SubjectError, match=f"version {VERSION + 1} is not supported"):
         load_or_upgrade(newer)
     assert json.loads((newer / "subject.json").read_text()) == manifest

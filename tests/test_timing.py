@@ -4,21 +4,15 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import sample_text, sample_video
+from support import sample_text, sample_video
 
 from rewrite.audio import segment
 from rewrite.select import select
-from rewrite.subject import Subject
 from rewrite.subject.clips import frames_around
 from rewrite.face.lips import MOUTH_POINTS
 from rewrite.timing import blend_weights, plan
 
 HELD_OUT = "bbws9s"  # "bin blue with s nine soon"
-
-
-@pytest.fixture(scope="module")
-def subject(sample_subject_dir) -> Subject:
-    return Subject.load(sample_subject_dir)
 
 
 @pytest.fixture(scope="module")
