@@ -63,6 +63,8 @@ def env(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
 
 @pytest.fixture(scope="module")
 def subject(env: Env) -> str:
+    """The id of the module's subject once built; here in place of conftest's ``subject`` (the
+    loaded sample subject), which no service test uses."""
     built = env.a.subjects.wait(env.subject_id, timeout=300)
     assert built.ready, f"{built.job.error}\n{env.service.log_tail()}"
     return built.id
@@ -84,7 +86,11 @@ def _no_leftovers(service: Service) -> tuple[int, list[str]]:
 def test_health_readiness_metrics_and_openapi(env: Env) -> None:
     url = env.service.url
     assert HTTP.get(f"{url}/healthz").json() == {"status": "ok"}
-    ready = HTTP.get(f"{url}/readyz").json()
+    # whatever ran before: a worker killed with SIGKILL still counts until it has been silent for
+    # the worker timeout (10 s), so wait for the count to come down to the two that run
+    deadline = time.monotonic() + 60
+    while (ready := HTTP.get(f"{url}/readyz").json()).get("workers") != 2 and time.monotonic() < deadline:
+        time.sleep(0.2)
     assert ready["status"] == "ready" and ready["workers"] == 2
     metrics = HTTP.get(f"{url}/metrics").text
     for name in ("rewrite_queue_depth", "rewrite_jobs{", "rewrite_job_duration_seconds_bucket",
@@ -106,7 +112,7 @@ def test_api_keys_are_required_and_isolate_owners(env: Env) -> None:
         assert answer.status_code == 401 and answer.json()["error"]["code"] == "unauthorized"
         assert answer.headers["www-authenticate"] == "Bearer"
     mine = env.a.subjects.get(env.subject_id)
-    assert [s.id for s in env.a.subjects.list().items] == [env.subject_id]
+    assert env.subject_id in {s.id for s in env.a.subjects.list().items}  # and any that other tests made
     assert env.b.subjects.list().items == [] and env.b.jobs.list().items == []
     for call in (lambda: env.b.subjects.get(env.subject_id), lambda: env.b.jobs.get(mine.job.id),
                  lambda: env.b.jobs.cancel(mine.job.id), lambda: env.b.subjects.delete(env.subject_id),
@@ -122,50 +128,91 @@ def _post(url: str, path: str, files: list, data: dict | None = None) -> httpx.R
     return HTTP.post(f"{url}{path}", files=files, data=data or {}, headers={"Authorization": f"Bearer {KEY_A}"})
 
 
-def test_bad_input_gets_a_clear_4xx_and_leaves_nothing(env: Env, tmp_path: Path) -> None:
-    url, subject_id = env.service.url, env.subject_id
+_SUBJECT = "<subject>"
+"""Stands for the module's subject id in :data:`BAD_UPLOADS`' form fields."""
+
+BAD_UPLOADS = [
+    # expected status, expected code, path, files as (form field, filename, a :func:`bad_files` key), form fields
+    pytest.param(415, "not_multipart", "/v1/jobs", None, None, id="json-body"),
+    pytest.param(415, "not_media", "/v1/jobs", [("audio", "line.mp4", "text")], {"subject_id": _SUBJECT},
+                 id="job-audio-is-text"),
+    pytest.param(415, "not_media", "/v1/subjects", [("video", "take.mp4", "text")], None, id="subject-video-is-text"),
+    pytest.param(422, "empty_media", "/v1/jobs", [("audio", "empty.wav", "empty")], {"subject_id": _SUBJECT},
+                 id="job-audio-empty"),
+    pytest.param(422, "corrupt_media", "/v1/subjects", [("video", "cut.mp4", "truncated")], None,
+                 id="subject-video-truncated"),
+    pytest.param(413, "file_too_large", "/v1/subjects", [("video", "huge.mp4", "oversized")], None,
+                 id="subject-video-over-the-size-limit"),
+    pytest.param(413, "too_long", "/v1/jobs", [("audio", "long.wav", "long_audio")], {"subject_id": _SUBJECT},
+                 id="job-audio-over-the-length-limit"),
+    pytest.param(404, "not_found", "/v1/jobs", [("audio", "a.mp4", "clip")], {"subject_id": "sub_0000"},
+                 id="job-unknown-subject"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip")], None, id="job-without-subject"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip")], {"subject_id": _SUBJECT, "alpha": "2"},
+                 id="job-alpha-out-of-range"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip")], {"subject_id": _SUBJECT, "alpha": "abc"},
+                 id="job-alpha-not-a-number"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip")],
+                 {"subject_id": _SUBJECT, "debug": "x-ray"}, id="job-unknown-debug-output"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip")],
+                 {"subject_id": _SUBJECT, "webhook_url": "file:///etc/passwd"}, id="job-webhook-not-http"),
+    pytest.param(422, "bad_field", "/v1/jobs", [("audio", "a.mp4", "clip")], {"subject_id": _SUBJECT, "rm": "-rf"},
+                 id="job-unknown-field"),
+    pytest.param(422, "bad_option", "/v1/jobs", [("audio", "a.mp4", "clip"), ("audio", "b.mp4", "clip")],
+                 {"subject_id": _SUBJECT}, id="job-two-audio-files"),
+    pytest.param(422, "bad_option", "/v1/subjects", [("video", "a.mp4", "clip")], {"transcript": ["one", "two"]},
+                 id="subject-more-transcripts-than-videos"),
+    pytest.param(422, "bad_option", "/v1/batches", [("background", "bg.mp4", "clip")], {"subject_id": _SUBJECT},
+                 id="batch-background-without-lines"),
+]
+
+
+@pytest.fixture(scope="module")
+def bad_files(tmp_path_factory: pytest.TempPathFactory) -> dict[str, bytes]:
+    """The uploads of :data:`BAD_UPLOADS`: a real clip, and what users send instead of one."""
     clip = video(HELD_OUT[0]).read_bytes()
-    text = tmp_path / "notes.mp4"
-    text.write_text("this is not a video\n" * 50)
-    truncated = clip[: len(clip) // 2]
-    oversized = b"".join(video(c).read_bytes() for c in SUBJECT_CLIPS + HELD_OUT)  # > the 1 MB test limit
-    long_audio = write_wav(tmp_path / "long.wav", HELD_OUT)  # 12 s > the 10 s test limit
+    return {
+        "clip": clip,
+        "text": b"this is not a video\n" * 50,
+        "empty": b"",
+        "truncated": clip[: len(clip) // 2],
+        "oversized": b"".join(video(c).read_bytes() for c in SUBJECT_CLIPS + HELD_OUT),  # > the 1 MB test limit
+        "long_audio": write_wav(tmp_path_factory.mktemp("bad") / "long.wav", HELD_OUT).read_bytes(),  # 12 s > 10 s
+    }
+
+
+def _settled_leftovers(service: Service) -> tuple[int, list[str]]:
+    """:func:`_no_leftovers` once the uploads of requests that ended have been removed (10 s at most)."""
+    deadline = time.monotonic() + 10
+    while any((service.data_dir / "uploads").iterdir()) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    return _no_leftovers(service)
+
+
+@pytest.mark.parametrize(("status", "code", "path", "files", "fields"), BAD_UPLOADS)
+def test_bad_upload_gets_a_clear_4xx_and_leaves_nothing(env: Env, bad_files: dict[str, bytes], status: int, code: str,
+                                                        path: str, files: list | None, fields: dict | None) -> None:
+    url = env.service.url
     before = _no_leftovers(env.service)
-    cases = [
-        # (expected status, expected code, path, files, fields)
-        (415, "not_multipart", "/v1/jobs", None, None),
-        (415, "not_media", "/v1/jobs", [("audio", ("line.mp4", text.read_bytes()))], {"subject_id": subject_id}),
-        (415, "not_media", "/v1/subjects", [("video", ("take.mp4", text.read_bytes()))], None),
-        (422, "empty_media", "/v1/jobs", [("audio", ("empty.wav", b""))], {"subject_id": subject_id}),
-        (422, "corrupt_media", "/v1/subjects", [("video", ("cut.mp4", truncated))], None),
-        (413, "file_too_large", "/v1/subjects", [("video", ("huge.mp4", oversized))], None),
-        (413, "too_long", "/v1/jobs", [("audio", ("long.wav", long_audio.read_bytes()))], {"subject_id": subject_id}),
-        (404, "not_found", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": "sub_0000"}),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], None),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "alpha": "2"}),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "alpha": "abc"}),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "debug": "x-ray"}),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip))],
-         {"subject_id": subject_id, "webhook_url": "file:///etc/passwd"}),
-        (422, "bad_field", "/v1/jobs", [("audio", ("a.mp4", clip))], {"subject_id": subject_id, "rm": "-rf"}),
-        (422, "bad_option", "/v1/jobs", [("audio", ("a.mp4", clip)), ("audio", ("b.mp4", clip))],
-         {"subject_id": subject_id}),
-        (422, "bad_option", "/v1/subjects", [("video", ("a.mp4", clip))], {"transcript": ["one", "two"]}),
-        (422, "bad_option", "/v1/batches", [("background", ("bg.mp4", clip))], {"subject_id": subject_id}),
-    ]
-    for status, code, path, files, fields in cases:
-        if files is None:
-            answer = HTTP.post(f"{url}{path}", json={"subject_id": subject_id},
-                                headers={"Authorization": f"Bearer {KEY_A}"})
-        else:
-            answer = _post(url, path, files, fields)
-        assert (answer.status_code, answer.json()["error"]["code"]) == (status, code), (path, fields, answer.text)
-        message = answer.json()["error"]["message"]
-        assert len(message) > 20 and str(env.service.data_dir) not in message, message
-    # A body cut short: first complete but without its closing boundary, then a client that
-    # disconnects half-way through its upload.
+    if files is None:
+        answer = HTTP.post(f"{url}{path}", json={"subject_id": env.subject_id},
+                           headers={"Authorization": f"Bearer {KEY_A}"})
+    else:
+        form = {name: env.subject_id if value == _SUBJECT else value for name, value in (fields or {}).items()}
+        answer = _post(url, path, [(field, (filename, bad_files[key])) for field, filename, key in files], form)
+    assert (answer.status_code, answer.json()["error"]["code"]) == (status, code), (path, fields, answer.text)
+    message = answer.json()["error"]["message"]
+    assert len(message) > 20 and str(env.service.data_dir) not in message, message
+    assert _settled_leftovers(env.service) == before
+
+
+def test_bodies_cut_short_get_a_400_and_leave_nothing(env: Env) -> None:
+    """A body first complete but without its closing boundary, then a client that disconnects
+    half-way through its upload."""
+    clip = video(HELD_OUT[0]).read_bytes()
+    before = _no_leftovers(env.service)
     head = (b'--XyZ\r\nContent-Disposition: form-data; name="audio"; filename="a.mp4"\r\n\r\n' + clip)
-    answer = HTTP.post(f"{url}/v1/jobs", content=head, headers={
+    answer = HTTP.post(f"{env.service.url}/v1/jobs", content=head, headers={
         "Authorization": f"Bearer {KEY_A}", "Content-Type": "multipart/form-data; boundary=XyZ"})
     assert (answer.status_code, answer.json()["error"]["code"]) == (400, "bad_body")
     with socket.create_connection(("127.0.0.1", env.service.port)) as raw:
@@ -173,14 +220,14 @@ def test_bad_input_gets_a_clear_4xx_and_leaves_nothing(env: Env, tmp_path: Path)
                     f"Content-Type: multipart/form-data; boundary=XyZ\r\nContent-Length: {2 * len(head)}\r\n\r\n"
                     .encode() + head)
         time.sleep(0.5)
-    deadline = time.monotonic() + 10
-    while any((env.service.data_dir / "uploads").iterdir()) and time.monotonic() < deadline:
-        time.sleep(0.1)
-    for bad in ("wait=abc", "wait=-1"):
-        assert HTTP.get(f"{url}/v1/jobs/job_x?{bad}", headers={"Authorization": f"Bearer {KEY_A}"}).status_code == 422
-    for bad in ("state=done", "limit=1000", "cursor=garbage", "kind=other"):
-        assert HTTP.get(f"{url}/v1/jobs?{bad}", headers={"Authorization": f"Bearer {KEY_A}"}).status_code == 422
-    assert _no_leftovers(env.service) == before
+    assert _settled_leftovers(env.service) == before
+
+
+@pytest.mark.parametrize("query", ["/v1/jobs/job_x?wait=abc", "/v1/jobs/job_x?wait=-1", "/v1/jobs?state=done",
+                                   "/v1/jobs?limit=1000", "/v1/jobs?cursor=garbage", "/v1/jobs?kind=other"])
+def test_bad_query_parameters_are_422(env: Env, query: str) -> None:
+    answer = HTTP.get(f"{env.service.url}{query}", headers={"Authorization": f"Bearer {KEY_A}"})
+    assert answer.status_code == 422, answer.text
 
 
 def test_client_filenames_are_never_paths(env: Env) -> None:
@@ -421,6 +468,7 @@ def test_sigterm_hands_the_running_job_back(env: Env, subject: str) -> None:
     # once more and give a third: either way exactly one result, the last run's
     assert done.state == "succeeded" and done.attempts >= 2
     assert _only_output(env.service, job.id) == [f"out-{done.attempts}"]
+    env.service.wait_ready()  # the replacement worker has checked in, for the tests after this one
 
 
 def test_many_jobs_from_many_threads(env: Env, subject: str) -> None:
@@ -470,8 +518,12 @@ def test_api_restart_keeps_every_record_and_result(env: Env, subject: str) -> No
             records[job.id] = (job.state, job.attempts, job.finished_at, digest)
         return records
 
+    # records this test does not owe to the tests before it: the subject's analysis and a dub of its own
+    clip = HELD_OUT[2]
+    own = env.a.jobs.wait(env.a.jobs.create(subject, video(clip), transcript(clip)).id, timeout=120)
+    assert own.state == "succeeded", own.error
     before = snapshot()
-    assert len(before) >= LOAD_JOBS
+    assert {own.id, env.a.subjects.get(subject).job.id} <= before.keys() and before[own.id][3] is not None
     embedded_workers = [] if env.service.backend.split else env.service.worker_pids()
     env.service.stop_api()
     for pid in embedded_workers:  # they stop with the API

@@ -19,6 +19,7 @@ import sqlalchemy as sa
 
 from app.store import jobs
 from service_outages import private_servers
+from support import wait_for
 from test_service_harness import KEY_A, SUBJECT_CLIPS, Service, transcript, video
 
 AUTH = {"Authorization": f"Bearer {KEY_A}"}
@@ -30,16 +31,6 @@ def _create_subject(http: httpx.Client, url: str) -> httpx.Response:
     clip = SUBJECT_CLIPS[0]
     return http.post(f"{url}/v1/subjects", headers=AUTH, files=[("video", (f"{clip}.mp4", video(clip).read_bytes()))],
                      data={"transcript": transcript(clip).read_text()})
-
-
-def _until(condition, timeout: float, what: str):  # noqa: ANN001, ANN202 - a small polling helper
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        value = condition()
-        if value:
-            return value
-        time.sleep(0.1)
-    raise AssertionError(f"not within {timeout} s: {what}")
 
 
 def _job(http: httpx.Client, url: str, job_id: str) -> dict:
@@ -59,13 +50,13 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
             url = service.url
             # a killed worker: its job is running again on the other worker within seconds
             first = _create_subject(http, url).json()["job"]["id"]
-            running = _until(lambda: (row := _job(http, url, first))["state"] == "running" and row, 120,
+            running = wait_for(lambda: (row := _job(http, url, first))["state"] == "running" and row, 120,
                              "the subject job runs")
             killed_at = time.monotonic()
             with service.store().read() as conn:
                 worker = conn.execute(sa.select(jobs.c.worker).where(jobs.c.id == first)).scalar_one()
             os.kill(int(worker.split(":")[1]), signal.SIGKILL)
-            _until(lambda: (row := _job(http, url, first))["attempts"] == 2 and row["state"] == "running", 20,
+            wait_for(lambda: (row := _job(http, url, first))["attempts"] == 2 and row["state"] == "running", 20,
                    "the job is taken over")
             takeover = time.monotonic() - killed_at
             assert takeover < 10, takeover  # the lease (60 s) would take a minute
@@ -82,7 +73,7 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
             assert during.status_code == 202, during.text
             servers.start_redis()
             second = during.json()["job"]["id"]
-            _until(lambda: _job(http, url, second)["state"] == "running", 60, "the job recorded during the outage runs")
+            wait_for(lambda: _job(http, url, second)["state"] == "running", 60, "the job recorded during the outage runs")
             http.post(f"{url}/v1/jobs/{second}/cancel", headers=AUTH)
 
             # the store is down: 503 with Retry-After, fast, and nothing created
@@ -99,14 +90,14 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
             assert str(servers.pg_port) not in ready.text and "127.0.0.1" not in ready.text
             assert time.monotonic() - started < 20
             servers.start_postgres()
-            _until(lambda: http.get(f"{url}/v1/jobs/{first}", headers=AUTH).status_code == 200, 30, "the API recovers")
+            wait_for(lambda: http.get(f"{url}/v1/jobs/{first}", headers=AUTH).status_code == 200, 30, "the API recovers")
             with service.store().read() as conn:
                 assert conn.execute(sa.select(sa.func.count()).select_from(jobs)).scalar_one() == before
 
             # every connection cut: the next requests reconnect
             assert servers.terminate_connections() > 0
             assert [http.get(f"{url}/v1/jobs/{first}", headers=AUTH).status_code for _ in range(3)] == [200] * 3
-            _until(lambda: http.get(f"{url}/readyz").json().get("workers") == 1, 30, "the live worker checks in")
+            wait_for(lambda: http.get(f"{url}/readyz").json().get("workers") == 1, 30, "the live worker checks in")
         finally:
             http.close()
             service.stop()
@@ -138,14 +129,14 @@ def test_full_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_path: Path) 
                 full = _create_subject(http, service.url)
                 assert full.status_code == 202, full.text
                 job_id = full.json()["job"]["id"]
-                ended = _until(lambda: (row := _job(http, service.url, job_id))["state"] in ("failed", "succeeded")
+                ended = wait_for(lambda: (row := _job(http, service.url, job_id))["state"] in ("failed", "succeeded")
                                and row, 60, "the job on the full disk ends")
                 assert ended["state"] == "failed" and ended["error"]["code"] == "disk_full", ended
                 assert "disk space" in ended["error"]["message"]
                 assert sorted(p.name for p in (data / "jobs" / job_id).iterdir()) == ["input"]  # no partial output
                 ballast.unlink()
                 again = _create_subject(http, service.url).json()["job"]["id"]
-                done = _until(lambda: (row := _job(http, service.url, again))["state"] in ("failed", "succeeded")
+                done = wait_for(lambda: (row := _job(http, service.url, again))["state"] in ("failed", "succeeded")
                               and row, 120, "the next job ends")
                 assert done["state"] == "succeeded", done
                 assert len(service.worker_pids()) == 1
