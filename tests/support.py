@@ -76,12 +76,14 @@ def joined_edit(clips: list[Path], out: Path, *, side_by_side: Path | None = Non
     return out
 
 
-def empty_wav(path: Path) -> Path:
-    """A well-formed 16 kHz mono WAV file with no samples in it."""
+def silent_wav(path: Path, seconds: float = 0.0) -> Path:
+    """A 16 kHz mono 16-bit WAV file of ``seconds`` of silence; by default a well-formed file with
+    no samples in it."""
     with wave.open(str(path), "wb") as handle:
         handle.setnchannels(1)
         handle.setsampwidth(2)
         handle.setframerate(16000)
+        handle.writeframes(b"\0\0" * int(16000 * seconds))
     return path
 
 

@@ -29,7 +29,7 @@ from rewrite.errors import (
 )
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.resources import sample_dir
-from support import empty_wav
+from support import silent_wav
 
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 GRID_CLIP = sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4"
@@ -493,7 +493,7 @@ def test_still_image_is_not_media(tmp_path):
 
 
 def test_zero_length_wav(tmp_path):
-    path = empty_wav(tmp_path / "nothing.wav")
+    path = silent_wav(tmp_path / "nothing.wav")
     with pytest.raises(EmptyMediaError):
         load_audio(path)
 

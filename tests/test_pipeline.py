@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from support import empty_wav, sample_text, sample_video, with_version
+from support import silent_wav, sample_text, sample_video, with_version
 
 from rewrite.cli import main
 from rewrite.errors import UserError
@@ -119,7 +119,7 @@ def test_bad_inputs_are_one_line_errors(sample_subject_dir, tmp_path, capsys):
     shutil.copytree(sample_subject_dir, old, ignore=shutil.ignore_patterns("mouths", "footage"))
     with_version(old, 0)
     assert "version 0" in one_line_error(capsys, ["dub", str(old), audio, "-o", out])
-    empty = empty_wav(tmp_path / "empty.wav")
+    empty = silent_wav(tmp_path / "empty.wav")
     assert "empty" in one_line_error(capsys, ["dub", str(sample_subject_dir), str(empty), "-o", out]).lower()
     assert "alpha" in one_line_error(capsys, ["dub", str(sample_subject_dir), audio, "-o", out, "--alpha", "2"])
     assert "no such file" in one_line_error(capsys, ["subject", "build", str(tmp_path / "none.mp4"), "-o", str(tmp_path / "s")])
@@ -127,7 +127,7 @@ def test_bad_inputs_are_one_line_errors(sample_subject_dir, tmp_path, capsys):
 
 
 def test_empty_audio_is_a_user_error_in_the_library(sample_subject_dir, tmp_path):
-    empty = empty_wav(tmp_path / "empty.wav")
+    empty = silent_wav(tmp_path / "empty.wav")
     with pytest.raises(UserError):
         dub(sample_subject_dir, empty, tmp_path / "o.mp4")
 

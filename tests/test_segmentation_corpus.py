@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import shutil
-import wave
 from pathlib import Path
 
 import pytest
@@ -14,6 +13,7 @@ from rewrite.audio.lexicon import default_lexicon
 from rewrite.audio.phones import PHONEMES
 from rewrite.audio.segmentation import SegmentationError
 from rewrite.resources import sample_dir
+from support import silent_wav
 
 GRID = sample_dir() / "grid_s1"
 DATA = Path(__file__).parent / "data" / "textgrids"
@@ -51,21 +51,13 @@ def test_missing_align_file_is_a_user_error(tmp_path: Path) -> None:
         read_grid_align(tmp_path / "nope.align")
 
 
-def _silent_wav(path: Path, seconds: float) -> None:
-    with wave.open(str(path), "wb") as handle:
-        handle.setnchannels(1)
-        handle.setsampwidth(2)
-        handle.setframerate(16000)
-        handle.writeframes(b"\0\0" * int(16000 * seconds))
-
-
 def test_textgrid_speech_pairs_wavs_with_textgrids_and_transcripts(tmp_path: Path) -> None:
     shutil.copy(DATA / "mfa" / "acoustic_corpus.TextGrid", tmp_path)
     shutil.copy(DATA / "mfa" / "acoustic_corpus.lab", tmp_path)
     shutil.copy(DATA / "praatio" / "bobby_phones.TextGrid", tmp_path)
     (tmp_path / "manifest.tsv").write_text("name\tspeaker\tgender\nacoustic_corpus\tmfa1\tmale\n")
     for name in ("acoustic_corpus", "bobby", "lonely"):
-        _silent_wav(tmp_path / f"{name}.wav", 0.1)
+        silent_wav(tmp_path / f"{name}.wav", 0.1)
     utterances = {u.id: u for u in textgrid_speech(tmp_path, source="test")}
     assert sorted(utterances) == ["acoustic_corpus", "bobby"]  # "lonely" has no TextGrid
     mfa = utterances["acoustic_corpus"]
