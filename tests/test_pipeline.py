@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from support import silent_wav, sample_text, sample_video, with_version
+from support import sample_text, sample_video, silent_wav, with_version
 
 from rewrite.cli import main
 from rewrite.errors import UserError

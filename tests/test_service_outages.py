@@ -51,13 +51,13 @@ def test_outages_answer_503_create_nothing_and_recover(tmp_path: Path) -> None:
             # a killed worker: its job is running again on the other worker within seconds
             first = _create_subject(http, url).json()["job"]["id"]
             running = wait_for(lambda: (row := _job(http, url, first))["state"] == "running" and row, 120,
-                             "the subject job runs")
+                                "the subject job runs")
             killed_at = time.monotonic()
             with service.store().read() as conn:
                 worker = conn.execute(sa.select(jobs.c.worker).where(jobs.c.id == first)).scalar_one()
             os.kill(int(worker.split(":")[1]), signal.SIGKILL)
             wait_for(lambda: (row := _job(http, url, first))["attempts"] == 2 and row["state"] == "running", 20,
-                   "the job is taken over")
+                      "the job is taken over")
             takeover = time.monotonic() - killed_at
             assert takeover < 10, takeover  # the lease (60 s) would take a minute
             assert running["attempts"] == 1
@@ -130,14 +130,14 @@ def test_full_disk_fails_the_job_cleanly_and_the_worker_goes_on(tmp_path: Path) 
                 assert full.status_code == 202, full.text
                 job_id = full.json()["job"]["id"]
                 ended = wait_for(lambda: (row := _job(http, service.url, job_id))["state"] in ("failed", "succeeded")
-                               and row, 60, "the job on the full disk ends")
+                                  and row, 60, "the job on the full disk ends")
                 assert ended["state"] == "failed" and ended["error"]["code"] == "disk_full", ended
                 assert "disk space" in ended["error"]["message"]
                 assert sorted(p.name for p in (data / "jobs" / job_id).iterdir()) == ["input"]  # no partial output
                 ballast.unlink()
                 again = _create_subject(http, service.url).json()["job"]["id"]
                 done = wait_for(lambda: (row := _job(http, service.url, again))["state"] in ("failed", "succeeded")
-                              and row, 120, "the next job ends")
+                                 and row, 120, "the next job ends")
                 assert done["state"] == "succeeded", done
                 assert len(service.worker_pids()) == 1
             finally:
