@@ -4,7 +4,7 @@ point group (pyproject.toml), so that the library's command line never imports t
 ``rewrite serve [--host H] [--port P] [--data-dir DIR] [--workers N] [--open]``: the HTTP job
 service (uvicorn) plus N embedded worker processes. With no other configuration everything is
 local (SQLite job store and SqliteHuey queue in the data dir); the ``REWRITE_*`` environment
-variables of docs/service.md change that.
+variables of docs/service-operations.md ("Configuration") change that.
 
 ``rewrite worker [--data-dir DIR] [--processes N]``: job workers for the HTTP service, on any
 host that shares the data dir, the queue (``REWRITE_QUEUE_URL``) and the job store
@@ -38,7 +38,7 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
         description="The HTTP job service (OpenAPI docs at /docs) with N embedded worker processes. By default "
                     "the queue and the job store live in the data dir (no external service); set "
                     "REWRITE_QUEUE_URL=redis://... and REWRITE_DATABASE_URL=postgresql://... to share them "
-                    "with `rewrite worker` processes on other hosts. All REWRITE_* settings: docs/service.md.")
+                    "with `rewrite worker` processes on other hosts. All REWRITE_* settings: docs/service-operations.md.")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=port_number, default=8000, help="port (default 8000)")
     add_data_dir(parser)

@@ -53,7 +53,7 @@ from rewrite.subject.visemes import PHONES, context_distance
 
 DEFAULT_ALPHA = 0.95
 """Weight of the per-clip cost against D_s, chosen on the validation clips of
-``bench/reconstruct.py`` (the curve and the rule are in docs/selection.md)."""
+``python -m bench.reconstruct`` (the curve and the rule are in docs/selection.md)."""
 
 DEFAULT_BETA = 0.2
 """Weight of the stretch term D_t in the per-clip cost (docs/selection.md)."""
@@ -346,7 +346,7 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
     When the subject has the target's exact five-phone context (D_p = 0), only those renditions
     make the consensus. Clips that differ two phones away are other coarticulations; averaged in,
     they made the one exact rendition of a context look atypical, so that dubbing footage with its
-    own audio replaced its own mouth by another context's (bench/composite.py ``--parts identity``).
+    own audio replaced its own mouth by another context's (``python -m bench.composite --parts identity``).
     """
     first, first_d_p = best[:count], d_p[:count]
     if first_d_p.min() <= EXACT_CONTEXT:

@@ -35,7 +35,7 @@ REGISTERED_PX = 8.0
 """Largest distance (reference pixels; 64 between the eyes) between the same lip landmark of two
 cross-faded clips' mouths: beyond it even the morphed blend shows two mouths (teeth over lips).
 Smaller limits cut more often, and cuts cost lip-sync correlation on the reconstruction benchmark
-(r -0.011 at 2 px, -0.007 at 4, -0.001 at 8; docs/compositing.md)."""
+(r -0.011 at 2 px, -0.007 at 4, -0.001 at 8; docs/selection.md, "Time alignment")."""
 
 
 @dataclass(frozen=True)

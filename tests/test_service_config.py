@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_docs_list_every_setting() -> None:
-    documented = set(re.findall(r"`(REWRITE_[A-Z_]+)`", (ROOT / "docs" / "service.md").read_text()))
+    documented = set(re.findall(r"`(REWRITE_[A-Z_]+)`", (ROOT / "docs" / "service-operations.md").read_text()))
     assert {f"REWRITE_{name.upper()}" for name in Settings.model_fields} <= documented
 
 

@@ -38,7 +38,7 @@ ADAPT_PASSES = 2
 ADAPT_SPHINX_PASSES = 1
 """The same for the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`): one round, as
 accurate as two on ``speech/`` (79.4 % of phone boundaries within 20 ms either way) at 1.6x the
-speed (``bench/align_speed.py``, docs/BENCHMARKS.md)."""
+speed (``python -m bench.align_speed``, docs/decisions/2026-12-17-alignment-speed.md)."""
 
 ADAPT_BY_DEFAULT = False
 """Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
@@ -46,7 +46,7 @@ ADAPT_BY_DEFAULT = False
 ADAPT_SPHINX_BY_DEFAULT = True
 """Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) for forced
 alignment unless told: on the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within
-20 ms (docs/BENCHMARKS.md). Free recognition is not adapted unless told (PER 68.7 -> 70.5 % with it)."""
+20 ms (docs/decisions/2026-12-17-speaker-independent-model.md). Free recognition is not adapted unless told (PER 68.7 -> 70.5 % with it)."""
 
 
 @functools.lru_cache(maxsize=1)

@@ -42,11 +42,11 @@ RECOVER_MIN_SCORE = 0.2
 """Median word score (a skipped word counting 0) an alignment with the recovery paths of
 :func:`transcript_graph` must reach to be kept; below it the model fits the speaker too poorly
 for a skip or a garbage stretch to be told from a word said, and the transcript is aligned again
-without them (measured: docs/audio.md, "Transcripts that differ from the audio")."""
+without them (measured: docs/decisions/2026-12-17-transcript-recovery.md)."""
 
 SKIP_LOGP = -50.0
 """Log probability of skipping one transcript word (a word the audio does not say); only one
-word in a row can be skipped (docs/audio.md, "Transcripts that differ from the audio")."""
+word in a row can be skipped (docs/decisions/2026-12-17-transcript-recovery.md)."""
 
 UNTRANSCRIBED_LOGP = -50.0
 UNTRANSCRIBED_FRAME_LOGP = -2.0

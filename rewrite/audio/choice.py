@@ -100,7 +100,8 @@ SPEAKER_FIT = 0.2
 """First-pass fit (:func:`fit`) at which a GMM alignment of their own speaker's voice
 (:data:`SPEAKER_MODELS`) is kept without aligning with the Sphinx model too: on the 90
 held-out GRID clips the GMMs fit 0.28-0.63 and always beat the Sphinx model (0.14-0.40), so the
-second alignment, 10x the cost of the first, changed nothing (docs/audio.md, "Speed")."""
+second alignment, 10x the cost of the first, changed nothing
+(docs/decisions/2026-12-17-alignment-speed.md)."""
 
 
 def settled(cand: Candidate, first_fit: float) -> bool:

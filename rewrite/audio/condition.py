@@ -3,7 +3,8 @@
 Both are independent of the acoustic model. A recording 30 dB quieter than the training speech
 puts its quiet phones under the front end's power floor, and seconds of near-silence before
 and after the speech dominate the per-utterance feature normalisation (CMVN); each moved words
-by up to 1.5 s and 6 s on the bundled clips (docs/audio.md, "Robust inputs"). So a wave far
+by up to 1.5 s and 6 s on the bundled clips
+(docs/decisions/2026-12-12-front-end-decoder-conditioning.md, "Robust inputs"). So a wave far
 from :data:`TARGET_RMS` is scaled to it, and only the stretch from :data:`MARGIN_SECONDS` before the first
 to that much after the last frame within :data:`SPEECH_DB` of the loud frames is analysed; the
 times are shifted back and the cut ends reported as ``sil`` (:func:`restore_phones`).

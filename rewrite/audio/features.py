@@ -23,7 +23,8 @@ POWER_FLOOR = 1e-8
 BLOCK_FRAMES = 6000   # one minute of frames per STFT block
 FMIN = 20.0
 """Lowest mel band edge (Hz). 100 Hz (with a -90 dBFS dither), to keep sub-100 Hz rumble and
-microphone bumps out of the spectrum, measured worse on the tuning sets (docs/audio.md)."""
+microphone bumps out of the spectrum, measured worse on the tuning sets
+(docs/decisions/2026-12-12-alignment-speaker-independence.md)."""
 FRONT_END = f"mfcc{N_MFCC}-fmin{FMIN:.0f}"
 """Names this front end's settings (feature caches and model files record it)."""
 

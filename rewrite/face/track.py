@@ -281,7 +281,7 @@ def finish(raw: RawTrack, fps: float, width: int, height: int, *, head: smooth.O
     lighter setting, measured, and mapped back for the stored landmarks. Frames whose lips
     barely stand out from the skin around them (far less than usual in this video) are
     :attr:`Status.OCCLUDED`. ``head``, ``lips`` and ``zero_phase`` choose the smoothing
-    (``None``: none), for measuring it (``bench/face.py smoothing``).
+    (``None``: none), for measuring it (``python -m bench.face smoothing``).
     """
     status = raw.status.copy()
     found = status == Status.OK

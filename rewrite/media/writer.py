@@ -161,7 +161,7 @@ class VideoWriter:
         if keyframe_interval is not None:
             context.gop_size = int(keyframe_interval)
         # PyAV's default is slice threading, which x264 runs ~1.8x slower than the frame
-        # threading the ffmpeg CLI uses (bench/media.py); AUTO lets x264 thread by frames
+        # threading the ffmpeg CLI uses (bench.media); AUTO lets x264 thread by frames
         context.thread_type = "AUTO"
         return stream
 

@@ -24,7 +24,7 @@ Intra-class distances
 ---------------------
 The value for two phonemes of one class is *measured* in real footage: how different their lip
 shapes are between the same neighbours, relative to two phonemes of different classes between the
-same neighbours (see :data:`INTRA_CLASS_DISTANCE` and ``bench/viseme_similarity.py``, which
+same neighbours (see :data:`INTRA_CLASS_DISTANCE` and ``python -m bench.viseme_similarity``, which
 produced the numbers on the GRID corpus). Pairs the corpus cannot measure get
 :data:`DEFAULT_INTRA_CLASS_DISTANCE`.
 """
@@ -119,7 +119,7 @@ INTRA_CLASS_DISTANCE: dict[frozenset[str], float] = {
 }
 """Measured per-position distance of two phonemes of one class (see the module docstring).
 
-Made by ``bench/viseme_similarity.py`` on the GRID s1 subject of ``bench/reconstruct.py``: the
+Made by ``python -m bench.viseme_similarity`` on the GRID s1 subject of ``bench.reconstruct``: the
 lip trajectories of the two phonemes between the same neighbours, relative to phonemes of
 different classes between the same neighbours. The GRID vocabulary cannot compare the other
 pairs (CH JH SH ZH, K-G, G-N, G-L, P-M, B-M, F-V, W-R occur in too few shared contexts, or not at
