@@ -62,7 +62,7 @@ _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (sk
 
 @dataclass(frozen=True)
 class Alignment:
-    """The outcome of one Viterbi pass: what :func:`align` and adaptation need."""
+    """The outcome of one Viterbi pass: what :func:`align_features` and adaptation need."""
 
     phones: list[Interval]
     words: list[Interval]
