@@ -9,7 +9,9 @@
   (Leggetter & Woodland 1995) and/or MAP per component (Gauvain & Lee 1994); the recording is
   then aligned again, and the two steps can repeat (align, adapt, realign).
 
-docs/audio.md records where each of these measured better and is therefore switched on.
+docs/audio.md says which are on by default; the measurements behind that are in
+docs/decisions/2026-12-12-alignment-speaker-independence.md (the GMMs) and
+docs/decisions/2026-12-17-speaker-independent-model.md (the Sphinx model).
 """
 
 from __future__ import annotations
@@ -41,7 +43,8 @@ accurate as two on ``speech/`` (79.4 % of phone boundaries within 20 ms either w
 speed (``python -m bench.align_speed``, docs/decisions/2026-12-17-alignment-speed.md)."""
 
 ADAPT_BY_DEFAULT = False
-"""Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told (see docs/audio.md)."""
+"""Whether :func:`rewrite.audio.segment` adapts the GRID-speaker GMMs to each recording unless told
+(docs/decisions/2026-12-12-alignment-speaker-independence.md)."""
 
 ADAPT_SPHINX_BY_DEFAULT = True
 """Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) for forced
