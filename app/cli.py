@@ -38,7 +38,8 @@ def register_serve(sub: argparse._SubParsersAction) -> None:
         description="The HTTP job service (OpenAPI docs at /docs) with N embedded worker processes. By default "
                     "the queue and the job store live in the data dir (no external service); set "
                     "REWRITE_QUEUE_URL=redis://... and REWRITE_DATABASE_URL=postgresql://... to share them "
-                    "with `rewrite worker` processes on other hosts. All REWRITE_* settings: docs/service-operations.md.")
+                    "with `rewrite worker` processes on other hosts. All REWRITE_* settings: "
+                    "docs/service-operations.md.")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on (default 127.0.0.1)")
     parser.add_argument("--port", type=port_number, default=8000, help="port (default 8000)")
     add_data_dir(parser)

@@ -49,7 +49,8 @@ ADAPT_BY_DEFAULT = False
 ADAPT_SPHINX_BY_DEFAULT = True
 """Whether it adapts the Sphinx model (MLLR, :mod:`rewrite.audio.sphinx_adapt`) for forced
 alignment unless told: on the ``speech/`` recordings 78.8 -> 79.8 % of phone boundaries within
-20 ms (docs/decisions/2026-12-17-speaker-independent-model.md). Free recognition is not adapted unless told (PER 68.7 -> 70.5 % with it)."""
+20 ms (docs/decisions/2026-12-17-speaker-independent-model.md). Free recognition is not adapted
+unless told (PER 68.7 -> 70.5 % with it)."""
 
 
 @functools.lru_cache(maxsize=1)
