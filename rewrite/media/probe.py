@@ -17,6 +17,7 @@ import numpy as np
 
 from rewrite.errors import EmptyMediaError
 from rewrite.media._container import PathLike, check_complete, media_errors, open_input, stated_end
+from rewrite.media.hdr import hdr_kind, hdr_warning
 
 # Frame intervals varying by more than this fraction of the median mean the rate is variable
 # (timestamp rounding of a constant rate, e.g. 33/34 ms at 29.97 fps in 1/1000 s, stays below).
@@ -51,6 +52,10 @@ class VideoInfo:
         Time of the first frame on the file's timeline, in seconds.
     duration : float
         Duration of the video stream in seconds.
+    hdr : str or None
+        ``"HLG"`` or ``"PQ"`` for HDR footage (phones record it by default), ``"BT.2020"`` for a
+        wide gamut with an SDR curve, None for SDR: the reader tone-maps the first two and converts
+        the third to BT.709 (:mod:`rewrite.media.hdr`).
     """
 
     codec: str
@@ -63,6 +68,12 @@ class VideoInfo:
     pixel_aspect: Fraction
     start_time: float
     duration: float
+    hdr: str | None = None
+
+    @property
+    def warnings(self) -> list[str]:
+        """What a report should tell the user about how these frames are read (e.g. tone-mapped HDR)."""
+        return [hdr_warning(self.hdr)] if self.hdr else []
 
     @property
     def display_width(self) -> int:
@@ -248,4 +259,5 @@ def _video_info(container: av.container.InputContainer, path: Path) -> VideoInfo
         pixel_aspect=Fraction(sar) if sar and sar > 0 else Fraction(1),
         start_time=start,
         duration=duration,
+        hdr=hdr_kind(stream.codec_context.color_trc, stream.codec_context.color_primaries),
     )

@@ -30,6 +30,7 @@ from av.video.reformatter import VideoReformatter
 
 from rewrite.errors import CorruptMediaError, EmptyMediaError, NoVideoStreamError, UserError
 from rewrite.media._container import PathLike, check_complete, media_errors, open_input
+from rewrite.media.hdr import ToneMapper
 from rewrite.media.probe import MediaInfo, probe_container, square_pixel_size
 
 _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROTATE_90_CLOCKWISE}
@@ -150,6 +151,8 @@ class VideoReader:
         width, height = self._decoded_size
         self.width, self.height = (height, width) if video.rotation in (90, 270) else (width, height)
         self._reformatter = VideoReformatter()
+        # HDR frames are tone-mapped by the ffmpeg binary; everything else converts in swscale
+        self._tone_mapper = ToneMapper(self.path) if video.hdr else None
         self._decoder: _Prefetch | None = None
         self._started = False
 
@@ -177,8 +180,9 @@ class VideoReader:
 
     @property
     def stored_geometry(self) -> bool:
-        """True when the output frames are the stored pixels (upright, square pixels)."""
-        return self._rotate is None and self._decoded_size == (self.info.video.width, self.info.video.height)
+        """True when the output frames are the stored pixels (upright, square pixels, SDR: no tone mapping)."""
+        return (self._rotate is None and self._tone_mapper is None
+                and self._decoded_size == (self.info.video.width, self.info.video.height))
 
     def image(self, frame: av.VideoFrame) -> np.ndarray:
         """A frame of :meth:`decoded` as the contiguous BGR/RGB array iterating would give."""
@@ -239,7 +243,11 @@ class VideoReader:
     def _frames(self, convert: Callable[[av.VideoFrame], np.ndarray] | None) -> Iterator:
         # Demuxing and decoding run in a background thread (FFmpeg releases the GIL), so they
         # overlap with the colour conversion here and with whatever the consumer does per frame.
-        self._decoder = _Prefetch(self._timed_frames(), _DECODE_AHEAD)
+        # HDR frames come out of the background thread already tone-mapped (every decoded frame).
+        timed = self._timed_frames()
+        if self._tone_mapper is not None and convert is not None:
+            timed = self._tone_mapper.map(timed)
+        self._decoder = _Prefetch(timed, _DECODE_AHEAD)
         try:
             yield from self._constant_rate(self._decoder, convert)
         finally:
