@@ -509,3 +509,51 @@ def test_missing_streams(tmp_path):
     with pytest.raises(NoAudioStreamError):
         VideoWriter(tmp_path / "out.mp4", 25, 8, 8, audio=video_only)
     assert issubclass(NoAudioStreamError, MediaError) and issubclass(MediaError, UserError)
+
+
+def hdr_clip(path: Path, transfer: str, frames: int = 12) -> Path:
+    """The GRID clip as phones record HDR: HEVC 10-bit, BT.2020, ``transfer`` (HLG or PQ), tagged.
+
+    SDR white becomes HDR reference white (203 cd/m^2, ITU-R BT.2408's SDR-to-HDR mapping), so a
+    right decode gives back the SDR picture.
+    """
+    ffmpeg("-i", GRID_CLIP, "-an", "-frames:v", str(frames), "-vf",
+           "setparams=color_primaries=bt709:color_trc=bt709:colorspace=smpte170m:range=tv,zscale=t=linear,"
+           f"format=gbrpf32le,zscale=p=2020:t={transfer}:m=2020_ncl:r=limited:npl=203,format=yuv420p10le",
+           "-c:v", "libx265", "-preset", "ultrafast", "-crf", "10",
+           "-x265-params", f"log-level=error:colorprim=bt2020:transfer={transfer}:colormatrix=bt2020nc",
+           "-color_primaries", "bt2020", "-color_trc", transfer, "-colorspace", "bt2020nc", "-tag:v", "hvc1", path)
+    return path
+
+
+def psnr(reference: np.ndarray, frames: np.ndarray) -> float:
+    return float(10 * np.log10(255.0 ** 2 / np.mean((reference.astype(np.float64) - frames) ** 2)))
+
+
+@pytest.mark.parametrize("transfer, kind", [("arib-std-b67", "HLG"), ("smpte2084", "PQ")])
+def test_hdr_footage_is_tone_mapped_to_sdr(tmp_path, transfer, kind):
+    # swscale alone shows these frames grey (PSNR 15.7 dB HLG, 12.8 dB PQ, a third of the colour
+    # saturation); through zscale + tonemap they match the SDR original (26 dB, same saturation)
+    clip = hdr_clip(tmp_path / f"{kind}.mov", transfer)
+    info = probe(clip).video
+    assert info.hdr == kind and info.warnings == [f"HDR ({kind}) footage tone-mapped to SDR BT.709 with the ffmpeg binary"]
+    assert probe(GRID_CLIP).video.hdr is None and probe(GRID_CLIP).video.warnings == []
+    with VideoReader(clip, rgb=True) as reader:
+        assert not reader.stored_geometry  # insert mode must not pass the HDR frames through
+        frames = np.stack(list(reader))
+    with VideoReader(GRID_CLIP, rgb=True) as reader:
+        reference = np.stack([frame for _, frame in zip(range(len(frames)), reader)])
+    assert frames.shape == reference.shape == (12, 288, 360, 3)
+    assert psnr(reference, frames) > 24
+    saturation = [float(np.mean(np.ptp(x, axis=-1))) for x in (reference, frames)]
+    assert saturation[1] > 0.9 * saturation[0]
+
+
+def test_hdr_reader_keeps_timing_and_stops_early(tmp_path):
+    clip = hdr_clip(tmp_path / "hlg.mov", "arib-std-b67")
+    with VideoReader(clip, start=0.2, fps=50) as reader:  # seeking and rate conversion as for any video
+        frames = list(reader)
+    assert len(frames) == reader.frame_count == round((0.48 - 0.2) * 50) and frames[0].shape == (288, 360, 3)
+    with VideoReader(clip) as reader:
+        first = next(iter(reader))  # leaving early ends the ffmpeg process without hanging
+    assert first.dtype == np.uint8
