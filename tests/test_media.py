@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 import subprocess
+import sys
 import threading
 from fractions import Fraction
 from pathlib import Path
@@ -557,3 +558,12 @@ def test_hdr_reader_keeps_timing_and_stops_early(tmp_path):
     with VideoReader(clip) as reader:
         first = next(iter(reader))  # leaving early ends the ffmpeg process without hanging
     assert first.dtype == np.uint8
+
+
+@pytest.mark.parametrize("binary, message", [("missing", "cannot be run"), ("python", "failed")])
+def test_hdr_without_a_working_ffmpeg_binary_is_a_user_error(tmp_path, monkeypatch, binary, message):
+    clip = hdr_clip(tmp_path / "pq.mov", "smpte2084", frames=3)
+    # a misconfigured IMAGEIO_FFMPEG_EXE: a path to nothing, or a program that is not ffmpeg
+    monkeypatch.setenv("IMAGEIO_FFMPEG_EXE", str(tmp_path / "ffmpeg") if binary == "missing" else sys.executable)
+    with VideoReader(clip) as reader, pytest.raises(UserError, match=f"HDR footage.*{message}.*SDR BT.709"):
+        list(reader)

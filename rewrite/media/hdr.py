@@ -111,6 +111,8 @@ class ToneMapper:
                         raise self._failure(process, log)
                     yield time, _like(source, image)
                 feeder.join()
+                if feeder.broken or process.wait() != 0:  # ffmpeg ended before taking every frame
+                    raise self._failure(process, log)
             finally:
                 process.kill()  # first: a feeder blocked writing to it gets a broken pipe
                 feeder.stop()
@@ -130,7 +132,12 @@ class ToneMapper:
                    "-video_size", f"{frame.width}x{frame.height}", "-i", "pipe:0",
                    "-vf", filter_chain(frame), "-fps_mode", "passthrough",
                    "-f", "rawvideo", "-pix_fmt", "bgr24", "pipe:1"]
-        return subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log)
+        try:
+            return subprocess.Popen(command, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=log)
+        except OSError as error:
+            raise UserError(f"{self.path}: is HDR footage, which is tone-mapped to SDR by the ffmpeg binary, and "
+                            f"that cannot be run ({error.strerror}); unset IMAGEIO_FFMPEG_EXE or reinstall "
+                            "imageio-ffmpeg, or convert the video to SDR BT.709 first") from None
 
     def _failure(self, process: subprocess.Popen, log: BinaryIO) -> UserError:
         process.kill()
@@ -157,6 +164,7 @@ class _Feeder:
                  times: queue.Queue) -> None:
         self._stopping = threading.Event()
         self._error: BaseException | None = None
+        self.broken = False  # ffmpeg stopped reading (it failed)
         self._thread = threading.Thread(target=self._run, args=(decoded, stdin, times), name="hdr-feed",
                                         daemon=True)
         self._thread.start()
@@ -169,7 +177,7 @@ class _Feeder:
                 stdin.write(_raw_planes(frame)[1])
                 times.put((time, frame))
         except BrokenPipeError:
-            pass  # ffmpeg ended; the reader reports why
+            self.broken = True  # the reader reports why
         except BaseException as error:  # noqa: BLE001 - re-raised in the consuming thread by join()
             self._error = error
         finally:
