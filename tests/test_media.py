@@ -558,6 +558,9 @@ def test_hdr_reader_keeps_timing_and_stops_early(tmp_path):
     with VideoReader(clip) as reader:
         first = next(iter(reader))  # leaving early ends the ffmpeg process without hanging
     assert first.dtype == np.uint8
+    ffmpeg("-display_rotation", "90", "-i", clip, "-c", "copy", tmp_path / "portrait.mov")  # a phone held upright
+    with VideoReader(tmp_path / "portrait.mov") as reader:
+        assert next(iter(reader)).shape == (360, 288, 3) and (reader.width, reader.height) == (288, 360)
 
 
 @pytest.mark.parametrize("binary, message", [("missing", "cannot be run"), ("python", "failed")])

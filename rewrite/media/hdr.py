@@ -79,9 +79,9 @@ class ToneMapper:
 
     :meth:`map` turns PyAV's ``(time, frame)`` stream into the same stream of SDR ``bgr24``
     frames (with the source frames' timing fields), which the reader converts, rescales and
-    rotates as it does any decoded frame. A thread writes the
-    frames to ``ffmpeg`` while the images are read back in order (ffmpeg holds a frame until the
-    next one arrives, so writing and reading cannot alternate in one thread).
+    rotates as it does any decoded frame. A thread writes the frames to ``ffmpeg`` while the
+    images are read back in order (ffmpeg holds a frame until the next one arrives, so writing
+    and reading cannot alternate in one thread).
 
     Raises
     ------
@@ -128,7 +128,7 @@ class ToneMapper:
             raise UserError(f"{self.path}: is HDR footage, which needs the ffmpeg binary of imageio-ffmpeg "
                             f"to tone-map it, and that binary is missing ({error}); reinstall imageio-ffmpeg "
                             "or convert the video to SDR BT.709 first") from None
-        command = [ffmpeg, "-nostdin", "-v", "error", "-f", "rawvideo", "-pix_fmt", _raw_planes(frame)[0],
+        command = [ffmpeg, "-nostdin", "-v", "error", "-f", "rawvideo", "-pix_fmt", _pipe_format(frame),
                    "-video_size", f"{frame.width}x{frame.height}", "-i", "pipe:0",
                    "-vf", filter_chain(frame), "-fps_mode", "passthrough",
                    "-f", "rawvideo", "-pix_fmt", "bgr24", "pipe:1"]
@@ -174,7 +174,7 @@ class _Feeder:
             for time, frame in decoded:
                 if self._stopping.is_set():
                     break
-                stdin.write(_raw_planes(frame)[1])
+                stdin.write(_raw_planes(frame))
                 times.put((time, frame))
         except BrokenPipeError:
             self.broken = True  # the reader reports why
@@ -208,13 +208,17 @@ def _like(source: av.VideoFrame, image: np.ndarray) -> av.VideoFrame:
     return frame
 
 
-def _raw_planes(frame: av.VideoFrame) -> tuple[str, bytes]:
-    """The frame's pixels as an ffmpeg ``rawvideo`` pixel format and its packed planes.
+def _pipe_format(frame: av.VideoFrame) -> str:
+    """The ``rawvideo`` pixel format frames go to ffmpeg in: 10-bit 4:2:0 (what phones record) as
+    it is; any other layout as 16-bit 4:4:4, a lossless widening (swscale changes no colour between
+    two YUV formats)."""
+    even = frame.width % 2 == 0 and frame.height % 2 == 0
+    return "yuv420p10le" if frame.format.name == "yuv420p10le" and even else "yuv444p16le"
 
-    10-bit 4:2:0 (what phones record) goes as it is; any other layout as 16-bit 4:4:4, a lossless
-    widening (swscale changes no colour between two YUV formats).
-    """
-    if frame.format.name == "yuv420p10le" and frame.width % 2 == 0 and frame.height % 2 == 0:
-        return "yuv420p10le", frame.to_ndarray().tobytes()  # Y, U, V planes one after another
+
+def _raw_planes(frame: av.VideoFrame) -> bytes:
+    """The frame's packed planes in :func:`_pipe_format`."""
+    if _pipe_format(frame) == "yuv420p10le":
+        return frame.to_ndarray().tobytes()  # Y, U, V planes one after another
     wide = frame.reformat(format="yuv444p16le").to_ndarray()  # (H, W, 3): interleaved
-    return "yuv444p16le", np.ascontiguousarray(np.moveaxis(wide, 2, 0)).tobytes()
+    return np.ascontiguousarray(np.moveaxis(wide, 2, 0)).tobytes()
