@@ -21,6 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
+from rewrite.audio import speaker
 from rewrite.audio.segmentation import Segmentation
 from rewrite.composite import footage_fps, render
 from rewrite.composite.render import audio_duration, frames_needed, pick_background, selection_pose
@@ -197,6 +198,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "warnings": warnings,
         "doubtful_alignment": bool(segmentation.warnings),
         "words": [{"word": w.label, "start": w.start, "end": w.end, "confidence": w.score} for w in segmentation.words],
+        "acoustic_models": segmentation.acoustic_fits,
         "selection": rows,
         **({"render": rendered} if rendered else {}),
     }
@@ -281,7 +283,8 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
     check_output(out_path, what="the output video", inputs=(audio, background))
     # before the long work: a background that is not a video fails here, not after the alignment
     fps = footage_fps(background) if background is not None else output_fps(subject)
-    segmentation = segment_or_read(audio, transcript, alignment, progress=progress)
+    segmentation = segment_or_read(audio, transcript, alignment, progress=progress,
+                                   speaker=speaker.for_subject(subject.root, subject.generation))
     # the background first: selection prefers mouths seen as the background's face is
     shown = pick_background(subject, background, frames_needed(audio_duration(audio), fps), fps, progress,
                             stage="select", person=person)
@@ -372,12 +375,13 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     artifacts = {name: Path(f"{stem}.{name}") for name in names}
     artifacts["selection.json"] = Path(f"{stem}.selection.json")
     placed, reports, selections = [], [], []
+    voice = speaker.for_subject(subject.root, subject.generation)
     for n, line in enumerate(lines):
         def line_progress(stage: str, fraction: float, n: int = n) -> None:
             report(progress, stage, (n + fraction) / len(lines))
 
         segmentation = segment_or_read(line.audio, line.transcript, line.alignment,
-                                       progress=line_progress if progress else None)
+                                       progress=line_progress if progress else None, speaker=voice)
         chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
         placed.append(Line(plan(subject, chosen, segmentation, fps), line.audio, line.at, line.until))
         reports.append((segmentation, selection_report(subject, chosen, segmentation)))

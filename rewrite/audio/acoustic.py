@@ -13,9 +13,12 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import ClassVar
+from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from rewrite.audio.speaker import SpeakerModel
 
 STATES_PER_PHONE = 3
 _LOG_2PI = float(np.log(2.0 * np.pi))
@@ -60,6 +63,12 @@ class PhoneModel(ABC):
                 prior: float) -> PhoneModel:
         """A copy adapted to the speaker of ``feats``, from their state alignment ``state_path``
         (arguments of :func:`rewrite.audio.adapt.adapt_to_alignment`)."""
+
+    @abstractmethod
+    def for_speaker(self, speaker: SpeakerModel) -> PhoneModel | None:
+        """A copy adapted to a subject's speaker (:mod:`rewrite.audio.speaker`), which
+        :func:`rewrite.audio.segment` tries beside this model; None when the speaker model has
+        nothing for this kind."""
 
     @abstractmethod
     def adapt_passes(self) -> int:
@@ -183,6 +192,11 @@ class AcousticModel(PhoneModel):
         if method.endswith("map"):
             adapted = map_adapt_means(adapted, feats, state_path, tau=tau, name=f"{adapted.name}+map")
         return adapted
+
+    def for_speaker(self, speaker: SpeakerModel) -> None:
+        """None: GMMs re-estimated on a subject's footage were measured and dropped (they fitted
+        phone-band footage better while aligning it worse, docs/decisions/2026-12-17-speaker-models.md)."""
+        return None
 
     def adapt_passes(self) -> int:
         from rewrite.audio.adapt import ADAPT_PASSES

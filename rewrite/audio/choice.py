@@ -9,6 +9,10 @@ the mean posterior of the aligned phones under each model (a flat-prior softmax 
 so a number in [0, 1] that means the same for both models, unlike their raw likelihoods, which
 live on different features). A model that fails on a voice leaves its phones little posterior
 mass, so it is not picked. docs/audio.md gives the measurements.
+
+A line dubbed on a subject with a speaker model (:mod:`rewrite.audio.speaker`) also aligns each
+model's copy for that speaker (:func:`with_speaker`), compared by the same fit (:func:`best`):
+a line in another voice keeps the speaker-independent choice.
 """
 
 from __future__ import annotations
@@ -24,18 +28,22 @@ from rewrite.audio import adapt
 from rewrite.audio.acoustic import PhoneModel
 
 if TYPE_CHECKING:
+    from rewrite.audio.align import Alignment
     from rewrite.audio.recognize import PhoneBigram
+    from rewrite.audio.speaker import SpeakerModel
 
 KINDS = ("grid", "sphinx", "auto")
 
 
 @dataclass(frozen=True)
 class Candidate:
-    """One model ready to decode one recording: its features (and, for the GMMs, all state scores)."""
+    """One model ready to decode one recording: its features (and, for the GMMs, all state
+    scores); ``base``: for a copy adapted to a subject's speaker, the candidate it was made from."""
 
     model: PhoneModel
     feats: np.ndarray
     loglik: np.ndarray | None
+    base: Candidate | None = None
 
 
 def grid_candidate(wave: np.ndarray) -> Candidate:
@@ -82,6 +90,13 @@ def candidate(kind: str, wave: np.ndarray, grid: Candidate) -> Candidate:
     return grid if kind == "grid" else sphinx_candidate(wave)
 
 
+def with_speaker(cand: Candidate, speaker: SpeakerModel | None) -> list[Candidate]:
+    """``cand``, then its model's copy for ``speaker`` on the same features when there is one
+    (:meth:`rewrite.audio.acoustic.PhoneModel.for_speaker`; its scores made per decoding graph)."""
+    adapted = None if speaker is None else cand.model.for_speaker(speaker)
+    return [cand] if adapted is None else [cand, Candidate(adapted, cand.feats, None, base=cand)]
+
+
 def recognition_settings(cand: Candidate) -> tuple["PhoneBigram", float, float]:
     """Phone bigram, language-model scale and insertion penalty of free recognition with ``cand``
     (:meth:`rewrite.audio.acoustic.PhoneModel.recognition_settings`; the bigram loaded once)."""
@@ -107,6 +122,29 @@ def settled(cand: Candidate, first_fit: float) -> bool:
     """Whether ``cand``'s alignment, of fit ``first_fit``, is kept without trying the other model:
     the GMMs on the voice they were trained on, fitting it well (:data:`SPEAKER_FIT`)."""
     return cand.model.name in SPEAKER_MODELS and first_fit >= SPEAKER_FIT
+
+
+SPEAKER_MARGIN = 0.02
+"""Fit by which a model's speaker copy may fall short of the model and still be kept
+(:func:`best`). First-pass fits of the Sphinx model adapted to the MFA speaker's footage minus
+the shipped model's, on that speaker's held-out recordings: -0.016, +0.004, +0.012 (with 0.3-1.3
+points more boundaries within 20 ms); of the GRID speaker's copy on the same recordings (another
+voice): -0.036, -0.027, -0.032 (docs/decisions/2026-12-17-speaker-models.md)."""
+
+
+def best(outcomes: list[tuple[float, Candidate, Alignment]]) -> tuple[float, Candidate, Alignment]:
+    """The outcome ``(first-pass fit, candidate, alignment)`` to keep: the best fit, or the speaker
+    copy of its model when that fits within :data:`SPEAKER_MARGIN` of it (so the models compete as
+    without a speaker model unless the copy fits best of all)."""
+    top = max(outcomes, key=lambda o: o[0])
+    copies = [o for o in outcomes if o[1].base is top[1] and o[0] >= top[0] - SPEAKER_MARGIN]
+    return copies[0] if copies else top
+
+
+def fits(outcomes: list[tuple[float, Candidate, Alignment]], kept: Candidate) -> dict[str, float]:
+    """First-pass fit of every candidate that aligned, by model name, ``kept`` first."""
+    ordered = sorted(outcomes, key=lambda o: o[1] is not kept)
+    return {o[1].model.name: round(o[0], 4) for o in ordered}
 
 
 def fit(scores: list[float]) -> float:

@@ -93,6 +93,9 @@ class Segmentation:
         Words whose pronunciation came from letter-to-sound rules, not the dictionary.
     warnings
         Human-readable notes about doubtful parts (e.g. a transcript that fits badly).
+    acoustic_fits
+        First-pass fit of every acoustic model that aligned the recording, by model name, the
+        one kept first (:func:`rewrite.audio.choice.fits`); not written to files, not compared.
 
     Raises
     ------
@@ -106,6 +109,7 @@ class Segmentation:
     duration: float
     guessed_words: list[str] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
+    acoustic_fits: dict[str, float] = field(default_factory=dict, compare=False)
 
     def __post_init__(self) -> None:
         self.words = list(self.words)

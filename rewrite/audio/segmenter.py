@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -18,6 +19,9 @@ from rewrite.audio.given import read_alignment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError, UserError
 from rewrite.progress import ProgressFn, report
+
+if TYPE_CHECKING:
+    from rewrite.audio.speaker import SpeakerModel
 
 ACOUSTIC_DEFAULT = "auto"
 """The acoustic model :func:`segment` uses unless told (docs/audio.md says which measured best)."""
@@ -39,7 +43,7 @@ a second and at most 2 phones on white or pink noise, hum and a tone)."""
 
 def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None, *,
             progress: ProgressFn | None = None, adapt_speaker: bool | None = None,
-            acoustic: str | None = None) -> Segmentation:
+            acoustic: str | None = None, speaker: SpeakerModel | None = None) -> Segmentation:
     """Phoneme segmentation of speech.
 
     Parameters
@@ -64,13 +68,18 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         ``"sphinx"`` (the speaker-independent model of :mod:`rewrite.audio.sphinx_model`) or
         ``"auto"`` (both; the better-fitting alignment is kept, :mod:`rewrite.audio.choice`);
         None: :data:`ACOUSTIC_DEFAULT`.
+    speaker : SpeakerModel, optional
+        The speaker model of the subject the line is dubbed on (:mod:`rewrite.audio.speaker`):
+        with a transcript, each model's copy for that speaker is aligned after it, and kept
+        when it fits as well (:func:`rewrite.audio.choice.best`).
 
     Returns
     -------
     Segmentation
         Phones (and words) with a score in [0, 1] each: the mean frame posterior of the phone.
         ``guessed_words`` lists words pronounced by letter-to-sound rules; ``warnings`` says
-        when the transcript fits the audio badly (low scores) or could not be read fully.
+        when the transcript fits the audio badly (low scores) or could not be read fully;
+        ``acoustic_fits`` gives the fit of each model that aligned it.
 
     Raises
     ------
@@ -139,33 +148,37 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         words, prons = [e.word for e in entries], [e.pronunciations for e in entries]
         outcomes = []
         for k, name in enumerate(kinds):
-            def aligned(fraction: float, k: int = k) -> None:
-                report(progress, "segment", 0.1 + 0.6 * (k + fraction) / len(kinds))
+            tried = choice.with_speaker(choice.candidate(name, wave, grid), speaker)
+            for j, cand in enumerate(tried):
+                def aligned(fraction: float, k: int = k, j: int = j, n: int = len(tried)) -> None:
+                    report(progress, "segment", 0.1 + 0.6 * (k + (j + fraction) / n) / len(kinds))
 
-            cand = choice.candidate(name, wave, grid)
-            result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
-            outcomes.append((choice.fit([w.score for w in result.words]), cand, result))
-            if choice.settled(cand, outcomes[-1][0]):   # the other model would not win: not aligned
+                result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
+                outcomes.append((choice.fit([w.score for w in result.words]), cand, result))
+            if choice.settled(tried[0], outcomes[-len(tried)][0]):   # the other model would not win: not aligned
                 break
         # the model is chosen on first-pass fits (adaptation raises a model's own fit), then adapted
-        _, cand, result = max(outcomes, key=lambda o: o[0])
+        _, cand, result = choice.best(outcomes)
         for _ in range(rounds(cand)):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
             result = align.align_features(adapted, cand.feats, words, prons)
         seg = Segmentation(condition.shift(_clip(result.words, span), offset),
                            condition.restore_phones(_clip(result.phones, span), offset, duration), duration,
-                           guessed_words=text.guessed_words, warnings=text.warnings + result.warnings)
+                           guessed_words=text.guessed_words, warnings=text.warnings + result.warnings,
+                           acoustic_fits=choice.fits(outcomes, cand))
     report(progress, "segment", 1.0)
     return seg
 
 
 def segment_or_read(audio: str | os.PathLike | np.ndarray, transcript: str | None = None,
-                    alignment: str | os.PathLike | None = None, *, progress: ProgressFn | None = None) -> Segmentation:
+                    alignment: str | os.PathLike | None = None, *, progress: ProgressFn | None = None,
+                    speaker: SpeakerModel | None = None) -> Segmentation:
     """The segmentation of ``audio``: ``alignment`` (a TextGrid/JSON file made elsewhere, checked
-    against the audio by :func:`read_alignment`) when given, else :func:`segment` of ``transcript``.
-    Either way stage ``segment`` ends reported done to ``progress``."""
+    against the audio by :func:`read_alignment`) when given, else :func:`segment` of ``transcript``
+    (with the subject's ``speaker`` model, if any). Either way stage ``segment`` ends reported
+    done to ``progress``."""
     if alignment is None:
-        return segment(audio, transcript, progress=progress)
+        return segment(audio, transcript, progress=progress, speaker=speaker)
     segmentation = read_alignment(alignment, audio)
     report(progress, "segment", 1.0)
     return segmentation

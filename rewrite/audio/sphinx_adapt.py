@@ -56,13 +56,32 @@ def _accumulate(model: SphinxModel, book: int, x: np.ndarray, sen: np.ndarray,
 def mllr_adapt(model: SphinxModel, feats: np.ndarray, state_path: np.ndarray, prior: float) -> SphinxModel:
     """A copy of ``model`` whose codebook means are MLLR-adapted to the aligned frames."""
     occupancy, sums = codebook_statistics(model, feats, state_path)
+    return apply_transforms(model, mllr_transforms(model, occupancy, sums, prior))
+
+
+def codebook_classes(model: SphinxModel) -> list[np.ndarray]:
+    """Codebooks sharing one transform: the silence and noise fillers; every speech phone."""
+    return [np.flatnonzero(model.mdef.filler), np.flatnonzero(~model.mdef.filler)]
+
+
+def mllr_transforms(model: SphinxModel, occupancy: np.ndarray, sums: np.ndarray, prior: float) -> np.ndarray:
+    """MLLR transforms (n_classes, n_streams, d, d + 1) of :func:`codebook_classes` from the
+    statistics of :func:`codebook_statistics` (of one recording, or summed over several: a
+    speaker's footage, :mod:`rewrite.audio.speaker`)."""
     n_cb, n_feat, n_density, d = model.means.shape
-    filler = model.mdef.filler
-    means = model.means.copy()
-    for books in (np.flatnonzero(filler), np.flatnonzero(~filler)):
+    classes = codebook_classes(model)
+    out = np.zeros((len(classes), n_feat, d, d + 1))
+    for c, books in enumerate(classes):
         for f in range(n_feat):
-            mu = model.means[books, f].reshape(-1, d)
-            transform = mllr_transform(occupancy[books, f].reshape(-1), mu, 1.0 / model.variances[books, f].reshape(-1, d),
-                                       sums[books, f].reshape(-1, d), prior)
-            means[books, f] = apply_mllr(transform, model.means[books, f])
-    return model.with_means(means)
+            out[c, f] = mllr_transform(occupancy[books, f].reshape(-1), model.means[books, f].reshape(-1, d),
+                                       1.0 / model.variances[books, f].reshape(-1, d), sums[books, f].reshape(-1, d), prior)
+    return out
+
+
+def apply_transforms(model: SphinxModel, transforms: np.ndarray, name: str | None = None) -> SphinxModel:
+    """A copy of ``model`` with :func:`mllr_transforms` applied to its codebook means."""
+    means = model.means.copy()
+    for c, books in enumerate(codebook_classes(model)):
+        for f in range(model.means.shape[1]):
+            means[books, f] = apply_mllr(transforms[c, f], model.means[books, f])
+    return model.with_means(means, name)

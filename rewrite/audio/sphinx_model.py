@@ -23,11 +23,15 @@ import functools
 import struct
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from rewrite.audio.acoustic import PhoneModel
 from rewrite.audio.phones import PHONEMES, SIL
+
+if TYPE_CHECKING:
+    from rewrite.audio.speaker import SpeakerModel
 
 VARIANCE_FLOOR = 1e-4
 """Sphinx's ``-varfloor``."""
@@ -199,6 +203,16 @@ class SphinxModel(PhoneModel):
         from rewrite.audio.sphinx_adapt import mllr_adapt
 
         return mllr_adapt(self, feats, state_path, prior=prior)
+
+    def for_speaker(self, speaker: SpeakerModel) -> "SphinxModel | None":
+        """A copy with the speaker's MLLR transforms of the codebook means applied; None when
+        they were made for codebooks of another shape (another Sphinx model)."""
+        from rewrite.audio.sphinx_adapt import apply_transforms, codebook_classes
+
+        n_cb, n_feat, n_density, d = self.means.shape
+        if speaker.sphinx_transforms.shape != (len(codebook_classes(self)), n_feat, d, d + 1):
+            return None
+        return apply_transforms(self, speaker.sphinx_transforms, name=f"{self.name}+speaker")
 
     def adapt_passes(self) -> int:
         from rewrite.audio.adapt import ADAPT_SPHINX_PASSES

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from rewrite.audio import speaker
 from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoVideoStreamError, SubjectError, UserError
 from rewrite.progress import ProgressFn, report
@@ -135,6 +136,7 @@ def _build(videos: list[Path], root: Path, transcripts: Sequence[tuple[str | Non
         pending = _segment_and_track(root, pending, workers, progress, warnings, person)
         report(progress, "index", 0.0)
         subject = _write_index(root, old, pending, warnings)
+        speaker.write_for_subject(subject)   # the speaker model of all the footage, this generation's
         write_report(subject)
         report(progress, "index", 1.0)
         return subject
@@ -269,6 +271,7 @@ def _reindex(root: Path, *, resegment: bool, workers: int | None, progress: Prog
     except BaseException:
         remove_files(made)
         raise
+    speaker.write_for_subject(subject)   # a new generation: its speaker model
     remove_files(root / "mouths" / f"{v.id}.npy" for v in videos)  # version 2's mouth images, now in the store
     write_report(subject)
     report(progress, "index", 1.0)
