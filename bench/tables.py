@@ -92,6 +92,15 @@ def _ours_and_sphinx(*keys: str, fmt: str) -> Callable[[Any], str | None]:
     return pick
 
 
+def _speaker(name: str) -> Callable[[Any], str | None]:
+    """Boundaries within 20 ms and MAE of one row, without and with the speaker model."""
+    def pick(f: dict) -> str | None:
+        r = row(f["rows"], row=name)
+        return None if r is None else (f"{r['auto']['within_20ms']:.1f} % -> {r['auto+speaker']['within_20ms']:.1f} % "
+                                       f"(MAE {r['auto']['mae_ms']:.0f} -> {r['auto+speaker']['mae_ms']:.0f} ms)")
+    return pick
+
+
 def _align_speed(corpus: str) -> Callable[[Any], str]:
     """Real-time factors of this tree's runs, the other tree's beside them."""
     def pick(f: dict) -> str:
@@ -153,6 +162,9 @@ FIGURES = [
            lambda f: f"{f[-1]['peak_rss_mb']:.0f} MB for {f[-1]['minutes']:.1f} min "
                      f"({f[-1]['rss_before_mb']:.0f} MB after loading)",
            "541 MB for 9.9 min (387 MB after loading; 2026-12-17)", "python -m bench.robust --rss"),
+    Figure("Speaker model: `speech/mfa` phones within 20 ms, leave-one-out (without -> with)", "none set", "speaker",
+           _speaker("speech/mfa, leave-one-out (phones)"), "79.7 % -> 80.2 % (MAE 37 -> 30 ms; 2026-12-17)",
+           "python -m bench.speaker --grid-footage 20 --grid-test 20"),
     Figure("Lip sync: inner-lip r of the full method, held-out GRID clips", ">= 0.85", "reconstruct",
            lambda f: "{:.3f} [{:.3f}, {:.3f}]".format(*f["test_internal"]["full"]["r"]),
            "0.893 [0.880, 0.906] (90 clips, 2026-12-12)", "python -m bench.reconstruct --workers 2"),
