@@ -44,11 +44,13 @@ import cv2
 import numpy as np
 
 from bench.common import add_json_option, save
-from bench.composite import run_ffmpeg, run_passthrough, transcripts
+from bench.composite import run_ffmpeg, transcripts
 from bench.grid_split import GRID_DIR, held_out_ids
+from rewrite.composite.render import OUTPUT_CRF
 from rewrite.face import track_video
 from rewrite.face.reference import apply
 from rewrite.media import VideoReader, VideoWriter, load_audio
+from rewrite.media.writer import DEFAULT_CRF
 from rewrite.subject.mouths import write_store
 
 HERE = Path(__file__).resolve().parent.parent
@@ -121,40 +123,97 @@ def sharpness(footage: Path, dub: Path, track) -> np.ndarray:
     return np.array(ratios)
 
 
-def factors(subject_dir: Path, footage: Path) -> dict[str, float]:
-    """Where sharpness goes, in-process on a subject built from ``footage`` alone (no selection,
-    no output encoding): the footage re-rendered into itself, output frame ``n`` showing subject
-    frame ``n`` (the store's coding and the one resampling, which is the identity here but for the
-    compositor's smoothing of the background pose), then a 50/50 cross-fade of frames ``n`` and
-    ``n + 1`` (what a plan's sub-frame timing does), scored before any encoding."""
-    from rewrite.composite.render import Background, Footage, render_frames, subject_library
+def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, float]:
+    """Where sharpness goes, step by step, on the same frames of the identity dub of ``footage``
+    (the subject built from it alone): the median over frames with a face of the lips box's
+    Laplacian variance after each step over the footage's decoded frame's.
+
+    - ``store``: the stored crops decoded and put back where they were cut (the store's coding);
+    - ``warp (own frame, exact crops)``: output frame ``n`` showing its own frame ``n`` cut from
+      the decoded footage (no store): the one resampling at the offsets the pose smoothing leaves,
+      the mask and the light match;
+    - ``store + warp (own frame)``: the same from the store;
+    - ``plan (exact crops)`` / ``plan (store)``: the dub's own mouth plan (its timing, cross-fades
+      and morphs), before any encoding;
+    - ``dub``: the dub's output file (the plan through the output encoder).
+    """
+    from rewrite.composite.render import Background, Footage, library_from_tracks, render_frames
+    from rewrite.pipeline import dub
     from rewrite.subject import Subject
+    from rewrite.subject.mouths import CropGeometry, cut
 
     subject = Subject.load(subject_dir)
     track = subject.track(0)
-    n = len(track.present) - 1
-    own = np.stack([np.arange(n)] * 2, axis=1)
-    variants = {"own frame": (own, np.tile(np.array([[1.0, 0.0]], np.float32), (n, 1))),
-                "cross-fade n, n+1": (own + np.array([0, 1]), np.full((n, 2), 0.5, np.float32))}
-    out = {}
-    for name, (sources, weights) in variants.items():
-        library = subject_library(subject, [track], sources)
-        background = Background(Footage(footage, track), np.arange(n))
-        ratios = []
-        for k, (original, result, composite) in enumerate(render_frames(background, library, sources, weights)):
+    geometry = CropGeometry.load(subject.root / Path(subject.videos[0].mouths).with_suffix(".npz"))
+    decoded, exact, boxes = [], [], []
+    with VideoReader(footage) as reader:
+        for index, frame in zip(range(len(track.present)), reader):
+            decoded.append(_lips_energy(frame, track, index) if track.present[index] else 0.0)
+            boxes.append(frame[_lips_box(track, index)].copy() if track.present[index] else None)
+            exact.append(cut(frame, geometry, index))
+    reference = np.array(decoded)
+    n = len(exact)
+
+    def exact_crops(frames: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+        return [exact[int(f)] for f in frames], geometry.to_crop(np.asarray(frames))
+
+    out: dict[str, float] = {}
+    store_ratio = []
+    crops, _ = subject.mouth_crops(np.arange(n))
+    with VideoReader(footage) as reader:
+        for index, frame in zip(range(n), reader):
+            if track.present[index]:
+                x, y = geometry.origin[index]
+                w, h = geometry.size
+                frame[y:y + h, x:x + w] = crops[index]
+                store_ratio.append(_lips_energy(frame, track, index) / reference[index])
+    out["store"] = round(float(np.median(store_ratio)), 3)
+
+    with tempfile.TemporaryDirectory(prefix="rewrite-bench-hd-factors-") as tmp:
+        result = dub(subject_dir, footage, Path(tmp) / "dub.mp4", transcript=transcript.read_text(),
+                     background=footage)
+        out["dub"] = round(float(np.median(sharpness(footage, Path(tmp) / "dub.mp4", track))), 3)
+        with VideoReader(Path(tmp) / "dub.mp4") as reader:
+            psnr = [cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in enumerate(reader) if boxes[k] is not None]
+        out["dub lips PSNR mean / min (dB)"] = [round(float(np.mean(psnr)), 2), round(float(np.min(psnr)), 2)]
+    plan_sources, plan_weights = result.plan.sources[:n], result.plan.weights[:n]
+    own = np.stack([np.arange(n)] * 4, axis=1)
+    own_weights = np.tile(np.array([[1.0, 0.0, 0.0, 0.0]], np.float32), (n, 1))
+    variants = {"warp (own frame, exact crops)": (exact_crops, own, own_weights),
+                "store + warp (own frame)": (subject.mouth_crops, own, own_weights),
+                "plan (exact crops)": (exact_crops, plan_sources, plan_weights),
+                "plan (store)": (subject.mouth_crops, plan_sources, plan_weights)}
+    for name, (reader_of, sources, weights) in variants.items():
+        library = library_from_tracks(reader_of, [track], [0], sources)
+        background = Background(Footage(footage, track), np.arange(len(sources)))
+        ratios, psnr = [], []
+        started = time.process_time()
+        for k, (_, frame, composite) in enumerate(render_frames(background, library, sources, weights,
+                                                                keep_original=False)):
             if composite.roi is not None:
-                ratios.append(_lips_energy(result, track, k) / _lips_energy(original, track, k))
+                ratios.append(_lips_energy(frame, track, k) / reference[k])
+                psnr.append(cv2.PSNR(frame[_lips_box(track, k)], boxes[k]))
         out[name] = round(float(np.median(ratios)), 3)
+        out[f"{name}: lips PSNR mean / min (dB), CPU ms/frame"] = [
+            round(float(np.mean(psnr)), 2), round(float(np.min(psnr)), 2),
+            round(1000 * (time.process_time() - started) / len(sources), 1)]
+    blended = plan_weights.max(axis=1) < 0.999
+    out["plan frames cross-faded"] = round(float(blended.mean()), 3)
     return out
 
 
-def _lips_energy(image: np.ndarray, track, n: int) -> float:
+def _lips_box(track, n: int) -> tuple[slice, slice]:
+    """Rows and columns of the lips box in frame ``n`` (mapped by the footage's own pose)."""
     corners = np.array([[LIPS_BOX[0], LIPS_BOX[1]], [LIPS_BOX[2], LIPS_BOX[3]],
                         [LIPS_BOX[0], LIPS_BOX[3]], [LIPS_BOX[2], LIPS_BOX[1]]], np.float64)
     box = apply(np.linalg.inv(track.to_reference[n].astype(np.float64)), corners)
     x0, y0 = np.floor(box.min(axis=0)).astype(int)
     x1, y1 = np.ceil(box.max(axis=0)).astype(int)
-    grey = cv2.cvtColor(image[y0:y1, x0:x1], cv2.COLOR_BGR2GRAY)
+    return slice(y0, y1), slice(x0, x1)
+
+
+def _lips_energy(image: np.ndarray, track, n: int) -> float:
+    grey = cv2.cvtColor(image[_lips_box(track, n)], cv2.COLOR_BGR2GRAY)
     return float(cv2.Laplacian(grey, cv2.CV_64F).var())
 
 
@@ -166,8 +225,8 @@ def main() -> int:
     parser.add_argument("--sizes", default="360x288,1280x720,1920x1080")
     add_json_option(parser)
     parser.add_argument("--keep", type=Path, help="keep footage and dubs here (to look at them)")
-    parser.add_argument("--factors", nargs=2, type=Path, metavar=("SUBJECT_DIR", "FOOTAGE"),
-                        help="only: where sharpness goes, on a subject (of this tree) built from FOOTAGE")
+    parser.add_argument("--factors", nargs=3, type=Path, metavar=("SUBJECT_DIR", "FOOTAGE", "TRANSCRIPT"),
+                        help="only: where sharpness goes, step by step, on a subject (of this tree) built from FOOTAGE")
     args = parser.parse_args()
     if args.factors:
         print(json.dumps(factors(*args.factors)))
@@ -194,13 +253,17 @@ def main() -> int:
             started = time.perf_counter()
             write_store(footage, track.to_reference, track.present, track.fps, work / "store.mp4", work / "store.npz")
             store_s = time.perf_counter() - started
-            passthrough = work / f"passthrough_{label}.mp4"
-            run_passthrough(footage, passthrough)  # the output encoder alone: its loss is in every dub
-            encoded = sharpness(footage, passthrough, track)
+            # the output encoder alone (its loss is in every dub): the writer's default, and the dub's
+            encoded = {}
+            for crf in sorted({DEFAULT_CRF, OUTPUT_CRF}):
+                passed = work / f"passthrough_{label}_crf{crf}.mp4"
+                passthrough(footage, passed, crf)
+                encoded[crf] = sharpness(footage, passed, track)
             row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size,
                          "track_fps": round(n / track_s, 1), "store_fps": round(n / store_s, 1),
                          "track_store_fps": round(n / (track_s + store_s), 1),
-                         "passthrough_sharpness_median": round(float(np.median(encoded)), 3)}
+                         "passthrough_sharpness_median": {f"crf {crf}": round(float(np.median(r)), 3)
+                                                          for crf, r in encoded.items()}}
             row["ffmpeg_s"] = []
             for name, tree in trees.items():
                 subject = work / f"subject_{label}_{name}"
@@ -218,7 +281,8 @@ def main() -> int:
                              "sharpness_median": round(float(np.median(ratio)), 3),
                              "sharpness_mean": round(float(ratio.mean()), 3),
                              "sharpness_p10": round(float(np.percentile(ratio, 10)), 3),
-                             "sharpness_vs_passthrough": round(float(np.median(ratio / encoded)), 3)}
+                             "sharpness_vs_passthrough": {f"crf {crf}": round(float(np.median(ratio / r)), 3)
+                                                          for crf, r in encoded.items()}}
                 tracks = sum(p.stat().st_size for p in (subject / "tracks").iterdir())
                 row[name]["size_ratio"] = round(row[name]["subject_bytes"] / row["footage_bytes"], 2)
                 row[name]["size_ratio_without_tracks"] = round((row[name]["subject_bytes"] - tracks) / row["footage_bytes"], 2)
@@ -230,6 +294,13 @@ def main() -> int:
     return 0
 
 
+def passthrough(footage: Path, out: Path, crf: int) -> None:
+    """The footage through our reader and writer at ``crf``: what the output encoder alone keeps."""
+    with VideoReader(footage) as reader, VideoWriter(out, reader.fps, reader.width, reader.height, crf=crf) as writer:
+        for frame in reader:
+            writer.write(frame)
+
+
 def _timed_ffmpeg(footage: Path, out: Path) -> float:
     start = time.perf_counter()
     run_ffmpeg(footage, out)
@@ -237,15 +308,17 @@ def _timed_ffmpeg(footage: Path, out: Path) -> float:
 
 
 def print_table(rows: list[dict]) -> None:
-    print("\n| size | tree | sharpness median (p10) | over passthrough | subject / footage | build frames/s | "
+    print("\n| size | tree | sharpness median (p10) | over passthrough (CRF: ratio) | subject / footage | build frames/s | "
           "dub frames/s (whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for row in rows:
-        print(f"| {row['size']} | passthrough | {row['passthrough_sharpness_median']:.3f} | 1 | | | | | |")
+        passed = ", ".join(f"{k}: {v:.3f}" for k, v in row["passthrough_sharpness_median"].items())
+        print(f"| {row['size']} | passthrough | {passed} | 1 | | | | | |")
         for name in ("baseline", "this"):
             r = row[name]
+            over = ", ".join(f"{k}: {v:.3f}" for k, v in r["sharpness_vs_passthrough"].items())
             print(f"| {row['size']} | {name} | {r['sharpness_median']:.3f} ({r['sharpness_p10']:.3f}) | "
-                  f"{r['sharpness_vs_passthrough']:.3f} | {r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
+                  f"{over} | {r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
                   f"{row['ffmpeg_fps']} | {r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
     print("\n| size | track frames/s | mouth store frames/s | track + store frames/s |")
     print("| --- | ---: | ---: | ---: |")

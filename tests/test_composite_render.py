@@ -14,7 +14,8 @@ import soundfile
 
 from rewrite.audio import segment
 from rewrite.composite import render
-from rewrite.composite.render import background_frames, choose_background, subject_footage
+from rewrite.composite.render import (background_frames, choose_background, planned_mouths, subject_footage,
+                                     subject_library)
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
 from rewrite.timing import plan
@@ -140,6 +141,29 @@ def test_background_avoids_frames_without_a_face(subject):
     for n_out in (40, 200):
         chosen = choose_background(subject_footage(subject, tracks), n_out, 25.0)
         assert chosen.footage.track.present[chosen.frames].all()
+
+
+def test_a_clips_two_frames_are_not_averaged_but_two_clips_are_cross_faded(subject):
+    """Of a clip's two frames around the source time only the nearer one's pixels are shown
+    (averaging them would halve the fine detail), morphed onto the in-between landmarks; two clips
+    are still cross-faded, each registered onto their mean landmarks."""
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    present = np.flatnonzero(subject.frames.present)
+    a = int(present[10])
+    b = int(present[np.flatnonzero(subject.frames.video[present] != subject.frames.video[a])[20]])
+    assert subject.frames.present[[a + 1, b + 1]].all()
+    library = subject_library(subject, tracks, np.array([a, a + 1, b, b + 1]))
+
+    def shown(mouths):
+        return [next(f for f in (a, a + 1, b, b + 1) if np.array_equal(m.pixels, subject.mouth_crops([f])[0][0]))
+                for m in mouths]
+
+    one_clip = planned_mouths(library, np.array([a, a + 1, a, a + 1]), np.array([0.4, 0.6, 0.0, 0.0]))
+    assert shown(one_clip) == [a + 1] and one_clip[0].weight == 1.0 and one_clip[0].morph is not None
+    two_clips = planned_mouths(library, np.array([a, a + 1, b, b + 1]), np.array([0.45, 0.15, 0.1, 0.3]))
+    assert shown(two_clips) == [a, b + 1]
+    assert [m.weight for m in two_clips] == pytest.approx([0.6, 0.4])
+    assert all(m.morph is not None for m in two_clips)
 
 
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])

@@ -59,6 +59,11 @@ with the mouth)."""
 GAIN_RATE = 0.5
 """Weight of the newest frame in the temporally smoothed illumination gain."""
 
+OUTPUT_CRF = 14
+"""x264 quality of the dub: at the writer's default (18) the encoder alone keeps ~0.5 of grained HD
+footage's fine detail in the mouth region, at 14 ~0.94, for ~2x the file size (docs/BENCHMARKS.md,
+"Mouth sharpness")."""
+
 _REFERENCE_CENTRE = ((MOUTH_BOX[0] + MOUTH_BOX[2]) / 2, (MOUTH_BOX[1] + MOUTH_BOX[3]) / 2)
 _REFERENCE_WIDTH = float(MOUTH_BOX[2] - MOUTH_BOX[0])
 
@@ -301,25 +306,32 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
 def planned_mouths(library: MouthLibrary, sources: np.ndarray, weights: np.ndarray) -> list[MouthPixels]:
     """The mouths of one output frame: the plan's sources with a face, their weights renormalised.
 
-    Cross-faded sources are registered first: each gets the morph
-    (:func:`rewrite.composite.warp.morph_field`) that lands its lips and jaw line on the blend's
+    The plan's columns come in pairs, a clip's two consecutive frames around the source time
+    (:class:`rewrite.timing.MouthPlan`): of each pair only the nearer frame's pixels are shown,
+    morphed onto the in-between landmarks, since averaging two frames' pixels halves their fine
+    detail (skin texture, grain: docs/BENCHMARKS.md, "Mouth sharpness"). The two clips of a
+    cross-fade are blended, each registered first: the morph
+    (:func:`rewrite.composite.warp.morph_field`) lands its lips and jaw line on the blend's
     mean landmarks, so the cross-fade shows one mouth in between, not two overlaid (the plan only
     cross-fades mouths close enough for that: :func:`rewrite.timing.registered_weights`). The morph
     is composed into each mouth's sampling map, so it costs no resampling of the pixels, and the
     coverage test (:func:`rewrite.composite.warp.inside`) follows it.
     """
     rows = library.rows(sources)
-    keep = library.present[rows] & (weights > 0)
-    rows, weights = rows[keep], weights[keep] / weights[keep].sum()
-    if len(np.unique(rows)) == 1:
-        rows, weights = rows[:1], np.ones(1)
+    weights = np.where(library.present[rows], weights, 0.0)
+    shown = weights > 0
+    target = np.einsum("k,kpd->pd", weights[shown] / weights[shown].sum(), library.landmarks[rows[shown]])
+    if len(rows) % 2 == 0:  # a clip's two frames: the heavier one, with the pair's weight
+        pairs = weights.reshape(-1, 2)
+        rows = rows.reshape(-1, 2)[np.arange(len(pairs)), np.argmax(pairs, axis=1)]
+        weights = pairs.sum(axis=1)
+    rows, inverse = np.unique(rows[weights > 0], return_inverse=True)
+    weights = np.bincount(inverse, weights[weights > 0], minlength=len(rows))
+    weights = weights / weights.sum()
     crops, to_crop = library.crops(library.frames[rows])
-    morphs: list[np.ndarray | None] = [None] * len(rows)
-    if len(rows) > 1:
-        landmarks = library.landmarks[rows]
-        target = np.einsum("k,kpd->pd", weights, landmarks)
-        width = jaw_width(target)
-        morphs = [morph_field((MOUTH_SIZE[1], MOUTH_SIZE[0]), own, target, MORPH_POINTS, width) for own in landmarks]
+    width = jaw_width(target)
+    morphs = [morph_field((MOUTH_SIZE[1], MOUTH_SIZE[0]), library.landmarks[row], target, MORPH_POINTS, width)
+              for row in rows]
     return [MouthPixels(pixels, to_crop[i] @ mouth_to_image(library.to_reference[row]), float(weight), morphs[i])
             for i, (pixels, row, weight) in enumerate(zip(crops, rows, weights))]
 
@@ -435,7 +447,7 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
     report(progress, "render", 0.0)
-    with (VideoWriter(out_path, fps, width, height, audio=audio_input) as writer,
+    with (VideoWriter(out_path, fps, width, height, audio=audio_input, crf=OUTPUT_CRF) as writer,
           DebugOutputs(paths, fps, width, height, n_out, audio_input) as outputs):
         prepared = prepare(chosen, library, sources, weights)
         if report_to is not None:
