@@ -135,12 +135,15 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
     - ``store + warp (own frame)``: the same from the store;
     - ``plan (exact crops)`` / ``plan (store)``: the dub's own mouth plan (its timing, cross-fades
       and morphs), before any encoding;
-    - ``dub``: the dub's output file (the plan through the output encoder).
+    - ``dub``: ``plan (store)`` through the dub's output encoder (``OUTPUT_CRF``).
     """
-    from rewrite.composite.render import Background, Footage, library_from_tracks, render_frames
-    from rewrite.pipeline import dub
+    from rewrite.composite.render import (Background, Footage, library_from_tracks, pick_background, render_frames,
+                                          selection_pose)
+    from rewrite.select import select
     from rewrite.subject import Subject
+    from rewrite.subject.clips import phone_timeline
     from rewrite.subject.mouths import CropGeometry, cut
+    from rewrite.timing import plan
 
     subject = Subject.load(subject_dir)
     track = subject.track(0)
@@ -169,14 +172,15 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
                 store_ratio.append(_lips_energy(frame, track, index) / reference[index])
     out["store"] = round(float(np.median(store_ratio)), 3)
 
-    with tempfile.TemporaryDirectory(prefix="rewrite-bench-hd-factors-") as tmp:
-        result = dub(subject_dir, footage, Path(tmp) / "dub.mp4", transcript=transcript.read_text(),
-                     background=footage)
-        out["dub"] = round(float(np.median(sharpness(footage, Path(tmp) / "dub.mp4", track))), 3)
-        with VideoReader(Path(tmp) / "dub.mp4") as reader:
-            psnr = [cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in enumerate(reader) if boxes[k] is not None]
-        out["dub lips PSNR mean / min (dB)"] = [round(float(np.mean(psnr)), 2), round(float(np.min(psnr)), 2)]
-    plan_sources, plan_weights = result.plan.sources[:n], result.plan.weights[:n]
+    # the identity dub's plan, as `rewrite dub SUBJECT FOOTAGE --background FOOTAGE` makes it, from
+    # the build's segmentation of the same audio (identical to the dub's) and the build's track
+    segmentation = subject.segmentation(0)
+    shown = pick_background(subject, Footage(footage, track), n, track.fps)
+    chosen = select(subject, segmentation, pose=selection_pose(subject, shown, phone_timeline(segmentation).bounds,
+                                                                 track.fps))
+    mouth_plan = plan(subject, chosen, segmentation, track.fps)
+    n = min(n, len(mouth_plan.sources))
+    plan_sources, plan_weights = mouth_plan.sources[:n], mouth_plan.weights[:n]
     own = np.stack([np.arange(n)] * 4, axis=1)
     own_weights = np.tile(np.array([[1.0, 0.0, 0.0, 0.0]], np.float32), (n, 1))
     variants = {"warp (own frame, exact crops)": (exact_crops, own, own_weights),
@@ -188,11 +192,25 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
         background = Background(Footage(footage, track), np.arange(len(sources)))
         ratios, psnr = [], []
         started = time.process_time()
+        encoded = tempfile.NamedTemporaryFile(suffix=".mp4")
+        dubbed = name == "plan (store)"  # the dub: this through the output encoder
+        writer = VideoWriter(encoded.name, track.fps, track.width, track.height, crf=OUTPUT_CRF) if dubbed else None
         for k, (_, frame, composite) in enumerate(render_frames(background, library, sources, weights,
                                                                 keep_original=False)):
             if composite.roi is not None:
                 ratios.append(_lips_energy(frame, track, k) / reference[k])
                 psnr.append(cv2.PSNR(frame[_lips_box(track, k)], boxes[k]))
+            if writer is not None:
+                writer.write(frame)
+        if writer is not None:
+            writer.close()
+            with VideoReader(encoded.name) as reader:
+                pairs = [(k, frame) for k, frame in zip(range(n), reader) if boxes[k] is not None]
+            out[f"dub (output encoder, CRF {OUTPUT_CRF})"] = round(float(np.median(
+                [_lips_energy(frame, track, k) / reference[k] for k, frame in pairs])), 3)
+            out["dub: lips PSNR mean / min (dB)"] = [
+                round(float(np.mean([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2),
+                round(float(np.min([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2)]
         out[name] = round(float(np.median(ratios)), 3)
         out[f"{name}: lips PSNR mean / min (dB), CPU ms/frame"] = [
             round(float(np.mean(psnr)), 2), round(float(np.min(psnr)), 2),
