@@ -148,10 +148,11 @@ def test_a_clips_two_frames_are_not_averaged_but_two_clips_are_cross_faded(subje
     (averaging them would halve the fine detail), morphed onto the in-between landmarks; two clips
     are still cross-faded, each registered onto their mean landmarks."""
     tracks = [subject.track(v) for v in range(len(subject.videos))]
-    present = np.flatnonzero(subject.frames.present)
-    a = int(present[10])
-    b = int(present[np.flatnonzero(subject.frames.video[present] != subject.frames.video[a])[20]])
-    assert subject.frames.present[[a + 1, b + 1]].all()
+    frames = subject.frames
+    pairs = frames.present[:-1] & frames.present[1:] & (frames.video[:-1] == frames.video[1:])
+    motion = np.where(pairs, np.abs(np.diff(frames.lip, axis=0)).sum(axis=1), 0.0)
+    a = int(np.argmax(motion))  # the mouth moves between a and a + 1: the in-between needs a morph
+    b = int(np.argmax(np.where(frames.video[:-1] != frames.video[a], motion, 0.0)))
     library = subject_library(subject, tracks, np.array([a, a + 1, b, b + 1]))
 
     def shown(mouths):
@@ -161,8 +162,7 @@ def test_a_clips_two_frames_are_not_averaged_but_two_clips_are_cross_faded(subje
     one_clip = planned_mouths(library, np.array([a, a + 1, a, a + 1]), np.array([0.4, 0.6, 0.0, 0.0]))
     assert shown(one_clip) == [a + 1] and one_clip[0].weight == 1.0 and one_clip[0].morph is not None
     two_clips = planned_mouths(library, np.array([a, a + 1, b, b + 1]), np.array([0.45, 0.15, 0.1, 0.3]))
-    assert shown(two_clips) == [a, b + 1]
-    assert [m.weight for m in two_clips] == pytest.approx([0.6, 0.4])
+    assert dict(zip(shown(two_clips), [m.weight for m in two_clips])) == pytest.approx({a: 0.6, b + 1: 0.4})
     assert all(m.morph is not None for m in two_clips)
 
 
