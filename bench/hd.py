@@ -206,7 +206,8 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
             writer.close()
             with VideoReader(encoded.name) as reader:
                 pairs = [(k, frame) for k, frame in zip(range(n), reader) if boxes[k] is not None]
-            out[f"dub (output encoder, CRF {OUTPUT_CRF})"] = round(float(np.median(
+            out["output_crf"] = OUTPUT_CRF
+            out["dub (output encoder)"] = round(float(np.median(
                 [_lips_energy(frame, track, k) / reference[k] for k, frame in pairs])), 3)
             out["dub: lips PSNR mean / min (dB)"] = [
                 round(float(np.mean([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2),
@@ -247,7 +248,9 @@ def main() -> int:
                         help="only: where sharpness goes, step by step, on a subject (of this tree) built from FOOTAGE")
     args = parser.parse_args()
     if args.factors:
-        print(json.dumps(factors(*args.factors)))
+        figures = factors(*args.factors)
+        print(json.dumps(figures))
+        save("hd-factors", figures, args.json)
         return 0
     clips = held_out_ids()[: args.clips]
     text = transcripts(clips)
@@ -280,8 +283,8 @@ def main() -> int:
             row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size,
                          "track_fps": round(n / track_s, 1), "store_fps": round(n / store_s, 1),
                          "track_store_fps": round(n / (track_s + store_s), 1),
-                         "passthrough_sharpness_median": {f"crf {crf}": round(float(np.median(r)), 3)
-                                                          for crf, r in encoded.items()}}
+                         "passthrough_sharpness_median": round(float(np.median(encoded[DEFAULT_CRF])), 3),
+                         "passthrough_output_crf_sharpness_median": round(float(np.median(encoded[OUTPUT_CRF])), 3)}
             row["ffmpeg_s"] = []
             for name, tree in trees.items():
                 subject = work / f"subject_{label}_{name}"
@@ -299,8 +302,9 @@ def main() -> int:
                              "sharpness_median": round(float(np.median(ratio)), 3),
                              "sharpness_mean": round(float(ratio.mean()), 3),
                              "sharpness_p10": round(float(np.percentile(ratio, 10)), 3),
-                             "sharpness_vs_passthrough": {f"crf {crf}": round(float(np.median(ratio / r)), 3)
-                                                          for crf, r in encoded.items()}}
+                             "sharpness_vs_passthrough": round(float(np.median(ratio / encoded[DEFAULT_CRF])), 3),
+                             "sharpness_vs_passthrough_output_crf":
+                                 round(float(np.median(ratio / encoded[OUTPUT_CRF])), 3)}
                 tracks = sum(p.stat().st_size for p in (subject / "tracks").iterdir())
                 row[name]["size_ratio"] = round(row[name]["subject_bytes"] / row["footage_bytes"], 2)
                 row[name]["size_ratio_without_tracks"] = round((row[name]["subject_bytes"] - tracks) / row["footage_bytes"], 2)
@@ -326,17 +330,17 @@ def _timed_ffmpeg(footage: Path, out: Path) -> float:
 
 
 def print_table(rows: list[dict]) -> None:
-    print("\n| size | tree | sharpness median (p10) | over passthrough (CRF: ratio) | subject / footage | build frames/s | "
-          "dub frames/s (whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
+    print(f"\n| size | tree | sharpness median (p10) | over passthrough (CRF {DEFAULT_CRF} / {OUTPUT_CRF}) | "
+          "subject / footage | build frames/s | dub frames/s (whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for row in rows:
-        passed = ", ".join(f"{k}: {v:.3f}" for k, v in row["passthrough_sharpness_median"].items())
-        print(f"| {row['size']} | passthrough | {passed} | 1 | | | | | |")
+        print(f"| {row['size']} | passthrough | {row['passthrough_sharpness_median']:.3f} / "
+              f"{row['passthrough_output_crf_sharpness_median']:.3f} | 1 | | | | | |")
         for name in ("baseline", "this"):
             r = row[name]
-            over = ", ".join(f"{k}: {v:.3f}" for k, v in r["sharpness_vs_passthrough"].items())
             print(f"| {row['size']} | {name} | {r['sharpness_median']:.3f} ({r['sharpness_p10']:.3f}) | "
-                  f"{over} | {r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
+                  f"{r['sharpness_vs_passthrough']:.3f} / {r['sharpness_vs_passthrough_output_crf']:.3f} | "
+                  f"{r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
                   f"{row['ffmpeg_fps']} | {r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
     print("\n| size | track frames/s | mouth store frames/s | track + store frames/s |")
     print("| --- | ---: | ---: | ---: |")
