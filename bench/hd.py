@@ -20,9 +20,13 @@ tree), in one run, each a separate process as a user runs it:
    of the dub, divided by the same of the footage's same frame;
 4. the bundled ffmpeg re-encoding the footage with VideoWriter's x264 settings, timed between the
    two trees' runs: absolute speeds on this shared machine vary, the ratios less;
-5. controls: the footage passed through our reader and writer (the dub's output encoder alone,
-   which softens every frame of a dub, pasted or not): its sharpness ratio, and the dub's over
-   it (what the mouth path itself keeps); this tree's tracking and mouth store in-process, timed.
+5. controls: the footage passed through our reader and writer at the writer's default CRF and at
+   the dub's (``render.OUTPUT_CRF``; the output encoder alone, which softens every frame of a dub,
+   pasted or not): its sharpness ratio, and the dub's over it (what the mouth path itself keeps);
+   this tree's tracking and mouth store in-process, timed.
+
+``--factors SUBJECT FOOTAGE TRANSCRIPT`` instead splits the identity dub's loss step by step on
+the same frames (:func:`factors`; ``bench/results/hd-factors.json``).
 
     python -m bench.hd --baseline /path/to/main [--clips 8] [--sizes 360x288,1280x720,1920x1080] [--json PATH]
 

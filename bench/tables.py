@@ -165,6 +165,10 @@ FIGURES = [
     Figure("Mouth sharpness on grained 1280x720 footage, over passthrough", ">= 0.9", "hd",
            _hd("sharpness_vs_passthrough", "1280x720", "{:.3f}"), "0.789 (2026-12-17): not met",
            "python -m bench.hd --baseline /tmp/base --clips 4"),
+    Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box)", ">= 0.9",
+           "hd-factors", lambda f: f"{f['dub (output encoder)']:.3f} (store alone {f['store']:.3f}, warp alone "
+                                   f"{f['warp (own frame, exact crops)']:.3f}; output CRF {f['output_crf']})",
+           "0.380 with merge17 (2026-12-17)", "python -m bench.hd --factors SUBJECT FOOTAGE TRANSCRIPT"),
     Figure("Subject size / footage size, 360x288", "<= 2", "hd", _hd("size_ratio", "360x288", "{:.2f}"),
            "1.61 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --clips 4"),
     Figure("Render 360x288, decode + composite + encode (frames/s)", ">= 150", "composite",

@@ -14,8 +14,8 @@ import soundfile
 
 from rewrite.audio import segment
 from rewrite.composite import render
-from rewrite.composite.render import (background_frames, choose_background, planned_mouths, subject_footage,
-                                     subject_library)
+from rewrite.composite.render import (OUTPUT_CRF, background_frames, choose_background, planned_mouths,
+                                     subject_footage, subject_library)
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
 from rewrite.timing import plan
@@ -180,7 +180,8 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     # the mouth region changed, the eyes did not, beyond what re-encoding alone changes (at 224
     # pixels that is 2-3 grey levels a pixel, as much as a closed mouth pasted over a closed one)
     reencoded = tmp_path / f"reencoded{width}.mp4"
-    with VideoReader(background) as reader, VideoWriter(reencoded, fps, reader.width, reader.height) as writer:
+    with (VideoReader(background) as reader,
+          VideoWriter(reencoded, fps, reader.width, reader.height, crf=OUTPUT_CRF) as writer):  # as the dub is
         for frame in reader:
             writer.write(frame)
     h, w = source.height, source.width
