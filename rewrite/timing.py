@@ -7,7 +7,9 @@ relative position of that clip's centre phone, interpolated between the two fram
 and ``IY-P-AA`` both hold ``IY`` and ``P``), so near a boundary two clips can show the same target
 phone; they are cross-faded there: at the boundary itself half and half, fading linearly to the
 centre clip alone at the middle of the phone (over ``crossfade`` of each phone's half). Each
-output frame thus blends at most four subject frames: two consecutive frames of each of two clips.
+output frame thus names at most four subject frames: two consecutive frames of each of two clips
+(the compositor shows the nearer frame of each clip, morphed onto the in-between landmarks, and
+blends the two clips: ``rewrite.composite.render.planned_mouths``).
 
 A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
 two chins), not an in-between one. The compositor registers the blended mouth images to each other
