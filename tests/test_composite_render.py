@@ -14,7 +14,8 @@ import soundfile
 
 from rewrite.audio import segment
 from rewrite.composite import render
-from rewrite.composite.render import background_frames, choose_background, subject_footage
+from rewrite.composite.render import (OUTPUT_CRF, background_frames, choose_background, planned_mouths,
+                                     subject_footage, subject_library)
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
 from rewrite.timing import plan
@@ -142,6 +143,29 @@ def test_background_avoids_frames_without_a_face(subject):
         assert chosen.footage.track.present[chosen.frames].all()
 
 
+def test_a_clips_two_frames_are_not_averaged_but_two_clips_are_cross_faded(subject):
+    """Of a clip's two frames around the source time only the nearer one's pixels are shown
+    (averaging them would halve the fine detail), morphed onto the in-between landmarks; two clips
+    are still cross-faded, each registered onto their mean landmarks."""
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    frames = subject.frames
+    pairs = frames.present[:-1] & frames.present[1:] & (frames.video[:-1] == frames.video[1:])
+    motion = np.where(pairs, np.abs(np.diff(frames.lip, axis=0)).sum(axis=1), 0.0)
+    a = int(np.argmax(motion))  # the mouth moves between a and a + 1: the in-between needs a morph
+    b = int(np.argmax(np.where(frames.video[:-1] != frames.video[a], motion, 0.0)))
+    library = subject_library(subject, tracks, np.array([a, a + 1, b, b + 1]))
+
+    def shown(mouths):
+        return [next(f for f in (a, a + 1, b, b + 1) if np.array_equal(m.pixels, subject.mouth_crops([f])[0][0]))
+                for m in mouths]
+
+    one_clip = planned_mouths(library, np.array([a, a + 1, a, a + 1]), np.array([0.4, 0.6, 0.0, 0.0]))
+    assert shown(one_clip) == [a + 1] and one_clip[0].weight == 1.0 and one_clip[0].morph is not None
+    two_clips = planned_mouths(library, np.array([a, a + 1, b, b + 1]), np.array([0.45, 0.15, 0.1, 0.3]))
+    assert dict(zip(shown(two_clips), [m.weight for m in two_clips])) == pytest.approx({a: 0.6, b + 1: 0.4})
+    assert all(m.morph is not None for m in two_clips)
+
+
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])
 def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width, fps):
     # 0.6 s of audio into 0.8 s of footage keeps the 1920-pixel case affordable
@@ -156,7 +180,8 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     # the mouth region changed, the eyes did not, beyond what re-encoding alone changes (at 224
     # pixels that is 2-3 grey levels a pixel, as much as a closed mouth pasted over a closed one)
     reencoded = tmp_path / f"reencoded{width}.mp4"
-    with VideoReader(background) as reader, VideoWriter(reencoded, fps, reader.width, reader.height) as writer:
+    with (VideoReader(background) as reader,
+          VideoWriter(reencoded, fps, reader.width, reader.height, crf=OUTPUT_CRF) as writer):  # as the dub is
         for frame in reader:
             writer.write(frame)
     h, w = source.height, source.width
