@@ -4,7 +4,8 @@
 
 :func:`rewrite.audio.condition.speech_span` picks the stretch the aligner analyses. Candidate:
 a speech / non-speech :class:`hmmlearn.hmm.GaussianHMM` fitted per recording by EM over frame
-features (log energy, log spectral flatness), sticky transitions, Viterbi-decoded (:func:`hmm_span`).
+features (log energy and log spectral flatness, ``hmm``; log energy alone, ``hmm_energy``), sticky
+transitions, Viterbi-decoded (:func:`hmm_span`).
 
 1. Span error: held-out GRID clips padded with 5 s of silence before and 8 s after, clean and
    under noise beds (white at 20/10/5 dB SNR over the speech, a music-like bed at 10 dB, mains hum),
@@ -49,30 +50,36 @@ def frame_features(wave: np.ndarray) -> np.ndarray:
     return np.column_stack([energy, flatness])
 
 
-def hmm_span(wave: np.ndarray, stay: float = 0.995) -> tuple[int, int]:
+def log_energy(wave: np.ndarray) -> np.ndarray:
+    """Per 10 ms frame: log RMS (dB), the threshold's own measure, as a one-column feature."""
+    return 20 * np.log10(condition.frame_rms(wave) + 1e-9)[:, None]
+
+
+def hmm_span(wave: np.ndarray, features: Callable[[np.ndarray], np.ndarray] = frame_features,
+             stay: float = 0.995) -> tuple[int, int]:
     """``(first, end)`` sample: first to last frame Viterbi-decoded as the louder state of a
-    2-state HMM fitted to this recording, :data:`condition.MARGIN_SECONDS` around them."""
+    2-state HMM fitted to this recording's ``features`` (energy first), :data:`condition.MARGIN_SECONDS` around them."""
     from hmmlearn.hmm import GaussianHMM
 
-    feats = frame_features(wave)
+    feats = features(wave)
     if feats.shape[0] < 10:
         return 0, wave.size
     lo, hi = np.percentile(feats[:, 0], [10, 90])
     model = GaussianHMM(2, covariance_type="diag", n_iter=15, tol=1e-3, params="mc", init_params="", random_state=0)
     model.startprob_ = np.array([0.5, 0.5])
     model.transmat_ = np.array([[stay, 1 - stay], [1 - stay, stay]])
-    model.means_ = np.array([[lo, feats[feats[:, 0] <= lo, 1].mean()], [hi, feats[feats[:, 0] >= hi, 1].mean()]])
+    model.means_ = np.array([feats[feats[:, 0] <= lo].mean(axis=0), feats[feats[:, 0] >= hi].mean(axis=0)])
     model.covars_ = np.tile(feats.var(axis=0) + 1e-3, (2, 1))
     model.fit(feats)
-    states = model.predict(feats)
-    speech = np.flatnonzero(states == int(np.argmax(model.means_[:, 0])))
+    speech = np.flatnonzero(model.predict(feats) == int(np.argmax(model.means_[:, 0])))
     if speech.size == 0:
         return 0, wave.size
     margin = int(condition.MARGIN_SECONDS * SAMPLE_RATE)
     return max(0, int(speech[0]) * HOP - margin), min(wave.size, (int(speech[-1]) + 1) * HOP + margin)
 
 
-METHODS: dict[str, Span] = {"threshold": condition.speech_span, "hmm": hmm_span}
+METHODS: dict[str, Span] = {"threshold": condition.speech_span, "hmm": hmm_span,
+                            "hmm_energy": lambda w: hmm_span(w, log_energy)}
 
 
 def hum(n: int, sr: int = SAMPLE_RATE) -> np.ndarray:
