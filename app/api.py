@@ -62,7 +62,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.state.registry = registry = CollectorRegistry()
     registry.register(JobCollector(store, queue, live_within=settings.worker_timeout_seconds))
     registry.register(DiskCollector(settings.data_dir))
-    app.middleware("http")(HttpMetrics(registry).middleware)
+    app.add_middleware(HttpMetrics(registry).middleware)
     _install_error_handlers(app)
     for router in (ops.router, subjects.router, jobs.router, batches.router, studio.router, studio.pages):
         app.include_router(router)

@@ -84,31 +84,37 @@ def parse_entry(line: str, default: Quota) -> tuple[str, Quota]:
 
 
 class KeyRing:
-    """The accepted keys and their quotas, refreshed when the keys file's modification time changes."""
+    """The accepted keys and their quotas, refreshed when the keys file changes (one ``stat`` per
+    request tells: :meth:`authenticate`)."""
 
     def __init__(self, settings: Settings) -> None:
         self.settings = settings
+        self.default = _default_quota(settings)
         self._lock = threading.Lock()
-        self._stamp: float | None = None
+        self._stamp: tuple[int, int, int] | None = None
         self._entries: dict[str, tuple[str, Quota]] = {}  # owner id -> (key digest, quota)
+        self._read = False
         self._refresh()
 
     def _refresh(self) -> None:
-        """Re-read the keys when the keys file changed (a cheap stat per request otherwise)."""
+        """Re-read the keys when the keys file changed (its modification time, size or inode)."""
         path = self.settings.api_keys_file
-        stamp = path.stat().st_mtime if path is not None and path.exists() else None
-        if self._entries and stamp == self._stamp:
+        try:
+            info = path.stat() if path is not None else None
+        except OSError:  # gone or unreadable: re-read, which says why (ConfigError)
+            info = None
+        stamp = (info.st_mtime_ns, info.st_size, info.st_ino) if info is not None else None
+        if self._read and stamp == self._stamp and (stamp is not None or path is None):
             return
-        default = _default_quota(self.settings)
         with self._lock:
-            entries = (parse_entry(line, default) for line in self.settings.api_key_lines())
+            entries = (parse_entry(line, self.default) for line in self.settings.api_key_lines())
             self._entries = {digest[:24]: (digest, quota) for digest, quota in entries}
-            self._stamp = stamp
+            self._stamp, self._read = stamp, True
 
-    def owner(self, authorization: str | None) -> str:
-        """Owner id of the request's key; 401 if there is no valid key."""
+    def authenticate(self, authorization: str | None) -> tuple[str, Quota]:
+        """Owner id and quota of the request's key; 401 if there is no valid key."""
         if self.settings.open:
-            return OPEN_OWNER
+            return OPEN_OWNER, self.default
         scheme, _, key = (authorization or "").partition(" ")
         key = key.strip()
         if scheme.lower() != "bearer" or not key:
@@ -120,10 +126,16 @@ class KeyRing:
         if known is None or not hmac.compare_digest(known[0], digest):
             raise ApiError(401, "unauthorized", "this API key is not valid; check it with the service's operator",
                            headers={"WWW-Authenticate": "Bearer"})
-        return digest[:24]
+        return digest[:24], known[1]
+
+    def owner(self, authorization: str | None) -> str:
+        """Owner id of the request's key; 401 if there is no valid key."""
+        return self.authenticate(authorization)[0]
 
     def quota(self, owner: str) -> Quota:
         """The owner's quota (the defaults for the open service or a key removed meanwhile)."""
+        if self.settings.open:
+            return self.default
         self._refresh()
         known = self._entries.get(owner)
-        return known[1] if known is not None else _default_quota(self.settings)
+        return known[1] if known is not None else self.default

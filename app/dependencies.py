@@ -43,17 +43,19 @@ class Service:
     rate: RequestRate = field(default_factory=RequestRate)
 
 
-def get_service(request: Request) -> Service:
-    """The :class:`Service` of the app handling ``request`` (a FastAPI dependency)."""
+async def get_service(request: Request) -> Service:
+    """The :class:`Service` of the app handling ``request`` (a FastAPI dependency; async because
+    FastAPI runs a plain function dependency in a worker thread, a costly hop for a lookup)."""
     return request.app.state.service
 
 
-def get_owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
+async def get_owner(request: Request, authorization: Annotated[str | None, Header()] = None) -> str:
     """The owner id of the request's API key; 401 without a valid key, 429 over its request rate
-    (a FastAPI dependency)."""
-    service = get_service(request)
-    owner = service.keys.owner(authorization)
-    service.rate.check(owner, service.keys.quota(owner))
+    (a FastAPI dependency; async like :func:`get_service`: a hash, a ``stat`` and a counter, no
+    blocking I/O)."""
+    service: Service = request.app.state.service
+    owner, quota = service.keys.authenticate(authorization)
+    service.rate.check(owner, quota)
     return owner
 
 

@@ -92,12 +92,14 @@ def retrying(action: Callable[[], T], what: str, log: logging.Logger, *, stop: t
         return result
 
 
-def unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: float) -> dict[str, str]:
+def unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: float) -> tuple[dict[str, str], int | None]:
     """What ``/readyz`` finds broken: ``{"store" | "queue" | "data_dir" | "disk": what is wrong}``
-    (the messages name dependencies, never their addresses: ``/readyz`` is unauthenticated)."""
+    (the messages name dependencies, never their addresses: ``/readyz`` is unauthenticated), and
+    the queue's depth, which the queue's check reads (None if the queue is down): one round trip."""
     down: dict[str, str] = {}
+    depth: list[int] = []
     checks = {"store": (store.ping, f"the {STORE} ({store.url.split(':')[0].split('+')[0]}) is unreachable"),
-              "queue": (queue.ping, f"the {QUEUE} is unreachable"),
+              "queue": (lambda: depth.append(queue.depth()), f"the {QUEUE} is unreachable"),
               "data_dir": (lambda: _probe_write(data_dir), "the data dir is not writable"),
               "disk": (lambda: files.check_space(data_dir, 0, min_free_mb), "the data dir is below its free-space "
                                                                              "floor (REWRITE_MIN_FREE_MB)")}
@@ -107,7 +109,7 @@ def unreachable(store: Store, queue: JobQueue, data_dir: Path, min_free_mb: floa
         except Exception as error:  # noqa: BLE001 - any failure means not ready; logged, not shown
             log.warning("readyz: %s (%s)", message, type(error).__name__)
             down[name] = message
-    return down
+    return down, depth[0] if depth else None
 
 
 def _probe_write(data_dir: Path) -> None:

@@ -55,7 +55,3 @@ class JobQueue:
     def depth(self) -> int:
         """Messages waiting in the queue (``/readyz``, ``/metrics``)."""
         return int(self.huey.pending_count())
-
-    def ping(self) -> None:
-        """Raise if the queue cannot be reached."""
-        self.huey.pending_count()

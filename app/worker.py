@@ -69,6 +69,7 @@ class Worker:
         self.store = Store(settings.store_url)
         self.queue = JobQueue(settings, handler=self.run_job)
         self.keys: KeyRing | None = None  # for the per-key quota of running jobs, read when needed
+        self._keys_error: str | None = None  # why the keys could not be read, as last logged
         self.id = f"{socket.gethostname()}:{os.getpid()}:{secrets.token_hex(3)}"
         self.started_at = time.time()
         self.current: Run | None = None
@@ -99,10 +100,14 @@ class Worker:
         try:
             if self.keys is None:
                 self.keys = KeyRing(self.settings)
-            return self.keys.quota(owner).running
+            running = self.keys.quota(owner).running
         except ConfigError as error:  # e.g. the keys file is only on the API hosts
-            log.warning("per-key quotas unknown here (%s); using REWRITE_QUOTA_RUNNING", error)
+            if str(error) != self._keys_error:  # once until it changes or is fixed, not on every claim
+                log.warning("per-key quotas unknown here (%s); using REWRITE_QUOTA_RUNNING", error)
+                self._keys_error = str(error)
             return self.settings.quota_running or None
+        self._keys_error = None
+        return running
 
     def _execute(self, run: Run) -> None:
         """Run the pipeline into a fresh ``work-<n>`` and record the outcome; never raises for a job's failure."""

@@ -51,11 +51,12 @@ def list_jobs(service: ServiceDep, owner: OwnerDep,
 @router.get("/jobs/{job_id}", response_model=schemas.Job, tags=["jobs"],
             summary="a job: state, stage, progress, timings, error")
 async def get_job(request: Request, job_id: str, service: ServiceDep, owner: OwnerDep,
-                  wait: WaitSeconds = 0) -> dict[str, Any]:
+                  wait: WaitSeconds = 0) -> schemas.Job:
+    # the model itself, not its dump: FastAPI would validate a dict into the model again
     row = await run_in_threadpool(job_of, service, owner, job_id)
     if wait > 0:
         row = await long_poll(request, lambda: job_of(service, owner, job_id), row, wait)
-    return job_view(service, row).model_dump(mode="json")
+    return job_view(service, row)
 
 
 @router.post("/jobs/{job_id}/cancel", status_code=202, response_model=schemas.Job, tags=["jobs"],

@@ -23,13 +23,13 @@ def healthz() -> dict[str, str]:
 @router.get("/readyz", summary="the store, the queue and the data dir work", responses={503: {"model": schemas.ErrorBody}})
 def readyz(service: ServiceDep) -> JSONResponse:
     settings = service.settings
-    down = unreachable(service.store, service.queue, settings.data_dir, settings.min_free_mb)
+    down, depth = unreachable(service.store, service.queue, settings.data_dir, settings.min_free_mb)
     if down:  # unauthenticated: name what is down, never its address or the driver's message
         return JSONResponse({"error": {"code": "not_ready", "message": "not ready: " + "; ".join(down.values())},
                              "down": sorted(down)}, status_code=503,
                             headers={"Retry-After": str(RETRY_AFTER_SECONDS)})
     live = service.store.live_workers(settings.worker_timeout_seconds)
-    return JSONResponse({"status": "ready", "queue_depth": service.queue.depth(), "workers": len(live)})
+    return JSONResponse({"status": "ready", "queue_depth": depth, "workers": len(live)})
 
 
 @router.get("/metrics", summary="Prometheus metrics")

@@ -19,6 +19,17 @@ from app.store.schema import (CANCELED, QUEUED, RUNNING, Row, batches, decode_cu
 _RECORDS: dict[str, type[Job] | type[Subject]] = {"jobs": Job, "subjects": Subject}
 
 
+def _by_id(table: sa.Table, owned: bool) -> sa.Select:
+    """A row of ``table`` by id (``:ident``), the owner's only if ``owned`` (``:owner``)."""
+    query = sa.select(table).where(table.c.id == sa.bindparam("ident"))
+    return query.where(table.c.owner == sa.bindparam("owner")) if owned else query
+
+
+# Built once: a status call is mostly this lookup, and building and caching a new statement per
+# call cost more than running it.
+_BY_ID = {(table.name, owned): _by_id(table, owned) for table in (jobs, subjects, batches) for owned in (False, True)}
+
+
 class Catalog(Database):
     """Subjects, batches and jobs as the API sees them."""
 
@@ -60,11 +71,9 @@ class Catalog(Database):
 
     def _get(self, table: sa.Table, owner: str | None, ident: str) -> sa.Row | None:
         """A row by id, or None if it does not exist or belongs to another owner (None = any)."""
-        query = sa.select(table).where(table.c.id == ident)
-        if owner is not None:
-            query = query.where(table.c.owner == owner)
+        params = {"ident": ident} if owner is None else {"ident": ident, "owner": owner}
         with self.read() as conn:
-            return conn.execute(query).first()
+            return conn.execute(_BY_ID[table.name, owner is not None], params).first()
 
     def get_job(self, owner: str | None, job_id: str) -> Job | None:
         """A job by id (``owner`` None: any owner's, for the workers)."""
