@@ -354,7 +354,7 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     ['line1.alignment.TextGrid', 'line2.alignment.TextGrid', 'selection.json']
     """
     from rewrite.audio import segment_or_read
-    from rewrite.composite.insert import Line, edit_seconds, line_seconds, place_lines, render_insert
+    from rewrite.composite.insert import Line, edit_seconds, line_samples, place_lines, render_insert
 
     if not lines:
         raise UserError("no lines to insert; give at least one")
@@ -364,8 +364,9 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     out_path = Path(out_path)
     check_output(out_path, what="the output video", inputs=(edit, *(line.audio for line in lines)))
     duration, fps, video_start = edit_seconds(Path(edit))
-    place_lines([(line.at, line.until, line_seconds(line.audio)) for line in lines], duration, fps,
-                video_start)  # before the long work
+    sounds = [line_samples(line.audio) for line in lines]  # decoded once, for the placing and the splice
+    place_lines([(line.at, line.until, len(samples) / rate) for line, (samples, rate) in zip(lines, sounds)],
+                duration, fps, video_start)  # before the long work
     stem = out_path.with_suffix("")
     names = (["alignment.TextGrid"] if len(lines) == 1
              else [f"line{n}.alignment.TextGrid" for n in range(1, len(lines) + 1)])
@@ -379,7 +380,7 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
         segmentation = segment_or_read(line.audio, line.transcript, line.alignment,
                                        progress=line_progress if progress else None)
         chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
-        placed.append(Line(plan(subject, chosen, segmentation, fps), line.audio, line.at, line.until))
+        placed.append(Line(plan(subject, chosen, segmentation, fps), sounds[n], line.at, line.until))
         reports.append((segmentation, selection_report(subject, chosen, segmentation)))
         selections.append(chosen)
     report(progress, "select", 1.0)

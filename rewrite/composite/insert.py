@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import itertools
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -25,7 +26,8 @@ import av
 import cv2
 import numpy as np
 
-from rewrite.composite.render import (Background, Footage, _fit_plan, render_frames, subject_library)
+from rewrite.composite.render import (Background, Footage, MouthLibrary, _fit_plan, render_frames,
+                                      subject_library)
 from rewrite.errors import NoFaceError, UserError
 from rewrite.face import track_video
 from rewrite.face.track import Person, person_text
@@ -33,7 +35,7 @@ from rewrite.media import VideoReader, VideoWriter
 from rewrite.media.writer import ColourTags
 from rewrite.media._container import open_input
 from rewrite.media.audio import decoded_audio
-from rewrite.media.splice import Replacement, splice_soundtrack
+from rewrite.media.splice import Replacement, new_packets, splice_soundtrack
 from rewrite.outputs import atomic_output
 from rewrite.progress import ProgressFn, report
 
@@ -123,11 +125,6 @@ def line_samples(audio: AudioSource) -> tuple[np.ndarray, int]:
     return np.concatenate([block for _, block in blocks], axis=1).T, blocks[0][0]
 
 
-def line_seconds(audio: AudioSource) -> float:
-    samples, rate = line_samples(audio)
-    return len(samples) / rate
-
-
 @dataclass(frozen=True)
 class InsertResult:
     """What :func:`render_insert` did: the windows (in the lines' order), the person followed,
@@ -163,48 +160,72 @@ def render_insert(subject: Subject, edit: str | Path, lines: Sequence[Line], out
     """
     edit = Path(edit)
     video_start = first_frame_time(edit)
-    with VideoReader(edit, start=video_start) as probe_reader:
-        rate, fps = probe_reader.rate, probe_reader.fps
-        n_frames, width, height = probe_reader.frame_count, probe_reader.width, probe_reader.height
     sounds = [line_samples(line.audio) for line in lines]
-    windows = place_lines([(line.at, line.until, len(s) / r) for line, (s, r) in zip(lines, sounds)],
-                          video_start + n_frames / fps, fps, video_start)
-    report(progress, "render", 0.0)
-    tracks, plans = [], []
-    for number, (line, window) in enumerate(zip(lines, windows), 1):
-        try:
-            tracks.append(track_video(edit, person=person, start=video_start + window.first / rate,
-                                      frames=window.count))
-        except NoFaceError as error:
-            raise NoFaceError(f"line {number} at {window.start:g}-{window.stop:g} s: {error}") from None
-        plans.append(_fit_plan(line.plan, window.count))
-        report(progress, "render", 0.2 * number / len(lines))
-    library = subject_library(subject, [subject.track(v) for v in range(len(subject.videos))],
-                              np.concatenate([sources for sources, _ in plans]))
-    changed = 0
-    order = sorted(range(len(windows)), key=lambda i: windows[i].first)
     with (atomic_output(out_path) as partial, tempfile.TemporaryDirectory(prefix="rewrite-insert-") as tmp,
-          VideoReader(edit, start=video_start) as reader):
+          VideoReader(edit, start=video_start) as reader, ThreadPoolExecutor(1) as sound_worker):
+        rate, fps, n_frames = reader.rate, reader.fps, reader.frame_count
+        windows = place_lines([(line.at, line.until, len(s) / r) for line, (s, r) in zip(lines, sounds)],
+                              video_start + n_frames / fps, fps, video_start)
+        replacements = [Replacement(w.start, w.stop, s, r) for w, (s, r) in zip(windows, sounds)]
+        # the windows' new sound packets are encoded beside the picture (FFmpeg releases the GIL)
+        new_sound = sound_worker.submit(new_packets, edit, replacements)
+        report(progress, "render", 0.0)
+        tracks, plans = [], []
+        for number, (line, window) in enumerate(zip(lines, windows), 1):
+            try:
+                tracks.append(track_video(edit, person=person, start=video_start + window.first / rate,
+                                          frames=window.count))
+            except NoFaceError as error:
+                raise NoFaceError(f"line {number} at {window.start:g}-{window.stop:g} s: {error}") from None
+            plans.append(_fit_plan(line.plan, window.count))
+            report(progress, "render", 0.2 * number / len(lines))
+        library = subject_library(subject, [subject.track(v) for v in range(len(subject.videos))],
+                                  np.concatenate([sources for sources, _ in plans]))
+        changed = 0
         picture = Path(tmp) / "video.mp4"
         passed = _Passthrough(reader, edit)
-        with VideoWriter(picture, rate, width, height, crf=INSERT_CRF, colour=passed.colour) as writer:
-            for i in order:
+        with VideoWriter(picture, rate, reader.width, reader.height, crf=INSERT_CRF, colour=passed.colour) as writer:
+            for i in sorted(range(len(windows)), key=lambda i: windows[i].first):
                 window, (sources, weights) = windows[i], plans[i]
                 passed.copy(writer, window.first - writer.frames_written)
-                background = Background(Footage(edit, tracks[i]), np.arange(window.count))
-                weight = fade(window.count, fps)
-                shown = render_frames(background, library, sources, weights, frames=passed.images(window.count))
-                for n, (original, result, composite) in enumerate(shown):
-                    changed += composite.roi is not None
-                    if weight[n] < 1:
-                        result = cv2.addWeighted(result, float(weight[n]), original, 1.0 - float(weight[n]), 0.0)
-                    writer.write(result)
+                changed += _composite_window(writer, passed.images(window.count), Footage(edit, tracks[i]),
+                                             library, sources, weights, fade(window.count, fps))
                 report(progress, "render", 0.2 + 0.75 * writer.frames_written / n_frames)
             passed.copy(writer, n_frames - writer.frames_written)
-        replacements = [Replacement(w.start, w.stop, s, r) for w, (s, r) in zip(windows, sounds)]
-        spliced = splice_soundtrack(edit, picture, partial, replacements, video_start=video_start)
+        spliced = splice_soundtrack(edit, picture, partial, replacements, video_start=video_start,
+                                    new=new_sound.result())
     report(progress, "render", 1.0)
     return InsertResult(windows, person_text(person), spliced.copied, changed)
+
+
+def _composite_window(writer: VideoWriter, frames: Iterator[np.ndarray], footage: Footage, library: MouthLibrary,
+                      sources: np.ndarray, weights: np.ndarray, weight: np.ndarray) -> int:
+    """Composite one window's ``frames`` and encode them, faded in and out by ``weight``; the frames changed.
+
+    Only the fades need the edit's own frame beside the composite, so only they are copied, and
+    blended only where the composite touched the frame (elsewhere both are the same pixels).
+    """
+    originals: dict[int, np.ndarray] = {}
+
+    def kept(images: Iterator[np.ndarray]) -> Iterator[np.ndarray]:
+        for n, image in enumerate(images):
+            if weight[n] < 1:
+                originals[n] = image.copy()
+            yield image
+
+    background = Background(footage, np.arange(len(weight)))
+    changed = 0
+    for n, (_, result, composite) in enumerate(render_frames(background, library, sources, weights,
+                                                             frames=kept(frames), keep_original=False)):
+        original = originals.pop(n, None)
+        if composite.roi is not None:
+            changed += 1
+            if original is not None:
+                x0, y0, x1, y1 = composite.roi
+                result[y0:y1, x0:x1] = cv2.addWeighted(result[y0:y1, x0:x1], float(weight[n]),
+                                                       original[y0:y1, x0:x1], 1.0 - float(weight[n]), 0.0)
+        writer.write(result)
+    return changed
 
 
 def first_frame_time(edit: Path) -> float:

@@ -65,12 +65,15 @@ class SpliceResult:
 
 
 def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
-                      replacements: Sequence[Replacement], *, video_start: float = 0.0) -> SpliceResult:
+                      replacements: Sequence[Replacement], *, video_start: float = 0.0,
+                      new: dict[int, bytes] | None = None) -> SpliceResult:
     """Write ``out_path`` (mp4): the video stream of ``video`` and the edit's sound with ``replacements``.
 
     ``video`` is a video-only file (as :class:`rewrite.media.VideoWriter` writes it) whose frame
     0 is shown ``video_start`` seconds after the edit's time zero (where the edit's own first
     frame is). Both inputs are read packet by packet, so memory does not grow with the edit's length.
+    ``new`` is :func:`new_packets` of the same edit and replacements when the caller made them
+    already (insert mode encodes them while the picture is encoded); by default they are made here.
 
     Raises
     ------
@@ -82,13 +85,14 @@ def splice_soundtrack(edit: PathLike, video: PathLike, out_path: PathLike,
             raise NoAudioStreamError(f"{edit}: has no audio track, so there is no dialogue to replace; "
                                      "give the edit with its sound")
         track = source.streams.audio[0]
-        copy = track.codec_context.name == "aac" and source.format.name.startswith("mov") \
-            and (track.codec_context.profile or "LC") == "LC"
+        copy = _copyable(source, track)
         with av.open(str(out_path), mode="w", format="mp4", options={"movflags": "+faststart"}) as output:
             video_out = output.add_stream_from_template(picture.streams.video[0])
             if copy:
                 audio_out = output.add_stream_from_template(track)
-                sound = _copied_packets(Path(edit), source, track, replacements)
+                if new is None:
+                    new = _new_packets(Path(edit), track, _origin(source), replacements)
+                sound = _copied_packets(source, track, new)
             else:
                 rate, layout = _aac_format(track)
                 audio_out = output.add_stream("aac", rate=rate, layout=layout)
@@ -114,18 +118,38 @@ def _timed(packets: Iterable[av.Packet], delay: Fraction) -> Iterator[tuple[Frac
         yield packet.dts * packet.time_base, packet, "video"
 
 
-def _copied_packets(edit: Path, source: av.container.InputContainer, track: av.audio.stream.AudioStream,
-                    replacements: Sequence[Replacement]) -> Iterator[tuple[Fraction, av.Packet, str]]:
-    """The edit's AAC packets on the output's timeline, those inside a window swapped for new ones.
+def new_packets(edit: PathLike, replacements: Sequence[Replacement]) -> dict[int, bytes] | None:
+    """The new AAC packets :func:`splice_soundtrack` puts in place of the edit's, by packet index;
+    None when the edit's sound is not AAC-LC in MP4/MOV (then the whole track is re-encoded) or
+    there is none (:func:`splice_soundtrack` says so)."""
+    with open_input(edit) as source:
+        if not source.streams.audio or not _copyable(source, source.streams.audio[0]):
+            return None
+        return _new_packets(Path(edit), source.streams.audio[0], _origin(source), replacements)
+
+
+def _copyable(source: av.container.InputContainer, track: av.audio.stream.AudioStream) -> bool:
+    """Whether the edit's sound packets can be copied (AAC-LC in an MP4/MOV container)."""
+    return track.codec_context.name == "aac" and source.format.name.startswith("mov") \
+        and (track.codec_context.profile or "LC") == "LC"
+
+
+def _origin(source: av.container.InputContainer) -> Fraction:
+    """The edit's time zero (its earliest stream's start), in seconds."""
+    return Fraction(source.start_time or 0, av.time_base)
+
+
+def _copied_packets(source: av.container.InputContainer, track: av.audio.stream.AudioStream,
+                    new: dict[int, bytes]) -> Iterator[tuple[Fraction, av.Packet, str]]:
+    """The edit's AAC packets on the output's timeline, those in ``new`` (by index) swapped for new ones.
 
     Positions are counted as a decoder plays the track: packet ``k`` sounds from sample
     ``first + 1024 * k`` (``first``: the first packet's time, negative for the encoder's priming),
     whatever its timestamp says; joined clips leave timestamp jumps of a few samples that players
     do not honour, and neither does :func:`rewrite.media.load_audio`.
     """
-    origin = Fraction(source.start_time or 0, av.time_base)
-    shift = round(origin / track.time_base)  # the output's zero is the edit's time zero
-    new = _new_packets(edit, track, origin, replacements)
+    shift = round(_origin(source) / track.time_base)  # the output's zero is the edit's time zero
+    new = dict(new)
     for index, packet in enumerate(p for p in source.demux(track) if p.size and p.pts is not None):
         kind = "copy"
         if index in new:
