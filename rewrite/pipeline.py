@@ -4,6 +4,9 @@
 audio: segment the audio, select clips, time-align them, render. Progress stages reported:
 ``segment``, ``track``, ``index`` (build) and ``segment``, ``select``, ``render`` (dub); a
 progress callback raising :class:`rewrite.errors.Canceled` stops the work at the next boundary.
+
+One module over 500 lines on purpose: it is the library's front door, and each public entry
+point carries its numpydoc sections and Examples; the stages themselves live in their packages.
 """
 
 from __future__ import annotations
