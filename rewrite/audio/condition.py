@@ -61,6 +61,15 @@ def normalise_level(wave: np.ndarray) -> np.ndarray:
     return (wave * np.float32(TARGET_RMS / loud)).astype(np.float32)
 
 
+def conditioned(wave: np.ndarray) -> tuple[np.ndarray, int]:
+    """The stretch of ``wave`` that analysis sees (:func:`speech_span`) at the standard level
+    (:func:`normalise_level`), and the sample it starts at: one definition for :func:`segment
+    <rewrite.audio.segmenter.segment>` and for the speaker model made from footage, which must
+    see the frames segment() saw."""
+    first, end = speech_span(wave)
+    return normalise_level(wave[first:end]), first
+
+
 def shift(intervals: list[Interval], offset: float) -> list[Interval]:
     """Intervals moved ``offset`` seconds later."""
     if offset == 0.0:

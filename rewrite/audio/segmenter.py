@@ -110,8 +110,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
     kind = ACOUSTIC_DEFAULT if acoustic is None else acoustic
     if kind not in choice.KINDS:
         raise UserError(f"unknown acoustic model {kind!r}: use one of {', '.join(choice.KINDS)}")
-    first, end = condition.speech_span(wave)   # long silence at the ends left out, a standard level
-    wave = condition.normalise_level(wave[first:end])
+    wave, first = condition.conditioned(wave)   # long silence at the ends left out, a standard level
     offset, span = first / SAMPLE_RATE, wave.shape[0] / SAMPLE_RATE
     grid, kinds = choice.candidates(wave, kind, transcript=transcript is not None)
     _check_speech(grid.model.phone_log_likelihoods(grid.loglik), grid.model.phone_index("sil"))

@@ -136,8 +136,7 @@ def estimate(recordings: Iterable[tuple[np.ndarray, Segmentation]], info: dict |
     for wave, seg in recordings:
         if not seg.words:
             continue
-        first, end = condition.speech_span(wave)   # the stretch and level segment() analyses
-        wave = condition.normalise_level(wave[first:end])
+        wave, first = condition.conditioned(wave)   # the stretch and level segment() analyses
         offset = first / SAMPLE_RATE
         runs = _phone_frames(seg, offset, wave.size // HOP)
         if not runs:
