@@ -1,20 +1,22 @@
-"""Speech span before analysis: today's level threshold against a 2-state HMM, side by side.
+"""Speech span before analysis: the product's 2-state HMM against the level threshold it replaced.
 
-    python -m bench.vad [--clips N] [--segment-clips N] [--json PATH]   # bench/results/vad.json
+    python -m bench.vad [--clips N] [--grid-clips N] [--segment-clips N] [--json PATH]   # bench/results/vad.json
 
-:func:`rewrite.audio.condition.speech_span` picks the stretch the aligner analyses. Candidate:
-a speech / non-speech :class:`hmmlearn.hmm.GaussianHMM` fitted per recording by EM over frame
-features (log energy and log spectral flatness, ``hmm``; log energy alone, ``hmm_energy``), sticky
-transitions, Viterbi-decoded (:func:`hmm_span`).
+:func:`rewrite.audio.condition.speech_span` picks the stretch the aligner analyses: a speech /
+non-speech :class:`hmmlearn.hmm.GaussianHMM` fitted per recording over frame log energy, ends
+under :data:`~rewrite.audio.condition.MIN_CUT_SECONDS` kept (``hmm``). Against it: the same with
+every end cut however short (``hmm_every_cut``), and the level threshold it replaced (0.5 s around
+the first and last frames within 35 dB of the loud frames, ``threshold``, :func:`threshold_span`).
 
 1. Span error: held-out GRID clips padded with 5 s of silence before and 8 s after, clean and
    under noise beds (white at 20/10/5 dB SNR over the speech, a music-like bed at 10 dB, mains hum),
    the bed over the whole padded recording. The truth is the first word's start minus the margin
    to the last word's end plus it (clamped to the wave), from the corpus alignment. Also the
    unpadded clean clips and the ``speech/`` recordings (span against their TextGrid words).
-2. Word boundaries of :func:`rewrite.audio.segment` on a few clips (unpadded, padded clean, under
-   white noise and music at 10 dB), each span method in turn (set as ``condition.speech_span`` for
-   the run); a ``NoSpeechError`` counts the clip's boundaries as 1 s errors.
+2. Word boundaries of :func:`rewrite.audio.segment` on unpadded clips (``--grid-clips``) and on
+   padded ones (``--segment-clips``: clean, under white noise and music at 10 dB), each span
+   method in turn (set as ``condition.speech_span`` for the run); a ``NoSpeechError`` counts the
+   clip's boundaries as 1 s errors.
 3. Cost: CPU milliseconds per minute of audio of each method (process time: the machine is shared).
 """
 
@@ -24,6 +26,7 @@ import argparse
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 
 import numpy as np
 
@@ -38,48 +41,22 @@ LEAD, TAIL = 5.0, 8.0
 Span = Callable[[np.ndarray], "tuple[int, int]"]
 
 
-def frame_features(wave: np.ndarray) -> np.ndarray:
-    """Per 10 ms frame (25 ms window): log energy (dB) and log spectral flatness."""
-    n = wave.size // HOP
-    win = 400
-    padded = np.pad(wave.astype(np.float32), (0, win))
-    frames = np.lib.stride_tricks.sliding_window_view(padded, win)[::HOP][:n]
-    spec = np.abs(np.fft.rfft(frames * np.hanning(win).astype(np.float32), axis=1)).astype(np.float64) ** 2 + 1e-12
-    energy = 10 * np.log10(spec.sum(axis=1))
-    flatness = np.mean(np.log(spec), axis=1) - np.log(np.mean(spec, axis=1))
-    return np.column_stack([energy, flatness])
+THRESHOLD_DB = 35.0
 
 
-def log_energy(wave: np.ndarray) -> np.ndarray:
-    """Per 10 ms frame: log RMS (dB), the threshold's own measure, as a one-column feature."""
-    return 20 * np.log10(condition.frame_rms(wave) + 1e-9)[:, None]
-
-
-def hmm_span(wave: np.ndarray, features: Callable[[np.ndarray], np.ndarray] = frame_features,
-             stay: float = 0.995) -> tuple[int, int]:
-    """``(first, end)`` sample: first to last frame Viterbi-decoded as the louder state of a
-    2-state HMM fitted to this recording's ``features`` (energy first), :data:`condition.MARGIN_SECONDS` around them."""
-    from hmmlearn.hmm import GaussianHMM
-
-    feats = features(wave)
-    if feats.shape[0] < 10:
+def threshold_span(wave: np.ndarray) -> tuple[int, int]:
+    """The span before the HMM: 0.5 s around the first and last frames within
+    :data:`THRESHOLD_DB` of the loud (95th percentile) frames."""
+    rms = condition.frame_rms(wave)
+    if rms.size == 0:
         return 0, wave.size
-    lo, hi = np.percentile(feats[:, 0], [10, 90])
-    model = GaussianHMM(2, covariance_type="diag", n_iter=15, tol=1e-3, params="mc", init_params="", random_state=0)
-    model.startprob_ = np.array([0.5, 0.5])
-    model.transmat_ = np.array([[stay, 1 - stay], [1 - stay, stay]])
-    model.means_ = np.array([feats[feats[:, 0] <= lo].mean(axis=0), feats[feats[:, 0] >= hi].mean(axis=0)])
-    model.covars_ = np.tile(feats.var(axis=0) + 1e-3, (2, 1))
-    model.fit(feats)
-    speech = np.flatnonzero(model.predict(feats) == int(np.argmax(model.means_[:, 0])))
-    if speech.size == 0:
-        return 0, wave.size
+    loud = np.flatnonzero(rms >= np.percentile(rms, 95) * 10 ** (-THRESHOLD_DB / 20))
     margin = int(condition.MARGIN_SECONDS * SAMPLE_RATE)
-    return max(0, int(speech[0]) * HOP - margin), min(wave.size, (int(speech[-1]) + 1) * HOP + margin)
+    return max(0, int(loud[0]) * HOP - margin), min(wave.size, (int(loud[-1]) + 1) * HOP + margin)
 
 
-METHODS: dict[str, Span] = {"threshold": condition.speech_span, "hmm": hmm_span,
-                            "hmm_energy": lambda w: hmm_span(w, log_energy)}
+METHODS: dict[str, Span] = {"threshold": threshold_span, "hmm": condition.speech_span,
+                            "hmm_every_cut": partial(condition.speech_span, min_cut=0.0)}
 
 
 def hum(n: int, sr: int = SAMPLE_RATE) -> np.ndarray:
@@ -141,14 +118,16 @@ def main() -> None:
     from rewrite.media import load_audio
     from tools.corpus import grid_clips, textgrid_speech
 
-    parser = argparse.ArgumentParser(description="speech span: level threshold vs 2-state HMM")
+    parser = argparse.ArgumentParser(description="speech span: 2-state HMM vs the level threshold")
     parser.add_argument("--clips", type=int, default=30, help="held-out GRID clips for the span figures")
+    parser.add_argument("--grid-clips", type=int, default=90, help="unpadded held-out GRID clips aligned")
     parser.add_argument("--segment-clips", type=int, default=10, help="padded clips aligned per condition")
     add_json_option(parser)
     args = parser.parse_args()
 
-    clips = grid_clips(GRID_DIR, held_out_ids()[: args.clips])
-    waves = {u.id: load_audio(u.audio) for u in clips}
+    grid = grid_clips(GRID_DIR, held_out_ids()[: max(args.clips, args.grid_clips)])
+    waves = {u.id: load_audio(u.audio) for u in grid}
+    clips = grid[: args.clips]
     speech = textgrid_speech(GRID_DIR.parent / "speech" / "mfa") + textgrid_speech(GRID_DIR.parent / "speech" / "praatio")
     figures: dict = {"span": {}, "segment": {}, "cost_ms_per_min": {}}
 
@@ -174,15 +153,18 @@ def main() -> None:
         spans(f"GRID pad {name}", items)
 
     minute = padded(np.concatenate([waves[u.id] for u in clips[:20]]), "white", 10.0, seed=7)[: 60 * SAMPLE_RATE]
-    for method_name, method in METHODS.items():
+    cpu = {method_name: 0.0 for method_name in METHODS}
+    for method in METHODS.values():   # the lazy import of hmmlearn is paid here, not timed
         method(minute)
-        t0 = time.process_time()
-        for _ in range(5):
+    for _ in range(5):   # rounds alternate between the methods
+        for method_name, method in METHODS.items():
+            t0 = time.process_time()
             method(minute)
-        figures["cost_ms_per_min"][method_name] = 1000 * (time.process_time() - t0) / 5 / (minute.size / SAMPLE_RATE / 60)
+            cpu[method_name] += time.process_time() - t0
+    figures["cost_ms_per_min"] = {m: 1000 * seconds / 5 / (minute.size / SAMPLE_RATE / 60) for m, seconds in cpu.items()}
     print("cost ms per minute:", {m: round(v, 1) for m, v in figures["cost_ms_per_min"].items()}, flush=True)
 
-    seg_sets = {"GRID unpadded": [(waves[u.id], u, 0.0) for u in clips[: args.segment_clips]]}
+    seg_sets = {"GRID unpadded": [(waves[u.id], u, 0.0) for u in grid[: args.grid_clips]]}
     for k, (name, kind, snr) in enumerate(CONDITIONS):
         if name in ("clean pad", "white 10 dB", "music 10 dB"):
             seg_sets[f"GRID pad {name}"] = [(padded(waves[u.id], kind, snr, seed=100 * k + i), u, LEAD)

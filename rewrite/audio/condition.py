@@ -1,13 +1,14 @@
-"""Input conditioning before analysis: a standard level, and long silence at the ends left out.
+"""Input conditioning before analysis: a standard level, and long non-speech at the ends left out.
 
 Both are independent of the acoustic model. A recording 30 dB quieter than the training speech
-puts its quiet phones under the front end's power floor, and seconds of near-silence before
-and after the speech dominate the per-utterance feature normalisation (CMVN); each moved words
-by up to 1.5 s and 6 s on the bundled clips
+puts its quiet phones under the front end's power floor, and seconds of silence, noise or music
+before and after the speech dominate the per-utterance feature normalisation (CMVN); each moved
+words by up to 1.5 s and 6 s on the bundled clips
 (docs/decisions/2026-12-12-front-end-decoder-conditioning.md, "Robust inputs"). So a wave far
-from :data:`TARGET_RMS` is scaled to it, and only the stretch from :data:`MARGIN_SECONDS` before the first
-to that much after the last frame within :data:`SPEECH_DB` of the loud frames is analysed; the
-times are shifted back and the cut ends reported as ``sil`` (:func:`restore_phones`).
+from :data:`TARGET_RMS` is scaled to it, and only the stretch from :data:`MARGIN_SECONDS` before
+the first to that much after the last frame of speech (:func:`speech_span`: the louder state of
+a 2-state HMM over frame energy) is analysed; the times are shifted back and the cut ends
+reported as ``sil`` (:func:`restore_phones`).
 """
 
 from __future__ import annotations
@@ -26,11 +27,26 @@ LEVEL_TOLERANCE_DB = 10.0
 level-invariant but for its power floor, and rescaling the GRID clips by their 1-3 dB moved
 boundaries of two of 30 clips (1.4 points within 20 ms fewer)."""
 
-SPEECH_DB = 35.0
-"""Frames within this many dB of the loud frames may be speech; quieter ones at the ends are cut."""
-
 MARGIN_SECONDS = 0.5
-"""Kept around the first and last frames that may be speech (a soft onset, a closed mouth)."""
+"""Kept around the first and last frames of speech (a soft onset, a closed mouth)."""
+
+MIN_CUT_SECONDS = 1.0
+"""An end is cut only when this much or more would go. Shorter ends cannot dominate CMVN, and
+the GRID models were trained on whole clips with their ~1 s of room noise: cutting 0.2 s off the
+ends of the 90 held-out clips moved last-word ends (MAE 17.5 -> 18.8 ms;
+docs/decisions/2026-12-17-speech-span-hmm.md)."""
+
+SPEECH_STAY = 0.995
+"""Probability that a 10 ms frame keeps the state of the one before (a mean run of 2 s): pauses
+between words stay speech, a click in a long silence stays silence."""
+
+EM_ITERATIONS = 3
+"""EM rounds of the per-recording fit: the spans of 15 rounds to 0.01 s, at a fifth of the cost."""
+
+MIN_CONTRAST_DB = 3.0
+"""The loudest frames (99th percentile) less than this above the quiet ones (10th): no speech and
+silence to tell apart (digital silence, a tone, steady white noise: 1.7 dB), nothing is cut.
+Speech padded to 16 s under white noise at 5 dB SNR: 13 dB."""
 
 
 def frame_rms(wave: np.ndarray) -> np.ndarray:
@@ -39,16 +55,34 @@ def frame_rms(wave: np.ndarray) -> np.ndarray:
     return np.sqrt(np.einsum("ij,ij->i", frames, frames) / HOP)
 
 
-def speech_span(wave: np.ndarray) -> tuple[int, int]:
-    """``(first, end)`` sample of the stretch worth analysing (the whole wave when nothing is cut)."""
-    rms = frame_rms(wave)
-    if rms.size == 0:
+def speech_span(wave: np.ndarray, min_cut: float = MIN_CUT_SECONDS) -> tuple[int, int]:
+    """``(first, end)`` sample of the stretch worth analysing (the whole wave when nothing is cut).
+
+    A level threshold cannot find speech under a noise or music bed (every frame is loud), so a
+    2-state Gaussian HMM (hmmlearn) is fitted to this recording's frame log energy by EM, its
+    states started at the means of the quietest and loudest tenth of the frames, its sticky
+    transitions fixed (:data:`SPEECH_STAY`), and Viterbi-decoded; frames of the louder state are
+    speech. Ends shorter than ``min_cut`` seconds are kept.
+    """
+    level = 20 * np.log10(frame_rms(wave) + 1e-5)[:, None]
+    lo, hi, top = np.percentile(level, [10, 90, 99]) if level.size else (0.0, 0.0, 0.0)
+    if wave.size < min_cut * SAMPLE_RATE or top - lo < MIN_CONTRAST_DB:   # nothing to cut
         return 0, wave.size
-    loud = np.flatnonzero(rms >= np.percentile(rms, 95) * 10 ** (-SPEECH_DB / 20))
-    margin = int(MARGIN_SECONDS * SAMPLE_RATE)
-    first = max(0, int(loud[0]) * HOP - margin)
-    end = min(wave.size, (int(loud[-1]) + 1) * HOP + margin)
-    return first, end
+    from hmmlearn.hmm import GaussianHMM   # imports scikit-learn (~1 s): only when there is something to cut
+
+    model = GaussianHMM(2, covariance_type="diag", n_iter=EM_ITERATIONS, params="mc", init_params="")
+    model.startprob_ = np.array([0.5, 0.5])
+    model.transmat_ = np.array([[SPEECH_STAY, 1 - SPEECH_STAY], [1 - SPEECH_STAY, SPEECH_STAY]])
+    model.means_ = np.array([[level[level <= lo].mean()], [level[level >= hi].mean()]])
+    model.covars_ = np.full((2, 1), level.var())
+    model.fit(level)
+    speech = np.flatnonzero(model.predict(level) == int(np.argmax(model.means_[:, 0])))
+    if speech.size == 0:
+        return 0, wave.size
+    margin, cut = int(MARGIN_SECONDS * SAMPLE_RATE), int(min_cut * SAMPLE_RATE)
+    first = int(speech[0]) * HOP - margin
+    end = (int(speech[-1]) + 1) * HOP + margin
+    return (first if first >= cut else 0), (end if wave.size - end >= cut else wave.size)
 
 
 def normalise_level(wave: np.ndarray) -> np.ndarray:
