@@ -15,8 +15,8 @@ import pytest
 import soundfile
 import soxr
 
-from bench import degrade
-from rewrite.audio import Interval, Segmentation, SegmentationError, read, read_alignment, segment
+from bench import degrade, vad
+from rewrite.audio import Interval, Segmentation, SegmentationError, condition, read, read_alignment, segment
 from tools.corpus import read_grid_align
 from rewrite.media import load_audio
 from rewrite.resources import sample_dir
@@ -83,6 +83,46 @@ def test_degraded_real_speech_still_aligns(clips, babble, tmp_path, case):
     assert errors.max() < worst and np.mean(errors <= 0.020) >= 0.5, errors
     assert not any("badly" in w for w in seg.warnings), seg.warnings
     assert seg.phones[0].start == 0.0 and seg.phones[-1].end == pytest.approx(seg.duration)
+
+
+def test_long_ends_under_a_music_bed_are_cut_where_a_level_threshold_kept_them(clips):
+    """5 s before and 8 s after the speech, under a music bed at 10 dB SNR over the speech:
+    every frame is within 35 dB of the loud ones, so the level threshold that chose the span
+    before (``bench.vad.threshold_span``) kept all 16 s, and the alignment moved words by 6 s
+    (measured). The HMM's span holds the words and their margin, not much more; the words stay
+    in place and the warnings name times of the recording, not of the analysed stretch."""
+    wave, text, ref = clips["bbaf2n"]
+    audio = vad.padded(wave, "music", 10.0, seed=3)
+    assert vad.threshold_span(audio) == (0, audio.size)
+    first, end = (sample / SR for sample in condition.speech_span(audio))
+    start, stop = vad.LEAD + ref.words[0].start, vad.LEAD + ref.words[-1].end
+    assert 0.3 <= start - first <= 1.0 and 0.3 <= end - stop <= 1.2, (first, end, start, stop)
+    seg = segment(audio, text)
+    errors = _errors(ref, seg, vad.LEAD)
+    assert errors.max() < 0.2 and np.mean(errors <= 0.020) >= 0.3, errors
+    assert not any("badly" in w for w in seg.warnings), seg.warnings
+    named = [float(t) for w in seg.warnings for t in re.findall(r"at (\d+\.\d+) s", w)]
+    assert all(start - 0.1 <= t <= stop for t in named), seg.warnings
+    assert seg.phones[0].start == 0.0 and seg.phones[-1].end == pytest.approx(seg.duration)
+
+
+def test_the_span_of_a_clean_clip_is_its_speech_and_short_ends_are_kept(clips):
+    """GRID clips have under 1 s of room noise at each end: nothing is cut (the models were
+    trained on whole clips). With every end cut, the span is the words and the margin."""
+    wave, _, ref = clips["bgan4n"]
+    assert condition.speech_span(wave) == (0, wave.size)
+    first, end = (sample / SR for sample in condition.speech_span(wave, min_cut=0.0))
+    margin = condition.MARGIN_SECONDS
+    assert first == pytest.approx(ref.words[0].start - margin, abs=0.15)
+    assert end == pytest.approx(min(wave.size / SR, ref.words[-1].end + margin), abs=0.15)
+
+
+@pytest.mark.parametrize("case", ["empty", "0.5 s of speech", "digital silence", "a tone", "steady white noise"])
+def test_nothing_is_cut_where_there_is_no_speech_and_silence_to_tell_apart(clips, case):
+    rng = np.random.default_rng(0)
+    wave = {"empty": np.zeros(0), "0.5 s of speech": clips["bgan4n"][0][8000:16000], "digital silence": np.zeros(10 * SR),
+            "a tone": np.sin(np.arange(10 * SR) * 0.1), "steady white noise": 0.1 * rng.standard_normal(10 * SR)}[case]
+    assert condition.speech_span(wave.astype(np.float32)) == (0, wave.size)
 
 
 def test_a_music_bed_misleads_the_gmms_loudly_and_the_automatic_choice_not(clips):

@@ -166,7 +166,7 @@ def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,
 
 def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
                    pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
-                   progress: Callable[[float], None] | None = None) -> Alignment:
+                   progress: Callable[[float], None] | None = None, offset: float = 0.0) -> Alignment:
     """Force-align feature frames to a transcript.
 
     Parameters
@@ -178,6 +178,10 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         Per word, its alternative pronunciations (see :func:`transcript_graph`).
     loglik : ndarray, optional
         ``model.log_likelihoods(feats)`` when the caller has it already.
+    offset : float
+        Seconds into the recording of the first frame (the stretch :func:`segment
+        <rewrite.audio.segment>` analyses starts later when long non-speech was cut): the
+        warnings name the recording's times. The intervals stay on the frames' time line.
 
     Returns
     -------
@@ -203,7 +207,7 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     if word_items and median < model.mismatch_score:
         warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                         "check that it is the transcript of this recording")
-    warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise)
+    warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise, offset)
     states = graph.node_state[path]
     return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings)   # garbage frames: -1
 

@@ -40,7 +40,7 @@ _MAX_NAMED = 8   # words named per warning; the rest are counted
 
 def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval],
            phones: Sequence[Interval], path: np.ndarray, graph: decode.Graph, untranscribed_word: int,
-           noise: frozenset[int] = frozenset()) -> list[str]:
+           noise: frozenset[int] = frozenset(), offset: float = 0.0) -> list[str]:
     """Warnings on the doubtful parts of one alignment (empty when nothing is doubtful).
 
     Parameters
@@ -58,6 +58,8 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
         The ``node_word`` of the garbage nodes that take speech the transcript lacks.
     noise
         Indices of noise markers (``<cough>``): never squeezed or low-scored by speech.
+    offset
+        Seconds into the recording of the first frame: the times named are the recording's.
     """
     out: list[str] = []
     word_index = [i for i, _, _ in word_spans]
@@ -71,21 +73,21 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
         if graph.node_word[node] == untranscribed_word and frame_time(b) - frame_time(a) >= UNTRANSCRIBED_SECONDS:
             before = max((i for i, _, end in word_spans if end <= a), default=None)
             where = f"after {words[before]!r} (word {before + 1})" if before is not None else "before the first word"
-            stretches.append(f"{frame_time(a):.2f}-{frame_time(b):.2f} s {where}")
+            stretches.append(f"{frame_time(a) + offset:.2f}-{frame_time(b) + offset:.2f} s {where}")
     if stretches:
         more = f" and {len(stretches) - _MAX_NAMED} more" if len(stretches) > _MAX_NAMED else ""
         out.append(f"speech not in the transcript at {', '.join(stretches[:_MAX_NAMED])}{more}: "
                    "words missing from the transcript? that speech is timed as silence")
     squeezed = squeezed_words(word_spans, path, noise)
     if squeezed:
-        out.append(f"squeezed to the minimum duration (probably not said where aligned): {_name(words, squeezed, word_items, word_index)}")
+        out.append(f"squeezed to the minimum duration (probably not said where aligned): {_name(words, squeezed, word_items, word_index, offset)}")
     long = [p for p in phones if p.label not in (SIL, SP) and p.duration > LONG_PHONE_SECONDS]
     if long:
-        listed = ", ".join(f"{p.label} at {p.start:.2f}-{p.end:.2f} s" for p in long[:_MAX_NAMED])
+        listed = ", ".join(f"{p.label} at {p.start + offset:.2f}-{p.end + offset:.2f} s" for p in long[:_MAX_NAMED])
         out.append(f"phones held implausibly long (over {LONG_PHONE_SECONDS} s): {listed}; the words around them are probably misplaced")
     low = [i for i in low_score_words(word_spans, word_items, noise) if i not in squeezed]
     if low:
-        out.append(f"low confidence (score below {LOW_WORD_SCORE}): {_name(words, low, word_items, word_index)}")
+        out.append(f"low confidence (score below {LOW_WORD_SCORE}): {_name(words, low, word_items, word_index, offset)}")
     return out
 
 
@@ -103,9 +105,9 @@ def low_score_words(word_spans: Sequence[tuple[int, int, int]], word_items: Sequ
 
 
 def _name(words: Sequence[str], indices: Sequence[int], items: Sequence[Interval] = (),
-          item_index: Sequence[int] = ()) -> str:
-    """``'seven' (word 4, at 1.20 s), ...``: which words, where, at most :data:`_MAX_NAMED`."""
-    at = {i: item.start for i, item in zip(item_index, items)}
+          item_index: Sequence[int] = (), offset: float = 0.0) -> str:
+    """``'seven' (word 4, at 1.20 s), ...``: which words, where (``offset`` s later), at most :data:`_MAX_NAMED`."""
+    at = {i: item.start + offset for i, item in zip(item_index, items)}
     names = [f"{words[i]!r} (word {i + 1}" + (f", at {at[i]:.2f} s)" if i in at else ")") for i in indices[:_MAX_NAMED]]
     more = len(indices) - _MAX_NAMED
     return ", ".join(names) + (f" and {more} more" if more > 0 else "")

@@ -152,7 +152,8 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
                 def aligned(fraction: float, k: int = k, j: int = j, n: int = len(tried)) -> None:
                     report(progress, "segment", 0.1 + 0.6 * (k + (j + fraction) / n) / len(kinds))
 
-                result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned)
+                result = align.align_features(cand.model, cand.feats, words, prons, loglik=cand.loglik, progress=aligned,
+                                              offset=offset)
                 outcomes.append((choice.fit([w.score for w in result.words]), cand, result))
             if choice.settled(tried[0], outcomes[-len(tried)][0]):   # the other model would not win: not aligned
                 break
@@ -160,7 +161,7 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
         _, cand, result = choice.best(outcomes)
         for _ in range(rounds(cand)):  # align, adapt, realign
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
-            result = align.align_features(adapted, cand.feats, words, prons)
+            result = align.align_features(adapted, cand.feats, words, prons, offset=offset)
         seg = Segmentation(condition.shift(_clip(result.words, span), offset),
                            condition.restore_phones(_clip(result.phones, span), offset, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings,
