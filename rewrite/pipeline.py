@@ -415,9 +415,10 @@ WARM_UP_CLIP = "bbaf2n"
 def warm_up() -> dict[str, float]:
     """Pay the one-off costs of a process's first job now, before a job waits for them.
 
-    The first alignment in a process imports librosa and SciPy's signal package (both loaded
-    lazily), reads the acoustic models and CMUdict, and loads the numba-compiled Viterbi kernels
-    (compiled on their first use ever, from numba's cache after that); the first tracking starts
+    The first alignment in a process imports librosa, SciPy's signal package and hmmlearn (with
+    scikit-learn, ~1 s of CPU, for the speech span; all loaded lazily), reads the acoustic models
+    and CMUdict, and loads the numba-compiled Viterbi kernels (compiled on their first use ever,
+    from numba's cache after that); the first tracking starts
     OpenCV's dnn runtime. A job worker calls this before it takes jobs (:mod:`app.worker`), so its
     first job costs what every later one does (docs/BENCHMARKS.md, "Service"). The work is real
     and small: a forced alignment and a free phone recognition of the bundled sample clip

@@ -120,20 +120,24 @@ if sys.argv[1] == "warm":
 clip = sample_dir() / "grid_s1"
 audio = load_audio(clip / "video" / "bbbm3a.mp4", sr=16000)  # not the warm-up's clip
 text = (clip / "transcripts" / "bbbm3a.txt").read_text()
+loaded = set(sys.modules)
 start = time.perf_counter()
 segment(audio, text)
 print(time.perf_counter() - start)
+print(" ".join(sorted(set(sys.modules) - loaded)) or "-")
 """
 
 
 def test_warm_up_takes_the_one_off_costs_out_of_the_first_job() -> None:
     """A fresh process's first alignment, as a worker's first job would run it: after
-    ``warm_up()`` it costs a fraction of what it costs cold (librosa's lazy imports, CMUdict and
-    the models, numba's kernels are then loaded already)."""
-    seconds = {}
+    ``warm_up()`` it costs a fraction of what it costs cold (librosa's and hmmlearn's lazy
+    imports, CMUdict and the models, numba's kernels are then loaded already) and imports nothing."""
+    seconds, imported = {}, {}
     for mode in ("cold", "warm"):
         done = subprocess.run([sys.executable, "-c", _FIRST_ALIGNMENT, mode], capture_output=True, text=True,
                               timeout=300, env={**os.environ, "OMP_NUM_THREADS": "1"})
         assert done.returncode == 0, done.stderr
-        seconds[mode] = float(done.stdout.split()[-1])
+        took, imported[mode] = done.stdout.split("\n")[-3:-1]
+        seconds[mode] = float(took)
     assert seconds["warm"] < seconds["cold"] / 3, seconds
+    assert "hmmlearn.hmm" in imported["cold"].split() and imported["warm"] == "-", imported
