@@ -34,6 +34,7 @@ bench: install           ## every benchmark (hours; needs ../shared, the GRID co
 	$(BENCH) bench.face smoothing --clips 40
 	$(BENCH) bench.align
 	$(BENCH) bench.align --degraded --grid-limit 10
+	$(BENCH) bench.vad --clips 30 --grid-clips 90 --segment-clips 30
 	$(BENCH) bench.align_speed --against out/bench/baseline --grid 30 --repeats 3
 	$(BENCH) bench.robust --rss
 	$(BENCH) bench.reconstruct --workers 2

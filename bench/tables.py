@@ -75,6 +75,13 @@ def _smoothing(key: str, other: str, fmt: str) -> Callable[[Any], str | None]:
     return pick
 
 
+def _speech_span(f: dict) -> str | None:
+    """Word boundaries within 20 ms on padded clips under each bed: the HMM span (the level threshold's)."""
+    rows = f["segment"]
+    return ", ".join(f"{bed} {rows[f'GRID pad {bed}']['hmm']['within_20ms']:.1f} % "
+                     f"({rows[f'GRID pad {bed}']['threshold']['within_20ms']:.1f} %)" for bed in ("white 10 dB", "music 10 dB"))
+
+
 def _seam(f: dict) -> str | None:
     """Frames with a seam over 5 ΔE, ours and the naive paste's."""
     ours, naive = row(f["variants"], variant="ours"), row(f["variants"], variant="naive")
@@ -165,6 +172,10 @@ FIGURES = [
     Figure("Speaker model: `speech/mfa` phones within 20 ms, leave-one-out (without -> with)", "none set", "speaker",
            _speaker("speech/mfa, leave-one-out (phones)"), "79.7 % -> 80.2 % (MAE 37 -> 30 ms; 2026-12-17)",
            "python -m bench.speaker --grid-footage 20 --grid-test 20"),
+    Figure("Long noisy ends (5 s before, 8 s after): GRID word boundaries within 20 ms, HMM speech span "
+           "(the level threshold)", "none set", "vad", _speech_span,
+           "white 10 dB 80.0 % (18.3 %), music 10 dB 48.3 % (0.0 %) on 5 clips (2026-12-17)",
+           "python -m bench.vad --clips 30 --segment-clips 5"),
     Figure("Lip sync: inner-lip r of the full method, held-out GRID clips", ">= 0.85", "reconstruct",
            lambda f: "{:.3f} [{:.3f}, {:.3f}]".format(*f["test_internal"]["full"]["r"]),
            "0.893 [0.880, 0.906] (90 clips, 2026-12-12)", "python -m bench.reconstruct --workers 2"),
