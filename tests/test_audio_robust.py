@@ -23,6 +23,8 @@ from rewrite.resources import sample_dir
 
 SAMPLE = sample_dir() / "grid_s1"
 SR = 16000
+WITHIN_20MS = 0.020 + 1e-9
+"""An error of 20 ms, as the benchmarks count it: 1.15 - 1.13 is 0.020000000000000018 in floats."""
 
 
 def _clip(clip_id: str) -> tuple[np.ndarray, str, Segmentation]:
@@ -80,7 +82,7 @@ def test_degraded_real_speech_still_aligns(clips, babble, tmp_path, case):
     seg = segment(audio, text)
     errors = _errors(ref, seg, shift)
     worst = 0.2 if case.startswith("babble") else 0.1   # babble of the same voice can start the first word early
-    assert errors.max() < worst and np.mean(errors <= 0.020) >= 0.5, errors
+    assert errors.max() < worst and np.mean(errors <= WITHIN_20MS) >= 0.5, errors
     assert not any("badly" in w for w in seg.warnings), seg.warnings
     assert seg.phones[0].start == 0.0 and seg.phones[-1].end == pytest.approx(seg.duration)
 
@@ -99,7 +101,7 @@ def test_long_ends_under_a_music_bed_are_cut_where_a_level_threshold_kept_them(c
     assert 0.3 <= start - first <= 1.0 and 0.3 <= end - stop <= 1.2, (first, end, start, stop)
     seg = segment(audio, text)
     errors = _errors(ref, seg, vad.LEAD)
-    assert errors.max() < 0.2 and np.mean(errors <= 0.020) >= 0.3, errors
+    assert errors.max() < 0.2 and np.mean(errors <= WITHIN_20MS) >= 0.3, errors
     assert not any("badly" in w for w in seg.warnings), seg.warnings
     named = [float(t) for w in seg.warnings for t in re.findall(r"at (\d+\.\d+) s", w)]
     assert all(start - 0.1 <= t <= stop for t in named), seg.warnings
