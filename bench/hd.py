@@ -36,6 +36,7 @@ Figures go to ``bench/results/hd.json``.
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
 import os
 import subprocess
@@ -58,6 +59,8 @@ from rewrite.media.writer import DEFAULT_CRF
 from rewrite.subject.mouths import write_store
 
 HERE = Path(__file__).resolve().parent.parent
+OUTPUT_X264_PARAMS = getattr(importlib.import_module("rewrite.composite.render"), "OUTPUT_X264_PARAMS", "")
+"""The dub's x264 options (none before they existed: ``--factors`` also runs on older trees' code)."""
 GRAIN_BLUR = 0.6
 """Width (pixels) of the Gaussian that shapes the grain: detail at the scale of one or two pixels."""
 LIPS_BOX = (92, 152, 164, 200)
@@ -97,8 +100,9 @@ def hd_frame(frame: np.ndarray, size: tuple[int, int], grain: float, rng: np.ran
     return out
 
 
-def cli(tree: Path, *args: str) -> tuple[float, float]:
-    """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time and peak resident MB."""
+def cli(tree: Path, *args: str) -> tuple[float, float, float]:
+    """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time, peak resident MB and CPU
+    seconds (user + system)."""
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
     code = "import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); sys.exit(main(sys.argv[2:]))"
     start = time.perf_counter()
@@ -107,7 +111,7 @@ def cli(tree: Path, *args: str) -> tuple[float, float]:
     child.returncode = os.waitstatus_to_exitcode(status)
     if child.returncode:
         raise subprocess.CalledProcessError(child.returncode, args)
-    return time.perf_counter() - start, usage.ru_maxrss / 1024
+    return time.perf_counter() - start, usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime
 
 
 def directory_bytes(path: Path, *, tables: bool) -> int:
@@ -117,14 +121,17 @@ def directory_bytes(path: Path, *, tables: bool) -> int:
     return sum(p.stat().st_size for p in files)
 
 
-def sharpness(footage: Path, dub: Path, track) -> np.ndarray:
-    """Per frame with a face: Laplacian variance of the dub's lips box over the footage's."""
-    ratios = []
+def sharpness(footage: Path, dub: Path, track) -> tuple[np.ndarray, np.ndarray]:
+    """Per frame with a face: Laplacian variance of the dub's lips box over the footage's, and the
+    footage's detail found in the dub (:func:`_detail_kept`)."""
+    ratios, kept = [], []
     with VideoReader(footage) as a, VideoReader(dub) as b:
         for n, (original, result) in enumerate(zip(a, b)):
             if track.present[n]:
                 ratios.append(_lips_energy(result, track, n) / max(_lips_energy(original, track, n), 1e-9))
-    return np.array(ratios)
+                box = _lips_box(track, n)
+                kept.append(_detail_kept(result[box], original[box]))
+    return np.array(ratios), np.array(kept)
 
 
 def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, float]:
@@ -165,7 +172,7 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
         return [exact[int(f)] for f in frames], geometry.to_crop(np.asarray(frames))
 
     out: dict[str, float] = {}
-    store_ratio = []
+    store_ratio, store_kept = [], []
     crops, _ = subject.mouth_crops(np.arange(n))
     with VideoReader(footage) as reader:
         for index, frame in zip(range(n), reader):
@@ -174,7 +181,9 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
                 w, h = geometry.size
                 frame[y:y + h, x:x + w] = crops[index]
                 store_ratio.append(_lips_energy(frame, track, index) / reference[index])
+                store_kept.append(_detail_kept(frame[_lips_box(track, index)], boxes[index]))
     out["store"] = round(float(np.median(store_ratio)), 3)
+    out["store: detail kept"] = round(float(np.median(store_kept)), 3)
 
     # the identity dub's plan, as `rewrite dub SUBJECT FOOTAGE --background FOOTAGE` makes it, from
     # the build's segmentation of the same audio (identical to the dub's) and the build's track
@@ -198,7 +207,9 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
         started = time.process_time()
         encoded = tempfile.NamedTemporaryFile(suffix=".mp4")
         dubbed = name == "plan (store)"  # the dub: this through the output encoder
-        writer = VideoWriter(encoded.name, track.fps, track.width, track.height, crf=OUTPUT_CRF) if dubbed else None
+        options = {"x264_params": OUTPUT_X264_PARAMS} if OUTPUT_X264_PARAMS else {}  # older writers lack it
+        writer = VideoWriter(encoded.name, track.fps, track.width, track.height, crf=OUTPUT_CRF,
+                             **options) if dubbed else None
         for k, (_, frame, composite) in enumerate(render_frames(background, library, sources, weights,
                                                                 keep_original=False)):
             if composite.roi is not None:
@@ -211,8 +222,11 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
             with VideoReader(encoded.name) as reader:
                 pairs = [(k, frame) for k, frame in zip(range(n), reader) if boxes[k] is not None]
             out["output_crf"] = OUTPUT_CRF
+            out["output_x264_params"] = OUTPUT_X264_PARAMS
             out["dub (output encoder)"] = round(float(np.median(
                 [_lips_energy(frame, track, k) / reference[k] for k, frame in pairs])), 3)
+            out["dub: detail kept"] = round(float(np.median(
+                [_detail_kept(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 3)
             out["dub: lips PSNR mean / min (dB)"] = [
                 round(float(np.mean([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2),
                 round(float(np.min([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2)]
@@ -238,6 +252,15 @@ def _lips_box(track, n: int) -> tuple[slice, slice]:
 def _lips_energy(image: np.ndarray, track, n: int) -> float:
     grey = cv2.cvtColor(image[_lips_box(track, n)], cv2.COLOR_BGR2GRAY)
     return float(cv2.Laplacian(grey, cv2.CV_64F).var())
+
+
+def _detail_kept(result: np.ndarray, original: np.ndarray) -> float:
+    """The regression gain of a result's Laplacian on the original's (two crops of the lips box): how
+    much of the original's own fine detail is there (1: all of it), which coding noise does not
+    raise, unlike the variance ratio (a coder that keeps small coefficients adds high-frequency error)."""
+    a, b = (cv2.Laplacian(cv2.cvtColor(x, cv2.COLOR_BGR2GRAY), cv2.CV_64F) for x in (result, original))
+    b = b - b.mean()
+    return float((a * b).mean() / max((b * b).mean(), 1e-9))
 
 
 def main() -> int:
@@ -278,37 +301,42 @@ def main() -> int:
             started = time.perf_counter()
             write_store(footage, track.to_reference, track.present, track.fps, work / "store.mp4", work / "store.npz")
             store_s = time.perf_counter() - started
-            # the output encoder alone (its loss is in every dub): the writer's default, and the dub's
+            # the output encoder alone (its loss is in every dub): the writer's default, the dub's CRF
+            # with x264's default options, and the dub's settings (the ceiling of this tree's dub)
             encoded = {}
-            for crf in sorted({DEFAULT_CRF, OUTPUT_CRF}):
-                passed = work / f"passthrough_{label}_crf{crf}.mp4"
-                passthrough(footage, passed, crf)
-                encoded[crf] = sharpness(footage, passed, track)
+            for key, crf, params in PASSTHROUGHS:
+                passed = work / f"passthrough_{label}_{key}.mp4"
+                passthrough(footage, passed, crf, params)
+                encoded[key] = sharpness(footage, passed, track)
             row: dict = {"size": label, "frames": n, "footage_bytes": footage.stat().st_size,
                          "track_fps": round(n / track_s, 1), "store_fps": round(n / store_s, 1),
                          "track_store_fps": round(n / (track_s + store_s), 1),
-                         "passthrough_sharpness_median": round(float(np.median(encoded[DEFAULT_CRF])), 3),
-                         "passthrough_output_crf_sharpness_median": round(float(np.median(encoded[OUTPUT_CRF])), 3)}
+                         "passthrough": {key: {"crf": crf, "x264_params": params,
+                                               "sharpness_median": round(float(np.median(encoded[key][0])), 3),
+                                               "detail_kept_median": round(float(np.median(encoded[key][1])), 3)}
+                                         for key, crf, params in PASSTHROUGHS}}
             row["ffmpeg_s"] = []
             for name, tree in trees.items():
                 subject = work / f"subject_{label}_{name}"
                 dub = work / f"dub_{label}_{name}.mp4"
                 row["ffmpeg_s"].append(_timed_ffmpeg(footage, work / "ffmpeg.mp4"))
-                build_s, _ = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
+                build_s, _, _ = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
                               "-o", str(subject))
-                dub_s, dub_mb = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
-                            "--background", str(footage), "-o", str(dub))
-                ratio = sharpness(footage, dub, track)
+                dub_s, dub_mb, dub_cpu = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
+                                             "--background", str(footage), "-o", str(dub))
+                ratio, kept = sharpness(footage, dub, track)
                 row[name] = {"build_s": round(build_s, 1), "build_fps": round(n / build_s, 1),
                              "dub_s": round(dub_s, 1), "dub_fps": round(n / dub_s, 1), "dub_peak_mb": round(dub_mb),
+                             "dub_cpu_ms_per_frame": round(1000 * dub_cpu / n, 1), "dub_bytes": dub.stat().st_size,
                              "subject_bytes": directory_bytes(subject, tables=False),
                              "tables_bytes": directory_bytes(subject, tables=True) - directory_bytes(subject, tables=False),
                              "sharpness_median": round(float(np.median(ratio)), 3),
                              "sharpness_mean": round(float(ratio.mean()), 3),
                              "sharpness_p10": round(float(np.percentile(ratio, 10)), 3),
-                             "sharpness_vs_passthrough": round(float(np.median(ratio / encoded[DEFAULT_CRF])), 3),
-                             "sharpness_vs_passthrough_output_crf":
-                                 round(float(np.median(ratio / encoded[OUTPUT_CRF])), 3)}
+                             "detail_kept_median": round(float(np.median(kept)), 3),
+                             "detail_kept_p10": round(float(np.percentile(kept, 10)), 3),
+                             **{f"sharpness_vs_passthrough_{key}": round(float(np.median(ratio / encoded[key][0])), 3)
+                                for key, _, _ in PASSTHROUGHS}}
                 tracks = sum(p.stat().st_size for p in (subject / "tracks").iterdir())
                 row[name]["size_ratio"] = round(row[name]["subject_bytes"] / row["footage_bytes"], 2)
                 row[name]["size_ratio_without_tracks"] = round((row[name]["subject_bytes"] - tracks) / row["footage_bytes"], 2)
@@ -320,9 +348,14 @@ def main() -> int:
     return 0
 
 
-def passthrough(footage: Path, out: Path, crf: int) -> None:
+PASSTHROUGHS = (("crf18", DEFAULT_CRF, ""), ("output_crf", OUTPUT_CRF, ""), ("output", OUTPUT_CRF, OUTPUT_X264_PARAMS))
+"""The passthrough controls: (key, CRF, x264 options)."""
+
+
+def passthrough(footage: Path, out: Path, crf: int, x264_params: str = "") -> None:
     """The footage through our reader and writer at ``crf``: what the output encoder alone keeps."""
-    with VideoReader(footage) as reader, VideoWriter(out, reader.fps, reader.width, reader.height, crf=crf) as writer:
+    with VideoReader(footage) as reader, VideoWriter(out, reader.fps, reader.width, reader.height, crf=crf,
+                                                     x264_params=x264_params) as writer:
         for frame in reader:
             writer.write(frame)
 
@@ -334,18 +367,20 @@ def _timed_ffmpeg(footage: Path, out: Path) -> float:
 
 
 def print_table(rows: list[dict]) -> None:
-    print(f"\n| size | tree | sharpness median (p10) | over passthrough (CRF {DEFAULT_CRF} / {OUTPUT_CRF}) | "
-          "subject / footage | build frames/s | dub frames/s (whole process) | ffmpeg re-encode frames/s | dub / ffmpeg |")
+    print("\n| size | tree | sharpness median (p10) | detail kept median (p10) | over passthrough (dub's settings) | "
+          "subject / footage | dub CPU ms/frame | dub frames/s (whole process) | ffmpeg re-encode frames/s |")
     print("| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
     for row in rows:
-        print(f"| {row['size']} | passthrough | {row['passthrough_sharpness_median']:.3f} / "
-              f"{row['passthrough_output_crf_sharpness_median']:.3f} | 1 | | | | | |")
+        for key, crf, params in PASSTHROUGHS:
+            p = row["passthrough"][key]
+            print(f"| {row['size']} | passthrough CRF {crf} {params or '(x264 defaults)'} | {p['sharpness_median']:.3f} | "
+                  f"{p['detail_kept_median']:.3f} | | | | | |")
         for name in ("baseline", "this"):
             r = row[name]
             print(f"| {row['size']} | {name} | {r['sharpness_median']:.3f} ({r['sharpness_p10']:.3f}) | "
-                  f"{r['sharpness_vs_passthrough']:.3f} / {r['sharpness_vs_passthrough_output_crf']:.3f} | "
-                  f"{r['size_ratio']:.2f} | {r['build_fps']} | {r['dub_fps']} | "
-                  f"{row['ffmpeg_fps']} | {r['dub_fps'] / row['ffmpeg_fps']:.2f} |")
+                  f"{r['detail_kept_median']:.3f} ({r['detail_kept_p10']:.3f}) | "
+                  f"{r['sharpness_vs_passthrough_output']:.3f} | {r['size_ratio']:.2f} | {r['dub_cpu_ms_per_frame']} | "
+                  f"{r['dub_fps']} | {row['ffmpeg_fps']} |")
     print("\n| size | track frames/s | mouth store frames/s | track + store frames/s |")
     print("| --- | ---: | ---: | ---: |")
     for row in rows:

@@ -115,6 +115,19 @@ def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
     return lambda f: None if (r := row(f, size=size)) is None else fmt.format(r["this"][key])
 
 
+def _hd_sharpness(size: str) -> Callable[[Any], str | None]:
+    """This tree's dub sharpness at one frame size, the footage's own detail kept, the passthrough ceiling."""
+    def pick(f: list[dict]) -> str | None:
+        if (r := row(f, size=size)) is None:
+            return None
+        ceiling = r["passthrough"]["output"]
+        return (f"{r['this']['sharpness_median']:.3f}; detail kept {r['this']['detail_kept_median']:.3f} "
+                f"(passthrough at the dub's settings: {ceiling['sharpness_median']:.3f}; "
+                f"{ceiling['detail_kept_median']:.3f}; the tree before: {r['baseline']['sharpness_median']:.3f}; "
+                f"{r['baseline']['detail_kept_median']:.3f})")
+    return pick
+
+
 def _per_row(key: str, label: str, fmt: str) -> Callable[[Any], str]:
     """``key`` of every row, each labelled."""
     return lambda f: ", ".join(f"{r[label]}: {fmt.format(r[key])}" for r in f)
@@ -174,15 +187,25 @@ FIGURES = [
     Figure("Subject build of 45 min of footage (extrapolated from the benchmark subject)", "< 15 min", "reconstruct",
            lambda f: f"{f['build']['extrapolated_45min_s'] / 60:.1f} min",
            "4.7 min (2026-12-12)", "python -m bench.reconstruct --workers 2"),
-    Figure("Mouth sharpness on grained 1280x720 footage, over passthrough", ">= 0.9", "hd",
-           _hd("sharpness_vs_passthrough", "1280x720", "{:.3f}"), "0.789 (2026-12-17): not met",
+    Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box; detail kept)",
+           ">= 0.9", "hd", _hd_sharpness("1280x720"), "0.372 (2026-12-17)",
+           "python -m bench.hd --baseline /tmp/base --clips 4"),
+    Figure("Mouth sharpness, identity dub of grained 1920x1080 footage over the footage (lips box; detail kept)",
+           ">= 0.9", "hd", _hd_sharpness("1920x1080"), "0.350 (2026-12-17)",
+           "python -m bench.hd --baseline /tmp/base --sizes 1920x1080 --clips 2"),
+    Figure("Mouth sharpness on grained 1280x720 footage, over passthrough at the dub's settings", ">= 0.9", "hd",
+           _hd("sharpness_vs_passthrough_output", "1280x720", "{:.3f}"), "0.789 (2026-12-17): not met",
            "python -m bench.hd --baseline /tmp/base --clips 4"),
     Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box)", ">= 0.9",
-           "hd-factors", lambda f: f"{f['dub (output encoder)']:.3f} (store alone {f['store']:.3f}, warp alone "
-                                   f"{f['warp (own frame, exact crops)']:.3f}; output CRF {f['output_crf']})",
+           "hd-factors", lambda f: f"{f['dub (output encoder)']:.3f}; detail kept {f['dub: detail kept']:.3f} "
+                                   f"(store alone {f['store']:.3f}; {f['store: detail kept']:.3f}, warp alone "
+                                   f"{f['warp (own frame, exact crops)']:.3f}; output CRF {f['output_crf']} "
+                                   f"{f['output_x264_params']})",
            "0.380 with merge17 (2026-12-17)", "python -m bench.hd --factors SUBJECT FOOTAGE TRANSCRIPT"),
     Figure("Subject size / footage size, 360x288", "<= 2", "hd", _hd("size_ratio", "360x288", "{:.2f}"),
            "1.61 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --clips 4"),
+    Figure("Subject size / footage size, 1920x1080", "<= 2", "hd", _hd("size_ratio", "1920x1080", "{:.2f}"),
+           "1.13 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --sizes 1920x1080 --clips 2"),
     Figure("Render 360x288, decode + composite + encode (frames/s)", ">= 150", "composite",
            lambda f: _field(f["speed"], "render_fps", "{:.0f}", size="360x288"),
            "202 with subject format 2 (2026-12-12); format 3 not shown met (~145 per core from CPU, load 30-40)",

@@ -29,6 +29,7 @@ from rewrite.errors import (
     UserError,
 )
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
+from rewrite.media.writer import TEXTURE_X264_PARAMS
 from rewrite.resources import sample_dir
 from support import silent_wav
 
@@ -367,6 +368,23 @@ def test_odd_size_is_padded_to_even_by_repeating_the_edge(tmp_path):
     assert decoded.shape == (78, 92, 3)
     assert np.abs(decoded[:77, :91].astype(int) - image).mean() < 6
     assert np.abs(decoded[:77, 91].astype(int) - image[:, 90]).mean() < 6  # padding repeats the edge
+
+
+def test_texture_options_reach_x264_and_keep_fine_grain(tmp_path):
+    rng = np.random.default_rng(0)
+    base = np.repeat(np.linspace(60, 190, 128, dtype=np.float32)[None, :, None], 96, axis=0)
+    frames = [np.clip(base + rng.normal(0, 4, (96, 128, 1)), 0, 255).repeat(3, axis=2).astype(np.uint8)
+              for _ in range(6)]  # fresh fine grain every frame, as film or sensor noise
+    errors = {}
+    for params in ("", TEXTURE_X264_PARAMS):
+        out = tmp_path / f"grain{len(params)}.mp4"
+        with VideoWriter(out, 25, 128, 96, crf=14, x264_params=params) as writer:
+            for frame in frames:
+                writer.write(frame)
+        assert (b"deadzone=6,6" in out.read_bytes()) == bool(params)  # x264's settings, in its SEI
+        with VideoReader(out) as reader:
+            errors[params] = np.mean([np.abs(d.astype(int) - f).mean() for d, f in zip(reader, frames)])
+    assert errors[TEXTURE_X264_PARAMS] < 0.95 * errors[""]
 
 
 def test_failed_write_keeps_the_existing_file(tmp_path):

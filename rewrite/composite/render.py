@@ -36,6 +36,7 @@ from rewrite.face.track import Person, prefetch
 from rewrite.face.lips import MOUTH_POINTS
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
+from rewrite.media.writer import TEXTURE_X264_PARAMS
 from rewrite.progress import ProgressFn, report
 
 if TYPE_CHECKING:  # annotations only: the subject and timing stages need not load with compositing
@@ -63,6 +64,11 @@ OUTPUT_CRF = 14
 """x264 quality of the dub: at the writer's default (18) the encoder alone keeps ~0.5 of grained HD
 footage's fine detail in the mouth region, at 14 ~0.94, for ~2x the file size (docs/BENCHMARKS.md,
 "Mouth sharpness")."""
+
+OUTPUT_X264_PARAMS = TEXTURE_X264_PARAMS
+"""The dub keeps fine texture (`rewrite.media.writer.TEXTURE_X264_PARAMS`): with x264's default
+deadzone a re-encode at CRF 14 keeps only ~0.7 of grained HD footage's mouth detail (regression
+of the Laplacian), with this ~0.9 (docs/decisions/bench-2026-12-17-hd-texture-encoding.md)."""
 
 _REFERENCE_CENTRE = ((MOUTH_BOX[0] + MOUTH_BOX[2]) / 2, (MOUTH_BOX[1] + MOUTH_BOX[3]) / 2)
 _REFERENCE_WIDTH = float(MOUTH_BOX[2] - MOUTH_BOX[0])
@@ -447,7 +453,8 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
     width, height = chosen.footage.track.width, chosen.footage.track.height
     audio_input = audio if isinstance(audio, tuple) else Path(audio)
     report(progress, "render", 0.0)
-    with (VideoWriter(out_path, fps, width, height, audio=audio_input, crf=OUTPUT_CRF) as writer,
+    with (VideoWriter(out_path, fps, width, height, audio=audio_input, crf=OUTPUT_CRF,
+                      x264_params=OUTPUT_X264_PARAMS) as writer,
           DebugOutputs(paths, fps, width, height, n_out, audio_input) as outputs):
         prepared = prepare(chosen, library, sources, weights)
         if report_to is not None:

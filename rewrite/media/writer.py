@@ -30,6 +30,11 @@ from rewrite.media.reader import exact_rate
 
 DEFAULT_PRESET = "veryfast"
 DEFAULT_CRF = 18
+TEXTURE_X264_PARAMS = "deadzone-inter=6:deadzone-intra=6"
+"""x264 options that keep fine texture (grain, skin, lip lines): a smaller quantisation deadzone
+(x264's defaults 21 / 11), so the small high-frequency coefficients of such detail are coded
+instead of zeroed. The veryfast preset quantises with the deadzone (no trellis), which alone made
+re-encoded grained HD mouths lose a third of their detail. Costs ~10-15 % more bytes, no CPU."""
 # Sample rates the AAC encoder accepts; anything else is resampled to 48 kHz.
 _AAC_RATES = frozenset({96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000})
 _AAC_BITRATE_PER_CHANNEL = 96_000
@@ -88,6 +93,9 @@ class VideoWriter:
     keyframe_interval : int, optional
         Largest number of frames between keyframes (x264's default, 250, when not given); short
         intervals make random access cheap (the subject's mouth store).
+    x264_params : str
+        Further x264 options, ``key=value`` pairs joined by ``:`` as for ``x264 --x264-params``
+        (e.g. ``deadzone-inter=6:deadzone-intra=6``: the settings that keep fine texture).
     colour : ColourTags, optional
         The colour description of a source whose decoded frames are passed on with
         :meth:`write_decoded` (insert mode): the stream carries the source's tags, and BGR frames
@@ -105,7 +113,7 @@ class VideoWriter:
     def __init__(self, path: PathLike, fps: float | Fraction, width: int, height: int, *,
                  audio: AudioInput | None = None, crf: int = DEFAULT_CRF, preset: str = DEFAULT_PRESET,
                  rgb: bool = False, faststart: bool = True, keyframe_interval: int | None = None,
-                 colour: ColourTags | None = None) -> None:
+                 colour: ColourTags | None = None, x264_params: str = "") -> None:
         self.path = Path(path)
         container_format = _CONTAINERS.get(self.path.suffix.lower())
         if container_format is None:
@@ -137,7 +145,7 @@ class VideoWriter:
             raise UserError(f"{self.path}: cannot write here ({getattr(error, 'strerror', None) or error}); "
                             "choose another output path") from error
         try:
-            self._video = self._add_video_stream(crf, preset, keyframe_interval)
+            self._video = self._add_video_stream(crf, preset, keyframe_interval, x264_params)
             self._audio_stream = self._add_audio_stream() if self._audio_pending is not None else None
         except BaseException:
             self._abort()
@@ -145,7 +153,8 @@ class VideoWriter:
         self._audio_written = 0  # samples encoded so far
         self._closed = False
 
-    def _add_video_stream(self, crf: int, preset: str, keyframe_interval: int | None) -> av.video.stream.VideoStream:
+    def _add_video_stream(self, crf: int, preset: str, keyframe_interval: int | None,
+                          x264_params: str) -> av.video.stream.VideoStream:
         """libx264 at the given CRF/preset, with colour tags saying how :meth:`write` converted.
 
         Tagging matters: untagged video is shown with the BT.601 matrix by some players and
@@ -157,7 +166,7 @@ class VideoWriter:
         context = stream.codec_context
         context.colorspace, context.color_range = self.colour.matrix, self.colour.range
         context.color_primaries, context.color_trc = self.colour.primaries, self.colour.transfer
-        context.options = {"crf": str(crf), "preset": preset}
+        context.options = {"crf": str(crf), "preset": preset, **({"x264-params": x264_params} if x264_params else {})}
         if keyframe_interval is not None:
             context.gop_size = int(keyframe_interval)
         # PyAV's default is slice threading, which x264 runs ~1.8x slower than the frame

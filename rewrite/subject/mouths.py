@@ -28,12 +28,16 @@ import numpy as np
 
 from rewrite.errors import SubjectError
 from rewrite.face.reference import MOUTH_BOX, apply
+from rewrite.media.writer import TEXTURE_X264_PARAMS
 
 KEYFRAME_INTERVAL = 12
 """Frames per GOP: a random access decodes at most this many crops (0.5 s at 24-25 fps)."""
 
 CRF = 12
 """x264 quality of the store (visually lossless on the crops; see docs/subject-format.md)."""
+
+X264_PARAMS = TEXTURE_X264_PARAMS
+"""The store keeps the footage's fine texture (`rewrite.media.writer.TEXTURE_X264_PARAMS`)."""
 
 PRESET = "veryfast"
 
@@ -145,11 +149,10 @@ def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fp
     of the footage (read at its own rate, as tracking read it) is row ``i``.
     """
     from rewrite.media import VideoReader, VideoWriter
-
     with VideoReader(footage) as reader:
         geometry = crop_geometry(to_reference, present, reader.width, reader.height)
         width, height = geometry.stored_size
-        with VideoWriter(video_path, fps, width, height, crf=CRF, preset=PRESET,
+        with VideoWriter(video_path, fps, width, height, crf=CRF, preset=PRESET, x264_params=X264_PARAMS,
                          keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
             for index, frame in zip(range(len(present)), reader):
                 writer.write(cut(frame, geometry, index))
