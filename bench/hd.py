@@ -17,12 +17,14 @@ tree), in one run, each a separate process as a user runs it:
    audio dubbed back onto itself; timed, whole process);
 3. sharpness: per output frame with a face, the variance of the Laplacian of the grey image in
    the lips box (reference x 92-164, y 152-200, mapped into the frame by the footage's own pose)
-   of the dub, divided by the same of the footage's same frame;
+   of the dub, divided by the same of the footage's same frame; and the footage's detail kept
+   (:func:`_detail_kept`), which the coding noise that raises that variance does not raise;
 4. the bundled ffmpeg re-encoding the footage with VideoWriter's x264 settings, timed between the
    two trees' runs: absolute speeds on this shared machine vary, the ratios less;
-5. controls: the footage passed through our reader and writer at the writer's default CRF and at
-   the dub's (``render.OUTPUT_CRF``; the output encoder alone, which softens every frame of a dub,
-   pasted or not): its sharpness ratio, and the dub's over it (what the mouth path itself keeps);
+5. controls: the footage passed through our reader and writer (:data:`PASSTHROUGHS`: the writer's
+   default CRF, the dub's CRF with x264's default options, the dub's settings ``render.OUTPUT_CRF``
+   and ``OUTPUT_X264_PARAMS``; the output encoder alone, which softens every frame of a dub, pasted
+   or not, so the last is the ceiling of a dub): their sharpness, and the dub's over them;
    this tree's tracking and mouth store in-process, timed.
 
 ``--factors SUBJECT FOOTAGE TRANSCRIPT`` instead splits the identity dub's loss step by step on
