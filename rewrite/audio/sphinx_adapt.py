@@ -26,7 +26,7 @@ def codebook_statistics(model: SphinxModel, feats: np.ndarray, state_path: np.nd
     occupancy = np.zeros((n_cb, n_feat, n_density))
     sums = np.zeros((n_cb, n_feat, n_density, d))
     keep = state_path >= 0
-    x_all = np.asarray(feats, dtype=np.float64)[keep]
+    x_all = np.asarray(feats, dtype=np.float32)[keep]
     senones = state_path[keep]
     books = model.senone_phone[senones]
     for book in np.unique(books):
@@ -39,17 +39,22 @@ def codebook_statistics(model: SphinxModel, feats: np.ndarray, state_path: np.nd
 
 def _accumulate(model: SphinxModel, book: int, x: np.ndarray, sen: np.ndarray,
                 occupancy: np.ndarray, sums: np.ndarray) -> None:
-    """Add the statistics of frames ``x`` (aligned to senones ``sen`` of codebook ``book``)."""
-    n_feat, d = model.means.shape[1], model.means.shape[3]
+    """Add the statistics of frames ``x`` (aligned to senones ``sen`` of codebook ``book``).
+
+    The log densities are one float32 matrix product with the codebook's columns of the model's
+    expanded Gaussians (``[x^2, x, 1] @ M``, as in scoring); their constant ``log 2 pi`` terms
+    cancel in the posteriors."""
+    n_feat, n_density, d = model.means.shape[1:]
+    columns = slice(book * n_density, (book + 1) * n_density)
     for f in range(n_feat):
         sub = x[:, f * d:(f + 1) * d]
-        mu, var = model.means[book, f], model.variances[book, f]
-        log_dens = -0.5 * ((((sub[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2) + np.log(var).sum(axis=1))
-        post = log_dens + model.log_weights[sen, f]
+        design = np.hstack([sub * sub, sub, np.ones((sub.shape[0], 1), dtype=np.float32)])
+        post = design @ model._gauss[f][:, columns]
+        post += model.log_weights[sen, f]
         post -= post.max(axis=1, keepdims=True)
         np.exp(post, out=post)
         post /= post.sum(axis=1, keepdims=True)
-        occupancy[book, f] += post.sum(axis=0)
+        occupancy[book, f] += post.sum(axis=0, dtype=np.float64)
         sums[book, f] += post.T @ sub
 
 

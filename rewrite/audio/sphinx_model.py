@@ -25,6 +25,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
 from rewrite.audio.acoustic import PhoneModel
@@ -159,6 +160,10 @@ class SphinxModel(PhoneModel):
     mismatch_score = 0.10
     """Median word score below which a transcript is reported as not matching: right transcripts
     score 0.14-0.51 (``speech/`` recordings, GRID clips), "the quick brown fox ..." on a GRID clip 0.06."""
+    alignment_beam = 1000.0
+    """Hypotheses 1000 nats below the frame's best are dropped: every alignment of the ``speech/``
+    recordings and held-out GRID clips, clean and degraded, first pass and adapted, was the exact
+    one, in 1/2-1/3 of the time (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""
 
     def __init__(self, folder: str | Path) -> None:
         folder = Path(folder)
@@ -271,15 +276,18 @@ class SphinxModel(PhoneModel):
 
     def _scoring(self, senones: np.ndarray) -> _Scoring:
         """What scoring ``senones`` takes whatever the frames: the codebooks they use, the
-        senones of each, their mixture weights and those codebooks' Gaussians as matrices."""
+        senones grouped by codebook (and where each goes back to), their mixture weights and those
+        codebooks' Gaussians as matrices."""
         n_cb, n_feat, n_density, d = self.means.shape
         book_of = self.senone_phone[senones]
-        books = np.unique(book_of)
-        members = [np.flatnonzero(book_of == b) for b in books]
-        weights = [[np.ascontiguousarray(self._weights[senones[m], f]) for f in range(n_feat)] for m in members]
+        order = np.argsort(book_of, kind="stable")
+        books, starts = np.unique(book_of[order], return_index=True)
+        spans = list(zip(starts.tolist(), np.r_[starts[1:], senones.size].tolist()))
+        grouped = senones[order]
+        weights = [[np.ascontiguousarray(self._weights[grouped[a:b], f]) for f in range(n_feat)] for a, b in spans]
         rows = [np.ascontiguousarray(m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1).T)
                 for m in self._gauss]
-        return _Scoring(senones.size, books.size, members, weights, rows)
+        return _Scoring(senones.size, books.size, spans, np.argsort(order), weights, rows)
 
     def _score(self, x: np.ndarray, scoring: _Scoring, block: int) -> np.ndarray:
         """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, ``block`` at a time."""
@@ -288,19 +296,19 @@ class SphinxModel(PhoneModel):
         for start in range(0, x.shape[0], block):
             chunk = x[start:start + block]
             n = chunk.shape[0]
-            total = np.zeros((scoring.n_senones, n), dtype=np.float32)   # senone-major: rows per codebook
+            total = np.zeros((scoring.n_senones, n), dtype=np.float32)   # grouped by codebook
+            top = np.empty((scoring.n_books, n), dtype=np.float32)
             for f, matrix in enumerate(scoring.rows):
                 sub = chunk[:, f * d:(f + 1) * d]
                 design = np.vstack([(sub * sub).T, sub.T, np.ones((1, n), dtype=np.float32)])
                 dens = (matrix @ design).reshape(scoring.n_books, n_density, n)   # codebook-major, contiguous
-                top = dens.max(axis=1)
-                np.subtract(dens, top[:, None, :], out=dens)   # in place: the exp is most of the cost
-                np.exp(dens, out=dens)
-                for k, m in enumerate(scoring.members):
+                _exp_below_top(dens, top)
+                for k, (a, b) in enumerate(scoring.spans):
                     mixture = scoring.weights[k][f] @ dens[k]
                     np.log(mixture, out=mixture)
-                    total[m] += mixture + top[k]
-            out[start:start + n] = total.T
+                    mixture += top[k]
+                    total[a:b] += mixture
+            out[start:start + n] = total.T[:, scoring.back]
         return out
 
     def filler_states(self) -> list[list[int]]:
@@ -339,9 +347,45 @@ class _Scoring:
 
     n_senones: int
     n_books: int
-    members: list[np.ndarray]          # per codebook used, the positions of its senones
+    spans: list[tuple[int, int]]       # per codebook used, its senones' rows (senones grouped by codebook)
+    back: np.ndarray                   # the grouped row of each senone, in the caller's order
     weights: list[list[np.ndarray]]    # per codebook used and stream, the senones' mixture weights
     rows: list[np.ndarray]             # per stream, the used codebooks' Gaussians (:func:`_expanded_gaussians`)
+
+
+@numba.njit(cache=True, fastmath=True)
+def _exp_below_top(dens: np.ndarray, top: np.ndarray) -> None:  # pragma: no cover - compiled
+    """In place, ``dens`` (codebooks, Gaussians, frames) to ``exp(dens - top)``, ``top`` (codebooks,
+    frames) set to each codebook's best log density per frame: the part of senone scoring
+    numpy's exp made slowest (3-4x its time). The exp is Cephes' single-precision polynomial
+    (``expf``, relative error under 3e-7) after ``2^k`` range reduction, the power of two added to
+    the float's exponent bits, in loops LLVM vectorises; differences below 87 nats are kept
+    (``exp(-87)`` is the smallest normal float32; Gaussians further below add nothing)."""
+    n_books, n_density, n = dens.shape
+    shift = np.empty(n, dtype=np.int32)
+    for b in range(n_books):
+        best = top[b]
+        best[:] = dens[b, 0]
+        for k in range(1, n_density):
+            for t in range(n):
+                best[t] = max(best[t], dens[b, k, t])
+        for k in range(n_density):
+            row = dens[b, k]
+            for t in range(n):
+                v = max(row[t] - best[t], np.float32(-87.0))
+                kf = np.floor(v * np.float32(1.4426950408889634) + np.float32(0.5))
+                r = v - kf * np.float32(0.693359375) + kf * np.float32(2.12194440e-4)
+                p = np.float32(1.9875691500e-4)
+                p = p * r + np.float32(1.3981999507e-3)
+                p = p * r + np.float32(8.3334519073e-3)
+                p = p * r + np.float32(4.1665795894e-2)
+                p = p * r + np.float32(1.6666665459e-1)
+                p = p * r + np.float32(5.0000001201e-1)
+                row[t] = p * r * r + r + np.float32(1.0)
+                shift[t] = np.int32(kf) << 23
+            bits = row.view(np.int32)
+            for t in range(n):
+                bits[t] += shift[t]
 
 
 def _phone_groups(model: SphinxModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
