@@ -36,6 +36,9 @@ class PhoneModel(ABC):
     phones: tuple[str, ...]
     mismatch_score: ClassVar[float]
     """Median word score below which a transcript is reported as probably not matching the audio."""
+    alignment_beam: ClassVar[float]
+    """Beam (nats below the frame's best hypothesis) of forced alignment's Viterbi
+    (:func:`rewrite.audio.decode.viterbi`); infinite: exact."""
 
     @abstractmethod
     def phone_index(self, phone: str) -> int:
@@ -113,6 +116,10 @@ class AcousticModel(PhoneModel):
     name: str = "male"
     info: dict = field(default_factory=dict)
     mismatch_score: ClassVar[float] = 0.05   # the Sphinx model's is higher: its posteriors are flatter
+    alignment_beam: ClassVar[float] = np.inf
+    """No beam: on a voice the GMMs fit poorly (``acoustic="grid"`` on another speaker) the locally
+    best hypotheses can lag behind the one that reaches the end of the transcript for seconds,
+    and a beam of any practical width prunes it."""
 
     @property
     def n_states(self) -> int:

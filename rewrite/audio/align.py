@@ -218,7 +218,9 @@ def _viterbi_pass(model: PhoneModel, graph: decode.Graph, scores: np.ndarray,
                   posterior: np.ndarray, words: Sequence[str], progress: Callable[[float], None] | None):
     """``(graph, path, phones, word spans, words)`` of one Viterbi pass through ``graph`` (its nodes
     on the columns of ``scores``), None if no path fits."""
-    path = decode.viterbi(scores, graph, progress=progress)
+    path = decode.viterbi(scores, graph, beam=model.alignment_beam, progress=progress)
+    if path[0] < 0 and np.isfinite(model.alignment_beam):   # the beam pruned every path to the end
+        path = decode.viterbi(scores, graph, progress=progress)
     if path[0] < 0:
         return None
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]

@@ -234,9 +234,10 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         Per-frame state log-likelihoods (:meth:`rewrite.audio.acoustic.AcousticModel.log_likelihoods`).
     beam : float
         Hypotheses scoring more than ``beam`` below the frame's best are dropped. Forced
-        alignment uses no beam (infinite): with a speaker the model fits poorly, the locally
-        best hypotheses can lag behind the true one for seconds, and a beam of any practical
-        width then prunes the only path that reaches the end of the transcript.
+        alignment uses each model's ``alignment_beam``: none (infinite) for our GMMs, since with a
+        speaker they fit poorly the locally best hypotheses can lag behind the true one for
+        seconds and a beam of any practical width then prunes the only path that reaches the end
+        of the transcript; 1000 nats for the Sphinx model, which changed no alignment measured.
     max_width : int
         At most this many consecutive nodes are kept per frame (bounds memory and work per
         frame; 3000 nodes are ~80 s of speech, more than one block can advance).
