@@ -54,6 +54,56 @@ def test_model_files_read():
     np.testing.assert_allclose(model.log_likelihoods(feats, subset), model.log_likelihoods(feats)[:, subset], rtol=1e-5)
 
 
+def test_senone_scores_are_the_mixtures_of_their_definition(goforward):
+    """Each senone's score is the log of its exact mixture, summed over the streams, computed here
+    in float64 from the model's means, variances and weights (the kernel's float32 exp and
+    matrix products within 1e-3 nats)."""
+    model = shipped_sphinx_model()
+    feats = sphinx_features.features(goforward)[::25].astype(np.float64)
+    senones = np.array([0, 5, 700, 2500, 4000, 5125])
+    n_cb, n_feat, n_density, d = model.means.shape
+    expected = np.zeros((feats.shape[0], senones.size))
+    for j, sen in enumerate(senones):
+        book = model.senone_phone[sen]
+        for f in range(n_feat):
+            x = feats[:, f * d:(f + 1) * d]
+            mu, var = model.means[book, f], model.variances[book, f]
+            log_dens = -0.5 * ((((x[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2)
+                               + np.log(2 * np.pi * var).sum(axis=1))
+            expected[:, j] += np.logaddexp.reduce(log_dens + model.log_weights[sen, f].astype(np.float64), axis=1)
+    np.testing.assert_allclose(model.log_likelihoods(feats, senones), expected, atol=1e-3, rtol=0)
+
+
+def test_exp_kernel_is_exp_below_each_codebooks_best():
+    from rewrite.audio.sphinx_model import _exp_below_top
+
+    dens = np.random.default_rng(1).normal(-60.0, 30.0, size=(3, 128, 50)).astype(np.float32)
+    dens[0, 7, 3] = dens[0, :, 3].max() - 200.0   # far below the best: underflows to (almost) 0
+    top = np.empty((3, 50), dtype=np.float32)
+    expected = np.exp(dens.astype(np.float64) - dens.max(axis=1, keepdims=True))
+    _exp_below_top(dens, top)
+    np.testing.assert_allclose(dens, expected, rtol=1e-5, atol=1e-37)   # float32 differences: 4e-6 at -70
+    assert dens.max(axis=1).min() == 1.0
+
+
+def test_sphinx_alignment_beam_changes_nothing(goforward, monkeypatch):
+    """The Sphinx model's Viterbi beam keeps the exact alignment (here, and on every recording
+    measured: docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""
+    from rewrite.audio.sphinx_model import SphinxModel
+
+    model = shipped_sphinx_model()
+    text = default_lexicon().transcribe("go forward ten meters")
+    feats = sphinx_features.features(goforward)
+
+    def aligned() -> np.ndarray:
+        return align.align_features(model, feats, text.words, [e.pronunciations for e in text.entries]).state_path
+
+    assert np.isfinite(model.alignment_beam)
+    beamed = aligned()
+    monkeypatch.setattr(SphinxModel, "alignment_beam", np.inf)
+    np.testing.assert_array_equal(beamed, aligned())
+
+
 def test_alignment_matches_pocketsphinx(goforward):
     model = shipped_sphinx_model()
     text = default_lexicon().transcribe("go forward ten meters")
