@@ -162,8 +162,9 @@ class SphinxModel(PhoneModel):
     score 0.14-0.51 (``speech/`` recordings, GRID clips), "the quick brown fox ..." on a GRID clip 0.06."""
     alignment_beam = 1000.0
     """Hypotheses 1000 nats below the frame's best are dropped: every alignment of the ``speech/``
-    recordings and held-out GRID clips, clean and degraded, first pass and adapted, was the exact
-    one, in 1/2-1/3 of the time (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""
+    recordings and held-out GRID clips, clean and degraded, first pass and adapted, came out as
+    the exact one (8 of 832 passes through the exact pass the beam falls back to when it leaves no
+    path), in 1/2-1/3 of the time (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""
 
     def __init__(self, folder: str | Path) -> None:
         folder = Path(folder)
@@ -356,11 +357,11 @@ class _Scoring:
 @numba.njit(cache=True, fastmath=True)
 def _exp_below_top(dens: np.ndarray, top: np.ndarray) -> None:  # pragma: no cover - compiled
     """In place, ``dens`` (codebooks, Gaussians, frames) to ``exp(dens - top)``, ``top`` (codebooks,
-    frames) set to each codebook's best log density per frame: the part of senone scoring
-    numpy's exp made slowest (3-4x its time). The exp is Cephes' single-precision polynomial
-    (``expf``, relative error under 3e-7) after ``2^k`` range reduction, the power of two added to
-    the float's exponent bits, in loops LLVM vectorises; differences below 87 nats are kept
-    (``exp(-87)`` is the smallest normal float32; Gaussians further below add nothing)."""
+    frames) set to each codebook's best log density per frame. numpy's float32 exp took ~3 ns an
+    element here (a third of scoring); this ~1 ns: Cephes' single-precision ``expf`` polynomial
+    (relative error under 3e-7) after ``2^k`` range reduction, the power of two added to the
+    float's exponent bits, in loops LLVM vectorises. Differences below -87 nats are taken as -87
+    (``exp(-87)``, ~1e-38, is near the smallest normal float32 and adds nothing to a mixture)."""
     n_books, n_density, n = dens.shape
     shift = np.empty(n, dtype=np.int32)
     for b in range(n_books):
