@@ -5,7 +5,8 @@ checkout of the code, in one run (the machine is shared: only ratios of one run 
 
 ``--against`` is a source tree (e.g. ``git archive <commit> | tar -x -C /tmp/before``). Each
 tree runs in its own process, alternating ``--repeats`` times; each process aligns the first
-``--grid`` held-out GRID clips and the ``speech/`` recordings, after one warm-up alignment, and
+``--grid`` held-out GRID clips and the ``speech/`` recordings, after a warm-up alignment of the
+first of each (so numba kernels of either path compile outside the timing), and
 reports the CPU seconds of the ``segment`` calls as a real-time factor, and the GRID word
 boundaries and ``speech/`` phone boundaries within 20 ms. Figures go to ``bench/results/align_speed.json``.
 
@@ -40,8 +41,8 @@ def measure(grid_limit: int) -> dict:
     speech_dir = GRID_DIR.parent / "speech"
     sets = {"grid": grid_clips(GRID_DIR, held_out_ids()[:grid_limit]),
             "speech": textgrid_speech(speech_dir / "mfa") + textgrid_speech(speech_dir / "praatio")}
-    first = sets["grid"][0]
-    segment(load_audio(first.audio), first.transcript)   # warm-up: models loaded, kernels compiled
+    for first in (sets["grid"][0], sets["speech"][0]):   # warm-up: both models loaded, their kernels compiled
+        segment(load_audio(first.audio), first.transcript)
     out: dict = {"code": str(Path(rewrite.__file__).parents[1])}
     for name, utts in sets.items():
         cpu, audio, errors = 0.0, 0.0, []
