@@ -1,0 +1,76 @@
+"""Where the default alignment's CPU time goes, stage by stage, on the ``speech/`` recordings.
+
+    nice env OMP_NUM_THREADS=1 .venv/bin/python -m bench.align_profile
+
+Each stage's function is wrapped to add up its CPU time (``time.process_time``) over the
+``segment(wave, transcript)`` calls of the six recordings, after one warm-up alignment (models
+loaded, numba kernels compiled). Stages may nest (``gmm loglik`` runs inside ``gmm candidate``),
+so their shares need not add up to 100 %. Prints the table; nothing is saved (the figures of
+docs/decisions/alignment-2026-12-17-sphinx-path-speed.md came from it).
+"""
+
+from __future__ import annotations
+
+import collections
+import functools
+import time
+
+from bench.grid_split import GRID_DIR
+
+STAGES = [
+    ("rewrite.audio.sphinx_model", "SphinxModel.frame_scores", "sphinx scoring"),
+    ("rewrite.audio.decode", "viterbi", "viterbi"),
+    ("rewrite.audio.align", "transcript_graph", "graph build"),
+    ("rewrite.audio.sphinx_adapt", "mllr_adapt", "mllr"),
+    ("rewrite.audio.choice", "grid_candidate", "gmm candidate"),
+    ("rewrite.audio.acoustic", "AcousticModel.log_likelihoods", "gmm loglik"),
+    ("rewrite.audio.sphinx_features", "features", "sphinx features"),
+    ("rewrite.audio.align", "with_garbage", "with_garbage"),
+    ("rewrite.audio.align", "_intervals", "intervals"),
+]
+
+
+def timed(spent: collections.Counter) -> None:
+    """Wrap every function of :data:`STAGES` so that its CPU time adds up in ``spent``."""
+    import importlib
+
+    for module_name, qualified, label in STAGES:
+        owner = importlib.import_module(module_name)
+        *path, name = qualified.split(".")
+        for part in path:
+            owner = getattr(owner, part)
+        original = getattr(owner, name)
+
+        @functools.wraps(original)
+        def wrapper(*args, _original=original, _label=label, **kwargs):
+            start = time.process_time()
+            try:
+                return _original(*args, **kwargs)
+            finally:
+                spent[_label] += time.process_time() - start
+
+        setattr(owner, name, wrapper)
+
+
+def main() -> None:
+    from rewrite.audio import segment
+    from rewrite.media import load_audio
+    from tools.corpus import textgrid_speech
+
+    speech = GRID_DIR.parent / "speech"
+    waves = [(load_audio(u.audio), u.transcript) for u in textgrid_speech(speech / "mfa") + textgrid_speech(speech / "praatio")]
+    segment(*waves[0])
+    spent: collections.Counter = collections.Counter()
+    timed(spent)
+    audio = sum(w.size for w, _ in waves) / 16000
+    start = time.process_time()
+    for wave, transcript in waves:
+        segment(wave, transcript)
+    total = time.process_time() - start
+    print(f"{audio:.1f} s of audio in {total:.2f} CPU s: {audio / total:.1f}x real time")
+    for label, seconds in spent.most_common():
+        print(f"  {label:16s} {seconds:6.3f} s  {100 * seconds / total:3.0f} %")
+
+
+if __name__ == "__main__":
+    main()
