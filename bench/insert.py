@@ -11,11 +11,16 @@ cases. The subject is built from training clips (cached by ``rewrite.pipeline.ca
   its inner-lip height correlated with that of the clip's real footage (``r`` of
   bench/reconstruct.py). Twice: the edit's AAC written by FFmpeg's encoder with its defaults
   (noise substitution on) and with ``-aac_pns 0`` (as most encoders at 128 kb/s and above).
-- ``scale``: 1- and 10-minute edits (``--size``, default 1280x720), 5 lines each, insert run in a child process (peak
-  RSS from ``getrusage``), side by side with a plain ffmpeg re-encode of the same edit at the same
-  x264 settings and the sound copied (``-c:a copy``), alternating, in the same run.
+- ``scale``: edits of ``--minutes`` (``--size``, default 1280x720), ``--lines`` lines each (3 s,
+  spread evenly); the insert in a child process (its peak RSS from ``getrusage``) and a plain
+  ffmpeg re-encode of the same edit at the same x264 settings with the sound copied
+  (``-c:a copy``), ``--rounds`` times each, alternating which goes first, in the same run. Each
+  run's wall time and CPU time (user + system of the process and its children, ``getrusage``:
+  what a loaded machine inflates least) and the load average at its start are kept; the ratios
+  are of the totals. Edits are made once per ``--work`` directory and reused.
 
-    python -m bench.insert [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720] [--json PATH]
+    python -m bench.insert [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720] [--lines 5]
+        [--rounds 1] [--work DIR] [--json PATH]
 
 Figures go to ``bench/results/insert.json`` (one part alone: ``insert-<part>.json``).
 """
@@ -24,15 +29,18 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Iterator
+from functools import partial
 from pathlib import Path
 
 import numpy as np
 
-from bench.common import FFMPEG, add_json_option, save
+from bench.common import FFMPEG, ROOT, add_json_option, cpu_seconds, save
 from bench.grid_split import GRID_DIR, held_out_ids, train_ids
 from rewrite.composite.insert import INSERT_CRF
 from rewrite.face import track_video
@@ -52,7 +60,7 @@ def transcripts() -> dict[str, str]:
 def make_edit(clips: list[str], seconds: float, out: Path, *, size: tuple[int, int] | None = None,
               pns: bool = True) -> Path:
     """Join GRID ``clips`` (repeated as needed) into ``seconds`` of edit with sound, through ffmpeg."""
-    listing = out.with_suffix(".txt")
+    listing, partial = out.with_suffix(".txt"), out.with_suffix(".partial.mp4")
     per_clip = 3.0
     names = [clips[i % len(clips)] for i in range(int(np.ceil(seconds / per_clip)))]
     listing.write_text("".join(f"file '{GRID_DIR / 'video' / f'{c}.mp4'}'\n" for c in names), encoding="utf-8")
@@ -60,7 +68,8 @@ def make_edit(clips: list[str], seconds: float, out: Path, *, size: tuple[int, i
                                             f"pad={size[0]}:{size[1]}:(ow-iw)/2:(oh-ih)/2"]
     subprocess.run([FFMPEG, "-loglevel", "error", "-y", "-f", "concat", "-safe", "0", "-i", str(listing), *scale,
                     "-t", str(seconds), "-c:v", "libx264", "-preset", "veryfast", "-crf", "16", "-pix_fmt", "yuv420p",
-                    "-c:a", "aac", "-b:a", "128k", *([] if pns else ["-aac_pns", "0"]), str(out)], check=True)
+                    "-c:a", "aac", "-b:a", "128k", *([] if pns else ["-aac_pns", "0"]), str(partial)], check=True)
+    partial.replace(out)  # only a finished edit is ever reused (``scale``)
     return out
 
 
@@ -161,39 +170,66 @@ def plain_dub_sync(subject: Path, clip: str, work: Path) -> float:
     return lip_sync(out, 0.0, None, clip)
 
 
-def child_insert(subject: Path, edit: Path, lines: list[tuple[str, float]], out: Path) -> tuple[float, float]:
-    """(wall seconds, peak RSS MB) of :func:`insert` in a fresh process."""
-    started = time.perf_counter()
+def run_timed(command: list[str]) -> dict:
+    """Run ``command`` to completion: wall seconds, CPU seconds (user + system of it and its children,
+    from ``getrusage``) and the 1-minute load average when it started; its stdout."""
+    load, wall, used = os.getloadavg()[0], time.perf_counter(), cpu_seconds()
+    done = subprocess.run(command, check=True, capture_output=True, text=True, cwd=ROOT)
+    return {"wall_s": round(time.perf_counter() - wall, 1), "cpu_s": round(cpu_seconds() - used, 1),
+            "load": round(load, 2), "stdout": done.stdout}
+
+
+def child_insert(subject: Path, edit: Path, lines: list[tuple[str, float]], out: Path) -> dict:
+    """:func:`insert` in a fresh process: :func:`run_timed`'s figures and the child's peak RSS (MB)."""
     code = ("import resource; from bench import insert as b; "
             f"b.insert({str(subject)!r}, {str(edit)!r}, {lines!r}, {str(out)!r}); "
             "print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)")
-    done = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
-                          cwd=Path(__file__).resolve().parents[1])
-    return time.perf_counter() - started, int(done.stdout.split()[-1]) / 1024
+    run = run_timed([sys.executable, "-c", code])
+    rss_kb = int(run.pop("stdout").split()[-1])
+    return {**run, "peak_rss_mb": round(rss_kb / 1024, 1)}
 
 
-def plain_reencode(edit: Path, out: Path) -> float:
-    started = time.perf_counter()
-    subprocess.run([FFMPEG, "-loglevel", "error", "-y", "-i", str(edit), "-c:v", "libx264", "-preset", DEFAULT_PRESET,
-                    "-crf", str(INSERT_CRF), "-pix_fmt", "yuv420p", "-c:a", "copy", str(out)], check=True)
-    return time.perf_counter() - started
+def plain_reencode(edit: Path, out: Path) -> dict:
+    """The bundled ffmpeg re-encoding ``edit`` at insert mode's x264 settings, the sound copied."""
+    run = run_timed([FFMPEG, "-loglevel", "error", "-y", "-i", str(edit), "-c:v", "libx264",
+                     "-preset", DEFAULT_PRESET, "-crf", str(INSERT_CRF), "-pix_fmt", "yuv420p", "-c:a", "copy",
+                     str(out)])
+    run.pop("stdout")
+    return run
 
 
-def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int]) -> list[dict]:
+def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int], n_lines: int,
+          rounds: int) -> Iterator[dict]:
+    """Per edit length, a row: ``rounds`` runs of the insert and of the plain re-encode, the first
+    of each pair alternating from one pair to the next (across the lengths too)."""
     held = held_out_ids()
-    rows = []
+    pairs = 0
     for length in minutes:
         seconds = 60.0 * length
-        edit = make_edit(held[10:40], seconds, work / f"edit{length:g}m.mp4", size=size)
-        times = [seconds * (k + 0.5) / 5 for k in range(5)]
-        lines = [(held[k], round(t, 2)) for k, t in enumerate(times)]
-        ours, rss = child_insert(subject, edit, lines, work / f"out{length:g}m.mp4")
-        ffmpeg = plain_reencode(edit, work / f"ffmpeg{length:g}m.mp4")
-        rows.append({"minutes": length, "size": f"{size[0]}x{size[1]}", "insert_s": round(ours, 1),
-                     "ffmpeg_s": round(ffmpeg, 1),
-                     "ratio": round(ours / ffmpeg, 2), "peak_rss_mb": round(rss, 1)})
-        print(json.dumps(rows[-1]), flush=True)
-    return rows
+        edit = work / f"edit{length:g}m_{size[0]}x{size[1]}.mp4"
+        if not edit.exists():  # an edit made by an earlier run with the same --work is reused
+            make_edit(held[10:40], seconds, edit, size=size)
+        lines = [(held[k % 10], round(seconds * (k + 0.5) / n_lines, 2)) for k in range(n_lines)]
+        contenders = [("insert", partial(child_insert, subject, edit, lines, work / f"out{length:g}m.mp4")),
+                      ("ffmpeg", partial(plain_reencode, edit, work / f"ffmpeg{length:g}m.mp4"))]
+        runs = []
+        for r in range(rounds):
+            for name, run in contenders[::1 if pairs % 2 == 0 else -1]:
+                runs.append({"round": r + 1, "contender": name, **run(), "load_after": round(os.getloadavg()[0], 2)})
+                print(json.dumps(runs[-1]), flush=True)
+            pairs += 1
+        total = {name: {key: sum(x[key] for x in runs if x["contender"] == name) for key in ("wall_s", "cpu_s")}
+                 for name in ("insert", "ffmpeg")}
+        row = {"minutes": length, "size": f"{size[0]}x{size[1]}", "lines": n_lines, "rounds": rounds,
+               "insert_cpu_s": round(total["insert"]["cpu_s"] / rounds, 1),
+               "ffmpeg_cpu_s": round(total["ffmpeg"]["cpu_s"] / rounds, 1),
+               "ratio_cpu": round(total["insert"]["cpu_s"] / total["ffmpeg"]["cpu_s"], 2),
+               "insert_wall_s": round(total["insert"]["wall_s"] / rounds, 1),
+               "ffmpeg_wall_s": round(total["ffmpeg"]["wall_s"] / rounds, 1),
+               "ratio_wall": round(total["insert"]["wall_s"] / total["ffmpeg"]["wall_s"], 2),
+               "peak_rss_mb": max(x["peak_rss_mb"] for x in runs if x["contender"] == "insert")}
+        print(json.dumps(row), flush=True)
+        yield {**row, "runs": runs}
 
 
 def main() -> int:
@@ -201,6 +237,9 @@ def main() -> int:
     parser.add_argument("--parts", default="fidelity,scale")
     parser.add_argument("--minutes", default="1,10")
     parser.add_argument("--size", default="1280x720", help="edit size for the scale part (GRID is 360x288)")
+    parser.add_argument("--lines", type=int, default=5, help="lines put into each scale edit, spread evenly")
+    parser.add_argument("--rounds", type=int, default=1,
+                        help="scale: runs of each contender per edit, alternating which goes first")
     parser.add_argument("--subject-clips", type=int, default=40)
     parser.add_argument("--work", type=Path)
     add_json_option(parser)
@@ -209,14 +248,20 @@ def main() -> int:
     with tempfile.TemporaryDirectory(prefix="bench-insert-") as tmp:
         work = args.work or Path(tmp)
         work.mkdir(parents=True, exist_ok=True)
-        results = {}
-        if "fidelity" in args.parts:
+        results: dict[str, list[dict]] = {}
+        parts = sorted({"fidelity", "scale"} & set(args.parts.split(",")))
+        name = "insert" if len(parts) == 2 else "insert-" + "-".join(parts)
+        if "fidelity" in parts:
             results["fidelity"] = fidelity(subject, work)
-        if "scale" in args.parts:
+            save(name, results, args.json)
+        if "scale" in parts:
             size = tuple(int(v) for v in args.size.split("x"))
-            results["scale"] = scale(subject, work, [float(m) for m in args.minutes.split(",")], size)
+            results["scale"] = []
+            for row in scale(subject, work, [float(m) for m in args.minutes.split(",")], size, args.lines,
+                             args.rounds):
+                results["scale"].append(row)
+                save(name, results, args.json)  # after each edit: a long run keeps what it measured
     print(json.dumps(results, indent=1))
-    save("insert" if set(results) == {"fidelity", "scale"} else "insert-" + "-".join(sorted(results)), results, args.json)
     return 0
 
 

@@ -209,8 +209,10 @@ FIGURES = [
     Figure("Insert mode: min PSNR of the frames outside the windows", ">= 40 dB", "insert-fidelity",
            lambda f: ", ".join(f"{r['psnr_outside_min']:.2f} dB" for r in f["fidelity"] if "psnr_outside_min" in r),
            "44.20 dB (2026-12-17)", "python -m bench.insert --parts fidelity"),
-    Figure("Insert mode: time / ffmpeg re-encoding the same edit", "<= 1.5", "insert-scale",
-           lambda f: ", ".join(f"{r['ratio']:.2f} ({r['minutes']:g} min {r['size']})" for r in f["scale"]),
+    Figure("Insert mode: time / ffmpeg re-encoding the same edit, CPU (wall); peak RSS", "<= 1.5; flat",
+           "insert-scale",
+           lambda f: ", ".join(f"{r['ratio_cpu']:.2f} ({r['ratio_wall']:.2f}), {r['peak_rss_mb']:.0f} MB "
+                               f"({r['minutes']:g} min {r['size']}, {r['lines']} lines)" for r in f["scale"]),
            "1.68 (3 min 1280x720), 1.55 (10 min 360x288) (2026-12-17): not met",
            "python -m bench.insert --parts scale --minutes 3 --size 1280x720"),
     Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service",
