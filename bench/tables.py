@@ -75,6 +75,12 @@ def _smoothing(key: str, other: str, fmt: str) -> Callable[[Any], str | None]:
     return pick
 
 
+def _insert_scale(f: dict) -> str:
+    """Per edit: the insert's CPU-time ratio to the ffmpeg re-encode (wall-time ratio), its peak RSS."""
+    return ", ".join(f"{r['ratio_cpu']:.2f} ({r['ratio_wall']:.2f}), {r['peak_rss_mb']:.0f} MB "
+                     f"({r['minutes']:g} min {r['size']}, {r['lines']} lines)" for r in f["scale"])
+
+
 def _seam(f: dict) -> str | None:
     """Frames with a seam over 5 ΔE, ours and the naive paste's."""
     ours, naive = row(f["variants"], variant="ours"), row(f["variants"], variant="naive")
@@ -210,11 +216,13 @@ FIGURES = [
            lambda f: ", ".join(f"{r['psnr_outside_min']:.2f} dB" for r in f["fidelity"] if "psnr_outside_min" in r),
            "44.20 dB (2026-12-17)", "python -m bench.insert --parts fidelity"),
     Figure("Insert mode: time / ffmpeg re-encoding the same edit, CPU (wall); peak RSS", "<= 1.5; flat",
-           "insert-scale",
-           lambda f: ", ".join(f"{r['ratio_cpu']:.2f} ({r['ratio_wall']:.2f}), {r['peak_rss_mb']:.0f} MB "
-                               f"({r['minutes']:g} min {r['size']}, {r['lines']} lines)" for r in f["scale"]),
-           "1.68 (3 min 1280x720), 1.55 (10 min 360x288) (2026-12-17): not met",
+           "insert-scale", _insert_scale,
+           "1.68 (3 min 1280x720), 1.55 (10 min 360x288), wall clock (2026-12-17): not met",
            "python -m bench.insert --parts scale --minutes 3 --size 1280x720"),
+    Figure("Insert mode at 360x288: time / ffmpeg re-encoding the same edit, CPU (wall); peak RSS", "<= 1.5; flat",
+           "insert-scale-360x288", _insert_scale,
+           "1.55 (10 min), wall clock; 474 MB (1 min), 478 MB (10 min) (2026-12-17)",
+           "python -m bench.insert --parts scale --minutes 1,10 --size 360x288"),
     Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service",
            lambda f: ", ".join(f"{r['backend']} {r['jobs']} jobs: {'yes' if all(r['checks'].values()) else 'NO'}"
                                for r in f),
