@@ -20,7 +20,7 @@ cases. The subject is built from training clips (cached by ``rewrite.pipeline.ca
   are of the totals. Edits are made once per ``--work`` directory and reused.
 
     python -m bench.insert [--parts fidelity,scale] [--minutes 1,10] [--size 1280x720] [--lines 5]
-        [--rounds 1] [--work DIR] [--json PATH]
+        [--rounds 1] [--first insert|ffmpeg] [--work DIR] [--json PATH]
 
 Figures go to ``bench/results/insert.json`` (one part alone: ``insert-<part>.json``).
 """
@@ -199,9 +199,9 @@ def plain_reencode(edit: Path, out: Path) -> dict:
 
 
 def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int], n_lines: int,
-          rounds: int) -> Iterator[dict]:
+          rounds: int, first: str = "insert") -> Iterator[dict]:
     """Per edit length, a row: ``rounds`` runs of the insert and of the plain re-encode, the first
-    of each pair alternating from one pair to the next (across the lengths too)."""
+    of each pair alternating from one pair to the next (across the lengths too), ``first`` first."""
     held = held_out_ids()
     pairs = 0
     for length in minutes:
@@ -212,6 +212,8 @@ def scale(subject: Path, work: Path, minutes: list[float], size: tuple[int, int]
         lines = [(held[k % 10], round(seconds * (k + 0.5) / n_lines, 2)) for k in range(n_lines)]
         contenders = [("insert", partial(child_insert, subject, edit, lines, work / f"out{length:g}m.mp4")),
                       ("ffmpeg", partial(plain_reencode, edit, work / f"ffmpeg{length:g}m.mp4"))]
+        if first == "ffmpeg":
+            contenders.reverse()
         runs = []
         for r in range(rounds):
             for name, run in contenders[::1 if pairs % 2 == 0 else -1]:
@@ -240,6 +242,8 @@ def main() -> int:
     parser.add_argument("--lines", type=int, default=5, help="lines put into each scale edit, spread evenly")
     parser.add_argument("--rounds", type=int, default=1,
                         help="scale: runs of each contender per edit, alternating which goes first")
+    parser.add_argument("--first", choices=("insert", "ffmpeg"), default="insert",
+                        help="scale: the contender that goes first in the first pair")
     parser.add_argument("--subject-clips", type=int, default=40)
     parser.add_argument("--work", type=Path)
     add_json_option(parser)
@@ -258,7 +262,7 @@ def main() -> int:
             size = tuple(int(v) for v in args.size.split("x"))
             results["scale"] = []
             for row in scale(subject, work, [float(m) for m in args.minutes.split(",")], size, args.lines,
-                             args.rounds):
+                             args.rounds, args.first):
                 results["scale"].append(row)
                 save(name, results, args.json)  # after each edit: a long run keeps what it measured
     print(json.dumps(results, indent=1))
