@@ -14,6 +14,7 @@ host that shares the data dir, the queue (``REWRITE_QUEUE_URL``) and the job sto
 from __future__ import annotations
 
 import argparse
+import gc
 import ipaddress
 import os
 import signal
@@ -105,6 +106,10 @@ def serve(args: argparse.Namespace, ctx: CliContext) -> int:
         raise UserError(f"--open serves without authentication, so it only listens on a loopback address, not "
                         f"{args.host}; drop --host or configure API keys (REWRITE_API_KEYS)")
     app = create_app(settings)
+    # The ~140,000 objects of the libraries and the app live as long as the process. Left to the
+    # collector, every full collection walks them all (140 ms of CPU; 100-320 ms pauses of every
+    # request measured on a loaded machine); frozen, it walks only what requests made since.
+    gc.freeze()
     listening = _listen(args.host, args.port)  # before the workers start: a busy port is a one-line error
     # Subject builds inside a worker use a process pool; share the cores among the workers.
     os.environ.setdefault("REWRITE_WORKERS", str(max(1, (os.cpu_count() or 1) // max(1, args.workers))))

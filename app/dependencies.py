@@ -28,6 +28,7 @@ _POLL_SECONDS = 0.25
 ERRORS = {status: {"model": schemas.ErrorBody} for status in (401, 404, 409, 410, 413, 415, 422, 429, 503, 507)}
 """The error answers every ``/v1`` route may give, for OpenAPI."""
 R = TypeVar("R", Job, Subject, Batch)  # a record the store may not find
+T = TypeVar("T")
 
 
 @dataclass
@@ -88,14 +89,25 @@ def subject_rows(service: Service, owner: str, subject_id: str) -> tuple[Subject
     return row, job
 
 
-async def long_poll(request: Request, load: Callable[[], Job], row: Job, wait: float) -> Job:
+async def store_read(service: Service, read: Callable[..., T], *args: Any) -> T:
+    """``read(*args)``, a short store read of a request handler: in place on a local SQLite store,
+    in a worker thread on PostgreSQL. A WAL read of a local file never waits for a lock, and on a
+    loaded machine the hop to a thread and back (two more wake-ups, each waiting for a CPU) cost
+    more than the query; a PostgreSQL read is a network round trip that an outage may stall, which
+    must not stop the event loop."""
+    if service.store.local:
+        return read(*args)
+    return await run_in_threadpool(read, *args)
+
+
+async def long_poll(request: Request, service: Service, load: Callable[[], Job], row: Job, wait: float) -> Job:
     """Return ``row`` reloaded as soon as it changes or is final, or after ``wait`` seconds."""
     deadline = time.monotonic() + min(wait, LONG_POLL_MAX_SECONDS)
     while row.state not in FINAL_STATES and time.monotonic() < deadline:
         await asyncio.sleep(min(_POLL_SECONDS, max(0.0, deadline - time.monotonic())))
         if await request.is_disconnected():
             break
-        new = await run_in_threadpool(load)
+        new = await store_read(service, load)
         if (new.updated_at, new.state) != (row.updated_at, row.state):
             return new
     return row

@@ -8,9 +8,12 @@ calls (``GET /v1/jobs/{id}``) seen by the clients with the workers idle and unde
 ratio; the server-side p99 from ``/metrics``.
 
     python -m bench.service [--jobs 200] [--threads 20] [--backends embedded,redis+postgres] [--json PATH]
+                            [--subject-clips 3]   (20: a 1-minute subject)
+                            [--roots /tmp/base,.]  (code trees side by side, alternating per backend)
 
-Figures go to ``bench/results/service.json``.
-                                      [--subject-clips 3]   (20: a 1-minute subject)
+Figures go to ``bench/results/service.json``. With ``--roots``, each backend runs once per code
+tree (the service's processes get ``PYTHONPATH`` set to it; the checks use this tree's store
+code), so an old and a new tree see the same machine load, one after the other.
 
 Needs the local Redis and PostgreSQL (``.ci/services``) for the second backend. Uses the
 bundled sample (a 3-clip subject, held-out clips as the new audio), not ``../shared``.
@@ -19,12 +22,16 @@ bundled sample (a 3-clip subject, held-out clips as the new audio), not ``../sha
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import subprocess
 import sys
 import tempfile
 import threading
 import time
+from collections.abc import Iterator
 from concurrent.futures import ThreadPoolExecutor
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -138,32 +145,63 @@ def run_backend(name: str, jobs: int, threads: int, clips: list[str], root: Path
                 "server_p99": server_p99(metrics)}
 
 
+@contextmanager
+def code_tree(root: Path | None) -> Iterator[None]:
+    """The service processes started inside run the code of ``root`` (``PYTHONPATH``; None: this tree)."""
+    before = os.environ.get("PYTHONPATH")
+    if root is not None:
+        os.environ["PYTHONPATH"] = str(root)
+    try:
+        yield
+    finally:
+        if before is None:
+            os.environ.pop("PYTHONPATH", None)
+        else:
+            os.environ["PYTHONPATH"] = before
+
+
+def tree_commit(root: Path) -> str:
+    """The short commit of a code tree ('' for an exported tree without git)."""
+    return subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                          text=True).stdout.strip()
+
+
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--jobs", type=int, default=200)
     parser.add_argument("--threads", type=int, default=20)
     parser.add_argument("--backends", default="embedded,redis+postgres")
     parser.add_argument("--subject-clips", type=int, default=3, help="3 s clips of footage (20: a 1-minute subject)")
+    parser.add_argument("--roots", help="code trees to run the service from, comma-separated (default: this one)")
     add_json_option(parser)
     args = parser.parse_args()
     clips = subject_clips(args.subject_clips)
+    roots = [Path(r).resolve() for r in args.roots.split(",")] if args.roots else [None]
     results = []
     with tempfile.TemporaryDirectory() as tmp:
         for name in args.backends.split(","):
-            print(f"{name}: {args.jobs} jobs from {args.threads} threads, 2 workers, {len(clips)}-clip subject ...",
-                  flush=True)
-            results.append(run_backend(name, args.jobs, args.threads, clips, Path(tmp) / name.replace("+", "_")))
+            for index, root in enumerate(roots):
+                print(f"{name}: {args.jobs} jobs from {args.threads} threads, 2 workers, {len(clips)}-clip subject"
+                      + (f", code of {root}" if root else "") + " ...", flush=True)
+                with code_tree(root):
+                    result = run_backend(name, args.jobs, args.threads, clips,
+                                         Path(tmp) / f"{name.replace('+', '_')}-{index}")
+                if root is not None:
+                    result.update(root=str(root), commit=tree_commit(root), load=os.getloadavg()[0])
+                results.append(result)
+                print("  ", {k: result[k] for k in ("idle", "loaded", "submit", "wall")}, flush=True)
     print()
-    print("| backend | jobs | all complete, none lost or duplicated | wall s | jobs/min | mean run s "
+    print("| backend | code | jobs | all complete, none lost or duplicated | wall s | jobs/min | mean run s "
           "| status p50 / p95 / p99 ms idle | under load | p95 ratio | server p99 ms | submit p99 ms |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for r in results:
         ok = "yes" if all(r["checks"].values()) else "NO: " + ", ".join(k for k, v in r["checks"].items() if not v)
-        print(f"| {r['backend']} | {r['jobs']} | {ok} | {r['wall']:.0f} | {60 * r['jobs'] / r['wall']:.1f} "
+        print(f"| {r['backend']} | {r.get('commit', 'this')} | {r['jobs']} | {ok} | {r['wall']:.0f} "
+              f"| {60 * r['jobs'] / r['wall']:.1f} "
               f"| {r['run_mean']:.2f} | {' / '.join(f'{v:.1f}' for v in r['idle'])} "
               f"| {' / '.join(f'{v:.1f}' for v in r['loaded'])} | {r['loaded'][1] / r['idle'][1]:.2f} "
               f"| <= {r['server_p99']:.0f} | {r['submit'][2]:.0f} |")
-    if len(results) == 2:
+    if len(results) == 2 and len(roots) == 1:
         a, b = results
         print(f"\nthroughput {b['backend']} / {a['backend']}: {a['wall'] / b['wall']:.2f}; "
               f"status p95 under load {b['backend']} / {a['backend']}: {b['loaded'][1] / a['loaded'][1]:.2f}")

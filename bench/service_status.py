@@ -5,8 +5,9 @@ every 0.5 s per job (as :mod:`bench.service` does), while ``--burners`` CPU-boun
 
     python -m bench.service_status --roots /tmp/base,. [--rounds 3] [--seconds 20] [--burners 2]
 
-Per run: client p50 / p95 / p99 (ms) and the API process's CPU per request (from /proc: the
-figure least changed by other load). Figures go to ``bench/results/service_status.json``.
+Per run: client p50 / p95 / p99 (ms), the API process's CPU per request (from /proc: the
+figure least changed by other load), and the time its threads waited for a CPU per request
+(what the machine's other load adds). Figures go to ``bench/results/service_status.json``.
 A tree is run with ``PYTHONPATH`` set to it, so both use this virtual environment's packages.
 """
 
@@ -25,7 +26,7 @@ from pathlib import Path
 import httpx
 
 from bench.common import add_json_option, save
-from bench.service import percentiles
+from bench.service import percentiles, tree_commit
 
 _PREPARE = """
 import sys, time
@@ -51,6 +52,18 @@ def cpu_seconds(pid: int) -> float:
     """User + system CPU of process ``pid`` so far."""
     fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def run_queue_seconds(pid: int) -> float:
+    """Time the threads of process ``pid`` have spent runnable but waiting for a CPU so far
+    (``/proc/PID/task/*/schedstat``): what the machine's other load adds to a call."""
+    total = 0
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((task / "schedstat").read_text().split()[1])
+        except (OSError, IndexError):  # a thread that ended meanwhile
+            pass
+    return total / 1e9
 
 
 def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
@@ -96,23 +109,22 @@ def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
                             latencies.append(elapsed)
                     time.sleep(0.5)
 
-        before = cpu_seconds(api.pid)
+        before, waited = cpu_seconds(api.pid), run_queue_seconds(api.pid)
         threads = [threading.Thread(target=poll, args=(JOB_IDS[2 * i:2 * i + 2],)) for i in range(10)]
         for thread in threads:
             thread.start()
         for thread in threads:
             thread.join()
-        used = cpu_seconds(api.pid) - before
+        used, waited = cpu_seconds(api.pid) - before, run_queue_seconds(api.pid) - waited
     finally:
         for process in burning:
             process.kill()
             process.wait()
         api.terminate()
         api.wait(30)
-    commit = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
-                            text=True).stdout.strip()
-    return {"root": str(root), "commit": commit, "calls": len(latencies), "status_ms": percentiles(latencies),
-            "server_cpu_ms": 1000 * used / len(latencies), "load": os.getloadavg()[0]}
+    return {"root": str(root), "commit": tree_commit(root), "calls": len(latencies), "status_ms": percentiles(latencies),
+            "server_cpu_ms": 1000 * used / len(latencies), "run_queue_ms": 1000 * waited / len(latencies),
+            "load": os.getloadavg()[0]}
 
 
 def main() -> int:
@@ -125,15 +137,15 @@ def main() -> int:
     args = parser.parse_args()
     roots = [Path(r).resolve() for r in args.roots.split(",")]
     runs = []
-    print("| tree | commit | calls | status p50 / p95 / p99 ms | server CPU ms/call | load |")
-    print("|---|---|---|---|---|---|")
+    print("| tree | commit | calls | status p50 / p95 / p99 ms | server CPU ms/call | waiting for a CPU ms/call | load |")
+    print("|---|---|---|---|---|---|---|")
     for _ in range(args.rounds):
         for root in roots:
             with tempfile.TemporaryDirectory() as tmp:
                 run = run_tree(root, args.seconds, args.burners, Path(tmp))
             runs.append(run)
             print(f"| {run['root']} | {run['commit']} | {run['calls']} | "
-                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {run['server_cpu_ms']:.2f} | "
+                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {run['server_cpu_ms']:.2f} | {run['run_queue_ms']:.2f} | "
                   f"{run['load']:.1f} |", flush=True)
     save("service_status", runs, args.json)
     return 0

@@ -185,10 +185,11 @@ class Service:
     def start_worker(self) -> None:
         self.worker_processes.append(self._spawn("worker"))
 
-    def wait_ready(self, timeout: float = 300.0) -> None:  # warm-ups on a loaded 2-core machine
-        """Until /readyz answers and all workers have checked in."""
-        deadline = time.monotonic() + timeout
-        while time.monotonic() < deadline:
+    def wait_ready(self, timeout: float | None = None) -> None:
+        """Until /readyz answers and all workers have checked in; by default for
+        :func:`ready_timeout` (recomputed while waiting), and not at all once the API has exited."""
+        start = time.monotonic()
+        while time.monotonic() - start < (timeout or ready_timeout()):
             assert self.api is not None and self.api.poll() is None, f"the API exited:\n{self.log_tail()}"
             try:
                 ready = httpx.get(f"{self.url}/readyz", timeout=2)
@@ -197,7 +198,8 @@ class Service:
             except httpx.TransportError:
                 pass
             time.sleep(0.2)
-        raise TimeoutError(f"service not ready after {timeout} s:\n{self.log_tail()}")
+        raise TimeoutError(f"service not ready after {time.monotonic() - start:.0f} s (load {os.getloadavg()[0]:.1f}):\n"
+                           f"{self.log_tail()}")
 
     def worker_pids(self) -> list[int]:
         """The live worker processes (children of `rewrite serve` when embedded)."""
@@ -248,6 +250,17 @@ class Service:
     def log_tail(self, lines: int = 60) -> str:
         path = self.data_dir.parent / "service.log"
         return "\n".join(path.read_text(errors="replace").splitlines()[-lines:]) if path.exists() else ""
+
+
+READY_SECONDS = 300.0
+"""How long a start may take on an unloaded 2-core machine (library imports and the workers' warm-up dub)."""
+
+
+def ready_timeout() -> float:
+    """:data:`READY_SECONDS` times the runnable processes per core (the load average), at least 1:
+    on a shared machine at load 12 a start took over 300 s, and a timed-out start is a failed
+    measurement, not a finding."""
+    return READY_SECONDS * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
 
 
 def _reap(pids: list[int], timeout: float = 15.0) -> None:

@@ -8,12 +8,11 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import FileResponse, JSONResponse
-from starlette.concurrency import run_in_threadpool
 
 from app import intake, schemas
 from app.auth import webhook_secret
 from app.dependencies import (ERRORS, IdempotencyKey, OwnerDep, ServiceDep, WaitSeconds, job_json, job_of, job_view,
-                              long_poll, output_file, page_args)
+                              long_poll, output_file, page_args, store_read)
 from app.errors import ApiError
 from app.routers.forms import ALIGNMENT, DUB_FIELDS, DUB_FILES, DUB_OPTIONS, FILE, TEXT, create, multipart
 from app.store import CANCELED, FINAL_STATES, JOB_STATES, SUBJECT_JOB
@@ -53,9 +52,9 @@ def list_jobs(service: ServiceDep, owner: OwnerDep,
 async def get_job(request: Request, job_id: str, service: ServiceDep, owner: OwnerDep,
                   wait: WaitSeconds = 0) -> schemas.Job:
     # the model itself, not its dump: FastAPI would validate a dict into the model again
-    row = await run_in_threadpool(job_of, service, owner, job_id)
+    row = await store_read(service, job_of, service, owner, job_id)
     if wait > 0:
-        row = await long_poll(request, lambda: job_of(service, owner, job_id), row, wait)
+        row = await long_poll(request, service, lambda: job_of(service, owner, job_id), row, wait)
     return job_view(service, row)
 
 

@@ -8,11 +8,10 @@ from typing import Annotated, Any
 
 from fastapi import APIRouter, Query, Request
 from fastapi.responses import JSONResponse, Response
-from starlette.concurrency import run_in_threadpool
 
 from app import files, intake, schemas
 from app.dependencies import (ERRORS, IdempotencyKey, OwnerDep, ServiceDep, WaitSeconds, job_of, long_poll,
-                              page_args, subject_json, subject_rows)
+                              page_args, store_read, subject_json, subject_rows)
 from app.errors import ApiError
 from app.routers.forms import DUB_OPTIONS, FILES, TEXT, create, multipart
 from app.store import subjects as subjects_table
@@ -50,10 +49,10 @@ def list_subjects(service: ServiceDep, owner: OwnerDep, limit: Annotated[int, Qu
             summary="a subject: state, its analysis job, coverage report once ready")
 async def get_subject(request: Request, subject_id: str, service: ServiceDep, owner: OwnerDep,
                       wait: WaitSeconds = 0) -> dict[str, Any]:
-    row, job = await run_in_threadpool(subject_rows, service, owner, subject_id)
+    row, job = await store_read(service, subject_rows, service, owner, subject_id)
     if wait > 0:
-        job = await long_poll(request, lambda: job_of(service, owner, row.job_id), job, wait)
-        row = await run_in_threadpool(service.store.get_subject, owner, subject_id) or row
+        job = await long_poll(request, service, lambda: job_of(service, owner, row.job_id), job, wait)
+        row = await store_read(service, service.store.get_subject, owner, subject_id) or row
     return schemas.subject_view(row, job, time.time()).model_dump(mode="json")
 
 

@@ -13,20 +13,22 @@ from sqlalchemy.engine import Connection, Engine
 from app.store.schema import metadata
 
 
-def _sqlite_engine(url: str, begin: str) -> Engine:
-    """An SQLite engine in WAL mode whose transactions start with ``begin``.
+def _sqlite_engine(url: str, begin: str, busy_seconds: float) -> Engine:
+    """An SQLite engine in WAL mode whose transactions start with ``begin`` and wait up to
+    ``busy_seconds`` for a lock.
 
     pysqlite's own transaction handling is switched off so that write transactions can take the
     write lock up front (``BEGIN IMMEDIATE``): a deferred transaction that reads and then writes
     fails at once with "database is locked" under contention instead of waiting its turn.
     """
-    engine = sa.create_engine(url, connect_args={"timeout": 30, "check_same_thread": False})
+    engine = sa.create_engine(url, connect_args={"timeout": busy_seconds, "check_same_thread": False})
 
     @sa.event.listens_for(engine, "connect")
     def _connect(dbapi_connection: Any, _record: Any) -> None:
         dbapi_connection.isolation_level = None
         cursor = dbapi_connection.cursor()
-        for pragma in ("journal_mode=WAL", "busy_timeout=30000", "synchronous=NORMAL", "foreign_keys=ON"):
+        for pragma in ("journal_mode=WAL", f"busy_timeout={int(busy_seconds * 1000)}", "synchronous=NORMAL",
+                       "foreign_keys=ON"):
             cursor.execute(f"PRAGMA {pragma}")
         cursor.close()
 
@@ -38,15 +40,23 @@ def _sqlite_engine(url: str, begin: str) -> Engine:
 
 
 class Database:
-    """The engines every part of the store shares (one pool per process), and its transactions."""
+    """The engines every part of the store shares (one pool per process), and its transactions.
+
+    ``local``: the store is an SQLite file on this host, whose reads (WAL mode) never wait for
+    a lock or a network.
+    """
 
     def __init__(self, url: str) -> None:
         """Connect to ``url`` (``sqlite:///...`` or ``postgresql://...``); SQLite gets a separate
-        engine for writes, which take the write lock at ``BEGIN``."""
+        engine for writes, which take the write lock at ``BEGIN`` and wait for it up to 30 s. A
+        WAL read waits for a lock only while another process recovers the file after a crash; the
+        API reads in its event loop (:func:`app.dependencies.store_read`), so a read gives up after
+        2 s (answered 503, as an outage) rather than stall every request for 30 s."""
         self.url = url
-        if url.startswith("sqlite"):
-            self._writer = _sqlite_engine(url, "BEGIN IMMEDIATE")
-            self._reader = _sqlite_engine(url, "BEGIN")
+        self.local = url.startswith("sqlite")
+        if self.local:
+            self._writer = _sqlite_engine(url, "BEGIN IMMEDIATE", busy_seconds=30)
+            self._reader = _sqlite_engine(url, "BEGIN", busy_seconds=2)
         else:
             # bounded waits: a database that does not answer is an outage (503), not a hung request
             self._writer = self._reader = sa.create_engine(url, pool_pre_ping=True, pool_size=10, max_overflow=20,
