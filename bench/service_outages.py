@@ -196,6 +196,7 @@ def main() -> int:
                     print(f"{fault}: a batch of {args.jobs} jobs ...", flush=True)
                     results.append(run_fault(fault, args.jobs, servers, service, client, subject.id))
                     print("  ", results[-1], flush=True)
+                    save("service_outages", results, args.json)  # each fault's figures, should a later one not end
         finally:
             service.stop()
     print()

@@ -6,8 +6,8 @@ every 0.5 s per job (as :mod:`bench.service` does), while ``--burners`` CPU-boun
     python -m bench.service_status --roots /tmp/base,. [--rounds 3] [--seconds 20] [--burners 2]
 
 Per run: client p50 / p95 / p99 (ms), the API process's CPU per request (from /proc: the
-figure least changed by other load), and the time its threads waited for a CPU per request
-(what the machine's other load adds). Figures go to ``bench/results/service_status.json``.
+figure least changed by other load), the time its threads waited for a CPU per request (what the
+machine's other load adds), and their wake-ups per request (each one such wait). Figures go to ``bench/results/service_status.json``.
 A tree is run with ``PYTHONPATH`` set to it, so both use this virtual environment's packages.
 """
 
@@ -54,16 +54,19 @@ def cpu_seconds(pid: int) -> float:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
-def run_queue_seconds(pid: int) -> float:
-    """Time the threads of process ``pid`` have spent runnable but waiting for a CPU so far
-    (``/proc/PID/task/*/schedstat``): what the machine's other load adds to a call."""
-    total = 0
+def scheduling(pid: int) -> tuple[float, int]:
+    """Of the threads of process ``pid`` so far: the seconds they spent runnable but waiting for a
+    CPU (``schedstat``: what the machine's other load adds to a call), and how often they went to
+    sleep to be woken again (voluntary context switches: each wake-up is one such wait)."""
+    waited = wakeups = 0
     for task in Path(f"/proc/{pid}/task").iterdir():
         try:
-            total += int((task / "schedstat").read_text().split()[1])
+            waited += int((task / "schedstat").read_text().split()[1])
+            status = (task / "status").read_text()
         except (OSError, IndexError):  # a thread that ended meanwhile
-            pass
-    return total / 1e9
+            continue
+        wakeups += int(status.split("voluntary_ctxt_switches:")[1].split()[0])
+    return waited / 1e9, wakeups
 
 
 def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
@@ -109,13 +112,13 @@ def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
                             latencies.append(elapsed)
                     time.sleep(0.5)
 
-        before, waited = cpu_seconds(api.pid), run_queue_seconds(api.pid)
+        before, (waited, wakeups) = cpu_seconds(api.pid), scheduling(api.pid)
         threads = [threading.Thread(target=poll, args=(JOB_IDS[2 * i:2 * i + 2],)) for i in range(10)]
         for thread in threads:
             thread.start()
         for thread in threads:
             thread.join()
-        used, waited = cpu_seconds(api.pid) - before, run_queue_seconds(api.pid) - waited
+        used, (waited_after, wakeups_after) = cpu_seconds(api.pid) - before, scheduling(api.pid)
     finally:
         for process in burning:
             process.kill()
@@ -123,8 +126,9 @@ def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
         api.terminate()
         api.wait(30)
     return {"root": str(root), "commit": tree_commit(root), "calls": len(latencies), "status_ms": percentiles(latencies),
-            "server_cpu_ms": 1000 * used / len(latencies), "run_queue_ms": 1000 * waited / len(latencies),
-            "load": os.getloadavg()[0]}
+            "server_cpu_ms": 1000 * used / len(latencies),
+            "run_queue_ms": 1000 * (waited_after - waited) / len(latencies),
+            "wakeups": (wakeups_after - wakeups) / len(latencies), "load": os.getloadavg()[0]}
 
 
 def main() -> int:
@@ -137,15 +141,16 @@ def main() -> int:
     args = parser.parse_args()
     roots = [Path(r).resolve() for r in args.roots.split(",")]
     runs = []
-    print("| tree | commit | calls | status p50 / p95 / p99 ms | server CPU ms/call | waiting for a CPU ms/call | load |")
-    print("|---|---|---|---|---|---|---|")
+    print("| tree | commit | calls | status p50 / p95 / p99 ms | server CPU ms/call | waiting for a CPU ms/call "
+          "| wake-ups/call | load |")
+    print("|---|---|---|---|---|---|---|---|")
     for _ in range(args.rounds):
         for root in roots:
             with tempfile.TemporaryDirectory() as tmp:
                 run = run_tree(root, args.seconds, args.burners, Path(tmp))
             runs.append(run)
             print(f"| {run['root']} | {run['commit']} | {run['calls']} | "
-                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {run['server_cpu_ms']:.2f} | {run['run_queue_ms']:.2f} | "
+                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {run['server_cpu_ms']:.2f} | {run['run_queue_ms']:.2f} | {run['wakeups']:.2f} | "
                   f"{run['load']:.1f} |", flush=True)
     save("service_status", runs, args.json)
     return 0

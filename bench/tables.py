@@ -115,6 +115,16 @@ def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
     return lambda f: None if (r := row(f, size=size)) is None else fmt.format(r["this"][key])
 
 
+def _status_p95(f: list[dict]) -> str:
+    """Status p95 under load per backend, of the code tree run last (``bench.service --roots``:
+    the new one), with idle and the earlier tree's beside it."""
+    measured = [r for r in f if r.get("root") == f[-1].get("root")]
+    before = {r["backend"]: r for r in f if r.get("root") != f[-1].get("root")}
+    return ", ".join(f"{r['backend']} {r['loaded'][1]:.0f} ms (idle {r['idle'][1]:.0f}"
+                     + (f"; {before[r['backend']]['commit']}: {before[r['backend']]['loaded'][1]:.0f}"
+                        if r["backend"] in before else "") + ")" for r in measured)
+
+
 def _per_row(key: str, label: str, fmt: str) -> Callable[[Any], str]:
     """``key`` of every row, each labelled."""
     return lambda f: ", ".join(f"{r[label]}: {fmt.format(r[key])}" for r in f)
@@ -218,10 +228,13 @@ FIGURES = [
                                for r in f),
            "yes for 200 jobs on each backend (2026-12-12)", "python -m bench.service"),
     Figure("Service: status p95 with every worker busy (1-minute subject)", "< 50 ms", "service-1min",
-           lambda f: ", ".join(f"{r['backend']} {r['loaded'][1]:.0f} ms (idle {r['idle'][1]:.0f} ms)" for r in f),
+           _status_p95,
            "110 ms embedded, 74 ms Redis + PostgreSQL (idle 115, 84; 2026-12-17): not met",
            "python -m bench.service --jobs 20 --threads 10 --backends embedded --subject-clips 20 "
            "--json bench/results/service-1min.json"),
+    Figure("Service: status p95 with every worker busy, this code beside the code before (3-clip subject)",
+           "< 50 ms", "service-load", _status_p95, "none before 2026-12-17",
+           "python -m bench.service --jobs 20 --threads 10 --roots BASELINE_TREE,. --json bench/results/service-load.json"),
     Figure("Hostile uploads: 5xx answers, jobs failed `internal`", "0, 0", "service_fuzz",
            lambda f: f"{f['uploads']['5xx']}, {f['run']['internal']} ({f['uploads']['requests']} requests)",
            "0, 0 (2000 requests, 2026-12-17)", "python -m bench.service_fuzz --uploads 2000 --run 20"),
