@@ -234,7 +234,8 @@ FIGURES = [
            "--json bench/results/service-1min.json"),
     Figure("Service: status p95 with every worker busy, this code beside the code before (3-clip subject)",
            "< 50 ms", "service-load", _status_p95, "none before 2026-12-17",
-           "python -m bench.service --jobs 20 --threads 10 --roots BASELINE_TREE,. --json bench/results/service-load.json"),
+           "python -m bench.service --jobs 20 --threads 10 --backends embedded --roots BASELINE_TREE,. "
+           "--json bench/results/service-load.json"),
     Figure("Hostile uploads: 5xx answers, jobs failed `internal`", "0, 0", "service_fuzz",
            lambda f: f"{f['uploads']['5xx']}, {f['run']['internal']} ({f['uploads']['requests']} requests)",
            "0, 0 (2000 requests, 2026-12-17)", "python -m bench.service_fuzz --uploads 2000 --run 20"),
