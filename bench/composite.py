@@ -313,7 +313,7 @@ def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[s
         library = subject_library(subject, [track], sources)
         background = user_background(Footage(video, track), n, track.fps)
         prepared = prepare(background, library, sources, weights)
-        psnr = []
+        psnr, scored = [], []
         paths = {"contact_sheet": sheets / f"{spec.name}.contact_sheet.png"} if sheets else {}
         with DebugOutputs(paths, track.fps, track.width, track.height, n, None) as outputs:
             for i, (original, result, composite) in enumerate(render_frames(background, library, sources, weights,
@@ -324,6 +324,7 @@ def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[s
                 region = region_mask(track.to_reference[i], track.landmarks[i], original.shape[:2])
                 diff = original[region].astype(np.float64) - result[region]
                 psnr.append(10 * np.log10(255.0 ** 2 / max(float(np.mean(diff * diff)), 1e-9)))
+                scored.append(i)
         check = prepared.report()["plausibility"]
         psnr_array = np.array(psnr) if psnr else np.array([np.nan])
         rows.append({"clip": spec.name, "size": spec.size, "fps": spec.fps, "frames": n,
@@ -331,6 +332,7 @@ def identity(corpus_dir: Path, cache_dir: Path, sheets: Path | None, only: set[s
                      "own_rendition": round(float(np.mean(selection.clips == np.arange(len(selection)))), 3),
                      "psnr_mean": round(float(np.mean(psnr_array)), 2), "psnr_min": round(float(np.min(psnr_array)), 2),
                      "frames_below_24": int(np.count_nonzero(psnr_array < 24)),
+                     "below_24": [[scored[k], round(float(psnr[k]), 2)] for k in np.flatnonzero(psnr_array < 24)],
                      "pasted": len(psnr), "passed_through": check["passed_through"],
                      "max_worst_shown": check["max_worst_shown"]})
         print(f"  {spec.name}: {rows[-1]}", file=sys.stderr)

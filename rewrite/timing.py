@@ -28,7 +28,7 @@ import numpy as np
 from rewrite.audio.segmentation import Segmentation
 from rewrite.face.lips import MOUTH_POINTS
 from rewrite.select import Selection
-from rewrite.subject.clips import frames_around, phone_timeline
+from rewrite.subject.clips import Shots, frames_around, phone_timeline
 from rewrite.subject.storage import Subject
 
 LEFT, CENTRE, RIGHT = 0, 1, 2
@@ -134,9 +134,11 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     neighbour = np.clip(neighbour, 0, len(timeline) - 1)
     neighbour_weight = np.where(exists, blend_weights(u, crossfade), 0.0)
 
-    centre_first, centre_second, centre_step = _shown_frames(subject, selection.clips[phone], np.full(n_out, CENTRE), u)
+    shots = subject.frames.shots()
+    centre_first, centre_second, centre_step = _shown_frames(subject, shots, selection.clips[phone],
+                                                             np.full(n_out, CENTRE), u)
     role = np.where(before_middle, RIGHT, LEFT)  # the previous clip shows this phone as its right one
-    near_first, near_second, near_step = _shown_frames(subject, selection.clips[neighbour], role, u)
+    near_first, near_second, near_step = _shown_frames(subject, shots, selection.clips[neighbour], role, u)
 
     sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
     centre, near = 1.0 - neighbour_weight, neighbour_weight
@@ -180,13 +182,13 @@ def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarra
     return kept / kept.sum(axis=1, keepdims=True)
 
 
-def _shown_frames(subject: Subject, clips: np.ndarray, role: np.ndarray,
+def _shown_frames(subject: Subject, shots: Shots, clips: np.ndarray, role: np.ndarray,
                   u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Global subject frames ``(first, second, weight of second)`` shown by ``clips`` at relative
-    position ``u`` of their phone ``role``."""
+    position ``u`` of their phone ``role`` (each side of a shot cut from its own shot: ``shots``)."""
     table = subject.clips
     video = table.video[clips]
     first, second, weight = frames_around(table.bounds[clips, role], table.bounds[clips, role + 1], u,
                                           subject.video_frames[video])
     offset = subject.video_offsets[video]
-    return first + offset, second + offset, weight
+    return shots.shown(first + offset, second + offset, weight)

@@ -2,11 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from support import sample_text, sample_video
 
 from rewrite.audio import segment
+from rewrite.face import Status
 from rewrite.select import select
 from rewrite.subject.clips import frames_around
 from rewrite.face.lips import MOUTH_POINTS
@@ -128,3 +131,24 @@ def test_only_registered_mouths_are_blended(subject, target, chosen):
     cut = (loose.weights[:, 2:].sum(axis=1) > 0) & ~both
     assert cut.any()  # some cross-fades did disagree, and became cuts
     assert np.array_equal(mouth.weights[~cut], loose.weights[~cut])
+
+
+def test_a_clip_spanning_a_cut_shows_each_side_from_its_own_shot(subject, target, chosen):
+    """A cut's first frame has no face (the tracker restarts there): it is never shown, and no
+    output frame blends frames of the two shots."""
+    fps = 25.0
+    clips = subject.clips
+    long_phone = int(np.argmax(np.diff(chosen.timeline.bounds)))
+    c = chosen.clips[long_phone]
+    video = subject.videos[int(clips.video[c])]
+    cut = video.offset + int(np.floor((clips.bounds[c, 1] + clips.bounds[c, 2]) / 2))
+    present, status = subject.frames.present.copy(), subject.frames.status.copy()
+    present[cut], status[cut] = False, Status.SHOT_CUT
+    edited = dataclasses.replace(subject, frames=dataclasses.replace(subject.frames, present=present, status=status))
+    mouth = plan(edited, chosen, target, fps, registered=None)
+    shown = np.where(mouth.weights > 0, mouth.sources, -1)
+    assert not np.any(shown == cut)
+    assert np.any(shown == cut - 1) and np.any(shown == cut + 1)  # both sides of the cut are shown
+    before, after = (shown >= 0) & (shown < cut), shown > cut
+    near = np.abs(shown - cut) < 4
+    assert not np.any((before & near).any(axis=1) & (after & near).any(axis=1))

@@ -394,7 +394,8 @@ def _video_tables(item: _Pending, *, index: int, offset: int) -> tuple[SubjectVi
         duration=float(item.segmentation.duration), transcript=item.transcript,
         footage=f"footage/{item.id}{item.source.suffix.lower()}", segmentation=f"segmentation/{item.id}.json",
         track=f"tracks/{item.id}.npz", mouths=f"mouths/{item.id}.mp4")
-    clips = video_clips(item.segmentation, video.fps, frames.present, frames.lip, video=index, offset=offset)
+    clips = video_clips(item.segmentation, video.fps, frames.present, frames.status, frames.lip,
+                        video=index, offset=offset)
     return video, frames, clips
 
 

@@ -10,7 +10,8 @@ positions, ``time * fps``) maps a relative position ``u`` in [0, 1] to the sourc
 ``a + u * (b - a)``, which falls between the middles of two consecutive frames; the clip is
 resampled there by linear interpolation of those two frames, staying inside the phone.
 :func:`frames_around` is that rule; selection (lip samples for D_s) and time alignment (the frames
-shown) both use it, so what D_s compares is what will be shown.
+shown) both use it, so what D_s compares is what will be shown. Across a shot cut the rule is
+refined by :class:`Shots`: each side of the cut is shown from its own shot, never a blend of both.
 """
 
 from __future__ import annotations
@@ -143,14 +144,70 @@ def frames_around(start: np.ndarray, end: np.ndarray, u: np.ndarray,
     return (np.clip(first, 0, last).astype(np.int64), np.clip(second, 0, last).astype(np.int64), weight)
 
 
+@dataclass(frozen=True)
+class Shots:
+    """Which frame is shown in place of each frame, and the shot each frame belongs to.
+
+    The tracker restarts at a shot cut and gives the cut's first frame no landmarks
+    (``Status.SHOT_CUT``), so footage edited from takes has one frame without a face at every cut,
+    and every clip spanning it would be unusable: a silence between two takes, and the phones on
+    either side of it, would have no rendition of their own. Instead that frame is shown as the
+    next one (the first frame of the new shot with a face), and two frames of different shots are
+    never interpolated (the nearer one is shown): a clip spanning a cut shows each side from its
+    own shot, real frames on both sides, and is usable.
+
+    Attributes
+    ----------
+    substitute
+        ``int64[N]`` the frame shown for each frame (itself, or the next frame for a cut frame
+        without a face whose next frame, in the same video, has one).
+    shot
+        ``int64[N]`` shot number of each frame (a new one at every cut and every video's start).
+    """
+
+    substitute: np.ndarray
+    shot: np.ndarray
+
+    @classmethod
+    def of(cls, present: np.ndarray, cut: np.ndarray, video: np.ndarray | None = None) -> Shots:
+        """The shots of frames with face presence ``present`` and cut flags ``cut`` (``bool[N]``),
+        numbered over ``video`` (``int[N]`` video of each frame; None: one video)."""
+        present, cut = np.asarray(present, bool), np.asarray(cut, bool)
+        n = len(present)
+        index = np.arange(n, dtype=np.int64)
+        starts = cut.copy()
+        if video is not None and n:
+            starts[1:] |= np.asarray(video)[1:] != np.asarray(video)[:-1]
+        following = np.minimum(index + 1, max(n - 1, 0))
+        same_shot = np.concatenate([~starts[1:], [False]]) if n else np.zeros(0, bool)
+        replaced = cut & ~present & present[following] & same_shot
+        return cls(np.where(replaced, following, index), np.cumsum(starts, dtype=np.int64))
+
+    def has_face(self, present: np.ndarray) -> np.ndarray:
+        """``bool[N]``: the frame shown for each frame has a face (``present`` per frame)."""
+        return np.asarray(present, bool)[self.substitute]
+
+    def shown(self, first: np.ndarray, second: np.ndarray,
+              weight: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """:func:`frames_around`'s frames (indices into these frames) as shown: substituted, and
+        where the two lie in different shots, the nearer one alone (weight 0)."""
+        first, second = self.substitute[first], self.substitute[second]
+        across = self.shot[first] != self.shot[second]
+        nearer = np.where(np.asarray(weight) < 0.5, first, second)
+        return (np.where(across, nearer, first), np.where(across, nearer, second),
+                np.where(across, 0.0, weight))
+
+
 def sample_positions(samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
     """Relative positions of the lip samples inside a phone: interval midpoints of ``samples`` parts."""
     return (np.arange(samples) + 0.5) / samples
 
 
-def clip_sample_lips(frame_bounds: np.ndarray, lip: np.ndarray, samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
+def clip_sample_lips(frame_bounds: np.ndarray, lip: np.ndarray, shots: Shots,
+                     samples: int = SAMPLES_PER_PHONE) -> np.ndarray:
     """``float32[C, 3, samples, 4]``: the lip vectors each clip shows in its left, centre and right
-    phone at :func:`sample_positions` (interpolated as :func:`frames_around` says).
+    phone at :func:`sample_positions` (interpolated as :func:`frames_around` says, across cuts as
+    ``shots`` says).
 
     Parameters
     ----------
@@ -158,7 +215,10 @@ def clip_sample_lips(frame_bounds: np.ndarray, lip: np.ndarray, samples: int = S
         ``float[C, 4]`` clip boundaries in fractional frames of one video (:func:`clip_bounds` times fps).
     lip
         ``float[N, 4]`` that video's per-frame lip vectors.
+    shots
+        That video's :class:`Shots`.
     """
     u = sample_positions(samples)[None, None, :]
-    first, second, weight = frames_around(frame_bounds[:, :3, None], frame_bounds[:, 1:, None], u, len(lip))
+    first, second, weight = shots.shown(*frames_around(frame_bounds[:, :3, None], frame_bounds[:, 1:, None], u,
+                                                       len(lip)))
     return (lip[first] * (1 - weight[..., None]) + lip[second] * weight[..., None]).astype(np.float32)

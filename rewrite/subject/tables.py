@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING, Self
 import numpy as np
 
 from rewrite.audio.segmentation import Segmentation
-from rewrite.subject.clips import clip_bounds, clip_sample_lips, contexts, phone_timeline
+from rewrite.subject.clips import Shots, clip_bounds, clip_sample_lips, contexts, phone_timeline
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
 if TYPE_CHECKING:
@@ -106,6 +106,10 @@ class FrameTable(_Table):
                    to_reference=np.asarray(track.to_reference, dtype=np.float32),
                    score=np.asarray(track.score, dtype=np.float32))
 
+    def shots(self) -> Shots:
+        """The :class:`~rewrite.subject.clips.Shots` of all the subject's frames (global numbers)."""
+        return Shots.of(self.present, shot_cuts(self.status), self.video)
+
 
 @dataclass(frozen=True)
 class ClipTable(_Table):
@@ -131,7 +135,8 @@ class ClipTable(_Table):
         ``float32[C, 3, S, 4]`` lip vectors sampled ``S`` times in each of the three phones
         (what D_s compares; :func:`rewrite.subject.clips.clip_sample_lips`).
     usable
-        ``bool[C]``: every frame of the clip has a usable face.
+        ``bool[C]``: every frame the clip shows has a usable face (a cut's first frame, which has
+        none, shows the next frame: :class:`rewrite.subject.clips.Shots`).
     """
 
     position: np.ndarray
@@ -154,7 +159,14 @@ class ClipTable(_Table):
         return np.where(same, nxt, -1)
 
 
-def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip: np.ndarray,
+def shot_cuts(status: np.ndarray) -> np.ndarray:
+    """``bool[N]``: the frames whose status says a new shot starts there."""
+    from rewrite.face import Status  # noqa: PLC0415  (the face package loads the tracker; tables need not)
+
+    return np.asarray(status) == Status.SHOT_CUT
+
+
+def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, status: np.ndarray, lip: np.ndarray,
                 *, video: int, offset: int) -> ClipTable:
     """The clip table of one video: one clip per phone of its timeline.
 
@@ -164,8 +176,9 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
         The video's phones.
     fps
         The video's frame rate.
-    present, lip
-        The video's per-frame face presence ``bool[N]`` and lip vectors ``float[N, 4]``.
+    present, status, lip
+        The video's per-frame face presence ``bool[N]``, :class:`rewrite.face.Status` ``uint8[N]``
+        and lip vectors ``float[N, 4]``.
     video, offset
         The video's index in the subject and the global number of its first frame.
     """
@@ -174,7 +187,8 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
     bounds = clip_bounds(timeline.bounds) * fps
     first = np.clip(np.floor(bounds[:, 0]), 0, n_frames - 1).astype(np.int64)
     stop = np.clip(np.ceil(bounds[:, 3]), first + 1, n_frames).astype(np.int64)
-    missing = np.concatenate([[0], np.cumsum(~present)])
+    shots = Shots.of(present, shot_cuts(status))
+    missing = np.concatenate([[0], np.cumsum(~shots.has_face(present))])
     usable = (missing[stop] - missing[first]) == 0
     phones = contexts(timeline.labels)
     n = len(timeline)
@@ -185,7 +199,7 @@ def video_clips(segmentation: Segmentation, fps: float, present: np.ndarray, lip
         visemes=VISEME_NUMBER[phones],
         bounds=bounds.astype(np.float32),
         frames=np.stack([first, stop], axis=1) + offset,
-        lip=clip_sample_lips(bounds, np.nan_to_num(lip)),
+        lip=clip_sample_lips(bounds, np.nan_to_num(lip), shots),
         usable=usable,
     )
 
