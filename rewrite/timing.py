@@ -9,7 +9,9 @@ phone; they are cross-faded there: at the boundary itself half and half, fading 
 centre clip alone at the middle of the phone (over ``crossfade`` of each phone's half). Each
 output frame thus names at most four subject frames: two consecutive frames of each of two clips
 (the compositor shows the nearer frame of each clip, morphed onto the in-between landmarks, and
-blends the two clips: ``rewrite.composite.render.planned_mouths``).
+blends the two clips: ``rewrite.composite.render.planned_mouths``). A clip spanning a shot cut
+shows each side from its own shot (:class:`rewrite.subject.clips.Shots`): the cut's faceless first
+frame as the next one, and never a blend of the two shots.
 
 A blend of two mouths that are not registered to each other is a double mouth (two upper lips,
 two chins), not an in-between one. The compositor registers the blended mouth images to each other
