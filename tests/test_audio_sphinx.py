@@ -158,3 +158,23 @@ def test_the_sphinx_model_is_tried_only_when_the_gmms_alignment_is_doubtful(gofo
         first = align.align_features(grid.model, grid.feats, text.words, [e.pronunciations for e in text.entries],
                                      loglik=grid.loglik)
         assert choice.settled(grid, choice.fit([w.score for w in first.words])) is settles
+
+
+def test_a_transcript_graph_is_built_once_for_a_model_and_its_adapted_copies(goforward):
+    """The first and the adapted pass share one graph (the same states); another model's is its own,
+    and the shared graph is the one :func:`align.transcript_graph` builds."""
+    from rewrite.audio.adapt import shipped_models
+
+    model = shipped_sphinx_model()
+    text = default_lexicon().transcribe("go forward ten meters")
+    prons = [e.pronunciations for e in text.entries]
+    adapted = model.with_means(model.means + 0.1)
+    graph = align._graph(model, prons, recover=True)
+    assert align._graph(adapted, prons, recover=True) is graph
+    assert align._graph(model, prons, recover=False) is not graph
+    assert align._graph(model, prons[:2], recover=True) is not graph
+    gmm = shipped_models()["male"]
+    assert align._graph(gmm, prons, recover=True) is not align._graph(shipped_models()["female"], prons, recover=True)
+    fresh = align.transcript_graph(model, prons, recover=range(len(prons)))
+    for name in ("node_state", "pred_ptr", "pred_node", "pred_logp", "init_logp", "final_logp", "node_word"):
+        np.testing.assert_array_equal(getattr(graph, name), getattr(fresh, name))

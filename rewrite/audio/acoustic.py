@@ -15,7 +15,10 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, ClassVar
 
+import numba
 import numpy as np
+
+from rewrite.audio.fastexp import exp_into
 
 if TYPE_CHECKING:
     from rewrite.audio.speaker import SpeakerModel
@@ -86,6 +89,12 @@ class PhoneModel(ABC):
     def recognition_settings(self) -> tuple[Path, float, float]:
         """Free recognition with this model: phone bigram file, language-model scale and insertion penalty."""
 
+    def graph_structure(self) -> tuple[object, ...]:
+        """The objects a decoding graph of this model is built from (its states and their
+        self-loops): copies that share them (adapted means) share graphs
+        (:func:`rewrite.audio.align.align_features` builds a transcript's graph once for both)."""
+        return (self.phones, self.self_loop)
+
 
 @dataclass(frozen=True)
 class AcousticModel(PhoneModel):
@@ -141,7 +150,7 @@ class AcousticModel(PhoneModel):
 
         The diagonal Gaussian exponent is expanded into one matrix product
         (``[x^2, x, 1] @ [-1/(2 var); mu/var; const]``) so the evaluation is one BLAS call plus
-        a vectorised log-sum-exp over each state's mixture components. Frames are scored
+        a log-sum-exp over each state's mixture components (a numba kernel, :func:`_log_sum_exp`). Frames are scored
         ``block`` at a time, so the per-component scores never exist for long audio at once.
         """
         x = np.asarray(feats, dtype=np.float32)
@@ -152,22 +161,14 @@ class AcousticModel(PhoneModel):
 
     def _block_log_likelihoods(self, x: np.ndarray) -> np.ndarray:
         design = np.hstack([x * x, x, np.ones((x.shape[0], 1), dtype=np.float32)])
-        matrix, slots = _expanded(self)
-        comp = design @ matrix
-        # log-sum-exp over the components, one (frames, states of the slot) slab at a time
-        top = comp[:, :self.n_states].copy()     # slot 0: every state has a first component
-        for states, a, b in slots[1:]:
-            if states is None:
-                np.maximum(top, comp[:, a:b], out=top)
-            else:
-                top[:, states] = np.maximum(top[:, states], comp[:, a:b])
-        total = np.zeros_like(top)
-        for states, a, b in slots:
-            if states is None:
-                total += np.exp(comp[:, a:b] - top)
-            else:
-                total[:, states] += np.exp(comp[:, a:b] - top[:, states])
-        return top + np.log(total)
+        expanded = _expanded(self)
+        comp = design @ expanded.matrix
+        top = np.empty((x.shape[0], self.n_states), dtype=np.float32)
+        total = np.empty_like(top)
+        _log_sum_exp(comp, expanded.starts, expanded.full, expanded.states, expanded.states_ptr, top, total)
+        np.log(total, out=total)
+        total += top
+        return total
 
     def filler_states(self) -> list[list[int]]:
         """State chains of non-speech fillers a pause may hold: none (``sil`` is the only one)."""
@@ -242,16 +243,27 @@ class AcousticModel(PhoneModel):
                        name=str(data["name"]), info=json.loads(str(data["info"])))
 
 
-_EXPANDED_CACHE: dict[int, tuple[AcousticModel, tuple]] = {}
+_EXPANDED_CACHE: dict[int, tuple[AcousticModel, _Expanded]] = {}
 
 
-def _expanded(model: AcousticModel) -> tuple[np.ndarray, list[tuple[np.ndarray | None, int, int]]]:
-    """The stacked matrix of the expanded Gaussian exponent of the used components; cached.
+@dataclass(frozen=True)
+class _Expanded:
+    """The used mixture components of a model as one matrix (:func:`_expanded`) and its slots:
+    slot ``k`` (every state's k-th component, where the state has one: states may use fewer than
+    ``n_mix``) is columns ``starts[k]:`` for the states ``states[states_ptr[k]:states_ptr[k + 1]]``
+    (``full[k]``: all states, in order)."""
 
-    Returns the matrix, shape (2 n_dims + 1, n_used_components), and its slots: component slot
-    k (every state's k-th component, where the state has one: states may use fewer than
-    ``n_mix``) is columns ``a:b`` for ``states`` (None: all states, in order). Slot-major
-    columns make each slot's scores one contiguous block, and zero-weight components cost nothing.
+    matrix: np.ndarray
+    starts: np.ndarray
+    full: np.ndarray
+    states: np.ndarray
+    states_ptr: np.ndarray
+
+
+def _expanded(model: AcousticModel) -> _Expanded:
+    """The stacked matrix of the expanded Gaussian exponent of the used components, shape
+    (2 n_dims + 1, n_used_components), and its slots; cached. Slot-major columns make each slot's
+    scores one contiguous block, and zero-weight components cost nothing.
     """
     hit = _EXPANDED_CACHE.get(id(model))
     if hit is not None and hit[0] is model:
@@ -265,20 +277,62 @@ def _expanded(model: AcousticModel) -> tuple[np.ndarray, list[tuple[np.ndarray |
         log_w = np.log(model.weights.astype(np.float64))
     const = -0.5 * ((mu * mu / var).sum(axis=2) + np.log(var).sum(axis=2) + d * _LOG_2PI) + log_w
     const = np.where(np.isfinite(const), const, -1e10)   # a weightless first component never wins
-    columns, slots, start = [], [], 0
+    columns, slot_states = [], []
     for slot in range(k):
         states = np.flatnonzero(used[:, slot])
         if states.size == 0:
             continue
-        block = np.vstack([(-0.5 / var[states, slot]).T, (mu[states, slot] / var[states, slot]).T, const[states, slot][None]])
-        columns.append(block)
-        slots.append((None if states.size == s else states, start, start + states.size))
-        start += states.size
-    matrix = np.ascontiguousarray(np.hstack(columns), dtype=np.float32)
+        columns.append(np.vstack([(-0.5 / var[states, slot]).T, (mu[states, slot] / var[states, slot]).T,
+                                  const[states, slot][None]]))
+        slot_states.append(states)
+    sizes = np.array([states.size for states in slot_states])
+    ptr = np.r_[0, np.cumsum(sizes)].astype(np.int64)
+    expanded = _Expanded(np.ascontiguousarray(np.hstack(columns), dtype=np.float32), ptr[:-1].copy(), sizes == s,
+                         np.concatenate(slot_states).astype(np.int64), ptr)
     if len(_EXPANDED_CACHE) > 16:
         _EXPANDED_CACHE.clear()
-    _EXPANDED_CACHE[id(model)] = (model, (matrix, slots))
-    return matrix, slots
+    _EXPANDED_CACHE[id(model)] = (model, expanded)
+    return expanded
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def _log_sum_exp(comp: np.ndarray, starts: np.ndarray, full: np.ndarray, states: np.ndarray,
+                 states_ptr: np.ndarray, top: np.ndarray, total: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Per frame and state, the best of its components' scores ``comp`` (``top``) and the sum of
+    their exp below it (``total``), slot by slot (:class:`_Expanded`): loops over all states of a
+    full slot vectorise, and the exp is :func:`rewrite.audio.fastexp.exp_into` (numpy's had made
+    this log-sum-exp 4x the matrix product)."""
+    n_states = top.shape[1]
+    diff = np.empty(n_states, dtype=np.float32)
+    expd = np.empty(n_states, dtype=np.float32)
+    shift = np.empty(n_states, dtype=np.int32)
+    for t in range(comp.shape[0]):
+        row, best, acc = comp[t], top[t], total[t]
+        best[:] = row[:n_states]   # slot 0 holds every state
+        acc[:] = 0.0
+        for k in range(1, starts.size):
+            a, lo, hi = starts[k], states_ptr[k], states_ptr[k + 1]
+            if full[k]:
+                for s in range(n_states):
+                    best[s] = max(best[s], row[a + s])
+            else:
+                for i in range(hi - lo):
+                    best[states[lo + i]] = max(best[states[lo + i]], row[a + i])
+        for k in range(starts.size):
+            a, lo, hi = starts[k], states_ptr[k], states_ptr[k + 1]
+            if full[k]:
+                for s in range(n_states):
+                    diff[s] = row[a + s] - best[s]
+                exp_into(diff, expd, shift)
+                for s in range(n_states):
+                    acc[s] += expd[s]
+            else:
+                c = hi - lo
+                for i in range(c):
+                    diff[i] = row[a + i] - best[states[lo + i]]
+                exp_into(diff[:c], expd, shift)
+                for i in range(c):
+                    acc[states[lo + i]] += expd[i]
 
 
 def component_statistics(model: AcousticModel, feats: np.ndarray,

@@ -56,6 +56,8 @@ its frames (so that a word's own slow end stays with the word)."""
 UNTRANSCRIBED_WORD = -2
 """``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
+_GRAPHS: dict[tuple, tuple[tuple[object, ...], decode.Graph]] = {}
+_GRAPHS_KEPT = 8   # transcript graphs kept (a few recordings' worth: first and adapted passes, speaker copies)
 _GARBAGE_BLOCK = 6000   # frames (one minute) per block of with_garbage
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
@@ -189,7 +191,7 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         When the audio is too short for the transcript (fewer 10 ms frames than the shortest
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
-    recovering = transcript_graph(model, pronunciations, recover=range(len(words)))
+    recovering = _graph(model, pronunciations, recover=True)
     graph, state_ll, phone_ll, columns = decode.scored_graph(model, recovering, feats, loglik)
     scores = with_garbage(state_ll)   # scored once: the pass without recovery reuses the columns
     posterior = decode.phone_posteriors(phone_ll)
@@ -199,7 +201,7 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         return _even_alignment(words, pronunciations, feats.shape[0])
     median = _median_score(result[3], result[4], len(words))
     if median < RECOVER_MIN_SCORE:   # the model fits too poorly to tell a skip from a word: align every word
-        plain = decode.onto_columns(model, transcript_graph(model, pronunciations), columns)
+        plain = decode.onto_columns(model, _graph(model, pronunciations, recover=False), columns)
         result = _viterbi_pass(model, plain, scores, posterior, words, None) or result
         median = _median_score(result[3], result[4], len(words))
     graph, path, phones, word_spans, word_items = result
@@ -210,6 +212,23 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise, offset)
     states = graph.node_state[path]
     return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings)   # garbage frames: -1
+
+
+def _graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *, recover: bool) -> decode.Graph:
+    """:func:`transcript_graph` (with recovery paths around every word, or none), built once for a
+    model and its copies of the same :meth:`~rewrite.audio.acoustic.PhoneModel.graph_structure`:
+    the Sphinx model's first and adapted passes align the same transcript through the same graph."""
+    structure = model.graph_structure()
+    key = (type(model), tuple(map(id, structure)), recover,
+           tuple(tuple(tuple(p) for p in prons) for prons in pronunciations))
+    hit = _GRAPHS.get(key)
+    if hit is not None and all(a is b for a, b in zip(hit[0], structure)):   # ids of live objects only
+        return hit[1]
+    graph = transcript_graph(model, pronunciations, recover=range(len(pronunciations)) if recover else ())
+    if len(_GRAPHS) >= _GRAPHS_KEPT:
+        _GRAPHS.clear()
+    _GRAPHS[key] = (structure, graph)
+    return graph
 
 
 def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval], n_words: int) -> float:

@@ -13,7 +13,8 @@ are built the same way for both: ``states_of(phone, left, right, position)`` giv
 senones of a phone in context (word-internal or cross-word triphone, falling back to the base
 phone), and :meth:`SphinxModel.log_likelihoods` the per-frame senone scores. Scoring: all
 Gaussians of the codebooks in use in one matrix product per stream, then each senone's mixture
-as one more (Sphinx sums only the top 4 Gaussians of a codebook; the exact sum costs no more here).
+as one more (Sphinx sums only the top 4 Gaussians of a codebook; the exact sum costs no more here:
+docs/decisions/2026-12-17-alignment-speed-round2.md).
 """
 
 from __future__ import annotations
@@ -29,6 +30,7 @@ import numba
 import numpy as np
 
 from rewrite.audio.acoustic import PhoneModel
+from rewrite.audio.fastexp import exp_parts
 from rewrite.audio.phones import PHONEMES, SIL
 
 if TYPE_CHECKING:
@@ -220,6 +222,10 @@ class SphinxModel(PhoneModel):
             return None
         return apply_transforms(self, speaker.sphinx_transforms, name=f"{self.name}+speaker")
 
+    def graph_structure(self) -> tuple[object, ...]:
+        """Its model definition and self-loops, shared by every copy with other means."""
+        return (self.mdef, self.self_loop)
+
     def adapt_passes(self) -> int:
         from rewrite.audio.adapt import ADAPT_SPHINX_PASSES
 
@@ -357,11 +363,8 @@ class _Scoring:
 @numba.njit(cache=True, fastmath=True)
 def _exp_below_top(dens: np.ndarray, top: np.ndarray) -> None:  # pragma: no cover - compiled
     """In place, ``dens`` (codebooks, Gaussians, frames) to ``exp(dens - top)``, ``top`` (codebooks,
-    frames) set to each codebook's best log density per frame. numpy's float32 exp took ~3 ns an
-    element here (a third of scoring); this ~1 ns: Cephes' single-precision ``expf`` polynomial
-    (relative error under 3e-7) after ``2^k`` range reduction, the power of two added to the
-    float's exponent bits, in loops LLVM vectorises. Differences below -87 nats are taken as -87
-    (``exp(-87)``, ~1e-38, is near the smallest normal float32 and adds nothing to a mixture)."""
+    frames) set to each codebook's best log density per frame (the exp:
+    :func:`rewrite.audio.fastexp.exp_parts`)."""
     n_books, n_density, n = dens.shape
     shift = np.empty(n, dtype=np.int32)
     for b in range(n_books):
@@ -373,17 +376,7 @@ def _exp_below_top(dens: np.ndarray, top: np.ndarray) -> None:  # pragma: no cov
         for k in range(n_density):
             row = dens[b, k]
             for t in range(n):
-                v = max(row[t] - best[t], np.float32(-87.0))
-                kf = np.floor(v * np.float32(1.4426950408889634) + np.float32(0.5))
-                r = v - kf * np.float32(0.693359375) + kf * np.float32(2.12194440e-4)
-                p = np.float32(1.9875691500e-4)
-                p = p * r + np.float32(1.3981999507e-3)
-                p = p * r + np.float32(8.3334519073e-3)
-                p = p * r + np.float32(4.1665795894e-2)
-                p = p * r + np.float32(1.6666665459e-1)
-                p = p * r + np.float32(5.0000001201e-1)
-                row[t] = p * r * r + r + np.float32(1.0)
-                shift[t] = np.int32(kf) << 23
+                row[t], shift[t] = exp_parts(row[t] - best[t])
             bits = row.view(np.int32)
             for t in range(n):
                 bits[t] += shift[t]
