@@ -94,3 +94,20 @@ def test_segments_split_repeated_phones_at_entry_states():
     g = b.build(forward_only=False)
     path = np.array([0, 0, 1, 2, 0, 1, 1, 2])  # AA then AA again (re-entering state 0)
     assert decode.segments(path, g) == [(0, 4, 0), (4, 8, 0)]
+
+
+@pytest.mark.parametrize("beam", [np.inf, 4.0])
+def test_a_narrow_band_keeps_a_path_of_graph_edges(beam):
+    """With the band capped at a few nodes (and a beam), the back-pointers kept for each frame's
+    candidates still trace a path along edges of the graph, scored as the decoder found it."""
+    rng = np.random.default_rng(4)
+    g = _chain_graph(40, rng, skips=True)
+    loglik = rng.normal(0, 3, size=(200, 5)).astype(np.float32)
+    path = decode.viterbi(loglik, g, beam=beam, max_width=4)
+    assert path[0] in (0, 3) and path[-1] == g.n_nodes - 1
+    for t in range(1, path.size):
+        edges = range(g.pred_ptr[path[t]], g.pred_ptr[path[t] + 1])
+        assert path[t - 1] in g.pred_node[list(edges)]
+    assert np.isfinite(_path_score(loglik, g, path))
+    ref_path, ref_score = _dense_viterbi(loglik, g)
+    assert _path_score(loglik, g, path) <= ref_score + 1e-3

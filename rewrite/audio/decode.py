@@ -129,16 +129,19 @@ class GraphBuilder:
 @numba.njit(cache=True, nogil=True)
 def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, final,
                    use_final, forward_only, max_jump, beam, max_width):
-    """Beam-pruned Viterbi over one block of frames; returns (path, total score)."""
+    """Beam-pruned Viterbi over one block of frames; returns (path, total score).
+
+    Back-pointers are stored for the frame's candidate nodes (the band before pruning, at most
+    ``max_width + max_jump`` of them), written as they are computed; pruning to the beam and the
+    width cap is one more pass over the candidates."""
     n_frames = loglik.shape[0]
     n_nodes = node_state.shape[0]
     width_cap = min(n_nodes, max_width)
+    stride = min(n_nodes, width_cap + max_jump) if forward_only else n_nodes
     prev = np.full(n_nodes, -np.inf, dtype=np.float64)
     cur = np.full(n_nodes, -np.inf, dtype=np.float64)
-    bp_tmp = np.zeros(n_nodes, dtype=np.int32)
-    bp_flat = np.zeros(n_frames * width_cap, dtype=np.int32)
+    bp_flat = np.zeros(n_frames * stride, dtype=np.int32)
     band_lo = np.zeros(n_frames, dtype=np.int64)
-    band_hi = np.zeros(n_frames, dtype=np.int64)
 
     lo, hi = n_nodes, 0
     best = -np.inf
@@ -157,13 +160,14 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
         for n in range(lo + width_cap, hi):
             prev[n] = -np.inf
         hi = lo + width_cap
-    band_lo[0], band_hi[0] = lo, hi
 
     for t in range(1, n_frames):
         if forward_only:
             c_lo, c_hi = lo, min(n_nodes, hi + max_jump)
         else:
             c_lo, c_hi = 0, n_nodes
+        band_lo[t] = c_lo
+        row = t * stride - c_lo
         best = -np.inf
         best_node = c_lo
         for n in range(c_lo, c_hi):
@@ -180,25 +184,25 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
                     best = top
                     best_node = n
             cur[n] = top
-            bp_tmp[n] = arg
+            bp_flat[row + n] = arg
         threshold = best - beam
         new_lo, new_hi = c_hi, c_lo
-        for n in range(c_lo, c_hi):
+        for n in range(c_lo, c_hi):   # prune below the beam, and find the band of what survives
             if cur[n] >= threshold and cur[n] > -np.inf:
                 if n < new_lo:
                     new_lo = n
                 new_hi = n + 1
+            else:
+                cur[n] = -np.inf
         if new_hi <= new_lo:  # nothing survives (cannot happen with finite scores): keep the best
             new_lo, new_hi = best_node, best_node + 1
         if new_hi - new_lo > width_cap:  # histogram-style cap: keep a window around the best
             new_lo = max(new_lo, min(best_node - width_cap // 2, new_hi - width_cap))
             new_hi = new_lo + width_cap
-        for n in range(c_lo, c_hi):
-            if n < new_lo or n >= new_hi or cur[n] < threshold:
+            for n in range(c_lo, new_lo):
                 cur[n] = -np.inf
-        for n in range(new_lo, new_hi):
-            bp_flat[t * width_cap + n - new_lo] = bp_tmp[n]
-        band_lo[t], band_hi[t] = new_lo, new_hi
+            for n in range(new_hi, c_hi):
+                cur[n] = -np.inf
         if forward_only:
             prev[lo:hi] = -np.inf
         else:
@@ -219,7 +223,7 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
     node = end
     for t in range(n_frames - 1, 0, -1):
         path[t] = node
-        node = bp_flat[t * width_cap + node - band_lo[t]]
+        node = bp_flat[t * stride + node - band_lo[t]]
     path[0] = node
     return path, total
 
