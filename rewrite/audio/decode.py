@@ -8,8 +8,8 @@ The kernel is compiled with numba. Two things keep long audio cheap:
 
 * **A moving band.** In a left-to-right graph (every edge goes forward) the live hypotheses at
   one frame form a band of consecutive nodes; only the band (at most ``max_width`` nodes, or
-  narrower with a beam) is updated and only its back-pointers are stored, so work and memory
-  per frame do not grow with the transcript.
+  narrower with a beam) and the nodes its edges reach are updated and only their back-pointers
+  are stored, so work and memory per frame do not grow with the transcript.
 * **Blocks with partial traceback.** Audio is decoded in blocks (30 s); at the end of a block the
   best path is traced back, everything but the last 10 s (the lag) is committed, and the next
   block restarts from the committed node. Memory is bounded by the block size, whatever the
