@@ -11,7 +11,7 @@ upscaled GRID frames alone would not have. The 360x288 row uses the clips as the
 Per size and per code tree (``--baseline DIR``, e.g. a checkout of the main branch, then this
 tree), in one run, each a separate process as a user runs it:
 
-1. ``rewrite subject build FOOTAGE --transcripts`` (timed: frames / wall s), subject size against
+1. ``rewrite subject build FOOTAGE --transcripts`` (timed: frames per wall s and per CPU s), subject size against
    the footage's (the footage copy, mouths, tracks, segmentations; index and landmark tables apart);
 2. ``rewrite dub SUBJECT FOOTAGE --transcript --background FOOTAGE`` (the identity setting: its own
    audio dubbed back onto itself; timed, whole process);
@@ -205,7 +205,7 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
     for name, (reader_of, sources, weights) in variants.items():
         library = library_from_tracks(reader_of, [track], [0], sources)
         background = Background(Footage(footage, track), np.arange(len(sources)))
-        ratios, psnr = [], []
+        ratios, kept, psnr = [], [], []
         started = time.process_time()
         encoded = tempfile.NamedTemporaryFile(suffix=".mp4")
         dubbed = name == "plan (store)"  # the dub: this through the output encoder
@@ -216,6 +216,7 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
                                                                 keep_original=False)):
             if composite.roi is not None:
                 ratios.append(_lips_energy(frame, track, k) / reference[k])
+                kept.append(_detail_kept(frame[_lips_box(track, k)], boxes[k]))
                 psnr.append(cv2.PSNR(frame[_lips_box(track, k)], boxes[k]))
             if writer is not None:
                 writer.write(frame)
@@ -233,6 +234,7 @@ def factors(subject_dir: Path, footage: Path, transcript: Path) -> dict[str, flo
                 round(float(np.mean([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2),
                 round(float(np.min([cv2.PSNR(frame[_lips_box(track, k)], boxes[k]) for k, frame in pairs])), 2)]
         out[name] = round(float(np.median(ratios)), 3)
+        out[f"{name}: detail kept"] = round(float(np.median(kept)), 3)
         out[f"{name}: lips PSNR mean / min (dB), CPU ms/frame"] = [
             round(float(np.mean(psnr)), 2), round(float(np.min(psnr)), 2),
             round(1000 * (time.process_time() - started) / len(sources), 1)]
@@ -322,12 +324,13 @@ def main() -> int:
                 subject = work / f"subject_{label}_{name}"
                 dub = work / f"dub_{label}_{name}.mp4"
                 row["ffmpeg_s"].append(_timed_ffmpeg(footage, work / "ffmpeg.mp4"))
-                build_s, _, _ = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
+                build_s, _, build_cpu = cli(tree, "subject", "build", str(footage), "--transcripts", str(work / "transcripts"),
                               "-o", str(subject))
                 dub_s, dub_mb, dub_cpu = cli(tree, "dub", str(subject), str(footage), "--transcript", str(transcript),
                                              "--background", str(footage), "-o", str(dub))
                 ratio, kept = sharpness(footage, dub, track)
                 row[name] = {"build_s": round(build_s, 1), "build_fps": round(n / build_s, 1),
+                             "build_frames_per_cpu_s": round(n / build_cpu, 1),
                              "dub_s": round(dub_s, 1), "dub_fps": round(n / dub_s, 1), "dub_peak_mb": round(dub_mb),
                              "dub_cpu_ms_per_frame": round(1000 * dub_cpu / n, 1), "dub_bytes": dub.stat().st_size,
                              "subject_bytes": directory_bytes(subject, tables=False),

@@ -14,8 +14,10 @@ import soundfile
 
 from rewrite.audio import segment
 from rewrite.composite import render
-from rewrite.composite.render import (OUTPUT_CRF, background_frames, choose_background, planned_mouths,
-                                     subject_footage, subject_library)
+from rewrite.composite.blend import mouth_to_image
+from rewrite.composite.render import (OUTPUT_CRF, Background, Footage, background_frames, choose_background,
+                                      planned_mouths, prepare, subject_footage, subject_library)
+from rewrite.face.reference import to_mouth
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
 from rewrite.timing import plan
@@ -164,6 +166,27 @@ def test_a_clips_two_frames_are_not_averaged_but_two_clips_are_cross_faded(subje
     two_clips = planned_mouths(library, np.array([a, a + 1, b, b + 1]), np.array([0.45, 0.15, 0.1, 0.3]))
     assert dict(zip(shown(two_clips), [m.weight for m in two_clips])) == pytest.approx({a: 0.6, b + 1: 0.4})
     assert all(m.morph is not None for m in two_clips)
+
+
+def test_a_mouth_shown_on_its_own_frame_maps_onto_it_exactly(subject):
+    """The mouths' transforms are smoothed as the background's are, so the identity (a frame's own
+    mouth on itself) is a whole-pixel shift into the crop: nothing is resampled at a sub-pixel
+    offset, which would soften fine detail (before, the background's smoothing alone left such offsets)."""
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    track = tracks[0]
+    frames = np.flatnonzero(track.present)
+    library = subject_library(subject, tracks, frames)
+    own = np.stack([frames] * 4, axis=1)
+    weights = np.tile(np.array([1.0, 0.0, 0.0, 0.0], np.float32), (len(frames), 1))
+    prepared = prepare(Background(Footage(subject.footage(0), track), frames), library, own, weights)
+    _, to_crop = library.crops(frames)
+    rows = library.rows(frames)
+    offsets = []
+    for n, row in enumerate(rows):  # output pixel -> background mouth image -> source frame -> crop
+        composed = to_crop[n] @ mouth_to_image(library.to_reference[row]) @ to_mouth(prepared.to_reference[n])
+        assert np.allclose(composed[:2, :2], np.eye(2), atol=1e-5)
+        offsets.append(composed[:2, 2] - np.round(composed[:2, 2]))
+    assert np.abs(offsets).max() < 0.01
 
 
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])

@@ -381,7 +381,7 @@ def test_texture_options_reach_x264_and_keep_fine_grain(tmp_path):
         with VideoWriter(out, 25, 128, 96, crf=14, x264_params=params) as writer:
             for frame in frames:
                 writer.write(frame)
-        assert (b"deadzone=6,6" in out.read_bytes()) == bool(params)  # x264's settings, in its SEI
+        assert (b"deadzone=3,3" in out.read_bytes()) == bool(params)  # x264's settings, in its SEI
         with VideoReader(out) as reader:
             errors[params] = np.mean([np.abs(d.astype(int) - f).mean() for d, f in zip(reader, frames)])
     assert errors[TEXTURE_X264_PARAMS] < 0.95 * errors[""]

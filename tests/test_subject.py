@@ -12,10 +12,10 @@ from support import BLANKED_FRAMES, SAMPLE_SUBJECT_CLIPS, sample_text, sample_vi
 
 from rewrite.errors import SubjectError, UserError
 from rewrite.face import MOUTH_BOX, MOUTH_SIZE, FaceTrack
-from rewrite.media import VideoReader
+from rewrite.media import VideoReader, VideoWriter
 from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
-from rewrite.subject.mouths import MAX_CROP_WIDTH, crop_geometry, cut
+from rewrite.subject.mouths import CRF, MAX_CROP_WIDTH, WIDE_CROP, WIDE_CRF, crop_geometry, cut, write_store
 from rewrite.subject.report import coverage, summary
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
@@ -191,3 +191,29 @@ def test_mouth_crops_follow_the_face_at_its_own_resolution_and_decimate_only_hug
     assert np.allclose(crop[v, u], block, atol=1)
     centre = huge.to_crop(np.array([0]))[0] @ np.array([x + 2 * u + 0.5, y + 2 * v + 0.5, 1])
     assert np.allclose(centre[:2], (u, v))
+
+
+def test_wide_crops_are_stored_at_the_finer_crf_and_read_back_closer(tmp_path):
+    """An HD face's crops (at least WIDE_CROP wide) get WIDE_CRF: the per-frame tables leave the
+    store room there, and the finer coding keeps more of the footage's fine texture."""
+    rng = np.random.default_rng(0)
+    base = np.repeat(np.linspace(60, 190, 640, dtype=np.float32)[None, :, None], 360, axis=0)
+    footage = tmp_path / "footage.mp4"
+    with VideoWriter(footage, 25, 640, 360, crf=0) as writer:
+        for _ in range(6):  # fresh fine grain every frame, as sensor noise
+            writer.write(np.clip(base + rng.normal(0, 4, (360, 640, 1)), 0, 255).repeat(3, axis=2).astype(np.uint8))
+    with VideoReader(footage) as reader:
+        frames = list(reader)
+    errors = {}
+    for scale in (1.0, 1.6):  # mouth box footprints of 176 and 282 pixels
+        to_reference = np.tile(np.linalg.inv(np.array([[scale, 0, 40], [0, scale, -60], [0, 0, 1]])), (6, 1, 1))
+        store = tmp_path / f"mouths{scale}.mp4"
+        geometry = write_store(footage, to_reference.astype(np.float32), np.ones(6, bool), 25, store,
+                               tmp_path / f"mouths{scale}.npz")
+        wide = geometry.stored_size[0] >= WIDE_CROP
+        assert wide == (scale > 1.0)
+        assert f"crf={WIDE_CRF if wide else CRF}.0".encode() in store.read_bytes()  # x264's settings, in its SEI
+        with VideoReader(store) as reader:
+            errors[scale] = np.mean([np.abs(d.astype(int) - cut(f, geometry, i)).mean()
+                                     for i, (d, f) in enumerate(zip(reader, frames))])
+    assert errors[1.6] < 0.95 * errors[1.0]

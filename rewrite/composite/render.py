@@ -135,7 +135,12 @@ class Background:
 
 def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]],
                         tracks: Sequence[FaceTrack], offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
-    """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``."""
+    """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``.
+
+    The mouths' transforms are smoothed over time as the background's are (:func:`prepare`), so a
+    source frame's tracking noise does not jitter its mouth in the output either, and a mouth shown
+    on its own frame (or on a frame smoothed alike) maps onto it exactly: no sub-pixel shift, which
+    would cost fine detail through the one resampling (docs/compositing.md, "Sharpness")."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)
@@ -147,10 +152,11 @@ def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
-        landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
+        smoothed = smooth_transforms(track.to_reference, track.present, TRANSFORM_SMOOTHING_S * track.fps)[local]
+        landmarks[rows] = _landmarks_in_mouth(smoothed, track.landmarks[local], present[rows])
         shown = rows[present[rows]]
         image_landmarks = track.landmarks[frames[shown] - offsets[v]]
-        to_reference[shown] = track.to_reference[frames[shown] - offsets[v]]
+        to_reference[shown] = smoothed[present[rows]]
         yaw[shown], pitch[shown] = plausible.yaw(image_landmarks), plausible.pitch_index(image_landmarks)
     return MouthLibrary(crops, frames, landmarks, present, to_reference, yaw, pitch)
 

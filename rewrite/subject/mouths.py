@@ -34,7 +34,17 @@ KEYFRAME_INTERVAL = 12
 """Frames per GOP: a random access decodes at most this many crops (0.5 s at 24-25 fps)."""
 
 CRF = 12
-"""x264 quality of the store (visually lossless on the crops; see docs/subject-format.md)."""
+"""x264 quality of the store of crops narrower than :data:`WIDE_CROP` (see docs/subject-format.md)."""
+
+WIDE_CRF = 8
+"""x264 quality of the store of crops at least :data:`WIDE_CROP` pixels wide (HD faces): a subject's
+per-frame tables weigh as much as its footage at 360x288 but almost nothing at HD, where the store
+can afford the bytes that keep the footage's fine detail (0.96 against 0.91 at CRF 12 on grained
+720p footage, +38 % store bytes: docs/decisions/2026-12-17-hd-detail-round2.md)."""
+
+WIDE_CROP = 256
+"""Stored crop width (pixels) from which :data:`WIDE_CRF` applies: a face ~1.7x GRID's at 360x288
+(whose crops are 148 wide)."""
 
 X264_PARAMS = TEXTURE_X264_PARAMS
 """The store keeps the footage's fine texture (`rewrite.media.writer.TEXTURE_X264_PARAMS`)."""
@@ -141,6 +151,11 @@ def cut(frame: np.ndarray, geometry: CropGeometry, index: int) -> np.ndarray:
     return cv2.resize(crop, geometry.stored_size, interpolation=cv2.INTER_AREA)
 
 
+def store_crf(stored_width: int) -> int:
+    """The store's x264 CRF for crops ``stored_width`` pixels wide (:data:`CRF`, :data:`WIDE_CRF`)."""
+    return WIDE_CRF if stored_width >= WIDE_CROP else CRF
+
+
 def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fps: float,
                 video_path: Path, geometry_path: Path) -> CropGeometry:
     """Decode ``footage`` once and write its mouth crops (``video_path``) and their geometry.
@@ -152,7 +167,7 @@ def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fp
     with VideoReader(footage) as reader:
         geometry = crop_geometry(to_reference, present, reader.width, reader.height)
         width, height = geometry.stored_size
-        with VideoWriter(video_path, fps, width, height, crf=CRF, preset=PRESET, x264_params=X264_PARAMS,
+        with VideoWriter(video_path, fps, width, height, crf=store_crf(width), preset=PRESET, x264_params=X264_PARAMS,
                          keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
             for index, frame in zip(range(len(present)), reader):
                 writer.write(cut(frame, geometry, index))
