@@ -72,7 +72,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.common import add_json_option, save
+from bench.common import add_json_option, cpu_seconds, save
 from bench.grid_split import GRID_DIR, held_out_ids, train_ids
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation, read
@@ -159,7 +159,11 @@ def subject_of(work: Path, clips: list[str], workers: int, rebuild: bool, resegm
 
 
 def timed_build(minutes: float, workers: int) -> dict:
-    """Build a throw-away subject from ``minutes`` of GRID footage (any clips: it is only timed)."""
+    """Build a throw-away subject from ``minutes`` of GRID footage (any clips: it is only timed).
+
+    Wall time, and CPU time when ``workers`` is 1 (the build then runs in this process; worker
+    processes come from a forkserver, whose CPU time this process cannot see); both extrapolated
+    linearly to 45 minutes of footage, the CPU time spread over 2 cores (the build's two workers)."""
     import shutil
     import tempfile
 
@@ -169,14 +173,20 @@ def timed_build(minutes: float, workers: int) -> dict:
     clips = all_ids()[: int(round(minutes * 60 / 3.0))]
     with tempfile.TemporaryDirectory(prefix="rewrite-build-", dir=ROOT / "out") as tmp:
         print(f"timing a build of {len(clips)} clips ({minutes:g} min of footage) with {workers} workers ...", flush=True)
-        start, load = time.perf_counter(), os.getloadavg()[0]
+        start, load, cpu = time.perf_counter(), os.getloadavg()[0], cpu_seconds()
         subject = build([video(c) for c in clips], Path(tmp) / "subject", transcripts=[text[c] for c in clips],
                         workers=workers)
-        wall = time.perf_counter() - start
+        wall, cpu = time.perf_counter() - start, cpu_seconds() - cpu
         footage = float(sum(v.frames / v.fps for v in subject.videos))
+        frames = int(sum(v.frames for v in subject.videos))
         shutil.rmtree(Path(tmp) / "subject")
-    return {"clips": len(clips), "footage_s": footage, "wall_s": wall, "workers": workers,
-            "load_average": [load, os.getloadavg()[0]]}
+    scale = 45 * 60 / footage
+    stats = {"clips": len(clips), "footage_s": footage, "frames": frames, "wall_s": wall, "workers": workers,
+             "extrapolated_45min_wall_s": wall * scale, "load_average": [load, os.getloadavg()[0]]}
+    if workers == 1:
+        stats |= {"cpu_s": cpu, "frames_per_cpu_s": frames / cpu, "extrapolated_45min_cpu_s": cpu * scale,
+                  "extrapolated_45min_on_2_cores_s": cpu * scale / 2}
+    return stats
 
 
 @dataclasses.dataclass(frozen=True)
@@ -636,7 +646,9 @@ def main() -> None:
         stats = timed_build(args.time_build, args.workers)
         print(f"build of {stats['footage_s'] / 60:.1f} min of footage ({stats['clips']} clips): {stats['wall_s'] / 60:.1f} min wall "
               f"(goal < 15), {stats['workers']} workers, load average "
-              f"{stats['load_average'][0]:.1f} -> {stats['load_average'][1]:.1f} on 2 cores")
+              f"{stats['load_average'][0]:.1f} -> {stats['load_average'][1]:.1f} on 2 cores; 45 min extrapolated: "
+              f"{stats['extrapolated_45min_wall_s'] / 60:.1f} min wall"
+              + (f", {stats['extrapolated_45min_on_2_cores_s'] / 60:.1f} min of CPU on 2 cores" if "cpu_s" in stats else ""))
         save("reconstruct-build", stats, args.json)
         return
 

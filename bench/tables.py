@@ -128,6 +128,33 @@ def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
     return lambda f: None if (r := row(f, size=size)) is None else fmt.format(r["this"][key])
 
 
+def _render_speed(size: str) -> Callable[[Any], str | None]:
+    """Render frames/s (best wall time of the repeats) and frames per CPU second (median), one size."""
+    def pick(f: dict) -> str | None:
+        r = row(f["speed"], size=size)
+        return None if r is None else f"{r['render_fps']:.0f}; {1000 / r['render_cpu_ms']:.0f} per CPU s"
+    return pick
+
+
+def _build_45min(f: dict) -> str:
+    """The timed build extrapolated to 45 minutes: wall time under the run's load, and its CPU time
+    over 2 cores (what 2 idle cores would take)."""
+    text = f"{f['extrapolated_45min_wall_s'] / 60:.1f} min wall ({f['footage_s'] / 60:.1f} min built)"
+    if "extrapolated_45min_on_2_cores_s" in f:
+        text += f", {f['extrapolated_45min_on_2_cores_s'] / 60:.1f} min of its CPU time on 2 cores"
+    return text
+
+
+def _hd_build(size: str) -> Callable[[Any], str | None]:
+    """This tree's subject build of the HD footage: frames per wall second and per CPU second."""
+    def pick(f: list[dict]) -> str | None:
+        r = row(f, size=size)
+        if r is None or "build_frames_per_cpu_s" not in r["this"]:
+            return None
+        return f"{r['this']['build_fps']:.1f}; {r['this']['build_frames_per_cpu_s']:.1f} per CPU s"
+    return pick
+
+
 def _hd_sharpness(size: str) -> Callable[[Any], str | None]:
     """This tree's dub sharpness at one frame size, the footage's own detail kept, the passthrough ceiling."""
     def pick(f: list[dict]) -> str | None:
@@ -211,9 +238,11 @@ FIGURES = [
     Figure("Selection + time alignment of ~60 s of audio", "< 1 s", "reconstruct",
            lambda f: None if "60.0" not in f["speed"] else f"{1000 * f['speed']['60.0']['seconds']:.0f} ms",
            "149 ms for 63 s (2026-12-12)", "python -m bench.reconstruct --workers 2"),
-    Figure("Subject build of 45 min of footage (extrapolated from the benchmark subject)", "< 15 min", "reconstruct",
-           lambda f: f"{f['build']['extrapolated_45min_s'] / 60:.1f} min",
-           "4.7 min (2026-12-12)", "python -m bench.reconstruct --workers 2"),
+    Figure("Subject build of 45 min of GRID footage (extrapolated from a timed build)", "< 15 min", "reconstruct-build",
+           _build_45min, "4.7 min (2026-12-12)", "python -m bench.reconstruct --time-build 3 --workers 1"),
+    Figure("Subject build of grained 1920x1080 footage, frames/s (per CPU second)", ">= 25", "hd",
+           _hd_build("1920x1080"), "not measured before 2026-12-17",
+           "python -m bench.hd --baseline /tmp/base --clips 2"),
     Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box; detail kept)",
            ">= 0.9", "hd", _hd_sharpness("1280x720"), "0.372 (2026-12-17)",
            "python -m bench.hd --baseline /tmp/base --clips 4"),
@@ -233,14 +262,17 @@ FIGURES = [
            "1.61 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --clips 4"),
     Figure("Subject size / footage size, 1920x1080", "<= 2", "hd", _hd("size_ratio", "1920x1080", "{:.2f}"),
            "1.13 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --sizes 1920x1080 --clips 2"),
-    Figure("Render 360x288, decode + composite + encode (frames/s)", ">= 150", "composite",
-           lambda f: _field(f["speed"], "render_fps", "{:.0f}", size="360x288"),
+    Figure("Render 360x288, decode + composite + encode (frames/s; per CPU second)", ">= 150", "composite-speed",
+           _render_speed("360x288"),
            "202 with subject format 2 (2026-12-12); format 3 not shown met (~145 per core from CPU, load 30-40)",
-           "python -m bench.composite --repeats 3"),
-    Figure("Render 1280x720, decode + composite + encode (frames/s)", ">= 34", "composite",
-           lambda f: _field(f["speed"], "render_fps", "{:.1f}", size="1280x720"),
+           "python -m bench.composite --parts speed --repeats 3"),
+    Figure("Render 1280x720, decode + composite + encode (frames/s; per CPU second)", ">= 34", "composite-speed",
+           _render_speed("1280x720"),
            "34.0 with subject format 2 (2026-12-12); format 3 ~35 per core from CPU (load 30-40)",
-           "python -m bench.composite --repeats 3"),
+           "python -m bench.composite --parts speed --repeats 3"),
+    Figure("Render 1920x1080, decode + composite + encode (frames/s; per CPU second)", ">= 20", "composite-speed",
+           _render_speed("1920x1080"), "not measured before 2026-12-17",
+           "python -m bench.composite --parts speed --repeats 3"),
     Figure("Compositing selected mouths: PSNR of the jaw region, ours (naive paste)", "above the naive paste",
            "composite", lambda f: None if not f["quality"] else
            f"{f['quality']['selected/ours']['psnr']:.2f} dB ({f['quality']['selected/naive']['psnr']:.2f} dB)",
