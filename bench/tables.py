@@ -129,10 +129,13 @@ def _hd(key: str, size: str, fmt: str) -> Callable[[Any], str | None]:
 
 
 def _render_speed(size: str) -> Callable[[Any], str | None]:
-    """Render frames/s (best wall time of the repeats) and frames per CPU second (median), one size."""
+    """Render frames/s (best wall time of the repeats) and frames per CPU second (median), one size,
+    with the ffmpeg CLI's re-encode of the same frames in the same run (what the load left of the machine)."""
     def pick(f: dict) -> str | None:
         r = row(f["speed"], size=size)
-        return None if r is None else f"{r['render_fps']:.0f}; {1000 / r['render_cpu_ms']:.0f} per CPU s"
+        return None if r is None else (f"{r['render_fps']:.0f}; {1000 / r['render_cpu_ms']:.0f} per CPU s (ffmpeg CLI "
+                                       f"re-encoding the same: {r['ffmpeg_fps']:.0f}; {1000 / r['ffmpeg_cpu_ms']:.0f} "
+                                       "per CPU s)")
     return pick
 
 
