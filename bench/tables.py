@@ -243,7 +243,8 @@ FIGURES = [
            "149 ms for 63 s (2026-12-12)", "python -m bench.reconstruct --workers 2"),
     Figure("Subject build of 45 min of GRID footage (extrapolated from a timed build)", "< 15 min", "reconstruct-build",
            _build_45min, "4.7 min (2026-12-12)", "python -m bench.reconstruct --time-build 3 --workers 1"),
-    Figure("Subject build of grained 1920x1080 footage, frames/s (per CPU second)", ">= 25", "hd-1920x1080",
+    Figure("Subject build of grained 1920x1080 footage, whole process on 148 frames (model loading and segmentation "
+           "included): frames/s (per CPU second)", ">= 25", "hd-1920x1080",
            _hd_build("1920x1080"), "not measured before 2026-12-17",
            "python -m bench.hd --baseline /tmp/base --clips 2"),
     Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box; detail kept)",

@@ -140,7 +140,7 @@ def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np
     The mouths' transforms are smoothed over time as the background's are (:func:`prepare`), so a
     source frame's tracking noise does not jitter its mouth in the output either, and a mouth shown
     on its own frame (or on a frame smoothed alike) maps onto it exactly: no sub-pixel shift, which
-    would cost fine detail through the one resampling (docs/compositing.md, "Sharpness")."""
+    would cost fine detail through the one resampling (docs/compositing.md, step 2)."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)

@@ -34,8 +34,8 @@ TEXTURE_X264_PARAMS = "deadzone-inter=3:deadzone-intra=3"
 """x264 options that keep fine texture (grain, skin, lip lines): a smaller quantisation deadzone
 (x264's defaults 21 / 11), so the small high-frequency coefficients of such detail are coded
 instead of zeroed. The veryfast preset quantises with the deadzone (no trellis), which alone made
-re-encoded grained HD mouths lose a third of their detail. 3 / 3 against the defaults: ~15-20 %
-more bytes, no measurable CPU (6 / 6 kept 0.92 of the detail re-encoding grained 720p footage at
+re-encoded grained HD mouths lose a third of their detail. 3 / 3 against the defaults: 15 % (a
+720p dub) to 40 % (a 360x288 mouth store) more bytes, no measurable CPU (6 / 6 kept 0.92 of the detail re-encoding grained 720p footage at
 CRF 14, 3 / 3 0.97 for 3 % more bytes: docs/decisions/2026-12-17-hd-detail-round2.md)."""
 # Sample rates the AAC encoder accepts; anything else is resampled to 48 kHz.
 _AAC_RATES = frozenset({96000, 88200, 64000, 48000, 44100, 32000, 24000, 22050, 16000, 12000, 11025, 8000})

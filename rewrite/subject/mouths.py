@@ -167,8 +167,8 @@ def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fp
     with VideoReader(footage) as reader:
         geometry = crop_geometry(to_reference, present, reader.width, reader.height)
         width, height = geometry.stored_size
-        with VideoWriter(video_path, fps, width, height, crf=store_crf(width), preset=PRESET, x264_params=X264_PARAMS,
-                         keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
+        with VideoWriter(video_path, fps, width, height, crf=store_crf(width), preset=PRESET,
+                         x264_params=X264_PARAMS, keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
             for index, frame in zip(range(len(present)), reader):
                 writer.write(cut(frame, geometry, index))
             for _ in range(writer.frames_written, len(present)):  # a stream shorter than its track: pad

@@ -279,7 +279,8 @@ def _write_manifest(root: Path, generation: int, index_name: str, landmarks_name
         "format": FORMAT, "version": VERSION, "generation": generation, "index": index_name,
         "landmarks": landmarks_name, "created_with": f"video-rewrite {__version__}",
         "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES),
-        "mouth_store": {"codec": "h264", "crf": CRF, "wide_crf": WIDE_CRF, "wide_crop": WIDE_CROP, "x264_params": X264_PARAMS, "keyframe_interval": KEYFRAME_INTERVAL,
+        "mouth_store": {"codec": "h264", "crf": CRF, "wide_crf": WIDE_CRF, "wide_crop": WIDE_CROP,
+                        "x264_params": X264_PARAMS, "keyframe_interval": KEYFRAME_INTERVAL,
                         "max_crop_width": MAX_CROP_WIDTH},
         "lip_scale": [float(x) for x in scale], "videos": [asdict(v) for v in videos], "warnings": warnings,
     }
