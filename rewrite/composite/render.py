@@ -144,7 +144,12 @@ class Background:
 
 def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np.ndarray]],
                         tracks: Sequence[FaceTrack], offsets: Sequence[int], frames: np.ndarray) -> MouthLibrary:
-    """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``."""
+    """A :class:`MouthLibrary` of global ``frames``; video ``v``'s frames start at ``offsets[v]``.
+
+    The mouths' transforms are smoothed over time as the background's are (:func:`prepare`), so a
+    source frame's tracking noise does not jitter its mouth in the output either, and a mouth shown
+    on its own frame (or on a frame smoothed alike) maps onto it exactly: no sub-pixel shift, which
+    would cost fine detail through the one resampling (docs/compositing.md, step 2)."""
     frames = np.unique(np.asarray(frames, np.int64))
     video = np.searchsorted(np.asarray(offsets), frames, side="right") - 1
     landmarks = np.zeros((len(frames), *tracks[0].landmarks.shape[1:]), np.float32)
@@ -156,10 +161,11 @@ def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
-        landmarks[rows] = _landmarks_in_mouth(track.to_reference[local], track.landmarks[local], present[rows])
+        smoothed = smoothed_pose(track, 0, len(track.present))[0][local]
+        landmarks[rows] = _landmarks_in_mouth(smoothed, track.landmarks[local], present[rows])
         shown = rows[present[rows]]
         image_landmarks = track.landmarks[frames[shown] - offsets[v]]
-        to_reference[shown] = track.to_reference[frames[shown] - offsets[v]]
+        to_reference[shown] = smoothed[present[rows]]
         yaw[shown], pitch[shown] = plausible.yaw(image_landmarks), plausible.pitch_index(image_landmarks)
     return MouthLibrary(crops, frames, landmarks, present, to_reference, yaw, pitch)
 
@@ -291,12 +297,7 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
     frames = background.frames
     lo, hi = int(frames.min()), int(frames.max()) + 1
     present = track.present[lo:hi]
-    sigma = TRANSFORM_SMOOTHING_S * track.fps
-    # smoothed between jumps only: across one the mouth would sit a fraction of the jump off on both sides
-    edges = [0, *np.flatnonzero(face_jumps(track.to_reference[lo:hi], present)), hi - lo]
-    parts = [slice(lo + a, lo + b) for a, b in zip(edges[:-1], edges[1:])]
-    transforms = np.concatenate([smooth_transforms(track.to_reference[k], track.present[k], sigma) for k in parts])
-    landmarks = np.concatenate([smooth_runs(track.landmarks[k], track.present[k], sigma) for k in parts])
+    transforms, landmarks = smoothed_pose(track, lo, hi)
     in_mouth = _landmarks_in_mouth(transforms, landmarks, present)
     rows = library.rows(sources)
     weights = np.where(library.present[rows], weights, 0.0)
@@ -319,6 +320,21 @@ def prepare(background: Background, library: MouthLibrary, sources: np.ndarray, 
                               np.where(usable[:, None, None], library.to_reference[main], np.eye(3)),
                               shift / np.maximum(widths, 1e-6))
     return _Prepared(transforms[shown], in_mouth[shown], usable, mouth_landmarks, check)
+
+
+def smoothed_pose(track: FaceTrack, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+    """The transforms and landmarks of ``track``'s frames ``lo:hi``, smoothed over time
+    (:data:`TRANSFORM_SMOOTHING_S`) within each stretch between :func:`face_jumps`.
+
+    One function for the background's pose and the mouths' source frames, so a mouth shown on its
+    own frame maps onto it exactly, jumps included; across a jump the smoothing would put the mouth
+    a fraction of the jump off on both sides."""
+    sigma = TRANSFORM_SMOOTHING_S * track.fps
+    edges = [0, *np.flatnonzero(face_jumps(track.to_reference[lo:hi], track.present[lo:hi])), hi - lo]
+    parts = [slice(lo + a, lo + b) for a, b in zip(edges[:-1], edges[1:])]
+    transforms = np.concatenate([smooth_transforms(track.to_reference[k], track.present[k], sigma) for k in parts])
+    landmarks = np.concatenate([smooth_runs(track.landmarks[k], track.present[k], sigma) for k in parts])
+    return transforms, landmarks
 
 
 def face_jumps(to_reference: np.ndarray, present: np.ndarray) -> np.ndarray:
