@@ -53,6 +53,11 @@ class PhoneModel(ABC):
     def filler_states(self) -> list[list[int]]:
         """State chains of non-speech fillers a pause between words may hold."""
 
+    def run_on_states(self) -> list[list[int]]:
+        """State chains a held phone of a filled pause may run on through (its hum or vowel
+        after the phone's own HMM): none unless the model has a spoken-noise filler."""
+        return []
+
     @abstractmethod
     def frame_scores(self, feats: np.ndarray, states: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure."""

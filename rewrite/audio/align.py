@@ -29,6 +29,7 @@ import numpy as np
 from rewrite.audio import decode, doubt
 from rewrite.audio.acoustic import PhoneModel
 from rewrite.audio.features import HOP_SECONDS, frame_time
+from rewrite.audio.lexicon import FILLED_PAUSES
 from rewrite.audio.phones import NOISE, SIL
 from rewrite.audio.segmentation import Interval
 
@@ -56,6 +57,15 @@ its frames (so that a word's own slow end stays with the word)."""
 UNTRANSCRIBED_WORD = -2
 """``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
+FILLED_PAUSE_LOGP = -30.0
+"""Log probability of a filled pause the transcript lacks, in a pause between two words."""
+
+FILLED_PAUSE_PHONES = (("AH", "M"), ("AH",), ("ER",), ("M",))
+"""What an untranscribed filled pause may be: "um", "uh", "er", "mm"."""
+
+FILLED_PAUSE_WORD = -3
+"""``node_word`` of the nodes of an untranscribed filled pause."""
+
 _GARBAGE_BLOCK = 6000   # frames (one minute) per block of with_garbage
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
@@ -71,7 +81,7 @@ class Alignment:
 
 
 def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
-                     recover: Collection[int] = ()) -> decode.Graph:
+                     recover: Collection[int] = (), held: Collection[int] = ()) -> decode.Graph:
     """The composite HMM of a transcript.
 
     Parameters
@@ -85,11 +95,17 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
         audio does not say it), and an optional garbage model (:data:`UNTRANSCRIBED_LOGP`) may
         take speech just before and after it (a word the transcript lacks; its nodes belong to
         word :data:`UNTRANSCRIBED_WORD`).
+    held
+        Indices of filled pauses ("um", "uh": :data:`rewrite.audio.lexicon.FILLED_PAUSES`):
+        before a pause, their last phone may run on through the model's spoken-noise filler
+        (``run_on_states``; :data:`FILLER_LOGP`, as a filler in a pause), reported as that phone. A held hum or vowel fits
+        the spoken-noise filler better than the phone's own triphone, and without this the
+        filler between the words took it and the word was squeezed.
     """
     builder = decode.GraphBuilder()
     sil_middle = model.states_of("sil")[1:2]   # the pause between words; a model's filler HMMs
     # (breath, noise: ``filler_states``) are further alternatives to it, reported as ``sp`` too
-    recover = frozenset(recover)
+    recover, held = frozenset(recover), frozenset(held)
 
     def untranscribed(entries: list[tuple[int, float]], index: int) -> list[tuple[int, float]]:
         """``entries`` plus the exit of a garbage model between word ``index - 1`` and ``index``."""
@@ -102,24 +118,31 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
 
     exits: list[tuple[int, float]] = [(-1, 0.0)]
     lead = decode.add_phone(builder, model, "sil", -1, exits)   # optional: the start also enters word 1
-    into_word = untranscribed(exits + [lead], 0)   # entries of the next word, without a skip
+    into_word = untranscribed(exits + [lead], 0)   # entries of the next word after a pause (or none)
+    direct: list[tuple[int, float]] = []           # entries of the next word straight from the one before
     skips: list[tuple[int, float]] = []            # entries of the next word that skip the one before it
     for index, prons in enumerate(pronunciations):
         left = _edge_phone(pronunciations, index - 1, -1)
-        right = _edge_phone(pronunciations, index + 1, 0)
-        entries = into_word + skips
-        word_exits = [out for pron in prons
-                      for out in _add_pronunciation(builder, model, pron, index, entries, left, right)]
+        right = _edge_phone(pronunciations, index + 1, 0) if index < len(pronunciations) - 1 else SIL
+        sides = [_add_pronunciation(builder, model, pron, index, direct, into_word + skips, left, right) for pron in prons]
+        to_next = [out for joined, _ in sides for out in joined]   # last phone in the next word's context
+        to_pause = [out for _, paused in sides for out in paused]   # last phone before silence
+        if index in held:   # a held last phone may run on through a filler
+            to_pause += [_add_run_on(builder, model, paused, index, pron[-1], states)
+                         for pron, (_, paused) in zip(prons, sides) if tuple(pron) != (NOISE,)
+                         for states in model.run_on_states()]
+        skipped = direct + into_word   # the entries of this word (never a skip): a skip around it starts there
+        skips = [(n, w + SKIP_LOGP) for n, w in skipped] if index in recover and len(pronunciations) > 1 else []
         if index < len(pronunciations) - 1:
-            into_pause = [(n, w + _PAUSE_LOGP) for n, w in word_exits]
+            into_pause = [(n, w + _PAUSE_LOGP) for n, w in to_pause]
             pause = decode.add_phone(builder, model, "sil", -1, into_pause, label="sp", states=sil_middle)
             fillers = [decode.add_phone(builder, model, "sil", -1, [(n, w + FILLER_LOGP) for n, w in into_pause],
                                         label="sp", states=states)
                        for states in model.filler_states()]
-            exits = into_pause + [pause] + fillers
+            exits = [pause] + fillers + _filled_pause(builder, model, into_pause + [pause], sil_middle)
+            direct = [(n, w + _PAUSE_LOGP) for n, w in to_next]
         else:
-            exits = word_exits
-        skips = [(n, w + SKIP_LOGP) for n, w in into_word] if index in recover and len(pronunciations) > 1 else []
+            exits = to_pause
         into_word = untranscribed(exits, index + 1)
     tail = decode.add_phone(builder, model, "sil", -1, into_word + skips)   # optional: the utterance may also end with the last word
     for node, logp in into_word + skips + [tail]:
@@ -137,12 +160,90 @@ def _edge_phone(pronunciations: Sequence[Sequence[Sequence[str]]], index: int, e
     return SIL if phone == NOISE else phone
 
 
-def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Sequence[str],
-                       word: int, entries: list[tuple[int, float]], left: str, right: str) -> list[tuple[int, float]]:
-    """The exits of one pronunciation's phones in sequence, or of a noise marker's garbage model."""
+def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Sequence[str], word: int,
+                       direct: list[tuple[int, float]], paused: list[tuple[int, float]], left: str,
+                       right: str) -> tuple[list[tuple[int, float]], list[tuple[int, float]]]:
+    """One pronunciation's phones in sequence (or a noise marker's garbage model), entered
+    ``direct`` from the word before (its last phone is the first phone's left context) or after
+    a pause (``paused``: silence is), and left into the next word (``right`` the last phone's
+    context) or into a pause: ``(exits into the next word, exits into a pause)``.
+
+    A triphone model has other senones for a phone next to silence: a word held before a pause
+    ("um" with a 0.5 s hum) fits only its pause-side triphone
+    (docs/decisions/2026-12-17-filled-pauses.md). The edge phones are doubled only where the
+    two contexts give different states (never for the context-free GMMs).
+    """
     if tuple(pron) == (NOISE,):
-        return _add_garbage(builder, model, word, entries)
-    return [decode.add_phone_chain(builder, model, pron, word, entries, left, right)]
+        exits = _add_garbage(builder, model, word, direct + paused)
+        return exits, exits
+    n = len(pron)
+
+    def states(k: int, before: str, after: str) -> tuple[int, ...]:
+        position = "s" if n == 1 else "b" if k == 0 else "e" if k == n - 1 else "i"
+        return tuple(model.states_of(pron[k], before, after, position))
+
+    def chain(k: int, entries: list[tuple[int, float]], senones: tuple[int, ...]) -> tuple[int, float]:
+        return decode.add_phone(builder, model, pron[k], word, entries, states=list(senones))
+
+    sides = ((left, direct), (SIL, paused))      # (left context, entries)
+    onward = ((right, True), (SIL, False))       # (right context, into the next word?)
+    made: list[tuple[tuple[int, float], set[bool]]] = []
+    if n == 1:   # its one phone has a word edge on both sides
+        alone: dict[tuple[int, ...], tuple[list[tuple[int, float]], set[bool]]] = {}
+        for before, entries in sides:
+            for after, into_next in onward:
+                group = alone.setdefault(states(0, before, after), ([], set()))
+                group[0].extend(entries)
+                group[1].add(into_next)
+        made = [(chain(0, entries, key), ways) for key, (entries, ways) in alone.items() if entries]
+    else:
+        heads: dict[tuple[int, ...], list[tuple[int, float]]] = {}
+        for before, entries in sides:
+            heads.setdefault(states(0, before, pron[1]), []).extend(entries)
+        inner = [chain(0, entries, key) for key, entries in heads.items() if entries]
+        for k in range(1, n - 1):
+            inner = [chain(k, inner, states(k, pron[k - 1], pron[k + 1]))]
+        tails: dict[tuple[int, ...], set[bool]] = {}
+        for after, into_next in onward:
+            tails.setdefault(states(n - 1, pron[n - 2], after), set()).add(into_next)
+        made = [(chain(n - 1, inner, key), ways) for key, ways in tails.items()]
+    return [out for out, ways in made if True in ways], [out for out, ways in made if False in ways]
+
+
+def _filled_pause(builder: decode.GraphBuilder, model: PhoneModel, entries: list[tuple[int, float]],
+                  sil_middle: list[int]) -> list[tuple[int, float]]:
+    """An optional filled pause the transcript lacks ("um", "uh", "er": :data:`FILLED_PAUSE_PHONES`,
+    the last phone free to run on), entered from ``entries`` with :data:`FILLED_PAUSE_LOGP` and
+    followed by an optional pause; its nodes belong to word :data:`FILLED_PAUSE_WORD`. Only for
+    a model with a run-on filler (without one a held hum fits no phone, so nothing was gained)."""
+    if not model.run_on_states():
+        return []
+    into = [(n, w + FILLED_PAUSE_LOGP) for n, w in entries]
+    exits = []
+    for pron in FILLED_PAUSE_PHONES:
+        _, paused = _add_pronunciation(builder, model, pron, FILLED_PAUSE_WORD, [], into, SIL, SIL)
+        exits += paused + [_add_run_on(builder, model, paused, FILLED_PAUSE_WORD, pron[-1], states)
+                           for states in model.run_on_states()]
+    after = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in exits], label="sp",
+                             states=sil_middle)
+    return exits + [after]
+
+
+def _add_run_on(builder: decode.GraphBuilder, model: PhoneModel, exits: list[tuple[int, float]], word: int,
+                phone: str, states: Sequence[int]) -> tuple[int, float]:
+    """A filler HMM continuing a held phone (entered from ``exits`` with :data:`FILLER_LOGP`),
+    labelled and timed as that phone of word ``word``: its nodes are no phone entries, so the
+    phone's interval runs on through them."""
+    loop = np.log(model.self_loop[list(states)].astype(np.float64))
+    leave = np.log1p(-model.self_loop[list(states)].astype(np.float64))
+    node = -1
+    for k, state in enumerate(states):
+        new = builder.add_node(state, phone, word, entry=False)
+        builder.add_edge(new, new, float(loop[k]))
+        for src, logp in [(n, w + FILLER_LOGP) for n, w in exits] if k == 0 else [(node, float(leave[k - 1]))]:
+            builder.add_edge(src, new, logp)
+        node = new
+    return node, float(leave[-1])
 
 
 def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,
@@ -189,7 +290,8 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         When the audio is too short for the transcript (fewer 10 ms frames than the shortest
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
-    recovering = transcript_graph(model, pronunciations, recover=range(len(words)))
+    held = [i for i, word in enumerate(words) if word.lower() in FILLED_PAUSES]
+    recovering = transcript_graph(model, pronunciations, recover=range(len(words)), held=held)
     graph, state_ll, phone_ll, columns = decode.scored_graph(model, recovering, feats, loglik)
     scores = with_garbage(state_ll)   # scored once: the pass without recovery reuses the columns
     posterior = decode.phone_posteriors(phone_ll)
@@ -199,7 +301,7 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         return _even_alignment(words, pronunciations, feats.shape[0])
     median = _median_score(result[3], result[4], len(words))
     if median < RECOVER_MIN_SCORE:   # the model fits too poorly to tell a skip from a word: align every word
-        plain = decode.onto_columns(model, transcript_graph(model, pronunciations), columns)
+        plain = decode.onto_columns(model, transcript_graph(model, pronunciations, held=held), columns)
         result = _viterbi_pass(model, plain, scores, posterior, words, None) or result
         median = _median_score(result[3], result[4], len(words))
     graph, path, phones, word_spans, word_items = result
@@ -207,7 +309,8 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     if word_items and median < model.mismatch_score:
         warnings.append(f"the transcript fits the audio badly (median word score {median:.2f}): "
                         "check that it is the transcript of this recording")
-    warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise, offset)
+    warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise, offset,
+                             FILLED_PAUSE_WORD)
     states = graph.node_state[path]
     return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings)   # garbage frames: -1
 

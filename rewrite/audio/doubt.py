@@ -7,6 +7,8 @@ model's internals, so they hold for any model the decoder scores:
 
 * words the aligner skipped (the audio does not seem to say them);
 * speech the garbage path took (the transcript seems to lack a word there);
+* filled pauses ("um", "uh") the transcript lacks, which the aligner timed as such (their phones
+  are in the phone tier, so a dub's mouth moves there);
 * words squeezed to the minimum duration (every state of every phone held for one frame: the
   path went through the word without the audio saying it);
 * a non-silence phone held for longer than :data:`LONG_PHONE_SECONDS` (speech stretched over
@@ -40,7 +42,7 @@ _MAX_NAMED = 8   # words named per warning; the rest are counted
 
 def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval],
            phones: Sequence[Interval], path: np.ndarray, graph: decode.Graph, untranscribed_word: int,
-           noise: frozenset[int] = frozenset(), offset: float = 0.0) -> list[str]:
+           noise: frozenset[int] = frozenset(), offset: float = 0.0, filled_pause_word: int | None = None) -> list[str]:
     """Warnings on the doubtful parts of one alignment (empty when nothing is doubtful).
 
     Parameters
@@ -60,6 +62,8 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
         Indices of noise markers (``<cough>``): never squeezed or low-scored by speech.
     offset
         Seconds into the recording of the first frame: the times named are the recording's.
+    filled_pause_word
+        The ``node_word`` of the nodes of filled pauses the transcript lacks, if the graph has any.
     """
     out: list[str] = []
     word_index = [i for i, _, _ in word_spans]
@@ -68,16 +72,14 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
     if skipped:
         out.append(f"not heard in the audio, left out of the alignment: {_name(words, skipped)}; "
                    "check the transcript there")
-    stretches = []
-    for a, b, node in decode.segments(path, graph):
-        if graph.node_word[node] == untranscribed_word and frame_time(b) - frame_time(a) >= UNTRANSCRIBED_SECONDS:
-            before = max((i for i, _, end in word_spans if end <= a), default=None)
-            where = f"after {words[before]!r} (word {before + 1})" if before is not None else "before the first word"
-            stretches.append(f"{frame_time(a) + offset:.2f}-{frame_time(b) + offset:.2f} s {where}")
+    stretches = _stretches(words, word_spans, path, graph, untranscribed_word, UNTRANSCRIBED_SECONDS, offset)
     if stretches:
-        more = f" and {len(stretches) - _MAX_NAMED} more" if len(stretches) > _MAX_NAMED else ""
-        out.append(f"speech not in the transcript at {', '.join(stretches[:_MAX_NAMED])}{more}: "
+        out.append(f"speech not in the transcript at {stretches}: "
                    "words missing from the transcript? that speech is timed as silence")
+    filled = _stretches(words, word_spans, path, graph, filled_pause_word, 0.0, offset) if filled_pause_word is not None else ""
+    if filled:
+        out.append(f"filled pauses (um, uh) not in the transcript at {filled}: aligned as such (their phones "
+                   "are in the phone tier), the words around them kept their places")
     squeezed = squeezed_words(word_spans, path, noise)
     if squeezed:
         out.append(f"squeezed to the minimum duration (probably not said where aligned): {_name(words, squeezed, word_items, word_index, offset)}")
@@ -89,6 +91,28 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
     if low:
         out.append(f"low confidence (score below {LOW_WORD_SCORE}): {_name(words, low, word_items, word_index, offset)}")
     return out
+
+
+def _stretches(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], path: np.ndarray,
+               graph: decode.Graph, node_word: int, min_seconds: float, offset: float) -> str:
+    """``'1.20-1.80 s after 'seven' (word 4), ...'``: where the path runs through the nodes of
+    ``node_word`` for ``min_seconds`` or more (successive phones of them joined), at most
+    :data:`_MAX_NAMED` named; empty when nowhere."""
+    runs: list[list[int]] = []
+    for a, b, node in decode.segments(path, graph):
+        if graph.node_word[node] == node_word:
+            if runs and runs[-1][1] == a:
+                runs[-1][1] = b
+            else:
+                runs.append([a, b])
+    named = []
+    for a, b in runs:
+        if frame_time(b) - frame_time(a) >= min_seconds:
+            before = max((i for i, _, end in word_spans if end <= a), default=None)
+            where = f"after {words[before]!r} (word {before + 1})" if before is not None else "before the first word"
+            named.append(f"{frame_time(a) + offset:.2f}-{frame_time(b) + offset:.2f} s {where}")
+    more = f" and {len(named) - _MAX_NAMED} more" if len(named) > _MAX_NAMED else ""
+    return ", ".join(named[:_MAX_NAMED]) + more if named else ""
 
 
 def squeezed_words(word_spans: Sequence[tuple[int, int, int]], path: np.ndarray,

@@ -39,6 +39,10 @@ ALIASES: dict[str, str] = {
 }
 """Informal spellings read as a dictionary word (only used when CMUdict lacks the spelling)."""
 
+FILLED_PAUSES = frozenset({"um", "umm", "uhm", "uh", "uhh", "er", "erm", "ah", "eh", "hmm", "hm", "mm", "mhm"})
+"""Hesitation sounds: said as one phone held for up to a second or more ("um" with a 0.5 s hum),
+which the aligner lets run on (:func:`rewrite.audio.align.transcript_graph`'s ``held``)."""
+
 
 @dataclass(frozen=True)
 class Entry:

@@ -317,6 +317,11 @@ class SphinxModel(PhoneModel):
         breaths, hums, lip smacks), which a pause between words may hold."""
         return [[int(s) for s in self.mdef.senones[self.mdef.ci_phones.index(name)]] for name in ("+NSN+", "+SPN+")]
 
+    def run_on_states(self) -> list[list[int]]:
+        """``+SPN+`` (spoken noise): a held "um"'s hum or "uh"'s vowel fits it better than the
+        phone's own triphone (``+NSN+``, noise, fits the silence after it as well and measured worse)."""
+        return self.filler_states()[1:]
+
     def frame_scores(self, feats: np.ndarray, states: np.ndarray, block: int = 1000) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure
         (each phone's best base-phone senone: the same 120 senones for every transcript);
