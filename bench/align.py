@@ -120,6 +120,13 @@ def _sphinx_words(lexicon, transcript: str) -> list[str]:
     return [w for w in lexicon.transcribe(transcript).words if not is_noise_marker(w)]
 
 
+def _spoken(words: list[tuple[str, float, float]], spoken: bool) -> list[tuple[str, float, float]]:
+    """The words (``spoken``) or the noise markers of a word list: the largest word error is over
+    words said; a marker's reference (MFA's ``<VOCNOISE>`` inside a 1.5 s silence of its own phone
+    tier) is no word boundary, and PocketSphinx reports none."""
+    return [w for w in words if is_noise_marker(w[0]) != spoken]
+
+
 def _ours(adapt_speaker: bool | None, acoustic: str | None = None):
     def align(wave, transcript):
         seg = segment(wave, transcript, adapt_speaker=adapt_speaker, acoustic=acoustic)
@@ -216,6 +223,7 @@ def run(grid_limit: int | None) -> dict:
     word_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}   # system -> clip -> errors
     phone_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}
     speech_word_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}
+    marker_err: dict[str, dict[str, list[float]]] = {s: {} for s in systems}   # noise markers (<VOCNOISE>)
     failed: set[str] = set()   # utterances some system could not align
     by_recording: dict[str, dict[str, dict]] = {}
     align_time = {s: 0.0 for s in systems}
@@ -259,7 +267,10 @@ def run(grid_limit: int | None) -> dict:
                 else:
                     errors = phone_boundary_errors(reference, hyp_phones)
                 phone_err[name][u.id] = errors
-                speech_word_err[name][u.id] = matched_word_errors([(w.label, w.start, w.end) for w in u.reference.words], hyp_words)
+                ref_words = [(w.label, w.start, w.end) for w in u.reference.words]
+                speech_word_err[name][u.id] = matched_word_errors(_spoken(ref_words, True), _spoken(hyp_words, True))
+                if _spoken(hyp_words, False):
+                    marker_err[name][u.id] = matched_word_errors(_spoken(ref_words, False), _spoken(hyp_words, False))
                 by_recording.setdefault(u.id, {})[name] = summary(errors, (0.020, 0.025))
         if u.source == "grid":
             prons = [e.pronunciations for e in texts[u.id].entries]
@@ -292,6 +303,7 @@ def run(grid_limit: int | None) -> dict:
             "alignment_failures": failures[name],
             "max_word_error_s": max([e for errs in word_err[name].values() for e in errs]
                                     + [e for errs in speech_word_err[name].values() for e in errs], default=0.0),
+            "max_noise_marker_error_s": max([e for errs in marker_err[name].values() for e in errs], default=0.0),
         }
     return results
 
@@ -313,6 +325,7 @@ def print_table(r: dict) -> None:
         ("GRID free phone recognition: phone error rate (%)", ("grid_phone_error_rate_pct",), "{:.1f}"),
         ("speech/ free phone recognition: phone error rate (%)", ("speech_phone_error_rate_pct",), "{:.1f}"),
         ("largest word error anywhere (s)", ("max_word_error_s",), "{:.2f}"),
+        ("largest noise-marker error (s; speech/, against MFA's marker)", ("max_noise_marker_error_s",), "{:.2f}"),
         ("forced alignment speed (x real time, 1 thread)", ("align_rtf",), "{:.0f}"),
         ("alignments that failed", ("alignment_failures",), "{:d}"),
     ]
