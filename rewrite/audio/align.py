@@ -58,7 +58,9 @@ UNTRANSCRIBED_WORD = -2
 """``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
 FILLED_PAUSE_LOGP = -30.0
-"""Log probability of a filled pause the transcript lacks, in a pause between two words."""
+"""Log probability of a filled pause the transcript lacks, in a pause between two words (tuned on
+``acoustic_corpus`` and ``cold_corpus``, with and without their "um"s in the transcripts; -18 to
+-50 measured: docs/decisions/2026-12-17-filled-pauses.md)."""
 
 FILLED_PAUSE_PHONES = (("AH", "M"), ("AH",), ("ER",), ("M",))
 """What an untranscribed filled pause may be: "um", "uh", "er", "mm"."""
@@ -212,18 +214,23 @@ def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Se
 
 def _filled_pause(builder: decode.GraphBuilder, model: PhoneModel, entries: list[tuple[int, float]],
                   sil_middle: list[int]) -> list[tuple[int, float]]:
-    """An optional filled pause the transcript lacks ("um", "uh", "er": :data:`FILLED_PAUSE_PHONES`,
-    the last phone free to run on), entered from ``entries`` with :data:`FILLED_PAUSE_LOGP` and
-    followed by an optional pause; its nodes belong to word :data:`FILLED_PAUSE_WORD`. Only for
-    a model with a run-on filler (without one a held hum fits no phone, so nothing was gained)."""
+    """An optional filled pause the transcript lacks ("um", "uh", "er", "mm":
+    :data:`FILLED_PAUSE_PHONES`, in silence context), entered from ``entries`` with
+    :data:`FILLED_PAUSE_LOGP` and followed by an optional pause; its nodes belong to word
+    :data:`FILLED_PAUSE_WORD`. A final M may run on (:func:`_add_run_on`): a held hum fits the
+    spoken-noise filler better than M; a vowel is not run on (the filler took the hum of an "um"
+    as a held AH, a closed mouth as an open one). Only for a model with a run-on filler (without
+    one a held hum fits no phone)."""
     if not model.run_on_states():
         return []
     into = [(n, w + FILLED_PAUSE_LOGP) for n, w in entries]
     exits = []
     for pron in FILLED_PAUSE_PHONES:
         _, paused = _add_pronunciation(builder, model, pron, FILLED_PAUSE_WORD, [], into, SIL, SIL)
-        exits += paused + [_add_run_on(builder, model, paused, FILLED_PAUSE_WORD, pron[-1], states)
-                           for states in model.run_on_states()]
+        exits += paused
+        if pron[-1] == "M":
+            exits += [_add_run_on(builder, model, paused, FILLED_PAUSE_WORD, pron[-1], states)
+                      for states in model.run_on_states()]
     after = decode.add_phone(builder, model, "sil", -1, [(n, w + _PAUSE_LOGP) for n, w in exits], label="sp",
                              states=sil_middle)
     return exits + [after]
