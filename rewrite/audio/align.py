@@ -4,7 +4,11 @@ The composite HMM is ``[sil] word1 [sp] word2 [sp] ... wordN [sil]``: optional s
 ends, an optional one-state short pause between words (it shares the middle state of ``sil``),
 and each word's alternative pronunciations as parallel branches; Viterbi chooses among all of
 them. A noise marker of the transcript (``<cough>``, pronounced :data:`~rewrite.audio.phones.NOISE`)
-is a one-state garbage model (:func:`with_garbage`) reported as ``sil``. The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
+is a one-state garbage model (:func:`with_garbage`) reported as ``sil``. Cross-word triphones
+know the pause: a word's edge phones have silence as their outer context next to a pause, the
+neighbour's phone otherwise (:func:`_add_pronunciation`). Filled pauses ("um" held 0.6 s) may run
+their last phone on through the model's spoken-noise filler, and a pause may hold one the
+transcript lacks (:func:`_filled_pause`, named in the warnings). The graph is left-to-right, so :func:`rewrite.audio.decode.viterbi` runs it with a moving
 band in bounded memory and linear time, whatever the length of the audio.
 
 A transcript with a word too many or too few: :func:`align_features` first aligns with a skip
@@ -109,12 +113,14 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
     # (breath, noise: ``filler_states``) are further alternatives to it, reported as ``sp`` too
     recover, held = frozenset(recover), frozenset(held)
 
-    def untranscribed(entries: list[tuple[int, float]], index: int) -> list[tuple[int, float]]:
-        """``entries`` plus the exit of a garbage model between word ``index - 1`` and ``index``."""
+    def untranscribed(entries: list[tuple[int, float]], index: int,
+                      ending: Sequence[tuple[int, float]] = ()) -> list[tuple[int, float]]:
+        """``entries`` plus the exit of a garbage model between word ``index - 1`` and ``index``,
+        entered from those and from the ends of the word before (``ending``)."""
         if not ({index - 1, index} & recover):
             return entries
         node, leave = decode.add_phone(builder, model, "sil", UNTRANSCRIBED_WORD,
-                                       [(n, w + UNTRANSCRIBED_LOGP) for n, w in entries],
+                                       [(n, w + UNTRANSCRIBED_LOGP) for n, w in [*entries, *ending]],
                                        states=[model.n_states + 1], loop_of=sil_middle[0])
         return entries + [(node, leave)]
 
@@ -143,9 +149,9 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
                        for states in model.filler_states()]
             exits = [pause] + fillers + _filled_pause(builder, model, into_pause + [pause], sil_middle)
             direct = [(n, w + _PAUSE_LOGP) for n, w in to_next]
+            into_word = untranscribed(exits, index + 1, into_pause)
         else:
-            exits = to_pause
-        into_word = untranscribed(exits, index + 1)
+            into_word = untranscribed(to_pause, index + 1)
     tail = decode.add_phone(builder, model, "sil", -1, into_word + skips)   # optional: the utterance may also end with the last word
     for node, logp in into_word + skips + [tail]:
         if node >= 0:
