@@ -185,7 +185,7 @@ FIGURES = [
     Figure("`speech/` free phone recognition, phone error rate", "below PocketSphinx", "align",
            _ours_and_sphinx("speech_phone_error_rate_pct", fmt="{:.1f} %"),
            "68.7 % (PocketSphinx 70.7 %; 2026-12-17)", "python -m bench.align"),
-    Figure("Largest word boundary error anywhere (s)", "<= 0.5", "align",
+    Figure("Largest word boundary error anywhere (s; words said, noise markers not counted)", "<= 0.5", "align",
            _ours_and_sphinx("max_word_error_s", fmt="{:.2f}"), "1.37 (PocketSphinx 1.86; 2026-12-17): not met",
            "python -m bench.align"),
     Figure("Alignment speed, the GRID speaker's voice (x real time, one core)", ">= 100x", "align_speed",
