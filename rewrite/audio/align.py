@@ -104,9 +104,10 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
     held
         Indices of filled pauses ("um", "uh": :data:`rewrite.audio.lexicon.FILLED_PAUSES`):
         before a pause, their last phone may run on through the model's spoken-noise filler
-        (``run_on_states``; :data:`FILLER_LOGP`, as a filler in a pause), reported as that phone. A held hum or vowel fits
-        the spoken-noise filler better than the phone's own triphone, and without this the
-        filler between the words took it and the word was squeezed.
+        (``run_on_states``; :data:`FILLER_LOGP`, as a filler in a pause), reported as that
+        phone. A held hum or vowel fits the spoken-noise filler better than the phone's own
+        triphone, and without this the filler between the words took it and the word was
+        squeezed.
     """
     builder = decode.GraphBuilder()
     sil_middle = model.states_of("sil")[1:2]   # the pause between words; a model's filler HMMs
