@@ -141,10 +141,14 @@ def _listen(host: str, port: int) -> socket.socket:
     """A socket bound to ``host:port`` for uvicorn, or a one-line error saying why it cannot be."""
     try:
         family = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0][0]
-        return socket.create_server((host, port), family=family, backlog=2048)
+        server = socket.create_server((host, port), family=family, backlog=2048)
     except OSError as error:
         raise UserError(f"cannot listen on {host}:{port} ({error.strerror or error}); is another server using the "
                         "port? choose another with --port, or check --host") from None
+    # asyncio turns Nagle's algorithm off (TCP_NODELAY) only on connections whose socket says IPPROTO_TCP;
+    # create_server's says 0. With Nagle on, uvicorn's second write of a response (the body after the
+    # headers) waited for the client's delayed ACK: ~40 ms on every call of a keep-alive connection.
+    return socket.socket(family, socket.SOCK_STREAM, socket.IPPROTO_TCP, fileno=server.detach())
 
 
 def _exit_quietly(signum: int, _frame: object) -> None:

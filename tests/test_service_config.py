@@ -3,8 +3,10 @@ real SQLite store), without starting a server."""
 
 from __future__ import annotations
 
+import asyncio
 import os
 import re
+import socket
 import subprocess
 import sys
 import time
@@ -13,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from app.auth import KeyRing, owner_id
+from app.cli import _listen
 from app.errors import ApiError
 from app.records import Job
 from app.settings import ConfigError, Settings
@@ -50,6 +53,27 @@ def test_serve_refuses_to_run_unprotected(tmp_path: Path) -> None:
     assert no_keys.returncode == 2 and no_keys.stderr.startswith("rewrite: error: no API keys configured")
     exposed = _serve(tmp_path, "--open", "--host", "0.0.0.0")
     assert exposed.returncode == 2 and "loopback" in exposed.stderr and len(exposed.stderr.splitlines()) == 1
+
+
+def test_connections_to_serve_send_small_writes_at_once() -> None:
+    """The socket ``rewrite serve`` hands uvicorn makes asyncio turn Nagle's algorithm off on each
+    connection: with it on, the body of every keep-alive answer waited ~40 ms for a delayed ACK."""
+
+    async def accept_one() -> int:
+        accepted: asyncio.Future[int] = asyncio.get_running_loop().create_future()
+
+        async def handle(_reader: asyncio.StreamReader, writer: asyncio.StreamWriter) -> None:
+            accepted.set_result(writer.get_extra_info("socket").getsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY))
+            writer.close()
+
+        server = await asyncio.start_server(handle, sock=_listen("127.0.0.1", 0))
+        async with server:
+            _, writer = await asyncio.open_connection(*server.sockets[0].getsockname())
+            nodelay = await asyncio.wait_for(accepted, 10)
+            writer.close()
+        return nodelay
+
+    assert asyncio.run(accept_one()) != 0
 
 
 def test_keys_file_is_reread_when_it_changes(tmp_path: Path) -> None:
