@@ -96,7 +96,10 @@ class HttpMetrics:
 
         A plain ASGI wrapper rather than ``@app.middleware("http")``: Starlette's ``BaseHTTPMiddleware``
         runs every request through an extra task and memory streams, a large share of a status
-        call's cost. The latency is taken when the response starts, as ``call_next`` returned it."""
+        call's cost. The latency is taken when the response starts, as ``call_next`` returned it, and
+        sent to the client as ``Server-Timing: app;dur=MS``, so that a caller can tell the app's share
+        of a call from what lies around it (the network, the server's parser and event loop, the
+        caller's own process)."""
 
         async def timed(scope: Scope, receive: Receive, send: Send) -> None:
             if scope["type"] != "http":
@@ -109,6 +112,8 @@ class HttpMetrics:
                 nonlocal status, started
                 if message["type"] == "http.response.start":
                     status, started = message["status"], time.perf_counter()
+                    timing = (b"server-timing", f"app;dur={1000 * (started - start):.1f}".encode())
+                    message = {**message, "headers": [*message.get("headers", ()), timing]}
                 await send(message)
 
             try:

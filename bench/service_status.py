@@ -1,32 +1,43 @@
 """Status-call cost of two checkouts side by side (issue 16): a real ``rewrite serve --workers 0`` of
-each code tree on a prepared store of running jobs, 10 client threads polling ``GET /v1/jobs/{id}``
-every 0.5 s per job (as :mod:`bench.service` does), while ``--burners`` CPU-bound processes at nice
-19 stand in for busy workers. Rounds alternate between the trees, so both see the same machine load.
+each code tree on a prepared store of running jobs, 10 callers polling ``GET /v1/jobs/{id}`` every
+0.5 s per job (as :mod:`bench.service` does), while ``--burners`` CPU-bound processes at nice 19
+stand in for busy workers. Rounds alternate between the trees, so both see the same machine load.
 
     python -m bench.service_status --roots /tmp/base,. [--rounds 3] [--seconds 20] [--burners 2]
 
-Per run: client p50 / p95 / p99 (ms), the API process's CPU per request (from /proc: the
-figure least changed by other load), the time its threads waited for a CPU per request (what the
-machine's other load adds), and their wake-ups per request (each one such wait). Figures go to ``bench/results/service_status.json``.
-A tree is run with ``PYTHONPATH`` set to it, so both use this virtual environment's packages.
+Each caller is a process of its own (10 threads of one process would queue for its GIL) with the
+product's :class:`rewrite.client.Client` (one keep-alive connection, as a real client has), and
+starts at a random point of the 0.5 s period: callers in step would send their calls in bursts and
+measure the queue behind each other.
+
+Per run: client p50 / p95 / p99 (ms); the app's own time per call as the API reports it
+(``Server-Timing``; none from a tree that does not send it); the API process's CPU per request
+(from /proc: the figure least changed by other load), the time its threads waited for a CPU per
+request (what the machine's other load adds), and their wake-ups per request (each one such
+wait); the callers' own CPU per request. Figures go to ``bench/results/service_status.json``.
+A tree is run with ``PYTHONPATH`` set to it, so both use this virtual environment's packages; a
+root may be ``TREE:DIR`` to put DIR (e.g. packages installed with ``pip --target``) on the path too.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import random
 import secrets
 import subprocess
 import sys
 import tempfile
-import threading
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 from pathlib import Path
 
 import httpx
 
 from bench.common import add_json_option, save
 from bench.service import percentiles, tree_commit
+from rewrite.client import Client
 
 _PREPARE = """
 import sys, time
@@ -69,20 +80,44 @@ def scheduling(pid: int) -> tuple[float, int]:
     return waited / 1e9, wakeups
 
 
-def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
-    """One run of the API of the code tree ``root``: latencies and server CPU per status call."""
+POLL_PERIOD = 0.5  # seconds between a caller's rounds over its jobs, as in bench.service
+
+
+def call_statuses(url: str, key: str, job_ids: list[str], seconds: float, start_at: float, seed: int) -> dict:
+    """One caller (a process of its own): from ``start_at`` plus a random phase, GET each of
+    ``job_ids`` every :data:`POLL_PERIOD` for ``seconds``; latencies, the app's times, own CPU."""
+    latencies: list[float] = []
+    app_ms: list[float] = []
+    time.sleep(max(0.0, start_at - time.time()) + random.Random(seed).uniform(0, POLL_PERIOD))
+    cpu = time.process_time()
+    with Client(url, key) as client:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            for job_id in job_ids:
+                start = time.perf_counter()
+                answer = client.request("GET", f"/v1/jobs/{job_id}")
+                latencies.append(time.perf_counter() - start)
+                if "server-timing" in answer.headers:
+                    app_ms.append(float(answer.headers["server-timing"].partition(";dur=")[2]))
+            time.sleep(POLL_PERIOD)
+    return {"latencies": latencies, "app_ms": app_ms, "cpu": time.process_time() - cpu}
+
+
+def run_tree(root: str, seconds: float, burners: int, callers: int, tmp: Path) -> dict:
+    """One run of the API of the code tree ``root`` (``TREE[:DIR...]``): latencies and server CPU per status call."""
+    tree = Path(root.split(os.pathsep)[0])
     data = tmp / "data"
     data.mkdir(parents=True)
     key = "key-" + secrets.token_hex(6)
     keys = tmp / "keys"
     keys.write_text(f"# bench keys\n{key}\nother-key rpm=100\n")
-    env = {**os.environ, "PYTHONPATH": str(root), "REWRITE_DATA_DIR": str(data), "REWRITE_API_KEYS_FILE": str(keys)}
-    subprocess.run([sys.executable, "-c", _PREPARE, str(data), key], env=env, check=True, cwd=root)
+    env = {**os.environ, "PYTHONPATH": root, "REWRITE_DATA_DIR": str(data), "REWRITE_API_KEYS_FILE": str(keys)}
+    subprocess.run([sys.executable, "-c", _PREPARE, str(data), key], env=env, check=True, cwd=tree)
     port = 20000 + secrets.randbelow(20000)
     url = f"http://127.0.0.1:{port}"
     with (tmp / "serve.log").open("wb") as log:
         api = subprocess.Popen([str(Path(sys.executable).with_name("rewrite")), "serve", "--workers", "0", "--port",
-                                str(port)], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=root)
+                                str(port)], env=env, stdout=log, stderr=subprocess.STDOUT, cwd=tree)
     burning: list[subprocess.Popen[bytes]] = []
     try:
         deadline = time.monotonic() + 120
@@ -96,62 +131,57 @@ def run_tree(root: Path, seconds: float, burners: int, tmp: Path) -> dict:
             time.sleep(0.1)
         burning = [subprocess.Popen(["nice", "-n", "19", sys.executable, "-c", "while True: pass"])
                    for _ in range(burners)]
-        latencies: list[float] = []
-        lock = threading.Lock()
-
-        def poll(mine: list[str]) -> None:
-            with httpx.Client(base_url=url, headers={"Authorization": f"Bearer {key}"}) as client:
-                end = time.monotonic() + seconds
-                while time.monotonic() < end:
-                    for job_id in mine:
-                        start = time.perf_counter()
-                        answer = client.get(f"/v1/jobs/{job_id}")
-                        elapsed = time.perf_counter() - start
-                        assert answer.status_code == 200, answer.text
-                        with lock:
-                            latencies.append(elapsed)
-                    time.sleep(0.5)
-
-        before, (waited, wakeups) = cpu_seconds(api.pid), scheduling(api.pid)
-        threads = [threading.Thread(target=poll, args=(JOB_IDS[2 * i:2 * i + 2],)) for i in range(10)]
-        for thread in threads:
-            thread.start()
-        for thread in threads:
-            thread.join()
-        used, (waited_after, wakeups_after) = cpu_seconds(api.pid) - before, scheduling(api.pid)
+        share = len(JOB_IDS) // callers
+        with ProcessPoolExecutor(callers, mp_context=get_context("spawn")) as pool:
+            pool.submit(time.sleep, 0).result()  # the pool's processes have started (and imported) before timing
+            start_at = time.time() + 2.0
+            before, (waited, wakeups) = cpu_seconds(api.pid), scheduling(api.pid)
+            done = [future.result() for future in
+                    [pool.submit(call_statuses, url, key, JOB_IDS[share * i:share * (i + 1)], seconds, start_at, i)
+                     for i in range(callers)]]
+            used, (waited_after, wakeups_after) = cpu_seconds(api.pid) - before, scheduling(api.pid)
     finally:
         for process in burning:
             process.kill()
             process.wait()
         api.terminate()
         api.wait(30)
-    return {"root": str(root), "commit": tree_commit(root), "calls": len(latencies), "status_ms": percentiles(latencies),
-            "server_cpu_ms": 1000 * used / len(latencies),
-            "run_queue_ms": 1000 * (waited_after - waited) / len(latencies),
-            "wakeups": (wakeups_after - wakeups) / len(latencies), "load": os.getloadavg()[0]}
+    latencies = [x for caller in done for x in caller["latencies"]]
+    app_ms = [x / 1000 for caller in done for x in caller["app_ms"]]
+    calls = len(latencies)
+    return {"root": root, "commit": tree_commit(tree), "calls": calls, "status_ms": percentiles(latencies),
+            "app_ms": percentiles(app_ms) if app_ms else None,
+            "server_cpu_ms": 1000 * used / calls,
+            "run_queue_ms": 1000 * (waited_after - waited) / calls,
+            "wakeups": (wakeups_after - wakeups) / calls,
+            "caller_cpu_ms": 1000 * sum(caller["cpu"] for caller in done) / calls, "load": os.getloadavg()[0]}
 
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--roots", required=True, help="two (or more) code trees, comma-separated")
+    parser.add_argument("--roots", required=True,
+                        help="two (or more) code trees, comma-separated; TREE:DIR adds DIR to the path")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--seconds", type=float, default=20.0)
     parser.add_argument("--burners", type=int, default=2, help="nice-19 CPU-bound processes (the busy workers)")
+    parser.add_argument("--callers", type=int, default=10, help="caller processes (the 20 jobs shared among them)")
     add_json_option(parser)
     args = parser.parse_args()
-    roots = [Path(r).resolve() for r in args.roots.split(",")]
+    roots = [os.pathsep.join(str(Path(p).resolve()) for p in r.split(os.pathsep)) for r in args.roots.split(",")]
     runs = []
-    print("| tree | commit | calls | status p50 / p95 / p99 ms | server CPU ms/call | waiting for a CPU ms/call "
-          "| wake-ups/call | load |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| tree | commit | calls | status p50 / p95 / p99 ms | app (Server-Timing) p50 / p95 / p99 ms "
+          "| server CPU ms/call | waiting for a CPU ms/call | wake-ups/call | caller CPU ms/call | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for _ in range(args.rounds):
         for root in roots:
             with tempfile.TemporaryDirectory() as tmp:
-                run = run_tree(root, args.seconds, args.burners, Path(tmp))
+                run = run_tree(root, args.seconds, args.burners, args.callers, Path(tmp))
             runs.append(run)
+            app = " / ".join(f"{v:.1f}" for v in run["app_ms"]) if run["app_ms"] else "-"
             print(f"| {run['root']} | {run['commit']} | {run['calls']} | "
-                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {run['server_cpu_ms']:.2f} | {run['run_queue_ms']:.2f} | {run['wakeups']:.2f} | "
-                  f"{run['load']:.1f} |", flush=True)
+                  f"{' / '.join(f'{v:.1f}' for v in run['status_ms'])} | {app} | {run['server_cpu_ms']:.2f} "
+                  f"| {run['run_queue_ms']:.2f} | {run['wakeups']:.2f} | {run['caller_cpu_ms']:.2f} "
+                  f"| {run['load']:.1f} |", flush=True)
     save("service_status", runs, args.json)
     return 0
 

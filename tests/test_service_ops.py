@@ -214,6 +214,20 @@ def test_retention_deletes_old_results_in_batches_and_answers_410(tmp_path: Path
         assert "rewrite_data_dir_free_bytes" in client.get("/metrics").text
 
 
+def test_answers_say_how_long_the_app_took(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+
+    from app.api import create_app
+
+    with TestClient(create_app(Settings(data_dir=tmp_path, api_keys="k"))) as client:
+        for path, status in (("/healthz", 200), ("/v1/jobs/job_missing", 404), ("/v1/jobs", 401)):
+            start = time.perf_counter()
+            answer = client.get(path, headers={"Authorization": "Bearer k"} if status != 401 else {})
+            elapsed_ms = 1000 * (time.perf_counter() - start)
+            name, _, duration = answer.headers["server-timing"].partition(";dur=")
+            assert answer.status_code == status and name == "app" and 0 < float(duration) <= elapsed_ms
+
+
 def test_disk_floor_refuses_uploads_with_507_and_fails_readiness(tmp_path: Path) -> None:
     from fastapi.testclient import TestClient
 
