@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import os
+import pickle
 import subprocess
 import sys
 import threading
@@ -13,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from rewrite.client import Client, WebhookError, sign_webhook, verify_webhook
+from rewrite.client import ApiError, Client, WebhookError, sign_webhook, verify_webhook
 from test_service_harness import REWRITE, TEST_SETTINGS, free_port
 
 HEAVY = ("numpy", "cv2", "librosa", "av", "sklearn", "rewrite.pipeline", "fastapi", "sqlalchemy", "huey")
@@ -33,6 +34,13 @@ def test_client_imports_nothing_heavy() -> None:
 def test_cli_start_up_imports_nothing_heavy(command: list[str]) -> None:
     code = f"from rewrite.cli import main\ntry:\n    main({command!r})\nexcept SystemExit:\n    pass"
     assert _imported(code) == []
+
+
+def test_api_errors_cross_to_another_process() -> None:
+    # a pool's caller that gets an error answer hands the error to its parent pickled
+    copy = pickle.loads(pickle.dumps(ApiError(401, "unauthorized", "give an API key")))
+    assert (type(copy), copy.status, copy.code, copy.message, str(copy)) == (
+        ApiError, 401, "unauthorized", "give an API key", "give an API key (HTTP 401, unauthorized)")
 
 
 def test_webhook_signature_round_trip_and_refusals() -> None:

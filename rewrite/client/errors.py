@@ -15,6 +15,10 @@ class ApiError(UserError):
         self.code = code
         self.message = message
 
+    def __reduce__(self) -> tuple[type[ApiError], tuple[int, str, str]]:
+        """Pickled with its own arguments, so that it crosses to another process (a pool's caller)."""
+        return type(self), (self.status, self.code, self.message)
+
 
 class ServiceUnreachable(UserError):
     """No answer from the service (connection refused, timeouts) after all retries."""
