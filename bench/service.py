@@ -5,7 +5,8 @@ in one run.
 Per backend: all jobs complete, none lost or duplicated (checked in the job store: every job
 ran exactly once and has exactly one output); wall time and throughput; the latency of status
 calls (``GET /v1/jobs/{id}``) seen by the clients with the workers idle and under load, and their
-ratio; the server-side p99 from ``/metrics``.
+ratio; the server-side p99 from ``/metrics``. Each polling client is a process of its own with one
+keep-alive connection (the product's :class:`rewrite.client.Client`).
 
     python -m bench.service [--jobs 200] [--threads 20] [--backends embedded,redis+postgres] [--json PATH]
                             [--subject-clips 3]   (20: a 1-minute subject)
@@ -30,8 +31,9 @@ import tempfile
 import threading
 import time
 from collections.abc import Iterator
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ProcessPoolExecutor, ThreadPoolExecutor
 from contextlib import contextmanager
+from multiprocessing import get_context
 from pathlib import Path
 
 import numpy as np
@@ -62,22 +64,29 @@ def subject_clips(count: int) -> list[str]:
     return chosen
 
 
-def poll_statuses(url: str, job_ids: list[str], until_done: bool, seconds: float,
-                  latencies: list[float], lock: threading.Lock) -> None:
-    """One client thread: GET each job's status in turn, every 0.5 s per job."""
-    with Client(url, KEY_A) as client:
+def poll_statuses(url: str, key: str, job_ids: list[str], until_done: bool, seconds: float) -> list[float]:
+    """One caller, run in a process of its own (callers as threads of one process would queue for
+    its GIL, and the bench would measure that): GET each job's status in turn, every 0.5 s per
+    job, on one keep-alive connection; the latencies in seconds. ``key``: the harness makes its
+    keys anew in every process that imports it."""
+    latencies = []
+    with Client(url, key) as client:
         pending = list(job_ids)
         deadline = time.monotonic() + seconds
         while pending and (until_done or time.monotonic() < deadline):
             for job_id in list(pending):
                 start = time.perf_counter()
                 state = client.jobs.get(job_id).state
-                elapsed = time.perf_counter() - start
-                with lock:
-                    latencies.append(elapsed)
+                latencies.append(time.perf_counter() - start)
                 if until_done and state in ("succeeded", "failed", "canceled"):
                     pending.remove(job_id)
             time.sleep(0.5)
+    return latencies
+
+
+def gathered(futures: list[Future[list[float]]]) -> list[float]:
+    """The latencies of all the callers (each one's result, in order)."""
+    return [x for future in futures for x in future.result()]
 
 
 def server_p99(metrics: str) -> float:
@@ -103,30 +112,33 @@ def run_backend(name: str, jobs: int, threads: int, clips: list[str], root: Path
         for job in warm:  # one dub per worker first: the first job of a process loads the libraries
             assert client.jobs.wait(job.id).state == "succeeded"
         lock = threading.Lock()
-        idle: list[float] = []
-        with ThreadPoolExecutor(threads) as pool:
-            for _ in range(threads):
-                pool.submit(poll_statuses, service.url, [warm[0].id], False, 10.0, idle, lock)
-        loaded: list[float] = []
-        submits: list[float] = []
+        with ProcessPoolExecutor(threads, mp_context=get_context("spawn")) as callers:
+            for started in [callers.submit(time.sleep, 1.0) for _ in range(threads)]:  # all started and
+                started.result()  # imported before any timing: one process per caller
+            idle = gathered([callers.submit(poll_statuses, service.url, KEY_A, [warm[0].id], False, 10.0)
+                             for _ in range(threads)])
+            following: list[Future[list[float]]] = []
+            submits: list[float] = []
 
-        def submit_and_follow(thread: int) -> list[str]:
-            ids = []
-            with Client(service.url, KEY_A) as own:
-                for k in range(jobs // threads):
-                    clip = HELD_OUT[(thread + k) % len(HELD_OUT)]
-                    start = time.perf_counter()
-                    ids.append(own.jobs.create(subject.id, video(clip), transcript(clip),
-                                               idempotency_key=f"bench-{thread}-{k}").id)
-                    with lock:
-                        submits.append(time.perf_counter() - start)
-            poll_statuses(service.url, ids, True, 0.0, loaded, lock)
-            return ids
+            def submit_and_follow(thread: int) -> list[str]:
+                ids = []
+                with Client(service.url, KEY_A) as own:
+                    for k in range(jobs // threads):
+                        clip = HELD_OUT[(thread + k) % len(HELD_OUT)]
+                        start = time.perf_counter()
+                        ids.append(own.jobs.create(subject.id, video(clip), transcript(clip),
+                                                   idempotency_key=f"bench-{thread}-{k}").id)
+                        with lock:
+                            submits.append(time.perf_counter() - start)
+                with lock:
+                    following.append(callers.submit(poll_statuses, service.url, KEY_A, ids, True, 0.0))
+                return ids
 
-        start = time.monotonic()
-        with ThreadPoolExecutor(threads) as pool:
-            ids = [job_id for chunk in pool.map(submit_and_follow, range(threads)) for job_id in chunk]
-        wall = time.monotonic() - start
+            start = time.monotonic()
+            with ThreadPoolExecutor(threads) as pool:
+                ids = [job_id for chunk in pool.map(submit_and_follow, range(threads)) for job_id in chunk]
+            loaded = gathered(following)
+            wall = time.monotonic() - start
         rows = service.store().jobs_by_id(ids)
         outputs = {job_id: sorted(p.name for p in (service.data_dir / "jobs" / job_id).iterdir()
                                   if p.name != "input") for job_id in ids}
