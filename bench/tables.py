@@ -151,6 +151,20 @@ def _status_p95(f: list[dict]) -> str:
                         if r["backend"] in before else "") + ")" for r in measured)
 
 
+def _status_side_by_side(f: list[dict]) -> str:
+    """``bench.service_status``: client p95 of the code tree run last in each round against the
+    first, and its app time (``Server-Timing``) p95, as ranges over the rounds."""
+    def span(values: list[float]) -> str:
+        return f"{min(values):.0f}-{max(values):.0f}" if len(values) > 1 else f"{values[0]:.0f}"
+
+    first, last = f[0]["root"], f[-1]["root"]
+    before = [r["status_ms"][1] for r in f if r["root"] == first]
+    after = [r for r in f if r["root"] == last]
+    app = [r["app_ms"][1] for r in after if r.get("app_ms")]
+    return (f"client {span(before)} -> {span([r['status_ms'][1] for r in after])} ms"
+            + (f" (app {span(app)} ms)" if app else "") + f", {len(after)} rounds")
+
+
 def _per_row(key: str, label: str, fmt: str) -> Callable[[Any], str]:
     """``key`` of every row, each labelled."""
     return lambda f: ", ".join(f"{r[label]}: {fmt.format(r[key])}" for r in f)
@@ -283,6 +297,9 @@ FIGURES = [
            "< 50 ms", "service-load", _status_p95, "none before 2026-12-17",
            "python -m bench.service --jobs 20 --threads 10 --backends embedded --roots BASELINE_TREE,. "
            "--json bench/results/service-load.json"),
+    Figure("Service: status p95, 10 caller processes, 2 busy-loop workers, code before -> this code", "< 50 ms",
+           "service_status", _status_side_by_side, "none before 2026-12-17",
+           "python -m bench.service_status --roots BASELINE_TREE,. --rounds 3"),
     Figure("Hostile uploads: 5xx answers, jobs failed `internal`", "0, 0", "service_fuzz",
            lambda f: f"{f['uploads']['5xx']}, {f['run']['internal']} ({f['uploads']['requests']} requests)",
            "0, 0 (2000 requests, 2026-12-17)", "python -m bench.service_fuzz --uploads 2000 --run 20"),
