@@ -151,6 +151,11 @@ def _status_p95(f: list[dict]) -> str:
                         if r["backend"] in before else "") + ")" for r in measured)
 
 
+def _jobs_complete(f: list[dict]) -> str:
+    """``bench.service``: per backend, whether every job completed once with one output."""
+    return ", ".join(f"{r['backend']} {r['jobs']} jobs: {'yes' if all(r['checks'].values()) else 'NO'}" for r in f)
+
+
 def _status_side_by_side(f: list[dict]) -> str:
     """``bench.service_status``: client p95 of the code tree run last in each round against the
     first, and its app time (``Server-Timing``) p95, as ranges over the rounds."""
@@ -284,10 +289,11 @@ FIGURES = [
            "insert-scale-360x288", _insert_scale,
            "1.55 (10 min), wall clock; 474 MB (1 min), 478 MB (10 min) (2026-12-17)",
            "python -m bench.insert --parts scale --minutes 1,10 --size 360x288"),
-    Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service",
-           lambda f: ", ".join(f"{r['backend']} {r['jobs']} jobs: {'yes' if all(r['checks'].values()) else 'NO'}"
-                               for r in f),
+    Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service", _jobs_complete,
            "yes for 200 jobs on each backend (2026-12-12)", "python -m bench.service"),
+    Figure("Service: jobs complete, none lost or duplicated (Redis + PostgreSQL, a run of its own)", "all",
+           "service-redis-postgres", _jobs_complete, "yes for 200 jobs (2026-12-12)",
+           "python -m bench.service --backends redis+postgres --json bench/results/service-redis-postgres.json"),
     Figure("Service: status p95 with every worker busy (1-minute subject)", "< 50 ms", "service-1min",
            _status_p95,
            "110 ms embedded, 74 ms Redis + PostgreSQL (idle 115, 84; 2026-12-17): not met",
