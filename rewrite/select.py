@@ -88,6 +88,12 @@ POSE_UNIT = 12.0
 """Yaw difference (degrees) beyond the tolerance that costs as much as a wrong viseme class
 (D_v = 1): the compositor's limit (``rewrite.composite.plausible.MAX_YAW_GAP``)."""
 
+POSE_SAMPLES = 8
+"""Relative positions in a target phone (interval midpoints: ``rewrite.subject.clips.sample_positions``)
+at which D_v compares the background's head turn with the clip's at the same relative position of
+its centre phone, the frame the time alignment shows there: a long position (a silence) during
+which the head turns is judged over its frames, not by one value."""
+
 EXACT_CONTEXT = 1e-6
 """D_p up to which a clip has the target's own five phones (the distance is 0 then)."""
 
@@ -254,17 +260,23 @@ def stretch(source_seconds: np.ndarray, target_seconds: np.ndarray) -> np.ndarra
     return np.abs(np.log((source_seconds + STRETCH_FLOOR) / (target_seconds + STRETCH_FLOOR))).astype(np.float32)
 
 
-def pose_distance(clip_yaw: np.ndarray, target_yaw: float) -> np.ndarray:
-    """D_v: how far clips' head turn lies from the background's at a position, beyond
-    :data:`POSE_TOLERANCE`, in units of :data:`POSE_UNIT` (0 where the target's is unknown: NaN).
+def pose_distance(clip_yaw: np.ndarray, target_yaw: np.ndarray) -> np.ndarray:
+    """D_v: how far clips' head turn lies from the background's over a position, beyond
+    :data:`POSE_TOLERANCE`, in units of :data:`POSE_UNIT`: the worst of the position's
+    :data:`POSE_SAMPLES` samples where the background shows a face (target NaN elsewhere; 0 if
+    it shows none).
 
-    A mouth seen from another angle than the face it is pasted into is warped flat onto it; the
-    further the turn differs, the more it looks pasted (and beyond the compositor's limit the frame
-    is passed through unchanged).
+    ``clip_yaw`` is ``float[..., POSE_SAMPLES]`` and ``target_yaw`` broadcasts against it (one
+    position's samples for many clips, or one row per position). A mouth seen from another angle
+    than the face it is pasted into is warped flat onto it; the further the turn differs, the more
+    it looks pasted, and beyond the compositor's limit the frame is passed through unchanged. The
+    compositor judges every frame, so the term takes the worst sample: one median yaw (or the mean
+    gap) of a long silence does not see the frames of it where the head has turned away.
     """
-    if not np.isfinite(target_yaw):
-        return np.zeros(len(clip_yaw), np.float32)
-    return (np.maximum(np.abs(clip_yaw - target_yaw) - POSE_TOLERANCE, 0.0) / POSE_UNIT).astype(np.float32)
+    clip_yaw, target_yaw = np.broadcast_arrays(np.asarray(clip_yaw, np.float64), np.asarray(target_yaw, np.float64))
+    known = np.isfinite(target_yaw)
+    gap = np.maximum(np.abs(clip_yaw - np.where(known, target_yaw, 0.0)) - POSE_TOLERANCE, 0.0) / POSE_UNIT
+    return np.where(known, gap, 0.0).max(axis=-1, initial=0.0).astype(np.float32)
 
 
 def centre_seconds(subject: Subject) -> np.ndarray:
@@ -295,11 +307,13 @@ def _triphone_codes(phones: np.ndarray) -> np.ndarray:
 
 @dataclass(frozen=True)
 class Pose:
-    """Head turn (yaw, degrees) of the background at every target position and of every clip.
+    """Head turn (yaw, degrees) of the background over every target position and of every clip.
 
-    ``target_yaw`` is ``float[T]`` (NaN where the background shows no face), ``clip_yaw``
-    ``float[C]`` (a clip's frame at the middle of its centre phone); the compositor measures both
-    from the face tracks (``rewrite.composite.render.selection_pose``).
+    ``target_yaw`` is ``float[T, POSE_SAMPLES]``: the background frame shown at each of
+    :data:`POSE_SAMPLES` relative positions of the target phone (NaN where it shows no face);
+    ``clip_yaw`` is ``float[C, POSE_SAMPLES]``: the clip's frame at the same relative positions of
+    its centre phone. The compositor measures both from the face tracks
+    (``rewrite.composite.render.selection_pose``).
     """
 
     target_yaw: np.ndarray
@@ -470,8 +484,7 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
         fallback=_triphone_codes(table.phones[clips]) != target_codes,
         available=np.isin(target_codes, _triphone_codes(table.phones[table.usable])),
         alpha=float(alpha), beta=float(beta), gamma=float(gamma),
-        d_v=None if pose is None else np.array([pose_distance(pose.clip_yaw[[c]], pose.target_yaw[t])[0]
-                                                 for t, c in enumerate(clips)], np.float32),
+        d_v=None if pose is None else pose_distance(pose.clip_yaw[clips], pose.target_yaw),
         delta=float(delta) if pose is not None else 0.0)
 
 

@@ -531,31 +531,33 @@ def pick_background(subject: Subject, background: str | Path | Footage | None, n
 def selection_pose(subject: Subject, background: Background, bounds: np.ndarray, fps: float) -> Pose:
     """What :func:`rewrite.select.select` needs to prefer clips seen as the background is.
 
-    ``bounds`` are the target phone timeline's boundaries (seconds); a position's target yaw is
-    the median over the background frames shown during it (NaN if none has a face); a clip's yaw
-    is that of its frame at the middle of its centre phone.
+    ``bounds`` are the target phone timeline's boundaries (seconds). At each of
+    ``rewrite.select.POSE_SAMPLES`` relative positions of a target phone, the yaw of the
+    background frame shown then (NaN without a face) and of every clip's frame at the same
+    relative position of its centre phone (the nearer of the two the time alignment shows there:
+    ``rewrite.timing``), so that the pose term sees a head that turns during a long position.
     """
-    from rewrite.select import Pose  # noqa: PLC0415  (selection need not load with compositing)
+    from rewrite.select import POSE_SAMPLES, Pose  # noqa: PLC0415  (selection need not load with compositing)
+    from rewrite.subject.clips import frames_around, sample_positions  # noqa: PLC0415
 
+    u = sample_positions(POSE_SAMPLES)
     track = background.footage.track
     shown = background.frames
     present = track.present[shown]
     yaw = np.full(len(shown), np.nan)
     yaw[present] = plausible.yaw(track.landmarks[shown[present]])
-    times = (np.arange(len(shown)) + 0.5) / fps
-    position = np.searchsorted(bounds, times, side="right") - 1
-    target = np.full(len(bounds) - 1, np.nan)
-    for t in range(len(target)):
-        values = yaw[(position == t) & present]
-        if len(values):
-            target[t] = float(np.median(values))
+    bounds = np.asarray(bounds, np.float64)
+    times = bounds[:-1, None] + u * np.diff(bounds)[:, None]
+    target = yaw[np.clip(np.floor(times * fps).astype(np.int64), 0, len(shown) - 1)]
     table = subject.clips
-    middle = np.floor((table.bounds[:, 1] + table.bounds[:, 2]) / 2).astype(np.int64)
-    middle = np.clip(middle, 0, subject.video_frames[table.video] - 1) + subject.video_offsets[table.video]
-    middle = subject.frames.shots().substitute[middle]  # a cut's faceless first frame shows the next
-    frames, inverse = np.unique(middle, return_inverse=True)
+    video = table.video[:, None]
+    first, second, weight = frames_around(table.bounds[:, 1:2], table.bounds[:, 2:3], u, subject.video_frames[video])
+    offset = subject.video_offsets[video]
+    first, second, weight = subject.frames.shots().shown(first + offset, second + offset, weight)
+    nearer = np.where(weight < 0.5, first, second)
+    frames, inverse = np.unique(nearer, return_inverse=True)
     frame_yaw = np.where(subject.frames.present[frames], plausible.yaw(np.asarray(subject.landmarks[frames])), 0.0)
-    return Pose(target, frame_yaw[inverse.ravel()])
+    return Pose(target, frame_yaw[inverse.reshape(nearer.shape)])
 
 
 def _fit_plan(plan: MouthPlan, n_out: int) -> tuple[np.ndarray, np.ndarray]:
