@@ -333,14 +333,12 @@ FIGURES = [
            "1.55 (10 min), wall clock; 474 MB (1 min), 478 MB (10 min) (2026-12-17)",
            "python -m bench.insert --parts scale --minutes 1,10 --size 360x288"),
     Figure("Service: jobs complete, none lost or duplicated (both backends)", "all", "service", _jobs_complete,
-           "yes for 200 jobs on each backend (2026-12-12)", "python -m bench.service"),
-    Figure("Service: jobs complete, none lost or duplicated (Redis + PostgreSQL, a run of its own)", "all",
-           "service-redis-postgres", _jobs_complete, "yes for 200 jobs (2026-12-12)",
-           "python -m bench.service --backends redis+postgres --json bench/results/service-redis-postgres.json"),
+           "yes for 200 jobs on each backend (2026-12-12)",
+           "python -m bench.service --jobs 200 --threads 20 --backends embedded,redis+postgres"),
     Figure("Service: status p95 with every worker busy (1-minute subject)", "< 50 ms", "service-1min",
            _status_p95,
            "110 ms embedded, 74 ms Redis + PostgreSQL (idle 115, 84; 2026-12-17): not met",
-           "python -m bench.service --jobs 20 --threads 10 --backends embedded --subject-clips 20 "
+           "python -m bench.service --jobs 20 --threads 10 --backends embedded,redis+postgres --subject-clips 20 "
            "--json bench/results/service-1min.json"),
     Figure("Service: status p95 with every worker busy, this code beside the code before (3-clip subject)",
            "< 50 ms", "service-load", _status_p95, "none before 2026-12-17",

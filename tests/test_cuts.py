@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from rewrite.audio.segmentation import Interval, Segmentation
-from rewrite.composite.render import face_jumps
+from rewrite.composite.warp import face_jumps
 from rewrite.face import REFERENCE_IOD, Status
 from rewrite.subject.clips import Shots, frames_around
 from rewrite.subject.tables import video_clips

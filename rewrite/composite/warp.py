@@ -17,13 +17,26 @@ import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from rewrite.face.reference import apply, to_mouth
+from rewrite.face import FaceTrack
+from rewrite.face.reference import MOUTH_BOX, REFERENCE_IOD, apply, to_mouth
 
 # The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
 # narrow enough to leave the lips alone.
 _JAW_WARP_SIGMA = 0.18
 # The displacement field is computed on a grid this many times coarser than the image (it is smooth).
 _FIELD_STEP = 4
+
+TRANSFORM_SMOOTHING_S = 0.04
+"""Width (seconds) of the Gaussian that smooths the background's transforms and landmarks over time."""
+
+JUMP_IOD = 0.08
+"""Smallest move (inter-ocular distances) of the mouth region between two consecutive background
+frames that can be a jump: a cut the shot detector does not see (two takes of one framing joined,
+measured 0.10-0.46 on ``bench/wild.py``'s joins; smooth head motion and turns move 0.01-0.2)."""
+
+JUMP_RATIO = 3.0
+"""A jump also moves this many times more than the median move of the frames around it (a turn
+or a fast nod moves fast over several frames; a cut in one)."""
 
 
 def smooth_transforms(to_reference: np.ndarray, present: np.ndarray, sigma: float) -> np.ndarray:
@@ -265,3 +278,54 @@ def morph_field(shape: tuple[int, int], landmarks: np.ndarray, target: np.ndarra
     if float(np.abs(shifts).max(initial=0.0)) < 0.25:
         return None
     return displacement_field(shape, target[index].astype(np.float32), shifts, _MORPH_SIGMA * jaw_width)
+
+
+def smoothed_pose(track: FaceTrack, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
+    """The transforms and landmarks of ``track``'s frames ``lo:hi``, smoothed over time
+    (:data:`TRANSFORM_SMOOTHING_S`) within each stretch between :func:`face_jumps`.
+
+    One function for the background's pose and the mouths' source frames, so a mouth shown on its
+    own frame maps onto it exactly, jumps included; across a jump the smoothing would put the mouth
+    a fraction of the jump off on both sides."""
+    sigma = TRANSFORM_SMOOTHING_S * track.fps
+    edges = [0, *np.flatnonzero(face_jumps(track.to_reference[lo:hi], track.present[lo:hi])), hi - lo]
+    parts = [slice(lo + a, lo + b) for a, b in zip(edges[:-1], edges[1:])]
+    transforms = np.concatenate([smooth_transforms(track.to_reference[k], track.present[k], sigma) for k in parts])
+    landmarks = np.concatenate([smooth_runs(track.landmarks[k], track.present[k], sigma) for k in parts])
+    return transforms, landmarks
+
+
+def face_jumps(to_reference: np.ndarray, present: np.ndarray) -> np.ndarray:
+    """``bool[N]``: frames whose mouth region jumps from the previous frame's place (by more than
+    :data:`JUMP_IOD` and :data:`JUMP_RATIO` times the median move of the three frames either side)
+    for good (the frame after it is as far from the one before, and the jumped-to frame from the
+    one two before: a one-frame tracking glitch that springs back is no cut, and smoothing is what
+    hides it).
+
+    Such a jump is a cut the tracker's shot detector missed, so the transforms must not be smoothed
+    across it: the identity test put the real mouth 0.3 of the jump off there (22.7 dB against
+    41 dB unsmoothed; docs/decisions/2026-12-17-identity-across-cuts.md).
+    """
+    present = np.asarray(present, bool)
+    jumps = np.zeros(len(present), bool)
+    both = present[1:] & present[:-1]
+    if not both.any():
+        return jumps
+    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1], 1.0], [MOUTH_BOX[2], MOUTH_BOX[1], 1.0],
+                        [MOUTH_BOX[2], MOUTH_BOX[3], 1.0], [MOUTH_BOX[0], MOUTH_BOX[3], 1.0]])
+    matrices = np.where(present[:, None, None], np.asarray(to_reference, np.float64), np.eye(3))
+    to_image = np.linalg.inv(matrices)
+    points = np.einsum("nij,pj->npi", to_image, corners)
+    points = points[..., :2] / points[..., 2:]
+    iod = REFERENCE_IOD * np.sqrt(np.abs(np.linalg.det(to_image[:, :2, :2])))  # image pixels
+    move = np.where(both, np.linalg.norm(points[1:] - points[:-1], axis=-1).max(axis=1) / iod[1:], 0.0)
+    around = np.pad(move, 3)
+    neighbours = np.stack([around[k:k + len(move)] for k in (0, 1, 2, 4, 5, 6)], axis=1)
+    index = np.arange(1, len(present))  # the frame each move ends on
+
+    def apart(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        return np.linalg.norm(points[a] - points[b], axis=-1).max(axis=1) / iod[a] > JUMP_IOD
+
+    stays = apart(np.minimum(index + 1, len(present) - 1), index - 1) & apart(index, np.maximum(index - 2, 0))
+    jumps[1:] = both & stays & (move > JUMP_IOD) & (move > JUMP_RATIO * np.median(neighbours, axis=1))
+    return jumps
