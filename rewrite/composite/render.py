@@ -149,7 +149,7 @@ def library_from_tracks(crops: Callable[[np.ndarray], tuple[list[np.ndarray], np
         local = frames[rows] - offsets[v]
         track = tracks[v]
         present[rows] = track.present[local]
-        smoothed = smoothed_pose(track, 0, len(track.present))[0][local]
+        smoothed = smoothed_pose(track, 0, len(track.present), landmarks=False)[0][local]
         landmarks[rows] = _landmarks_in_mouth(smoothed, track.landmarks[local], present[rows])
         shown = rows[present[rows]]
         image_landmarks = track.landmarks[frames[shown] - offsets[v]]

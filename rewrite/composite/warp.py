@@ -280,19 +280,23 @@ def morph_field(shape: tuple[int, int], landmarks: np.ndarray, target: np.ndarra
     return displacement_field(shape, target[index].astype(np.float32), shifts, _MORPH_SIGMA * jaw_width)
 
 
-def smoothed_pose(track: FaceTrack, lo: int, hi: int) -> tuple[np.ndarray, np.ndarray]:
-    """The transforms and landmarks of ``track``'s frames ``lo:hi``, smoothed over time
-    (:data:`TRANSFORM_SMOOTHING_S`) within each stretch between :func:`face_jumps`.
+def smoothed_pose(track: FaceTrack, lo: int, hi: int, *,
+                  landmarks: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
+    """The transforms and (``landmarks``: else None) landmarks of ``track``'s frames ``lo:hi``,
+    smoothed over time (:data:`TRANSFORM_SMOOTHING_S`) within each stretch between
+    :func:`face_jumps`.
 
     One function for the background's pose and the mouths' source frames, so a mouth shown on its
     own frame maps onto it exactly, jumps included; across a jump the smoothing would put the mouth
-    a fraction of the jump off on both sides."""
+    a fraction of the jump off on both sides. The mouths need no smoothed landmarks: a whole
+    subject's would cost a filter over every landmark of its footage per render."""
     sigma = TRANSFORM_SMOOTHING_S * track.fps
     edges = [0, *np.flatnonzero(face_jumps(track.to_reference[lo:hi], track.present[lo:hi])), hi - lo]
     parts = [slice(lo + a, lo + b) for a, b in zip(edges[:-1], edges[1:])]
     transforms = np.concatenate([smooth_transforms(track.to_reference[k], track.present[k], sigma) for k in parts])
-    landmarks = np.concatenate([smooth_runs(track.landmarks[k], track.present[k], sigma) for k in parts])
-    return transforms, landmarks
+    if not landmarks:
+        return transforms, None
+    return transforms, np.concatenate([smooth_runs(track.landmarks[k], track.present[k], sigma) for k in parts])
 
 
 def face_jumps(to_reference: np.ndarray, present: np.ndarray) -> np.ndarray:
