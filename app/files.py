@@ -18,6 +18,7 @@ import re
 import shutil
 import time
 from pathlib import Path
+from typing import Any
 
 from app.errors import ApiError
 
@@ -105,3 +106,24 @@ def relative(data_dir: Path, path: Path) -> str:
     """How the job store records a path: relative to the data dir, which may be mounted elsewhere
     on another host."""
     return os.path.relpath(path, data_dir)
+
+
+_STORED_INPUT = re.compile(INPUT + r"/(video-(\d+)|audio|background)\.[A-Za-z0-9]+")
+
+
+def with_client_names(message: str, inputs: dict[str, Any]) -> str:
+    """``message`` with each stored input path (``input/video-0.mp4``) followed by the name the
+    client uploaded it as, so a failed job says which of the user's files is at fault.
+
+    >>> with_client_names("input/audio.wav: no speech found", {"audio": {"filename": "line 12.wav"}})
+    "input/audio.wav ('line 12.wav'): no speech found"
+    """
+    def named(match: re.Match[str]) -> str:
+        if match[2] is not None:
+            videos = inputs.get("videos") or []
+            described = videos[int(match[2])] if int(match[2]) < len(videos) else None
+        else:
+            described = inputs.get(match[1])
+        filename = described.get("filename") if isinstance(described, dict) else None
+        return f"{match[0]} ({filename!r})" if filename else match[0]
+    return _STORED_INPUT.sub(named, message)

@@ -134,7 +134,8 @@ class Worker:
             if _disk_full(error):
                 self._disk_full_end(run)
             else:
-                self._end(run, FAILED, error_code=error.code, error_message=str(error))
+                self._end(run, FAILED, error_code=error.code,
+                          error_message=files.with_client_names(str(error), run.row.inputs or {}))
             return
         except Unavailable:  # stopping during an outage: the sweep re-runs the job
             shutil.rmtree(work, ignore_errors=True)

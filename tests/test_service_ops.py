@@ -296,10 +296,10 @@ def test_stored_bytes_quota_counts_uploads_and_results_and_answers_413(tmp_path:
     assert not any((tmp_path / "uploads").iterdir())
 
 
-def test_a_failed_run_names_no_data_dir_path(tmp_path: Path) -> None:
-    """The worker runs the pipeline in the job's directory on relative paths, so an error the
-    library raises about an input (here: a subject directory without a manifest) names it
-    relative to the job, never by the data dir's absolute path."""
+def _failed_dub(tmp_path: Path, subject_source: Path | None, audio: bytes, inputs: dict) -> Job:
+    """Run one dub job through a real worker, in-process, on the subject copied from
+    ``subject_source`` (an empty directory when None) and a WAV file of ``audio``'s samples."""
+    import shutil
     import wave
 
     from app.worker import Worker
@@ -308,21 +308,40 @@ def test_a_failed_run_names_no_data_dir_path(tmp_path: Path) -> None:
     settings.data_dir.mkdir()
     store, owner, now = Store(settings.store_url), owner_id("k"), time.time()
     store.create_schema()
-    (settings.data_dir / "jobs" / "job_s" / "out-1" / "subject").mkdir(parents=True)
+    subject_dir = settings.data_dir / "jobs" / "job_s" / "out-1" / "subject"
+    if subject_source is None:
+        subject_dir.mkdir(parents=True)
+    else:
+        shutil.copytree(subject_source, subject_dir)
     subject = Subject(id="sub_s", owner=owner, name="s", job_id="job_s", created_at=now, videos=[],
                       path="jobs/job_s/out-1/subject")
     job = Job(id=new_id("job"), owner=owner, kind="dub", subject_id="sub_s", state=QUEUED, created_at=now,
-              enqueued_at=now, updated_at=now)
-    inputs = settings.data_dir / "jobs" / job.id / "input"
-    inputs.mkdir(parents=True)
-    with wave.open(str(inputs / "audio.wav"), "wb") as audio:
-        audio.setnchannels(1), audio.setsampwidth(2), audio.setframerate(16000)
-        audio.writeframes(os.urandom(32000))
+              enqueued_at=now, updated_at=now, inputs=inputs)
+    folder = settings.data_dir / "jobs" / job.id / "input"
+    folder.mkdir(parents=True)
+    with wave.open(str(folder / "audio.wav"), "wb") as handle:
+        handle.setnchannels(1), handle.setsampwidth(2), handle.setframerate(16000)
+        handle.writeframes(audio)
     store.create(owner=owner, idempotency_key=None, request_hash="", resource=job.id, subject=subject, new_jobs=[job])
     cwd = os.getcwd()
     Worker(settings).run_job(job.id)
     assert os.getcwd() == cwd
     ended = store.get_job(owner, job.id)
+    assert str(tmp_path) not in ended.error_message
+    return ended
+
+
+def test_a_failed_run_names_no_data_dir_path(tmp_path: Path) -> None:
+    """The worker runs the pipeline in the job's directory on relative paths, so an error the
+    library raises about an input (here: a subject directory without a manifest) names it
+    relative to the job, never by the data dir's absolute path."""
+    ended = _failed_dub(tmp_path, None, os.urandom(32000), {})
     assert (ended.state, ended.error_code) == ("failed", "bad_subject"), ended.error_message
     assert ended.error_message.startswith("../job_s/out-1/subject: not a subject directory")
-    assert str(tmp_path) not in ended.error_message
+
+
+def test_a_failed_run_names_the_file_the_client_uploaded(sample_subject_dir: Path, tmp_path: Path) -> None:
+    """An error about an input names the server's copy and, beside it, the client's own file name."""
+    ended = _failed_dub(tmp_path, sample_subject_dir, b"", {"audio": {"filename": "take 3.wav"}})
+    assert ended.state == "failed" and ended.error_code != "internal", ended.error_message
+    assert "input/audio.wav ('take 3.wav')" in ended.error_message, ended.error_message
