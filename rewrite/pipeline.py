@@ -30,6 +30,7 @@ from rewrite.composite import footage_fps, render
 from rewrite.composite.render import audio_duration, frames_needed, pick_background, selection_pose
 from rewrite.errors import SubjectError, UserError
 from rewrite.face.track import Person
+from rewrite.media import probe
 from rewrite.outputs import atomic_output, check_output
 from rewrite.progress import ProgressFn, report
 from rewrite.select import DEFAULT_ALPHA, Selection, select
@@ -144,7 +145,7 @@ def output_fps(subject: Subject) -> float:
 
 
 def selection_report(subject: Subject, selection: Selection, segmentation: Segmentation,
-                     rendered: dict | None = None) -> dict:
+                     rendered: dict | None = None, footage_warnings: Sequence[str] = ()) -> dict:
     """The ``--report`` document: every target triphone with its clip, its distances (D_p, D_s,
     D_t, D_c) and fallback flag, and their means; the audio's words with their confidence, and
     the alignment's warnings (``doubtful_alignment`` when there are any); with ``rendered`` (the
@@ -159,6 +160,9 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         The new audio's phones and words.
     rendered
         The ``report_to`` of :func:`rewrite.composite.render`, or None (no render part).
+    footage_warnings
+        What the user should know about how the background footage was read (e.g. HDR
+        tone-mapped: :attr:`rewrite.media.VideoInfo.warnings`), added to the warnings.
 
     Returns
     -------
@@ -173,7 +177,7 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
     (True, ['alpha', 'beta', 'cost'])
     """
     rows = selection.rows(subject)
-    warnings = list(segmentation.warnings)
+    warnings = [*segmentation.warnings, *footage_warnings]
     if rendered:
         check = rendered["plausibility"]
         if check["passed_through"]:
@@ -205,6 +209,15 @@ def selection_report(subject: Subject, selection: Selection, segmentation: Segme
         "selection": rows,
         **({"render": rendered} if rendered else {}),
     }
+
+
+def background_warnings(background: str | Path | None) -> list[str]:
+    """What the dub's report should say about how a user's background video is read (a subject's
+    own footage was reported when it was built)."""
+    if background is None:
+        return []
+    video = probe(background).video
+    return video.warnings if video is not None else []
 
 
 def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, transcript: str | None = None,
@@ -306,8 +319,9 @@ def dub(subject_dir: str | Path, audio: str | Path, out_path: str | Path, *, tra
         rendered: dict = {}
         artifacts.update(render(subject, mouth_plan, audio, out_path, background=shown, debug=debug,
                                 progress=progress, report_to=rendered))
-        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered), indent=1) + "\n",
-                             encoding="utf-8")
+        notes = background_warnings(background)
+        selection.write_text(json.dumps(selection_report(subject, chosen, segmentation, rendered, notes), indent=1)
+                             + "\n", encoding="utf-8")
     return DubResult(out_path, artifacts, chosen, mouth_plan,
                      passed_through=rendered["plausibility"]["passed_through"])
 
@@ -380,6 +394,7 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
     artifacts["selection.json"] = Path(f"{stem}.selection.json")
     placed, reports, selections = [], [], []
     voice = speaker.for_subject(subject.root, subject.generation)
+    edit_notes = background_warnings(edit)
     for n, line in enumerate(lines):
         def line_progress(stage: str, fraction: float, n: int = n) -> None:
             report(progress, stage, (n + fraction) / len(lines))
@@ -388,7 +403,8 @@ def dub_lines(subject_dir: str | Path, edit: str | Path, lines: Sequence[LineReq
                                        progress=line_progress if progress else None, speaker=voice)
         chosen = select(subject, segmentation, alpha=DEFAULT_ALPHA if alpha is None else alpha)
         placed.append(Line(plan(subject, chosen, segmentation, fps), sounds[n], line.at, line.until))
-        reports.append((segmentation, selection_report(subject, chosen, segmentation)))
+        reports.append((segmentation, selection_report(subject, chosen, segmentation,
+                                                       footage_warnings=edit_notes)))
         selections.append(chosen)
     report(progress, "select", 1.0)
     with contextlib.ExitStack() as outputs:

@@ -105,3 +105,23 @@ def wait_for(condition: Callable[[], Any], timeout: float, what: str, every: flo
             return value
         time.sleep(every)
     raise AssertionError(f"timed out after {timeout} s waiting for {what}")
+
+
+def hdr_clip(path: Path, transfer: str, frames: int = 12) -> Path:
+    """The GRID clip as phones record HDR: HEVC 10-bit, BT.2020, ``transfer`` (HLG or PQ), tagged.
+
+    SDR white becomes HDR reference white (203 cd/m^2, ITU-R BT.2408's SDR-to-HDR mapping), so a
+    right decode gives back the SDR picture.
+    """
+    import imageio_ffmpeg
+
+    clip = sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4"
+    subprocess.run([imageio_ffmpeg.get_ffmpeg_exe(), "-hide_banner", "-loglevel", "error", "-y", "-i", str(clip), "-an",
+                    "-frames:v", str(frames), "-vf",
+                    "setparams=color_primaries=bt709:color_trc=bt709:colorspace=smpte170m:range=tv,zscale=t=linear,"
+                    f"format=gbrpf32le,zscale=p=2020:t={transfer}:m=2020_ncl:r=limited:npl=203,format=yuv420p10le",
+                    "-c:v", "libx265", "-preset", "ultrafast", "-crf", "10",
+                    "-x265-params", f"log-level=error:colorprim=bt2020:transfer={transfer}:colormatrix=bt2020nc",
+                    "-color_primaries", "bt2020", "-color_trc", transfer, "-colorspace", "bt2020nc", "-tag:v", "hvc1",
+                    str(path)], check=True)
+    return path

@@ -31,7 +31,7 @@ from rewrite.errors import (
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.media.writer import TEXTURE_X264_PARAMS
 from rewrite.resources import sample_dir
-from support import silent_wav
+from support import hdr_clip, silent_wav
 
 FFMPEG = imageio_ffmpeg.get_ffmpeg_exe()
 GRID_CLIP = sample_dir() / "grid_s1" / "video" / "bbaf2n.mp4"
@@ -528,21 +528,6 @@ def test_missing_streams(tmp_path):
     with pytest.raises(NoAudioStreamError):
         VideoWriter(tmp_path / "out.mp4", 25, 8, 8, audio=video_only)
     assert issubclass(NoAudioStreamError, MediaError) and issubclass(MediaError, UserError)
-
-
-def hdr_clip(path: Path, transfer: str, frames: int = 12) -> Path:
-    """The GRID clip as phones record HDR: HEVC 10-bit, BT.2020, ``transfer`` (HLG or PQ), tagged.
-
-    SDR white becomes HDR reference white (203 cd/m^2, ITU-R BT.2408's SDR-to-HDR mapping), so a
-    right decode gives back the SDR picture.
-    """
-    ffmpeg("-i", GRID_CLIP, "-an", "-frames:v", str(frames), "-vf",
-           "setparams=color_primaries=bt709:color_trc=bt709:colorspace=smpte170m:range=tv,zscale=t=linear,"
-           f"format=gbrpf32le,zscale=p=2020:t={transfer}:m=2020_ncl:r=limited:npl=203,format=yuv420p10le",
-           "-c:v", "libx265", "-preset", "ultrafast", "-crf", "10",
-           "-x265-params", f"log-level=error:colorprim=bt2020:transfer={transfer}:colormatrix=bt2020nc",
-           "-color_primaries", "bt2020", "-color_trc", transfer, "-colorspace", "bt2020nc", "-tag:v", "hvc1", path)
-    return path
 
 
 def psnr(reference: np.ndarray, frames: np.ndarray) -> float:

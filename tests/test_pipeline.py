@@ -7,7 +7,7 @@ import shutil
 
 import numpy as np
 import pytest
-from support import sample_text, sample_video, silent_wav, with_version
+from support import hdr_clip, sample_text, sample_video, silent_wav, with_version
 
 from rewrite.cli import main
 from rewrite.errors import UserError
@@ -92,6 +92,16 @@ def test_build_and_dub_with_alignments_made_elsewhere(dubbed, tmp_path, capsys):
     assert "both a transcript and an alignment" in one_line_error(
         capsys, ["dub", str(subject), str(sample_video(AUDIO)), "--alignment", str(given),
                  "--transcript", str(_text_file(tmp_path, AUDIO)), "-o", str(tmp_path / "two.mp4")])
+
+
+def test_report_says_an_hdr_background_was_tone_mapped(sample_subject_dir, dubbed, tmp_path):
+    """A user's HDR background is read tone-mapped to SDR; the dub's report (and so the CLI) says so."""
+    background = hdr_clip(tmp_path / "hlg.mov", "arib-std-b67", frames=80)
+    result = dub(sample_subject_dir, sample_video(AUDIO), tmp_path / "hdr.mp4",
+                 alignment=dubbed.artifacts["alignment.TextGrid"], background=background)
+    report = json.loads(result.artifacts["selection.json"].read_text())
+    assert "HDR (HLG) footage tone-mapped to SDR BT.709 with the ffmpeg binary" in report["warnings"]
+    assert report["doubtful_alignment"] is False
 
 
 def _text_file(tmp_path, clip: str):
