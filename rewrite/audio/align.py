@@ -251,16 +251,15 @@ def _add_run_on(builder: decode.GraphBuilder, model: PhoneModel, exits: list[tup
     """A filler HMM continuing a held phone (entered from ``exits`` with :data:`FILLER_LOGP`),
     labelled and timed as that phone of word ``word``: its nodes are no phone entries, so the
     phone's interval runs on through them."""
-    loop = np.log(model.self_loop[list(states)].astype(np.float64))
-    leave = np.log1p(-model.self_loop[list(states)].astype(np.float64))
+    loop, leave = decode.loop_logs(model)
     node = -1
     for k, state in enumerate(states):
         new = builder.add_node(state, phone, word, entry=False)
-        builder.add_edge(new, new, float(loop[k]))
-        for src, logp in [(n, w + FILLER_LOGP) for n, w in exits] if k == 0 else [(node, float(leave[k - 1]))]:
+        builder.add_edge(new, new, loop[state])
+        for src, logp in [(n, w + FILLER_LOGP) for n, w in exits] if k == 0 else [(node, leave[states[k - 1]])]:
             builder.add_edge(src, new, logp)
         node = new
-    return node, float(leave[-1])
+    return node, leave[states[-1]]
 
 
 def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,

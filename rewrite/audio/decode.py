@@ -80,6 +80,16 @@ class Graph:
         dst = np.repeat(np.arange(self.n_nodes), np.diff(self.pred_ptr))
         return int((dst - self.pred_node).max(initial=0))
 
+    @property
+    def reach(self) -> np.ndarray:
+        """For every node, the highest node one edge from it leads to (itself at least): the
+        band's candidates end after the farthest reach of its live nodes, not ``max_jump``
+        after its last one (a few words' skip edges are long; most nodes' edges are short)."""
+        dst = np.repeat(np.arange(self.n_nodes, dtype=np.int32), np.diff(self.pred_ptr))
+        out = np.arange(self.n_nodes, dtype=np.int32)
+        np.maximum.at(out, self.pred_node, dst)
+        return out
+
 
 class GraphBuilder:
     """Accumulates nodes and edges, then freezes them into a :class:`Graph`."""
@@ -128,22 +138,23 @@ class GraphBuilder:
 
 @numba.njit(cache=True, nogil=True)
 def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, final,
-                   use_final, forward_only, max_jump, beam, max_width):
+                   use_final, forward_only, max_jump, reach, beam, max_width):
     """Beam-pruned Viterbi over one block of frames; returns (path, total score).
 
-    Back-pointers are stored for the frame's candidate nodes (the band before pruning, at most
-    ``max_width + max_jump`` of them), written as they are computed; pruning to the beam and the
-    width cap is one more pass over the candidates."""
+    Back-pointers are stored for the frame's candidate nodes (the band before pruning up to the
+    farthest ``reach`` of its live nodes, at most ``max_width + max_jump`` of them), written as
+    they are computed; pruning to the beam and the width cap is one more pass over the candidates,
+    which also finds the next frame's reach."""
     n_frames = loglik.shape[0]
     n_nodes = node_state.shape[0]
     width_cap = min(n_nodes, max_width)
     stride = min(n_nodes, width_cap + max_jump) if forward_only else n_nodes
     prev = np.full(n_nodes, -np.inf, dtype=np.float64)
     cur = np.full(n_nodes, -np.inf, dtype=np.float64)
-    bp_flat = np.zeros(n_frames * stride, dtype=np.int32)
+    bp_flat = np.empty(n_frames * stride, dtype=np.int32)   # read only where written (the path's nodes)
     band_lo = np.zeros(n_frames, dtype=np.int64)
 
-    lo, hi = n_nodes, 0
+    lo, hi, far = n_nodes, 0, 0
     best = -np.inf
     for n in range(n_nodes):
         if start[n] > -np.inf:
@@ -160,10 +171,13 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
         for n in range(lo + width_cap, hi):
             prev[n] = -np.inf
         hi = lo + width_cap
+    for n in range(lo, hi):
+        if prev[n] > -np.inf:
+            far = max(far, reach[n])
 
     for t in range(1, n_frames):
         if forward_only:
-            c_lo, c_hi = lo, min(n_nodes, hi + max_jump)
+            c_lo, c_hi = lo, far + 1   # nodes past every live node's reach have no live predecessor
         else:
             c_lo, c_hi = 0, n_nodes
         band_lo[t] = c_lo
@@ -186,16 +200,18 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
             cur[n] = top
             bp_flat[row + n] = arg
         threshold = best - beam
-        new_lo, new_hi = c_hi, c_lo
+        new_lo, new_hi, far = c_hi, c_lo, 0
         for n in range(c_lo, c_hi):   # prune below the beam, and find the band of what survives
             if cur[n] >= threshold and cur[n] > -np.inf:
                 if n < new_lo:
                     new_lo = n
                 new_hi = n + 1
+                far = max(far, reach[n])
             else:
                 cur[n] = -np.inf
         if new_hi <= new_lo:  # nothing survives (cannot happen with finite scores): keep the best
             new_lo, new_hi = best_node, best_node + 1
+            far = reach[min(best_node, n_nodes - 1)]
         if new_hi - new_lo > width_cap:  # histogram-style cap: keep a window around the best
             new_lo = max(new_lo, min(best_node - width_cap // 2, new_hi - width_cap))
             new_hi = new_lo + width_cap
@@ -203,6 +219,10 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
                 cur[n] = -np.inf
             for n in range(new_hi, c_hi):
                 cur[n] = -np.inf
+            far = 0
+            for n in range(new_lo, new_hi):
+                if cur[n] > -np.inf:
+                    far = max(far, reach[n])
         if forward_only:
             prev[lo:hi] = -np.inf
         else:
@@ -241,7 +261,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         alignment uses each model's ``alignment_beam``: none (infinite) for our GMMs, since with a
         speaker they fit poorly the locally best hypotheses can lag behind the true one for
         seconds and a beam of any practical width then prunes the only path that reaches the end
-        of the transcript; 1000 nats for the Sphinx model, which changed no alignment measured.
+        of the transcript; 700 nats for the Sphinx model, which changed no alignment measured.
     max_width : int
         At most this many consecutive nodes are kept per frame (bounds memory and work per
         frame; 3000 nodes are ~80 s of speech, more than one block can advance).
@@ -260,7 +280,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
     path = np.full(n_frames, -1, dtype=np.int32)
     start = graph.init_logp.astype(np.float64)
     final = graph.final_logp.astype(np.float64)
-    t0, max_jump = 0, graph.max_jump
+    t0, max_jump, reach = 0, graph.max_jump, graph.reach
     while t0 < n_frames:
         t1 = min(n_frames, t0 + block)
         if n_frames - t1 < lag:  # avoid a tiny final block
@@ -268,7 +288,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         last = t1 == n_frames
         ll = np.ascontiguousarray(loglik[t0:t1], dtype=np.float32)
         sub, _ = _viterbi_block(ll, graph.node_state, graph.pred_ptr, graph.pred_node, graph.pred_logp,
-                                start, final, last, graph.forward_only, max_jump, beam, max_width)
+                                start, final, last, graph.forward_only, max_jump, reach, beam, max_width)
         if sub[0] < 0:
             return np.full(n_frames, -1, dtype=np.int32)
         keep = t1 - t0 if last else (t1 - t0) - lag
@@ -320,12 +340,11 @@ def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
     """
     states = model.states_of(phone) if states is None else states
     timing = states if loop_of is None else [loop_of] * len(states)
-    loop = np.log(model.self_loop[timing].astype(np.float64))
-    leave = np.log1p(-model.self_loop[timing].astype(np.float64))
+    log_loop, log_leave = loop_logs(model)
     node = -1
     for k, state in enumerate(states):
         new = builder.add_node(state, label or phone, word, entry=k == 0)
-        builder.add_edge(new, new, float(loop[k]))
+        builder.add_edge(new, new, log_loop[timing[k]])
         if k == 0:
             for src, logp in entries:
                 if src < 0:
@@ -333,9 +352,26 @@ def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
                 else:
                     builder.add_edge(src, new, logp)
         else:
-            builder.add_edge(node, new, float(leave[k - 1]))
+            builder.add_edge(node, new, log_leave[timing[k - 1]])
         node = new
-    return node, float(leave[-1])
+    return node, log_leave[timing[-1]]
+
+
+_LOOP_LOGS: dict[int, tuple[np.ndarray, list[float], list[float]]] = {}
+
+
+def loop_logs(model: PhoneModel) -> tuple[list[float], list[float]]:
+    """Log probabilities of staying in and of leaving each state of ``model``, as lists of floats
+    (computed once per self-loop array: a graph adds thousands of phones, and numpy on three
+    elements at a time was most of :func:`add_phone`'s cost)."""
+    loops = model.self_loop
+    hit = _LOOP_LOGS.get(id(loops))
+    if hit is None or hit[0] is not loops:
+        wide = loops.astype(np.float64)
+        if len(_LOOP_LOGS) >= 16:
+            _LOOP_LOGS.clear()
+        hit = _LOOP_LOGS[id(loops)] = (loops, np.log(wide).tolist(), np.log1p(-wide).tolist())
+    return hit[1], hit[2]
 
 
 def phone_posteriors(phone_ll: np.ndarray) -> np.ndarray:

@@ -162,11 +162,12 @@ class SphinxModel(PhoneModel):
     mismatch_score = 0.10
     """Median word score below which a transcript is reported as not matching: right transcripts
     score 0.14-0.51 (``speech/`` recordings, GRID clips), "the quick brown fox ..." on a GRID clip 0.06."""
-    alignment_beam = 1000.0
-    """Hypotheses 1000 nats below the frame's best are dropped: every alignment of the ``speech/``
+    alignment_beam = 700.0
+    """Hypotheses 700 nats below the frame's best are dropped: every alignment of the ``speech/``
     recordings and held-out GRID clips, clean and degraded, first pass and adapted, came out as
-    the exact one (8 of 832 passes through the exact pass the beam falls back to when it leaves no
-    path), in 1/2-1/3 of the time (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""
+    the exact one (some passes through the exact pass the beam falls back to when it leaves no
+    path), in 1/3 of the time; 550 nats changed one of 607 passes
+    (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md, docs/decisions/2026-12-17-alignment-speed-round3.md)."""
 
     def __init__(self, folder: str | Path) -> None:
         folder = Path(folder)
@@ -264,7 +265,7 @@ class SphinxModel(PhoneModel):
                     break
                 pid = self.mdef.contexts.get((ci, lc, rc, POSITIONS[other]), -1)
             pid = ci if pid < 0 else pid
-        return [int(s) for s in self.mdef.senones[pid]]
+        return self.mdef.senones[pid].tolist()
 
     def _context(self, phone: str) -> int:
         return self._ci[SIL] if phone in (SIL, "sp") else self._ci[phone]
