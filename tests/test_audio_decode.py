@@ -66,6 +66,28 @@ def test_viterbi_finds_the_dense_optimum(skips):
     assert _path_score(loglik, g, path) == pytest.approx(ref_score, abs=1e-3)
 
 
+def test_a_long_edge_is_followed_from_the_band():
+    """The band's candidates end at the farthest reach of its live nodes (``Graph.reach``), not
+    at a fixed jump after its last one: a long edge from early in the band is still taken."""
+    rng = np.random.default_rng(2)
+    b = decode.GraphBuilder()
+    for n in range(30):
+        b.add_node(state=n % 5, phone_label=f"p{n // 3}", word=n // 6, entry=n % 3 == 0)
+        b.add_edge(n, n, float(np.log(rng.uniform(0.3, 0.9))))
+        if n:
+            b.add_edge(n - 1, n, float(np.log(rng.uniform(0.1, 0.7))))
+    b.add_edge(1, 27, 0.0)   # the one long edge
+    b.init[0] = 0.0
+    b.final[29] = 0.0
+    g = b.build(forward_only=True)
+    assert g.reach[1] == 27 and g.reach[5] == 6 and g.reach[29] == 29
+    loglik = rng.normal(0, 3, size=(12, 5)).astype(np.float32)   # too few frames for the chain alone
+    path = decode.viterbi(loglik, g, beam=1e9)
+    ref_path, ref_score = _dense_viterbi(loglik, g)
+    assert 27 in path.tolist()
+    assert _path_score(loglik, g, path) == pytest.approx(ref_score, abs=1e-3)
+
+
 def test_blocks_with_partial_traceback_match_one_pass():
     """Decoding in short blocks (bounded memory) gives the one-pass path on well-separated data."""
     rng = np.random.default_rng(2)
