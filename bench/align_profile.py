@@ -19,12 +19,15 @@ from bench.grid_split import GRID_DIR
 
 STAGES = [
     ("rewrite.audio.sphinx_model", "SphinxModel.frame_scores", "sphinx scoring"),
+    ("rewrite.audio.sphinx_model", "_exp_below_top", "of it, exp kernel"),
     ("rewrite.audio.decode", "viterbi", "viterbi"),
     ("rewrite.audio.align", "transcript_graph", "graph build"),
     ("rewrite.audio.sphinx_adapt", "mllr_adapt", "mllr"),
     ("rewrite.audio.choice", "grid_candidate", "gmm candidate"),
     ("rewrite.audio.acoustic", "AcousticModel.log_likelihoods", "gmm loglik"),
     ("rewrite.audio.sphinx_features", "features", "sphinx features"),
+    ("rewrite.audio.features", "features", "gmm features"),
+    ("rewrite.audio.condition", "conditioned", "conditioning"),
     ("rewrite.audio.align", "with_garbage", "with_garbage"),
     ("rewrite.audio.align", "_intervals", "intervals"),
 ]
