@@ -29,6 +29,9 @@ from rewrite.composite import color, mask, warp
 from rewrite.face.reference import MOUTH_SIZE, to_mouth
 
 _MOUTH_SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
+_MOUTH_GRID = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])  # every mouth-image pixel
+for _coordinates in _MOUTH_GRID:
+    _coordinates.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -160,12 +163,12 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     if covered is not None:
         alpha_roi = alpha_roi * covered
     if background is not None:
-        grid_x, grid_y = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])
-        mouth_image, covered = _blend(mouths, *warp.displaced(grid_x, grid_y, field), sharp=False)
-        gain = color.gain_field(mouth_image, background, alpha if covered is None else alpha * covered)
+        mouth_image, covered = _blend(mouths, *warp.displaced(*_MOUTH_GRID, field), sharp=False)
+        gain = color.coarse_gain_field(mouth_image, background, alpha if covered is None else alpha * covered)
         if smoother is not None:
             gain = smoother(gain)
-        pasted = np.clip(pasted * warp.smooth_into(gain, to_roi, roi) + 0.5, 0, 255).astype(np.uint8)
+        gain = warp.smooth_into(color.full_size(gain, alpha.shape), to_roi, roi)
+        pasted = np.clip(pasted * gain + 0.5, 0, 255).astype(np.uint8)
     elif pasted.dtype != np.uint8:
         pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 

@@ -52,6 +52,13 @@ def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> 
         Gains at the mouth-image size: the ring's overall ratio (within :data:`GLOBAL_GAIN_RANGE`)
         times a smooth local correction (within :data:`LOCAL_GAIN_RANGE`); ones where there is no ring.
     """
+    return full_size(coarse_gain_field(mouth, background, alpha), alpha.shape)
+
+
+def coarse_gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """:func:`gain_field` at the size it is measured at, :data:`_SCALE` of the mouth image's
+    (:func:`full_size` brings it to the mouth image's). The render smooths it over frames at this
+    size: 1/16 of the pixels, and the resize is linear, so smoothing first is the same field."""
     height, width = alpha.shape
     small = (max(4, int(round(width * _SCALE))), max(4, int(round(height * _SCALE))))
     ring = cv2.resize(ring_weight(alpha), small, interpolation=cv2.INTER_AREA)
@@ -65,13 +72,17 @@ def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> 
     # Far from the ring the local estimate fades into the ring's global ratio.
     total = float(ring.sum())
     if total <= 1e-6:
-        return np.ones((height, width, mouth.shape[2]), np.float32)
+        return np.ones((small[1], small[0], mouth.shape[2]), np.float32)
     global_ratio = (b * ring[..., None]).sum(axis=(0, 1)) / np.maximum((m * ring[..., None]).sum(axis=(0, 1)), 1e-3)
     global_ratio = np.clip(global_ratio, *GLOBAL_GAIN_RANGE)
     confidence = np.clip(weight / (weight.max() + 1e-6) * 4.0, 0.0, 1.0)
     local = np.clip((num + 1.0) / (den + 1.0) / global_ratio, *LOCAL_GAIN_RANGE)
-    gain = (global_ratio * (confidence * local + (1.0 - confidence))).astype(np.float32)
-    return cv2.resize(gain, (width, height), interpolation=cv2.INTER_LINEAR)
+    return (global_ratio * (confidence * local + (1.0 - confidence))).astype(np.float32)
+
+
+def full_size(gain: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A :func:`coarse_gain_field` at ``shape`` (H, W), bilinearly."""
+    return cv2.resize(gain, (shape[1], shape[0]), interpolation=cv2.INTER_LINEAR)
 
 
 JUMP = 0.08

@@ -14,6 +14,8 @@ lower background chin is covered too.
 
 from __future__ import annotations
 
+from functools import cache
+
 import cv2
 import numpy as np
 
@@ -39,6 +41,7 @@ CHIN_ZONE = 0.6
 UPPER_EDGE = 0.15
 
 
+@cache
 def jaw_follow_weights(n_points: int = len(JAW_LINE)) -> np.ndarray:
     """``float[n]``: how much each jaw-line point follows the background (1 at the ears, 0 at the chin).
 
@@ -49,7 +52,9 @@ def jaw_follow_weights(n_points: int = len(JAW_LINE)) -> np.ndarray:
     chin, which drops as the mouth opens, is the mouth image's.
     """
     s = np.abs(np.linspace(-1.0, 1.0, n_points))
-    return smoothstep((s - 0.1) / (CHIN_ZONE - 0.1)).astype(np.float32)
+    weights = smoothstep((s - 0.1) / (CHIN_ZONE - 0.1)).astype(np.float32)
+    weights.setflags(write=False)  # cached: one array for every frame
+    return weights
 
 
 def jaw_width(landmarks: np.ndarray) -> float:

@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import tempfile
 from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -32,7 +33,7 @@ from rewrite.composite.debug import DebugOutputs, debug_paths
 from rewrite.composite.warp import morph_field, smooth_runs, smoothed_pose
 from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError
 from rewrite.face import FaceTrack, track_video
-from rewrite.face.track import Person, prefetch
+from rewrite.face.track import Person, prefetch, single_threaded_opencv
 from rewrite.face.lips import MOUTH_POINTS
 from rewrite.face.reference import MOUTH_BOX, MOUTH_SIZE
 from rewrite.media import VideoReader, VideoWriter, probe
@@ -53,6 +54,11 @@ MOUTH_SMOOTHING_FRAMES = 0.8
 MORPH_POINTS = tuple(MOUTH_POINTS) + tuple(JAW_LINE)
 """Landmarks a cross-faded mouth image is morphed by: the lips and the jaw line (the chin moves
 with the mouth)."""
+
+PIPELINE_DEPTH = 4
+"""Items each thread of the render loop (background decoding, planned mouths, compositing) may run
+ahead of its consumer: enough to ride over a slow frame, few enough to keep memory small (four
+1080p frames are 25 MB)."""
 
 GAIN_RATE = 0.5
 """Weight of the newest frame in the temporally smoothed illumination gain."""
@@ -357,25 +363,49 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     or None with ``keep_original=False`` (saves a full-frame copy when nobody looks at it).
     ``prepared`` is :func:`prepare` of the same arguments, when the caller wants its report too.
     Frames that are not :attr:`_Prepared.pasted` pass through unchanged.
+
+    The compositing runs on a thread of its own, up to :data:`PIPELINE_DEPTH` frames ahead of the
+    caller, so that the caller's encoding of one frame overlaps the compositing of the next ones
+    (x264, FFmpeg's decoder and OpenCV release the GIL): on two cores the whole process's frame
+    rate is set by its total CPU, not by the sum of the stages' latencies. OpenCV runs
+    single-threaded meanwhile (process-wide; restored after): its thread pool split every small
+    remap and resize of the mouth region over both cores and spent about as much CPU again in
+    handing the work over (docs/decisions/2026-12-17-render-speed.md), while these threads keep
+    both cores busy already.
     """
     prepared = prepared if prepared is not None else prepare(background, library, sources, weights)
-    smoother = GainSmoother(GAIN_RATE)
     n_out = len(background.frames)
+    composited = _composited(background, library, sources, weights, prepared, frames,
+                             match_light=match_light, feathered=feathered, keep_original=keep_original)
+    with single_threaded_opencv(), closing(prefetch(composited, PIPELINE_DEPTH)) as results:
+        for n, item in enumerate(results):
+            yield item
+            if n % 16 == 0:
+                report(progress, "render", (n + 1) / n_out)
+
+
+def _composited(background: Background, library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
+                prepared: _Prepared, frames: Iterable[np.ndarray] | None, *, match_light: bool, feathered: bool,
+                keep_original: bool) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
+    """:func:`render_frames`' loop, fed by two threads running ahead of it: the background's
+    decoding, and the planned mouths (:func:`planned_mouths`: crops decoded from the mouth store,
+    morph fields), which need nothing from the frames before them."""
+    smoother = GainSmoother(GAIN_RATE)
     path, fps = background.footage.path, background.footage.track.fps
     decoded = background_frames(path, fps, background.frames) if frames is None else frames
-    for n, frame in enumerate(prefetch(decoded)):
-        original = frame.copy() if keep_original else None
-        if prepared.pasted[n]:
-            mouths = planned_mouths(library, sources[n], weights[n])
-            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
-                                        prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered)
-        else:
-            smoother.reset()
-            composite = Composite(None, None)
-        yield original, frame, composite
-        if n % 16 == 0:
-            report(progress, "render", (n + 1) / n_out)
+    pasted = prepared.pasted
+    planned = (planned_mouths(library, sources[n], weights[n]) if pasted[n] else None for n in range(len(pasted)))
+    with closing(prefetch(decoded, PIPELINE_DEPTH)) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
+        for n, (frame, frame_mouths) in enumerate(zip(images, mouths)):
+            original = frame.copy() if keep_original else None
+            if frame_mouths is not None:
+                composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
+                                            frame_mouths, prepared.mouth_landmarks[n], smoother,
+                                            match_light=match_light, feathered=feathered)
+            else:
+                smoother.reset()
+                composite = Composite(None, None)
+            yield original, frame, composite
 
 
 def audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
