@@ -25,10 +25,13 @@ Speed: backgrounds of ``--speed-seconds`` at 360x288, 1280x720 and 1920x1080 (he
 letterboxed, tracked beforehand), mouths from the subject. In one run, alternating contenders so
 load hits them alike: ``ffmpeg`` (the bundled ffmpeg CLI decoding and re-encoding the background
 with the same x264 settings as :class:`rewrite.media.VideoWriter`), ``passthrough`` (our reader
-straight into our writer) and ``render`` (decode + composite + encode). Goals: render >= 150 fps at
-360x288, >= 34 fps at 1280x720 and >= 20 fps at 1920x1080.
+straight into our writer) and ``render`` (decode + composite + encode); with ``--baseline TREE``
+also ``baseline``, the render of another source tree (main's, from ``git archive``) on the same
+inputs in a child process, timed inside it. Goals: render >= 150 fps at 360x288, >= 34 fps at
+1280x720 and >= 20 fps at 1920x1080.
 
-    python -m bench.composite [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2] [--json PATH]
+    python -m bench.composite [--subject-clips 40] [--held-out 8] [--speed-seconds 8] [--repeats 2]
+        [--baseline TREE] [--json PATH]
 
 Figures go to ``bench/results/composite.json`` (other ``--parts``: ``composite-<parts>.json``).
 
@@ -45,6 +48,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
+import subprocess
 import sys
 import tempfile
 import time
@@ -253,26 +258,64 @@ def run_render(background: Background, library, sources, weights, out: Path) -> 
             writer.write(result)
 
 
-def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work: Path) -> list[dict]:
+def speed_inputs(subject: Subject, footage: Footage) -> tuple[Background, object, np.ndarray, np.ndarray]:
+    """What the render contender renders: every frame of ``footage``, mouths the subject's frames in
+    order, each cross-faded with the next (as a plan does)."""
+    n = len(footage.track.present)
     tracks = [subject.track(v) for v in range(len(subject.videos))]
+    frames = np.arange(n) % len(subject.frames.present)
+    sources = np.stack([frames, (frames + 1) % len(subject.frames.present)], axis=1)
+    weights = np.tile(np.array([[0.7, 0.3]], np.float32), (n, 1))
+    return Background(footage, np.arange(n)), subject_library(subject, tracks, sources), sources, weights
+
+
+_BASELINE_WORKER = """
+import importlib.util, json, sys
+sys.path.insert(0, sys.argv[1])  # the baseline tree's rewrite (and bench) before this one's
+spec = importlib.util.spec_from_file_location("composite_speed_worker", sys.argv[2])
+bench = importlib.util.module_from_spec(spec)
+spec.loader.exec_module(bench)
+print(json.dumps(bench.baseline_worker(*sys.argv[3:])))
+"""
+
+
+def baseline_worker(subject_dir: str, background: str, track_file: str, out: str) -> list[float]:
+    """Run in a process on the baseline tree's code (:func:`run_baseline`): its render of the same
+    inputs, timed inside (the process's start, imports and subject loading are not counted)."""
+    with open(track_file, "rb") as handle:
+        track = pickle.load(handle)
+    inputs = speed_inputs(Subject.load(Path(subject_dir)), Footage(Path(background), track))
+    return list(timed(lambda: run_render(*inputs, Path(out))))
+
+
+def run_baseline(tree: Path, subject_dir: Path, background: Path, track_file: Path, out: Path) -> tuple[float, float]:
+    """``(wall, CPU seconds)`` of the render of the baseline tree ``tree`` (e.g. main's, from
+    ``git archive``) on the same inputs, in a child process (one Python cannot load two trees)."""
+    done = subprocess.run([sys.executable, "-c", _BASELINE_WORKER, str(tree), __file__, str(subject_dir),
+                           str(background), str(track_file), str(out)], check=True, capture_output=True, text=True)
+    wall, cpu = json.loads(done.stdout.strip().splitlines()[-1])
+    return wall, cpu
+
+
+def speed(subject: Subject, subject_dir: Path, held: list[str], seconds: float, repeats: int, work: Path,
+          baseline: Path | None = None) -> list[dict]:
     rows = []
     for size in SPEED_SIZES:
         path = work / f"background_{size[0]}x{size[1]}.mp4"
         n = make_background(held, size, seconds, path)
         footage = Footage(path, track_video(path))
-        # mouths: the subject's frames in order, cross-faded with a neighbour (as a plan does)
-        frames = np.arange(n) % len(subject.frames.present)
-        sources = np.stack([frames, (frames + 1) % len(subject.frames.present)], axis=1)
-        weights = np.tile(np.array([[0.7, 0.3]], np.float32), (n, 1))
-        library = subject_library(subject, tracks, sources)
-        background = Background(footage, np.arange(n))
-        times: dict[str, list[tuple[float, float]]] = {"ffmpeg": [], "passthrough": [], "render": []}
-        contenders = {"ffmpeg": lambda: run_ffmpeg(path, work / "ffmpeg.mp4"),
-                      "passthrough": lambda: run_passthrough(path, work / "pass.mp4"),
-                      "render": lambda: run_render(background, library, sources, weights, work / "render.mp4")}
+        track_file = work / f"track_{size[0]}x{size[1]}.pickle"
+        track_file.write_bytes(pickle.dumps(footage.track))
+        inputs = speed_inputs(subject, footage)
+        contenders = {"ffmpeg": lambda: timed(lambda: run_ffmpeg(path, work / "ffmpeg.mp4")),
+                      "passthrough": lambda: timed(lambda: run_passthrough(path, work / "pass.mp4")),
+                      "render": lambda: timed(lambda: run_render(*inputs, work / "render.mp4"))}
+        if baseline is not None:
+            contenders["baseline"] = lambda: run_baseline(baseline, subject_dir, path, track_file, work / "base.mp4")
+        times: dict[str, list[tuple[float, float]]] = {name: [] for name in contenders}
         for repeat in range(repeats):  # alternate the order, so drifting load hits all alike
             for name in (list(contenders) if repeat % 2 == 0 else list(contenders)[::-1]):
-                times[name].append(timed(contenders[name]))
+                times[name].append(contenders[name]())
         wall = {name: min(w for w, _ in values) for name, values in times.items()}
         cpu = {name: float(np.median([c for _, c in values])) for name, values in times.items()}
         rows.append({"size": f"{size[0]}x{size[1]}", "frames": n,
@@ -280,7 +323,8 @@ def speed(subject: Subject, held: list[str], seconds: float, repeats: int, work:
                      **{f"{name}_cpu_ms": round(1000 * c / n, 2) for name, c in cpu.items()},
                      "render_vs_ffmpeg": round(wall["ffmpeg"] / wall["render"], 2),
                      "render_vs_passthrough": round(wall["passthrough"] / wall["render"], 2),
-                     "render_cpu_vs_ffmpeg": round(cpu["ffmpeg"] / cpu["render"], 2)})
+                     "render_cpu_vs_ffmpeg": round(cpu["ffmpeg"] / cpu["render"], 2),
+                     **({"render_cpu_vs_baseline": round(cpu["baseline"] / cpu["render"], 2)} if baseline else {})})
         print(f"  speed {size}: {rows[-1]}", file=sys.stderr)
     return rows
 
@@ -408,6 +452,8 @@ def main() -> int:
                         help="where bench/wild.py's corpus is made (identity)")
     parser.add_argument("--sheets", type=Path, help="write a contact sheet per identity dub here")
     parser.add_argument("--clips", help="comma-separated corpus clip names (identity; default: all)")
+    parser.add_argument("--baseline", type=Path, help="speed: also render with this source tree's code "
+                        "(e.g. main's, from git archive), interleaved with the others, in a child process")
     add_json_option(parser)
     args = parser.parse_args()
     if args.parts == "identity":
@@ -434,7 +480,8 @@ def main() -> int:
         work = Path(tmp)
         parts = set(args.parts.split(","))
         figures = {"quality": quality(subject, held, text, work) if "quality" in parts else {},
-                   "speed": (speed(subject, held[:4], args.speed_seconds, args.repeats, work)
+                   "speed": (speed(subject, subject_dir, held[:4], args.speed_seconds, args.repeats, work,
+                                   args.baseline)
                              if "speed" in parts else [])}
 
     if figures["quality"]:

@@ -7,6 +7,9 @@ made from the bundled clips with the real VideoReader/VideoWriter; the output is
 
 from __future__ import annotations
 
+import sys
+import threading
+
 import cv2
 import numpy as np
 import pytest
@@ -15,8 +18,11 @@ import soundfile
 from rewrite.audio import segment
 from rewrite.composite import render
 from rewrite.composite.blend import mouth_to_image
-from rewrite.composite.render import (OUTPUT_CRF, Background, Footage, background_frames, choose_background,
-                                      planned_mouths, prepare, subject_footage, subject_library)
+from rewrite.composite.blend import composite_frame
+from rewrite.composite.color import GainSmoother
+from rewrite.composite.render import (GAIN_RATE, OUTPUT_CRF, Background, Footage, background_frames,
+                                      choose_background, planned_mouths, prepare, render_frames, subject_footage,
+                                      subject_library)
 from rewrite.face.reference import to_mouth
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
@@ -187,6 +193,46 @@ def test_a_mouth_shown_on_its_own_frame_maps_onto_it_exactly(subject):
         assert np.allclose(composed[:2, :2], np.eye(2), atol=1e-5)
         offsets.append(composed[:2, 2] - np.round(composed[:2, 2]))
     assert np.abs(offsets).max() < 0.01
+
+
+def test_the_render_pipeline_composites_every_frame_in_order_and_stops_cleanly(subject, monkeypatch):
+    """render_frames runs decoding, mouths and compositing on threads of their own: the frames are
+    those of the one-thread loop, bit for bit and in order; a caller that stops early leaves no
+    thread running, and an error in a stage reaches the caller."""
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    track = tracks[0]
+    frames = np.flatnonzero(track.present)[:30]
+    sources = np.stack([frames[::-1], frames[::-1]], axis=1)  # other frames' mouths: a real paste
+    weights = np.tile(np.array([1.0, 0.0], np.float32), (len(frames), 1))
+    library = subject_library(subject, tracks, sources)
+    background = Background(Footage(subject.footage(0), track), frames)
+    prepared = prepare(background, library, sources, weights)
+    assert prepared.pasted.sum() > 20
+    piped = [result for _, result, _ in render_frames(background, library, sources, weights, keep_original=False)]
+    smoother = GainSmoother(GAIN_RATE)
+    for n, frame in enumerate(background_frames(subject.footage(0), track.fps, frames)):
+        if prepared.pasted[n]:
+            composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
+                            planned_mouths(library, sources[n], weights[n]), prepared.mouth_landmarks[n], smoother)
+        else:
+            smoother.reset()
+        assert np.array_equal(frame, piped[n])
+    assert len(piped) == len(frames)
+
+    running = threading.active_count()
+    threads = cv2.getNumThreads()
+    early = render_frames(background, library, sources, weights, keep_original=False)
+    next(early)
+    early.close()
+    assert threading.active_count() == running and cv2.getNumThreads() == threads
+
+    def failing(*args, **kwargs):
+        raise RuntimeError("compositing failed")
+
+    monkeypatch.setattr(sys.modules["rewrite.composite.render"], "composite_frame", failing)
+    with pytest.raises(RuntimeError, match="compositing failed"):
+        list(render_frames(background, library, sources, weights, keep_original=False))
+    assert threading.active_count() == running
 
 
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])

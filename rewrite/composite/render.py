@@ -377,7 +377,7 @@ def render_frames(background: Background, library: MouthLibrary, sources: np.nda
     n_out = len(background.frames)
     composited = _composited(background, library, sources, weights, prepared, frames,
                              match_light=match_light, feathered=feathered, keep_original=keep_original)
-    with single_threaded_opencv(), closing(prefetch(composited, PIPELINE_DEPTH)) as results:
+    with closing(composited), single_threaded_opencv(), closing(prefetch(composited, PIPELINE_DEPTH)) as results:
         for n, item in enumerate(results):
             yield item
             if n % 16 == 0:
@@ -388,14 +388,16 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
                 prepared: _Prepared, frames: Iterable[np.ndarray] | None, *, match_light: bool, feathered: bool,
                 keep_original: bool) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """:func:`render_frames`' loop, fed by two threads running ahead of it: the background's
-    decoding, and the planned mouths (:func:`planned_mouths`: crops decoded from the mouth store,
-    morph fields), which need nothing from the frames before them."""
+    decoding (the reader's own thread, or one for the caller's ``frames``), and the planned mouths
+    (:func:`planned_mouths`: crops decoded from the mouth store, morph fields), which need
+    nothing from the frames before them."""
     smoother = GainSmoother(GAIN_RATE)
     path, fps = background.footage.path, background.footage.track.fps
-    decoded = background_frames(path, fps, background.frames) if frames is None else frames
+    decoded = (background_frames(path, fps, background.frames) if frames is None
+               else prefetch(frames, PIPELINE_DEPTH))
     pasted = prepared.pasted
     planned = (planned_mouths(library, sources[n], weights[n]) if pasted[n] else None for n in range(len(pasted)))
-    with closing(prefetch(decoded, PIPELINE_DEPTH)) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
+    with closing(decoded) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
         for n, (frame, frame_mouths) in enumerate(zip(images, mouths)):
             original = frame.copy() if keep_original else None
             if frame_mouths is not None:
