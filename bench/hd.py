@@ -69,8 +69,9 @@ LIPS_BOX = (92, 152, 164, 200)
 """Reference-space box of the lips (the canonical mouth corners are at x 103/153, y 172)."""
 
 
-def make_footage(clips: list[str], size: tuple[int, int] | None, grain: float, out: Path) -> int:
-    """The clips joined into one video (with their audio), upscaled and grained to ``size``; returns frames."""
+def make_footage(clips: list[str], size: tuple[int, int] | None, grain: float, out: Path, *, crf: int = 12) -> int:
+    """The clips joined into one video (with their audio), upscaled and grained to ``size``, encoded at
+    x264 ``crf``; returns frames."""
     rng = np.random.default_rng(0)
     audio = [load_audio(GRID_DIR / "video" / f"{c}.mp4", sr=48000) for c in clips]
     samples = np.concatenate(audio).astype(np.float32)
@@ -78,7 +79,7 @@ def make_footage(clips: list[str], size: tuple[int, int] | None, grain: float, o
     with VideoReader(first) as reader:
         width, height = size or (reader.width, reader.height)
     written = 0
-    with VideoWriter(out, 25, width, height, audio=(samples, 48000), crf=12) as writer:
+    with VideoWriter(out, 25, width, height, audio=(samples, 48000), crf=crf) as writer:
         for clip, sound in zip(clips, audio):
             with VideoReader(GRID_DIR / "video" / f"{clip}.mp4") as reader:
                 n = int(round(len(sound) / 48000 * 25))  # as many frames as the clip's audio lasts: in sync

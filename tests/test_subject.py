@@ -15,7 +15,8 @@ from rewrite.face import MOUTH_BOX, MOUTH_SIZE, FaceTrack
 from rewrite.media import VideoReader, VideoWriter
 from rewrite.subject import VERSION, Subject, build, reindex
 from rewrite.subject.clips import phone_timeline
-from rewrite.subject.mouths import CRF, MAX_CROP_WIDTH, WIDE_CROP, WIDE_CRF, crop_geometry, cut, write_store
+from rewrite.subject.mouths import (CRF, MAX_CROP_WIDTH, WIDE_CROP, WIDE_CRF, CropGeometry, CropRecorder, covers,
+                                    crop_geometry, cut, write_store)
 from rewrite.subject.report import coverage, summary
 from rewrite.subject.visemes import PHONES, VISEME_NUMBER
 
@@ -218,3 +219,56 @@ def test_wide_crops_are_stored_at_the_finer_crf_and_read_back_closer(tmp_path):
             errors[scale] = np.mean([np.abs(d.astype(int) - cut(f, geometry, i)).mean()
                                      for i, (d, f) in enumerate(zip(reader, frames))])
     assert errors[1.6] < 0.95 * errors[1.0]
+
+
+def test_hd_crops_are_cut_during_tracking_and_checked_against_the_final_poses(tmp_path):
+    """CropRecorder: frames of at least ONE_PASS_PIXELS get their store while tracking (one decode);
+    the crops serve the final poses or the recorder gives up (the build then decodes again)."""
+    rng = np.random.default_rng(1)
+    frames = [rng.integers(0, 256, (720, 1280, 1), dtype=np.uint8).repeat(3, axis=2) for _ in range(8)]  # grey grain
+
+    def pose(scale: float, shift: float) -> np.ndarray:
+        return np.linalg.inv(np.array([[scale, 0, 400 + shift], [0, scale, 100], [0, 0, 1]]))
+
+    raw = [None, None] + [pose(2.0, 3 * i) for i in range(6)]  # no face in the first two frames
+    recorder = CropRecorder(tmp_path / "mouths.mp4", 25.0)
+    for frame, m in zip(frames, raw):
+        recorder(frame, m)
+    final = np.array([pose(2.0, 3 * i + 0.7) for i in range(-2, 6)], np.float32)  # smoothed: a little apart
+    present = np.array([False, False] + [True] * 6)
+    geometry = recorder.finish(final, present, tmp_path / "mouths.npz")
+    assert geometry is not None and geometry.step == 1
+    assert covers(geometry, final[2:], np.arange(2, 8), 1280, 720)
+    assert np.array_equal(CropGeometry.load(tmp_path / "mouths.npz").origin, geometry.origin)
+    with VideoReader(tmp_path / "mouths.mp4") as reader:
+        stored = list(reader)
+    assert len(stored) == 8 and stored[0].max() < 20  # before the first face: black
+    for i in range(2, 8):  # the footage's own pixels where the crop says (elsewhere: ~85 grey levels off)
+        assert np.abs(stored[i].astype(int) - cut(frames[i], geometry, i)).mean() < 10
+    grown = final.copy()
+    grown[5] = pose(2.6, 9)  # the face comes closer than the crops allow: no store, the caller decodes again
+    again = CropRecorder(tmp_path / "again.mp4", 25.0)
+    for frame, m in zip(frames, raw):
+        again(frame, m)
+    assert again.finish(grown, present, tmp_path / "again.npz") is None
+    assert not (tmp_path / "again.mp4").exists() and not (tmp_path / "again.npz").exists()
+    small = CropRecorder(tmp_path / "small.mp4", 25.0)  # small frames: decoding twice costs little
+    for m in raw:
+        small(np.zeros((288, 360, 3), np.uint8), m)
+    assert small.finish(final, present, tmp_path / "small.npz") is None and not (tmp_path / "small.mp4").exists()
+
+
+def test_a_video_whose_audio_fails_is_left_out_once_though_tracked_meanwhile(tmp_path):
+    """Segmenting and tracking run at once: a video the segmenter refuses (silent) was tracked too,
+    and is still left out with one warning and no files."""
+    silent = tmp_path / "silent.mp4"
+    with VideoReader(sample_video("lbwr2n")) as reader, \
+            VideoWriter(silent, reader.fps, reader.width, reader.height, audio=(np.zeros(48000 * 3, np.float32), 48000)) as writer:
+        for frame in reader:
+            writer.write(frame)
+    out = tmp_path / "subject"
+    subject = build([sample_video("sgiv2p"), silent], out, transcripts=[sample_text("sgiv2p"), sample_text("lbwr2n")],
+                    workers=2)
+    assert [v.id for v in subject.videos] == ["sgiv2p"]
+    assert len(subject.warnings) == 1 and "silent.mp4: left out" in subject.warnings[0]
+    assert not any(p.name.startswith("silent") for p in out.rglob("*"))

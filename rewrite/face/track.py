@@ -21,7 +21,7 @@ import math
 import queue
 import tempfile
 import threading
-from collections.abc import Iterable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
@@ -213,8 +213,13 @@ def similar_rois(a: Roi, b: Roi, tolerance: float = 0.05) -> bool:
             and abs(a.angle - b.angle) < math.radians(3))
 
 
+FrameSink = Callable[[np.ndarray, "np.ndarray | None"], None]
+"""Called by the tracking pass with each decoded frame and its raw M (None without a face), in order."""
+
+
 def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto", frame_count: int = 0,
-           mouth_sink: BinaryIO | None = None, progress: ProgressFn | None = None) -> RawTrack:
+           mouth_sink: BinaryIO | None = None, frame_sink: FrameSink | None = None,
+           progress: ProgressFn | None = None) -> RawTrack:
     """The tracking pass: raw landmarks, status, mesh score, teeth height, lip contrast and M.
 
     Frames go in pairs so the two CPU cores share the mesh: while this thread runs frame t, a
@@ -224,7 +229,8 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
     depends only on the frames, not on thread timing.
 
     With ``mouth_sink``, each frame's mouth image under its raw M (zeros without a face) is
-    written there as raw bytes, for :func:`write_mouth_images`.
+    written there as raw bytes, for :func:`write_mouth_images`; ``frame_sink`` gets each frame
+    and its raw M (the subject build cuts its mouth store from them: one decode of the footage).
     """
     follower = FaceFollower(person, forget_after=max(1, round(fps)))
     helper = FaceMesh()
@@ -251,6 +257,8 @@ def follow(frames: Iterable[np.ndarray], fps: float, *, person: Person = "auto",
             contrast.append(appearance[1])
         if mouth_sink is not None:
             mouth_sink.write(mouth.tobytes())
+        if frame_sink is not None:
+            frame_sink(frame, None if landmarks is None else matrix)
         if frame_count and len(statuses) % 25 == 0:
             report(progress, "track", 0.95 * len(statuses) / frame_count)
 
@@ -404,7 +412,8 @@ def describe_ranges(ranges: list[tuple[int, int, Status]], limit: int = 6) -> st
 
 
 def track_video(path: str | Path, *, mouth_images: str | Path | None = None, person: Person = "auto",
-                start: float = 0.0, frames: int | None = None, progress: ProgressFn | None = None) -> FaceTrack:
+                start: float = 0.0, frames: int | None = None, frame_sink: FrameSink | None = None,
+                progress: ProgressFn | None = None) -> FaceTrack:
     """The face track of a video file.
 
     Parameters
@@ -419,6 +428,8 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
     start, frames : float, int, optional
         Track only ``frames`` frames from ``start`` seconds (a window of a long edit); frame 0 of
         the track is the frame at ``start``.
+    frame_sink : FrameSink, optional
+        Called with every decoded frame and its raw (unsmoothed) M, or None without a face.
     progress : ProgressFn, optional
         Called with ``("track", fraction)``.
 
@@ -455,7 +466,7 @@ def track_video(path: str | Path, *, mouth_images: str | Path | None = None, per
         with VideoReader(path, start=start) as reader:
             count = reader.frame_count if frames is None else min(frames, reader.frame_count)
             raw = follow(prefetch(itertools.islice(reader, count)), reader.fps, person=person, frame_count=count,
-                         mouth_sink=sink, progress=progress)
+                         mouth_sink=sink, frame_sink=frame_sink, progress=progress)
             fps, width, height = reader.fps, reader.width, reader.height
         track = finish(raw, fps, width, height)
         if not track.present.any():

@@ -3,7 +3,7 @@
 :func:`build` makes a subject directory from footage or appends footage to one; :func:`reindex`
 rebuilds a subject's index (and report) from the files it keeps, and :func:`load_or_upgrade`
 re-indexes a subject of an older format version before opening it. Videos are segmented and
-tracked in worker processes (:func:`_run_stage`); a video that fails is left out with a warning.
+tracked in worker processes, both stages at once (:func:`_run_stages`); a video that fails is left out with a warning.
 The tables come from :mod:`rewrite.subject.tables`, the files are written by
 :mod:`rewrite.subject.storage`. One module of a little over 500 lines on purpose: the build, the
 re-index and the upgrade share the stages and the index writer below, which nothing else uses.
@@ -15,7 +15,7 @@ import hashlib
 import os
 import re
 import shutil
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -24,7 +24,7 @@ from rewrite.audio import speaker
 from rewrite.audio.segmentation import Segmentation
 from rewrite.errors import NoVideoStreamError, SubjectError, UserError
 from rewrite.progress import ProgressFn, report
-from rewrite.subject.mouths import CropGeometry, write_store
+from rewrite.subject.mouths import CropGeometry, CropRecorder, write_store
 from rewrite.subject.storage import (MANIFEST, VERSION, Subject, exclusive, read_manifest, remove_files,
                                      write_generation)
 from rewrite.subject.tables import ClipTable, FrameTable, SubjectVideo, video_clips
@@ -187,22 +187,22 @@ def _make_dirs(root: Path) -> list[Path]:
 def _segment_and_track(root: Path, pending: list[_Pending], workers: int, progress: ProgressFn | None,
                        warnings: list[str], person: Person) -> list[_Pending]:
     """Stages ``segment`` and ``track``: the videos that passed both, their results set. A video
-    that fails either is left out (noted in ``warnings``); when every one fails, the first error
-    is raised."""
+    that fails either is left out (noted in ``warnings``, the segmentation's error first); when
+    every one fails, the first error is raised.
+
+    The two stages run at the same time (tracking does not need the phones): one long video's
+    audio is segmented on one core while its face is tracked on the other.
+    """
     failures: list[UserError] = []
-    segmentations = _run_stage("segment", _segment_video, pending,
-                               [(p.source, p.transcript, p.alignment, p.files(root)["segmentation"]) for p in pending],
-                               workers, progress, warnings, failures)
-    for item, segmentation in zip(pending, segmentations):
-        item.segmentation = segmentation
-    pending = [p for p in pending if p.segmentation is not None]
-    tracks = _run_stage("track", _track_video, pending, [(p.source, p.files(root), person) for p in pending],
-                        workers, progress, warnings, failures)
-    for item, track in zip(pending, tracks):
-        item.track = track
-        if track is None:
+    segmentations, tracks = _run_stages(
+        [("segment", _segment_video, [(p.source, p.transcript, p.alignment, p.files(root)["segmentation"]) for p in pending]),
+         ("track", _track_video, [(p.source, p.files(root), person) for p in pending])],
+        pending, workers, progress, warnings, failures)
+    for item, segmentation, track in zip(pending, segmentations, tracks):
+        item.segmentation, item.track = segmentation, track
+        if segmentation is None or track is None:
             remove_files(item.files(root).values())
-    pending = [p for p in pending if p.track is not None]
+    pending = [p for p in pending if p.segmentation is not None and p.track is not None]
     if not pending:
         raise failures[0]
     return pending
@@ -434,13 +434,23 @@ def _segment_video(source: Path, transcript: str | None, alignment: Path | None,
 
 def _track_video(source: Path, files: dict[str, Path], person: Person = "auto") -> FaceTrack:
     """Stage ``track`` for one video (a process-pool job): face track of the ``person`` followed
-    and mouth store, saved, and the footage copied."""
+    and mouth store, saved, and the footage copied. HD footage's store is cut from the frames the
+    tracking decodes (:class:`CropRecorder`), others' (or when the recorder's crops do not serve
+    the final track) from a second decode."""
     from rewrite.face import track_video
+    from rewrite.media import probe
+    from rewrite.media.reader import exact_rate
 
-    track_video(source, person=person).save(files["track"])
+    recorder = CropRecorder(files["mouths"], float(exact_rate(probe(source).video.fps)))
+    try:
+        track_video(source, person=person, frame_sink=recorder).save(files["track"])
+    except BaseException:
+        recorder.abort()
+        raise
     shutil.copyfile(source, files["footage"])
     track = _stored_track(files["track"])
-    _store_mouths(files["footage"], track, files)
+    if recorder.finish(track.to_reference, track.present, files["mouth_crops"]) is None:
+        _store_mouths(files["footage"], track, files)
     return track
 
 
@@ -470,40 +480,74 @@ def _init_worker() -> None:
 
 def _run_stage(stage: str, job, items: list[_Pending], args: list[tuple], workers: int,
                progress: ProgressFn | None, warnings: list[str], failures: list[UserError]) -> list:
-    """Run ``job(*args[i])`` for every item, in a process pool when ``workers > 1``.
+    """Run ``job(*args[i])`` for every item (:func:`_run_stages` of one stage)."""
+    return _run_stages([(stage, job, args)], items, workers, progress, warnings, failures)[0]
 
-    A :class:`UserError` of one video leaves that video out (noted in ``warnings``) instead of
-    failing the whole build; its result is None. Anything else propagates.
+
+def _run_stages(stages: list[tuple[str, Callable, list[tuple]]], items: list[_Pending], workers: int,
+                progress: ProgressFn | None, warnings: list[str], failures: list[UserError]) -> list[list]:
+    """Run every stage's ``job(*args[i])`` for every item, all in one process pool when ``workers > 1``.
+
+    The stages' jobs are independent, so the pool takes them all at once (in stage order), and a
+    later stage's jobs start while an earlier one's still run; without a pool (``workers`` 1, or a
+    single job) a stage runs only for the items every earlier stage passed. Progress is still
+    reported stage after stage (a later stage's completions are counted once the earlier stages
+    are done), so a job's overall figure never goes back.
+
+    A :class:`UserError` of one video leaves that video out (noted in ``warnings``, only its first
+    stage's error) instead of failing the whole build; its results are None. Anything else
+    propagates.
     """
-    results: list = [None] * len(items)
+    outcomes: list[list] = [[None] * len(items) for _ in stages]
+    done = [0] * len(stages)
 
-    def settle(i: int, call) -> None:
+    def tell() -> None:
+        """Report the stages' progress in order, a stage only once every earlier one is done."""
+        for k, (stage, _, _) in enumerate(stages):
+            report(progress, stage, done[k] / max(1, len(items)))
+            if done[k] < len(items):
+                return
+
+    def run(k: int, i: int, call) -> None:
         try:
-            results[i] = call()
+            outcomes[k][i] = call()
         except UserError as error:
-            failures.append(error)
-            warnings.append(f"{items[i].source}: left out ({error})")
+            outcomes[k][i] = error
+        done[k] += 1
 
-    report(progress, stage, 0.0)
-    if workers <= 1 or len(items) <= 1:
-        for i, a in enumerate(args):
-            settle(i, lambda: job(*a))
-            report(progress, stage, (i + 1) / len(items))
-        return results
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    report(progress, stages[0][0], 0.0)
+    if workers <= 1 or len(items) * len(stages) <= 1:
+        for k, (_, job, args) in enumerate(stages):
+            for i, a in enumerate(args):
+                if all(not isinstance(outcomes[j][i], UserError) for j in range(k)):
+                    run(k, i, lambda: job(*a))
+                else:
+                    done[k] += 1
+                tell()
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
 
-    context = multiprocessing.get_context("forkserver")
-    with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
-        futures = {pool.submit(job, *a): i for i, a in enumerate(args)}
-        try:
-            for done, future in enumerate(as_completed(futures), 1):
-                settle(futures[future], future.result)
-                report(progress, stage, done / len(items))
-        except BaseException:
-            for future in futures:
-                future.cancel()
-            raise
+        context = multiprocessing.get_context("forkserver")
+        with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
+            futures = {pool.submit(job, *a): (k, i) for k, (_, job, args) in enumerate(stages) for i, a in enumerate(args)}
+            try:
+                for future in as_completed(futures):
+                    run(*futures[future], future.result)
+                    tell()
+            except BaseException:
+                for future in futures:
+                    future.cancel()
+                raise
+    results: list[list] = [[None] * len(items) for _ in stages]
+    for i, item in enumerate(items):
+        for k in range(len(stages)):
+            outcome = outcomes[k][i]
+            if isinstance(outcome, UserError):
+                failures.append(outcome)
+                warnings.append(f"{item.source}: left out ({outcome})")
+                break
+            results[k][i] = outcome
     return results
 
 

@@ -117,28 +117,44 @@ def crop_geometry(to_reference: np.ndarray, present: np.ndarray, width: int, hei
     Frames without a face take the position of the nearest frame with one.
     """
     n = len(present)
-    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1]], [MOUTH_BOX[2], MOUTH_BOX[1]],
-                        [MOUTH_BOX[2], MOUTH_BOX[3]], [MOUTH_BOX[0], MOUTH_BOX[3]]], np.float64)
     centres = np.zeros((n, 2))
     extent = np.array([64.0, 64.0])
     faces = np.flatnonzero(present)
     if len(faces):
-        to_image = np.linalg.inv(to_reference[faces].astype(np.float64))
-        mapped = np.stack([apply(m, corners) for m in to_image])  # (F, 4, 2)
-        low, high = mapped.min(axis=1), mapped.max(axis=1)
+        low, high = footprints(to_reference[faces])
         centres[faces] = (low + high) / 2
         extent = (high - low).max(axis=0) + 2 * MARGIN
         nearest = faces[np.clip(np.searchsorted(faces, np.arange(n)), 0, len(faces) - 1)]
         before = faces[np.clip(np.searchsorted(faces, np.arange(n), side="right") - 1, 0, len(faces) - 1)]
         closer = np.where(np.abs(before - np.arange(n)) <= np.abs(nearest - np.arange(n)), before, nearest)
         centres = centres[closer]
+    size, step = _crop_size(extent, width, height)
+    return CropGeometry(_place(centres, size, width, height), size, step)
+
+
+def footprints(to_reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Lowest and highest frame pixel ``(x, y)`` of the mouth box's footprint, ``float64[k, 2]`` each,
+    for ``k`` face poses M (``[k, 3, 3]``)."""
+    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1]], [MOUTH_BOX[2], MOUTH_BOX[1]],
+                        [MOUTH_BOX[2], MOUTH_BOX[3]], [MOUTH_BOX[0], MOUTH_BOX[3]]], np.float64)
+    to_image = np.linalg.inv(np.asarray(to_reference, np.float64))
+    mapped = np.stack([apply(m, corners) for m in to_image])  # (k, 4, 2)
+    return mapped.min(axis=1), mapped.max(axis=1)
+
+
+def _crop_size(extent: np.ndarray, width: int, height: int) -> tuple[tuple[int, int], int]:
+    """Crop size (multiples of ``2 * step``, within the frame) and decimation for a footprint ``extent``."""
     step = max(1, int(np.ceil(extent[0] / MAX_CROP_WIDTH)))
     unit = 2 * step
     limit = np.array([width - width % unit, height - height % unit])
     size = np.minimum(np.ceil(extent / unit) * unit, limit).astype(int)
-    origin = np.round((centres - size / 2) / 2) * 2
-    origin = np.clip(origin, 0, np.array([width, height]) - size).astype(np.int32)
-    return CropGeometry(origin, (int(size[0]), int(size[1])), step)
+    return (int(size[0]), int(size[1])), step
+
+
+def _place(centres: np.ndarray, size: tuple[int, int], width: int, height: int) -> np.ndarray:
+    """``int32[k, 2]`` top-left corners of crops of ``size`` centred on ``centres`` (even, inside the frame)."""
+    origin = np.round((centres - np.array(size) / 2) / 2) * 2
+    return np.clip(origin, 0, np.array([width, height]) - np.array(size)).astype(np.int32)
 
 
 def cut(frame: np.ndarray, geometry: CropGeometry, index: int) -> np.ndarray:
@@ -175,6 +191,102 @@ def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fp
                 writer.write(np.zeros((height, width, 3), np.uint8))
     geometry.save(geometry_path)
     return geometry
+
+
+ONE_PASS_PIXELS = 1280 * 720
+"""Frames of at least this many pixels get their mouth store written during the tracking pass
+(:class:`CropRecorder`): decoding HD footage a second time is the largest cost of its build."""
+
+SLACK = 0.1
+""":class:`CropRecorder`'s crops are the first face's footprint this much larger (each side, plus
+:data:`MARGIN`), so that the mouth under the smoothed pose and a face that grows a little stay inside."""
+
+
+class CropRecorder:
+    """Writes a video's mouth store during its tracking pass, saving a second decode of HD footage.
+
+    Called with every decoded frame and its raw pose M (None without a face), in order. The crop
+    size is fixed at the first face: its footprint enlarged by :data:`SLACK` plus :data:`MARGIN`
+    (the store is one video); each crop follows its frame's raw footprint centre. The track's final
+    (smoothed) poses are only known afterwards, so :meth:`finish` checks that every usable frame's
+    footprint plus :data:`MARGIN` lies inside its crop; when one does not (the face grew or moved
+    fast), or the frames are smaller than :data:`ONE_PASS_PIXELS`, it returns None and the
+    caller writes the store from a second decode (:func:`write_store`). Frames before the first face
+    are stored black (they have no face, so no dub reads them).
+    """
+
+    def __init__(self, video_path: Path, fps: float) -> None:
+        self._path, self._fps = video_path, fps
+        self._writer = None
+        self._size: tuple[int, int] = (0, 0)
+        self._step = 1
+        self._frame_size: tuple[int, int] | None = None
+        self._origins: list[np.ndarray] = []
+        self._waiting = 0
+        self._centre: np.ndarray | None = None
+
+    def __call__(self, frame: np.ndarray, to_reference: np.ndarray | None) -> None:
+        if self._frame_size is None:
+            self._frame_size = (frame.shape[1], frame.shape[0])
+        width, height = self._frame_size
+        if width * height < ONE_PASS_PIXELS:
+            return
+        if to_reference is not None:
+            low, high = footprints(to_reference[None])
+            self._centre = (low[0] + high[0]) / 2
+            if self._writer is None:
+                self._open((high - low)[0])
+        if self._writer is None:
+            self._waiting += 1
+            return
+        origin = _place(self._centre[None], self._size, width, height)
+        self._origins.append(origin[0])
+        self._writer.write(cut(frame, CropGeometry(origin, self._size, self._step), 0))
+
+    def _open(self, extent: np.ndarray) -> None:
+        from rewrite.media import VideoWriter
+
+        width, height = self._frame_size
+        self._size, self._step = _crop_size(extent.max() * SLACK + extent + 2 * MARGIN, width, height)
+        stored = (self._size[0] // self._step, self._size[1] // self._step)
+        self._writer = VideoWriter(self._path, self._fps, *stored, crf=store_crf(stored[0]), preset=PRESET,
+                                   x264_params=X264_PARAMS, keyframe_interval=KEYFRAME_INTERVAL, faststart=False)
+        self._origins += [_place(self._centre[None], self._size, width, height)[0]] * self._waiting
+        for _ in range(self._waiting):
+            self._writer.write(np.zeros((stored[1], stored[0], 3), np.uint8))
+
+    def finish(self, to_reference: np.ndarray, present: np.ndarray, geometry_path: Path) -> CropGeometry | None:
+        """Close the store; its geometry (saved) if it serves every usable frame of the final track, else
+        None (and no store file)."""
+        if self._writer is None:
+            return None
+        writer, self._writer = self._writer, None
+        geometry = CropGeometry(np.array(self._origins, np.int32).reshape(-1, 2), self._size, self._step)
+        faces = np.flatnonzero(present)
+        if len(self._origins) != len(present) or not covers(geometry, to_reference[faces], faces, *self._frame_size):
+            writer.__exit__(SubjectError, None, None)  # drops the partial file
+            return None
+        writer.close()
+        geometry.save(geometry_path)
+        return geometry
+
+    def abort(self) -> None:
+        """Drop a store being written (the tracking failed)."""
+        if self._writer is not None:
+            self._writer.__exit__(SubjectError, None, None)
+            self._writer = None
+
+
+def covers(geometry: CropGeometry, to_reference: np.ndarray, frames: np.ndarray, width: int, height: int) -> bool:
+    """Whether each of video frames ``frames``' crop holds its mouth box's footprint under pose
+    ``to_reference[k]`` plus :data:`MARGIN` (as far as the frame reaches)."""
+    if not len(frames):
+        return True
+    low, high = footprints(to_reference)
+    need_low = np.maximum(low - MARGIN, 0)
+    need_high = np.minimum(high + MARGIN, np.array([width, height]))
+    origin = geometry.origin[frames]
+    return bool(np.all(need_low >= origin) and np.all(need_high <= origin + np.array(geometry.size)))
 
 
 class _MouthVideo:
