@@ -5,13 +5,15 @@ dominate; this one makes ``--seconds`` of the same kind of footage (held-out GRI
 Lanczos-upscaled and grained by :func:`bench.hd.make_footage`, ``--crf`` its x264 quality: 12 as
 ``bench.hd`` makes it, ~65 Mbit/s of grain; a higher CRF gives the few Mbit/s of ordinary HD
 footage) and times, per tree and repeat (interleaved), the process a user runs:
-``rewrite subject build FOOTAGE --transcripts DIR --workers 2``: wall frames/s and frames per CPU
-second of the process and all its workers (their ``/proc`` CPU times, polled every 0.1 s).
+``rewrite subject build FOOTAGE --transcripts DIR`` with ``REWRITE_WORKERS=2`` (its default on 2
+cores): wall frames/s and frames per CPU second of the process and all its workers (their
+``/proc`` CPU times, polled every 0.1 s).
 
 ``--profile`` also builds once in this process with one worker (everything in this process, so
 every stage is seen) and reports the CPU seconds of each stage (thread CPU time of its calls,
-summed over threads): decoding and converting frames, detection, mesh, pose fits, smoothing,
-mouth crops and their encoding, audio segmentation, the speaker model, the index.
+summed over the Python threads that made them): detection, mesh, pose fits, smoothing, mouth
+crops, audio segmentation, the speaker model, the index; and the process's CPU outside the main
+thread, which holds FFmpeg's decoder, x264's and swscale's threads besides the helper mesh.
 
     python -m bench.build_speed --baseline /path/to/main [--seconds 48] [--crf 12] [--repeats 2]
         [--footage FILE --transcripts DIR] [--profile] [--json PATH]
@@ -81,13 +83,13 @@ def process_tree_cpu(pid: int, stop: threading.Event, seen: dict[int, float]) ->
 
 def timed_build(tree: Path, footage: Path, transcript_dir: Path, out: Path, workers: int) -> dict:
     """``rewrite subject build`` with the code of ``tree`` as its own process: wall s, CPU s (tree)."""
-    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
+    env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", REWRITE_WORKERS=str(workers))
     code = ("import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); "
             "sys.exit(main(sys.argv[2:]))")
     load = os.getloadavg()[0]
     start = time.perf_counter()
     child = subprocess.Popen([sys.executable, "-c", code, str(tree), "-q", "subject", "build", str(footage),
-                              "--transcripts", str(transcript_dir), "--workers", str(workers), "-o", str(out)],
+                              "--transcripts", str(transcript_dir), "-o", str(out)],
                              env=env, cwd=tree, stdout=subprocess.DEVNULL)
     stop, seen = threading.Event(), {}
     poller = threading.Thread(target=process_tree_cpu, args=(child.pid, stop, seen), daemon=True)
@@ -131,11 +133,12 @@ def profile(footage: Path, transcript: str, out: Path) -> dict:
                     setattr(other, name, wrapped)
     from rewrite.subject import build
 
-    wall, cpu = time.perf_counter(), time.process_time()
+    wall, cpu, main_cpu = time.perf_counter(), time.process_time(), time.thread_time()
     subject = build([footage], out, transcripts=[transcript], workers=1)
-    wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+    wall, cpu, main_cpu = time.perf_counter() - wall, time.process_time() - cpu, time.thread_time() - main_cpu
     n = len(subject.frames)
     return {"frames": n, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "frames_per_cpu_s": round(n / cpu, 1),
+            "cpu_ms_per_frame": round(1000 * cpu / n, 1), "main_thread_cpu_ms_per_frame": round(1000 * main_cpu / n, 1),
             "stages": {k: {"calls": v[0], "wall_s": round(v[1], 2), "cpu_s": round(v[2], 2),
                            "cpu_ms_per_frame": round(1000 * v[2] / n, 2)} for k, v in stats.items()}}
 
@@ -181,8 +184,9 @@ def main() -> int:
                 figures["runs"][name].append(run)
                 print(f"  {name} #{repeat}: {run}", file=sys.stderr)
         for name, runs in figures["runs"].items():
-            figures[name] = {"best_fps": max(r["fps"] for r in runs),
-                             "frames_per_cpu_s": sorted(r["frames_per_cpu_s"] for r in runs)[len(runs) // 2]}
+            if runs:
+                figures[name] = {"best_fps": max(r["fps"] for r in runs),
+                                 "frames_per_cpu_s": sorted(r["frames_per_cpu_s"] for r in runs)[len(runs) // 2]}
         if args.profile:
             text = next(transcript_dir.glob(f"{footage.stem}.*")).read_text()
             figures["profile"] = profile(footage, text, work / "subject_profile")
@@ -193,17 +197,19 @@ def main() -> int:
 
 def print_table(figures: dict) -> None:
     f = figures["footage"]
-    print(f"\n{f['size']}, {f['frames']} frames ({f['seconds']} s, {f['mbit_s']} Mbit/s), --workers {figures['workers']}")
+    print(f"\n{f['size']}, {f['frames']} frames ({f['seconds']} s, {f['mbit_s']} Mbit/s), "
+          f"{figures['workers']} workers")
     print("| tree | wall frames/s (runs) | frames per CPU s (runs) | load |")
     print("| --- | ---: | ---: | --- |")
     for name in ("baseline", "this"):
         runs = figures["runs"][name]
         print(f"| {name} | {', '.join(str(r['fps']) for r in runs)} | "
               f"{', '.join(str(r['frames_per_cpu_s']) for r in runs)} | "
-              f"{', '.join(f'{r['load'][0]}-{r['load'][1]}' for r in runs)} |")
+              f"{', '.join('{}-{}'.format(*r['load']) for r in runs)} |")
     if "profile" in figures:
         p = figures["profile"]
-        print(f"\nprofile (this tree, one worker): {p['frames_per_cpu_s']} frames per CPU s")
+        print(f"\nprofile (this tree, one worker): {p['frames_per_cpu_s']} frames per CPU s, {p['cpu_ms_per_frame']} "
+              f"CPU ms/frame, {p['main_thread_cpu_ms_per_frame']} of them in the main thread")
         print("| stage | calls | CPU ms/frame |")
         print("| --- | ---: | ---: |")
         for key, s in sorted(p["stages"].items(), key=lambda kv: -kv[1]["cpu_s"]):

@@ -148,14 +148,13 @@ def _build_45min(f: dict) -> str:
     return text
 
 
-def _hd_build(size: str) -> Callable[[Any], str | None]:
-    """This tree's subject build of the HD footage: frames per wall second and per CPU second."""
-    def pick(f: list[dict]) -> str | None:
-        r = row(f, size=size)
-        if r is None or "build_frames_per_cpu_s" not in r["this"]:
-            return None
-        return f"{r['this']['build_fps']:.1f}; {r['this']['build_frames_per_cpu_s']:.1f} per CPU s"
-    return pick
+def _build_speed(f: dict) -> str:
+    """Whole-process build of long 1080p footage: this tree's best wall frames/s and median frames per
+    CPU second, the tree before beside them, and what the footage was."""
+    footage, this, before = f["footage"], f["this"], f["baseline"]
+    return (f"{this['best_fps']:.1f}; {this['frames_per_cpu_s']:.1f} per CPU s (the tree before: "
+            f"{before['best_fps']:.1f}; {before['frames_per_cpu_s']:.1f}) on {footage['frames']} frames at "
+            f"{footage['mbit_s']:.0f} Mbit/s")
 
 
 def _hd_sharpness(size: str) -> Callable[[Any], str | None]:
@@ -262,10 +261,13 @@ FIGURES = [
            "149 ms for 63 s (2026-12-12)", "python -m bench.reconstruct --workers 2"),
     Figure("Subject build of 45 min of GRID footage (extrapolated from a timed build)", "< 15 min", "reconstruct-build",
            _build_45min, "4.7 min (2026-12-12)", "python -m bench.reconstruct --time-build 3 --workers 1"),
-    Figure("Subject build of grained 1920x1080 footage, whole process on 148 frames (model loading and segmentation "
-           "included): frames/s (per CPU second)", ">= 25", "hd-1920x1080",
-           _hd_build("1920x1080"), "not measured before 2026-12-17",
+    Figure("Subject build of 47 s of grained 1920x1080 footage (bench.hd's kind, x264 CRF 12), whole process "
+           "(`rewrite subject build`, 2 workers): frames/s; per CPU second", ">= 25", "build_speed", _build_speed,
+           "0.8; 5.1 per CPU s on 148 frames (bench.hd, 2026-12-17)",
            "python -m bench.hd --baseline /tmp/base --clips 2"),
+    Figure("Subject build of the same 1920x1080 footage re-encoded at x264 CRF 20 (ordinary HD bitrate), whole "
+           "process: frames/s; per CPU second", ">= 25", "build_speed-crf20", _build_speed,
+           "not measured before 2026-12-17", "python -m bench.build_speed --baseline /tmp/base"),
     Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box; detail kept)",
            ">= 0.9", "hd-1280x720", _hd_sharpness("1280x720"), "1.131; detail kept 0.743 (2026-12-17, before round 2)",
            "python -m bench.hd --baseline /tmp/base --clips 4"),

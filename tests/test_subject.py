@@ -262,8 +262,9 @@ def test_a_video_whose_audio_fails_is_left_out_once_though_tracked_meanwhile(tmp
     """Segmenting and tracking run at once: a video the segmenter refuses (silent) was tracked too,
     and is still left out with one warning and no files."""
     silent = tmp_path / "silent.mp4"
+    quiet = (np.zeros(48000 * 3, np.float32), 48000)
     with VideoReader(sample_video("lbwr2n")) as reader, \
-            VideoWriter(silent, reader.fps, reader.width, reader.height, audio=(np.zeros(48000 * 3, np.float32), 48000)) as writer:
+            VideoWriter(silent, reader.fps, reader.width, reader.height, audio=quiet) as writer:
         for frame in reader:
             writer.write(frame)
     out = tmp_path / "subject"

@@ -3,7 +3,8 @@
 :func:`build` makes a subject directory from footage or appends footage to one; :func:`reindex`
 rebuilds a subject's index (and report) from the files it keeps, and :func:`load_or_upgrade`
 re-indexes a subject of an older format version before opening it. Videos are segmented and
-tracked in worker processes, both stages at once (:func:`_run_stages`); a video that fails is left out with a warning.
+tracked in worker processes, both stages at once (:func:`_run_stages`); a video that fails is left
+out with a warning.
 The tables come from :mod:`rewrite.subject.tables`, the files are written by
 :mod:`rewrite.subject.storage`. One module of a little over 500 lines on purpose: the build, the
 re-index and the upgrade share the stages and the index writer below, which nothing else uses.
@@ -195,7 +196,8 @@ def _segment_and_track(root: Path, pending: list[_Pending], workers: int, progre
     """
     failures: list[UserError] = []
     segmentations, tracks = _run_stages(
-        [("segment", _segment_video, [(p.source, p.transcript, p.alignment, p.files(root)["segmentation"]) for p in pending]),
+        [("segment", _segment_video,
+          [(p.source, p.transcript, p.alignment, p.files(root)["segmentation"]) for p in pending]),
          ("track", _track_video, [(p.source, p.files(root), person) for p in pending])],
         pending, workers, progress, warnings, failures)
     for item, segmentation, track in zip(pending, segmentations, tracks):
@@ -530,7 +532,8 @@ def _run_stages(stages: list[tuple[str, Callable, list[tuple]]], items: list[_Pe
 
         context = multiprocessing.get_context("forkserver")
         with ProcessPoolExecutor(max_workers=workers, mp_context=context, initializer=_init_worker) as pool:
-            futures = {pool.submit(job, *a): (k, i) for k, (_, job, args) in enumerate(stages) for i, a in enumerate(args)}
+            futures = {pool.submit(job, *a): (k, i)
+                       for k, (_, job, args) in enumerate(stages) for i, a in enumerate(args)}
             try:
                 for future in as_completed(futures):
                     run(*futures[future], future.result)
