@@ -198,15 +198,16 @@ ONE_PASS_PIXELS = 1280 * 720
 (:class:`CropRecorder`): decoding HD footage a second time is the largest cost of its build."""
 
 SLACK = 0.1
-""":class:`CropRecorder`'s crops are the first face's footprint this much larger (each side, plus
-:data:`MARGIN`), so that the mouth under the smoothed pose and a face that grows a little stay inside."""
+""":class:`CropRecorder`'s crops are the first face's footprint plus this fraction of its width on
+each axis (and :data:`MARGIN`), so the mouth under the smoothed pose and a face that grows a little
+stay inside."""
 
 
 class CropRecorder:
     """Writes a video's mouth store during its tracking pass, saving a second decode of HD footage.
 
     Called with every decoded frame and its raw pose M (None without a face), in order. The crop
-    size is fixed at the first face: its footprint enlarged by :data:`SLACK` plus :data:`MARGIN`
+    size is fixed at the first face: its footprint enlarged by :data:`SLACK` and :data:`MARGIN`
     (the store is one video); each crop follows its frame's raw footprint centre. The track's final
     (smoothed) poses are only known afterwards, so :meth:`finish` checks that every usable frame's
     footprint plus :data:`MARGIN` lies inside its crop; when one does not (the face grew or moved
@@ -264,7 +265,7 @@ class CropRecorder:
         geometry = CropGeometry(np.array(self._origins, np.int32).reshape(-1, 2), self._size, self._step)
         faces = np.flatnonzero(present)
         if len(self._origins) != len(present) or not covers(geometry, to_reference[faces], faces, *self._frame_size):
-            writer.__exit__(SubjectError, None, None)  # drops the partial file
+            writer.__exit__(SubjectError, None, None)  # as on an error: the partial file is dropped
             return None
         writer.close()
         geometry.save(geometry_path)
