@@ -265,6 +265,9 @@ FIGURES = [
            "(`rewrite subject build`, 2 workers): frames/s; per CPU second", ">= 25", "build_speed", _build_speed,
            "0.8; 5.1 per CPU s on 148 frames (bench.hd, 2026-12-17)",
            "python -m bench.hd --baseline /tmp/base --clips 2"),
+    Figure("Subject build of the same 1920x1080 footage re-encoded at x264 CRF 20 (17 Mbit/s), whole process "
+           "(`rewrite subject build`, 2 workers): frames/s; per CPU second", ">= 25", "build_speed-crf20",
+           _build_speed, "not measured before 2026-12-17", "python -m bench.build_speed --baseline /tmp/base"),
     Figure("Mouth sharpness, identity dub of grained 1280x720 footage over the footage (lips box; detail kept)",
            ">= 0.9", "hd-1280x720", _hd_sharpness("1280x720"), "1.131; detail kept 0.743 (2026-12-17, before round 2)",
            "python -m bench.hd --baseline /tmp/base --clips 4"),
