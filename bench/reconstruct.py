@@ -171,6 +171,7 @@ def timed_build(minutes: float, workers: int) -> dict:
 
     text = transcripts()
     clips = all_ids()[: int(round(minutes * 60 / 3.0))]
+    (ROOT / "out").mkdir(exist_ok=True)  # a fresh checkout has none
     with tempfile.TemporaryDirectory(prefix="rewrite-build-", dir=ROOT / "out") as tmp:
         print(f"timing a build of {len(clips)} clips ({minutes:g} min of footage) with {workers} workers ...", flush=True)
         start, load, cpu = time.perf_counter(), os.getloadavg()[0], cpu_seconds()
