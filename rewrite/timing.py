@@ -137,10 +137,10 @@ def plan(subject: Subject, selection: Selection, segmentation: Segmentation, fps
     neighbour_weight = np.where(exists, blend_weights(u, crossfade), 0.0)
 
     shots = subject.frames.shots()
-    centre_first, centre_second, centre_step = _shown_frames(subject, shots, selection.clips[phone],
-                                                             np.full(n_out, CENTRE), u)
+    centre_first, centre_second, centre_step = shown_frames(subject, shots, selection.clips[phone],
+                                                            np.full(n_out, CENTRE), u)
     role = np.where(before_middle, RIGHT, LEFT)  # the previous clip shows this phone as its right one
-    near_first, near_second, near_step = _shown_frames(subject, shots, selection.clips[neighbour], role, u)
+    near_first, near_second, near_step = shown_frames(subject, shots, selection.clips[neighbour], role, u)
 
     sources = np.stack([centre_first, centre_second, near_first, near_second], axis=1)
     centre, near = 1.0 - neighbour_weight, neighbour_weight
@@ -184,10 +184,12 @@ def registered_weights(subject: Subject, sources: np.ndarray, weights: np.ndarra
     return kept / kept.sum(axis=1, keepdims=True)
 
 
-def _shown_frames(subject: Subject, shots: Shots, clips: np.ndarray, role: np.ndarray,
-                  u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def shown_frames(subject: Subject, shots: Shots, clips: np.ndarray, role: np.ndarray | int,
+                 u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Global subject frames ``(first, second, weight of second)`` shown by ``clips`` at relative
-    position ``u`` of their phone ``role`` (each side of a shot cut from its own shot: ``shots``)."""
+    position ``u`` of their phone ``role`` (each side of a shot cut from its own shot: ``shots``;
+    the arguments broadcast). The time alignment's rule, which the pose term of selection reads
+    too (``rewrite.composite.render.selection_pose``), so it judges the frames that will be shown."""
     table = subject.clips
     video = table.video[clips]
     first, second, weight = frames_around(table.bounds[clips, role], table.bounds[clips, role + 1], u,

@@ -523,7 +523,8 @@ def selection_pose(subject: Subject, background: Background, bounds: np.ndarray,
     ``rewrite.timing``), so that the pose term sees a head that turns during a long position.
     """
     from rewrite.select import POSE_SAMPLES, Pose  # noqa: PLC0415  (selection need not load with compositing)
-    from rewrite.subject.clips import frames_around, sample_positions  # noqa: PLC0415
+    from rewrite.subject.clips import sample_positions  # noqa: PLC0415
+    from rewrite.timing import CENTRE, shown_frames  # noqa: PLC0415
 
     u = sample_positions(POSE_SAMPLES)
     track = background.footage.track
@@ -534,11 +535,8 @@ def selection_pose(subject: Subject, background: Background, bounds: np.ndarray,
     bounds = np.asarray(bounds, np.float64)
     times = bounds[:-1, None] + u * np.diff(bounds)[:, None]
     target = yaw[np.clip(np.floor(times * fps).astype(np.int64), 0, len(shown) - 1)]
-    table = subject.clips
-    video = table.video[:, None]
-    first, second, weight = frames_around(table.bounds[:, 1:2], table.bounds[:, 2:3], u, subject.video_frames[video])
-    offset = subject.video_offsets[video]
-    first, second, weight = subject.frames.shots().shown(first + offset, second + offset, weight)
+    every_clip = np.arange(len(subject.clips.video))[:, None]
+    first, second, weight = shown_frames(subject, subject.frames.shots(), every_clip, CENTRE, u)
     nearer = np.where(weight < 0.5, first, second)
     frames, inverse = np.unique(nearer, return_inverse=True)
     frame_yaw = np.where(subject.frames.present[frames], plausible.yaw(np.asarray(subject.landmarks[frames])), 0.0)
