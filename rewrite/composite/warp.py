@@ -18,7 +18,7 @@ import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
 from rewrite.face import FaceTrack
-from rewrite.face.reference import MOUTH_BOX, REFERENCE_IOD, apply, to_mouth
+from rewrite.face.reference import MOUTH_BOX_CORNERS, REFERENCE_IOD, apply, to_mouth
 
 # The jaw warp's radial basis width, in jaw widths: wide enough to bend the whole cheek smoothly,
 # narrow enough to leave the lips alone.
@@ -315,8 +315,7 @@ def face_jumps(to_reference: np.ndarray, present: np.ndarray) -> np.ndarray:
     both = present[1:] & present[:-1]
     if not both.any():
         return jumps
-    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1], 1.0], [MOUTH_BOX[2], MOUTH_BOX[1], 1.0],
-                        [MOUTH_BOX[2], MOUTH_BOX[3], 1.0], [MOUTH_BOX[0], MOUTH_BOX[3], 1.0]])
+    corners = np.column_stack([MOUTH_BOX_CORNERS, np.ones(4)])
     matrices = np.where(present[:, None, None], np.asarray(to_reference, np.float64), np.eye(3))
     to_image = np.linalg.inv(matrices)
     points = np.einsum("nij,pj->npi", to_image, corners)

@@ -44,6 +44,12 @@ REFERENCE_IOD = 64.0
 MOUTH_BOX = (40, 136, 216, 248)
 """``x0, y0, x1, y1`` of the mouth, chin and jaw region in reference pixels (x1, y1 exclusive)."""
 
+MOUTH_BOX_CORNERS = np.array([[MOUTH_BOX[0], MOUTH_BOX[1]], [MOUTH_BOX[2], MOUTH_BOX[1]],
+                              [MOUTH_BOX[2], MOUTH_BOX[3]], [MOUTH_BOX[0], MOUTH_BOX[3]]], np.float64)
+"""``float64[4, 2]`` the mouth box's corners (reference pixels): mapped into a frame they give the
+region's footprint there (the mouth store's crops, a jump of the face between frames)."""
+MOUTH_BOX_CORNERS.setflags(write=False)
+
 MOUTH_SIZE = (MOUTH_BOX[2] - MOUTH_BOX[0], MOUTH_BOX[3] - MOUTH_BOX[1])
 """``(width, height)`` of a mouth image: the box at one reference pixel per image pixel."""
 

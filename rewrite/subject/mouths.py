@@ -27,7 +27,7 @@ import cv2
 import numpy as np
 
 from rewrite.errors import SubjectError
-from rewrite.face.reference import MOUTH_BOX, apply
+from rewrite.face.reference import MOUTH_BOX_CORNERS, apply
 from rewrite.media.writer import TEXTURE_X264_PARAMS
 
 KEYFRAME_INTERVAL = 12
@@ -135,10 +135,8 @@ def crop_geometry(to_reference: np.ndarray, present: np.ndarray, width: int, hei
 def footprints(to_reference: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Lowest and highest frame pixel ``(x, y)`` of the mouth box's footprint, ``float64[k, 2]`` each,
     for ``k`` face poses M (``[k, 3, 3]``)."""
-    corners = np.array([[MOUTH_BOX[0], MOUTH_BOX[1]], [MOUTH_BOX[2], MOUTH_BOX[1]],
-                        [MOUTH_BOX[2], MOUTH_BOX[3]], [MOUTH_BOX[0], MOUTH_BOX[3]]], np.float64)
     to_image = np.linalg.inv(np.asarray(to_reference, np.float64))
-    mapped = np.stack([apply(m, corners) for m in to_image])  # (k, 4, 2)
+    mapped = np.stack([apply(m, MOUTH_BOX_CORNERS) for m in to_image])  # (k, 4, 2)
     return mapped.min(axis=1), mapped.max(axis=1)
 
 
