@@ -135,7 +135,7 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
     skips: list[tuple[int, float]] = []            # entries of the next word that skip the one before it
     for index, prons in enumerate(pronunciations):
         left = _edge_phone(pronunciations, index - 1, -1)
-        right = _edge_phone(pronunciations, index + 1, 0) if index < len(pronunciations) - 1 else SIL
+        right = _edge_phone(pronunciations, index + 1, 0)
         sides = [_add_pronunciation(builder, model, pron, index, direct, into_word + skips, left, right) for pron in prons]
         to_next = [out for joined, _ in sides for out in joined]   # last phone in the next word's context
         to_pause = [out for _, paused in sides for out in paused]   # last phone before silence
@@ -199,14 +199,17 @@ def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Se
 
     sides = ((left, direct), (SIL, paused))      # (left context, entries)
     onward = ((right, True), (SIL, False))       # (right context, into the next word?)
-    made: list[tuple[tuple[int, float], set[bool]]] = []
+    made: list[tuple[tuple[int, float], set[bool]]]
     if n == 1:   # its one phone has a word edge on both sides
         alone: dict[tuple[int, ...], tuple[list[tuple[int, float]], set[bool]]] = {}
         for before, entries in sides:
+            keys = {}   # the states of each right context, each entered from ``entries`` once
             for after, into_next in onward:
-                group = alone.setdefault(states(0, before, after), ([], set()))
+                keys.setdefault(states(0, before, after), set()).add(into_next)
+            for key, ways in keys.items():
+                group = alone.setdefault(key, ([], set()))
                 group[0].extend(entries)
-                group[1].add(into_next)
+                group[1].update(ways)
         made = [(chain(0, entries, key), ways) for key, (entries, ways) in alone.items() if entries]
     else:
         heads: dict[tuple[int, ...], list[tuple[int, float]]] = {}
@@ -251,15 +254,8 @@ def _add_run_on(builder: decode.GraphBuilder, model: PhoneModel, exits: list[tup
     """A filler HMM continuing a held phone (entered from ``exits`` with :data:`FILLER_LOGP`),
     labelled and timed as that phone of word ``word``: its nodes are no phone entries, so the
     phone's interval runs on through them."""
-    loop, leave = decode.loop_logs(model)
-    node = -1
-    for k, state in enumerate(states):
-        new = builder.add_node(state, phone, word, entry=False)
-        builder.add_edge(new, new, loop[state])
-        for src, logp in [(n, w + FILLER_LOGP) for n, w in exits] if k == 0 else [(node, leave[states[k - 1]])]:
-            builder.add_edge(src, new, logp)
-        node = new
-    return node, leave[states[-1]]
+    return decode.add_phone(builder, model, phone, word, [(n, w + FILLER_LOGP) for n, w in exits],
+                            states=list(states), entry=False)
 
 
 def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,

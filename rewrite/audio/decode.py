@@ -317,7 +317,8 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
 
 def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
               entries: list[tuple[int, float]], *, label: str | None = None,
-              states: list[int] | None = None, loop_of: int | None = None) -> tuple[int, float]:
+              states: list[int] | None = None, loop_of: int | None = None,
+              entry: bool = True) -> tuple[int, float]:
     """Append a left-to-right phone HMM whose entry state is reached from ``entries``.
 
     Parameters
@@ -332,6 +333,9 @@ def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
         (a garbage column appended to the log-likelihoods) needs ``loop_of``.
     loop_of : int, optional
         The model state whose self-loop probability every node uses (default: its own).
+    entry : bool, optional
+        False: the first node is no phone entry either (a held phone running on through these
+        nodes stays one phone interval: :func:`segments`).
 
     Returns
     -------
@@ -343,7 +347,7 @@ def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
     log_loop, log_leave = loop_logs(model)
     node = -1
     for k, state in enumerate(states):
-        new = builder.add_node(state, label or phone, word, entry=k == 0)
+        new = builder.add_node(state, label or phone, word, entry=entry and k == 0)
         builder.add_edge(new, new, log_loop[timing[k]])
         if k == 0:
             for src, logp in entries:
