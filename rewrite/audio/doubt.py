@@ -72,11 +72,13 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
     if skipped:
         out.append(f"not heard in the audio, left out of the alignment: {_name(words, skipped)}; "
                    "check the transcript there")
-    stretches = _stretches(words, word_spans, path, graph, untranscribed_word, UNTRANSCRIBED_SECONDS, offset)
+    segments = decode.segments(path, graph)
+    stretches = _stretches(words, word_spans, segments, graph, untranscribed_word, UNTRANSCRIBED_SECONDS, offset)
     if stretches:
         out.append(f"speech not in the transcript at {stretches}: "
                    "words missing from the transcript? that speech is timed as silence")
-    filled = _stretches(words, word_spans, path, graph, filled_pause_word, 0.0, offset) if filled_pause_word is not None else ""
+    filled = (_stretches(words, word_spans, segments, graph, filled_pause_word, 0.0, offset)
+              if filled_pause_word is not None else "")
     if filled:
         out.append(f"filled pauses (um, uh) not in the transcript at {filled}: aligned as such (their phones "
                    "are in the phone tier), the words around them kept their places")
@@ -93,13 +95,14 @@ def doubts(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], wor
     return out
 
 
-def _stretches(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]], path: np.ndarray,
-               graph: decode.Graph, node_word: int, min_seconds: float, offset: float) -> str:
-    """``'1.20-1.80 s after 'seven' (word 4), ...'``: where the path runs through the nodes of
-    ``node_word`` for ``min_seconds`` or more (successive phones of them joined), at most
-    :data:`_MAX_NAMED` named; empty when nowhere."""
+def _stretches(words: Sequence[str], word_spans: Sequence[tuple[int, int, int]],
+               segments: Sequence[tuple[int, int, int]], graph: decode.Graph, node_word: int, min_seconds: float,
+               offset: float) -> str:
+    """``'1.20-1.80 s after 'seven' (word 4), ...'``: where the path's phone ``segments``
+    (:func:`decode.segments`) run through the nodes of ``node_word`` for ``min_seconds`` or more
+    (successive phones of them joined), at most :data:`_MAX_NAMED` named; empty when nowhere."""
     runs: list[list[int]] = []
-    for a, b, node in decode.segments(path, graph):
+    for a, b, node in segments:
         if graph.node_word[node] == node_word:
             if runs and runs[-1][1] == a:
                 runs[-1][1] = b
