@@ -170,7 +170,7 @@ class AcousticModel(PhoneModel):
         comp = design @ expanded.matrix
         top = np.empty((x.shape[0], self.n_states), dtype=np.float32)
         total = np.empty_like(top)
-        _log_sum_exp(comp, expanded.starts, expanded.full, expanded.states, expanded.states_ptr, top, total)
+        _log_sum_exp(comp, expanded.full, expanded.states, expanded.states_ptr, top, total)
         np.log(total, out=total)
         total += top
         return total
@@ -255,11 +255,10 @@ _EXPANDED_CACHE: dict[int, tuple[AcousticModel, _Expanded]] = {}
 class _Expanded:
     """The used mixture components of a model as one matrix (:func:`_expanded`) and its slots:
     slot ``k`` (every state's k-th component, where the state has one: states may use fewer than
-    ``n_mix``) is columns ``starts[k]:`` for the states ``states[states_ptr[k]:states_ptr[k + 1]]``
-    (``full[k]``: all states, in order)."""
+    ``n_mix``) is columns ``states_ptr[k]:states_ptr[k + 1]`` for the states
+    ``states[states_ptr[k]:states_ptr[k + 1]]`` (``full[k]``: all states, in order)."""
 
     matrix: np.ndarray
-    starts: np.ndarray
     full: np.ndarray
     states: np.ndarray
     states_ptr: np.ndarray
@@ -292,7 +291,7 @@ def _expanded(model: AcousticModel) -> _Expanded:
         slot_states.append(states)
     sizes = np.array([states.size for states in slot_states])
     ptr = np.r_[0, np.cumsum(sizes)].astype(np.int64)
-    expanded = _Expanded(np.ascontiguousarray(np.hstack(columns), dtype=np.float32), ptr[:-1].copy(), sizes == s,
+    expanded = _Expanded(np.ascontiguousarray(np.hstack(columns), dtype=np.float32), sizes == s,
                          np.concatenate(slot_states).astype(np.int64), ptr)
     if len(_EXPANDED_CACHE) > 16:
         _EXPANDED_CACHE.clear()
@@ -301,8 +300,8 @@ def _expanded(model: AcousticModel) -> _Expanded:
 
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
-def _log_sum_exp(comp: np.ndarray, starts: np.ndarray, full: np.ndarray, states: np.ndarray,
-                 states_ptr: np.ndarray, top: np.ndarray, total: np.ndarray) -> None:  # pragma: no cover - compiled
+def _log_sum_exp(comp: np.ndarray, full: np.ndarray, states: np.ndarray, states_ptr: np.ndarray,
+                 top: np.ndarray, total: np.ndarray) -> None:  # pragma: no cover - compiled
     """Per frame and state, the best of its components' scores ``comp`` (``top``) and the sum of
     their exp below it (``total``), slot by slot (:class:`_Expanded`): loops over all states of a
     full slot vectorise, and the exp is :func:`rewrite.audio.fastexp.exp_into` (numpy's had made
@@ -315,26 +314,26 @@ def _log_sum_exp(comp: np.ndarray, starts: np.ndarray, full: np.ndarray, states:
         row, best, acc = comp[t], top[t], total[t]
         best[:] = row[:n_states]   # slot 0 holds every state
         acc[:] = 0.0
-        for k in range(1, starts.size):
-            a, lo, hi = starts[k], states_ptr[k], states_ptr[k + 1]
+        for k in range(1, full.size):
+            lo, hi = states_ptr[k], states_ptr[k + 1]   # the slot's columns and its states' entries
             if full[k]:
                 for s in range(n_states):
-                    best[s] = max(best[s], row[a + s])
+                    best[s] = max(best[s], row[lo + s])
             else:
                 for i in range(hi - lo):
-                    best[states[lo + i]] = max(best[states[lo + i]], row[a + i])
-        for k in range(starts.size):
-            a, lo, hi = starts[k], states_ptr[k], states_ptr[k + 1]
+                    best[states[lo + i]] = max(best[states[lo + i]], row[lo + i])
+        for k in range(full.size):
+            lo, hi = states_ptr[k], states_ptr[k + 1]
             if full[k]:
                 for s in range(n_states):
-                    diff[s] = row[a + s] - best[s]
+                    diff[s] = row[lo + s] - best[s]
                 exp_into(diff, expd, shift)
                 for s in range(n_states):
                     acc[s] += expd[s]
             else:
                 c = hi - lo
                 for i in range(c):
-                    diff[i] = row[a + i] - best[states[lo + i]]
+                    diff[i] = row[lo + i] - best[states[lo + i]]
                 exp_into(diff[:c], expd, shift)
                 for i in range(c):
                     acc[states[lo + i]] += expd[i]
