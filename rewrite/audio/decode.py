@@ -20,6 +20,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numba
 import numpy as np
@@ -74,13 +75,14 @@ class Graph:
     def n_nodes(self) -> int:
         return int(self.node_state.shape[0])
 
-    @property
+    @cached_property
     def max_jump(self) -> int:
-        """Longest forward edge, in node indices (how far the band can advance per frame)."""
+        """Longest forward edge, in node indices (how far the band can advance per frame); computed
+        once per graph (a cached transcript graph is decoded by several passes)."""
         dst = np.repeat(np.arange(self.n_nodes), np.diff(self.pred_ptr))
         return int((dst - self.pred_node).max(initial=0))
 
-    @property
+    @cached_property
     def reach(self) -> np.ndarray:
         """For every node, the highest node one edge from it leads to (itself at least): the
         band's candidates end after the farthest reach of its live nodes, not ``max_jump``
