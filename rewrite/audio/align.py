@@ -191,8 +191,7 @@ def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Se
     n = len(pron)
 
     def states(k: int, before: str, after: str) -> tuple[int, ...]:
-        position = "s" if n == 1 else "b" if k == 0 else "e" if k == n - 1 else "i"
-        return tuple(model.states_of(pron[k], before, after, position))
+        return tuple(model.states_of(pron[k], before, after, decode.word_position(k, n)))
 
     def chain(k: int, entries: list[tuple[int, float]], senones: tuple[int, ...]) -> tuple[int, float]:
         return decode.add_phone(builder, model, pron[k], word, entries, states=list(senones))

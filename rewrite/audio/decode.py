@@ -428,6 +428,12 @@ def onto_columns(model: PhoneModel, graph: Graph, columns: np.ndarray) -> Graph:
     return replace(graph, node_state=node_state)
 
 
+def word_position(k: int, n: int) -> str:
+    """Where phone ``k`` of an ``n``-phone word sits, as triphone models key it: ``s`` (a word of
+    one phone), ``b`` (begin), ``e`` (end) or ``i`` (internal)."""
+    return "s" if n == 1 else "b" if k == 0 else "e" if k == n - 1 else "i"
+
+
 def add_phone_chain(builder: GraphBuilder, model: PhoneModel, phones: Sequence[str], word: int,
                     entries: list[tuple[int, float]], left: str | None = None,
                     right: str | None = None) -> tuple[int, float]:
@@ -441,7 +447,6 @@ def add_phone_chain(builder: GraphBuilder, model: PhoneModel, phones: Sequence[s
     for k, phone in enumerate(phones):
         before = phones[k - 1] if k > 0 else left
         after = phones[k + 1] if k < n - 1 else right
-        position = "s" if n == 1 else "b" if k == 0 else "e" if k == n - 1 else "i"
-        states = model.states_of(phone, before, after, position)
+        states = model.states_of(phone, before, after, word_position(k, n))
         exit_ = [add_phone(builder, model, phone, word, exit_, states=states)]
     return exit_[0]
