@@ -65,7 +65,7 @@ from rewrite.audio import segment
 from rewrite.composite import mask
 from rewrite.composite.blend import landmarks_in_mouth, mouth_to_image
 from rewrite.composite.render import (Background, Footage, library_from_tracks, prepare,
-                                      render_frames, subject_library, user_background)
+                                      render_frames, subject_library, user_background, write_rendered)
 from rewrite.face import MOUTH_SIZE, track_video
 from rewrite.media import VideoReader, VideoWriter
 from rewrite.media.writer import DEFAULT_CRF, DEFAULT_PRESET
@@ -254,8 +254,7 @@ def run_passthrough(path: Path, out: Path) -> None:
 def run_render(background: Background, library, sources, weights, out: Path) -> None:
     track = background.footage.track
     with VideoWriter(out, track.fps, track.width, track.height) as writer:
-        for _, result, _ in render_frames(background, library, sources, weights, keep_original=False):
-            writer.write(result)
+        write_rendered(writer, background, library, sources, weights)
 
 
 def speed_inputs(subject: Subject, footage: Footage) -> tuple[Background, object, np.ndarray, np.ndarray]:
@@ -291,7 +290,8 @@ def baseline_worker(subject_dir: str, background: str, track_file: str, out: str
 def run_baseline(tree: Path, subject_dir: Path, background: Path, track_file: Path, out: Path) -> tuple[float, float]:
     """``(wall, CPU seconds)`` of the render of the baseline tree ``tree`` (e.g. main's, from
     ``git archive``) on the same inputs, in a child process (one Python cannot load two trees)."""
-    done = subprocess.run([sys.executable, "-c", _BASELINE_WORKER, str(tree), __file__, str(subject_dir),
+    own = tree / "bench" / "composite.py"  # its own run_render: the render API it has
+    done = subprocess.run([sys.executable, "-c", _BASELINE_WORKER, str(tree), str(own), str(subject_dir),
                            str(background), str(track_file), str(out)], check=True, capture_output=True, text=True)
     wall, cpu = json.loads(done.stdout.strip().splitlines()[-1])
     return wall, cpu

@@ -10,6 +10,7 @@ from __future__ import annotations
 import sys
 import threading
 
+import av
 import cv2
 import numpy as np
 import pytest
@@ -22,7 +23,7 @@ from rewrite.composite.blend import composite_frame
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.render import (GAIN_RATE, OUTPUT_CRF, Background, Footage, background_frames,
                                       choose_background, planned_mouths, prepare, render_frames, subject_footage,
-                                      subject_library)
+                                      subject_library, write_rendered)
 from rewrite.face.reference import to_mouth
 from rewrite.media import VideoReader, VideoWriter, load_audio, probe
 from rewrite.select import select
@@ -233,6 +234,47 @@ def test_the_render_pipeline_composites_every_frame_in_order_and_stops_cleanly(s
     with pytest.raises(RuntimeError, match="compositing failed"):
         list(render_frames(background, library, sources, weights, keep_original=False))
     assert threading.active_count() == running
+
+
+def test_frames_edited_in_yuv_match_the_bgr_loop_and_the_rest_passes_through_exactly(subject, tmp_path):
+    """write_rendered keeps frames in the decoder's YUV: a frame without a paste is encoded as it
+    was decoded, a pasted one is changed only where the mask touches, and there it is the BGR
+    loop's frame as the writer encodes it (OpenCV's I420) within a few grey levels: the two paths
+    convert the background to BGR with OpenCV's and swscale's rounding. The writer is lossless
+    here (CRF 0), so the decoded output is exactly what was handed to x264."""
+    tracks = [subject.track(v) for v in range(len(subject.videos))]
+    track = tracks[0]
+    frames = np.flatnonzero(track.present)[:24]
+    sources = np.stack([frames[::-1], frames[::-1]], axis=1)
+    weights = np.tile(np.array([1.0, 0.0], np.float32), (len(frames), 1))
+    weights[:4] = 0  # no mouth planned: these pass through
+    library = subject_library(subject, tracks, sources)
+    background = Background(Footage(subject.footage(0), track), frames)
+    prepared = prepare(background, library, sources, weights)
+    assert not prepared.pasted[:4].any() and prepared.pasted[4:].sum() > 15
+    bgr = list(render_frames(background, library, sources, weights, keep_original=False))
+    out = tmp_path / "yuv.mp4"
+    with VideoWriter(out, track.fps, track.width, track.height, crf=0) as writer:
+        write_rendered(writer, background, library, sources, weights)
+    with VideoReader(subject.footage(0)) as reader:
+        source = [frame.to_ndarray() for frame in reader.decoded()]
+    reader = VideoReader(out)
+    assert reader.plain_yuv420p
+    with reader:
+        written = [(frame.to_ndarray(), reader.image(frame)) for frame in reader.decoded()]
+    assert len(written) == len(frames)
+    height = track.height
+    for n, ((yuv, image), (_, result, composite)) in enumerate(zip(written, bgr)):
+        original = source[frames[n]]
+        if composite.roi is None:
+            assert np.array_equal(yuv, original)
+            continue
+        x0, y0, x1, y1 = composite.roi
+        changed = np.argwhere(yuv[:height] != original[:height])
+        assert len(changed) and changed.min(axis=0).tolist() >= [y0, x0] and changed.max(axis=0).tolist() < [y1, x1]
+        encoded = av.VideoFrame.from_ndarray(cv2.cvtColor(result, cv2.COLOR_BGR2YUV_I420), format="yuv420p")
+        difference = np.abs(image[y0:y1, x0:x1].astype(np.int16) - reader.image(encoded)[y0:y1, x0:x1])
+        assert difference.mean() < 1.5 and difference.max() <= 6
 
 
 @pytest.mark.parametrize(("width", "fps"), [(224, 22.0), (640, 24.0), (1920, 30.0)])

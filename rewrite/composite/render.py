@@ -20,8 +20,10 @@ from collections.abc import Callable, Collection, Iterable, Iterator, Sequence
 from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, TypeVar
 
+import av
+import cv2
 import numpy as np
 
 from rewrite.composite import background as bg
@@ -30,7 +32,7 @@ from rewrite.composite.blend import Composite, MouthPixels, composite_frame, lan
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
-from rewrite.composite.warp import morph_field, smooth_runs, smoothed_pose
+from rewrite.composite.warp import morph_field, region_of_interest, smooth_runs, smoothed_pose
 from rewrite.errors import NoAudioStreamError, NoFaceError, NoVideoStreamError
 from rewrite.face import FaceTrack, track_video
 from rewrite.face.track import Person, prefetch, single_threaded_opencv
@@ -75,6 +77,8 @@ of the Laplacian), with this ~0.9 (docs/decisions/bench-2026-12-17-hd-texture-en
 
 _REFERENCE_CENTRE = ((MOUTH_BOX[0] + MOUTH_BOX[2]) / 2, (MOUTH_BOX[1] + MOUTH_BOX[3]) / 2)
 _REFERENCE_WIDTH = float(MOUTH_BOX[2] - MOUTH_BOX[0])
+
+T = TypeVar("T")
 
 
 @dataclass(frozen=True)
@@ -244,14 +248,8 @@ def background_frames(path: Path, fps: float, indices: np.ndarray) -> Iterator[n
     with VideoReader(path, start=first / fps, fps=fps) as reader:
         frames = iter(reader)
         if np.all(np.diff(indices) >= 0):
-            position, frame = first, next(frames)
-            shown = -1
-            for index in indices:
-                while position < index:
-                    frame, position = next(frames), position + 1
-                # a frame shown twice (slower output rate) is composited twice: give a copy
-                yield frame.copy() if position == shown else frame
-                shown = position
+            # a frame shown twice (slower output rate) is composited twice: give a copy
+            yield from _picked(frames, first, indices, np.ndarray.copy)
             return
         with tempfile.TemporaryDirectory(prefix="rewrite-background-") as tmp:
             cache = np.lib.format.open_memmap(Path(tmp) / "frames.npy", mode="w+", dtype=np.uint8,
@@ -261,6 +259,39 @@ def background_frames(path: Path, fps: float, indices: np.ndarray) -> Iterator[n
             for index in indices:
                 yield np.array(cache[index - first])
             del cache
+
+
+def _picked(frames: Iterator[T], first: int, indices: np.ndarray, again: Callable[[T], T]) -> Iterator[T]:
+    """Frame ``indices[i]`` of ``frames`` (which starts at frame ``first``; ``indices`` never go
+    back); a frame shown again comes through ``again``."""
+    position, frame = first, next(frames)
+    shown = -1
+    for index in indices:
+        while position < index:
+            frame, position = next(frames), position + 1
+        yield again(frame) if position == shown else frame
+        shown = position
+
+
+def decoded_background(background: Background) -> Iterator[av.VideoFrame] | None:
+    """The background's frames as the decoder's yuv420p frames, or None when they cannot be
+    edited in place of BGR ones (:func:`write_rendered`): a ping-pong background, an odd size, or
+    footage that is not plain BT.601 video-range 4:2:0 at its stored geometry
+    (:attr:`rewrite.media.VideoReader.plain_yuv420p`)."""
+    indices = background.frames
+    if np.any(np.diff(indices) < 0):
+        return None
+    track = background.footage.track
+    first = int(indices.min())
+    reader = VideoReader(background.footage.path, start=first / track.fps, fps=track.fps)
+    if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
+        reader.close()
+        return None
+
+    def frames() -> Iterator[av.VideoFrame]:
+        with reader:  # a repeated frame is never edited in place (_paste_yuv copies): no copy
+            yield from _picked(iter(reader.decoded()), first, indices, lambda frame: frame)
+    return frames()
 
 
 @dataclass(frozen=True)
@@ -389,25 +420,113 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
                 keep_original: bool) -> Iterator[tuple[np.ndarray | None, np.ndarray, Composite]]:
     """:func:`render_frames`' loop, fed by two threads running ahead of it: the background's
     decoding (the reader's own thread, or one for the caller's ``frames``), and the planned mouths
-    (:func:`planned_mouths`: crops decoded from the mouth store, morph fields), which need
-    nothing from the frames before them."""
+    (:func:`_with_mouths`)."""
     smoother = GainSmoother(GAIN_RATE)
     path, fps = background.footage.path, background.footage.track.fps
     decoded = (background_frames(path, fps, background.frames) if frames is None
                else prefetch(frames, PIPELINE_DEPTH))
+    for n, (frame, frame_mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+        original = frame.copy() if keep_original else None
+        if frame_mouths is not None:
+            composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
+                                        frame_mouths, prepared.mouth_landmarks[n], smoother,
+                                        match_light=match_light, feathered=feathered)
+        else:
+            smoother.reset()
+            composite = Composite(None, None)
+        yield original, frame, composite
+
+
+def _with_mouths(decoded: Iterator[T], library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
+                 prepared: _Prepared) -> Iterator[tuple[T, list[MouthPixels] | None]]:
+    """Each background frame with its planned mouths (None: it passes through), the mouths made
+    on a thread of their own (:func:`planned_mouths`: crops decoded from the mouth store, morph
+    fields), which needs nothing from the frames before them."""
     pasted = prepared.pasted
     planned = (planned_mouths(library, sources[n], weights[n]) if pasted[n] else None for n in range(len(pasted)))
     with closing(decoded) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
-        for n, (frame, frame_mouths) in enumerate(zip(images, mouths)):
-            original = frame.copy() if keep_original else None
-            if frame_mouths is not None:
-                composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
-                                            frame_mouths, prepared.mouth_landmarks[n], smoother,
-                                            match_light=match_light, feathered=feathered)
-            else:
+        yield from zip(images, mouths)
+
+
+def write_rendered(writer: VideoWriter, background: Background, library: MouthLibrary, sources: np.ndarray,
+                   weights: np.ndarray, *, prepared: _Prepared | None = None,
+                   progress: ProgressFn | None = None) -> None:
+    """Render every output frame into ``writer`` (:func:`render_frames`' frames, encoded).
+
+    When the background allows it (:func:`decoded_background`) the frames stay in the decoder's
+    YUV 4:2:0 from decoding to encoding: only the mouth's region of a pasted frame goes to BGR
+    and back (:func:`_paste_yuv`), and a frame without a paste reaches x264 untouched. The two
+    full-frame colour conversions this saves (and their rounding outside the mouth) cost more
+    than the compositing at 360x288 (docs/decisions/2026-12-17-video-io-speed.md). Otherwise
+    the BGR frames of :func:`render_frames` are written. The stages run on threads as there.
+    """
+    prepared = prepared if prepared is not None else prepare(background, library, sources, weights)
+    decoded = decoded_background(background)
+    if decoded is None:
+        for _, result, _ in render_frames(background, library, sources, weights, keep_original=False,
+                                          prepared=prepared, progress=progress):
+            writer.write(result)
+        return
+    n_out = len(background.frames)
+
+    def pasted() -> Iterator[av.VideoFrame]:
+        smoother = GainSmoother(GAIN_RATE)
+        for n, (frame, mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+            if mouths is None:
                 smoother.reset()
-                composite = Composite(None, None)
-            yield original, frame, composite
+                yield frame
+            else:
+                yield _paste_yuv(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
+                                 prepared.mouth_landmarks[n], smoother)
+
+    frames = pasted()
+    with closing(frames), single_threaded_opencv(), closing(prefetch(frames, PIPELINE_DEPTH)) as results:
+        for n, frame in enumerate(results):
+            writer.write_decoded(frame)
+            if n % 16 == 0:
+                report(progress, "render", (n + 1) / n_out)
+
+
+def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landmarks: np.ndarray,
+               mouths: list[MouthPixels], mouth_landmarks: np.ndarray, smoother: GainSmoother) -> av.VideoFrame:
+    """:func:`composite_frame` on a yuv420p frame: a copy of ``frame`` with the mouths pasted.
+
+    The mouth box's footprint, widened to even coordinates, goes to BGR (OpenCV's BT.601 I420
+    conversion, the writer's), is composited there as in a BGR frame (its transform shifted to
+    the patch's origin), and goes back; only the pixels the mask touches (chroma: the 2x2 blocks
+    holding one) are written, so the rest of the frame keeps its decoded values exactly.
+    """
+    height, width = frame.height, frame.width
+    roi = region_of_interest(mouth_to_image(to_reference), MOUTH_SIZE, (height, width))
+    if roi is None:
+        return frame
+    x0, y0 = roi[0] - roi[0] % 2, roi[1] - roi[1] % 2
+    x1, y1 = roi[2] + roi[2] % 2, roi[3] + roi[3] % 2
+    out = av.VideoFrame(width, height, "yuv420p")
+    planes = [_plane(p) for p in out.planes]
+    for target, source in zip(planes, frame.planes):
+        target[:] = _plane(source)
+    y, u, v = planes[0][y0:y1, x0:x1], planes[1][y0 // 2:y1 // 2, x0 // 2:x1 // 2], planes[2][y0 // 2:y1 // 2, x0 // 2:x1 // 2]
+    patch = cv2.cvtColor(np.concatenate([y.ravel(), u.ravel(), v.ravel()]).reshape(-1, x1 - x0), cv2.COLOR_YUV2BGR_I420)
+    shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
+    composite = composite_frame(patch, to_reference @ shift, background_landmarks, mouths, mouth_landmarks, smoother)
+    if composite.roi is None:
+        return frame
+    touched = np.zeros(y.shape, bool)
+    cx0, cy0, cx1, cy1 = composite.roi
+    touched[cy0:cy1, cx0:cx1] = composite.alpha > 0
+    blocks = touched.reshape(y.shape[0] // 2, 2, y.shape[1] // 2, 2).any(axis=(1, 3))
+    yuv = cv2.cvtColor(patch, cv2.COLOR_BGR2YUV_I420).ravel()
+    chroma = u.size
+    np.copyto(y, yuv[:y.size].reshape(y.shape), where=touched)
+    np.copyto(u, yuv[y.size:y.size + chroma].reshape(u.shape), where=blocks)
+    np.copyto(v, yuv[y.size + chroma:].reshape(v.shape), where=blocks)
+    return out
+
+
+def _plane(plane: av.video.plane.VideoPlane) -> np.ndarray:
+    """A frame's plane as a writable ``uint8[height, width]`` view (its rows padded to ``line_size``)."""
+    return np.frombuffer(plane, np.uint8).reshape(-1, plane.line_size)[:plane.height, :plane.width]
 
 
 def audio_duration(audio: str | Path | tuple[np.ndarray, int]) -> float:
@@ -492,11 +611,13 @@ def render(subject: Subject, plan: MouthPlan, audio: str | Path | tuple[np.ndarr
         prepared = prepare(chosen, library, sources, weights)
         if report_to is not None:
             report_to.update(prepared.report())
-        frames = render_frames(chosen, library, sources, weights, keep_original=bool(paths), prepared=prepared,
-                               progress=progress)
-        for n, (original, result, composite) in enumerate(frames):
-            writer.write(result)
-            outputs.add(n, original, result, composite)
+        if paths:  # the debug views need the BGR frames
+            frames = render_frames(chosen, library, sources, weights, prepared=prepared, progress=progress)
+            for n, (original, result, composite) in enumerate(frames):
+                writer.write(result)
+                outputs.add(n, original, result, composite)
+        else:
+            write_rendered(writer, chosen, library, sources, weights, prepared=prepared, progress=progress)
     report(progress, "render", 1.0)
     return {f"{kind}{path.suffix}": path for kind, path in paths.items()}
 

@@ -37,6 +37,9 @@ _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROT
 # Decoded frames the background decoder may run ahead of the consumer (memory: this many
 # decoded YUV frames, ~1.4 MB each at 1280x720).
 _DECODE_AHEAD = 8
+# FFmpeg's AVCOL_SPC_* matrices that it converts as BT.601 (unspecified, BT470BG, SMPTE170M), AVCOL_RANGE_JPEG
+BT601_MATRICES = frozenset({2, 5, 6})
+FULL_RANGE = 2
 # A file declaring fewer frames per second than this has a damaged header (no camera records it).
 _MIN_FILE_FPS = 0.5
 
@@ -183,6 +186,15 @@ class VideoReader:
         """True when the output frames are the stored pixels (upright, square pixels, SDR: no tone mapping)."""
         return (self._rotate is None and self._tone_mapper is None
                 and self._decoded_size == (self.info.video.width, self.info.video.height))
+
+    @property
+    def plain_yuv420p(self) -> bool:
+        """True when :meth:`decoded` frames are yuv420p, BT.601 matrix, video range, at the output
+        geometry: the YUV that OpenCV's I420 conversions read and :class:`~rewrite.media.VideoWriter`
+        writes by default, so a caller can edit them in YUV and encode them as they are."""
+        context = self._stream.codec_context
+        return (self.stored_geometry and context.pix_fmt == "yuv420p" and context.colorspace in BT601_MATRICES
+                and context.color_range != FULL_RANGE)
 
     def image(self, frame: av.VideoFrame) -> np.ndarray:
         """A frame of :meth:`decoded` as the contiguous BGR/RGB array iterating would give."""

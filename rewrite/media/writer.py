@@ -26,7 +26,7 @@ from rewrite.errors import NoAudioStreamError, UserError
 from rewrite.media._container import PathLike
 from rewrite.media.audio import decoded_audio
 from rewrite.media.probe import probe
-from rewrite.media.reader import exact_rate
+from rewrite.media.reader import BT601_MATRICES, FULL_RANGE, exact_rate
 
 DEFAULT_PRESET = "veryfast"
 DEFAULT_CRF = 18
@@ -47,7 +47,6 @@ X264_PRESETS = ("ultrafast", "superfast", "veryfast", "faster", "fast", "medium"
 _MATRIX_BT601 = 6  # AVCOL_SPC_SMPTE170M
 _BT709 = 1  # AVCOL_PRI_BT709, AVCOL_TRC_BT709
 _VIDEO_RANGE = 1  # AVCOL_RANGE_MPEG
-_BT601_MATRICES = frozenset({2, 5, 6})  # unspecified (FFmpeg converts it as BT.601), BT470BG, SMPTE170M
 
 
 @dataclass(frozen=True)
@@ -134,7 +133,7 @@ class VideoWriter:
         self._rgb = rgb
         self.colour = colour or ColourTags(_MATRIX_BT601, _BT709, _BT709, _VIDEO_RANGE)
         # OpenCV converts with BT.601 at video range only; other sources go through swscale
-        self._opencv_yuv = self.colour.matrix in _BT601_MATRICES and self.colour.range != 2
+        self._opencv_yuv = self.colour.matrix in BT601_MATRICES and self.colour.range != FULL_RANGE
         self.frames_written = 0
         self._audio = _audio_blocks(audio) if audio is not None else None
         self._audio_pending = next(self._audio, None) if self._audio is not None else None
