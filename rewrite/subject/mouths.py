@@ -50,6 +50,13 @@ X264_PARAMS = TEXTURE_X264_PARAMS
 """The store keeps the footage's fine texture (`rewrite.media.writer.TEXTURE_X264_PARAMS`)."""
 
 PRESET = "veryfast"
+"""x264 speed preset of the store of crops narrower than :data:`WIDE_CROP`."""
+
+WIDE_PRESET = "ultrafast"
+"""x264 speed preset of the store of wide crops: at CRF 8 on grained 1080p footage it encodes a
+540x402 crop in a fifth of ``veryfast``'s CPU (x264 was the build's largest cost after decoding)
+and keeps more of the grain (no deblocking filter), for ~20 % more store bytes
+(docs/decisions/2026-12-17-video-io-speed.md)."""
 
 MAX_CROP_WIDTH = 800
 """Widest mouth crop stored at full resolution, in pixels (a 1080p close-up's mouth box is ~700)."""
@@ -165,9 +172,13 @@ def cut(frame: np.ndarray, geometry: CropGeometry, index: int) -> np.ndarray:
     return cv2.resize(crop, geometry.stored_size, interpolation=cv2.INTER_AREA)
 
 
-def store_crf(stored_width: int) -> int:
-    """The store's x264 CRF for crops ``stored_width`` pixels wide (:data:`CRF`, :data:`WIDE_CRF`)."""
-    return WIDE_CRF if stored_width >= WIDE_CROP else CRF
+def store_coding(stored_width: int) -> dict:
+    """The :class:`~rewrite.media.VideoWriter` settings of a store of crops ``stored_width`` pixels
+    wide: :data:`CRF` and :data:`PRESET`, or :data:`WIDE_CRF` and :data:`WIDE_PRESET` from
+    :data:`WIDE_CROP`, with the texture-keeping deadzone and a keyframe every :data:`KEYFRAME_INTERVAL`."""
+    wide = stored_width >= WIDE_CROP
+    return {"crf": WIDE_CRF if wide else CRF, "preset": WIDE_PRESET if wide else PRESET, "x264_params": X264_PARAMS,
+            "keyframe_interval": KEYFRAME_INTERVAL, "faststart": False}
 
 
 def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fps: float,
@@ -181,8 +192,7 @@ def write_store(footage: Path, to_reference: np.ndarray, present: np.ndarray, fp
     with VideoReader(footage) as reader:
         geometry = crop_geometry(to_reference, present, reader.width, reader.height)
         width, height = geometry.stored_size
-        with VideoWriter(video_path, fps, width, height, crf=store_crf(width), preset=PRESET,
-                         x264_params=X264_PARAMS, keyframe_interval=KEYFRAME_INTERVAL, faststart=False) as writer:
+        with VideoWriter(video_path, fps, width, height, **store_coding(width)) as writer:
             for index, frame in zip(range(len(present)), reader):
                 writer.write(cut(frame, geometry, index))
             for _ in range(writer.frames_written, len(present)):  # a stream shorter than its track: pad
@@ -248,8 +258,7 @@ class CropRecorder:
         width, height = self._frame_size
         self._size, self._step = _crop_size(extent.max() * SLACK + extent + 2 * MARGIN, width, height)
         stored = (self._size[0] // self._step, self._size[1] // self._step)
-        self._writer = VideoWriter(self._path, self._fps, *stored, crf=store_crf(stored[0]), preset=PRESET,
-                                   x264_params=X264_PARAMS, keyframe_interval=KEYFRAME_INTERVAL, faststart=False)
+        self._writer = VideoWriter(self._path, self._fps, *stored, **store_coding(stored[0]))
         self._origins += [_place(self._centre[None], self._size, width, height)[0]] * self._waiting
         for _ in range(self._waiting):
             self._writer.write(np.zeros((stored[1], stored[0], 3), np.uint8))

@@ -30,8 +30,8 @@ from rewrite import __version__
 from rewrite.errors import SubjectError
 from rewrite.outputs import atomic_output
 from rewrite.subject.clips import SAMPLES_PER_PHONE
-from rewrite.subject.mouths import (CRF, KEYFRAME_INTERVAL, MAX_CROP_WIDTH, WIDE_CROP, WIDE_CRF, X264_PARAMS,
-                                    MouthStore)
+from rewrite.subject.mouths import (CRF, KEYFRAME_INTERVAL, MAX_CROP_WIDTH, PRESET, WIDE_CROP, WIDE_CRF, WIDE_PRESET,
+                                    X264_PARAMS, MouthStore)
 from rewrite.subject.tables import ClipTable, FrameTable, SubjectVideo, lip_scale
 from rewrite.subject.visemes import PHONES
 
@@ -280,6 +280,7 @@ def _write_manifest(root: Path, generation: int, index_name: str, landmarks_name
         "landmarks": landmarks_name, "created_with": f"video-rewrite {__version__}",
         "samples_per_phone": SAMPLES_PER_PHONE, "phones": list(PHONES),
         "mouth_store": {"codec": "h264", "crf": CRF, "wide_crf": WIDE_CRF, "wide_crop": WIDE_CROP,
+                        "preset": PRESET, "wide_preset": WIDE_PRESET,
                         "x264_params": X264_PARAMS, "keyframe_interval": KEYFRAME_INTERVAL,
                         "max_crop_width": MAX_CROP_WIDTH},
         "lip_scale": [float(x) for x in scale], "videos": [asdict(v) for v in videos], "warnings": warnings,
