@@ -196,8 +196,8 @@ def test_mouth_crops_follow_the_face_at_its_own_resolution_and_decimate_only_hug
 
 
 def test_wide_crops_are_stored_at_the_finer_crf_and_read_back_closer(tmp_path):
-    """An HD face's crops (at least WIDE_CROP wide) get WIDE_CRF: the per-frame tables leave the
-    store room there, and the finer coding keeps more of the footage's fine texture."""
+    """An HD face's crops (at least WIDE_CROP wide) get WIDE_CRF and WIDE_PRESET: the per-frame
+    tables leave the store room there, and the finer coding keeps more of the footage's fine texture."""
     rng = np.random.default_rng(0)
     base = np.repeat(np.linspace(60, 190, 640, dtype=np.float32)[None, :, None], 360, axis=0)
     footage = tmp_path / "footage.mp4"
@@ -214,7 +214,10 @@ def test_wide_crops_are_stored_at_the_finer_crf_and_read_back_closer(tmp_path):
                                tmp_path / f"mouths{scale}.npz")
         wide = geometry.stored_size[0] >= WIDE_CROP
         assert wide == (scale > 1.0)
-        assert f"crf={WIDE_CRF if wide else CRF}.0".encode() in store.read_bytes()  # x264's settings, in its SEI
+        settings = store.read_bytes()  # x264's settings, in its SEI
+        assert f"crf={WIDE_CRF if wide else CRF}.0".encode() in settings
+        # WIDE_PRESET (ultrafast: CAVLC, no deblocking, a fifth of veryfast's CPU) only for wide crops
+        assert (b"cabac=0" in settings and b"deblock=0" in settings) == wide
         with VideoReader(store) as reader:
             errors[scale] = np.mean([np.abs(d.astype(int) - cut(f, geometry, i)).mean()
                                      for i, (d, f) in enumerate(zip(reader, frames))])

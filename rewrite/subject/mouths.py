@@ -308,7 +308,9 @@ class _MouthVideo:
                                "subject from its footage with 'rewrite subject build'") from None
         self.path = path
         self._stream = self._container.streams.video[0]
-        self._stream.thread_type = "AUTO"
+        # one thread: a crop is small, and FFmpeg's frame threads cost ~20 % more CPU per crop
+        # (docs/decisions/2026-12-17-video-io-speed.md); the render reads crops on a thread of its own
+        self._stream.codec_context.thread_count = 1
         self._fps = fps
         self._decoded: OrderedDict[int, np.ndarray] = OrderedDict()
         self._frames = None
