@@ -289,12 +289,14 @@ def test_footage_of_any_size_and_common_rates(subject, selected, tmp_path, width
     assert info.fps == pytest.approx(fps)
     assert abs(info.frame_count / fps - 0.6) <= 1 / fps
     # the mouth region changed, the eyes did not, beyond what re-encoding alone changes (at 224
-    # pixels that is 2-3 grey levels a pixel, as much as a closed mouth pasted over a closed one)
+    # pixels that is 2-3 grey levels a pixel, as much as a closed mouth pasted over a closed one);
+    # re-encoded as the dub is: its decoded YUV straight to x264 (render.write_rendered)
     reencoded = tmp_path / f"reencoded{width}.mp4"
     with (VideoReader(background) as reader,
-          VideoWriter(reencoded, fps, reader.width, reader.height, crf=OUTPUT_CRF) as writer):  # as the dub is
-        for frame in reader:
-            writer.write(frame)
+          VideoWriter(reencoded, fps, reader.width, reader.height, crf=OUTPUT_CRF) as writer):
+        assert reader.plain_yuv420p
+        for frame in reader.decoded():
+            writer.write_decoded(frame)
     h, w = source.height, source.width
     eyes = (slice(int(0.3 * h), int(0.42 * h)), slice(int(0.3 * w), int(0.7 * w)))
     mouth = (slice(int(0.68 * h), int(0.8 * h)), slice(int(0.4 * w), int(0.6 * w)))
