@@ -455,10 +455,11 @@ def write_rendered(writer: VideoWriter, background: Background, library: MouthLi
 
     When the background allows it (:func:`decoded_background`) the frames stay in the decoder's
     YUV 4:2:0 from decoding to encoding: only the mouth's region of a pasted frame goes to BGR
-    and back (:func:`_paste_yuv`), and a frame without a paste reaches x264 untouched. The two
-    full-frame colour conversions this saves (and their rounding outside the mouth) cost more
-    than the compositing at 360x288 (docs/decisions/2026-12-17-video-io-speed.md). Otherwise
-    the BGR frames of :func:`render_frames` are written. The stages run on threads as there.
+    and back (:func:`_paste_yuv`), and a frame without a paste reaches x264 untouched. That saves
+    two full-frame colour conversions and a copy (11-12 % of the render's CPU at 360x288 and 720p,
+    docs/decisions/2026-12-17-video-io-speed.md), and the rest of the frame keeps its decoded
+    values instead of a round trip through BGR. Otherwise the BGR frames of
+    :func:`render_frames` are written. The stages run on threads as there.
     """
     prepared = prepared if prepared is not None else prepare(background, library, sources, weights)
     decoded = decoded_background(background)
