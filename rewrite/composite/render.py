@@ -281,15 +281,14 @@ def decoded_background(background: Background) -> Iterator[av.VideoFrame] | None
     indices = background.frames
     if np.any(np.diff(indices) < 0):
         return None
-    track = background.footage.track
-    first = int(indices.min())
-    reader = VideoReader(background.footage.path, start=first / track.fps, fps=track.fps)
-    if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
-        reader.close()
-        return None
+    path, fps, first = background.footage.path, background.footage.track.fps, int(indices.min())
+    with VideoReader(path) as reader:
+        if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
+            return None
 
     def frames() -> Iterator[av.VideoFrame]:
-        with reader:  # a repeated frame is never edited in place (_paste_yuv copies): no copy
+        with VideoReader(path, start=first / fps, fps=fps) as reader:
+            # a repeated frame is never edited in place (_paste_yuv copies): no copy
             yield from _picked(iter(reader.decoded()), first, indices, lambda frame: frame)
     return frames()
 
