@@ -506,7 +506,8 @@ def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landma
     planes = [_plane(p) for p in out.planes]
     for target, source in zip(planes, frame.planes):
         target[:] = _plane(source)
-    y, u, v = planes[0][y0:y1, x0:x1], planes[1][y0 // 2:y1 // 2, x0 // 2:x1 // 2], planes[2][y0 // 2:y1 // 2, x0 // 2:x1 // 2]
+    y = planes[0][y0:y1, x0:x1]
+    u, v = (plane[y0 // 2:y1 // 2, x0 // 2:x1 // 2] for plane in planes[1:])
     patch = cv2.cvtColor(np.concatenate([y.ravel(), u.ravel(), v.ravel()]).reshape(-1, x1 - x0), cv2.COLOR_YUV2BGR_I420)
     shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
     composite = composite_frame(patch, to_reference @ shift, background_landmarks, mouths, mouth_landmarks, smoother)
