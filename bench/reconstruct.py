@@ -55,7 +55,11 @@ every video's track file as before format version 2, side by side.
 
     python -m bench.reconstruct [--test-clips N] [--loo-clips 200]
         [--render-clips 6] [--alphas ...] [--gammas ...] [--consensus ...] [--workers 2] [--rebuild]
-        [--work out/bench/reconstruct] [--plots docs/img] [--json PATH]
+        [--mouth-cache-mb 1024] [--work out/bench/reconstruct] [--plots docs/img] [--json PATH]
+
+The cross-fade mismatch of every score needs the mouth images of the frames it blends; they are
+decoded from the subject's mouth store once per run and kept (:class:`MouthCache`, at most
+``--mouth-cache-mb``; 0 decodes them for every score, as before the cache).
 
 Figures go to ``bench/results/reconstruct.json`` (``reconstruct-build.json`` with ``--time-build``,
 ``reconstruct-small-subjects.json`` with ``--small-subjects``).
@@ -68,6 +72,7 @@ import dataclasses
 import json
 import os
 import time
+from collections import OrderedDict
 from pathlib import Path
 
 import numpy as np
@@ -268,7 +273,52 @@ def metrics(lip: np.ndarray, mouth: np.ndarray, real: FaceTrack) -> dict:
         "mouth_lm": float(np.linalg.norm(mouth[:n][ok] - real_mouth, axis=2).mean() / REFERENCE_IOD)}
 
 
-def crossfade_mismatch(subject: Subject, mouth_plan: MouthPlan) -> float:
+MOUTH_CACHE_MB = 1024
+"""Default memory for :class:`MouthCache` (about 18 000 mouth images of ``MOUTH_SIZE``)."""
+
+
+class MouthCache:
+    """A subject's pose-normalised mouth images (:meth:`Subject.mouth_images`) by global frame,
+    decoded once per run and kept, least recently used out first, within ``max_bytes``.
+
+    Why: every score's cross-fade mismatch needs the mouth images of the frames it blends, and
+    decoding them from the mouth store (seek, decode a GOP, warp) was most of a score's time;
+    the curves score the same targets again and again, and popular clips recur across targets.
+    The images are the same ones :meth:`Subject.mouth_images` returns, so scores are unchanged.
+    The subjects a benchmark derives from one (``without_video``, ``only_videos``) share its
+    frames and store, so one cache serves them all.
+    """
+
+    def __init__(self, subject: Subject, max_bytes: int = MOUTH_CACHE_MB << 20) -> None:
+        self.subject = subject
+        self.max_bytes = max_bytes
+        self._images: OrderedDict[int, np.ndarray] = OrderedDict()
+        self._bytes = 0
+        self.hits = self.misses = 0
+
+    def images(self, frames: np.ndarray) -> np.ndarray:
+        """``uint8[..., H, W, 3]`` mouth images of global ``frames`` ``int[...]``."""
+        frames = np.asarray(frames, dtype=np.int64)
+        unique, inverse = np.unique(frames, return_inverse=True)
+        found = {f: self._images.get(f) for f in unique.tolist()}
+        missing = np.array([f for f, image in found.items() if image is None], dtype=np.int64)
+        self.hits += len(unique) - len(missing)
+        self.misses += len(missing)
+        for f in found:
+            if found[f] is not None:
+                self._images.move_to_end(f)
+        if len(missing):
+            for f, image in zip(missing.tolist(), self.subject.mouth_images(missing)):
+                found[f] = image
+                self._images[f] = image
+                self._bytes += image.nbytes
+            while self._bytes > self.max_bytes and self._images:
+                self._bytes -= self._images.popitem(last=False)[1].nbytes
+        stacked = np.stack([found[f] for f in unique.tolist()])
+        return stacked[inverse.reshape(frames.shape)]
+
+
+def crossfade_mismatch(mouths: MouthCache, mouth_plan: MouthPlan) -> float:
     """Mean over output frames of the neighbour's blend weight times the mean absolute difference
     (grey levels) of the two clips' mouth images it is blended with, each image less its mean
     colour (the compositor matches colour; what it cannot hide is two mouth shapes at once)."""
@@ -277,7 +327,7 @@ def crossfade_mismatch(subject: Subject, mouth_plan: MouthPlan) -> float:
     rows = np.flatnonzero(near > 0)
     if len(rows) == 0:
         return 0.0
-    images = subject.mouth_images(mouth_plan.sources[rows]).astype(np.float32)  # (n, 4, H, W, 3)
+    images = mouths.images(mouth_plan.sources[rows]).astype(np.float32)  # (n, 4, H, W, 3)
     w = (weights[rows] / np.where(np.arange(4) < 2, own[rows, None], near[rows, None])).astype(np.float32)
     centre = np.einsum("nk,nkhwc->nhwc", w[:, :2], images[:, :2])
     neighbour = np.einsum("nk,nkhwc->nhwc", w[:, 2:], images[:, 2:])
@@ -288,8 +338,10 @@ def crossfade_mismatch(subject: Subject, mouth_plan: MouthPlan) -> float:
 # ------------------------------------------------------------------------------------ methods
 
 class Bench:
-    def __init__(self, subject: Subject, paper_alpha: float, seed: int = 0):
+    def __init__(self, subject: Subject, paper_alpha: float, seed: int = 0,
+                 mouth_cache_bytes: int = MOUTH_CACHE_MB << 20):
         self.subject = subject
+        self.mouths = MouthCache(subject, mouth_cache_bytes)
         self.mouth = reference_mouth(subject.landmarks, subject.frames.to_reference)
         self.footage = subject_footage(subject, [subject.track(v) for v in range(len(subject.videos))])
         self.rng = np.random.default_rng(seed)
@@ -322,7 +374,7 @@ class Bench:
 
     def score(self, method: str, target: Target, **weights) -> dict:
         lip, mouth, mouth_plan = self.synthesize(method, target, **weights)
-        xfade = crossfade_mismatch(target.subject, mouth_plan) if mouth_plan is not None else 0.0
+        xfade = crossfade_mismatch(self.mouths, mouth_plan) if mouth_plan is not None else 0.0
         return metrics(lip, mouth, target.real) | {"xfade": xfade}
 
 
@@ -637,6 +689,8 @@ def main() -> None:
     parser.add_argument("--small-subjects", metavar="SIZES",
                         help="only compare the consensus variants on subjects of these many clips (e.g. 32,100,770) and exit")
     parser.add_argument("--seeds", type=int, default=3, help="random small subjects per size (--small-subjects)")
+    parser.add_argument("--mouth-cache-mb", type=int, default=MOUTH_CACHE_MB,
+                        help="memory for decoded mouth images kept across scores (0: decode every time)")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
     parser.add_argument("--plots", type=Path, default=ROOT / "docs" / "img")
     add_json_option(parser)
@@ -673,7 +727,7 @@ def main() -> None:
     # defaults); the test clips' curves are shown for comparison only
     alphas = sorted(float(a) for a in args.alphas.split(","))
     gammas = sorted(float(g) for g in args.gammas.split(","))
-    bench = Bench(subject, paper_alpha=1.0)
+    bench = Bench(subject, paper_alpha=1.0, mouth_cache_bytes=args.mouth_cache_mb << 20)
     curves = curve(bench, "alpha", alphas, validation, test)
     curves["paper_r"] = [float(np.mean([bench.score("full", t, alpha=a, beta=0.0, gamma=0.0)["r"] for t in validation]))
                          for a in alphas]
@@ -703,7 +757,7 @@ def main() -> None:
         for method in bench.methods:
             lip, mouth, mouth_plan = bench.synthesize(method, target)
             scores = metrics(lip, mouth, target.real)
-            scores["xfade"] = crossfade_mismatch(subject, mouth_plan) if mouth_plan is not None else 0.0
+            scores["xfade"] = crossfade_mismatch(bench.mouths, mouth_plan) if mouth_plan is not None else 0.0
             internal[method].append(scores)
             inner[method] = lip[:, INNER]
             details.append({"clip": target.name, "method": method} | scores)
@@ -737,6 +791,9 @@ def main() -> None:
     print(f"dub start-up (before the first frame, median of 3, alternated): frame table {start_up['frame table']:.2f} s, "
           f"reading every track file {start_up['track files']:.2f} s "
           f"({start_up['track files'] / start_up['frame table']:.1f}x); load average {os.getloadavg()[0]:.1f}")
+    cache = bench.mouths
+    print(f"mouth images for the cross-fade mismatch: {cache.hits} from the cache, {cache.misses} decoded "
+          f"({args.mouth_cache_mb} MB cache)")
     if left_out:
         print(f"clips left out (the audio stage refused them): {', '.join(left_out)}")
     print(f"\nheld-out test clips (internal lip tracks), mean [95 % bootstrap interval]; "
@@ -754,7 +811,8 @@ def main() -> None:
         "gammas": gammas, "curves": curves, "gamma_curves": gamma_curves, "consensus": counts,
         "consensus_curves": consensus_curves, "best_consensus_validation": best_consensus,
         "chosen_consensus_validation": chosen_consensus, "build": build_stats | {"extrapolated_45min_s": build_45}, "load_s": load_s,
-        "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up, "details": details,
+        "speed": {str(k): v for k, v in speed.items()}, "startup_s": start_up,
+        "mouth_cache": {"mb": args.mouth_cache_mb, "hits": cache.hits, "decoded": cache.misses}, "details": details,
         "rendered": rendered,
         "test_internal": {method: {k: list(bootstrap_mean([m[k] for m in items])) for k in METRICS}
                           for method, items in internal.items() if items},
