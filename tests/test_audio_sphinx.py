@@ -95,38 +95,6 @@ def test_top_gaussians_kernel_keeps_the_four_best_with_their_indices():
     np.testing.assert_array_equal(best.view(np.int32) & ((1 << _INDEX_BITS) - 1), order)
 
 
-def test_adapted_copy_sums_the_gaussians_the_model_as_read_chose(goforward):
-    """A copy with other means sums, at its own densities, the Gaussians the model as read ranks
-    best in each frame; whether the model as read scored those frames first (its choice kept)
-    or not, the copy's scores are the same."""
-    from rewrite.audio.sphinx_model import TOP_N
-
-    model = shipped_sphinx_model()
-    feats = sphinx_features.features(goforward)[::10]
-    shifted = model.with_means(model.means + 0.3)
-    senones = np.array([0, 700, 2500, 5125])
-    cold = shifted.log_likelihoods(feats, senones)
-    model.log_likelihoods(feats, senones)                  # the first pass over the same frames
-    np.testing.assert_array_equal(shifted.log_likelihoods(feats, senones), cold)
-    x = feats.astype(np.float64)
-    n_cb, n_feat, n_density, d = model.means.shape
-    expected = np.zeros((x.shape[0], senones.size))
-    for j, sen in enumerate(senones):
-        book = model.senone_phone[sen]
-        for f in range(n_feat):
-            sub = x[:, f * d:(f + 1) * d]
-            var = model.variances[book, f]
-
-            def log_dens(mu: np.ndarray) -> np.ndarray:
-                return -0.5 * ((((sub[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2)
-                               + np.log(2 * np.pi * var).sum(axis=1))
-
-            chosen = np.argsort(-log_dens(model.means[book, f]), axis=1)[:, :TOP_N]
-            terms = log_dens(shifted.means[book, f]) + model.log_weights[sen, f].astype(np.float64)
-            expected[:, j] += np.logaddexp.reduce(np.take_along_axis(terms, chosen, axis=1), axis=1)
-    np.testing.assert_allclose(cold, expected, atol=1e-2, rtol=0)
-
-
 def test_sphinx_alignment_beam_changes_nothing(goforward, monkeypatch):
     """The Sphinx model's Viterbi beam keeps the exact alignment (here, and on every recording
     measured: docs/decisions/alignment-2026-12-17-sphinx-path-speed.md)."""

@@ -42,36 +42,3 @@ def exp_into(v: np.ndarray, out: np.ndarray, shift: np.ndarray) -> None:  # prag
     bits = out[:n].view(np.int32)
     for i in range(n):
         bits[i] += shift[i]
-
-
-@numba.njit(cache=True, fastmath=True, inline="always")
-def log_into(v: np.ndarray, exponent: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``v[:] = log(v)`` in place for positive normal float32 ``v`` (``exponent``: int32 scratch of
-    at least ``v.size``): Cephes' single-precision ``logf`` (relative error under 2e-7) on the
-    mantissa in ``[sqrt(1/2), sqrt(2))``, the exponent read from the bits; numba's scalar ``log``
-    takes ~20 ns, these two vectorised loops ~1."""
-    n = v.size
-    bits = v.view(np.int32)
-    for i in range(n):
-        exponent[i] = ((bits[i] >> 23) & 0xFF) - 126
-        bits[i] = (bits[i] & np.int32(-2139095041)) | np.int32(0x3F000000)   # mantissa in [0.5, 1)
-    for i in range(n):
-        x = v[i]
-        e = np.float32(exponent[i])
-        small = x < np.float32(0.707106781186547524)
-        e = e - np.float32(1.0) if small else e
-        x = x + x - np.float32(1.0) if small else x - np.float32(1.0)
-        z = x * x
-        y = np.float32(7.0376836292e-2)
-        y = y * x - np.float32(1.1514610310e-1)
-        y = y * x + np.float32(1.1676998740e-1)
-        y = y * x - np.float32(1.2420140846e-1)
-        y = y * x + np.float32(1.4249322787e-1)
-        y = y * x - np.float32(1.6668057665e-1)
-        y = y * x + np.float32(2.0000714765e-1)
-        y = y * x - np.float32(2.4999993993e-1)
-        y = y * x + np.float32(3.3333331174e-1)
-        y = y * x * z
-        y += np.float32(-2.12194440e-4) * e
-        y -= np.float32(0.5) * z
-        v[i] = x + y + np.float32(0.693359375) * e

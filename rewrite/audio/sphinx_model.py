@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import copy
 import functools
-import hashlib
 import struct
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ import numba
 import numpy as np
 
 from rewrite.audio.acoustic import PhoneModel
-from rewrite.audio.fastexp import exp_parts, log_into
+from rewrite.audio.fastexp import exp_parts
 from rewrite.audio.phones import PHONEMES, SIL
 
 if TYPE_CHECKING:
@@ -52,7 +51,6 @@ TOP_N = 4
 SCORE_BLOCK = 64
 """Frames scored at once: one block's densities (42 codebooks x 128 Gaussians) stay in cache."""
 _INDEX_BITS = 7     # a Gaussian's index rides in the low mantissa bits of its log density
-_INDEX_MASK = (1 << _INDEX_BITS) - 1
 _LOW = np.float32(-3e38)
 """Word positions of a triphone (Sphinx's ``WORD_POSN_*``): internal, begin, end, single."""
 
@@ -203,23 +201,16 @@ class SphinxModel(PhoneModel):
         self._ci[SIL] = self.mdef.ci_phones.index("SIL")
         self._ci_senones = np.array([self.states_of(p) for p in self.phones]).reshape(-1)
         self._gauss = _expanded_gaussians(self.means, self.variances)
-        self._rows = [np.ascontiguousarray(m.T) for m in self._gauss]
-        self._root = self
-        self._selections: dict[bytes, np.ndarray] = {}
         our = np.array([self.phones.index(p) if p in self.phones else -1 for p in
                         [("sil" if c == "SIL" else c) for c in self.mdef.ci_phones]])
         self._senone_our_phone = our[self.senone_phone]
 
     def with_means(self, means: np.ndarray, name: str | None = None) -> "SphinxModel":
-        """A copy with new codebook means (speaker adaptation changes only the means). Its
-        senones sum the Gaussians that the model as read from disk ranks :data:`TOP_N` best in a
-        frame (at the copy's own densities): the adapted pass then skips the density matrix
-        products and the selection, which the first pass did for the same frames."""
+        """A copy with new codebook means (speaker adaptation changes only the means)."""
         adapted = copy.copy(self)
         adapted.means = means
         adapted.name = name or f"{self.name}+mllr"
         adapted._gauss = _expanded_gaussians(means, self.variances)
-        adapted._rows = [np.ascontiguousarray(m.T) for m in adapted._gauss]
         return adapted
 
     def adapted(self, feats: np.ndarray, state_path: np.ndarray, *, method: str, tau: float,
@@ -292,76 +283,44 @@ class SphinxModel(PhoneModel):
         """Per-frame log-likelihood of senones, shape (n_frames, n_states), float32.
 
         ``states`` (senone ids): score only those, in that order (a forced alignment needs a
-        few hundred of the ~5000); None scores all. Each senone's mixture sums the
-        :data:`TOP_N` best Gaussians of its codebook in each stream (see :meth:`with_means` for
-        an adapted copy). ``block``: frames whose scores are made at once.
+        few hundred of the ~5000); None scores all. Only the codebooks those senones use are
+        evaluated; each senone's mixture sums the :data:`TOP_N` best Gaussians of its codebook
+        in each stream. ``block``: frames converted at once (the kernels take
+        :data:`SCORE_BLOCK` at a time).
         """
         senones = np.arange(self.n_states) if states is None else np.asarray(states, dtype=np.int64)
-        x = np.asarray(feats, dtype=np.float32)
-        scoring, chosen = self._scoring(senones), self._chosen(x)
-        out = np.empty((x.shape[0], senones.size), dtype=np.float32)
-        for start in range(0, x.shape[0], block):
-            out[start:start + block] = self._score(x[start:start + block], scoring, chosen[..., start:start + block])
-        self._keep(x, chosen)
-        return out
-
-    def _chosen(self, x: np.ndarray) -> np.ndarray:
-        """The :data:`TOP_N` Gaussians of every codebook and stream in each frame of ``x`` by the
-        densities of the model as read (shape (streams, codebooks, TOP_N, frames), uint8): for a
-        copy, those of the last frames the model as read scored (the first pass over the
-        same frames), or found now; for the model as read, an array its scoring fills in."""
-        root = self._root
-        n_cb, n_feat = root.means.shape[:2]
-        chosen = root._selections.get(_frames_key(x)) if self is not root else None
-        if chosen is None:
-            chosen = np.empty((n_feat, n_cb, TOP_N, x.shape[0]), dtype=np.uint8)
-            if self is not root:
-                for start in range(0, x.shape[0], SCORE_BLOCK):
-                    root._best(x[start:start + SCORE_BLOCK], chosen[..., start:start + SCORE_BLOCK])
-                root._keep(x, chosen)
-        return chosen
-
-    def _keep(self, x: np.ndarray, chosen: np.ndarray) -> None:
-        """Remember the Gaussians ``chosen`` for the frames ``x`` (the model as read keeps one set)."""
-        if self is self._root:
-            self._selections.clear()
-            self._selections[_frames_key(x)] = chosen
-
-    def _best(self, x: np.ndarray, chosen: np.ndarray) -> np.ndarray:
-        """The log densities of the Gaussians each senone's mixture sums in frames ``x``,
-        (streams, codebooks, TOP_N, frames) with the indices in their low bits: the model as
-        read finds its best (one matrix product per stream, :func:`_top_gaussians`) and writes
-        them into ``chosen``; a copy evaluates those ``chosen`` (:func:`_chosen_densities`)."""
-        n_cb, n_feat, n_density, d = self.means.shape
-        best = np.empty((n_feat, n_cb, TOP_N, x.shape[0]), dtype=np.float32)
-        for f, design in enumerate(_designs(x, d)):
-            if self is self._root:
-                _top_gaussians((self._rows[f] @ design.T).reshape(n_cb, n_density, -1), best[f])
-                chosen[f] = best[f].view(np.int32) & _INDEX_MASK
-            else:
-                _chosen_densities(self._rows[f], design, chosen[f], best[f])
-        return best
+        return self._score(np.asarray(feats, dtype=np.float32), self._scoring(senones), block)
 
     def _scoring(self, senones: np.ndarray) -> _Scoring:
-        """What scoring ``senones`` takes whatever the frames: the senones grouped by codebook
-        (and where each goes back to) and their mixture weights."""
+        """What scoring ``senones`` takes whatever the frames: the codebooks they use, the
+        senones grouped by codebook (and where each goes back to), their mixture weights and those
+        codebooks' Gaussians as matrices."""
         n_cb, n_feat, n_density, d = self.means.shape
         if n_density > 1 << _INDEX_BITS or n_feat != 3:
             raise ValueError(f"scoring supports 3 streams of at most {1 << _INDEX_BITS} Gaussians, not {n_feat} of {n_density}")
         book_of = self.senone_phone[senones]
         order = np.argsort(book_of, kind="stable")
+        books, row_book = np.unique(book_of[order], return_inverse=True)
         weights = np.ascontiguousarray(self._weights[senones[order]])
-        return _Scoring(book_of[order].astype(np.int32), np.argsort(order), weights)
+        rows = [np.ascontiguousarray(m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1).T)
+                for m in self._gauss]
+        return _Scoring(books.size, row_book.astype(np.int32), np.argsort(order), weights, rows)
 
-    def _score(self, x: np.ndarray, scoring: _Scoring, chosen: np.ndarray) -> np.ndarray:
-        """Log-likelihoods of the senones of ``scoring`` for the frames ``x`` (the Gaussians
-        ``chosen`` of :meth:`_chosen`), :data:`SCORE_BLOCK` at a time."""
+    def _score(self, x: np.ndarray, scoring: _Scoring, block: int) -> np.ndarray:
+        """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, :data:`SCORE_BLOCK` at a time."""
+        n_density, d = self.means.shape[2:]
         out = np.empty((x.shape[0], scoring.weights.shape[0]), dtype=np.float32)
         for start in range(0, x.shape[0], SCORE_BLOCK):
-            best = self._best(x[start:start + SCORE_BLOCK], chosen[..., start:start + SCORE_BLOCK])
-            grouped = np.empty((scoring.weights.shape[0], best.shape[3]), dtype=np.float32)
+            chunk = x[start:start + SCORE_BLOCK]
+            n = chunk.shape[0]
+            best = np.empty((len(scoring.rows), scoring.n_books, TOP_N, n), dtype=np.float32)
+            for f, matrix in enumerate(scoring.rows):
+                sub = chunk[:, f * d:(f + 1) * d]
+                design = np.vstack([(sub * sub).T, sub.T, np.ones((1, n), dtype=np.float32)])
+                _top_gaussians((matrix @ design).reshape(scoring.n_books, n_density, n), best[f])
+            grouped = np.empty((scoring.weights.shape[0], n), dtype=np.float32)
             _top_mixtures(best, scoring.weights, scoring.row_book, grouped)
-            out[start:start + best.shape[3]] = grouped.T[:, scoring.back]
+            out[start:start + n] = grouped.T[:, scoring.back]
         return out
 
     def filler_states(self) -> list[list[int]]:
@@ -377,21 +336,17 @@ class SphinxModel(PhoneModel):
     def frame_scores(self, feats: np.ndarray, states: np.ndarray, block: int = 1000) -> tuple[np.ndarray, np.ndarray]:
         """Log-likelihoods of ``states``, and the per-phone scores of the confidence measure
         (each phone's best base-phone senone: the same 120 senones for every transcript);
-        scored ``block`` frames at a time, so nothing but the two results and the Gaussians chosen
-        (:meth:`_chosen`, 504 bytes a frame) grows with the audio."""
+        scored ``block`` frames at a time, so nothing but the two results grows with the audio."""
         ci = self._ci_senones
         union = np.union1d(states, ci)
         at_states, at_ci = np.searchsorted(union, states), np.searchsorted(union, ci)
         state_ll = np.empty((feats.shape[0], len(states)), dtype=np.float32)
         phone_ll = np.empty((feats.shape[0], len(self.phones)), dtype=np.float32)
         scoring = self._scoring(np.asarray(union, dtype=np.int64))   # once, not per block
-        x = np.asarray(feats, dtype=np.float32)
-        chosen = self._chosen(x)
         for start in range(0, feats.shape[0], block):
-            ll = self._score(x[start:start + block], scoring, chosen[..., start:start + block])
+            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring, block)
             state_ll[start:start + block] = ll[:, at_states]
             phone_ll[start:start + block] = ll[:, at_ci].reshape(ll.shape[0], len(self.phones), 3).max(axis=2)
-        self._keep(x, chosen)
         return state_ll, phone_ll
 
     def phone_log_likelihoods(self, state_ll: np.ndarray) -> np.ndarray:
@@ -407,52 +362,11 @@ class SphinxModel(PhoneModel):
 class _Scoring:
     """The frame-independent part of scoring a set of senones (:meth:`SphinxModel._scoring`)."""
 
-    row_book: np.ndarray               # per grouped senone (senones grouped by codebook), its codebook
+    n_books: int
+    row_book: np.ndarray               # per grouped senone (senones grouped by codebook), its codebook's place in rows
     back: np.ndarray                   # the grouped row of each senone, in the caller's order
     weights: np.ndarray                # (grouped senones, streams, Gaussians) mixture weights, linear
-
-
-def _frames_key(x: np.ndarray) -> bytes:
-    """A digest of the frames ``x`` (the key of :meth:`SphinxModel._chosen`)."""
-    return hashlib.blake2b(x.tobytes(), digest_size=16).digest() + str(x.shape).encode()
-
-
-def _designs(x: np.ndarray, d: int) -> list[np.ndarray]:
-    """Per stream of ``d`` features, ``[x^2, x, 1]`` of each frame (frames, 2 d + 1): times the
-    rows of :func:`_expanded_gaussians` it gives the log densities."""
-    out = []
-    for f in range(x.shape[1] // d):
-        sub = x[:, f * d:(f + 1) * d]
-        out.append(np.hstack([sub * sub, sub, np.ones((x.shape[0], 1), dtype=np.float32)]))
-    return out
-
-
-@numba.njit(cache=True, fastmath=True)
-def _chosen_densities(rows: np.ndarray, design: np.ndarray, chosen: np.ndarray,
-                      best: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``best`` (codebooks, 4, frames): the log densities of the Gaussians ``chosen`` (codebooks,
-    4, frames; indices) for the frames ``design`` (:func:`_designs`), ``rows`` the model's
-    expanded Gaussians (codebooks x Gaussians, 2 d + 1), each with its index in its low bits as
-    :func:`_top_gaussians` leaves them."""
-    n_books, n_top, n = chosen.shape
-    n_density = rows.shape[0] // n_books
-    k_dim = design.shape[1]
-    for b in range(n_books):   # a codebook's rows stay in cache over the frames
-        for t in range(n):
-            xt = design[t]
-            for k in range(n_top):
-                row = rows[b * n_density + chosen[b, k, t]]
-                acc = np.float32(0.0)
-                for j in range(k_dim):
-                    acc += row[j] * xt[j]
-                best[b, k, t] = acc
-    bits = best.view(np.int32)
-    keep = np.int32(-(1 << _INDEX_BITS))
-    for b in range(n_books):
-        for k in range(n_top):
-            row_bits, at = bits[b, k], chosen[b, k]
-            for t in range(n):
-                row_bits[t] = (row_bits[t] & keep) | np.int32(at[t])
+    rows: list[np.ndarray]             # per stream, the used codebooks' Gaussians (:func:`_expanded_gaussians`)
 
 
 @numba.njit(cache=True, fastmath=True)
@@ -492,14 +406,14 @@ def _top_mixtures(best: np.ndarray, weights: np.ndarray, row_book: np.ndarray,
     ``log(sum_k w[g_k] exp(d_k - d_0)) + d_0`` over the 4 best Gaussians ``best`` of
     :func:`_top_gaussians` (streams, codebooks, 4, frames); ``weights`` (senones, streams,
     Gaussians) linear, ``row_book`` each senone's codebook in ``best``. The three streams'
-    mixtures are multiplied before the one log (:func:`rewrite.audio.fastexp.log_into`): each is at
-    least its best Gaussian's weight (sendump's floor, e^-26), so the product stays a normal float32."""
+    mixtures are multiplied before the one log: each is at least its best Gaussian's weight
+    (sendump's floor, e^-26), so the product stays a normal float32."""
     n_feat, n_books, n_top, n = best.shape
     scale = np.empty((n_feat, n_books, n_top, n), dtype=np.float32)
     index = np.empty((n_feat, n_books, n_top, n), dtype=np.int32)
     shift = np.empty(n, dtype=np.int32)
     top = np.zeros((n_books, n), dtype=np.float32)
-    low = np.int32(_INDEX_MASK)
+    low = np.int32((1 << _INDEX_BITS) - 1)
     for f in range(n_feat):
         for b in range(n_books):
             first = best[f, b, 0]
@@ -529,11 +443,7 @@ def _top_mixtures(best: np.ndarray, weights: np.ndarray, row_book: np.ndarray,
             m0 = w0[i00[t]] * e00[t] + w0[i01[t]] * e01[t] + w0[i02[t]] * e02[t] + w0[i03[t]] * e03[t]
             m1 = w1[i10[t]] * e10[t] + w1[i11[t]] * e11[t] + w1[i12[t]] * e12[t] + w1[i13[t]] * e13[t]
             m2 = w2[i20[t]] * e20[t] + w2[i21[t]] * e21[t] + w2[i22[t]] * e22[t] + w2[i23[t]] * e23[t]
-            o[t] = m0 * m1 * m2
-        log_into(o, shift)
-        total = top[b]
-        for t in range(n):
-            o[t] += total[t]
+            o[t] = np.log(m0 * m1 * m2) + top[b, t]
 
 
 def _phone_groups(model: SphinxModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
