@@ -285,11 +285,16 @@ class SphinxModel(PhoneModel):
         ``states`` (senone ids): score only those, in that order (a forced alignment needs a
         few hundred of the ~5000); None scores all. Only the codebooks those senones use are
         evaluated; each senone's mixture sums the :data:`TOP_N` best Gaussians of its codebook
-        in each stream. ``block``: frames converted at once (the kernels take
-        :data:`SCORE_BLOCK` at a time).
+        in each stream. ``block``: frames converted to float32 at once, rounded down to a multiple
+        of :data:`SCORE_BLOCK` (the kernels' block, so the scores do not depend on it).
         """
         senones = np.arange(self.n_states) if states is None else np.asarray(states, dtype=np.int64)
-        return self._score(np.asarray(feats, dtype=np.float32), self._scoring(senones), block)
+        scoring = self._scoring(senones)
+        step = max(SCORE_BLOCK, block - block % SCORE_BLOCK)
+        out = np.empty((feats.shape[0], senones.size), dtype=np.float32)
+        for start in range(0, feats.shape[0], step):
+            out[start:start + step] = self._score(np.asarray(feats[start:start + step], dtype=np.float32), scoring)
+        return out
 
     def _scoring(self, senones: np.ndarray) -> _Scoring:
         """What scoring ``senones`` takes whatever the frames: the codebooks they use, the
@@ -306,7 +311,7 @@ class SphinxModel(PhoneModel):
                 for m in self._gauss]
         return _Scoring(books.size, row_book.astype(np.int32), np.argsort(order), weights, rows)
 
-    def _score(self, x: np.ndarray, scoring: _Scoring, block: int) -> np.ndarray:
+    def _score(self, x: np.ndarray, scoring: _Scoring) -> np.ndarray:
         """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, :data:`SCORE_BLOCK` at a time."""
         n_density, d = self.means.shape[2:]
         out = np.empty((x.shape[0], scoring.weights.shape[0]), dtype=np.float32)
@@ -344,7 +349,7 @@ class SphinxModel(PhoneModel):
         phone_ll = np.empty((feats.shape[0], len(self.phones)), dtype=np.float32)
         scoring = self._scoring(np.asarray(union, dtype=np.int64))   # once, not per block
         for start in range(0, feats.shape[0], block):
-            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring, block)
+            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring)
             state_ll[start:start + block] = ll[:, at_states]
             phone_ll[start:start + block] = ll[:, at_ci].reshape(ll.shape[0], len(self.phones), 3).max(axis=2)
         return state_ll, phone_ll
