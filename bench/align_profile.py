@@ -19,7 +19,7 @@ from bench.grid_split import GRID_DIR
 
 STAGES = [
     ("rewrite.audio.sphinx_model", "SphinxModel.frame_scores", "sphinx scoring"),
-    ("rewrite.audio.sphinx_model", "_top_gaussians", "of it, top-4 kernel"),
+    ("rewrite.audio.sphinx_model", "_exp_below_top", "of it, exp kernel"),
     ("rewrite.audio.decode", "viterbi", "viterbi"),
     ("rewrite.audio.align", "transcript_graph", "graph build"),
     ("rewrite.audio.sphinx_adapt", "mllr_adapt", "mllr"),

@@ -54,19 +54,15 @@ def test_model_files_read():
     np.testing.assert_allclose(model.log_likelihoods(feats, subset), model.log_likelihoods(feats)[:, subset], rtol=1e-5)
 
 
-def test_senone_scores_are_the_top_n_mixtures_of_their_definition(goforward):
-    """Each senone's score is the log of its mixture over the TOP_N best Gaussians of its codebook
-    in each stream, summed over the streams, computed here in float64 from the model's means,
-    variances and weights (the kernels' float32 matrix products, exp and the index bits within
-    1e-2 nats), and at most the exact mixture over all Gaussians."""
-    from rewrite.audio.sphinx_model import TOP_N
-
+def test_senone_scores_are_the_mixtures_of_their_definition(goforward):
+    """Each senone's score is the log of its exact mixture, summed over the streams, computed here
+    in float64 from the model's means, variances and weights (the kernel's float32 exp and
+    matrix products within 1e-3 nats)."""
     model = shipped_sphinx_model()
     feats = sphinx_features.features(goforward)[::25].astype(np.float64)
     senones = np.array([0, 5, 700, 2500, 4000, 5125])
     n_cb, n_feat, n_density, d = model.means.shape
     expected = np.zeros((feats.shape[0], senones.size))
-    exact = np.zeros_like(expected)
     for j, sen in enumerate(senones):
         book = model.senone_phone[sen]
         for f in range(n_feat):
@@ -74,25 +70,20 @@ def test_senone_scores_are_the_top_n_mixtures_of_their_definition(goforward):
             mu, var = model.means[book, f], model.variances[book, f]
             log_dens = -0.5 * ((((x[:, None, :] - mu[None]) ** 2) / var[None]).sum(axis=2)
                                + np.log(2 * np.pi * var).sum(axis=1))
-            terms = log_dens + model.log_weights[sen, f].astype(np.float64)
-            best = np.argsort(-log_dens, axis=1)[:, :TOP_N]
-            expected[:, j] += np.logaddexp.reduce(np.take_along_axis(terms, best, axis=1), axis=1)
-            exact[:, j] += np.logaddexp.reduce(terms, axis=1)
-    scores = model.log_likelihoods(feats, senones)
-    np.testing.assert_allclose(scores, expected, atol=1e-2, rtol=0)
-    assert np.all(scores <= exact + 1e-2)
+            expected[:, j] += np.logaddexp.reduce(log_dens + model.log_weights[sen, f].astype(np.float64), axis=1)
+    np.testing.assert_allclose(model.log_likelihoods(feats, senones), expected, atol=1e-3, rtol=0)
 
 
-def test_top_gaussians_kernel_keeps_the_four_best_with_their_indices():
-    from rewrite.audio.sphinx_model import _INDEX_BITS, _top_gaussians
+def test_exp_kernel_is_exp_below_each_codebooks_best():
+    from rewrite.audio.sphinx_model import _exp_below_top
 
     dens = np.random.default_rng(1).normal(-60.0, 30.0, size=(3, 128, 50)).astype(np.float32)
-    order = np.argsort(-dens, axis=1)[:, :4]
-    expected = np.take_along_axis(dens, order, axis=1)
-    best = np.empty((3, 4, 50), dtype=np.float32)
-    _top_gaussians(dens.copy(), best)
-    np.testing.assert_allclose(best, expected, rtol=2e-5)   # the index bits: 2^7 of 2^23
-    np.testing.assert_array_equal(best.view(np.int32) & ((1 << _INDEX_BITS) - 1), order)
+    dens[0, 7, 3] = dens[0, :, 3].max() - 200.0   # far below the best: underflows to (almost) 0
+    top = np.empty((3, 50), dtype=np.float32)
+    expected = np.exp(dens.astype(np.float64) - dens.max(axis=1, keepdims=True))
+    _exp_below_top(dens, top)
+    np.testing.assert_allclose(dens, expected, rtol=1e-5, atol=1e-37)   # float32 differences: 4e-6 at -70
+    assert dens.max(axis=1).min() == 1.0
 
 
 def test_sphinx_alignment_beam_changes_nothing(goforward, monkeypatch):

@@ -11,10 +11,10 @@ formats of the CMU Sphinx sources (``bin_mdef.c``, ``ms_gauden.c``, ``ptm_mgau.c
 own GMMs, so the decoding graphs of :mod:`rewrite.audio.align` and :mod:`rewrite.audio.recognize`
 are built the same way for both: ``states_of(phone, left, right, position)`` gives the three
 senones of a phone in context (word-internal or cross-word triphone, falling back to the base
-phone), and :meth:`SphinxModel.log_likelihoods` the per-frame senone scores. Scoring, as
-PocketSphinx's ``ptm_mgau.c`` does: all Gaussians of the codebooks in use in one matrix product
-per stream, then per frame, codebook and stream the :data:`TOP_N` best, and each senone's mixture
-over those only (docs/decisions/2026-12-17-alignment-speed-round4-scoring.md).
+phone), and :meth:`SphinxModel.log_likelihoods` the per-frame senone scores. Scoring: all
+Gaussians of the codebooks in use in one matrix product per stream, then each senone's mixture
+as one more (Sphinx sums only the top 4 Gaussians of a codebook; the exact sum costs no more here:
+docs/decisions/2026-12-17-alignment-speed-round2.md).
 """
 
 from __future__ import annotations
@@ -44,14 +44,6 @@ _SENSCR_SHIFT = 10
 _S3_MAGIC = 0x11223344
 _BIN_MDEF_MAGIC = 0x46444D42          # "BMDF"
 POSITIONS = {"i": 0, "b": 1, "e": 2, "s": 3}
-TOP_N = 4
-"""Gaussians of a codebook (per frame and stream) each senone's mixture sums: PocketSphinx's
-``-topn`` default; the rest add 1.7 nats to a senone's score on average
-(docs/decisions/2026-12-17-alignment-speed-round4-scoring.md). The kernels are written for 4."""
-SCORE_BLOCK = 64
-"""Frames scored at once: one block's densities (42 codebooks x 128 Gaussians) stay in cache."""
-_INDEX_BITS = 7     # a Gaussian's index rides in the low mantissa bits of its log density
-_LOW = np.float32(-3e38)
 """Word positions of a triphone (Sphinx's ``WORD_POSN_*``): internal, begin, end, single."""
 
 
@@ -284,48 +276,47 @@ class SphinxModel(PhoneModel):
 
         ``states`` (senone ids): score only those, in that order (a forced alignment needs a
         few hundred of the ~5000); None scores all. Only the codebooks those senones use are
-        evaluated; each senone's mixture sums the :data:`TOP_N` best Gaussians of its codebook
-        in each stream. ``block``: frames converted to float32 at once, rounded down to a multiple
-        of :data:`SCORE_BLOCK` (the kernels' block, so the scores do not depend on it).
+        evaluated. Each senone's mixture is summed exactly, as matrix products: per codebook
+        and stream, ``log(exp(density - max) @ weights.T) + max``.
         """
         senones = np.arange(self.n_states) if states is None else np.asarray(states, dtype=np.int64)
-        scoring = self._scoring(senones)
-        step = max(SCORE_BLOCK, block - block % SCORE_BLOCK)
-        out = np.empty((feats.shape[0], senones.size), dtype=np.float32)
-        for start in range(0, feats.shape[0], step):
-            out[start:start + step] = self._score(np.asarray(feats[start:start + step], dtype=np.float32), scoring)
-        return out
+        return self._score(np.asarray(feats, dtype=np.float32), self._scoring(senones), block)
 
     def _scoring(self, senones: np.ndarray) -> _Scoring:
         """What scoring ``senones`` takes whatever the frames: the codebooks they use, the
         senones grouped by codebook (and where each goes back to), their mixture weights and those
         codebooks' Gaussians as matrices."""
         n_cb, n_feat, n_density, d = self.means.shape
-        if n_density > 1 << _INDEX_BITS or n_feat != 3:
-            raise ValueError(f"scoring supports 3 streams of at most {1 << _INDEX_BITS} Gaussians, not {n_feat} of {n_density}")
         book_of = self.senone_phone[senones]
         order = np.argsort(book_of, kind="stable")
-        books, row_book = np.unique(book_of[order], return_inverse=True)
-        weights = np.ascontiguousarray(self._weights[senones[order]])
+        books, starts = np.unique(book_of[order], return_index=True)
+        spans = list(zip(starts.tolist(), np.r_[starts[1:], senones.size].tolist()))
+        grouped = senones[order]
+        weights = [[np.ascontiguousarray(self._weights[grouped[a:b], f]) for f in range(n_feat)] for a, b in spans]
         rows = [np.ascontiguousarray(m.reshape(m.shape[0], n_cb, n_density)[:, books].reshape(m.shape[0], -1).T)
                 for m in self._gauss]
-        return _Scoring(books.size, row_book.astype(np.int32), np.argsort(order), weights, rows)
+        return _Scoring(senones.size, books.size, spans, np.argsort(order), weights, rows)
 
-    def _score(self, x: np.ndarray, scoring: _Scoring) -> np.ndarray:
-        """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, :data:`SCORE_BLOCK` at a time."""
+    def _score(self, x: np.ndarray, scoring: _Scoring, block: int) -> np.ndarray:
+        """Log-likelihoods of the senones of ``scoring`` for the frames ``x``, ``block`` at a time."""
         n_density, d = self.means.shape[2:]
-        out = np.empty((x.shape[0], scoring.weights.shape[0]), dtype=np.float32)
-        for start in range(0, x.shape[0], SCORE_BLOCK):
-            chunk = x[start:start + SCORE_BLOCK]
+        out = np.empty((x.shape[0], scoring.n_senones), dtype=np.float32)
+        for start in range(0, x.shape[0], block):
+            chunk = x[start:start + block]
             n = chunk.shape[0]
-            best = np.empty((len(scoring.rows), scoring.n_books, TOP_N, n), dtype=np.float32)
+            total = np.zeros((scoring.n_senones, n), dtype=np.float32)   # grouped by codebook
+            top = np.empty((scoring.n_books, n), dtype=np.float32)
             for f, matrix in enumerate(scoring.rows):
                 sub = chunk[:, f * d:(f + 1) * d]
                 design = np.vstack([(sub * sub).T, sub.T, np.ones((1, n), dtype=np.float32)])
-                _top_gaussians((matrix @ design).reshape(scoring.n_books, n_density, n), best[f])
-            grouped = np.empty((scoring.weights.shape[0], n), dtype=np.float32)
-            _top_mixtures(best, scoring.weights, scoring.row_book, grouped)
-            out[start:start + n] = grouped.T[:, scoring.back]
+                dens = (matrix @ design).reshape(scoring.n_books, n_density, n)   # codebook-major, contiguous
+                _exp_below_top(dens, top)
+                for k, (a, b) in enumerate(scoring.spans):
+                    mixture = scoring.weights[k][f] @ dens[k]
+                    np.log(mixture, out=mixture)
+                    mixture += top[k]
+                    total[a:b] += mixture
+            out[start:start + n] = total.T[:, scoring.back]
         return out
 
     def filler_states(self) -> list[list[int]]:
@@ -349,7 +340,7 @@ class SphinxModel(PhoneModel):
         phone_ll = np.empty((feats.shape[0], len(self.phones)), dtype=np.float32)
         scoring = self._scoring(np.asarray(union, dtype=np.int64))   # once, not per block
         for start in range(0, feats.shape[0], block):
-            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring)
+            ll = self._score(np.asarray(feats[start:start + block], dtype=np.float32), scoring, block)
             state_ll[start:start + block] = ll[:, at_states]
             phone_ll[start:start + block] = ll[:, at_ci].reshape(ll.shape[0], len(self.phones), 3).max(axis=2)
         return state_ll, phone_ll
@@ -367,88 +358,34 @@ class SphinxModel(PhoneModel):
 class _Scoring:
     """The frame-independent part of scoring a set of senones (:meth:`SphinxModel._scoring`)."""
 
+    n_senones: int
     n_books: int
-    row_book: np.ndarray               # per grouped senone (senones grouped by codebook), its codebook's place in rows
+    spans: list[tuple[int, int]]       # per codebook used, its senones' rows (senones grouped by codebook)
     back: np.ndarray                   # the grouped row of each senone, in the caller's order
-    weights: np.ndarray                # (grouped senones, streams, Gaussians) mixture weights, linear
+    weights: list[list[np.ndarray]]    # per codebook used and stream, the senones' mixture weights
     rows: list[np.ndarray]             # per stream, the used codebooks' Gaussians (:func:`_expanded_gaussians`)
 
 
 @numba.njit(cache=True, fastmath=True)
-def _top_gaussians(dens: np.ndarray, best: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``best`` (codebooks, 4, frames): the 4 highest of each codebook's log densities ``dens``
-    (codebooks, Gaussians, frames) per frame, best first, each with its Gaussian's index in its
-    low :data:`_INDEX_BITS` mantissa bits (written into ``dens`` first: the value moves by under
-    2e-5 of itself, and the selection is four max/min pairs a value, which vectorise)."""
+def _exp_below_top(dens: np.ndarray, top: np.ndarray) -> None:  # pragma: no cover - compiled
+    """In place, ``dens`` (codebooks, Gaussians, frames) to ``exp(dens - top)``, ``top`` (codebooks,
+    frames) set to each codebook's best log density per frame (the exp:
+    :func:`rewrite.audio.fastexp.exp_parts`)."""
     n_books, n_density, n = dens.shape
-    bits = dens.view(np.int32)
-    keep = np.int32(-(1 << _INDEX_BITS))
-    for b in range(n_books):
-        for g in range(n_density):
-            row = bits[b, g]
-            for t in range(n):
-                row[t] = (row[t] & keep) | np.int32(g)
-    for b in range(n_books):
-        v = best[b]
-        for k in range(4):
-            for t in range(n):
-                v[k, t] = _LOW
-        for g in range(n_density):
-            row = dens[b, g]
-            for t in range(n):
-                x = row[t]
-                a0, a1, a2, a3 = v[0, t], v[1, t], v[2, t], v[3, t]
-                v[3, t] = max(a3, min(a2, x))
-                v[2, t] = max(a2, min(a1, x))
-                v[1, t] = max(a1, min(a0, x))
-                v[0, t] = max(a0, x)
-
-
-@numba.njit(cache=True, fastmath=True)
-def _top_mixtures(best: np.ndarray, weights: np.ndarray, row_book: np.ndarray,
-                  out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out`` (senones, frames): each senone's log-likelihood, the sum over the 3 streams of
-    ``log(sum_k w[g_k] exp(d_k - d_0)) + d_0`` over the 4 best Gaussians ``best`` of
-    :func:`_top_gaussians` (streams, codebooks, 4, frames); ``weights`` (senones, streams,
-    Gaussians) linear, ``row_book`` each senone's codebook in ``best``. The three streams'
-    mixtures are multiplied before the one log: each is at least its best Gaussian's weight
-    (sendump's floor, e^-26), so the product stays a normal float32."""
-    n_feat, n_books, n_top, n = best.shape
-    scale = np.empty((n_feat, n_books, n_top, n), dtype=np.float32)
-    index = np.empty((n_feat, n_books, n_top, n), dtype=np.int32)
     shift = np.empty(n, dtype=np.int32)
-    top = np.zeros((n_books, n), dtype=np.float32)
-    low = np.int32((1 << _INDEX_BITS) - 1)
-    for f in range(n_feat):
-        for b in range(n_books):
-            first = best[f, b, 0]
-            total = top[b]
+    for b in range(n_books):
+        best = top[b]
+        best[:] = dens[b, 0]
+        for k in range(1, n_density):
             for t in range(n):
-                total[t] += first[t]
-            for k in range(n_top):
-                row, value = scale[f, b, k], best[f, b, k]
-                for t in range(n):
-                    row[t], shift[t] = exp_parts(value[t] - first[t])
-                row_bits = row.view(np.int32)
-                for t in range(n):
-                    row_bits[t] += shift[t]
-                value_bits, at = value.view(np.int32), index[f, b, k]
-                for t in range(n):
-                    at[t] = value_bits[t] & low
-    for r in range(weights.shape[0]):
-        b = row_book[r]
-        o, w0, w1, w2 = out[r], weights[r, 0], weights[r, 1], weights[r, 2]
-        i00, i01, i02, i03 = index[0, b, 0], index[0, b, 1], index[0, b, 2], index[0, b, 3]
-        i10, i11, i12, i13 = index[1, b, 0], index[1, b, 1], index[1, b, 2], index[1, b, 3]
-        i20, i21, i22, i23 = index[2, b, 0], index[2, b, 1], index[2, b, 2], index[2, b, 3]
-        e00, e01, e02, e03 = scale[0, b, 0], scale[0, b, 1], scale[0, b, 2], scale[0, b, 3]
-        e10, e11, e12, e13 = scale[1, b, 0], scale[1, b, 1], scale[1, b, 2], scale[1, b, 3]
-        e20, e21, e22, e23 = scale[2, b, 0], scale[2, b, 1], scale[2, b, 2], scale[2, b, 3]
-        for t in range(n):
-            m0 = w0[i00[t]] * e00[t] + w0[i01[t]] * e01[t] + w0[i02[t]] * e02[t] + w0[i03[t]] * e03[t]
-            m1 = w1[i10[t]] * e10[t] + w1[i11[t]] * e11[t] + w1[i12[t]] * e12[t] + w1[i13[t]] * e13[t]
-            m2 = w2[i20[t]] * e20[t] + w2[i21[t]] * e21[t] + w2[i22[t]] * e22[t] + w2[i23[t]] * e23[t]
-            o[t] = np.log(m0 * m1 * m2) + top[b, t]
+                best[t] = max(best[t], dens[b, k, t])
+        for k in range(n_density):
+            row = dens[b, k]
+            for t in range(n):
+                row[t], shift[t] = exp_parts(row[t] - best[t])
+            bits = row.view(np.int32)
+            for t in range(n):
+                bits[t] += shift[t]
 
 
 def _phone_groups(model: SphinxModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
