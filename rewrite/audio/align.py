@@ -87,6 +87,7 @@ class Alignment:
     words: list[Interval]
     state_path: np.ndarray      # model state of every frame (-1 where nothing fits)
     warnings: list[str]
+    recovery: bool = False      # aligned through the recovery graph (a later pass of the same recording may be too)
 
 
 def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
@@ -278,7 +279,8 @@ def _add_garbage(builder: decode.GraphBuilder, model: PhoneModel, word: int,
 
 def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
                    pronunciations: Sequence[Sequence[Sequence[str]]], *, loglik: np.ndarray | None = None,
-                   progress: Callable[[float], None] | None = None, offset: float = 0.0) -> Alignment:
+                   progress: Callable[[float], None] | None = None, offset: float = 0.0,
+                   recover: bool = True) -> Alignment:
     """Force-align feature frames to a transcript.
 
     Parameters
@@ -294,6 +296,11 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         Seconds into the recording of the first frame (the stretch :func:`segment
         <rewrite.audio.segment>` analyses starts later when long non-speech was cut): the
         warnings name the recording's times. The intervals stay on the frames' time line.
+    recover : bool
+        Align through the recovery graph first (skips and garbage around every word,
+        :func:`transcript_graph`), kept when its median word score reaches
+        :data:`RECOVER_MIN_SCORE`; False: through the plain graph only (what that rule chose for
+        another pass of the same recording, or a model that fits the voice too poorly).
 
     Returns
     -------
@@ -302,19 +309,23 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
         path has states), the phones are spread evenly instead, with score 0 and a warning.
     """
     held = [i for i, word in enumerate(words) if word.lower() in FILLED_PAUSES]
-    recovering = _graph(model, pronunciations, recover=True, held=held)
-    graph, state_ll, phone_ll, columns = decode.scored_graph(model, recovering, feats, loglik)
-    scores = with_garbage(state_ll)   # scored once: the pass without recovery reuses the columns
+    first = _graph(model, pronunciations, recover=recover, held=held)
+    graph, state_ll, phone_ll, columns = decode.scored_graph(model, first, feats, loglik)
+    scores = with_garbage(state_ll)   # scored once: the pass without recovery reuses the columns (the same states)
     posterior = decode.phone_posteriors(phone_ll)
     noise = frozenset(i for i, prons in enumerate(pronunciations) if (NOISE,) in map(tuple, prons))
     result = _viterbi_pass(model, graph, scores, posterior, words, progress)
     if result is None:
         return _even_alignment(words, pronunciations, feats.shape[0])
     median = _median_score(result[3], result[4], len(words))
-    if median < RECOVER_MIN_SCORE:   # the model fits too poorly to tell a skip from a word: align every word
+    if recover and median < RECOVER_MIN_SCORE and _recovers(result[0], result[1], result[3], len(words)):
+        # the model fits too poorly to tell a skip from a word: align every word (a path that took
+        # no skip and no garbage is also the plain graph's best, so that pass would return it again)
         plain = decode.onto_columns(model, _graph(model, pronunciations, recover=False, held=held), columns)
-        result = _viterbi_pass(model, plain, scores, posterior, words, None) or result
-        median = _median_score(result[3], result[4], len(words))
+        again = _viterbi_pass(model, plain, scores, posterior, words, None)
+        if again is not None:
+            result, median = again, _median_score(again[3], again[4], len(words))
+    recovery = recover and median >= RECOVER_MIN_SCORE
     graph, path, phones, word_spans, word_items = result
     warnings = []
     if word_items and median < model.mismatch_score:
@@ -323,7 +334,7 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     warnings += doubt.doubts(words, word_spans, word_items, phones, path, graph, UNTRANSCRIBED_WORD, noise, offset,
                              FILLED_PAUSE_WORD)
     states = graph.node_state[path]
-    return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings)   # garbage frames: -1
+    return Alignment(phones, word_items, np.r_[columns, -1, -1][states], warnings, recovery)   # garbage frames: -1
 
 
 def _graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *, recover: bool,
@@ -350,6 +361,13 @@ def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequen
     return float(np.median([scores.get(i, 0.0) for i in range(n_words)])) if n_words else 0.0
 
 
+def _recovers(graph: decode.Graph, path: np.ndarray, word_spans: Sequence[tuple[int, int, int]], n_words: int) -> bool:
+    """Whether a path through a recovery graph took one of its recovery paths: skipped a word or
+    went through the garbage model of untranscribed speech (every other path is also one of
+    the plain graph's, with the same weights)."""
+    return len({w for w, _, _ in word_spans}) < n_words or bool((graph.node_word[path] == UNTRANSCRIBED_WORD).any())
+
+
 def _viterbi_pass(model: PhoneModel, graph: decode.Graph, scores: np.ndarray,
                   posterior: np.ndarray, words: Sequence[str], progress: Callable[[float], None] | None):
     """``(graph, path, phones, word spans, words)`` of one Viterbi pass through ``graph`` (its nodes
@@ -360,8 +378,9 @@ def _viterbi_pass(model: PhoneModel, graph: decode.Graph, scores: np.ndarray,
     if path[0] < 0:
         return None
     phone_post = posterior[np.arange(path.size), _phone_column(model, graph)[path]]
-    phones, word_spans = _intervals(path, graph, phone_post)
-    word_items = [Interval(words[w], frame_time(a), frame_time(b), float(np.mean(phone_post[a:b])))
+    sums = np.r_[0.0, np.cumsum(phone_post, dtype=np.float64)]   # a span's mean score from two entries
+    phones, word_spans = _intervals(path, graph, sums)
+    word_items = [Interval(words[w], frame_time(a), frame_time(b), float(sums[b] - sums[a]) / (b - a))
                   for w, a, b in word_spans]
     return graph, path, phones, word_spans, word_items
 
@@ -394,14 +413,18 @@ def _phone_column(model: PhoneModel, graph: decode.Graph) -> np.ndarray:
 
 
 def _intervals(path: np.ndarray, graph: decode.Graph,
-               phone_post: np.ndarray) -> tuple[list[Interval], list[tuple[int, int, int]]]:
-    """Phone intervals with scores, and word spans ``(word index, first frame, end frame)``."""
-    phones: list[Interval] = []
+               sums: np.ndarray) -> tuple[list[Interval], list[tuple[int, int, int]]]:
+    """Phone intervals with scores (their frames' mean posterior; ``sums``: the cumulative
+    posterior of the path's frames, from 0), and word spans ``(word index, first frame, end frame)``."""
+    starts = decode.segment_starts(path, graph)
+    ends = np.r_[starts[1:], path.size]
+    nodes = path[starts]
+    scores = (sums[ends] - sums[starts]) / (ends - starts)
+    labels = graph.phone_labels
+    phones = [Interval(labels[p], frame_time(a), frame_time(b), score)
+              for p, a, b, score in zip(graph.node_phone[nodes].tolist(), starts.tolist(), ends.tolist(), scores.tolist())]
     word_spans: list[tuple[int, int, int]] = []
-    for a, b, node in decode.segments(path, graph):
-        label = graph.phone_labels[graph.node_phone[node]]
-        phones.append(Interval(label, frame_time(a), frame_time(b), float(np.mean(phone_post[a:b]))))
-        word = int(graph.node_word[node])
+    for word, a, b in zip(graph.node_word[nodes].tolist(), starts.tolist(), ends.tolist()):
         if word < 0:
             continue
         if word_spans and word_spans[-1][0] == word:

@@ -310,11 +310,16 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
     A new segment starts wherever the path enters a phone's entry state from another node, so
     two successive instances of the same phone stay separate.
     """
-    if path.size == 0:
-        return []
-    starts = np.flatnonzero(np.r_[True, (path[1:] != path[:-1]) & graph.is_entry[path[1:]]])
+    starts = segment_starts(path, graph)
     ends = np.r_[starts[1:], path.size]
-    return [(int(a), int(b), int(path[a])) for a, b in zip(starts, ends)]
+    return list(zip(starts.tolist(), ends.tolist(), path[starts].tolist()))
+
+
+def segment_starts(path: np.ndarray, graph: Graph) -> np.ndarray:
+    """First frame of every phone segment of :func:`segments` (int64, empty for an empty path)."""
+    if path.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.r_[True, (path[1:] != path[:-1]) & graph.is_entry[path[1:]]])
 
 
 def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
