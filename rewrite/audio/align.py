@@ -315,6 +315,8 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     posterior = decode.phone_posteriors(phone_ll)
     noise = frozenset(i for i, prons in enumerate(pronunciations) if (NOISE,) in map(tuple, prons))
     result = _viterbi_pass(model, graph, scores, posterior, words, progress)
+    if result is None and not recover:   # no path through every word: the recovery graph may skip one
+        return align_features(model, feats, words, pronunciations, loglik=loglik, progress=progress, offset=offset)
     if result is None:
         return _even_alignment(words, pronunciations, feats.shape[0])
     median = _median_score(result[3], result[4], len(words))

@@ -159,9 +159,9 @@ def segment(audio: str | os.PathLike | np.ndarray, transcript: str | None = None
                 break
         # the model is chosen on first-pass fits (adaptation raises a model's own fit), then adapted
         _, cand, result = choice.best(outcomes)
-        for _ in range(rounds(cand)):  # align, adapt, realign
+        for _ in range(rounds(cand)):  # align, adapt, realign (through the graph the first pass kept)
             adapted = adapt.adapt_to_alignment(cand.model, cand.feats, result.state_path)
-            result = align.align_features(adapted, cand.feats, words, prons, offset=offset)
+            result = align.align_features(adapted, cand.feats, words, prons, offset=offset, recover=result.recovery)
         seg = Segmentation(condition.shift(_clip(result.words, span), offset),
                            condition.restore_phones(_clip(result.phones, span), offset, duration), duration,
                            guessed_words=text.guessed_words, warnings=text.warnings + result.warnings,
