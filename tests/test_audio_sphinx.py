@@ -178,3 +178,22 @@ def test_a_transcript_graph_is_built_once_for_a_model_and_its_adapted_copies(gof
     fresh = align.transcript_graph(model, prons, recover=range(len(prons)))
     for name in ("node_state", "pred_ptr", "pred_node", "pred_logp", "init_logp", "final_logp", "node_word"):
         np.testing.assert_array_equal(getattr(graph, name), getattr(fresh, name))
+
+
+def test_a_recovery_path_that_took_no_recovery_is_the_plain_graphs_alignment(goforward):
+    """The GMMs fit goforward's voice poorly (median word score below RECOVER_MIN_SCORE with the
+    recovery paths): the male voice's path through the recovery graph takes no skip and no
+    garbage, so its one pass stands; the female voice's takes one, so the plain graph is aligned
+    after it. Either way the result is the plain graph's alignment."""
+    from rewrite.audio.adapt import shipped_models
+    from rewrite.audio.features import features
+
+    text = default_lexicon().transcribe("go forward ten meters")
+    prons = [e.pronunciations for e in text.entries]
+    feats = features(goforward)
+    for name in ("male", "female"):
+        model = shipped_models()[name]
+        both = align.align_features(model, feats, text.words, prons)
+        plain = align.align_features(model, feats, text.words, prons, recover=False)
+        assert not both.recovery and not plain.recovery
+        assert both.phones == plain.phones and both.words == plain.words and both.warnings == plain.warnings
