@@ -270,7 +270,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         alignment uses each model's ``alignment_beam``: none (infinite) for our GMMs, since with a
         speaker they fit poorly the locally best hypotheses can lag behind the true one for
         seconds and a beam of any practical width then prunes the only path that reaches the end
-        of the transcript; 700 nats for the Sphinx model, which changed no alignment measured.
+        of the transcript; 300 nats for the Sphinx model, which changed no alignment measured.
     max_width : int
         At most this many consecutive nodes are kept per frame (bounds memory and work per
         frame; 3000 nodes are ~80 s of speech, more than one block can advance).

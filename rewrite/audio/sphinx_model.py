@@ -162,12 +162,13 @@ class SphinxModel(PhoneModel):
     mismatch_score = 0.10
     """Median word score below which a transcript is reported as not matching: right transcripts
     score 0.14-0.51 (``speech/`` recordings, GRID clips), "the quick brown fox ..." on a GRID clip 0.06."""
-    alignment_beam = 700.0
-    """Hypotheses 700 nats below the frame's best are dropped: every alignment of the ``speech/``
-    recordings and held-out GRID clips, clean and degraded, first pass and adapted, came out as
-    the exact one (some passes through the exact pass the beam falls back to when it leaves no
-    path), in 1/3 of the time; 550 nats changed one of 607 passes
-    (docs/decisions/alignment-2026-12-17-sphinx-path-speed.md, docs/decisions/2026-12-17-alignment-speed-round3.md)."""
+    alignment_beam = 300.0
+    """Hypotheses 300 nats below the frame's best are dropped: every ``segment`` output of 10
+    held-out GRID clips and the six ``speech/`` recordings, clean and in 12 degradations (208
+    inputs), is the one 700 and 400 nats give (700 had given the exact alignment on all of them;
+    some passes go through the exact pass the beam falls back to when it leaves no path), the
+    Viterbi in 0.5x the time of 700; 200 nats changed one
+    (docs/decisions/2026-12-17-alignment-speed-round4-passes.md)."""
 
     def __init__(self, folder: str | Path) -> None:
         folder = Path(folder)
