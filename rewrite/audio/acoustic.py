@@ -130,10 +130,13 @@ class AcousticModel(PhoneModel):
     name: str = "male"
     info: dict = field(default_factory=dict)
     mismatch_score: ClassVar[float] = 0.05   # the Sphinx model's is higher: its posteriors are flatter
-    alignment_beam: ClassVar[float] = np.inf
-    """No beam: on a voice the GMMs fit poorly (``acoustic="grid"`` on another speaker) the locally
-    best hypotheses can lag behind the one that reaches the end of the transcript for seconds,
-    and a beam of any practical width prunes it."""
+    alignment_beam: ClassVar[float] = 1000.0
+    """Hypotheses 1000 nats below the frame's best are dropped: on the six ``speech/`` recordings
+    (voices the GMMs fit poorly) every GMM path equals the exact one and none is left without a
+    path (at 400 nats three were: the locally best hypotheses can lag behind the one that
+    reaches the end of the transcript for seconds), and the 208 ``segment`` outputs of
+    docs/decisions/2026-12-17-alignment-speed-round4-passes.md are unchanged; the Viterbi in
+    0.65x the time of none. A pass the beam leaves without a path runs again exactly."""
 
     @property
     def n_states(self) -> int:

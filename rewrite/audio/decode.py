@@ -267,10 +267,11 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         Per-frame state log-likelihoods (:meth:`rewrite.audio.acoustic.AcousticModel.log_likelihoods`).
     beam : float
         Hypotheses scoring more than ``beam`` below the frame's best are dropped. Forced
-        alignment uses each model's ``alignment_beam``: none (infinite) for our GMMs, since with a
-        speaker they fit poorly the locally best hypotheses can lag behind the true one for
-        seconds and a beam of any practical width then prunes the only path that reaches the end
-        of the transcript; 300 nats for the Sphinx model, which changed no alignment measured.
+        alignment uses each model's ``alignment_beam``: 1000 nats for our GMMs (with a speaker
+        they fit poorly the locally best hypotheses can lag behind the true one for seconds, and
+        a narrower beam prunes the only path that reaches the end of the transcript), 300 nats
+        for the Sphinx model; neither changed an alignment measured, and a pass the beam leaves
+        without a path runs again without it.
     max_width : int
         At most this many consecutive nodes are kept per frame (bounds memory and work per
         frame; 3000 nodes are ~80 s of speech, more than one block can advance).
