@@ -87,7 +87,7 @@ class Alignment:
     words: list[Interval]
     state_path: np.ndarray      # model state of every frame (-1 where nothing fits)
     warnings: list[str]
-    recovery: bool = False      # aligned through the recovery graph (a later pass of the same recording may be too)
+    recovery: bool = False      # kept through the recovery graph (the adapted pass aligns through the same graph)
 
 
 def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]], *,
@@ -299,8 +299,9 @@ def align_features(model: PhoneModel, feats: np.ndarray, words: Sequence[str],
     recover : bool
         Align through the recovery graph first (skips and garbage around every word,
         :func:`transcript_graph`), kept when its median word score reaches
-        :data:`RECOVER_MIN_SCORE`; False: through the plain graph only (what that rule chose for
-        another pass of the same recording, or a model that fits the voice too poorly).
+        :data:`RECOVER_MIN_SCORE`; False: through the plain graph only (what that rule chose in
+        the first pass of the same recording; the recovery graph after all if the plain one has
+        no path).
 
     Returns
     -------
