@@ -140,21 +140,20 @@ class GraphBuilder:
 
 @numba.njit(cache=True, nogil=True)
 def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, final,
-                   use_final, forward_only, max_jump, reach, beam, max_width, bp_flat):
+                   use_final, forward_only, max_jump, reach, beam, max_width):
     """Beam-pruned Viterbi over one block of frames; returns (path, total score).
 
     Back-pointers are stored for the frame's candidate nodes (the band before pruning up to the
     farthest ``reach`` of its live nodes, at most ``max_width + max_jump`` of them), written as
-    they are computed, into ``bp_flat`` (at least ``n_frames`` times :func:`_stride` entries; read
-    only where written, the path's nodes) as the distance back to the predecessor, so that
-    int16 holds it for a graph of fewer than 32768 nodes; pruning to the beam and the width cap
-    is one more pass over the candidates, which also finds the next frame's reach."""
+    they are computed; pruning to the beam and the width cap is one more pass over the candidates,
+    which also finds the next frame's reach."""
     n_frames = loglik.shape[0]
     n_nodes = node_state.shape[0]
     width_cap = min(n_nodes, max_width)
-    stride = _stride(n_nodes, max_width, max_jump, forward_only)
+    stride = min(n_nodes, width_cap + max_jump) if forward_only else n_nodes
     prev = np.full(n_nodes, -np.inf, dtype=np.float64)
     cur = np.full(n_nodes, -np.inf, dtype=np.float64)
+    bp_flat = np.empty(n_frames * stride, dtype=np.int32)   # read only where written (the path's nodes)
     band_lo = np.zeros(n_frames, dtype=np.int64)
 
     lo, hi, far = n_nodes, 0, 0
@@ -201,7 +200,7 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
                     best = top
                     best_node = n
             cur[n] = top
-            bp_flat[row + n] = n - arg
+            bp_flat[row + n] = arg
         threshold = best - beam
         new_lo, new_hi, far = c_hi, c_lo, 0
         for n in range(c_lo, c_hi):   # prune below the beam, and find the band of what survives
@@ -246,15 +245,9 @@ def _viterbi_block(loglik, node_state, pred_ptr, pred_node, pred_logp, start, fi
     node = end
     for t in range(n_frames - 1, 0, -1):
         path[t] = node
-        node -= bp_flat[t * stride + node - band_lo[t]]
+        node = bp_flat[t * stride + node - band_lo[t]]
     path[0] = node
     return path, total
-
-
-@numba.njit(cache=True, nogil=True)
-def _stride(n_nodes, max_width, max_jump, forward_only):
-    """Back-pointer entries per frame of :func:`_viterbi_block`: its widest candidate band."""
-    return min(n_nodes, min(n_nodes, max_width) + max_jump) if forward_only else n_nodes
 
 
 def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width: int = 3000,
@@ -291,9 +284,6 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
     start = graph.init_logp.astype(np.float64)
     final = graph.final_logp.astype(np.float64)
     t0, max_jump, reach = 0, graph.max_jump, graph.reach
-    bp_type = np.int16 if graph.n_nodes < 2 ** 15 else np.int32   # holds any node distance
-    back = np.empty(min(n_frames, block + lag) * _stride(graph.n_nodes, max_width, max_jump, graph.forward_only),
-                    dtype=bp_type)   # one buffer for every block
     while t0 < n_frames:
         t1 = min(n_frames, t0 + block)
         if n_frames - t1 < lag:  # avoid a tiny final block
@@ -301,7 +291,7 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         last = t1 == n_frames
         ll = np.ascontiguousarray(loglik[t0:t1], dtype=np.float32)
         sub, _ = _viterbi_block(ll, graph.node_state, graph.pred_ptr, graph.pred_node, graph.pred_logp,
-                                start, final, last, graph.forward_only, max_jump, reach, beam, max_width, back)
+                                start, final, last, graph.forward_only, max_jump, reach, beam, max_width)
         if sub[0] < 0:
             return np.full(n_frames, -1, dtype=np.int32)
         keep = t1 - t0 if last else (t1 - t0) - lag
