@@ -88,18 +88,10 @@ the voice, and only the chosen model then scores all frames."""
 
 
 def choose_model(models: Mapping[str, AcousticModel], feats: np.ndarray) -> tuple[AcousticModel, np.ndarray]:
-    """The model (voice) that fits the recording best, with its state log-likelihoods of ``feats``
-    (the compared frames' scores kept: only the others are scored again)."""
+    """The model (voice) that fits the recording best, with its state log-likelihoods of ``feats``."""
     sample = feats[::VOICE_FRAME_STEP]
-    scored = {name: model.log_likelihoods(sample) for name, model in models.items()}
-    name = max(scored, key=lambda name: voice_score(models[name], scored[name]))
-    best = models[name]
-    loglik = np.empty((feats.shape[0], best.n_states), dtype=np.float32)
-    loglik[::VOICE_FRAME_STEP] = scored[name]
-    rest = np.ones(feats.shape[0], dtype=bool)
-    rest[::VOICE_FRAME_STEP] = False
-    loglik[rest] = best.log_likelihoods(feats[rest])
-    return best, loglik
+    best = max(models.values(), key=lambda model: voice_score(model, model.log_likelihoods(sample)))
+    return best, best.log_likelihoods(feats)
 
 
 def adapt_to_alignment(model: PhoneModel, feats: np.ndarray, state_path: np.ndarray,
