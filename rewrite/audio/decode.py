@@ -260,10 +260,11 @@ def viterbi(loglik: np.ndarray, graph: Graph, *, beam: float = np.inf, max_width
         Per-frame state log-likelihoods (:meth:`rewrite.audio.acoustic.AcousticModel.log_likelihoods`).
     beam : float
         Hypotheses scoring more than ``beam`` below the frame's best are dropped. Forced
-        alignment uses each model's ``alignment_beam``: none (infinite) for our GMMs, since with a
-        speaker they fit poorly the locally best hypotheses can lag behind the true one for
-        seconds and a beam of any practical width then prunes the only path that reaches the end
-        of the transcript; 700 nats for the Sphinx model, which changed no alignment measured.
+        alignment uses each model's ``alignment_beam``: 1000 nats for our GMMs (with a speaker
+        they fit poorly the locally best hypotheses can lag behind the true one for seconds, and
+        a narrower beam prunes the only path that reaches the end of the transcript), 300 nats
+        for the Sphinx model; neither changed an alignment measured, and a pass the beam leaves
+        without a path runs again without it.
     max_width : int
         At most this many consecutive nodes are kept per frame (bounds memory and work per
         frame; 3000 nodes are ~80 s of speech, more than one block can advance).
@@ -310,11 +311,16 @@ def segments(path: np.ndarray, graph: Graph) -> list[tuple[int, int, int]]:
     A new segment starts wherever the path enters a phone's entry state from another node, so
     two successive instances of the same phone stay separate.
     """
-    if path.size == 0:
-        return []
-    starts = np.flatnonzero(np.r_[True, (path[1:] != path[:-1]) & graph.is_entry[path[1:]]])
+    starts = segment_starts(path, graph)
     ends = np.r_[starts[1:], path.size]
-    return [(int(a), int(b), int(path[a])) for a, b in zip(starts, ends)]
+    return list(zip(starts.tolist(), ends.tolist(), path[starts].tolist()))
+
+
+def segment_starts(path: np.ndarray, graph: Graph) -> np.ndarray:
+    """First frame of every phone segment of :func:`segments` (int64, empty for an empty path)."""
+    if path.size == 0:
+        return np.zeros(0, dtype=np.int64)
+    return np.flatnonzero(np.r_[True, (path[1:] != path[:-1]) & graph.is_entry[path[1:]]])
 
 
 def add_phone(builder: GraphBuilder, model: PhoneModel, phone: str, word: int,
