@@ -30,8 +30,7 @@ from rewrite.face.reference import MOUTH_SIZE, to_mouth
 
 _MOUTH_SHAPE = (MOUTH_SIZE[1], MOUTH_SIZE[0])
 _MOUTH_GRID = warp.grid_coordinates(np.eye(3), MOUTH_SIZE[0], MOUTH_SIZE[1])  # every mouth-image pixel
-for _coordinates in _MOUTH_GRID:
-    _coordinates.setflags(write=False)
+_MOUTH_GRID.setflags(write=False)
 
 
 @dataclass(frozen=True)
@@ -157,13 +156,12 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     alpha_roi = np.ascontiguousarray(alpha_roi[y:y + h, x:x + w])
     region = frame[roi[1]:roi[3], roi[0]:roi[2]]
 
-    roi_x, roi_y = warp.mouth_coordinates(to_roi, roi)
     shift = None if field is None else warp.smooth_into(field, to_roi, roi)
-    pasted, covered = _blend(mouths, *warp.displaced(roi_x, roi_y, shift))
+    pasted, covered = _blend(mouths, warp.displaced(warp.mouth_coordinates(to_roi, roi), shift))
     if covered is not None:
         alpha_roi = alpha_roi * covered
     if background is not None:
-        mouth_image, covered = _blend(mouths, *warp.displaced(*_MOUTH_GRID, field), sharp=False)
+        mouth_image, covered = _blend(mouths, warp.displaced(_MOUTH_GRID, field), sharp=False)
         gain = color.coarse_gain_field(mouth_image, background, alpha if covered is None else alpha * covered)
         if smoother is not None:
             gain = smoother(gain)
@@ -176,21 +174,23 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     return Composite(roi, alpha_roi)
 
 
-def _blend(mouths: list[MouthPixels], x: np.ndarray, y: np.ndarray, *,
+def _blend(mouths: list[MouthPixels], points: np.ndarray, *,
            sharp: bool = True) -> tuple[np.ndarray, np.ndarray | None]:
-    """The planned mouths sampled at mouth-image points ``(x, y)`` and cross-faded by their weights
-    (uint8 for a single mouth, float32 for a blend), and where every one of them read picture
-    (``float32``, None: everywhere)."""
+    """The planned mouths sampled at mouth-image points ``float32[h, w, 2]`` and cross-faded by their
+    weights (uint8 for a single mouth, float32 for a blend), and where every one of them read
+    picture (``float32`` 0/1, None: everywhere)."""
     out: np.ndarray | None = None
     covered = None
     for mouth in mouths:
-        crop_x, crop_y = warp.crop_points(mouth.from_mouth, x, y, mouth.morph)
-        sampled = warp.sample(mouth.pixels, crop_x, crop_y, sharp=sharp)
+        crop = warp.crop_points(mouth.from_mouth, points, mouth.morph)
+        sampled = warp.sample(mouth.pixels, crop, sharp=sharp)
         if len(mouths) == 1:
             out = sampled
+        elif out is None:
+            out = cv2.addWeighted(sampled, mouth.weight, sampled, 0.0, 0.0, dtype=cv2.CV_32F)
         else:
-            out = np.float32(mouth.weight) * sampled if out is None else out + np.float32(mouth.weight) * sampled
-        ok = warp.inside(crop_x, crop_y, mouth.pixels.shape)
+            out = cv2.addWeighted(out, 1.0, sampled, mouth.weight, 0.0, dtype=cv2.CV_32F)
+        ok = warp.inside(crop, mouth.pixels.shape)
         if ok is not None:
-            covered = ok if covered is None else covered & ok
-    return out, None if covered is None else covered.astype(np.float32)
+            covered = ok if covered is None else cv2.bitwise_and(covered, ok)
+    return out, None if covered is None else covered.astype(np.float32) / 255

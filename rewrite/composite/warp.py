@@ -106,27 +106,29 @@ def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int,
                                borderMode=cv2.BORDER_CONSTANT, borderValue=0)
 
 
-def mouth_coordinates(to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> tuple[np.ndarray, np.ndarray]:
-    """Mouth-image coordinates ``float32[h, w]`` (x and y) of every pixel of the region of interest."""
+def mouth_coordinates(to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
+    """Mouth-image coordinates ``float32[h, w, 2]`` (x, y) of every pixel of the region of interest."""
     width, height = roi[2] - roi[0], roi[3] - roi[1]
     inverse = np.linalg.inv(to_roi_matrix)
     return grid_coordinates(inverse, width, height)
 
 
-def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> tuple[np.ndarray, np.ndarray]:
-    """Where ``matrix`` (affine) carries each pixel of a ``width`` x ``height`` grid: float32 x and y maps."""
+def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> np.ndarray:
+    """Where ``matrix`` (affine) carries each pixel of a ``width`` x ``height`` grid: a ``float32[h, w, 2]``
+    map (x, y), the two-channel form ``cv2.remap`` and ``cv2.transform`` take in one array."""
     xs = np.arange(width, dtype=np.float32)
     ys = np.arange(height, dtype=np.float32)[:, None]
     a = matrix.astype(np.float32)
-    return a[0, 0] * xs + (a[0, 1] * ys + a[0, 2]), a[1, 0] * xs + (a[1, 1] * ys + a[1, 2])
+    points = np.empty((height, width, 2), np.float32)
+    points[..., 0] = a[0, 0] * xs + (a[0, 1] * ys + a[0, 2])
+    points[..., 1] = a[1, 0] * xs + (a[1, 1] * ys + a[1, 2])
+    return points
 
 
-def displaced(x: np.ndarray, y: np.ndarray, shift: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """The jaw warp's backward map: mouth-image points ``(x, y)`` minus the displacement ``shift[..., 2]``
-    there (:func:`smooth_into` of the field; None: no warp)."""
-    if shift is None:
-        return x, y
-    return x - shift[..., 0], y - shift[..., 1]
+def displaced(points: np.ndarray, shift: np.ndarray | None) -> np.ndarray:
+    """The jaw warp's backward map: mouth-image points ``float32[..., 2]`` minus the displacement
+    ``shift[..., 2]`` there (:func:`smooth_into` of the field; None: no warp)."""
+    return points if shift is None else cv2.subtract(points, shift)
 
 
 def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
@@ -137,40 +139,38 @@ def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, in
     columns, rows = -(-width // _FIELD_STEP), -(-height // _FIELD_STEP)
     # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
     coarse_to_roi = np.array([[_FIELD_STEP, 0, (_FIELD_STEP - 1) / 2], [0, _FIELD_STEP, (_FIELD_STEP - 1) / 2], [0, 0, 1]])
-    x, y = grid_coordinates(np.linalg.inv(to_roi_matrix) @ coarse_to_roi, columns, rows)
-    coarse = cv2.remap(field, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    points = grid_coordinates(np.linalg.inv(to_roi_matrix) @ coarse_to_roi, columns, rows)
+    coarse = cv2.remap(field, points, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     full = cv2.resize(coarse, (columns * _FIELD_STEP, rows * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
     return full[:height, :width]
 
 
-def crop_points(from_mouth: np.ndarray, x: np.ndarray, y: np.ndarray,
-                morph: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Where mouth-image points ``(x, y)`` (jaw warp already applied: :func:`displaced`) sample a
-    stored crop: through the cross-fade morph (:func:`morph_field`, None: none), then the affine
-    ``from_mouth`` (mouth-image pixels -> crop pixels). Coordinates only: nothing is resampled."""
+def crop_points(from_mouth: np.ndarray, points: np.ndarray, morph: np.ndarray | None = None) -> np.ndarray:
+    """Where mouth-image points ``float32[..., 2]`` (jaw warp already applied: :func:`displaced`)
+    sample a stored crop: through the cross-fade morph (:func:`morph_field`, None: none), then the
+    affine ``from_mouth`` (mouth-image pixels -> crop pixels). Coordinates only: nothing is
+    resampled. OpenCV calls throughout: they run without Python's lock, so the render's threads overlap."""
     if morph is not None:
-        shift = cv2.remap(morph, x, y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
-        x, y = x - shift[..., 0], y - shift[..., 1]
-    a = from_mouth.astype(np.float32)
-    return a[0, 0] * x + a[0, 1] * y + a[0, 2], a[1, 0] * x + a[1, 1] * y + a[1, 2]
+        points = cv2.subtract(points, cv2.remap(morph, points, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE))
+    return cv2.transform(points, from_mouth[:2].astype(np.float32))
 
 
-def sample(pixels: np.ndarray, x: np.ndarray, y: np.ndarray, *, sharp: bool = True) -> np.ndarray:
-    """``pixels`` (a stored mouth crop) at crop points ``(x, y)`` (:func:`crop_points`): bicubic for
-    the output (the one resampling between the source footage and the output), bilinear with
-    ``sharp=False`` (for estimates such as the illumination gain)."""
-    return cv2.remap(pixels, x, y, cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+def sample(pixels: np.ndarray, points: np.ndarray, *, sharp: bool = True) -> np.ndarray:
+    """``pixels`` (a stored mouth crop) at crop points ``float32[h, w, 2]`` (:func:`crop_points`):
+    bicubic for the output (the one resampling between the source footage and the output),
+    bilinear with ``sharp=False`` (for estimates such as the illumination gain)."""
+    return cv2.remap(pixels, points, None, cv2.INTER_CUBIC if sharp else cv2.INTER_LINEAR,
+                     borderMode=cv2.BORDER_REPLICATE)
 
 
-def inside(x: np.ndarray, y: np.ndarray, shape: tuple[int, ...], margin: float = 1.5) -> np.ndarray | None:
-    """``bool`` mask of the crop points ``(x, y)`` at least ``margin`` pixels inside a crop of
-    ``shape`` (whose pixels all come from the source frame: a crop never reaches beyond it), so the
-    interpolation kernel reads picture only; None when every point is."""
-    low_x, high_x = margin - 0.5, shape[1] - 0.5 - margin
-    low_y, high_y = margin - 0.5, shape[0] - 0.5 - margin
-    if x.min() >= low_x and x.max() <= high_x and y.min() >= low_y and y.max() <= high_y:
-        return None
-    return (x >= low_x) & (x <= high_x) & (y >= low_y) & (y <= high_y)
+def inside(points: np.ndarray, shape: tuple[int, ...], margin: float = 1.5) -> np.ndarray | None:
+    """``uint8`` mask (255: yes) of the crop points ``float32[h, w, 2]`` at least ``margin`` pixels
+    inside a crop of ``shape`` (whose pixels all come from the source frame: a crop never reaches
+    beyond it), so the interpolation kernel reads picture only; None when every point is."""
+    low = (margin - 0.5, margin - 0.5)
+    high = (shape[1] - 0.5 - margin, shape[0] - 0.5 - margin)
+    ok = cv2.inRange(points, low, high)
+    return None if cv2.countNonZero(ok) == ok.size else ok
 
 
 def warp_from(frame_roi: np.ndarray, to_roi_matrix: np.ndarray, size: tuple[int, int]) -> np.ndarray:
