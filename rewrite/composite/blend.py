@@ -66,7 +66,7 @@ class MouthPixels:
 
 def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
     """``inv(M) @ S``: mouth-image pixels -> frame pixels for a frame with transform ``M``."""
-    return np.linalg.inv(to_mouth(to_reference.astype(np.float64)))
+    return warp.inverse(to_mouth(to_reference.astype(np.float64)))
 
 
 def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.ndarray:
@@ -166,7 +166,7 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
         if smoother is not None:
             gain = smoother(gain)
         gain = warp.smooth_into(color.full_size(gain, alpha.shape), to_roi, roi)
-        pasted = np.clip(pasted * gain + 0.5, 0, 255).astype(np.uint8)
+        pasted = cv2.multiply(pasted, gain, dtype=cv2.CV_8U)  # rounded and saturated to 8 bits
     elif pasted.dtype != np.uint8:
         pasted = np.clip(pasted + 0.5, 0, 255).astype(np.uint8)
 

@@ -62,18 +62,19 @@ def coarse_gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarr
     height, width = alpha.shape
     small = (max(4, int(round(width * _SCALE))), max(4, int(round(height * _SCALE))))
     ring = cv2.resize(ring_weight(alpha), small, interpolation=cv2.INTER_AREA)
-    m = cv2.resize(mouth.astype(np.float32), small, interpolation=cv2.INTER_AREA)
+    m = cv2.resize(mouth.astype(np.float32, copy=False), small, interpolation=cv2.INTER_AREA)
     b = cv2.resize(background.astype(np.float32), small, interpolation=cv2.INTER_AREA)
     sigma = max(1.0, _SPREAD * small[0])
     blur = lambda a: cv2.GaussianBlur(a, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)  # noqa: E731
     weight = blur(ring)[..., None]
-    num = blur(b * ring[..., None])
-    den = blur(m * ring[..., None])
+    b_ring, m_ring = b * ring[..., None], m * ring[..., None]
+    num = blur(b_ring)
+    den = blur(m_ring)
     # Far from the ring the local estimate fades into the ring's global ratio.
     total = float(ring.sum())
     if total <= 1e-6:
         return np.ones((small[1], small[0], mouth.shape[2]), np.float32)
-    global_ratio = (b * ring[..., None]).sum(axis=(0, 1)) / np.maximum((m * ring[..., None]).sum(axis=(0, 1)), 1e-3)
+    global_ratio = b_ring.sum(axis=(0, 1)) / np.maximum(m_ring.sum(axis=(0, 1)), 1e-3)
     global_ratio = np.clip(global_ratio, *GLOBAL_GAIN_RANGE)
     confidence = np.clip(weight / (weight.max() + 1e-6) * 4.0, 0.0, 1.0)
     local = np.clip((num + 1.0) / (den + 1.0) / global_ratio, *LOCAL_GAIN_RANGE)
@@ -119,9 +120,17 @@ class GainSmoother:
         return self._state
 
     def _jumped(self, gain: np.ndarray) -> bool:
-        level = np.median(gain.reshape(-1, gain.shape[-1]), axis=0)
-        state = np.median(self._state.reshape(-1, gain.shape[-1]), axis=0)
+        level, state = _channel_medians(gain), _channel_medians(self._state)
         return bool(np.max(np.abs(np.log(level / state))) > self.jump)
+
+
+def _channel_medians(field: np.ndarray) -> np.ndarray:
+    """``np.median(field, axis=(0, 1))`` per channel, by one partition of the middle elements: the
+    same values at a fraction of ``np.median``'s per-call cost, which the render pays twice a frame."""
+    flat = field.reshape(-1, field.shape[-1])
+    half = len(flat) // 2
+    middle = [half - 1, half] if len(flat) % 2 == 0 else [half]
+    return np.partition(flat, middle, axis=0)[middle].mean(axis=0)
 
 
 def apply_gain(mouth: np.ndarray, gain: np.ndarray) -> np.ndarray:

@@ -73,6 +73,15 @@ def smooth_runs(values: np.ndarray, present: np.ndarray, sigma: float) -> np.nda
     return out
 
 
+def inverse(matrix: np.ndarray) -> np.ndarray:
+    """The inverse of a 3x3 transform (float64), by ``cv2.invert``'s LU: a tenth of
+    ``np.linalg.inv``'s per-call cost, of which the render pays several a frame."""
+    ok, out = cv2.invert(np.asarray(matrix, np.float64))
+    if not ok:
+        raise np.linalg.LinAlgError("singular transform")
+    return out
+
+
 def region_of_interest(to_image: np.ndarray, size: tuple[int, int],
                        frame_shape: tuple[int, int]) -> tuple[int, int, int, int] | None:
     """Bounding box ``(x0, y0, x1, y1)`` in the frame of the mouth image carried by ``to_image``.
@@ -109,8 +118,7 @@ def warp_into(image: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, int,
 def mouth_coordinates(to_roi_matrix: np.ndarray, roi: tuple[int, int, int, int]) -> np.ndarray:
     """Mouth-image coordinates ``float32[h, w, 2]`` (x, y) of every pixel of the region of interest."""
     width, height = roi[2] - roi[0], roi[3] - roi[1]
-    inverse = np.linalg.inv(to_roi_matrix)
-    return grid_coordinates(inverse, width, height)
+    return grid_coordinates(inverse(to_roi_matrix), width, height)
 
 
 def grid_coordinates(matrix: np.ndarray, width: int, height: int) -> np.ndarray:
@@ -139,7 +147,7 @@ def smooth_into(field: np.ndarray, to_roi_matrix: np.ndarray, roi: tuple[int, in
     columns, rows = -(-width // _FIELD_STEP), -(-height // _FIELD_STEP)
     # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
     coarse_to_roi = np.array([[_FIELD_STEP, 0, (_FIELD_STEP - 1) / 2], [0, _FIELD_STEP, (_FIELD_STEP - 1) / 2], [0, 0, 1]])
-    points = grid_coordinates(np.linalg.inv(to_roi_matrix) @ coarse_to_roi, columns, rows)
+    points = grid_coordinates(inverse(to_roi_matrix) @ coarse_to_roi, columns, rows)
     coarse = cv2.remap(field, points, None, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     full = cv2.resize(coarse, (columns * _FIELD_STEP, rows * _FIELD_STEP), interpolation=cv2.INTER_LINEAR)
     return full[:height, :width]
@@ -190,7 +198,7 @@ def frame_coverage(to_reference: np.ndarray, frame_size: tuple[int, int], size: 
     bright chin and light lips).
     """
     width, height = size
-    to_image = np.linalg.inv(to_mouth(np.asarray(to_reference, np.float64)))  # affine, as M is
+    to_image = inverse(to_mouth(np.asarray(to_reference, np.float64)))  # affine, as M is
     u, v = np.arange(width, dtype=np.float32)[None, :], np.arange(height, dtype=np.float32)[:, None]
     ok = None
     for axis, limit in ((0, frame_size[0]), (1, frame_size[1])):
@@ -213,7 +221,8 @@ def displacement_field(shape: tuple[int, int], points: np.ndarray, shifts: np.nd
     """
     height, width = shape
     kernel = np.exp(-np.sum((points[:, None] - points[None]) ** 2, axis=-1) / (2 * sigma * sigma))
-    coefficients = np.linalg.solve(kernel + 1e-3 * np.eye(len(points)), shifts)
+    # cv2.solve: the same LU solve as np.linalg.solve without its per-call overhead (errstate)
+    _, coefficients = cv2.solve(kernel + 1e-3 * np.eye(len(points)), shifts.astype(np.float64), flags=cv2.DECOMP_LU)
     # The Gaussian basis is separable: basis[i, j, k] = ey[i, k] * ex[j, k], so the coarse field
     # is two small matrix products instead of a (rows, columns, points) array.
     # coarse sample i sits where cv2.resize puts it: at full-resolution pixel STEP * i + (STEP - 1) / 2
