@@ -118,9 +118,16 @@ def feathered_mask(shape: tuple[int, int], polygons: list[np.ndarray], top: floa
     hard[-1] = 0
     hard[0] = 1  # the top is not a boundary of the distance ramp: it has its own (below)
     distance = cv2.distanceTransform(hard, cv2.DIST_L2, 3)[1:-1, 1:-1]
-    rows = np.arange(height, dtype=np.float32)[:, None]
-    vertical = smoothstep((rows - top) / max(full_from - top, 1.0))
-    return (smoothstep(distance / max(feather, 1.0)) * vertical).astype(np.float32)
+    vertical = smoothstep((np.arange(height, dtype=np.float32) - top) / max(full_from - top, 1.0))
+    # distance >= 0: only the upper clip of the smoothstep is needed; computed in place
+    ramp = np.minimum(distance / max(feather, 1.0), np.float32(1.0))
+    out = ramp * ramp
+    out *= 3.0 - 2.0 * ramp
+    # the vertical ramp is 0 above the edge and 1 below the lips: only the rows between are scaled
+    out[vertical == 0.0] = 0.0
+    between = (vertical > 0.0) & (vertical < 1.0)
+    out[between] *= vertical[between, None]
+    return out
 
 
 def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray,
