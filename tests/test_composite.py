@@ -146,11 +146,11 @@ def test_jaw_follows_background_at_the_ears_and_mouth_at_the_chin():
 def test_jaw_warp_moves_jaw_points_to_target_and_keeps_lips(clip):
     frames, track = clip["bbaf2n"]
     _, landmarks = _mouth(frames, track, 10)
-    gy, gx = np.mgrid[0:SHAPE[0], 0:SHAPE[1]].astype(np.float32)
+    grid = np.dstack(np.mgrid[0:SHAPE[0], 0:SHAPE[1]][::-1]).astype(np.float32)  # (x, y) of every pixel
     jaw = list(mask.JAW_LINE)
     target = landmarks[jaw] + np.array([3.0, 2.0], np.float32) * mask.jaw_follow_weights()[:, None]
     field = warp.jaw_field(SHAPE, landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS, mask.jaw_width(landmarks))
-    warped = np.dstack(warp.displaced(gx, gy, field))  # where each output pixel samples the mouth
+    warped = warp.displaced(grid, field)  # where each output pixel samples the mouth
     for source, goal in zip(landmarks[jaw], target):
         x, y = np.round(goal).astype(int)
         if 0 <= x < SHAPE[1] and 0 <= y < SHAPE[0]:
@@ -229,6 +229,12 @@ def test_gain_smoother_smooths_small_changes_and_follows_a_change_of_light():
     assert np.allclose(smoother(other_light), other_light)  # a clip from other light: no tinted lag
     smoother.reset()
     assert np.allclose(smoother(ones), 1.0)
+
+
+@pytest.mark.parametrize("rows", [7, 8])  # an odd and an even number of pixels
+def test_the_smoothers_channel_medians_are_numpys(rows):
+    field = np.random.default_rng(rows).uniform(0.5, 2.0, (rows, 5, 3)).astype(np.float32)
+    assert np.array_equal(color._channel_medians(field), np.median(field.reshape(-1, 3), axis=0))
 
 
 # --- one frame -----------------------------------------------------------------------------------------
@@ -380,6 +386,6 @@ def test_the_cross_fade_morph_is_composed_into_the_sampling_map(clip):
     target = own.copy()
     target[list(points), 1] += 2.0  # the blend's lips sit 2 px lower
     field = warp.morph_field(SHAPE, own, target, points, mask.jaw_width(own))
-    x, y = (np.ascontiguousarray(target[list(points), d][None].astype(np.float32)) for d in (0, 1))
-    read_x, read_y = warp.crop_points(np.eye(3), x, y, field)
+    read = warp.crop_points(np.eye(3), np.ascontiguousarray(target[list(points)][None].astype(np.float32)), field)
+    read_x, read_y = read[..., 0], read[..., 1]
     assert np.abs(read_y - own[list(points), 1]).max() < 0.3 and np.abs(read_x - own[list(points), 0]).max() < 0.3
