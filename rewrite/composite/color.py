@@ -33,7 +33,10 @@ LOCAL_GAIN_RANGE = (0.75, 1.33)
 
 def ring_weight(alpha: np.ndarray) -> np.ndarray:
     """Where to compare colours: the feathered edge, ``4 a (1 - a)`` (1 mid-edge, 0 elsewhere)."""
-    return 4.0 * alpha * (1.0 - alpha)
+    ring = 1.0 - alpha  # in place, one temporary: the same values (the factor 4 is exact)
+    ring *= alpha
+    ring *= 4.0
+    return ring
 
 
 def gain_field(mouth: np.ndarray, background: np.ndarray, alpha: np.ndarray) -> np.ndarray:

@@ -32,6 +32,9 @@ LIP_CLEARANCE = 1.5  # mouth-image pixels above the highest upper-lip point wher
 # Mouth landmarks that the jaw warp must leave where they are (lip centres and corners).
 MOUTH_ANCHORS = (0, 13, 14, 17, 61, 291)
 
+# The same as index arrays: fancy indexing with a tuple would convert it on every call.
+_JAW_INDEX, _ANCHOR_INDEX, _UPPER_LIP_INDEX = (np.array(points) for points in (JAW_LINE, MOUTH_ANCHORS, UPPER_LIP))
+
 # Mask proportions, as fractions of the jaw width (distance between the jaw line's two ends).
 CHIN_MARGIN = 0.22   # how far beyond the chin the mask reaches: more than FEATHER, so the chin is fully inside
 FEATHER = 0.12       # width of the soft edge
@@ -68,8 +71,8 @@ def jaw_region(landmarks: np.ndarray) -> np.ndarray:
     Each jaw point moves away from the mouth centre by :data:`CHIN_MARGIN` of the jaw width times
     ``1 - follow weight``: not at all at the ears, fully at the chin.
     """
-    jaw = landmarks[list(JAW_LINE)].astype(np.float32)
-    centre = landmarks[list(MOUTH_ANCHORS)].mean(axis=0)
+    jaw = landmarks[_JAW_INDEX].astype(np.float32)
+    centre = landmarks[_ANCHOR_INDEX].mean(axis=0)
     outward = jaw - centre
     outward /= np.maximum(np.linalg.norm(outward, axis=1, keepdims=True), 1e-6)
     margin = CHIN_MARGIN * jaw_width(landmarks) * (1.0 - jaw_follow_weights(len(JAW_LINE)))
@@ -146,10 +149,10 @@ def mouth_mask(shape: tuple[int, int], mouth_landmarks: np.ndarray,
     """
     polygons = [jaw_region(mouth_landmarks)]
     reference = mouth_landmarks
-    lips_top = float(mouth_landmarks[list(UPPER_LIP), 1].min())
+    lips_top = float(mouth_landmarks[_UPPER_LIP_INDEX, 1].min())
     if background_landmarks is not None:
         polygons.append(jaw_region(background_landmarks))
         reference = (mouth_landmarks + background_landmarks) / 2.0
-        lips_top = min(lips_top, float(background_landmarks[list(UPPER_LIP), 1].min()))
+        lips_top = min(lips_top, float(background_landmarks[_UPPER_LIP_INDEX, 1].min()))
     top = upper_edge(reference)
     return feathered_mask(shape, polygons, top, FEATHER * jaw_width(reference), max(lips_top - LIP_CLEARANCE, top + 1.0))
