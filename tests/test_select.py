@@ -9,9 +9,9 @@ from support import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError
-from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, EXACT_CONTEXT, DEFAULT_BETA, _CandidateFinder, centre_seconds,
-                            consensus_distance, consensus_members, evaluate, lip_shape_distance, overlap_vectors, select,
-                            stretch)
+from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, DEFAULT_ALPHA, DEFAULT_BETA, EXACT_CONTEXT,
+                            _CandidateFinder, centre_seconds, consensus_distance, consensus_members, evaluate,
+                            lip_shape_distance, overlap_vectors, select, stretch)
 from rewrite.subject.clips import contexts, phone_timeline
 from rewrite.subject.visemes import VISEME_OF, context_distance
 
@@ -23,7 +23,7 @@ def held_out():
     return segment(sample_video(HELD_OUT), sample_text(HELD_OUT))
 
 
-@pytest.mark.parametrize("alpha", [0.5, 1.0])
+@pytest.mark.parametrize("alpha", [0.5, DEFAULT_ALPHA])
 def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha):
     video = 2  # lbaq5s "lay blue at q five soon", a sentence no other clip of the subject says
     seg = subject.segmentation(video)
@@ -34,6 +34,24 @@ def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha
     assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0) and np.allclose(chosen.d_t, 0, atol=1e-5)
     # what is left is the consensus term: its own clips are compared with the best-fitting 32
     assert chosen.cost == pytest.approx(alpha * chosen.gamma * chosen.d_c.sum(), rel=1e-5)
+
+
+def test_without_continuity_each_position_costs_no_more_than_the_own_clip(subject):
+    # alpha = 1: positions are independent, and another rendition of the same context may tie with
+    # the sentence's own clip (the consensus of two renditions lies half-way between them: "soon"'s
+    # UW-N-sil here), so only optimality is defined, not which of the tied clips wins
+    video = 2
+    seg = subject.segmentation(video)
+    rows = np.flatnonzero(subject.clips.video == video)
+    chosen, own = select(subject, seg, alpha=1.0), evaluate(subject, seg, rows, alpha=1.0)
+    per_clip = [s.d_p + s.beta * s.d_t + s.gamma * s.d_c for s in (chosen, own)]
+    assert np.all(per_clip[0] <= per_clip[1] + 1e-6)
+    assert np.all(chosen.d_p == 0) and not chosen.fallback.any()
+    # without the consensus term the own clips cost nothing (D_p = D_t = 0), so the choice does not
+    # either: the same contexts said as long (bbbm1s's "soon" has the same final N)
+    exact = select(subject, seg, alpha=1.0, gamma=0.0)
+    assert exact.cost == pytest.approx(0.0, abs=1e-6) and np.all(exact.d_p == 0)
+    assert np.allclose(exact.d_t, 0, atol=1e-5)
 
 
 def test_the_same_audio_segmented_again_gives_the_same_clips(subject):
