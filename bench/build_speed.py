@@ -28,7 +28,6 @@ import functools
 import importlib
 import math
 import os
-import subprocess
 import sys
 import tempfile
 import threading
@@ -36,13 +35,12 @@ import time
 from collections import defaultdict
 from pathlib import Path
 
-from bench.common import add_json_option, save
+from bench.common import add_json_option, run_measured, save
 from bench.composite import transcripts
 from bench.grid_split import held_out_ids
 from bench.hd import make_footage
 
 HERE = Path(__file__).resolve().parent.parent
-CLK_TCK = os.sysconf("SC_CLK_TCK")
 
 PROFILED = (("rewrite.media.reader", "VideoReader._convert"), ("rewrite.face.detect", "FaceDetector.detect"),
             ("rewrite.face.mesh", "FaceMesh.run"), ("rewrite.face.reference", "fit_to_reference"),
@@ -56,50 +54,15 @@ PROFILED = (("rewrite.media.reader", "VideoReader._convert"), ("rewrite.face.det
 """(module, attribute) of the functions ``--profile`` times; the names modules import are rebound too."""
 
 
-def process_tree_cpu(pid: int, stop: threading.Event, seen: dict[int, float]) -> None:
-    """Until ``stop``: every 0.1 s, the CPU seconds (user + system, all threads) of ``pid`` and its
-    descendants, the last value of each kept in ``seen`` (a process's last 0.1 s can be missed)."""
-    while not stop.is_set():
-        parents: dict[int, int] = {}
-        times: dict[int, float] = {}
-        for entry in os.scandir("/proc"):
-            if not entry.name.isdigit():
-                continue
-            try:
-                with open(f"/proc/{entry.name}/stat") as f:
-                    fields = f.read().rsplit(")", 1)[1].split()
-            except OSError:
-                continue
-            parents[int(entry.name)] = int(fields[1])
-            times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / CLK_TCK
-        for p, t in times.items():
-            q = p
-            while q in parents and q != pid and q > 1:
-                q = parents[q]
-            if q == pid:
-                seen[p] = max(seen.get(p, 0.0), t)
-        stop.wait(0.1)
-
-
 def timed_build(tree: Path, footage: Path, transcript_dir: Path, out: Path, workers: int) -> dict:
     """``rewrite subject build`` with the code of ``tree`` as its own process: wall s, CPU s (tree)."""
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1", REWRITE_WORKERS=str(workers))
     code = ("import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); "
             "sys.exit(main(sys.argv[2:]))")
     load = os.getloadavg()[0]
-    start = time.perf_counter()
-    child = subprocess.Popen([sys.executable, "-c", code, str(tree), "-q", "subject", "build", str(footage),
-                              "--transcripts", str(transcript_dir), "-o", str(out)],
-                             env=env, cwd=tree, stdout=subprocess.DEVNULL)
-    stop, seen = threading.Event(), {}
-    poller = threading.Thread(target=process_tree_cpu, args=(child.pid, stop, seen), daemon=True)
-    poller.start()
-    if child.wait():
-        raise subprocess.CalledProcessError(child.returncode, "rewrite subject build")
-    wall = time.perf_counter() - start
-    stop.set()
-    poller.join()
-    return {"wall_s": round(wall, 1), "cpu_s": round(sum(seen.values()), 1), "processes": len(seen),
+    run = run_measured([sys.executable, "-c", code, str(tree), "-q", "subject", "build", str(footage),
+                        "--transcripts", str(transcript_dir), "-o", str(out)], env=env, cwd=tree, quiet=True)
+    return {"wall_s": round(run.wall_s, 1), "cpu_s": round(run.cpu_s, 1), "processes": run.processes,
             "load": [round(load, 1), round(os.getloadavg()[0], 1)]}
 
 

@@ -14,6 +14,9 @@ import resource
 import shlex
 import subprocess
 import sys
+import threading
+import time
+from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -48,6 +51,67 @@ def cpu_seconds() -> float:
     machine than wall time."""
     own, children = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def process_tree_cpu(pid: int, stop: threading.Event, seen: dict[int, float]) -> None:
+    """Until ``stop``: every 0.1 s, the CPU seconds (user + system, all threads) of ``pid`` and its
+    descendants, the last value of each kept in ``seen`` (a process's last 0.1 s can be missed).
+
+    Polled from ``/proc`` because the rusage of ``wait4`` misses what a command's own children did
+    unless it waited for them: a process pool's workers (started by a fork server) are not.
+    """
+    while not stop.is_set():
+        parents: dict[int, int] = {}
+        times: dict[int, float] = {}
+        for entry in os.scandir("/proc"):
+            if not entry.name.isdigit():
+                continue
+            try:
+                with open(f"/proc/{entry.name}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(fields[1])
+            times[int(entry.name)] = (int(fields[11]) + int(fields[12])) / CLK_TCK
+        for p, t in times.items():
+            q = p
+            while q in parents and q != pid and q > 1:
+                q = parents[q]
+            if q == pid:
+                seen[p] = max(seen.get(p, 0.0), t)
+        stop.wait(0.1)
+
+
+@dataclass(frozen=True)
+class Measured:
+    """What :func:`run_measured` saw of one command."""
+
+    wall_s: float
+    peak_mb: float
+    """Peak resident memory of the command's process (or of a child it waited for, if larger)."""
+    cpu_s: float
+    """CPU seconds of the command and every process it started (:func:`process_tree_cpu`)."""
+    processes: int
+
+
+def run_measured(argv: list[str], *, env: dict[str, str], cwd: Path, quiet: bool = False) -> Measured:
+    """Run ``argv`` to its end and measure it; raises :class:`subprocess.CalledProcessError` if it fails."""
+    start = time.perf_counter()
+    child = subprocess.Popen(argv, env=env, cwd=cwd, stdout=subprocess.DEVNULL if quiet else None)
+    stop, seen = threading.Event(), {}
+    poller = threading.Thread(target=process_tree_cpu, args=(child.pid, stop, seen), daemon=True)
+    poller.start()
+    _, status, usage = os.wait4(child.pid, 0)
+    wall = time.perf_counter() - start
+    stop.set()
+    poller.join()
+    child.returncode = os.waitstatus_to_exitcode(status)
+    if child.returncode:
+        raise subprocess.CalledProcessError(child.returncode, argv)
+    return Measured(wall, usage.ru_maxrss / 1024, sum(seen.values()), len(seen))
 
 
 def add_json_option(parser: argparse.ArgumentParser) -> None:

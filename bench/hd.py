@@ -41,7 +41,6 @@ import argparse
 import importlib
 import json
 import os
-import subprocess
 import sys
 import tempfile
 import time
@@ -50,7 +49,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.common import add_json_option, save
+from bench.common import add_json_option, run_measured, save
 from bench.composite import run_ffmpeg, transcripts
 from bench.grid_split import GRID_DIR, held_out_ids
 from rewrite.composite.render import OUTPUT_CRF
@@ -105,16 +104,11 @@ def hd_frame(frame: np.ndarray, size: tuple[int, int], grain: float, rng: np.ran
 
 def cli(tree: Path, *args: str) -> tuple[float, float, float]:
     """Run ``rewrite ARGS`` with the code of ``tree``; returns its wall time, peak resident MB and CPU
-    seconds (user + system)."""
+    seconds (user + system, its worker processes included)."""
     env = dict(os.environ, PYTHONPATH=str(tree), OMP_NUM_THREADS="1")
     code = "import sys, rewrite; from rewrite.cli import main; assert rewrite.__file__.startswith(sys.argv[1]); sys.exit(main(sys.argv[2:]))"
-    start = time.perf_counter()
-    child = subprocess.Popen([sys.executable, "-c", code, str(tree), "-q", *args], env=env, cwd=tree)
-    _, status, usage = os.wait4(child.pid, 0)
-    child.returncode = os.waitstatus_to_exitcode(status)
-    if child.returncode:
-        raise subprocess.CalledProcessError(child.returncode, args)
-    return time.perf_counter() - start, usage.ru_maxrss / 1024, usage.ru_utime + usage.ru_stime
+    run = run_measured([sys.executable, "-c", code, str(tree), "-q", *args], env=env, cwd=tree)
+    return run.wall_s, run.peak_mb, run.cpu_s
 
 
 def directory_bytes(path: Path, *, tables: bool) -> int:
