@@ -64,6 +64,44 @@ class MouthPixels:
     morph: np.ndarray | None = None
 
 
+@dataclass(frozen=True)
+class MouthShape:
+    """Where one output frame's mouth goes in mouth-image pixels: the blend mask and the jaw warp.
+
+    They depend on the landmarks alone (no pixels), so the render works them out ahead of the
+    frame, on its planned mouths' thread, and spares the compositing thread, the render's longest
+    stage, that work.
+
+    Attributes
+    ----------
+    alpha : float32[h, w]
+        The mask (:func:`rewrite.composite.mask.mouth_mask`; 0/1 when not feathered). Read only.
+    field : float32[h, w, 2] or None
+        The jaw warp's displacement (:func:`rewrite.composite.warp.jaw_field`); None: none.
+    """
+
+    alpha: np.ndarray
+    field: np.ndarray | None
+
+
+def mouth_shape(background_landmarks: np.ndarray, mouth_landmarks: np.ndarray, *,
+                feathered: bool = True) -> MouthShape:
+    """The :class:`MouthShape` of a frame with these landmarks (mouth-image pixels; see
+    :func:`composite_frame`): near the ears the jaw follows the background's, near the chin the
+    mouth's own, and the mask covers both chins. ``feathered=False``: a hard mask, no jaw warp."""
+    if not feathered:
+        hard = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
+        return MouthShape(hard, None)
+    jaw = list(mask.JAW_LINE)
+    follow = mask.jaw_follow_weights(len(jaw))[:, None]
+    target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
+    field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
+                           mask.jaw_width(mouth_landmarks))
+    landmarks = mouth_landmarks.copy()
+    landmarks[jaw] = target
+    return MouthShape(mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks), field)
+
+
 def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
     """``inv(M) @ S``: mouth-image pixels -> frame pixels for a frame with transform ``M``."""
     return warp.inverse(to_mouth(to_reference.astype(np.float64)))
@@ -88,7 +126,7 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
                     mouths: list[MouthPixels], mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
-                    feathered: bool = True) -> Composite:
+                    feathered: bool = True, shape: MouthShape | None = None) -> Composite:
     """Stitch the planned ``mouths`` into ``frame`` in place.
 
     Parameters
@@ -108,6 +146,9 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     match_light, feathered : bool
         Switch off illumination matching / the soft edge and jaw warp (the naive paste the
         benchmark compares against).
+    shape : MouthShape, optional
+        :func:`mouth_shape` of the same landmarks (and ``feathered``), when the caller worked it
+        out beforehand (the render does, on another thread); by default it is worked out here.
 
     Returns
     -------
@@ -128,18 +169,9 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     to_roi = warp.to_roi(to_image, roi)
     region = frame[roi[1]:roi[3], roi[0]:roi[2]]
 
-    field = None
-    if feathered:
-        jaw = list(mask.JAW_LINE)
-        follow = mask.jaw_follow_weights(len(jaw))[:, None]
-        target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
-        field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
-                               mask.jaw_width(mouth_landmarks))
-        landmarks = mouth_landmarks.copy()
-        landmarks[jaw] = target
-        alpha = mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks)
-    else:
-        alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
+    if shape is None:
+        shape = mouth_shape(background_landmarks, mouth_landmarks, feathered=feathered)
+    field, alpha = shape.field, shape.alpha
     # mouth-image pixels beyond the background frame: nothing to paste onto, nothing to match light on
     in_frame = warp.frame_coverage(to_reference, (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
     if in_frame is not None:

@@ -28,7 +28,8 @@ import numpy as np
 
 from rewrite.composite import background as bg
 from rewrite.composite import plausible
-from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
+from rewrite.composite.blend import (Composite, MouthPixels, MouthShape, composite_frame, landmarks_in_mouth,
+                                     mouth_shape, mouth_to_image)
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
@@ -424,26 +425,40 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
     path, fps = background.footage.path, background.footage.track.fps
     decoded = (background_frames(path, fps, background.frames) if frames is None
                else prefetch(frames, PIPELINE_DEPTH))
-    for n, (frame, frame_mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+    for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared, feathered)):
         original = frame.copy() if keep_original else None
-        if frame_mouths is not None:
+        if planned is not None:
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
-                                        frame_mouths, prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered)
+                                        planned.mouths, prepared.mouth_landmarks[n], smoother,
+                                        match_light=match_light, feathered=feathered, shape=planned.shape)
         else:
             smoother.reset()
             composite = Composite(None, None)
         yield original, frame, composite
 
 
+@dataclass(frozen=True)
+class _Planned:
+    """What the planned mouths' thread makes for one pasted frame: its mouths and their shape."""
+
+    mouths: list[MouthPixels]
+    shape: MouthShape
+
+
 def _with_mouths(decoded: Iterator[T], library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
-                 prepared: _Prepared) -> Iterator[tuple[T, list[MouthPixels] | None]]:
-    """Each background frame with its planned mouths (None: it passes through), the mouths made
-    on a thread of their own (:func:`planned_mouths`: crops decoded from the mouth store, morph
-    fields), which needs nothing from the frames before them."""
+                 prepared: _Prepared, feathered: bool = True) -> Iterator[tuple[T, _Planned | None]]:
+    """Each background frame with its planned mouths and their mask and jaw warp (None: it passes
+    through), made on a thread of their own (:func:`planned_mouths`: crops decoded from the mouth
+    store, morph fields; :func:`rewrite.composite.blend.mouth_shape`), which need nothing from the
+    frames before them: that leaves the compositing thread only the work on the frame's pixels."""
     pasted = prepared.pasted
-    planned = (planned_mouths(library, sources[n], weights[n]) if pasted[n] else None for n in range(len(pasted)))
-    with closing(decoded) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
+
+    def planned(n: int) -> _Planned:
+        return _Planned(planned_mouths(library, sources[n], weights[n]),
+                        mouth_shape(prepared.background_landmarks[n], prepared.mouth_landmarks[n], feathered=feathered))
+
+    ahead = (planned(n) if pasted[n] else None for n in range(len(pasted)))
+    with closing(decoded) as images, closing(prefetch(ahead, PIPELINE_DEPTH)) as mouths:
         yield from zip(images, mouths)
 
 
@@ -471,12 +486,12 @@ def write_rendered(writer: VideoWriter, background: Background, library: MouthLi
 
     def pasted() -> Iterator[av.VideoFrame]:
         smoother = GainSmoother(GAIN_RATE)
-        for n, (frame, mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
-            if mouths is None:
+        for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+            if planned is None:
                 smoother.reset()
                 yield frame
             else:
-                yield _paste_yuv(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
+                yield _paste_yuv(frame, prepared.to_reference[n], prepared.background_landmarks[n], planned,
                                  prepared.mouth_landmarks[n], smoother)
 
     frames = pasted()
@@ -488,7 +503,7 @@ def write_rendered(writer: VideoWriter, background: Background, library: MouthLi
 
 
 def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landmarks: np.ndarray,
-               mouths: list[MouthPixels], mouth_landmarks: np.ndarray, smoother: GainSmoother) -> av.VideoFrame:
+               planned: _Planned, mouth_landmarks: np.ndarray, smoother: GainSmoother) -> av.VideoFrame:
     """:func:`composite_frame` on a yuv420p frame: a copy of ``frame`` with the mouths pasted.
 
     The mouth box's footprint, widened to even coordinates, goes to BGR (OpenCV's BT.601 I420
@@ -510,7 +525,8 @@ def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landma
     u, v = (plane[y0 // 2:y1 // 2, x0 // 2:x1 // 2] for plane in planes[1:])
     patch = cv2.cvtColor(np.concatenate([y.ravel(), u.ravel(), v.ravel()]).reshape(-1, x1 - x0), cv2.COLOR_YUV2BGR_I420)
     shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
-    composite = composite_frame(patch, to_reference @ shift, background_landmarks, mouths, mouth_landmarks, smoother)
+    composite = composite_frame(patch, to_reference @ shift, background_landmarks, planned.mouths, mouth_landmarks,
+                                smoother, shape=planned.shape)
     if composite.roi is None:
         return frame
     touched = np.zeros(y.shape, bool)
