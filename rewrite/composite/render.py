@@ -529,15 +529,17 @@ def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landma
                                 smoother, shape=planned.shape)
     if composite.roi is None:
         return frame
-    touched = np.zeros(y.shape, bool)
+    # the pixels the mask touches (255) and the 2x2 chroma blocks holding one (an exact halving by
+    # area averaging is > 0 wherever one of its four is): OpenCV calls, which leave Python's lock free
+    touched = np.zeros(y.shape, np.uint8)
     cx0, cy0, cx1, cy1 = composite.roi
-    touched[cy0:cy1, cx0:cx1] = composite.alpha > 0
-    blocks = touched.reshape(y.shape[0] // 2, 2, y.shape[1] // 2, 2).any(axis=(1, 3))
+    touched[cy0:cy1, cx0:cx1] = cv2.compare(composite.alpha, 0.0, cv2.CMP_GT)
+    blocks = cv2.resize(touched, (u.shape[1], u.shape[0]), interpolation=cv2.INTER_AREA)
     yuv = cv2.cvtColor(patch, cv2.COLOR_BGR2YUV_I420).ravel()
     chroma = u.size
-    np.copyto(y, yuv[:y.size].reshape(y.shape), where=touched)
-    np.copyto(u, yuv[y.size:y.size + chroma].reshape(u.shape), where=blocks)
-    np.copyto(v, yuv[y.size + chroma:].reshape(v.shape), where=blocks)
+    cv2.copyTo(yuv[:y.size].reshape(y.shape), touched, y)  # in place: the planes' views
+    cv2.copyTo(yuv[y.size:y.size + chroma].reshape(u.shape), blocks, u)
+    cv2.copyTo(yuv[y.size + chroma:].reshape(v.shape), blocks, v)
     return out
 
 
