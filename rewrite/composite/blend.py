@@ -65,12 +65,13 @@ class MouthPixels:
 
 
 @dataclass(frozen=True)
-class MouthShape:
-    """Where one output frame's mouth goes in mouth-image pixels: the blend mask and the jaw warp.
+class PreparedMouth:
+    """The part of one output frame's composite that needs no background pixels: the blend mask
+    and the jaw warp in mouth-image pixels, and the mouths sampled there for the illumination match.
 
-    They depend on the landmarks alone (no pixels), so the render works them out ahead of the
-    frame, on its planned mouths' thread, and spares the compositing thread, the render's longest
-    stage, that work.
+    The render makes it ahead of the frame, on its planned mouths' thread
+    (:func:`prepare_mouth`), which spares the compositing thread, the render's longest stage,
+    that work.
 
     Attributes
     ----------
@@ -78,28 +79,38 @@ class MouthShape:
         The mask (:func:`rewrite.composite.mask.mouth_mask`; 0/1 when not feathered). Read only.
     field : float32[h, w, 2] or None
         The jaw warp's displacement (:func:`rewrite.composite.warp.jaw_field`); None: none.
+    image : uint8 or float32[h, w, 3], or None
+        The mouths at every mouth-image pixel through the jaw warp, bilinearly (what the gain is
+        measured on); None without illumination matching.
+    covered : float32[h, w] or None
+        Where every mouth read picture there (0/1; None: everywhere).
     """
 
     alpha: np.ndarray
     field: np.ndarray | None
+    image: np.ndarray | None
+    covered: np.ndarray | None
 
 
-def mouth_shape(background_landmarks: np.ndarray, mouth_landmarks: np.ndarray, *,
-                feathered: bool = True) -> MouthShape:
-    """The :class:`MouthShape` of a frame with these landmarks (mouth-image pixels; see
-    :func:`composite_frame`): near the ears the jaw follows the background's, near the chin the
-    mouth's own, and the mask covers both chins. ``feathered=False``: a hard mask, no jaw warp."""
-    if not feathered:
-        hard = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
-        return MouthShape(hard, None)
-    jaw = list(mask.JAW_LINE)
-    follow = mask.jaw_follow_weights(len(jaw))[:, None]
-    target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
-    field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
-                           mask.jaw_width(mouth_landmarks))
-    landmarks = mouth_landmarks.copy()
-    landmarks[jaw] = target
-    return MouthShape(mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks), field)
+def prepare_mouth(background_landmarks: np.ndarray, mouths: list[MouthPixels], mouth_landmarks: np.ndarray, *,
+                  match_light: bool = True, feathered: bool = True) -> PreparedMouth:
+    """The :class:`PreparedMouth` of a frame (arguments as :func:`composite_frame`'s): near the
+    ears the jaw follows the background's, near the chin the mouth's own, and the mask covers
+    both chins. ``feathered=False``: a hard mask, no jaw warp."""
+    field = None
+    if feathered:
+        jaw = list(mask.JAW_LINE)
+        follow = mask.jaw_follow_weights(len(jaw))[:, None]
+        target = mouth_landmarks[jaw] + follow * (background_landmarks[jaw] - mouth_landmarks[jaw])
+        field = warp.jaw_field(_MOUTH_SHAPE, mouth_landmarks, target, mask.JAW_LINE, mask.MOUTH_ANCHORS,
+                               mask.jaw_width(mouth_landmarks))
+        landmarks = mouth_landmarks.copy()
+        landmarks[jaw] = target
+        alpha = mask.mouth_mask(_MOUTH_SHAPE, landmarks, background_landmarks)
+    else:
+        alpha = (mask.mouth_mask(_MOUTH_SHAPE, mouth_landmarks, background_landmarks) > 0.5).astype(np.float32)
+    image, covered = _blend(mouths, warp.displaced(_MOUTH_GRID, field), sharp=False) if match_light else (None, None)
+    return PreparedMouth(alpha, field, image, covered)
 
 
 def mouth_to_image(to_reference: np.ndarray) -> np.ndarray:
@@ -126,7 +137,7 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
                     mouths: list[MouthPixels], mouth_landmarks: np.ndarray,
                     smoother: color.GainSmoother | None = None, *, match_light: bool = True,
-                    feathered: bool = True, shape: MouthShape | None = None) -> Composite:
+                    feathered: bool = True, prepared: PreparedMouth | None = None) -> Composite:
     """Stitch the planned ``mouths`` into ``frame`` in place.
 
     Parameters
@@ -146,9 +157,9 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     match_light, feathered : bool
         Switch off illumination matching / the soft edge and jaw warp (the naive paste the
         benchmark compares against).
-    shape : MouthShape, optional
-        :func:`mouth_shape` of the same landmarks (and ``feathered``), when the caller worked it
-        out beforehand (the render does, on another thread); by default it is worked out here.
+    prepared : PreparedMouth, optional
+        :func:`prepare_mouth` of the same arguments, when the caller made it beforehand (the
+        render does, on another thread); by default it is made here.
 
     Returns
     -------
@@ -169,9 +180,10 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     to_roi = warp.to_roi(to_image, roi)
     region = frame[roi[1]:roi[3], roi[0]:roi[2]]
 
-    if shape is None:
-        shape = mouth_shape(background_landmarks, mouth_landmarks, feathered=feathered)
-    field, alpha = shape.field, shape.alpha
+    if prepared is None:
+        prepared = prepare_mouth(background_landmarks, mouths, mouth_landmarks, match_light=match_light,
+                                 feathered=feathered)
+    field, alpha = prepared.field, prepared.alpha
     # mouth-image pixels beyond the background frame: nothing to paste onto, nothing to match light on
     in_frame = warp.frame_coverage(to_reference, (frame.shape[1], frame.shape[0]), MOUTH_SIZE)
     if in_frame is not None:
@@ -193,8 +205,8 @@ def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_land
     if covered is not None:
         alpha_roi = alpha_roi * covered
     if background is not None:
-        mouth_image, covered = _blend(mouths, warp.displaced(_MOUTH_GRID, field), sharp=False)
-        gain = color.coarse_gain_field(mouth_image, background, alpha if covered is None else alpha * covered)
+        covered = prepared.covered
+        gain = color.coarse_gain_field(prepared.image, background, alpha if covered is None else alpha * covered)
         if smoother is not None:
             gain = smoother(gain)
         gain = warp.smooth_into(color.full_size(gain, alpha.shape), to_roi, roi)

@@ -28,8 +28,8 @@ import numpy as np
 
 from rewrite.composite import background as bg
 from rewrite.composite import plausible
-from rewrite.composite.blend import (Composite, MouthPixels, MouthShape, composite_frame, landmarks_in_mouth,
-                                     mouth_shape, mouth_to_image)
+from rewrite.composite.blend import (Composite, MouthPixels, PreparedMouth, composite_frame, landmarks_in_mouth,
+                                     mouth_to_image, prepare_mouth)
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
@@ -425,12 +425,13 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
     path, fps = background.footage.path, background.footage.track.fps
     decoded = (background_frames(path, fps, background.frames) if frames is None
                else prefetch(frames, PIPELINE_DEPTH))
-    for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared, feathered)):
+    for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared,
+                                                      match_light=match_light, feathered=feathered)):
         original = frame.copy() if keep_original else None
         if planned is not None:
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
                                         planned.mouths, prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered, shape=planned.shape)
+                                        match_light=match_light, feathered=feathered, prepared=planned.prepared)
         else:
             smoother.reset()
             composite = Composite(None, None)
@@ -439,23 +440,26 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
 
 @dataclass(frozen=True)
 class _Planned:
-    """What the planned mouths' thread makes for one pasted frame: its mouths and their shape."""
+    """What the planned mouths' thread makes for one pasted frame."""
 
     mouths: list[MouthPixels]
-    shape: MouthShape
+    prepared: PreparedMouth
 
 
 def _with_mouths(decoded: Iterator[T], library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
-                 prepared: _Prepared, feathered: bool = True) -> Iterator[tuple[T, _Planned | None]]:
-    """Each background frame with its planned mouths and their mask and jaw warp (None: it passes
-    through), made on a thread of their own (:func:`planned_mouths`: crops decoded from the mouth
-    store, morph fields; :func:`rewrite.composite.blend.mouth_shape`), which need nothing from the
-    frames before them: that leaves the compositing thread only the work on the frame's pixels."""
+                 prepared: _Prepared, *, match_light: bool = True,
+                 feathered: bool = True) -> Iterator[tuple[T, _Planned | None]]:
+    """Each background frame with its planned mouths and what of the composite needs no pixels of
+    the frame (None: it passes through), made on a thread of their own (:func:`planned_mouths`:
+    crops decoded from the mouth store, morph fields; :func:`rewrite.composite.blend.prepare_mouth`:
+    mask, jaw warp, the mouths sampled for the illumination match), since they need nothing from
+    the frames before them: that leaves the compositing thread only the work on the frame."""
     pasted = prepared.pasted
 
     def planned(n: int) -> _Planned:
-        return _Planned(planned_mouths(library, sources[n], weights[n]),
-                        mouth_shape(prepared.background_landmarks[n], prepared.mouth_landmarks[n], feathered=feathered))
+        mouths = planned_mouths(library, sources[n], weights[n])
+        return _Planned(mouths, prepare_mouth(prepared.background_landmarks[n], mouths, prepared.mouth_landmarks[n],
+                                              match_light=match_light, feathered=feathered))
 
     ahead = (planned(n) if pasted[n] else None for n in range(len(pasted)))
     with closing(decoded) as images, closing(prefetch(ahead, PIPELINE_DEPTH)) as mouths:
@@ -526,7 +530,7 @@ def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landma
     patch = cv2.cvtColor(np.concatenate([y.ravel(), u.ravel(), v.ravel()]).reshape(-1, x1 - x0), cv2.COLOR_YUV2BGR_I420)
     shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
     composite = composite_frame(patch, to_reference @ shift, background_landmarks, planned.mouths, mouth_landmarks,
-                                smoother, shape=planned.shape)
+                                smoother, prepared=planned.prepared)
     if composite.roi is None:
         return frame
     # the pixels the mask touches (255) and the 2x2 chroma blocks holding one (an exact halving by
