@@ -283,12 +283,15 @@ def decoded_background(background: Background) -> Iterator[av.VideoFrame] | None
     if np.any(np.diff(indices) < 0):
         return None
     path, fps, first = background.footage.path, background.footage.track.fps, int(indices.min())
-    with VideoReader(path) as reader:
-        if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
-            return None
+    # one reader both answers and decodes: opening one probes the file and decodes its first
+    # frame (~100 CPU ms at 1080p: half a millisecond a frame of an 8 s render), so no second open
+    reader = VideoReader(path, start=first / fps, fps=fps)
+    if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
+        reader.close()
+        return None
 
     def frames() -> Iterator[av.VideoFrame]:
-        with VideoReader(path, start=first / fps, fps=fps) as reader:
+        with reader:
             # a repeated frame is never edited in place (_paste_yuv copies): no copy
             yield from _picked(iter(reader.decoded()), first, indices, lambda frame: frame)
     return frames()
