@@ -129,9 +129,10 @@ def landmarks_in_mouth(to_reference: np.ndarray, landmarks: np.ndarray) -> np.nd
     """
     matrix = to_mouth(np.eye(3)) @ np.asarray(to_reference, np.float64)
     points = np.asarray(landmarks, np.float64)
-    mapped = np.einsum("...ij,...pj->...pi", matrix[..., :2, :2], points) + matrix[..., None, :2, 2]
-    w = np.einsum("...j,...pj->...p", matrix[..., 2, :2], points) + matrix[..., None, 2, 2]
-    return (mapped / w[..., None]).astype(np.float32)
+    # one matrix product per frame (``einsum`` over a render's frames cost ~10x as much: its
+    # generic loop, the render's set-up before the first frame)
+    mapped = points @ matrix[..., :, :2].swapaxes(-1, -2) + matrix[..., None, :, 2]  # (..., P, 3): x, y, w
+    return (mapped[..., :2] / mapped[..., 2:]).astype(np.float32)
 
 
 def composite_frame(frame: np.ndarray, to_reference: np.ndarray, background_landmarks: np.ndarray,
