@@ -28,7 +28,8 @@ import numpy as np
 
 from rewrite.composite import background as bg
 from rewrite.composite import plausible
-from rewrite.composite.blend import Composite, MouthPixels, composite_frame, landmarks_in_mouth, mouth_to_image
+from rewrite.composite.blend import (Composite, MouthPixels, PreparedMouth, composite_frame, landmarks_in_mouth,
+                                     mouth_to_image, prepare_mouth)
 from rewrite.composite.mask import JAW_LINE, jaw_follow_weights, jaw_width
 from rewrite.composite.color import GainSmoother
 from rewrite.composite.debug import DebugOutputs, debug_paths
@@ -282,12 +283,15 @@ def decoded_background(background: Background) -> Iterator[av.VideoFrame] | None
     if np.any(np.diff(indices) < 0):
         return None
     path, fps, first = background.footage.path, background.footage.track.fps, int(indices.min())
-    with VideoReader(path) as reader:
-        if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
-            return None
+    # one reader both answers and decodes: opening one probes the file and decodes its first
+    # frame (~100 CPU ms at 1080p: half a millisecond a frame of an 8 s render), so no second open
+    reader = VideoReader(path, start=first / fps, fps=fps)
+    if not (reader.plain_yuv420p and reader.width % 2 == 0 and reader.height % 2 == 0):
+        reader.close()
+        return None
 
     def frames() -> Iterator[av.VideoFrame]:
-        with VideoReader(path, start=first / fps, fps=fps) as reader:
+        with reader:
             # a repeated frame is never edited in place (_paste_yuv copies): no copy
             yield from _picked(iter(reader.decoded()), first, indices, lambda frame: frame)
     return frames()
@@ -424,26 +428,44 @@ def _composited(background: Background, library: MouthLibrary, sources: np.ndarr
     path, fps = background.footage.path, background.footage.track.fps
     decoded = (background_frames(path, fps, background.frames) if frames is None
                else prefetch(frames, PIPELINE_DEPTH))
-    for n, (frame, frame_mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+    for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared,
+                                                      match_light=match_light, feathered=feathered)):
         original = frame.copy() if keep_original else None
-        if frame_mouths is not None:
+        if planned is not None:
             composite = composite_frame(frame, prepared.to_reference[n], prepared.background_landmarks[n],
-                                        frame_mouths, prepared.mouth_landmarks[n], smoother,
-                                        match_light=match_light, feathered=feathered)
+                                        planned.mouths, prepared.mouth_landmarks[n], smoother,
+                                        match_light=match_light, feathered=feathered, prepared=planned.prepared)
         else:
             smoother.reset()
             composite = Composite(None, None)
         yield original, frame, composite
 
 
+@dataclass(frozen=True)
+class _Planned:
+    """What the planned mouths' thread makes for one pasted frame."""
+
+    mouths: list[MouthPixels]
+    prepared: PreparedMouth
+
+
 def _with_mouths(decoded: Iterator[T], library: MouthLibrary, sources: np.ndarray, weights: np.ndarray,
-                 prepared: _Prepared) -> Iterator[tuple[T, list[MouthPixels] | None]]:
-    """Each background frame with its planned mouths (None: it passes through), the mouths made
-    on a thread of their own (:func:`planned_mouths`: crops decoded from the mouth store, morph
-    fields), which needs nothing from the frames before them."""
+                 prepared: _Prepared, *, match_light: bool = True,
+                 feathered: bool = True) -> Iterator[tuple[T, _Planned | None]]:
+    """Each background frame with its planned mouths and what of the composite needs no pixels of
+    the frame (None: it passes through), made on a thread of their own (:func:`planned_mouths`:
+    crops decoded from the mouth store, morph fields; :func:`rewrite.composite.blend.prepare_mouth`:
+    mask, jaw warp, the mouths sampled for the illumination match), since they need nothing from
+    the frames before them: that leaves the compositing thread only the work on the frame."""
     pasted = prepared.pasted
-    planned = (planned_mouths(library, sources[n], weights[n]) if pasted[n] else None for n in range(len(pasted)))
-    with closing(decoded) as images, closing(prefetch(planned, PIPELINE_DEPTH)) as mouths:
+
+    def planned(n: int) -> _Planned:
+        mouths = planned_mouths(library, sources[n], weights[n])
+        return _Planned(mouths, prepare_mouth(prepared.background_landmarks[n], mouths, prepared.mouth_landmarks[n],
+                                              match_light=match_light, feathered=feathered))
+
+    ahead = (planned(n) if pasted[n] else None for n in range(len(pasted)))
+    with closing(decoded) as images, closing(prefetch(ahead, PIPELINE_DEPTH)) as mouths:
         yield from zip(images, mouths)
 
 
@@ -471,12 +493,12 @@ def write_rendered(writer: VideoWriter, background: Background, library: MouthLi
 
     def pasted() -> Iterator[av.VideoFrame]:
         smoother = GainSmoother(GAIN_RATE)
-        for n, (frame, mouths) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
-            if mouths is None:
+        for n, (frame, planned) in enumerate(_with_mouths(decoded, library, sources, weights, prepared)):
+            if planned is None:
                 smoother.reset()
                 yield frame
             else:
-                yield _paste_yuv(frame, prepared.to_reference[n], prepared.background_landmarks[n], mouths,
+                yield _paste_yuv(frame, prepared.to_reference[n], prepared.background_landmarks[n], planned,
                                  prepared.mouth_landmarks[n], smoother)
 
     frames = pasted()
@@ -488,7 +510,7 @@ def write_rendered(writer: VideoWriter, background: Background, library: MouthLi
 
 
 def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landmarks: np.ndarray,
-               mouths: list[MouthPixels], mouth_landmarks: np.ndarray, smoother: GainSmoother) -> av.VideoFrame:
+               planned: _Planned, mouth_landmarks: np.ndarray, smoother: GainSmoother) -> av.VideoFrame:
     """:func:`composite_frame` on a yuv420p frame: a copy of ``frame`` with the mouths pasted.
 
     The mouth box's footprint, widened to even coordinates, goes to BGR (OpenCV's BT.601 I420
@@ -510,18 +532,21 @@ def _paste_yuv(frame: av.VideoFrame, to_reference: np.ndarray, background_landma
     u, v = (plane[y0 // 2:y1 // 2, x0 // 2:x1 // 2] for plane in planes[1:])
     patch = cv2.cvtColor(np.concatenate([y.ravel(), u.ravel(), v.ravel()]).reshape(-1, x1 - x0), cv2.COLOR_YUV2BGR_I420)
     shift = np.array([[1.0, 0.0, x0], [0.0, 1.0, y0], [0.0, 0.0, 1.0]])
-    composite = composite_frame(patch, to_reference @ shift, background_landmarks, mouths, mouth_landmarks, smoother)
+    composite = composite_frame(patch, to_reference @ shift, background_landmarks, planned.mouths, mouth_landmarks,
+                                smoother, prepared=planned.prepared)
     if composite.roi is None:
         return frame
-    touched = np.zeros(y.shape, bool)
+    # the pixels the mask touches (255) and the 2x2 chroma blocks holding one (an exact halving by
+    # area averaging is > 0 wherever one of its four is): OpenCV calls, which leave Python's lock free
+    touched = np.zeros(y.shape, np.uint8)
     cx0, cy0, cx1, cy1 = composite.roi
-    touched[cy0:cy1, cx0:cx1] = composite.alpha > 0
-    blocks = touched.reshape(y.shape[0] // 2, 2, y.shape[1] // 2, 2).any(axis=(1, 3))
+    touched[cy0:cy1, cx0:cx1] = cv2.compare(composite.alpha, 0.0, cv2.CMP_GT)
+    blocks = cv2.resize(touched, (u.shape[1], u.shape[0]), interpolation=cv2.INTER_AREA)
     yuv = cv2.cvtColor(patch, cv2.COLOR_BGR2YUV_I420).ravel()
     chroma = u.size
-    np.copyto(y, yuv[:y.size].reshape(y.shape), where=touched)
-    np.copyto(u, yuv[y.size:y.size + chroma].reshape(u.shape), where=blocks)
-    np.copyto(v, yuv[y.size + chroma:].reshape(v.shape), where=blocks)
+    cv2.copyTo(yuv[:y.size].reshape(y.shape), touched, y)  # in place: the planes' views
+    cv2.copyTo(yuv[y.size:y.size + chroma].reshape(u.shape), blocks, u)
+    cv2.copyTo(yuv[y.size + chroma:].reshape(v.shape), blocks, v)
     return out
 
 
