@@ -43,6 +43,11 @@ consensus (``CONSENSUS_CLIPS``; no direction is simpler there, so the default st
 count beats it by more than one standard error). The test clips' curves are shown for
 comparison only.
 
+``--variants`` only compares the shipped selection and time alignment with the variants of
+:data:`VARIANTS` (each undoes one rule of the code) on the same validation and test clips, clip by
+clip, and exits; a variant is chosen on the validation clips only, and only if it beats the
+shipped code by more than one paired standard error.
+
 The first ``--render-clips`` test clips are also rendered through ``rewrite.composite.render`` and
 the output videos tracked again with ``rewrite.face.track_video`` (the same tracker), so the table
 has figures for what users see, too.
@@ -54,7 +59,7 @@ tracks for the mouths and the background choice) from the subject's frame table 
 every video's track file as before format version 2, side by side.
 
     python -m bench.reconstruct [--test-clips N] [--loo-clips 200]
-        [--render-clips 6] [--alphas ...] [--gammas ...] [--consensus ...] [--workers 2] [--rebuild]
+        [--render-clips 6] [--alphas ...] [--gammas ...] [--consensus ...] [--variants] [--workers 2] [--rebuild]
         [--mouth-cache-mb 1024] [--work out/bench/reconstruct] [--plots docs/img] [--json PATH]
 
 The cross-fade mismatch of every score needs the mouth images of the frames it blends; they are
@@ -62,7 +67,8 @@ decoded from the subject's mouth store once per run and kept (:class:`MouthCache
 ``--mouth-cache-mb``; 0 decodes them for every score, as before the cache).
 
 Figures go to ``bench/results/reconstruct.json`` (``reconstruct-build.json`` with ``--time-build``,
-``reconstruct-small-subjects.json`` with ``--small-subjects``).
+``reconstruct-small-subjects.json`` with ``--small-subjects``, ``reconstruct-variants.json`` with
+``--variants``).
 """
 
 from __future__ import annotations
@@ -361,19 +367,22 @@ class Bench:
             return evaluate(target.subject, target.segmentation, self.rng.choice(pool, len(phone_timeline(target.segmentation))))
         return select(target.subject, target.segmentation, **(self.methods.get(method) or {}) | weights)
 
-    def synthesize(self, method: str, target: Target, **weights) -> tuple[np.ndarray, np.ndarray, MouthPlan | None]:
-        """(lip track, mouth landmarks, plan or None) of one method."""
+    def synthesize(self, method: str, target: Target, timing: dict | None = None,
+                   **weights) -> tuple[np.ndarray, np.ndarray, MouthPlan | None]:
+        """(lip track, mouth landmarks, plan or None) of one method; ``timing``: keywords of
+        :func:`rewrite.timing.plan`, ``weights``: of :func:`rewrite.select.select`."""
         if method == "background":
             chosen = choose_background(self.footage, len(target.real.lip), self.fps)
             v = next(i for i, f in enumerate(self.footage) if f is chosen.footage)
             frames = self.subject.videos[v].offset + chosen.frames
             return self.subject.frames.lip[frames], self.mouth[frames], None
-        mouth_plan = plan(target.subject, self.selection(method, target, **weights), target.segmentation, self.fps)
+        mouth_plan = plan(target.subject, self.selection(method, target, **weights), target.segmentation, self.fps,
+                          **(timing or {}))
         mouth = np.einsum("nk,nkpd->npd", mouth_plan.weights, self.mouth[mouth_plan.sources])
         return mouth_plan.lip, mouth, mouth_plan
 
-    def score(self, method: str, target: Target, **weights) -> dict:
-        lip, mouth, mouth_plan = self.synthesize(method, target, **weights)
+    def score(self, method: str, target: Target, timing: dict | None = None, **weights) -> dict:
+        lip, mouth, mouth_plan = self.synthesize(method, target, timing, **weights)
         xfade = crossfade_mismatch(self.mouths, mouth_plan) if mouth_plan is not None else 0.0
         return metrics(lip, mouth, target.real) | {"xfade": xfade}
 
@@ -627,6 +636,65 @@ def print_small_subjects(results: dict) -> None:
             print(f"| {size} | {name} | {len(rows)} | {means[0]:.4f} | {means[1]:.4f} | {means[2]:.3f} | " + " | ".join(cells) + " |")
 
 
+# ------------------------------------------------------------------------------------ variants
+
+VARIANTS: dict[str, tuple[dict, dict]] = {
+    "shipped": ({}, {}),
+    "fit-class consensus": ({"exact": -1.0}, {}),
+    "no registered cut": ({}, {"registered": None}),
+    "fit-class consensus, no registered cut": ({"exact": -1.0}, {"registered": None}),
+}
+"""The shipped selection and time alignment against the two changes of d14d3b0 that reach the lip
+metrics (decisions/2026-12-17-reconstruction-r.md), each undone and both: the consensus of the
+best fit class even where the subject has the target's exact context (``exact`` below 0, the rule
+of 2026-12-12), and cross-fades never cut (``registered=None``). Each is (keywords of
+:func:`rewrite.select.select`, keywords of :func:`rewrite.timing.plan`) on top of ``full``."""
+
+
+def variant_comparison(bench: Bench, validation: list[Target], test: list[Target]) -> dict:
+    """The scores (:meth:`Bench.score` of ``full``) of every :data:`VARIANTS` entry on the same
+    validation and test targets: ``{variant: {"validation": [...], "test": [...]}}``."""
+    return {name: {split: [bench.score("full", t, timing, **weights) for t in targets]
+                   for split, targets in (("validation", validation), ("test", test))}
+            for name, (weights, timing) in VARIANTS.items()}
+
+
+def chosen_variant(results: dict) -> tuple[str, str, dict]:
+    """The variant of best mean validation r, the one chosen (the shipped one unless the best beats
+    it by more than the paired standard error of their difference), and every variant's standard
+    error against the best."""
+    names = list(results)
+    per_clip = np.array([[m["r"] for m in results[n]["validation"]] for n in names])
+    best, _, se = one_se_choice(list(range(len(names))), per_clip)
+    means, shipped = per_clip.mean(axis=1), names.index("shipped")
+    chosen = best if means[best] - means[shipped] > se[shipped] else shipped
+    return names[best], names[chosen], dict(zip(names, se.tolist()))
+
+
+def print_variants(results: dict) -> None:
+    """Per split: every variant's mean and, against the shipped one, the paired difference."""
+    for split in ("validation", "test"):
+        shipped = results["shipped"][split]
+        print(f"\n{split} clips (internal lip tracks), mean [95 %] and, against the shipped code, "
+              "mean paired difference [95 %] and share of clips better:")
+        print("| variant | clips | inner-lip r | lip-vector error | cross-fade mismatch | r vs shipped | "
+              "lip error vs shipped | mismatch vs shipped |")
+        print("| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |")
+        for name, by_split in results.items():
+            rows = by_split[split]
+            cells = []
+            for k, d in (("r", 3), ("lip_err", 4), ("xfade", 2)):
+                mean, low, high = bootstrap_mean([m[k] for m in rows])
+                cells.append(f"{mean:.{d}f} [{low:.{d}f}, {high:.{d}f}]")
+            for k, d in (("r", 4), ("lip_err", 5), ("xfade", 3)):
+                if rows is shipped:
+                    cells.append("(reference)")
+                    continue
+                p = paired([m[k] for m in rows], [m[k] for m in shipped], BETTER[k])
+                cells.append(f"{p['mean']:+.{d}f} [{p['low']:+.{d}f}, {p['high']:+.{d}f}], {100 * p['win']:.0f} %")
+            print(f"| {name} | {len(rows)} | " + " | ".join(cells) + " |")
+
+
 # ------------------------------------------------------------------------------------ main
 
 def curve(bench: Bench, weight: str, values: list[float], validation: list[Target], test: list[Target]) -> dict:
@@ -689,6 +757,9 @@ def main() -> None:
     parser.add_argument("--small-subjects", metavar="SIZES",
                         help="only compare the consensus variants on subjects of these many clips (e.g. 32,100,770) and exit")
     parser.add_argument("--seeds", type=int, default=3, help="random small subjects per size (--small-subjects)")
+    parser.add_argument("--variants", action="store_true",
+                        help="only compare the shipped selection and alignment with the variants of VARIANTS "
+                             "on the same validation and test clips, paired, and exit")
     parser.add_argument("--mouth-cache-mb", type=int, default=MOUTH_CACHE_MB,
                         help="memory for decoded mouth images kept across scores (0: decode every time)")
     parser.add_argument("--work", type=Path, default=ROOT / "out" / "bench" / "reconstruct")
@@ -722,6 +793,16 @@ def main() -> None:
         return
     validation = [held[c] for c in validation_clips if held[c]] + leave_one_out_targets(subject, args.loo_clips)
     test = [held[c] for c in test_clips if held[c]]
+    if args.variants:
+        results = variant_comparison(Bench(subject, paper_alpha=1.0, mouth_cache_bytes=args.mouth_cache_mb << 20),
+                                     validation, test)
+        print_variants(results)
+        best, chosen, se = chosen_variant(results)
+        print(f"\nvalidation: best variant {best!r}, chosen {chosen!r} (the shipped one unless beaten by more than one SE)")
+        save("reconstruct-variants", {"variants": {name: [weights, timing] for name, (weights, timing) in VARIANTS.items()},
+                                      "results": results, "best_validation": best, "chosen_validation": chosen,
+                                      "validation_se": se, "left_out": left_out}, args.json)
+        return
 
     # alpha and gamma: chosen on the validation clips (each curve with the other weights at their
     # defaults); the test clips' curves are shown for comparison only

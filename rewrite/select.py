@@ -95,7 +95,8 @@ its centre phone, the frame the time alignment shows there: a long position (a s
 which the head turns is judged over its frames, not by one value."""
 
 EXACT_CONTEXT = 1e-6
-"""D_p up to which a clip has the target's own five phones (the distance is 0 then)."""
+"""D_p up to which a clip has the target's own five phones (the distance is 0 then): such clips
+alone make the consensus when there are any (:func:`consensus_members`)."""
 
 
 @dataclass(frozen=True)
@@ -334,7 +335,8 @@ class _Targets:
     consensus: np.ndarray         # float32[T, S, 4]
 
 
-def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: float) -> np.ndarray:
+def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: float,
+                      exact: float = EXACT_CONTEXT) -> np.ndarray:
     """The clips whose mean is a position's consensus.
 
     Parameters
@@ -349,6 +351,9 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
         Of those, only the ones whose D_p is at most ``margin`` above their best D_p are kept: the
         best fit class, whatever its size (a clip of another context is a rendition of another
         mouth movement, and averaging it in regresses the consensus towards a generic mouth).
+    exact
+        D_p up to which a clip counts as the target's own context (:data:`EXACT_CONTEXT`);
+        below 0 there is no exact-context rule and the best fit class is the consensus always.
 
     Returns
     -------
@@ -363,8 +368,8 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
     own audio replaced its own mouth by another context's (``python -m bench.composite --parts identity``).
     """
     first, first_d_p = best[:count], d_p[:count]
-    if first_d_p.min() <= EXACT_CONTEXT:
-        return first[first_d_p <= EXACT_CONTEXT]
+    if first_d_p.min() <= exact:
+        return first[first_d_p <= exact]
     return first[first_d_p <= first_d_p.min() + margin]
 
 
@@ -421,7 +426,7 @@ class _CandidateFinder:
 
 
 def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int, consensus: int,
-             margin: float) -> _Targets:
+             margin: float, exact: float) -> _Targets:
     if not segmentation.phones and segmentation.duration <= 0:
         raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
     timeline = phone_timeline(segmentation)
@@ -432,7 +437,7 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     centre = _scaled_lips(subject)[:, 1]
     phones = subject.clips.phones
     d_p = [context_distance(phones[clips], target[t]) for t, clips in enumerate(best)]
-    means = np.stack([centre[consensus_members(clips, d, consensus, margin)].mean(axis=0)
+    means = np.stack([centre[consensus_members(clips, d, consensus, margin, exact)].mean(axis=0)
                       for clips, d in zip(best, d_p)]).astype(np.float32)
     return _Targets(timeline, target, durations, best, d_p, means)
 
@@ -441,14 +446,14 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
 
 def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
              beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-             consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN) -> Selection:
+             consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, exact: float = EXACT_CONTEXT) -> Selection:
     """The :class:`Selection` of a given clip sequence: its distances and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
     the sequence of least cost (the keywords are :func:`select`'s).
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
-    targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact)
     return _scored(subject, targets, clips, alpha, beta, gamma)
 
 
@@ -490,8 +495,8 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
            beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, pose: Pose | None = None,
-           delta: float = DEFAULT_DELTA) -> Selection:
+           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, exact: float = EXACT_CONTEXT,
+           pose: Pose | None = None, delta: float = DEFAULT_DELTA) -> Selection:
     """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
     Parameters
@@ -508,10 +513,12 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         paper's cost).
     candidates
         Clips kept per position (the pruning that keeps the search linear).
-    consensus, margin
+    consensus, margin, exact
         The best-fitting candidates considered for a position's consensus (at most ``candidates``
-        count) and how far above the best of them in D_p a clip may lie to count
-        (:func:`consensus_members`; ``margin=1`` counts them all, as D_p lies in [0, 1]).
+        count), how far above the best of them in D_p a clip may lie to count, and the D_p up to
+        which the target's own context alone counts when the subject has it
+        (:func:`consensus_members`; ``margin=1`` counts them all, as D_p lies in [0, 1]; ``exact``
+        below 0 drops the exact-context rule).
     pose, delta
         The background's head turn per position and the clips' (:class:`Pose`), and the weight
         of their distance D_v (:func:`pose_distance`) in the per-clip cost; None: no pose term.
@@ -543,7 +550,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     (True, dtype('int64'))
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
-    targets = _targets(subject, segmentation, beta, candidates, consensus, margin)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact)
     table = subject.clips
     lips = _scaled_lips(subject)
     overlap = _overlap_weights(targets.durations)

@@ -1,11 +1,13 @@
-"""The reconstruction benchmark's mouth-image cache on the sample subject: the same images and the
-same cross-fade mismatch as decoding every time, within its memory budget."""
+"""The reconstruction benchmark on the sample subject: its mouth-image cache gives the same images
+and the same cross-fade mismatch as decoding every time, within its memory budget; its variants
+(``--variants``) are the shipped scores with one rule undone."""
 
 from __future__ import annotations
 
 import numpy as np
 
-from bench.reconstruct import MouthCache, crossfade_mismatch, without_video
+from bench.reconstruct import (VARIANTS, Bench, MouthCache, chosen_variant, crossfade_mismatch, leave_one_out_targets,
+                               variant_comparison, without_video)
 from rewrite.select import select
 from rewrite.timing import plan
 
@@ -33,3 +35,18 @@ def test_crossfade_mismatch_is_the_same_with_and_without_the_cache(subject):
     cache = MouthCache(subject)
     assert crossfade_mismatch(cache, mouth_plan) == uncached > 0
     assert crossfade_mismatch(cache, mouth_plan) == uncached and cache.misses == cache.hits
+
+
+def test_variants_score_the_shipped_code_with_one_rule_undone(subject):
+    targets = leave_one_out_targets(subject, 3)
+    bench = Bench(subject, paper_alpha=1.0)
+    results = variant_comparison(bench, targets[:2], targets[2:])
+    assert list(results) == list(VARIANTS) and all(len(r["validation"]) == 2 and len(r["test"]) == 1 for r in results.values())
+    assert results["shipped"]["test"][0] == bench.score("full", targets[2])
+    # the same selection, cross-fades never cut: at least the double mouth the cut removed
+    for split in ("validation", "test"):
+        for shipped, uncut in zip(results["shipped"][split], results["no registered cut"][split]):
+            assert uncut["xfade"] >= shipped["xfade"]
+    assert any(u["xfade"] > s["xfade"] for u, s in zip(results["no registered cut"]["validation"], results["shipped"]["validation"]))
+    best, chosen, se = chosen_variant(results)
+    assert best in VARIANTS and chosen in (best, "shipped") and se[best] == 0

@@ -154,6 +154,8 @@ def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_
         exact = d_p <= EXACT_CONTEXT  # the target's own context, when the subject has it, alone
         expected = ranked[exact] if exact.any() else ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]
         assert np.array_equal(members, expected), t
+        fit_class = consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN, exact=-1.0)  # no exact rule
+        assert np.array_equal(fit_class, ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]), t
         mixed += len(members) < len(ranked)
     assert mixed > len(targets) // 2
     # and the selection's D_c is measured against that consensus, not against all 32
@@ -161,6 +163,16 @@ def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_
     narrow = select(subject, held_out)
     assert not np.allclose(evaluate(subject, held_out, narrow.clips, margin=1.0).d_c, narrow.d_c)
     assert np.allclose(evaluate(subject, held_out, wide.clips, margin=1.0).d_c, wide.d_c)
+
+
+def test_without_the_exact_context_rule_a_sentence_of_the_subject_is_scored_against_its_fit_class(subject):
+    """Its own audio: every position has the exact context, whose renditions alone are the consensus;
+    ``exact`` below 0 (the rule of 2026-12-12) takes the whole fit class even then."""
+    seg = subject.segmentation(2)
+    rows = np.flatnonzero(subject.clips.video == 2)
+    shipped, fit_class = evaluate(subject, seg, rows), evaluate(subject, seg, rows, exact=-1.0)
+    assert np.all(shipped.d_p == 0) and not np.allclose(shipped.d_c, fit_class.d_c)
+    assert np.array_equal(select(subject, seg, exact=EXACT_CONTEXT).clips, select(subject, seg).clips)
 
 
 def test_the_consensus_term_picks_typical_renditions(subject, held_out):
