@@ -640,15 +640,17 @@ def print_small_subjects(results: dict) -> None:
 
 VARIANTS: dict[str, tuple[dict, dict]] = {
     "shipped": ({}, {}),
-    "fit-class consensus": ({"exact": -1.0}, {}),
+    "exact context alone": ({"exact_run": 1}, {}),
+    "fit-class consensus": ({"exact_run": None}, {}),
     "no registered cut": ({}, {"registered": None}),
-    "fit-class consensus, no registered cut": ({"exact": -1.0}, {"registered": None}),
+    "fit-class consensus, no registered cut": ({"exact_run": None}, {"registered": None}),
 }
-"""The shipped selection and time alignment against the two changes of d14d3b0 that reach the lip
-metrics (decisions/2026-12-17-reconstruction-r.md), each undone and both: the consensus of the
-best fit class even where the subject has the target's exact context (``exact`` below 0, the rule
-of 2026-12-12), and cross-fades never cut (``registered=None``). Each is (keywords of
-:func:`rewrite.select.select`, keywords of :func:`rewrite.timing.plan`) on top of ``full``."""
+"""The shipped selection and time alignment against the rules that reach the lip metrics, each
+undone (decisions/2026-12-17-reconstruction-r.md, -paired.md): the consensus of the renditions of
+the exact five-phone context alone wherever the subject has them (``exact_run=1``, the rule of
+d14d3b0), of the best fit class always (``exact_run=None``, the rule of 2026-12-12), and
+cross-fades never cut (``registered=None``). Each is (keywords of :func:`rewrite.select.select`,
+keywords of :func:`rewrite.timing.plan`) on top of ``full``."""
 
 
 def variant_comparison(bench: Bench, validation: list[Target], test: list[Target]) -> dict:

@@ -95,8 +95,14 @@ its centre phone, the frame the time alignment shows there: a long position (a s
 which the head turns is judged over its frames, not by one value."""
 
 EXACT_CONTEXT = 1e-6
-"""D_p up to which a clip has the target's own five phones (the distance is 0 then): such clips
-alone make the consensus when there are any (:func:`consensus_members`)."""
+"""D_p up to which a clip has the target's own five phones (the distance is 0 then)."""
+
+EXACT_RUN = 15
+"""Consecutive target positions that the footage of a rendition of a position's exact context must
+say clip by clip, that position among them (all of the target if it is shorter), for such
+renditions alone to make the consensus: the footage of the very speech being dubbed (a video
+dubbed with its own audio), not the same few phones said in another sentence, where the best fit
+class is the better consensus (:func:`same_speech`; measured: docs/selection.md)."""
 
 
 @dataclass(frozen=True)
@@ -335,8 +341,33 @@ class _Targets:
     consensus: np.ndarray         # float32[T, S, 4]
 
 
+def same_speech(phones: np.ndarray, video: np.ndarray, clips: np.ndarray, exact: np.ndarray,
+                target: np.ndarray, t: int, run: int) -> np.ndarray:
+    """``bool[K]``: which ``clips`` (candidates for target position ``t``, ``exact`` those with its
+    exact context) lie in footage that says at least ``min(T, run)`` consecutive contexts of
+    ``target`` (``int8[T, 5]``) clip by clip, ``t``'s among them: the recording of the very speech
+    being dubbed, or the same words said again, never only the same few phones.
+
+    ``phones`` and ``video`` are the clip table's (clips of one video are consecutive there).
+    """
+    need = min(len(target), run)
+    length = np.asarray(exact, dtype=np.int64)  # consecutive positions said, t's own included
+    for side in (-1, 1):
+        going = length > 0
+        for step in range(1, need):
+            u = t + side * step
+            if not 0 <= u < len(target) or not going.any():
+                break
+            other = clips + side * step
+            inside = (other >= 0) & (other < len(phones))
+            other = np.where(inside, other, clips)
+            going &= inside & (video[other] == video[clips]) & np.all(phones[other] == target[u], axis=1)
+            length += going
+    return length >= need
+
+
 def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: float,
-                      exact: float = EXACT_CONTEXT) -> np.ndarray:
+                      same: np.ndarray | None = None) -> np.ndarray:
     """The clips whose mean is a position's consensus.
 
     Parameters
@@ -351,9 +382,10 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
         Of those, only the ones whose D_p is at most ``margin`` above their best D_p are kept: the
         best fit class, whatever its size (a clip of another context is a rendition of another
         mouth movement, and averaging it in regresses the consensus towards a generic mouth).
-    exact
-        D_p up to which a clip counts as the target's own context (:data:`EXACT_CONTEXT`);
-        below 0 there is no exact-context rule and the best fit class is the consensus always.
+    same
+        ``bool[K]`` the candidates of the very speech being dubbed (:func:`same_speech`); those
+        among the first ``count`` alone make the consensus when there are any. None: the fit
+        class always.
 
     Returns
     -------
@@ -362,14 +394,16 @@ def consensus_members(best: np.ndarray, d_p: np.ndarray, count: int, margin: flo
 
     Notes
     -----
-    When the subject has the target's exact five-phone context (D_p = 0), only those renditions
-    make the consensus. Clips that differ two phones away are other coarticulations; averaged in,
-    they made the one exact rendition of a context look atypical, so that dubbing footage with its
-    own audio replaced its own mouth by another context's (``python -m bench.composite --parts identity``).
+    Footage of the very speech (a clip dubbed with its own audio) must be its own consensus:
+    averaged with clips that differ two phones away (other coarticulations), the one rendition
+    looked atypical, and dubbing footage with its own audio replaced its own mouth by another
+    context's (``python -m bench.composite --parts identity``). For any other speech the fit
+    class is the better consensus, even where the subject has the exact five phones: a mean of
+    few renditions is a noisy one (measured: docs/selection.md).
     """
     first, first_d_p = best[:count], d_p[:count]
-    if first_d_p.min() <= exact:
-        return first[first_d_p <= exact]
+    if same is not None and same[:count].any():
+        return first[same[:count]]
     return first[first_d_p <= first_d_p.min() + margin]
 
 
@@ -426,7 +460,7 @@ class _CandidateFinder:
 
 
 def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidates: int, consensus: int,
-             margin: float, exact: float) -> _Targets:
+             margin: float, exact_run: int | None) -> _Targets:
     if not segmentation.phones and segmentation.duration <= 0:
         raise NoSpeechError("the audio is empty (no phones, zero length); give audio with speech in it")
     timeline = phone_timeline(segmentation)
@@ -437,8 +471,11 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
     centre = _scaled_lips(subject)[:, 1]
     phones = subject.clips.phones
     d_p = [context_distance(phones[clips], target[t]) for t, clips in enumerate(best)]
-    means = np.stack([centre[consensus_members(clips, d, consensus, margin, exact)].mean(axis=0)
-                      for clips, d in zip(best, d_p)]).astype(np.float32)
+    same = [None if exact_run is None else
+            same_speech(phones, subject.clips.video, clips, d <= EXACT_CONTEXT, target, t, exact_run)
+            for t, (clips, d) in enumerate(zip(best, d_p))]
+    means = np.stack([centre[consensus_members(clips, d, consensus, margin, s)].mean(axis=0)
+                      for clips, d, s in zip(best, d_p, same)]).astype(np.float32)
     return _Targets(timeline, target, durations, best, d_p, means)
 
 
@@ -446,14 +483,15 @@ def _targets(subject: Subject, segmentation: Segmentation, beta: float, candidat
 
 def evaluate(subject: Subject, segmentation: Segmentation, clips: np.ndarray, *, alpha: float = DEFAULT_ALPHA,
              beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-             consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, exact: float = EXACT_CONTEXT) -> Selection:
+             consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN,
+             exact_run: int | None = EXACT_RUN) -> Selection:
     """The :class:`Selection` of a given clip sequence: its distances and fallbacks.
 
     For any sequence, e.g. a baseline (random clips) or a hand-made one; :func:`select` returns
     the sequence of least cost (the keywords are :func:`select`'s).
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
-    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact_run)
     return _scored(subject, targets, clips, alpha, beta, gamma)
 
 
@@ -495,7 +533,7 @@ def _scored(subject: Subject, targets: _Targets, clips: np.ndarray, alpha: float
 
 def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAULT_ALPHA,
            beta: float = DEFAULT_BETA, gamma: float = DEFAULT_GAMMA, candidates: int = DEFAULT_CANDIDATES,
-           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, exact: float = EXACT_CONTEXT,
+           consensus: int = CONSENSUS_CLIPS, margin: float = CONSENSUS_MARGIN, exact_run: int | None = EXACT_RUN,
            pose: Pose | None = None, delta: float = DEFAULT_DELTA) -> Selection:
     """Choose the clip sequence minimising ``alpha * (D_p + beta * D_t + gamma * D_c) + (1 - alpha) * D_s``.
 
@@ -513,12 +551,13 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
         paper's cost).
     candidates
         Clips kept per position (the pruning that keeps the search linear).
-    consensus, margin, exact
+    consensus, margin, exact_run
         The best-fitting candidates considered for a position's consensus (at most ``candidates``
-        count), how far above the best of them in D_p a clip may lie to count, and the D_p up to
-        which the target's own context alone counts when the subject has it
-        (:func:`consensus_members`; ``margin=1`` counts them all, as D_p lies in [0, 1]; ``exact``
-        below 0 drops the exact-context rule).
+        count), how far above the best of them in D_p a clip may lie to count, and how many
+        consecutive target positions the footage of a rendition of the exact context must say for
+        such renditions alone to count (:func:`consensus_members`, :func:`same_speech`;
+        ``margin=1`` counts them all, as D_p lies in [0, 1]; ``exact_run=1``: any rendition of the
+        exact five phones, None: the fit class always).
     pose, delta
         The background's head turn per position and the clips' (:class:`Pose`), and the weight
         of their distance D_v (:func:`pose_distance`) in the per-clip cost; None: no pose term.
@@ -550,7 +589,7 @@ def select(subject: Subject, segmentation: Segmentation, *, alpha: float = DEFAU
     (True, dtype('int64'))
     """
     _check_settings(alpha, beta, gamma, candidates, consensus, margin)
-    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact)
+    targets = _targets(subject, segmentation, beta, candidates, consensus, margin, exact_run)
     table = subject.clips
     lips = _scaled_lips(subject)
     overlap = _overlap_weights(targets.durations)

@@ -9,9 +9,9 @@ from support import SAMPLE_SUBJECT_CLIPS, sample_text, sample_video
 from rewrite.audio import segment
 from rewrite.audio.segmentation import Interval, Segmentation
 from rewrite.errors import NoSpeechError
-from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, DEFAULT_ALPHA, DEFAULT_BETA, EXACT_CONTEXT,
+from rewrite.select import (CONSENSUS_CLIPS, CONSENSUS_MARGIN, DEFAULT_ALPHA, DEFAULT_BETA, EXACT_CONTEXT, EXACT_RUN,
                             _CandidateFinder, centre_seconds, consensus_distance, consensus_members, evaluate,
-                            lip_shape_distance, overlap_vectors, select, stretch)
+                            lip_shape_distance, overlap_vectors, same_speech, select, stretch)
 from rewrite.subject.clips import contexts, phone_timeline
 from rewrite.subject.visemes import VISEME_OF, context_distance
 
@@ -32,8 +32,8 @@ def test_a_sentence_of_the_subject_is_reproduced_by_its_own_clips(subject, alpha
     assert np.array_equal(chosen.clips, rows)
     assert not chosen.fallback.any() and chosen.available.all()
     assert np.all(chosen.d_p == 0) and np.allclose(chosen.d_s, 0) and np.allclose(chosen.d_t, 0, atol=1e-5)
-    # what is left is the consensus term: its own clips are compared with the best-fitting 32
-    assert chosen.cost == pytest.approx(alpha * chosen.gamma * chosen.d_c.sum(), rel=1e-5)
+    # and the consensus term: the footage of this very speech is its own consensus (EXACT_RUN)
+    assert np.allclose(chosen.d_c, 0) and chosen.cost == pytest.approx(0.0, abs=1e-6)
 
 
 def test_without_continuity_each_position_costs_no_more_than_the_own_clip(subject):
@@ -120,8 +120,9 @@ def test_candidates_are_the_usable_clips_of_least_per_clip_cost(subject, held_ou
 @pytest.mark.parametrize(("clips", "margin"), [(CONSENSUS_CLIPS, CONSENSUS_MARGIN), (8, CONSENSUS_MARGIN), (CONSENSUS_CLIPS, 1.0)])
 def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fit_class(subject, held_out, clips, margin):
     """The consensus is the mean of those of the ``clips`` best-ranked clips whose D_p is within
-    ``margin`` of the best D_p (``margin=1``: all of them), or of the exact-context ones (D_p = 0)
-    when there are any."""
+    ``margin`` of the best D_p (``margin=1``: all of them); this sentence is not the subject's, so
+    no rendition is footage of its speech (:func:`same_speech`), not even where the subject has
+    the exact five phones."""
     chosen = select(subject, held_out, consensus=clips, margin=margin)
     timeline = phone_timeline(held_out)
     durations = np.diff(timeline.bounds)
@@ -129,7 +130,7 @@ def test_consensus_term_is_the_distance_to_the_mean_of_the_best_fit_class(subjec
     for t in range(len(chosen)):
         ranked = per_clip_ranking(subject, chosen.contexts[t], durations[t])[:clips]
         d_p = context_distance(subject.clips.phones[ranked], chosen.contexts[t])
-        members = d_p <= 1e-6 if d_p.min() <= 1e-6 else d_p <= d_p.min() + margin + 1e-6
+        members = d_p <= d_p.min() + margin + 1e-6
         consensus = centre[ranked[members]].mean(axis=0)
         expected = np.sqrt(np.mean(np.sum((centre[chosen.clips[t]] - consensus) ** 2, axis=1)))
         assert chosen.d_c[t] == pytest.approx(expected, rel=1e-4, abs=1e-6), t
@@ -151,11 +152,12 @@ def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_
         members = consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN)
         member_d_p = context_distance(subject.clips.phones[members], targets[t])
         assert ranked[np.argmin(d_p)] in members and member_d_p.max() <= d_p.min() + CONSENSUS_MARGIN + 1e-6, t
-        exact = d_p <= EXACT_CONTEXT  # the target's own context, when the subject has it, alone
-        expected = ranked[exact] if exact.any() else ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]
-        assert np.array_equal(members, expected), t
-        fit_class = consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN, exact=-1.0)  # no exact rule
-        assert np.array_equal(fit_class, ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]), t
+        assert np.array_equal(members, ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]), t
+        exact = d_p <= EXACT_CONTEXT  # the footage of this very speech alone, when there is any
+        same = np.zeros(len(ranked), dtype=bool)
+        same[:3] = exact[:3]
+        expected = ranked[same] if same.any() else ranked[d_p <= d_p.min() + CONSENSUS_MARGIN + 1e-6]
+        assert np.array_equal(consensus_members(ranked, d_p, CONSENSUS_CLIPS, CONSENSUS_MARGIN, same), expected), t
         mixed += len(members) < len(ranked)
     assert mixed > len(targets) // 2
     # and the selection's D_c is measured against that consensus, not against all 32
@@ -165,14 +167,43 @@ def test_the_consensus_of_a_position_uses_only_its_best_fit_class(subject, held_
     assert np.allclose(evaluate(subject, held_out, wide.clips, margin=1.0).d_c, wide.d_c)
 
 
-def test_without_the_exact_context_rule_a_sentence_of_the_subject_is_scored_against_its_fit_class(subject):
-    """Its own audio: every position has the exact context, whose renditions alone are the consensus;
-    ``exact`` below 0 (the rule of 2026-12-12) takes the whole fit class even then."""
+def same_speech_by_hand(subject, target, t, clip, run):
+    """Whether ``clip``'s footage says ``min(T, run)`` consecutive contexts of the target, ``t``'s among them."""
+    table = subject.clips
+
+    def says(step):
+        other = clip + step
+        return (0 <= t + step < len(target) and 0 <= other < len(table) and table.video[other] == table.video[clip]
+                and np.array_equal(table.phones[other], target[t + step]))
+
+    if not says(0):
+        return False
+    left = next(k for k in range(1, len(target) + 1) if not says(-k)) - 1
+    right = next(k for k in range(1, len(target) + 1) if not says(k)) - 1
+    return left + 1 + right >= min(len(target), run)
+
+
+def test_dubbed_with_its_own_audio_every_rendition_is_its_own_consensus(subject, held_out):
+    """Its own audio: the footage says the whole sentence, so at every position its own rendition
+    alone is the consensus (D_c = 0); other renditions of the same five phones (other sentences)
+    are not (they are with ``exact_run=1``, the rule of d14d3b0), nor is a held-out sentence's."""
     seg = subject.segmentation(2)
     rows = np.flatnonzero(subject.clips.video == 2)
-    shipped, fit_class = evaluate(subject, seg, rows), evaluate(subject, seg, rows, exact=-1.0)
-    assert np.all(shipped.d_p == 0) and not np.allclose(shipped.d_c, fit_class.d_c)
-    assert np.array_equal(select(subject, seg, exact=EXACT_CONTEXT).clips, select(subject, seg).clips)
+    target = contexts(phone_timeline(seg).labels)
+    own = evaluate(subject, seg, rows)
+    assert np.all(own.d_p == 0) and np.allclose(own.d_c, 0)
+    assert not np.allclose(evaluate(subject, seg, rows, exact_run=1).d_c, 0)  # "soon"'s UW-N-sil, said twice
+    assert not np.allclose(evaluate(subject, seg, rows, exact_run=None).d_c, own.d_c)  # the fit class
+    phones = subject.clips.phones
+    for speech, run in ((target, EXACT_RUN), (target, 3), (contexts(phone_timeline(held_out).labels), 3)):
+        for t in range(len(speech)):
+            clips = np.flatnonzero(np.all(phones == speech[t], axis=1))
+            same = same_speech(phones, subject.clips.video, clips, np.ones(len(clips), bool), speech, t, run)
+            assert same.tolist() == [same_speech_by_hand(subject, speech, t, c, run) for c in clips], (run, t)
+            assert speech is not target or rows[t] in clips[same]
+    held = contexts(phone_timeline(held_out).labels)
+    assert not any(same_speech(phones, subject.clips.video, np.arange(len(phones)), np.ones(len(phones), bool),
+                               held, t, EXACT_RUN).any() for t in range(len(held)))
 
 
 def test_the_consensus_term_picks_typical_renditions(subject, held_out):
