@@ -253,7 +253,7 @@ FIGURES = [
            "(the level threshold)", "none set", "vad", _speech_span,
            "white 10 dB 80.0 % (18.3 %), music 10 dB 48.3 % (0.0 %) on 5 clips (2026-12-17)",
            "python -m bench.vad --clips 30 --segment-clips 5"),
-    Figure("Lip sync: inner-lip r of the full method, held-out GRID clips", ">= 0.85", "reconstruct",
+    Figure("Lip sync: inner-lip r of the full method, held-out GRID clips", ">= 0.89", "reconstruct",
            lambda f: "{:.3f} [{:.3f}, {:.3f}]".format(*f["test_internal"]["full"]["r"]),
            "0.893 [0.880, 0.906] (90 clips, 2026-12-12)", "python -m bench.reconstruct --workers 2"),
     Figure("Selection + time alignment of ~60 s of audio", "< 1 s", "reconstruct",
