@@ -283,6 +283,12 @@ FIGURES = [
                                    f"{f['warp (own frame, exact crops)']:.3f}; output CRF {f['output_crf']} "
                                    f"{f['output_x264_params']})",
            "1.127; detail kept 0.742 (2026-12-17, before round 2)", "python -m bench.hd --factors SUBJECT FOOTAGE TRANSCRIPT"),
+    *(Figure(f"Identity test on grained {size} footage (bench.hd's): lips PSNR of the dub, mean / worst frame",
+             ">= 36 dB / >= 24 dB", name, lambda f: "{:.2f} / {:.2f} dB".format(*f["dub: lips PSNR mean / min (dB)"]),
+             before, "python -m bench.hd --factors SUBJECT FOOTAGE TRANSCRIPT")
+      for size, name, before in (("360x288", "hd-factors-360x288", "not measured at this size before 2026-12-17"),
+                                 ("1280x720", "hd-factors", "not tabled before 2026-12-17"),
+                                 ("1920x1080", "hd-factors-1920x1080", "not measured at this size before 2026-12-17"))),
     Figure("Subject size / footage size, 360x288", "<= 2", "hd-360x288", _hd("size_ratio", "360x288", "{:.2f}"),
            "1.70 (2026-12-17)", "python -m bench.hd --baseline /tmp/base --clips 4"),
     Figure("Subject size / footage size, 1920x1080", "<= 2", "hd-1920x1080", _hd("size_ratio", "1920x1080", "{:.2f}"),
