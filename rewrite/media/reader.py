@@ -38,8 +38,8 @@ _ROTATE = {90: cv2.ROTATE_90_COUNTERCLOCKWISE, 180: cv2.ROTATE_180, 270: cv2.ROT
 # decoded YUV frames, ~1.4 MB each at 1280x720).
 _DECODE_AHEAD = 8
 # FFmpeg's AVCOL_SPC_* matrices that it converts as BT.601 (unspecified, BT470BG, SMPTE170M), AVCOL_RANGE_JPEG
-BT601_MATRICES = frozenset({2, 5, 6})
-FULL_RANGE = 2
+_BT601_MATRICES = frozenset({2, 5, 6})
+_FULL_RANGE = 2
 # A file declaring fewer frames per second than this has a damaged header (no camera records it).
 _MIN_FILE_FPS = 0.5
 
@@ -60,6 +60,12 @@ def exact_rate(fps: float | Fraction) -> Fraction:
     if rate <= 0:
         raise UserError(f"frame rate {fps} is too low (below 1/1001 frames per second); pass e.g. 25 or 29.97")
     return rate
+
+
+def opencv_yuv(matrix: int, colour_range: int) -> bool:
+    """Whether YUV of FFmpeg's colour ``matrix`` (AVCOL_SPC_*) and ``colour_range`` (AVCOL_RANGE_*) is
+    what OpenCV's I420 conversions read and write: BT.601 at video range."""
+    return matrix in _BT601_MATRICES and colour_range != _FULL_RANGE
 
 
 class VideoReader:
@@ -193,8 +199,8 @@ class VideoReader:
         geometry: the YUV that OpenCV's I420 conversions read and :class:`~rewrite.media.VideoWriter`
         writes by default, so a caller can edit them in YUV and encode them as they are."""
         context = self._stream.codec_context
-        return (self.stored_geometry and context.pix_fmt == "yuv420p" and context.colorspace in BT601_MATRICES
-                and context.color_range != FULL_RANGE)
+        return (self.stored_geometry and context.pix_fmt == "yuv420p"
+                and opencv_yuv(context.colorspace, context.color_range))
 
     def image(self, frame: av.VideoFrame) -> np.ndarray:
         """A frame of :meth:`decoded` as the contiguous BGR/RGB array iterating would give."""

@@ -26,7 +26,7 @@ from rewrite.errors import NoAudioStreamError, UserError
 from rewrite.media._container import PathLike
 from rewrite.media.audio import decoded_audio
 from rewrite.media.probe import probe
-from rewrite.media.reader import BT601_MATRICES, FULL_RANGE, exact_rate
+from rewrite.media.reader import exact_rate, opencv_yuv
 
 DEFAULT_PRESET = "veryfast"
 DEFAULT_CRF = 18
@@ -133,7 +133,7 @@ class VideoWriter:
         self._rgb = rgb
         self.colour = colour or ColourTags(_MATRIX_BT601, _BT709, _BT709, _VIDEO_RANGE)
         # OpenCV converts with BT.601 at video range only; other sources go through swscale
-        self._opencv_yuv = self.colour.matrix in BT601_MATRICES and self.colour.range != FULL_RANGE
+        self._opencv_yuv = opencv_yuv(self.colour.matrix, self.colour.range)
         self.frames_written = 0
         self._audio = _audio_blocks(audio) if audio is not None else None
         self._audio_pending = next(self._audio, None) if self._audio is not None else None
