@@ -133,3 +133,42 @@ def test_a_narrow_band_keeps_a_path_of_graph_edges(beam):
     assert np.isfinite(_path_score(loglik, g, path))
     ref_path, ref_score = _dense_viterbi(loglik, g)
     assert _path_score(loglik, g, path) <= ref_score + 1e-3
+
+
+def test_a_copied_fragment_is_the_graph_built_in_place():
+    """:meth:`GraphBuilder.add_fragment` adds the nodes, edges and weights that building the
+    fragment at that point adds (entries from the start too), so a transcript graph's pauses can
+    be copied from one recording of them."""
+    def enter(b: decode.GraphBuilder, node: int, entries: list[tuple[int, float]], logp: float) -> None:
+        for n, w in entries:
+            if n < 0:
+                b.init[node] = max(b.init.get(node, decode.NEG_INF), w + logp)
+            else:
+                b.add_edge(n, node, w + logp)
+
+    def pause(b: decode.GraphBuilder, entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+        first = b.add_node(7, "sp", -1, entry=True)
+        b.add_edge(first, first, -0.1)
+        enter(b, first, entries, -3.0)
+        second = b.add_node(8, "um", -3, entry=True)
+        enter(b, second, [*entries, (first, -0.5)], -30.0)
+        return [(first, -0.5), (second, -0.25)]
+
+    fragment = decode.Fragment.record(pause)
+    graphs = []
+    for copy in (False, True):
+        b = decode.GraphBuilder()
+        word = b.add_node(1, "a", 0, entry=True)
+        b.init[word] = 0.0
+        entries = [(-1, -1.5), (word, -0.7)]
+        exits = b.add_fragment(fragment, entries) if copy else pause(b, entries)
+        last = b.add_node(2, "b", 1, entry=True)
+        for n, w in exits:
+            b.add_edge(n, last, w)
+        b.final[last] = 0.0
+        graphs.append(b.build(forward_only=True))
+    built, copied = graphs
+    for name in ("node_state", "pred_ptr", "pred_node", "pred_logp", "init_logp", "final_logp", "is_entry",
+                 "node_phone", "node_word"):
+        assert np.array_equal(getattr(built, name), getattr(copied, name)), name
+    assert built.phone_labels == copied.phone_labels == ("a", "sp", "um", "b")

@@ -443,8 +443,9 @@ def mllr_transform(occupancy: np.ndarray, mu: np.ndarray, ivar: np.ndarray, sums
     d = mu.shape[1]
     g = occupancy
     xi = np.concatenate([np.ones((g.size, 1)), mu], axis=1)    # (M, d + 1)
-    outer = (xi[:, :, None] * xi[:, None, :]).reshape(g.size, -1)
-    gram = ((g[:, None] * ivar).T @ outer).reshape(d, d + 1, d + 1)   # sum_m g_m / var_md xi_m xi_m^T
+    upper, lower = np.triu_indices(d + 1)
+    gram = np.empty((d, d + 1, d + 1))   # sum_m g_m / var_md xi_m xi_m^T: symmetric, its upper triangle computed
+    gram[:, upper, lower] = gram[:, lower, upper] = (g[:, None] * ivar).T @ (xi[:, upper] * xi[:, lower])
     rhs = (sums * ivar).T @ xi                                   # (d, d + 1): sum_m sum_t g_mt x_td / var_md xi_m
     identity = np.concatenate([np.zeros((d, 1)), np.eye(d)], axis=1)
     gram += prior * np.eye(d + 1)[None]
@@ -453,6 +454,5 @@ def mllr_transform(occupancy: np.ndarray, mu: np.ndarray, ivar: np.ndarray, sums
 
 
 def apply_mllr(transform: np.ndarray, means: np.ndarray) -> np.ndarray:
-    """``A mu + b`` for every mean of ``means`` (any leading shape, last axis d)."""
-    ones = np.ones(means.shape[:-1] + (1,))
-    return np.einsum("dj,...j->...d", transform, np.concatenate([ones, means], axis=-1))
+    """``A mu + b`` for every mean of ``means`` (any leading shape, last axis d; one matrix product)."""
+    return means @ transform[:, 1:].T + transform[:, 0]

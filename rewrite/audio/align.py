@@ -27,11 +27,14 @@ from __future__ import annotations
 
 from collections.abc import Callable, Collection, Sequence
 from dataclasses import dataclass
+from typing import TypeVar
 
+import numba
 import numpy as np
 
 from rewrite.audio import decode, doubt
 from rewrite.audio.acoustic import PhoneModel
+from rewrite.audio.fastexp import exp_into
 from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.lexicon import FILLED_PAUSES
 from rewrite.audio.phones import NOISE, SIL
@@ -61,7 +64,9 @@ its frames (so that a word's own slow end stays with the word)."""
 UNTRANSCRIBED_WORD = -2
 """``node_word`` of the garbage nodes taking untranscribed speech (-1: pauses)."""
 
+_T = TypeVar("_T")
 _GRAPHS: dict[tuple, tuple[tuple[object, ...], decode.Graph]] = {}
+_PAUSES: dict[tuple, tuple[tuple[object, ...], decode.Fragment]] = {}   # per model: :func:`_pause`
 _GRAPHS_KEPT = 8   # transcript graphs kept (a few recordings' worth: first and adapted passes, speaker copies)
 
 FILLED_PAUSE_LOGP = -30.0
@@ -75,7 +80,6 @@ FILLED_PAUSE_PHONES = (("AH", "M"), ("AH",), ("ER",), ("M",))
 FILLED_PAUSE_WORD = -3
 """``node_word`` of the nodes of an untranscribed filled pause."""
 
-_GARBAGE_BLOCK = 6000   # frames (one minute) per block of with_garbage
 _PAUSE_LOGP = float(np.log(0.5))   # taking the optional pause between words (skipping it: the same)
 
 
@@ -114,8 +118,8 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
         squeezed.
     """
     builder = decode.GraphBuilder()
-    sil_middle = model.states_of("sil")[1:2]   # the pause between words; a model's filler HMMs
-    # (breath, noise: ``filler_states``) are further alternatives to it, reported as ``sp`` too
+    sil_middle = model.states_of("sil")[1:2]   # the pause between words (:func:`_pause`)
+    gap = _cached(_PAUSES, model, (), lambda: decode.Fragment.record(lambda b, entries: _pause(b, model, entries)))
     recover, held = frozenset(recover), frozenset(held)
 
     def untranscribed(entries: list[tuple[int, float]], index: int,
@@ -148,11 +152,7 @@ def transcript_graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequen
         skips = [(n, w + SKIP_LOGP) for n, w in skipped] if index in recover and len(pronunciations) > 1 else []
         if index < len(pronunciations) - 1:
             into_pause = [(n, w + _PAUSE_LOGP) for n, w in to_pause]
-            pause = decode.add_phone(builder, model, "sil", -1, into_pause, label="sp", states=sil_middle)
-            fillers = [decode.add_phone(builder, model, "sil", -1, [(n, w + FILLER_LOGP) for n, w in into_pause],
-                                        label="sp", states=states)
-                       for states in model.filler_states()]
-            exits = [pause] + fillers + _filled_pause(builder, model, into_pause + [pause], sil_middle)
+            exits = builder.add_fragment(gap, into_pause)
             direct = [(n, w + _PAUSE_LOGP) for n, w in to_next]
             into_word = untranscribed(exits, index + 1, into_pause)
         else:
@@ -223,6 +223,20 @@ def _add_pronunciation(builder: decode.GraphBuilder, model: PhoneModel, pron: Se
             tails.setdefault(states(n - 1, pron[n - 2], after), set()).add(into_next)
         made = [(chain(n - 1, inner, key), ways) for key, ways in tails.items()]
     return [out for out, ways in made if True in ways], [out for out, ways in made if False in ways]
+
+
+def _pause(builder: decode.GraphBuilder, model: PhoneModel, entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+    """The optional pause between two words, entered from ``entries``: ``sil``'s middle state, or one
+    of the model's filler HMMs (breath, noise: ``filler_states``; :data:`FILLER_LOGP`), reported as
+    ``sp`` too, or a filled pause the transcript lacks (:func:`_filled_pause`); returns its exits.
+    The same nodes between every two words: :func:`transcript_graph` copies one recording of it
+    (:class:`rewrite.audio.decode.Fragment`)."""
+    sil_middle = model.states_of("sil")[1:2]
+    pause = decode.add_phone(builder, model, "sil", -1, entries, label="sp", states=sil_middle)
+    fillers = [decode.add_phone(builder, model, "sil", -1, [(n, w + FILLER_LOGP) for n, w in entries],
+                                label="sp", states=states)
+               for states in model.filler_states()]
+    return [pause] + fillers + _filled_pause(builder, model, entries + [pause], sil_middle)
 
 
 def _filled_pause(builder: decode.GraphBuilder, model: PhoneModel, entries: list[tuple[int, float]],
@@ -345,17 +359,25 @@ def _graph(model: PhoneModel, pronunciations: Sequence[Sequence[Sequence[str]]],
     """:func:`transcript_graph` (with recovery paths around every word, or none), built once for a
     model and its copies of the same :meth:`~rewrite.audio.acoustic.PhoneModel.graph_structure`:
     the Sphinx model's first and adapted passes align the same transcript through the same graph."""
+    key = (recover, tuple(held), tuple(tuple(tuple(p) for p in prons) for prons in pronunciations))
+    return _cached(_GRAPHS, model, key, lambda: transcript_graph(
+        model, pronunciations, recover=range(len(pronunciations)) if recover else (), held=held))
+
+
+def _cached(store: dict[tuple, tuple[tuple[object, ...], _T]], model: PhoneModel, key: tuple,
+            make: Callable[[], _T]) -> _T:
+    """``make()`` kept in ``store`` under ``key`` for ``model`` and every copy of it with the same
+    :meth:`~rewrite.audio.acoustic.PhoneModel.graph_structure` (a few at a time)."""
     structure = model.graph_structure()
-    key = (type(model), tuple(map(id, structure)), recover, tuple(held),
-           tuple(tuple(tuple(p) for p in prons) for prons in pronunciations))
-    hit = _GRAPHS.get(key)
+    full = (type(model), tuple(map(id, structure)), *key)
+    hit = store.get(full)
     if hit is not None and all(a is b for a, b in zip(hit[0], structure)):   # ids of live objects only
         return hit[1]
-    graph = transcript_graph(model, pronunciations, recover=range(len(pronunciations)) if recover else (), held=held)
-    if len(_GRAPHS) >= _GRAPHS_KEPT:
-        _GRAPHS.clear()
-    _GRAPHS[key] = (structure, graph)
-    return graph
+    made = make()
+    if len(store) >= _GRAPHS_KEPT:
+        store.clear()
+    store[full] = (structure, made)
+    return made
 
 
 def _median_score(word_spans: Sequence[tuple[int, int, int]], word_items: Sequence[Interval], n_words: int) -> float:
@@ -401,12 +423,32 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
     """
     out = np.empty((loglik.shape[0], loglik.shape[1] + 2), dtype=np.float32)
     out[:, :-2] = loglik
-    for a in range(0, loglik.shape[0], _GARBAGE_BLOCK):   # in blocks: no temporaries the size of the recording
-        block = loglik[a:a + _GARBAGE_BLOCK]
-        top = block.max(axis=1)
-        out[a:a + _GARBAGE_BLOCK, -2] = np.log(np.exp(block - top[:, None]).mean(axis=1)) + top
+    _log_mean_exp(np.ascontiguousarray(loglik, dtype=np.float32), out[:, -2])
     out[:, -1] = out[:, -2] + UNTRANSCRIBED_FRAME_LOGP
     return out
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def _log_mean_exp(loglik: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
+    """``out[t]``: the log of the mean of ``exp(loglik[t])``, below each frame's best (the exp:
+    :func:`rewrite.audio.fastexp.exp_into`): one pass over the scores, where numpy's took three
+    and temporaries of their size."""
+    n = loglik.shape[1]
+    diff = np.empty(n, dtype=np.float32)
+    expd = np.empty(n, dtype=np.float32)
+    shift = np.empty(n, dtype=np.int32)
+    for t in range(loglik.shape[0]):
+        row = loglik[t]
+        top = row[0]
+        for s in range(1, n):
+            top = max(top, row[s])
+        for s in range(n):
+            diff[s] = row[s] - top
+        exp_into(diff, expd, shift)
+        total = np.float32(0.0)
+        for s in range(n):
+            total += expd[s]
+        out[t] = np.log(total / np.float32(n)) + top
 
 
 def _phone_column(model: PhoneModel, graph: decode.Graph) -> np.ndarray:

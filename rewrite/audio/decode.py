@@ -121,6 +121,32 @@ class GraphBuilder:
     def add_edge(self, src: int, dst: int, logp: float) -> None:
         self.preds[dst].append((src, logp))
 
+    def add_fragment(self, fragment: Fragment, entries: list[tuple[int, float]]) -> list[tuple[int, float]]:
+        """Append a copy of ``fragment`` entered from ``entries`` (node -1: the start); returns its
+        exits. The nodes, edges and weights are those its ``build`` would add here, in the same order."""
+        base = len(self.state) - 1   # the fragment's node k (k >= 1) is node base + k here
+        for label in fragment.labels:
+            if label not in self._label_index:
+                self._label_index[label] = len(self.labels)
+                self.labels.append(label)
+        self.state += fragment.state
+        self.phone += [self._label_index[label] for label in fragment.node_label]
+        self.word += fragment.word
+        self.entry += fragment.entry
+        for node, preds in enumerate(fragment.preds, start=base + 1):
+            row = []
+            for src, logp in preds:
+                if src:
+                    row.append((src + base, logp))
+                    continue
+                for n, w in entries:   # the entries' edge: one per entry, its weight added
+                    if n < 0:
+                        self.init[node] = max(self.init.get(node, NEG_INF), w + logp)
+                    else:
+                        row.append((n, w + logp))
+            self.preds.append(row)
+        return [(node + base, logp) for node, logp in fragment.exits]
+
     def build(self, forward_only: bool) -> Graph:
         n = len(self.state)
         ptr = np.zeros(n + 1, dtype=np.int32)
@@ -136,6 +162,35 @@ class GraphBuilder:
         return Graph(np.array(self.state, dtype=np.int32), ptr, pred_node, pred_logp, init, final,
                      np.array(self.entry, dtype=bool), np.array(self.phone, dtype=np.int32),
                      np.array(self.word, dtype=np.int32), tuple(self.labels), forward_only)
+
+
+@dataclass(frozen=True)
+class Fragment:
+    """A piece of graph built once and copied wherever it recurs (:meth:`GraphBuilder.add_fragment`):
+    a transcript graph holds the same pause between every two words, and building its nodes
+    anew each time was a third of the graph's cost. Node 0 stands for the entries; the other
+    nodes are numbered as built."""
+
+    state: list[int]
+    node_label: list[str]
+    word: list[int]
+    entry: list[bool]
+    preds: list[list[tuple[int, float]]]   # per node k >= 1; an edge from node 0: from every entry
+    exits: list[tuple[int, float]]
+    labels: list[str]                      # the distinct labels in order of first use
+
+    @classmethod
+    def record(cls, build: Callable[[GraphBuilder, list[tuple[int, float]]], list[tuple[int, float]]]) -> Fragment:
+        """The fragment ``build(builder, entries)`` adds, returning its exits. ``build`` may only add
+        a constant to an entry's weight (once), which the copy adds to each real entry's: the
+        weights are then exactly those of building it in place."""
+        builder = GraphBuilder()
+        builder.add_node(-1, "", -1, entry=False)   # node 0: the entries
+        exits = build(builder, [(0, 0.0)])
+        if builder.init or builder.final:
+            raise ValueError("a fragment cannot start or end the graph")
+        return cls(builder.state[1:], [builder.labels[p] for p in builder.phone[1:]], builder.word[1:],
+                   builder.entry[1:], builder.preds[1:], exits, builder.labels[1:])
 
 
 @numba.njit(cache=True, nogil=True)

@@ -11,9 +11,11 @@ every mean of the class (Leggetter & Woodland 1995).
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 from rewrite.audio.acoustic import apply_mllr, mllr_transform
+from rewrite.audio.fastexp import exp_into
 from rewrite.audio.sphinx_model import SphinxModel
 
 BLOCK_FRAMES = 2000
@@ -51,9 +53,7 @@ def _accumulate(model: SphinxModel, book: int, x: np.ndarray, sen: np.ndarray,
         design = np.hstack([sub * sub, sub, np.ones((sub.shape[0], 1), dtype=np.float32)])
         post = design @ model._gauss[f][:, columns]
         post += model.log_weights[sen, f]
-        post -= post.max(axis=1, keepdims=True)
-        np.exp(post, out=post)
-        post /= post.sum(axis=1, keepdims=True)
+        _normalise_exp(post)
         occupancy[book, f] += post.sum(axis=0, dtype=np.float64)
         sums[book, f] += post.T @ sub
 
@@ -78,8 +78,9 @@ def mllr_transforms(model: SphinxModel, occupancy: np.ndarray, sums: np.ndarray,
     out = np.zeros((len(classes), n_feat, d, d + 1))
     for c, books in enumerate(classes):
         for f in range(n_feat):
-            out[c, f] = mllr_transform(occupancy[books, f].reshape(-1), model.means[books, f].reshape(-1, d),
-                                       1.0 / model.variances[books, f].reshape(-1, d), sums[books, f].reshape(-1, d), prior)
+            seen = books[occupancy[books, f].any(axis=1)]   # codebooks without a frame add nothing
+            out[c, f] = mllr_transform(occupancy[seen, f].reshape(-1), model.means[seen, f].reshape(-1, d),
+                                       1.0 / model.variances[seen, f].reshape(-1, d), sums[seen, f].reshape(-1, d), prior)
     return out
 
 
@@ -90,3 +91,25 @@ def apply_transforms(model: SphinxModel, transforms: np.ndarray, name: str | Non
         for f in range(model.means.shape[1]):
             means[books, f] = apply_mllr(transforms[c, f], model.means[books, f])
     return model.with_means(means, name)
+
+
+@numba.njit(cache=True, fastmath=True, nogil=True)
+def _normalise_exp(post: np.ndarray) -> None:  # pragma: no cover - compiled
+    """In place, each row of float32 log scores to its softmax (the exp:
+    :func:`rewrite.audio.fastexp.exp_into`, a third of numpy's time per value)."""
+    n = post.shape[1]
+    diff = np.empty(n, dtype=np.float32)
+    shift = np.empty(n, dtype=np.int32)
+    for t in range(post.shape[0]):
+        row = post[t]
+        top = row[0]
+        for k in range(1, n):
+            top = max(top, row[k])
+        for k in range(n):
+            diff[k] = row[k] - top
+        exp_into(diff, row, shift)
+        total = np.float32(0.0)
+        for k in range(n):
+            total += row[k]
+        for k in range(n):
+            row[k] /= total

@@ -101,10 +101,10 @@ def cepstra(wave: np.ndarray) -> np.ndarray:
     window = np.hamming(FRAME_SIZE)
     filters, dct = mel_filters().T, _dct_lifter()
     energies = np.empty((count, N_FILTERS))
+    windows = np.lib.stride_tricks.sliding_window_view(emphasised, FRAME_SIZE)[::FRAME_SHIFT]   # a view: frame t
     for f0 in range(0, count, BLOCK_FRAMES):
         f1 = min(count, f0 + BLOCK_FRAMES)
-        starts = FRAME_SHIFT * np.arange(f0, f1)
-        frames = emphasised[starts[:, None] + np.arange(FRAME_SIZE)[None, :]] * window
+        frames = windows[f0:f1] * window
         spectrum = np.fft.rfft(frames, n=N_FFT, axis=1)
         power = spectrum.real ** 2 + spectrum.imag ** 2
         energies[f0:f1] = power @ filters
