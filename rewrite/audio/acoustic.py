@@ -454,5 +454,6 @@ def mllr_transform(occupancy: np.ndarray, mu: np.ndarray, ivar: np.ndarray, sums
 
 
 def apply_mllr(transform: np.ndarray, means: np.ndarray) -> np.ndarray:
-    """``A mu + b`` for every mean of ``means`` (any leading shape, last axis d; one matrix product)."""
-    return means @ transform[:, 1:].T + transform[:, 0]
+    """``A mu + b`` for every mean of ``means`` (any leading shape, last axis d)."""
+    ones = np.ones(means.shape[:-1] + (1,))
+    return np.einsum("dj,...j->...d", transform, np.concatenate([ones, means], axis=-1))
