@@ -34,7 +34,7 @@ import numpy as np
 
 from rewrite.audio import decode, doubt
 from rewrite.audio.acoustic import PhoneModel
-from rewrite.audio.fastexp import exp_into
+from rewrite.audio.fastexp import exp_below_max
 from rewrite.audio.features import HOP_SECONDS, frame_time
 from rewrite.audio.lexicon import FILLED_PAUSES
 from rewrite.audio.phones import NOISE, SIL
@@ -430,24 +430,14 @@ def with_garbage(loglik: np.ndarray) -> np.ndarray:
 
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def _log_mean_exp(loglik: np.ndarray, out: np.ndarray) -> None:  # pragma: no cover - compiled
-    """``out[t]``: the log of the mean of ``exp(loglik[t])``, below each frame's best (the exp:
-    :func:`rewrite.audio.fastexp.exp_into`): one pass over the scores, where numpy's took three
-    and temporaries of their size."""
+    """``out[t]``: the log of the mean of ``exp(loglik[t])`` (:func:`rewrite.audio.fastexp.exp_below_max`):
+    one pass over the scores, where numpy's took three and temporaries of their size."""
     n = loglik.shape[1]
     diff = np.empty(n, dtype=np.float32)
     expd = np.empty(n, dtype=np.float32)
     shift = np.empty(n, dtype=np.int32)
     for t in range(loglik.shape[0]):
-        row = loglik[t]
-        top = row[0]
-        for s in range(1, n):
-            top = max(top, row[s])
-        for s in range(n):
-            diff[s] = row[s] - top
-        exp_into(diff, expd, shift)
-        total = np.float32(0.0)
-        for s in range(n):
-            total += expd[s]
+        top, total = exp_below_max(loglik[t], expd, diff, shift)
         out[t] = np.log(total / np.float32(n)) + top
 
 

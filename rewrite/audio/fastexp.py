@@ -42,3 +42,21 @@ def exp_into(v: np.ndarray, out: np.ndarray, shift: np.ndarray) -> None:  # prag
     bits = out[:n].view(np.int32)
     for i in range(n):
         bits[i] += shift[i]
+
+
+@numba.njit(cache=True, fastmath=True, inline="always")
+def exp_below_max(v: np.ndarray, out: np.ndarray, diff: np.ndarray, shift: np.ndarray) -> tuple[float, float]:  # pragma: no cover - compiled
+    """``out[:n] = exp(v - max(v))`` (:func:`exp_into`; ``out`` may be ``v``; ``diff``, float32, and
+    ``shift``, int32: scratch of at least ``n = v.size``); returns ``max(v)`` and the sum of ``out``:
+    the log-sum-exp of ``v`` is ``log(sum) + max``, its softmax ``out / sum``."""
+    n = v.size
+    top = v[0]
+    for i in range(1, n):
+        top = max(top, v[i])
+    for i in range(n):
+        diff[i] = v[i] - top
+    exp_into(diff[:n], out, shift)
+    total = np.float32(0.0)
+    for i in range(n):
+        total += out[i]
+    return top, total

@@ -15,7 +15,7 @@ import numba
 import numpy as np
 
 from rewrite.audio.acoustic import apply_mllr, mllr_transform
-from rewrite.audio.fastexp import exp_into
+from rewrite.audio.fastexp import exp_below_max
 from rewrite.audio.sphinx_model import SphinxModel
 
 BLOCK_FRAMES = 2000
@@ -96,20 +96,12 @@ def apply_transforms(model: SphinxModel, transforms: np.ndarray, name: str | Non
 @numba.njit(cache=True, fastmath=True, nogil=True)
 def _normalise_exp(post: np.ndarray) -> None:  # pragma: no cover - compiled
     """In place, each row of float32 log scores to its softmax (the exp:
-    :func:`rewrite.audio.fastexp.exp_into`, a third of numpy's time per value)."""
+    :func:`rewrite.audio.fastexp.exp_below_max`, a third of numpy's time per value)."""
     n = post.shape[1]
     diff = np.empty(n, dtype=np.float32)
     shift = np.empty(n, dtype=np.int32)
     for t in range(post.shape[0]):
         row = post[t]
-        top = row[0]
-        for k in range(1, n):
-            top = max(top, row[k])
-        for k in range(n):
-            diff[k] = row[k] - top
-        exp_into(diff, row, shift)
-        total = np.float32(0.0)
-        for k in range(n):
-            total += row[k]
+        _, total = exp_below_max(row, row, diff, shift)
         for k in range(n):
             row[k] /= total
