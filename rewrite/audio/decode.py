@@ -168,8 +168,8 @@ class GraphBuilder:
 class Fragment:
     """A piece of graph built once and copied wherever it recurs (:meth:`GraphBuilder.add_fragment`):
     a transcript graph holds the same pause between every two words, and building its nodes
-    anew each time was a third of the graph's cost. Node 0 stands for the entries; the other
-    nodes are numbered as built."""
+    anew each time was ~40 % of the graph's cost (docs/decisions/2026-12-17-alignment-speed-round6-rest.md).
+    Node 0 stands for the entries; the other nodes are numbered as built."""
 
     state: list[int]
     node_label: list[str]
