@@ -237,10 +237,10 @@ FIGURES = [
            _ours_and_sphinx("max_word_error_s", fmt="{:.2f}"), "1.37 (PocketSphinx 1.86; 2026-12-17): not met",
            "python -m bench.align"),
     Figure("Alignment speed, the GRID speaker's voice (x real time, one core)", ">= 100x", "align_speed",
-           _align_speed("grid"), "122x, 104x, 107x (2026-12-17, fc0cdc3, load 23-35)",
+           _align_speed("grid"), "110x, 84x, 91x (2026-12-17, 6f1ceef, load 3.8 -> 1.4)",
            "python -m bench.align_speed --against /tmp/before --grid 30 --repeats 3"),
     Figure("Alignment speed, other voices (`speech/`, x real time, one core)", ">= 100x", "align_speed",
-           _align_speed("speech"), "17x, 18x, 17x (2026-12-17, fc0cdc3, load 23-35): not met",
+           _align_speed("speech"), "18x, 21x, 19x (2026-12-17, 6f1ceef, load 3.8 -> 1.4): not met",
            "python -m bench.align_speed --against /tmp/before --grid 30 --repeats 3"),
     Figure("Peak memory aligning ~10 minutes of speech", "none set", "robust-rss",
            lambda f: f"{f[-1]['peak_rss_mb']:.0f} MB for {f[-1]['minutes']:.1f} min "
